@@ -1,0 +1,64 @@
+"""The ``wncs`` console script: one sub-command per module.
+
+Each command module defines ``add_arguments(parser)`` and ``run(args) -> int``; this file
+only dispatches, so commands can be added without touching each other. Errors derived
+from :class:`wncs_mj.errors.WncsError` are printed as one line and exit non-zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+# command name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plants": ("training.plants_cmd", "list the registered plants"),
+    "collect": ("training.collect", "collect random-action rollouts into a dataset"),
+    "train": ("training.train", "train a deep-Koopman model"),
+    "fit-error": ("training.fit_error", "fit the polynomial prediction-error model"),
+    "evaluate": ("eval.evaluate", "run the batched closed-loop evaluation"),
+    "replay": ("eval.replay", "open a .rrd recording"),
+    "reproduce": ("eval.reproduce", "run the paper's experiments and write the report"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="wncs", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        cmd = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            cmd.set_defaults(_module=None)
+            continue
+        module.add_arguments(cmd)
+        cmd.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from wncs_mj.errors import WncsError
+
+    args = build_parser().parse_args(argv)
+    if args._module is None:
+        print(f"wncs {args.command}: not available in this build", file=sys.stderr)
+        return 2
+    try:
+        return int(args._module.run(args) or 0)
+    except WncsError as exc:
+        print(f"wncs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wncs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
