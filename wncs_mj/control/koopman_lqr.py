@@ -1,0 +1,165 @@
+"""Koopman latent-LQR controller (proposed, DKUC or DKAC) behind the controller interface.
+
+The belief lives in the latent space, one row per simulation:
+
+* ``reset(x)``: z := g_x(x);
+* ``observe(x, delivered)``: z := g_x(x) where a state was delivered, otherwise z is kept;
+  returns x_tilde = decode_state(z) (the x part of z, de-normalised);
+* ``plan(h)``: h actions from the latent LQR, rolling the closed latent loop from z
+  (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the plant's limits;
+* ``advance(u_sent)``: z := K_x z + K_u w(u_sent), the latent model under the action the
+  controller sent (it cannot know which action the actuator really applied).
+
+Keeping z (rather than re-encoding the decoded x each step) is the paper's "iteratively
+predicting future embedding space states using the Koopman layer K". numpy in and out.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from wncs_mj.errors import CheckpointError, ConfigError
+from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, load_checkpoint
+from wncs_mj.koopman.error_model import PredictionErrorModel
+from wncs_mj.koopman.lqr import LatentLQR, LQRConfig
+from wncs_mj.koopman.models import KoopmanModel
+
+
+def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
+    """Read ``error_model.json`` from a checkpoint directory (CheckpointError if bad)."""
+    path = Path(directory) / ERROR_MODEL_FILE
+    if not path.is_file():
+        raise CheckpointError(
+            f"no prediction-error model at {path}; run `wncs fit-error --checkpoint {directory}`"
+        )
+    try:
+        data = json.loads(path.read_text())
+        return PredictionErrorModel.from_dict(data["model"] if "model" in data else data)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"corrupt prediction-error model {path}: {exc}") from None
+
+
+class KoopmanLQRController:
+    """Batched latent-LQR controller.
+
+    Args:
+        model: trained :class:`KoopmanModel` (its ``kind`` is the controller's ``name``).
+        plant: the plant (target_state, state_weights, control_weights, control limits).
+        error_model: E_hat for the scheduler (None only while fitting it).
+        nc: default planning horizon N_c (plan(horizon) may ask for any positive number).
+        feedforward: "equilibrium" (w_eq - K (z - z0), default) or "plain" (-K (z - z0)).
+        eps: weight of the learned latent coordinates in Q_hat.
+    """
+
+    def __init__(
+        self,
+        model: KoopmanModel,
+        plant: Any,
+        error_model: PredictionErrorModel | None,
+        nc: int = 10,
+        feedforward: str = "equilibrium",
+        eps: float = 1e-3,
+    ) -> None:
+        if not isinstance(nc, (int, np.integer)) or nc < 1:
+            raise ConfigError(f"nc={nc!r}: must be a positive integer")
+        if model.state_dim != plant.state_dim or model.control_dim != plant.control_dim:
+            raise ConfigError(
+                f"model dims {model.state_dim}/{model.control_dim} do not match plant "
+                f"{plant.name!r} dims {plant.state_dim}/{plant.control_dim}"
+            )
+        self.model = model.eval()
+        self.plant = plant
+        self.nc = int(nc)
+        self._error_model = error_model
+        self.lqr = LatentLQR(
+            model,
+            plant.target_state,
+            plant.state_weights,
+            plant.control_weights,
+            plant.control_low,
+            plant.control_high,
+            LQRConfig(eps=eps, feedforward=feedforward),
+        )
+        self.name: str = model.kind
+        self._z: torch.Tensor | None = None
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        directory: str | os.PathLike[str],
+        plant: Any,
+        nc: int = 10,
+        feedforward: str = "equilibrium",
+        require_error_model: bool = True,
+    ) -> "KoopmanLQRController":
+        """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
+        model, _ = load_checkpoint(directory, plant)
+        error_model = load_error_model(directory) if require_error_model else None
+        if error_model is None and (Path(directory) / ERROR_MODEL_FILE).is_file():
+            error_model = load_error_model(directory)
+        return cls(model, plant, error_model, nc=nc, feedforward=feedforward)
+
+    @property
+    def error_model(self) -> PredictionErrorModel:
+        """E_hat(||x_last||, beta) for the scheduler."""
+        if self._error_model is None:
+            raise ConfigError(f"controller {self.name!r} has no prediction-error model (run wncs fit-error)")
+        return self._error_model
+
+    @property
+    def latent_state(self) -> np.ndarray:
+        """(N, q) current latent belief."""
+        return self._require().double().numpy().copy()
+
+    def _require(self) -> torch.Tensor:
+        if self._z is None:
+            raise ConfigError("controller used before reset(x_initial)")
+        return self._z
+
+    def _check_states(self, x: np.ndarray, n: int | None) -> torch.Tensor:
+        x = np.asarray(x, dtype=np.float64)
+        D = self.model.state_dim
+        if x.ndim != 2 or x.shape[1] != D or (n is not None and x.shape[0] != n):
+            want = f"({n if n is not None else 'N'}, {D})"
+            raise ConfigError(f"states have shape {x.shape}; accepted {want}")
+        return torch.as_tensor(x, dtype=torch.float32)
+
+    @torch.no_grad()
+    def reset(self, x_initial: np.ndarray) -> None:
+        """Start the belief at the true initial states (N, D)."""
+        self._z = self.model.encode_state(self._check_states(x_initial, None))
+
+    @torch.no_grad()
+    def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
+        """Belief := g_x(x) where delivered (N,) bool; returns x_tilde (N, D) float64."""
+        z = self._require()
+        xt = self._check_states(x, z.shape[0])
+        d = np.asarray(delivered, dtype=bool)
+        if d.shape != (z.shape[0],):
+            raise ConfigError(f"delivered has shape {d.shape}; accepted ({z.shape[0]},)")
+        if d.any():
+            idx = torch.as_tensor(np.flatnonzero(d))
+            z = z.clone()
+            z[idx] = self.model.encode_state(xt[idx])
+            self._z = z
+        return self.model.decode_state(z).double().numpy()
+
+    @torch.no_grad()
+    def plan(self, horizon: int | None = None) -> np.ndarray:
+        """(N, horizon, D') planned u (before h) from the belief; [:, 0] is now."""
+        return self.lqr.plan(self._require(), self.nc if horizon is None else horizon).double().numpy()
+
+    @torch.no_grad()
+    def advance(self, u_sent: np.ndarray) -> None:
+        """Roll the latent belief one step under the sent actions (N, D')."""
+        z = self._require()
+        u = np.asarray(u_sent, dtype=np.float64)
+        if u.shape != (z.shape[0], self.model.control_dim):
+            raise ConfigError(f"u_sent has shape {u.shape}; accepted ({z.shape[0]}, {self.model.control_dim})")
+        self._z = self.lqr.step_belief(z, torch.as_tensor(u, dtype=torch.float32))
