@@ -1,0 +1,473 @@
+"""The :class:`Plant`: one MJCF file plus what the controller needs that MJCF cannot say.
+
+A plant is read from an MJCF file. The file may declare, in ``<custom>``:
+
+========================  ==============  =====================================================
+name                      kind / length   meaning (default when undeclared)
+========================  ==============  =====================================================
+``transmission``          text            h(u): ``identity``, ``tanh`` or ``cubic``
+                                          (default ``identity``)
+``control_period_s``      numeric, 1      one control step, a whole multiple of the MJCF
+                                          ``timestep`` (default 0.02 s)
+``target_state``          numeric, D      x0 (default: qpos0 with zero velocity)
+``state_weights``         numeric, D/D*D  Q, diagonal or full row-major (default identity)
+``control_weights``       numeric, D'/D'^2  R (default identity)
+``control_low/high``      numeric, D'     admissible u before h (default: the actuator's
+                                          ctrlrange if limited, else [-1, 1])
+``initial_state_low/high`` numeric, D     evaluation's initial-state box, absolute
+                                          (default x0 -+ 0.01 in every entry)
+``divergence_bound``      numeric, D      |x - x0| > bound in any entry => diverged
+                                          (default 1.0 in every entry)
+``settle_tolerance``      numeric, D      used by :meth:`Plant.is_stabilised` (default: the
+                                          half-widths of the initial-state box)
+========================  ==============  =====================================================
+
+State x (length D = nq + nv) is, per joint in MJCF order, its qpos entries then its qvel
+entries: the pendulum is [theta1, dtheta1, theta2, dtheta2], the cartpole
+[x, dx, theta, dtheta]. Names are the joint name for qpos and ``d`` + joint name for qvel
+(``name[i]`` for joints with several entries). Actuator activations (if any) are not
+part of x and start at zero in every rollout.
+
+Plant noise is not part of the plant: the closed loop adds it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import weakref
+from pathlib import Path
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from wncs_mj.errors import ConfigError, PlantError
+from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission
+
+__all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "DEFAULT_INITIAL_HALF_WIDTH",
+           "DEFAULT_DIVERGENCE_BOUND", "SETTLE_FRACTION"]
+
+DEFAULT_CONTROL_PERIOD_S = 0.02
+DEFAULT_INITIAL_HALF_WIDTH = 0.01
+DEFAULT_DIVERGENCE_BOUND = 1.0
+SETTLE_FRACTION = 0.1
+"""Fraction of the final steps over which :meth:`Plant.is_stabilised` checks settling."""
+
+# Cap on (batch x physics steps x state size) floats held by one mujoco.rollout call.
+_MAX_ROLLOUT_FLOATS = 20_000_000
+
+_FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
+    """The motor command MuJoCo receives for controller output ``u``: h(clip(u)).
+
+    This is the one place the transmission is applied: :meth:`Plant.rollout`,
+    :meth:`Plant.step` and the dm-control task's ``before_step`` all call it.
+    ``u`` is first clipped to ``[plant.control_low, plant.control_high]`` (the actuator
+    cannot exceed its admissible range; for the cubic this also keeps h bounded).
+
+    Args:
+        plant: the plant.
+        u: (..., D') controller output, before h.
+
+    Returns:
+        (..., D') float64 force command (ctrl), in the actuator's units.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    return plant.transmission.apply(np.clip(u, plant.control_low, plant.control_high))
+
+
+def _text(model: mujoco.MjModel, name: str) -> str | None:
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, name)
+    if i < 0:
+        return None
+    adr, size = int(model.text_adr[i]), int(model.text_size[i])
+    return bytes(model.text_data[adr : adr + size]).split(b"\x00", 1)[0].decode()
+
+
+def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray | None:
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    if i < 0:
+        return None
+    return np.array(model.numeric(i).data, dtype=np.float64)
+
+
+class Plant:
+    """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
+
+    Construct with :func:`wncs_mj.plants.load_plant`. All array attributes are float64
+    numpy arrays; see ``docs/interfaces.md`` for the contract.
+    """
+
+    def __init__(self, xml_path: str | os.PathLike[str], name: str | None = None,
+                 nthread: int | None = None) -> None:
+        path = Path(xml_path)
+        if not path.is_file():
+            raise PlantError(f"plant file {str(path)!r} does not exist: accepted a registered "
+                             f"name or a path to an MJCF file")
+        try:
+            model = mujoco.MjModel.from_xml_path(str(path))
+        except Exception as exc:  # mujoco raises ValueError with a multi-line message
+            first = " ".join(str(exc).split())
+            raise PlantError(f"cannot load MJCF {str(path)!r}: {first}: accepted a valid MJCF "
+                             f"file") from None
+        if model.nu == 0:
+            raise PlantError(f"MJCF {str(path)!r} has no actuators: accepted a model with at "
+                             f"least one <actuator>")
+        # Let a diverging simulation run to inf/nan instead of silently resetting to qpos0,
+        # so that divergence is seen by is_diverged.
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+
+        self.xml_path: Path = path.resolve()
+        self.file_sha256: str = hashlib.sha256(path.read_bytes()).hexdigest()
+        self.model: mujoco.MjModel = model
+        self.name: str = name if name is not None else path.stem
+        self._where = f"plant {self.name!r} ({path.name})"
+
+        self._build_state_maps()
+        self.control_names: tuple[str, ...] = tuple(
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator{i}"
+            for i in range(model.nu))
+        self.state_dim: int = len(self.state_names)
+        self.control_dim: int = int(model.nu)
+        D, Du = self.state_dim, self.control_dim
+
+        # Transmission.
+        tname = _text(model, "transmission")
+        tname = "identity" if tname is None else tname.strip()
+        if tname not in TRANSMISSIONS:
+            raise PlantError(f"{self._where}: unknown transmission {tname!r}: accepted "
+                             f"{', '.join(sorted(TRANSMISSIONS))}")
+        self.transmission: Transmission = TRANSMISSIONS[tname]
+
+        # Control period and sub-steps.
+        period = self._declared("control_period_s", 1)
+        self.control_period_s: float = float(period[0]) if period is not None \
+            else DEFAULT_CONTROL_PERIOD_S
+        ratio = self.control_period_s / model.opt.timestep
+        if not np.isfinite(ratio) or ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise PlantError(f"{self._where}: control_period_s {self.control_period_s} is not a "
+                             f"whole multiple of the timestep {model.opt.timestep}: accepted "
+                             f"k * timestep, k >= 1")
+        self.n_substeps: int = int(round(ratio))
+
+        # Target, weights.
+        tgt = self._declared("target_state", D)
+        if tgt is None:
+            tgt = self.state_from_qpos_qvel(np.array(model.qpos0), np.zeros(model.nv))
+        self.target_state: np.ndarray = tgt
+        self.state_weights: np.ndarray = self._weights("state_weights", D)
+        self.control_weights: np.ndarray = self._weights("control_weights", Du)
+
+        # Control limits.
+        lo, hi = self._declared("control_low", Du), self._declared("control_high", Du)
+        limited = np.asarray(model.actuator_ctrllimited, dtype=bool)
+        rng_lo = np.where(limited, model.actuator_ctrlrange[:, 0], -1.0)
+        rng_hi = np.where(limited, model.actuator_ctrlrange[:, 1], 1.0)
+        self.control_low: np.ndarray = lo if lo is not None else rng_lo.astype(np.float64)
+        self.control_high: np.ndarray = hi if hi is not None else rng_hi.astype(np.float64)
+        if np.any(self.control_low >= self.control_high):
+            raise PlantError(f"{self._where}: control_low {self.control_low.tolist()} must be "
+                             f"below control_high {self.control_high.tolist()} in every entry")
+
+        # Initial-state box, divergence bound, settle tolerance.
+        lo, hi = self._declared("initial_state_low", D), self._declared("initial_state_high", D)
+        self.initial_state_low: np.ndarray = lo if lo is not None \
+            else self.target_state - DEFAULT_INITIAL_HALF_WIDTH
+        self.initial_state_high: np.ndarray = hi if hi is not None \
+            else self.target_state + DEFAULT_INITIAL_HALF_WIDTH
+        if np.any(self.initial_state_low > self.initial_state_high):
+            raise PlantError(f"{self._where}: initial_state_low {self.initial_state_low.tolist()} "
+                             f"must not exceed initial_state_high "
+                             f"{self.initial_state_high.tolist()}")
+        bound = self._declared("divergence_bound", D)
+        self.divergence_bound: np.ndarray = bound if bound is not None \
+            else np.full(D, DEFAULT_DIVERGENCE_BOUND)
+        if np.any(self.divergence_bound <= 0):
+            raise PlantError(f"{self._where}: divergence_bound {self.divergence_bound.tolist()} "
+                             f"must be positive in every entry")
+        tol = self._declared("settle_tolerance", D)
+        self.settle_tolerance: np.ndarray = tol if tol is not None else \
+            0.5 * (self.initial_state_high - self.initial_state_low)
+        if np.any(self.settle_tolerance < 0):
+            raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
+                             f"must be non-negative")
+
+        # Batched rollout machinery (one MjData per thread, persistent thread pool).
+        self.nthread: int = int(nthread) if nthread is not None else (os.cpu_count() or 1)
+        if self.nthread < 1:
+            raise ConfigError(f"nthread {nthread} is not accepted: accepted an integer >= 1")
+        self._lock = threading.Lock()
+        self._rollout: mujoco.rollout.Rollout | None = None
+        self._datas: list[mujoco.MjData] = []
+        self._template = np.zeros(mujoco.mj_stateSize(model, _FULLPHYSICS))
+        d = mujoco.MjData(model)
+        mujoco.mj_getState(model, d, self._template, _FULLPHYSICS)
+        self._template[0] = 0.0
+        self._qpos_off = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+        self._qvel_off = self._qpos_off + model.nq
+
+        self.holding_control: np.ndarray = self._solve_holding_control()
+
+    # ------------------------------------------------------------------ parsing helpers
+    def _declared(self, name: str, length: int) -> np.ndarray | None:
+        value = _numeric(self.model, name)
+        if value is None:
+            return None
+        if value.shape != (length,):
+            raise PlantError(f"{self._where}: <numeric name={name!r}> has {value.size} values: "
+                             f"accepted {length}")
+        if not np.all(np.isfinite(value)):
+            raise PlantError(f"{self._where}: <numeric name={name!r}> has non-finite values "
+                             f"{value.tolist()}: accepted finite numbers")
+        return value
+
+    def _weights(self, name: str, n: int) -> np.ndarray:
+        value = _numeric(self.model, name)
+        if value is None:
+            return np.eye(n)
+        if value.size == n:
+            w = np.diag(value)
+        elif value.size == n * n:
+            w = value.reshape(n, n)
+        else:
+            raise PlantError(f"{self._where}: <numeric name={name!r}> has {value.size} values: "
+                             f"accepted {n} (diagonal) or {n * n} (full matrix)")
+        if not np.all(np.isfinite(w)) or not np.allclose(w, w.T):
+            raise PlantError(f"{self._where}: {name} must be a finite symmetric matrix, got "
+                             f"{value.tolist()}")
+        eig = np.linalg.eigvalsh(w)
+        if name == "control_weights" and eig.min() <= 0:
+            raise PlantError(f"{self._where}: control_weights must be positive definite, "
+                             f"eigenvalues {eig.tolist()}")
+        if eig.min() < -1e-12:
+            raise PlantError(f"{self._where}: {name} must be positive semi-definite, "
+                             f"eigenvalues {eig.tolist()}")
+        return w
+
+    def _build_state_maps(self) -> None:
+        m = self.model
+        names: list[str] = []
+        src: list[int] = []  # index into concat(qpos, qvel)
+        for j in range(m.njnt):
+            jname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
+            qadr, vadr = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+            nq_j = int(m.jnt_qposadr[j + 1]) - qadr if j + 1 < m.njnt else m.nq - qadr
+            nv_j = int(m.jnt_dofadr[j + 1]) - vadr if j + 1 < m.njnt else m.nv - vadr
+            for i in range(nq_j):
+                names.append(jname if nq_j == 1 else f"{jname}[{i}]")
+                src.append(qadr + i)
+            for i in range(nv_j):
+                names.append(f"d{jname}" if nv_j == 1 else f"d{jname}[{i}]")
+                src.append(m.nq + vadr + i)
+        self.state_names: tuple[str, ...] = tuple(names)
+        self.state_index: dict[str, int] = {n: i for i, n in enumerate(names)}
+        self._src = np.array(src, dtype=np.intp)
+        self._qpos_slots = np.array([i for i, s in enumerate(src) if s < m.nq], dtype=np.intp)
+        self._qvel_slots = np.array([i for i, s in enumerate(src) if s >= m.nq], dtype=np.intp)
+        # x[qpos_slots] = qpos[qpos_of_slot] etc.
+        self._qpos_of_slot = self._src[self._qpos_slots]
+        self._qvel_of_slot = self._src[self._qvel_slots] - m.nq
+
+    # ------------------------------------------------------------------ state <-> MuJoCo
+    def state_from_qpos_qvel(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """x from MuJoCo's qpos (..., nq) and qvel (..., nv) -> (..., D)."""
+        return np.concatenate([np.asarray(qpos, float), np.asarray(qvel, float)], axis=-1)[
+            ..., self._src]
+
+    def qpos_qvel_from_state(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos (..., nq), qvel (..., nv)) from x (..., D)."""
+        x = np.asarray(x, dtype=np.float64)
+        qpos = np.empty(x.shape[:-1] + (self.model.nq,))
+        qvel = np.empty(x.shape[:-1] + (self.model.nv,))
+        qpos[..., self._qpos_of_slot] = x[..., self._qpos_slots]
+        qvel[..., self._qvel_of_slot] = x[..., self._qvel_slots]
+        return qpos, qvel
+
+    def read_state(self, data: mujoco.MjData) -> np.ndarray:
+        """x (D,) of an MjData of this plant's model."""
+        return self.state_from_qpos_qvel(data.qpos, data.qvel)
+
+    def write_state(self, data: mujoco.MjData, x: np.ndarray) -> None:
+        """Set ``data.qpos``/``data.qvel`` from x (D,) (activations and time untouched)."""
+        qpos, qvel = self.qpos_qvel_from_state(np.asarray(x).reshape(self.state_dim))
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+
+    # ------------------------------------------------------------------ holding control
+    def _solve_holding_control(self) -> np.ndarray:
+        """u with h(u) holding x0 (qacc = 0 at the target state), from mj_inverse."""
+        m = self.model
+        d = mujoco.MjData(m)
+        self.write_state(d, self.target_state)
+        d.qacc[:] = 0.0
+        mujoco.mj_inverse(m, d)
+        needed = np.array(d.qfrc_inverse)
+        # Generalised actuator force is affine in ctrl: measure it without ctrl clamping.
+        saved = int(m.opt.disableflags)
+        m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL)
+        try:
+            d.ctrl[:] = 0.0
+            mujoco.mj_forward(m, d)
+            base = np.array(d.qfrc_actuator)
+            gain = np.empty((m.nv, m.nu))
+            for i in range(m.nu):
+                d.ctrl[:] = 0.0
+                d.ctrl[i] = 1.0
+                mujoco.mj_forward(m, d)
+                gain[:, i] = d.qfrc_actuator - base
+        finally:
+            m.opt.disableflags = saved
+            d.ctrl[:] = 0.0
+        ctrl, *_ = np.linalg.lstsq(gain, needed - base, rcond=None)
+        residual = gain @ ctrl + base - needed
+        scale = max(1.0, float(np.abs(needed).max(initial=0.0)))
+        if np.abs(residual).max(initial=0.0) > 1e-8 * scale:
+            raise PlantError(
+                f"{self._where}: the actuators cannot hold the target state "
+                f"{self.target_state.tolist()} at rest (generalised force needed "
+                f"{needed.tolist()}, best achievable leaves {residual.tolist()}): accepted a "
+                f"target that is an equilibrium under some actuator command")
+        lo, hi = self.transmission.output_low, self.transmission.output_high
+        try:
+            u = self.transmission.inverse(ctrl)
+        except ValueError:
+            raise PlantError(
+                f"{self._where}: holding the target needs force command {ctrl.tolist()}, outside "
+                f"what {self.transmission.name} can produce: accepted commands in ({lo}, {hi})"
+            ) from None
+        if np.any(u < self.control_low - 1e-12) or np.any(u > self.control_high + 1e-12):
+            raise PlantError(
+                f"{self._where}: holding control {u.tolist()} is outside the control limits "
+                f"[{self.control_low.tolist()}, {self.control_high.tolist()}]: accepted a target "
+                f"that can be held within the limits")
+        return u
+
+    # ------------------------------------------------------------------ sampling, criteria
+    def sample_initial_states(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n states (n, D) uniform in the initial-state box."""
+        if not isinstance(rng, np.random.Generator):
+            raise ConfigError(f"rng {rng!r} is not accepted: accepted a numpy.random.Generator")
+        if int(n) != n or n < 0:
+            raise ConfigError(f"n {n} is not accepted: accepted an integer >= 0")
+        return rng.uniform(self.initial_state_low, self.initial_state_high,
+                           size=(int(n), self.state_dim))
+
+    def is_diverged(self, states: np.ndarray) -> np.ndarray:
+        """(...,) bool: any entry non-finite or |x - x0| > divergence_bound, for x (..., D)."""
+        states = np.asarray(states, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            beyond = np.abs(states - self.target_state) > self.divergence_bound
+        return np.any(beyond | ~np.isfinite(states), axis=-1)
+
+    def is_stabilised(self, states: np.ndarray) -> np.ndarray:
+        """The project's one "stabilised" criterion, for trajectories (N, T+1, D) -> (N,) bool.
+
+        A trajectory is stabilised iff it never diverged (:meth:`is_diverged` false at every
+        step, so all values finite and within ``divergence_bound`` of x0) and, over its last
+        ``ceil(0.1 * (T+1))`` states (at least one), every entry satisfies
+        ``|x - x0| <= settle_tolerance``.
+        """
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 3 or states.shape[-1] != self.state_dim:
+            raise ConfigError(f"states shape {states.shape} is not accepted: accepted "
+                              f"(N, T+1, {self.state_dim})")
+        n_last = max(1, int(np.ceil(SETTLE_FRACTION * states.shape[1])))
+        never = ~np.any(self.is_diverged(states), axis=1)
+        with np.errstate(invalid="ignore"):
+            settled = np.all(np.abs(states[:, -n_last:] - self.target_state)
+                             <= self.settle_tolerance, axis=(1, 2))
+        return never & settled
+
+    def stage_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(x - x0)' Q (x - x0) + u' R u for x (..., D), u (..., D') -> (...)."""
+        e = np.asarray(x, dtype=np.float64) - self.target_state
+        u = np.asarray(u, dtype=np.float64)
+        return (np.einsum("...i,ij,...j->...", e, self.state_weights, e)
+                + np.einsum("...i,ij,...j->...", u, self.control_weights, u))
+
+    # ------------------------------------------------------------------ simulation
+    def force_command(self, u: np.ndarray) -> np.ndarray:
+        """h(clip(u)) (..., D'); see :func:`force_command` (the single transmission site)."""
+        return force_command(self, u)
+
+    def _ensure_pool(self) -> mujoco.rollout.Rollout:
+        if self._rollout is None:
+            self._rollout = mujoco.rollout.Rollout(nthread=self.nthread)
+            self._datas = [mujoco.MjData(self.model) for _ in range(self.nthread)]
+            weakref.finalize(self, self._rollout.close)
+        return self._rollout
+
+    def physics_initial_state(self, states: np.ndarray) -> np.ndarray:
+        """MuJoCo full-physics state vectors (N, nstate) for x (N, D): time 0, zero act."""
+        states = np.asarray(states, dtype=np.float64)
+        init = np.tile(self._template, (states.shape[0], 1))
+        qpos, qvel = self.qpos_qvel_from_state(states)
+        init[:, self._qpos_off : self._qpos_off + self.model.nq] = qpos
+        init[:, self._qvel_off : self._qvel_off + self.model.nv] = qvel
+        return init
+
+    def rollout(self, initial_states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """Batched open-loop rollouts with mujoco.rollout on ``nthread`` threads.
+
+        Args:
+            initial_states: (N, D) x at t = 0.
+            controls: (N, T, D') controller outputs u (before h), held for one control
+                period each (``n_substeps`` physics steps).
+
+        Returns:
+            states (N, T+1, D) float64; ``states[:, 0]`` is ``initial_states``.
+
+        Raises:
+            ConfigError: wrong shapes or non-finite inputs.
+        """
+        x0 = np.asarray(initial_states, dtype=np.float64)
+        u = np.asarray(controls, dtype=np.float64)
+        D, Du = self.state_dim, self.control_dim
+        if x0.ndim != 2 or x0.shape[1] != D:
+            raise ConfigError(f"initial_states shape {x0.shape} is not accepted: accepted (N, {D})")
+        if u.ndim != 3 or u.shape[0] != x0.shape[0] or u.shape[2] != Du:
+            raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
+                              f"({x0.shape[0]}, T, {Du})")
+        if not np.all(np.isfinite(x0)):
+            raise ConfigError("initial_states contain non-finite values: accepted finite numbers")
+        if not np.all(np.isfinite(u)):
+            raise ConfigError("controls contain non-finite values: accepted finite numbers")
+        N, T = x0.shape[0], u.shape[1]
+        out = np.empty((N, T + 1, D))
+        out[:, 0] = x0
+        if N == 0 or T == 0:
+            return out
+        ctrl = force_command(self, u)
+        k = self.n_substeps
+        nstate = self._template.size
+        per_traj = T * k * nstate
+        chunk = max(1, min(N, _MAX_ROLLOUT_FLOATS // max(1, per_traj)))
+        with self._lock:
+            pool = self._ensure_pool()
+            for a in range(0, N, chunk):
+                b = min(N, a + chunk)
+                c = ctrl[a:b] if k == 1 else np.repeat(ctrl[a:b], k, axis=1)
+                init = self.physics_initial_state(x0[a:b])
+                state, _ = pool.rollout(self.model, self._datas, init,
+                                        np.ascontiguousarray(c), nstep=T * k)
+                st = state[:, k - 1 :: k]
+                qpos = st[..., self._qpos_off : self._qpos_off + self.model.nq]
+                qvel = st[..., self._qvel_off : self._qvel_off + self.model.nv]
+                out[a:b, 1:] = self.state_from_qpos_qvel(qpos, qvel)
+        return out
+
+    def step(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """One control period for a batch: x (N, D), u (N, D') -> x' (N, D)."""
+        u = np.asarray(controls, dtype=np.float64)
+        if u.ndim != 2:
+            raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
+                              f"(N, {self.control_dim})")
+        return self.rollout(states, u[:, None, :])[:, 1]
+
+    def __repr__(self) -> str:
+        return (f"Plant({self.name!r}, D={self.state_dim}, D'={self.control_dim}, "
+                f"transmission={self.transmission.name!r}, dt={self.control_period_s})")
