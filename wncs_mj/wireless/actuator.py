@@ -1,0 +1,90 @@
+"""Actuator with a cache of planned actions (paper eq. ``action_in_actuator``).
+
+Policies, vectorised over N simulations:
+
+- ``"cache"`` (the paper's): every delivered CA packet carries N_c planned actions
+  u_{t'}^{t'}, ..., u_{t'}^{t'+N_c-1}; they replace the cache. On a CA failure at step
+  t the actuator applies the cached u_{t'}^t = planned_at_t'[t - t'] if t - t' < N_c,
+  else zero.
+- ``"b1"``: zero control on a failure.
+- ``"b2"``: repeat the last received action on a failure.
+
+Before the first delivery the cache is empty: a failure applies zero in every policy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wncs_mj.errors import ConfigError
+
+__all__ = ["ACTUATOR_POLICIES", "ActuatorCache"]
+
+ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
+
+
+class ActuatorCache:
+    """N actuators that apply, cache or replace the controller's planned actions.
+
+    Args:
+        policy: one of ``ACTUATOR_POLICIES``.
+        n_sims: N >= 1.
+        horizon_nc: N_c >= 1, length of each planned sequence.
+        control_dim: D' >= 1.
+    """
+
+    def __init__(self, policy: str, n_sims: int, horizon_nc: int, control_dim: int) -> None:
+        if policy not in ACTUATOR_POLICIES:
+            raise ConfigError(f"actuator policy {policy!r} is unknown; accepted: {', '.join(ACTUATOR_POLICIES)}")
+        for name, v in (("n_sims", n_sims), ("horizon_nc", horizon_nc), ("control_dim", control_dim)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ConfigError(f"{name}={v!r}; accepted: an int >= 1")
+        self.policy = policy
+        self.n_sims = int(n_sims)
+        self.horizon_nc = int(horizon_nc)
+        self.control_dim = int(control_dim)
+        self.reset()
+
+    def reset(self) -> None:
+        """Empty cache, clock t = 0."""
+        self.step_index = 0
+        self._cache = np.zeros((self.n_sims, self.horizon_nc, self.control_dim))
+        self._last_received = np.zeros((self.n_sims, self.control_dim))
+        # step of the last delivery t' (-1: never)
+        self.last_delivery_step = np.full(self.n_sims, -1, dtype=np.int64)
+
+    def apply(self, planned: np.ndarray, delivered: np.ndarray) -> np.ndarray:
+        """The action applied at the current step; advances the clock by one.
+
+        Args:
+            planned: (N, N_c, D') actions the controller sent this step, [:, 0] is now.
+            delivered: (N,) bool, the CA packet arrived.
+        Returns:
+            (N, D') applied actions u_tilde_t (u before the transmission h).
+        """
+        planned = np.asarray(planned, dtype=float)
+        shape = (self.n_sims, self.horizon_nc, self.control_dim)
+        if planned.shape != shape:
+            raise ConfigError(f"planned has shape {planned.shape}; accepted: {shape} (N, N_c, D')")
+        delivered = np.asarray(delivered)
+        if delivered.shape != (self.n_sims,) or delivered.dtype != np.bool_:
+            raise ConfigError(f"delivered has shape {delivered.shape} dtype {delivered.dtype}; accepted: bool ({self.n_sims},)")
+        t = self.step_index
+        d = delivered
+        if self.policy == "cache":
+            self._cache[d] = planned[d]
+            self.last_delivery_step[d] = t
+            age = t - self.last_delivery_step  # 0 where delivered now
+            valid = (self.last_delivery_step >= 0) & (age < self.horizon_nc)
+            idx = np.clip(age, 0, self.horizon_nc - 1)
+            from_cache = self._cache[np.arange(self.n_sims), idx]
+            u = np.where(valid[:, None], from_cache, 0.0)
+        else:
+            self.last_delivery_step[d] = t
+            self._last_received[d] = planned[d, 0]
+            if self.policy == "b1":
+                u = np.where(d[:, None], planned[:, 0], 0.0)
+            else:  # b2
+                u = self._last_received.copy()
+        self.step_index = t + 1
+        return u
