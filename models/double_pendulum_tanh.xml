@@ -17,11 +17,15 @@ the control reaches MuJoCo. Declared in <custom> (read by wncs_mj.plants):
   target_state        x0 = [theta1, dtheta1, theta2, dtheta2]
   state_weights       diag Q (paper: diag(20, 0.01, 5, 0.01))
   control_weights     diag R (the paper's B = 0.001 I)
-  control_low/high    admissible controller output u, before h
+  control_low/high    admissible controller output u, before h: [-3, 3]
+                      (tanh(3) = 0.995 of the authority)
   initial_state_low/high   evaluation's initial-state box. The torque authority is
                       |h| <= 1 Nm against m g s sin(theta) = 10 sin(theta) Nm, so only
                       states within a few hundredths of a rad are catchable: angles
-                      within 0.03 rad, rates within 0.03 rad/s.
+                      within 0.03 rad, rates within 0.03 rad/s. Checked (tests/test_plants.py):
+                      the LQR of the linearisation (paper's Q, R), saturated at the
+                      monotone control limits, catches every corner of this box (and of the
+                      box scaled 1.5x); at 3x it loses most corners.
   divergence_bound    |x - x0| beyond this => diverged (0.5 rad: gravity torque 4.8 Nm,
                       five times the authority; 5 rad/s)
   settle_tolerance    is_stabilised: every |x - x0| within this over the last 10% of steps

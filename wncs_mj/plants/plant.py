@@ -173,6 +173,11 @@ class Plant:
             raise PlantError(f"{self._where}: control_low {self.control_low.tolist()} must be "
                              f"below control_high {self.control_high.tolist()} in every entry")
 
+        self.monotone_control_low: np.ndarray = np.maximum(self.control_low,
+                                                           self.transmission.monotone_low)
+        self.monotone_control_high: np.ndarray = np.minimum(self.control_high,
+                                                            self.transmission.monotone_high)
+
         # Initial-state box, divergence bound, settle tolerance.
         lo, hi = self._declared("initial_state_low", D), self._declared("initial_state_high", D)
         self.initial_state_low: np.ndarray = lo if lo is not None \

@@ -78,6 +78,9 @@ class Transmission:
         name: ``"identity"``, ``"tanh"`` or ``"cubic"``.
         output_low, output_high: the supremum range of h (force command units);
             ``-inf``/``inf`` for identity.
+        monotone_low, monotone_high: the interval of u around 0 on which h is increasing
+            (``-1, 1`` for the cubic, unbounded otherwise). A controller that saturates
+            should saturate here: beyond it the cubic's torque falls and changes sign.
     """
 
     name: str
@@ -86,6 +89,8 @@ class Transmission:
     _inverse: Callable[[np.ndarray], np.ndarray]
     output_low: float
     output_high: float
+    monotone_low: float = -np.inf
+    monotone_high: float = np.inf
 
     def apply(self, u: np.ndarray) -> np.ndarray:
         """h(u), elementwise; any shape in, same shape out (float64)."""
@@ -110,7 +115,7 @@ class Transmission:
 TRANSMISSIONS: dict[str, Transmission] = {
     "identity": Transmission("identity", _identity, _identity_d, _identity_inv, -np.inf, np.inf),
     "tanh": Transmission("tanh", _tanh, _tanh_d, _tanh_inv, -1.0, 1.0),
-    "cubic": Transmission("cubic", _cubic, _cubic_d, _cubic_inv, -2.0 / 3.0, 2.0 / 3.0),
+    "cubic": Transmission("cubic", _cubic, _cubic_d, _cubic_inv, -2.0 / 3.0, 2.0 / 3.0, -1.0, 1.0),
 }
 
 
