@@ -1,0 +1,23 @@
+"""Replayable rerun recordings of closed-loop runs (see ``rerun_log`` for the entity layout)."""
+
+from wncs_mj.recording.rerun_log import (
+    APPLICATION_ID,
+    SERIES,
+    SIM_TIME_TIMELINE,
+    STEP_TIMELINE,
+    RecordingError,
+    RunRecorder,
+    default_blueprint,
+    sim_root,
+)
+
+__all__ = [
+    "APPLICATION_ID",
+    "SERIES",
+    "SIM_TIME_TIMELINE",
+    "STEP_TIMELINE",
+    "RecordingError",
+    "RunRecorder",
+    "default_blueprint",
+    "sim_root",
+]

@@ -1,0 +1,313 @@
+"""Plant geometry for recordings: MuJoCo geoms, body poses and tendon paths, by name.
+
+Everything here is pure MuJoCo/numpy (no rerun), so it can be checked on its own:
+
+- :func:`geom_shapes` reads every geom of a model into a :class:`GeomShape` (its body,
+  its pose in the body frame, its sizes and colour), skipping only geom types that have
+  no simple rerun counterpart (height fields, SDFs).
+- :class:`StateLayout` maps a plant state vector x (per joint its qpos then its qvel, as
+  the plant layer defines it) onto ``MjData.qpos``, joint by joint, by joint name.
+- :func:`body_poses_and_tendons` sets qpos from a batch of states, runs
+  ``mj_kinematics`` (and ``mj_comPos`` + ``mj_tendon`` when the model has spatial
+  tendons) per state and returns the world poses of the bodies and the tendon paths.
+
+Quaternions are returned in rerun's (x, y, z, w) order; MuJoCo stores (w, x, y, z).
+Lengths are in metres.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from wncs_mj.errors import PlantError
+
+# qpos / qvel widths per joint type.
+_JOINT_NQ = {
+    int(mujoco.mjtJoint.mjJNT_FREE): 7,
+    int(mujoco.mjtJoint.mjJNT_BALL): 4,
+    int(mujoco.mjtJoint.mjJNT_SLIDE): 1,
+    int(mujoco.mjtJoint.mjJNT_HINGE): 1,
+}
+_JOINT_NV = {
+    int(mujoco.mjtJoint.mjJNT_FREE): 6,
+    int(mujoco.mjtJoint.mjJNT_BALL): 3,
+    int(mujoco.mjtJoint.mjJNT_SLIDE): 1,
+    int(mujoco.mjtJoint.mjJNT_HINGE): 1,
+}
+
+#: Geom kinds this module draws, by MuJoCo geom type.
+GEOM_KINDS: dict[int, str] = {
+    int(mujoco.mjtGeom.mjGEOM_PLANE): "plane",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+    int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}
+
+#: Half-extent (m) used to draw an infinite plane (MuJoCo size 0 means infinite).
+INFINITE_PLANE_HALF_M = 2.0
+
+
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """Reorder quaternions (..., 4) from MuJoCo's (w, x, y, z) to rerun's (x, y, z, w)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
+
+
+def quat_to_mat(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion (4,) in MuJoCo's (w, x, y, z) order."""
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(q_wxyz, dtype=np.float64))
+    return mat.reshape(3, 3)
+
+
+def object_name(model: mujoco.MjModel, obj: mujoco.mjtObj, index: int, prefix: str) -> str:
+    """The element's MJCF name, or ``f"{prefix}_{index}"`` for an unnamed element."""
+    name = mujoco.mj_id2name(model, obj, index)
+    return name if name else f"{prefix}_{index}"
+
+
+@dataclass(frozen=True)
+class GeomShape:
+    """One MuJoCo geom, expressed in its body's frame.
+
+    ``pos`` (3,) m and ``quat_xyzw`` (4,) are the geom pose in the body frame; ``size``
+    is MuJoCo's geom_size (3,) (meaning depends on ``kind``); ``rgba_u8`` (4,) uint8.
+    For meshes, ``vertices`` (V, 3) are in the body frame and ``faces`` (F, 3) index them.
+    """
+
+    name: str
+    body: str
+    kind: str
+    pos: np.ndarray
+    quat_xyzw: np.ndarray
+    size: np.ndarray
+    rgba_u8: np.ndarray
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+
+    @property
+    def half_length_m(self) -> float:
+        """Half-length along the local z axis for capsules and cylinders (m)."""
+        return float(self.size[1])
+
+    def capsule_start(self) -> np.ndarray:
+        """Body-frame centre (3,) of the capsule's -z end cap (rerun's capsule origin)."""
+        rot = quat_to_mat(np.concatenate([self.quat_xyzw[3:], self.quat_xyzw[:3]]))
+        return self.pos - rot[:, 2] * self.half_length_m
+
+
+def geom_rgba(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
+    """Display colour (4,) uint8 of a geom: its material's rgba if it has one, else its own."""
+    mat_id = int(model.geom_matid[geom_id])
+    rgba = model.mat_rgba[mat_id] if mat_id >= 0 else model.geom_rgba[geom_id]
+    return np.clip(np.round(np.asarray(rgba) * 255.0), 0, 255).astype(np.uint8)
+
+
+def geom_shapes(model: mujoco.MjModel) -> tuple[list[GeomShape], list[str]]:
+    """All drawable geoms of ``model`` and the names of those that were skipped.
+
+    Returns ``(shapes, skipped)`` where ``skipped`` names geoms whose type (height field,
+    SDF) has no rerun counterpart here.
+    """
+    shapes: list[GeomShape] = []
+    skipped: list[str] = []
+    for g in range(model.ngeom):
+        name = object_name(model, mujoco.mjtObj.mjOBJ_GEOM, g, "geom")
+        kind = GEOM_KINDS.get(int(model.geom_type[g]))
+        if kind is None:
+            skipped.append(name)
+            continue
+        body = object_name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.geom_bodyid[g]), "body")
+        size = np.array(model.geom_size[g], dtype=np.float64)
+        if kind == "plane":
+            size[:2] = np.where(size[:2] > 0, size[:2], INFINITE_PLANE_HALF_M)
+        pos = np.array(model.geom_pos[g], dtype=np.float64)
+        quat = np.array(model.geom_quat[g], dtype=np.float64)
+        vertices = faces = None
+        if kind == "mesh":
+            mesh_id = int(model.geom_dataid[g])
+            v0, nv = int(model.mesh_vertadr[mesh_id]), int(model.mesh_vertnum[mesh_id])
+            f0, nf = int(model.mesh_faceadr[mesh_id]), int(model.mesh_facenum[mesh_id])
+            local = np.asarray(model.mesh_vert[v0 : v0 + nv], dtype=np.float64)
+            vertices = local @ quat_to_mat(quat).T + pos
+            faces = np.asarray(model.mesh_face[f0 : f0 + nf], dtype=np.uint32)
+        shapes.append(
+            GeomShape(
+                name=name,
+                body=body,
+                kind=kind,
+                pos=pos,
+                quat_xyzw=wxyz_to_xyzw(quat),
+                size=size,
+                rgba_u8=geom_rgba(model, g),
+                vertices=vertices,
+                faces=faces,
+            )
+        )
+    return shapes, skipped
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each qpos entry of a model comes from in a plant state vector.
+
+    ``qpos_from_state`` (nq,) int: ``qpos[i] = x[qpos_from_state[i]]``. Built by
+    :meth:`from_names`: a joint whose name is a state name takes its nq consecutive
+    qpos entries from that position of the state (its qvel follows them, as the plant
+    layer defines the state; a joint with several qpos entries is named ``name[0]``,
+    ``name[1]``, ...); when the state names do not name the joints, the joints are laid
+    out in model order (per joint its qpos, then its qvel). Unnamed joints are
+    ``joint<j>``, as in ``wncs_mj.plants``.
+    """
+
+    qpos_from_state: np.ndarray
+    qpos0: np.ndarray
+
+    @classmethod
+    def from_names(cls, model: mujoco.MjModel, state_names: Sequence[str]) -> StateLayout:
+        """Layout of ``state_names`` (length D) over ``model``'s joints.
+
+        Raises PlantError when the state length does not equal nq + nv of the model's
+        joints, or when the names name only some of the joints.
+        """
+        names = list(state_names)
+        expected = sum(_JOINT_NQ[int(t)] + _JOINT_NV[int(t)] for t in model.jnt_type)
+        if len(names) != expected:
+            raise PlantError(
+                f"state has {len(names)} entries {tuple(names)}, but the model's joints "
+                f"need {expected} (per joint its qpos then its qvel)"
+            )
+        index = np.full(model.nq, -1, dtype=np.int64)
+        firsts = []
+        for j in range(model.njnt):
+            jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
+            firsts.append(jname if _JOINT_NQ[int(model.jnt_type[j])] == 1 else f"{jname}[0]")
+        named = [n in names for n in firsts]
+        if all(named):
+            for j, first in enumerate(firsts):
+                start = names.index(first)
+                nq = _JOINT_NQ[int(model.jnt_type[j])]
+                adr = int(model.jnt_qposadr[j])
+                index[adr : adr + nq] = np.arange(start, start + nq)
+        elif any(named):
+            missing = [n for n, ok in zip(firsts, named, strict=True) if not ok]
+            raise PlantError(
+                f"state names {tuple(names)} name some joints but not {tuple(missing)}; "
+                "name every joint or none"
+            )
+        else:
+            cursor = 0
+            for j in range(model.njnt):
+                nq = _JOINT_NQ[int(model.jnt_type[j])]
+                adr = int(model.jnt_qposadr[j])
+                index[adr : adr + nq] = np.arange(cursor, cursor + nq)
+                cursor += nq + _JOINT_NV[int(model.jnt_type[j])]
+        return cls(qpos_from_state=index, qpos0=np.array(model.qpos0, dtype=np.float64))
+
+    def qpos(self, states: np.ndarray) -> np.ndarray:
+        """qpos (..., nq) of states (..., D)."""
+        states = np.asarray(states, dtype=np.float64)
+        return states[..., self.qpos_from_state]
+
+
+@dataclass(frozen=True)
+class TendonPath:
+    """A spatial tendon's drawable path: its name, colour (4,) uint8 and width (m)."""
+
+    name: str
+    tendon_id: int
+    rgba_u8: np.ndarray
+    width_m: float
+
+
+def spatial_tendons(model: mujoco.MjModel) -> list[TendonPath]:
+    """The model's spatial tendons (fixed tendons have no path in space)."""
+    out: list[TendonPath] = []
+    for t in range(model.ntendon):
+        adr = int(model.tendon_adr[t])
+        num = int(model.tendon_num[t])
+        types = model.wrap_type[adr : adr + num]
+        if num == 0 or np.all(types == int(mujoco.mjtWrap.mjWRAP_JOINT)):
+            continue
+        rgba = np.clip(np.round(np.asarray(model.tendon_rgba[t]) * 255.0), 0, 255)
+        out.append(
+            TendonPath(
+                name=object_name(model, mujoco.mjtObj.mjOBJ_TENDON, t, "tendon"),
+                tendon_id=t,
+                rgba_u8=rgba.astype(np.uint8),
+                width_m=float(model.tendon_width[t]),
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class KinematicsResult:
+    """Poses of ``bodies`` and paths of ``tendons`` for a batch of n states.
+
+    ``pos`` (n, B, 3) m and ``quat_xyzw`` (n, B, 4) are world poses of the bodies (in
+    the order of the ``body_ids`` passed in). ``tendon_strips[k][i]`` is the list of
+    polylines (each (P, 3) m, world frame) of tendon k at state i: a tendon through
+    pulleys has one polyline per branch.
+    """
+
+    pos: np.ndarray
+    quat_xyzw: np.ndarray
+    tendon_strips: list[list[list[np.ndarray]]]
+
+
+def body_poses_and_tendons(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    qpos: np.ndarray,
+    body_ids: Sequence[int],
+    tendons: Sequence[TendonPath],
+) -> KinematicsResult:
+    """Forward kinematics of each configuration qpos (n, nq): body world poses, tendon paths.
+
+    ``data`` is scratch space (its qpos is overwritten). A non-finite qpos gives NaN
+    poses and no tendon path at that step.
+    """
+    qpos_all = np.asarray(qpos, dtype=np.float64)
+    n = qpos_all.shape[0]
+    ids = np.asarray(body_ids, dtype=np.int64)
+    pos = np.full((n, len(ids), 3), np.nan)
+    quat = np.full((n, len(ids), 4), np.nan)
+    strips: list[list[list[np.ndarray]]] = [[] for _ in tendons]
+    points = data.wrap_xpos.reshape(-1, 3)
+    objs = data.wrap_obj.reshape(-1)
+    for i in range(n):
+        if not np.all(np.isfinite(qpos_all[i])):
+            for k in range(len(tendons)):
+                strips[k].append([])
+            continue
+        data.qpos[:] = qpos_all[i]
+        mujoco.mj_kinematics(model, data)
+        if tendons:
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_tendon(model, data)
+        pos[i] = data.xpos[ids]
+        quat[i] = wxyz_to_xyzw(data.xquat[ids])
+        for k, tendon in enumerate(tendons):
+            adr = int(data.ten_wrapadr[tendon.tendon_id])
+            num = int(data.ten_wrapnum[tendon.tendon_id])
+            branches: list[np.ndarray] = []
+            current: list[np.ndarray] = []
+            for p in range(adr, adr + num):
+                if objs[p] == -2:  # pulley: ends one branch
+                    if len(current) >= 2:
+                        branches.append(np.array(current))
+                    current = []
+                else:
+                    current.append(points[p].copy())
+            if len(current) >= 2:
+                branches.append(np.array(current))
+            strips[k].append(branches)
+    return KinematicsResult(pos=pos, quat_xyzw=quat, tendon_strips=strips)
