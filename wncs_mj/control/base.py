@@ -1,0 +1,103 @@
+"""One interface for every controller, and the factory the evaluation uses.
+
+A controller is batched over N simulations, numpy in and out (docs/interfaces.md,
+"Controllers"). The loop calls, each step: ``observe`` (belief := delivered states),
+``plan`` (N_c actions from the belief), ``advance`` (roll the belief one step under the
+action it sent). ``error_model`` gives the scheduler E_hat(||x_last||, beta).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from wncs_mj.errors import CheckpointError, ConfigError
+
+CONTROLLER_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
+"""Names :func:`build_controller` accepts."""
+
+
+@runtime_checkable
+class PredictionErrorModelLike(Protocol):
+    """E_hat: expected prediction error after beta steps from a state of norm x_norm."""
+
+    def predict(self, x_norm: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """(N,) norms and (N,) AoI in, (N,) expected errors (state units) out."""
+        ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A batched networked controller (see docs/interfaces.md)."""
+
+    name: str
+    error_model: Any
+
+    def reset(self, x_initial: np.ndarray) -> None:
+        """Start the belief at the true initial states, (N, D)."""
+        ...
+
+    def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
+        """Belief := x (N, D) where delivered (N,) bool; return the belief (N, D)."""
+        ...
+
+    def plan(self, horizon: int) -> np.ndarray:
+        """Planned actions (N, horizon, D') before h from the belief; [:, 0] is now."""
+        ...
+
+    def advance(self, u_sent: np.ndarray) -> None:
+        """Roll the belief one control period under the sent action (N, D')."""
+        ...
+
+
+def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None,
+                     nc: int, rng: np.random.Generator) -> Controller:
+    """Build the controller called ``method`` for ``plant``.
+
+    Args:
+        method: ``proposed``, ``dkac`` or ``dkuc`` (deep-Koopman latent LQR loaded from
+            ``checkpoints_dir / method``), or ``oracle`` (LQR on MuJoCo's linearisation).
+        plant: a :class:`wncs_mj.plants.Plant`.
+        checkpoints_dir: folder with one sub-folder per learned method (unused by the
+            oracle); ``None`` means ``wncs_mj.CHECKPOINTS_DIR / plant.name``.
+        nc: number of planned actions N_c per command packet (>= 1).
+        rng: generator for anything random at construction (the oracle's error-model
+            samples).
+
+    Raises:
+        ConfigError: unknown method or bad nc.
+        CheckpointError: a learned method's checkpoint is missing, corrupt, or belongs
+            to another plant (the message names the path and how to train one).
+    """
+    if method not in CONTROLLER_METHODS:
+        raise ConfigError(f"unknown method {method!r}: accepted are {', '.join(CONTROLLER_METHODS)}")
+    if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:
+        raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
+    if method == "oracle":
+        from wncs_mj.control.oracle import OracleController
+
+        return OracleController.build(plant, rng=rng)
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    root = Path(checkpoints_dir) if checkpoints_dir is not None else CHECKPOINTS_DIR / plant.name
+    ckpt = root / method
+    if not ckpt.is_dir():
+        raise CheckpointError(
+            f"no {method} checkpoint for plant {plant.name!r} at {ckpt}: train one with "
+            f"`wncs collect --plant {plant.name} ...`, `wncs train --plant {plant.name} "
+            f"--model {method} ...` and `wncs fit-error ...` (see README), or pass "
+            f"--checkpoints DIR holding {method}/"
+        )
+    try:
+        from wncs_mj.control.koopman_lqr import KoopmanLQRController
+    except ImportError as exc:  # the learned-controller layer is not in this build
+        raise CheckpointError(
+            f"cannot load the {method} controller: wncs_mj.control.koopman_lqr is not "
+            f"available ({exc})"
+        ) from exc
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc)

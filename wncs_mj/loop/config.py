@@ -1,0 +1,156 @@
+"""The evaluation's one configuration dataclass.
+
+Defaults are the paper's parameter table (Table "Simulation parameter values") where it
+gives one: V = 10, lambda = 1, delta = 0.3, N_c = 10, kappa = 10, outage threshold 1e-3,
+SNR threshold gamma0 = 20 dB, sensing power p_s = 1e-5 per step, initial battery
+p_b,0 = 1, 100 simulations of 1000 steps. What the paper leaves open is documented
+here: plant noise std (``noise_std``), the step at which forced CA failures start
+(``ca_failure_start``), and the path loss (``path_loss_db``, 0 dB as in DESIGN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from wncs_mj.errors import ConfigError
+
+METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
+"""Every controller ``run_evaluation`` knows (learned ones need a checkpoint)."""
+
+LEARNED_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc")
+"""Methods backed by a deep-Koopman checkpoint in ``checkpoints/<plant>/<method>/``."""
+
+ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
+"""Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """Every setting of one batched closed-loop evaluation.
+
+    Attributes:
+        plant: registered plant name or path to an MJCF file.
+        methods: controllers to evaluate, each in :data:`METHODS`, no repeats.
+        actuator: CA-failure policy, one of :data:`ACTUATOR_POLICIES`.
+        checkpoints: folder holding ``<method>/`` checkpoint folders; ``None`` means
+            ``wncs_mj.CHECKPOINTS_DIR / <plant name>``.
+        sims: number of simulations N run in lockstep (>= 1).
+        steps: control steps T per simulation (>= 1).
+        seed: root seed; simulation i uses ``SeedSequence(seed).spawn(sims)[i]``.
+        outage: outage-probability threshold O~ in (0, 1), both links.
+        snr_db: SNR threshold gamma0 in dB.
+        kappa: Rician K-factor (>= 0), both links.
+        V: drift-plus-penalty weight (>= 0).
+        lam: weight lambda of the transmission count in the total cost (>= 0).
+        delta: prediction-error threshold of the scheduler (> 0), in state units.
+        nc: number N_c of planned actions sent per command packet (>= 1).
+        path_loss_db: extra path loss (>= 0 dB) the transmit powers must overcome.
+        battery_j: initial (and recharged) battery p_b,0 in J (> 0).
+        sensing_j: sensing energy p_s per step in J (>= 0).
+        recharge_steps: battery recharge period T' in steps (>= 1), ``None``: never.
+        perfect_comms: every state and every command delivered (a_t = 1 each step;
+            the battery and queue still follow their recursions with a_t = 1).
+        force_ca_failures: K >= 0 consecutive CA failures on every simulation for
+            steps ``ca_failure_start .. ca_failure_start + K - 1``.
+        ca_failure_start: first step of the forced CA failures (default 50).
+        noise_std: std of the i.i.d. Gaussian plant noise n_t ~ N(0, noise_std^2 I)
+            added to every state entry after each control period (state units;
+            default 1e-4: small against the divergence bounds, non-zero so the
+            predictor is never exact).
+    """
+
+    plant: str = "double_pendulum_cubic"
+    methods: tuple[str, ...] = METHODS
+    actuator: str = "cache"
+    checkpoints: Path | None = None
+    sims: int = 100
+    steps: int = 1000
+    seed: int = 0
+    outage: float = 1e-3
+    snr_db: float = 20.0
+    kappa: float = 10.0
+    V: float = 10.0
+    lam: float = 1.0
+    delta: float = 0.3
+    nc: int = 10
+    path_loss_db: float = 0.0
+    battery_j: float = 1.0
+    sensing_j: float = 1e-5
+    recharge_steps: int | None = None
+    perfect_comms: bool = False
+    force_ca_failures: int = 0
+    ca_failure_start: int = 50
+    noise_std: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.plant, str) or not self.plant:
+            raise ConfigError(f"plant={self.plant!r}: expected a plant name or MJCF path")
+        methods = tuple(self.methods)
+        object.__setattr__(self, "methods", methods)
+        if not methods:
+            raise ConfigError(f"methods={methods!r}: expected at least one of {', '.join(METHODS)}")
+        for m in methods:
+            if m not in METHODS:
+                raise ConfigError(f"method {m!r} is unknown: accepted are {', '.join(METHODS)}")
+        if len(set(methods)) != len(methods):
+            raise ConfigError(f"methods={methods!r}: each method may appear once")
+        if self.actuator not in ACTUATOR_POLICIES:
+            raise ConfigError(
+                f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
+            )
+        if self.checkpoints is not None:
+            object.__setattr__(self, "checkpoints", Path(self.checkpoints))
+        _int_at_least("sims", self.sims, 1)
+        _int_at_least("steps", self.steps, 1)
+        _int_at_least("seed", self.seed, 0)
+        _int_at_least("nc", self.nc, 1)
+        _int_at_least("force_ca_failures", self.force_ca_failures, 0)
+        _int_at_least("ca_failure_start", self.ca_failure_start, 0)
+        if self.recharge_steps is not None:
+            _int_at_least("recharge_steps", self.recharge_steps, 1)
+        _finite("outage", self.outage)
+        if not 0.0 < self.outage < 1.0:
+            raise ConfigError(f"outage={self.outage!r}: the outage threshold must lie in (0, 1)")
+        for name in ("snr_db", "kappa", "V", "lam", "delta", "path_loss_db", "battery_j",
+                     "sensing_j", "noise_std"):
+            _finite(name, getattr(self, name))
+        for name in ("kappa", "V", "lam", "path_loss_db", "sensing_j", "noise_std"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}={getattr(self, name)!r}: must be >= 0")
+        for name in ("delta", "battery_j"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name}={getattr(self, name)!r}: must be > 0")
+        if self.force_ca_failures > 0 and self.ca_failure_start + self.force_ca_failures > self.steps:
+            raise ConfigError(
+                f"force_ca_failures={self.force_ca_failures}: steps {self.ca_failure_start}.."
+                f"{self.ca_failure_start + self.force_ca_failures - 1} do not fit in "
+                f"steps={self.steps}; accepted is ca_failure_start + K <= steps"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings (paths as strings, tuples as lists)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Path):
+                v = str(v)
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[f.name] = v
+        return out
+
+
+def _int_at_least(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name}={value!r}: expected an integer >= {low}")
+    if value < low:
+        raise ConfigError(f"{name}={value!r}: must be an integer >= {low}")
+
+
+def _finite(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name}={value!r}: expected a finite number")

@@ -1,0 +1,105 @@
+"""Per-method summary numbers of a closed-loop trace.
+
+Each metric is computed per simulation and then averaged over the N simulations.
+A diverged simulation is frozen (see :mod:`wncs_mj.loop.trace`): its time averages run
+over the steps it ran (``diverged_at`` of them), its counts over those steps, it is
+never stabilised, and it is counted in ``diverged``. A simulation that diverged before
+its first step contributes zero to counts and is left out of the time averages.
+
+Keys (units):
+    total_cost: the paper's eq. (mainProblem), (1/T)(sum_t J_t + lambda sum_t a_t),
+        J_t on (x_tilde, u_applied).
+    control_cost: (1/T) sum_t J_t.
+    true_cost: (1/T) sum_t of the stage cost on the true state x_t and u_applied.
+    sc_scheduled: number of steps with a_t = 1 per simulation.
+    sc_delivered: number of state packets received per simulation.
+    aoi_mean, aoi_var: time mean and time variance of the AoI beta_t (steps).
+    peak_aoi_mean, peak_aoi_var: mean and variance of the AoI just before each
+        delivery (beta_{t-1} at delivered steps, i.e. the inter-delivery interval);
+        the quantity the paper's AoI table reports (its mean ~ T / deliveries).
+    ca_failures: number of command packets lost per simulation.
+    stabilised_fraction: fraction of simulations with ``plant.is_stabilised`` and not
+        diverged.
+    diverged: number of diverged simulations (not averaged).
+    battery_min: the lowest battery level (J) over the run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wncs_mj.loop.trace import Trace
+
+METRIC_KEYS: tuple[str, ...] = (
+    "total_cost", "control_cost", "true_cost", "sc_scheduled", "sc_delivered",
+    "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
+    "stabilised_fraction", "diverged", "battery_min",
+)
+
+
+def _nanmean(a: np.ndarray) -> float:
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else float("nan")
+
+
+def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
+                    stabilised: np.ndarray) -> dict[str, float]:
+    """Summarise one method's trace.
+
+    Args:
+        trace: the method's arrays.
+        lam: lambda, the weight of the transmission count in the total cost.
+        stage_cost_true: (N, T) stage cost on (x_true[:, :T], u_applied), NaN where
+            not run.
+        stabilised: (N,) bool ``plant.is_stabilised(trace.x_true)``.
+
+    Returns:
+        ``{key: value}`` for every key in :data:`METRIC_KEYS`.
+    """
+    ran = trace.ran_mask()
+    n_run = trace.steps_run()
+    has = n_run > 0
+    denom = np.maximum(n_run, 1).astype(float)
+
+    cost = np.where(ran, trace.cost, 0.0)
+    sched = trace.scheduled & ran
+    deliv = trace.sc_delivered & ran
+    ca_fail = (~trace.ca_delivered) & ran
+    true_c = np.where(ran, stage_cost_true, 0.0)
+
+    control = cost.sum(1) / denom
+    total = (cost.sum(1) + lam * sched.sum(1)) / denom
+    true = true_c.sum(1) / denom
+
+    aoi = np.where(ran, trace.aoi, np.nan)
+    with np.errstate(invalid="ignore"):
+        aoi_mean = np.nanmean(np.where(has[:, None], aoi, 0.0), axis=1)
+        aoi_var = np.nanvar(np.where(has[:, None], aoi, 0.0), axis=1)
+    # AoI just before each delivery: beta_{t-1} (beta_{-1} = 0 is skipped).
+    prev = np.concatenate([np.zeros((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)
+    peak_means, peak_vars = [], []
+    for n in range(trace.sims):
+        vals = prev[n][deliv[n] & (prev[n] > 0)]
+        if vals.size:
+            peak_means.append(vals.mean())
+            peak_vars.append(vals.var())
+
+    diverged = trace.diverged_at >= 0
+    battery_min = np.nanmin(trace.battery_j, axis=1)
+
+    return {
+        "total_cost": _nanmean(total[has]),
+        "control_cost": _nanmean(control[has]),
+        "true_cost": _nanmean(true[has]),
+        "sc_scheduled": float(sched.sum(1).mean()),
+        "sc_delivered": float(deliv.sum(1).mean()),
+        "aoi_mean": _nanmean(aoi_mean[has]),
+        "aoi_var": _nanmean(aoi_var[has]),
+        "peak_aoi_mean": _nanmean(np.asarray(peak_means)),
+        "peak_aoi_var": _nanmean(np.asarray(peak_vars)),
+        "ca_failures": float(ca_fail.sum(1).mean()),
+        "stabilised_fraction": float(np.mean(np.asarray(stabilised, bool) & ~diverged)),
+        "diverged": float(diverged.sum()),
+        "battery_min": _nanmean(battery_min),
+    }

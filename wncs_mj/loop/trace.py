@@ -1,0 +1,143 @@
+"""The per-method record of one batched closed-loop evaluation.
+
+Shapes: N simulations, T steps, D state entries, D' controls. Step t's entries describe
+what happened during control period t (from x_true[:, t] to x_true[:, t + 1]); the
+``(N, T + 1)`` arrays hold the value *before* step t at index t and the final value at
+index T.
+
+A simulation that diverges is frozen: ``diverged_at[n]`` is the first index t with
+``x_true[n, t]`` diverged (``plant.is_diverged``), steps ``t >= diverged_at`` are not
+run, ``x_true`` keeps the diverged state, float per-step arrays hold NaN, booleans
+False, and ``battery_j``/``queue`` keep their last value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+TRACE_FIELDS: tuple[str, ...] = (
+    "x_true", "x_tilde", "u_planned", "u_applied", "scheduled", "sc_delivered",
+    "ca_delivered", "aoi", "battery_j", "queue", "gamma", "sc_power_w", "cost",
+    "error_estimate", "error_true", "diverged_at",
+)
+
+
+@dataclass
+class Trace:
+    """Arrays of one method's evaluation (see module docstring for conventions).
+
+    Attributes:
+        x_true: (N, T+1, D) true plant states.
+        x_tilde: (N, T, D) the controller's belief used at step t.
+        u_planned: (N, T, D') the action the controller sent for step t (plan[:, 0]).
+        u_applied: (N, T, D') the action the actuator applied (before h).
+        scheduled: (N, T) bool a_t, the scheduler's decision.
+        sc_delivered: (N, T) bool, state packet received by the controller.
+        ca_delivered: (N, T) bool, command packet received by the actuator.
+        aoi: (N, T) float AoI beta_t after step t's delivery (1 right after one).
+        battery_j: (N, T+1) battery energy p_b in J.
+        queue: (N, T+1) virtual queue Q_a.
+        gamma: (N, T) auxiliary variable Gamma_t of the scheduler.
+        sc_power_w: (N, T) SC transmit power used at step t (a_t p_SC, W).
+        cost: (N, T) J_t on (x_tilde, u_applied).
+        error_estimate: (N, T) E_hat(||x_last - x0||, beta_{t-1} + 1): the prediction
+            error the scheduler expected if it skipped step t.
+        error_true: (N, T) ||x_tilde - x_true|| at step t.
+        diverged_at: (N,) int, first diverged index into x_true, -1 if never.
+    """
+
+    x_true: np.ndarray
+    x_tilde: np.ndarray
+    u_planned: np.ndarray
+    u_applied: np.ndarray
+    scheduled: np.ndarray
+    sc_delivered: np.ndarray
+    ca_delivered: np.ndarray
+    aoi: np.ndarray
+    battery_j: np.ndarray
+    queue: np.ndarray
+    gamma: np.ndarray
+    sc_power_w: np.ndarray
+    cost: np.ndarray
+    error_estimate: np.ndarray
+    error_true: np.ndarray
+    diverged_at: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, t: int, d: int, d_u: int) -> "Trace":
+        """Allocate a trace for N=n simulations, T=t steps (floats NaN, bools False)."""
+        nan = np.nan
+        return cls(
+            x_true=np.full((n, t + 1, d), nan),
+            x_tilde=np.full((n, t, d), nan),
+            u_planned=np.full((n, t, d_u), nan),
+            u_applied=np.full((n, t, d_u), nan),
+            scheduled=np.zeros((n, t), bool),
+            sc_delivered=np.zeros((n, t), bool),
+            ca_delivered=np.zeros((n, t), bool),
+            aoi=np.full((n, t), nan),
+            battery_j=np.full((n, t + 1), nan),
+            queue=np.full((n, t + 1), nan),
+            gamma=np.full((n, t), nan),
+            sc_power_w=np.full((n, t), nan),
+            cost=np.full((n, t), nan),
+            error_estimate=np.full((n, t), nan),
+            error_true=np.full((n, t), nan),
+            diverged_at=np.full(n, -1, dtype=np.int64),
+        )
+
+    @property
+    def sims(self) -> int:
+        return int(self.x_true.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.x_true.shape[1] - 1)
+
+    def steps_run(self) -> np.ndarray:
+        """(N,) int: control steps each simulation ran (T unless it diverged)."""
+        return np.where(self.diverged_at < 0, self.steps, self.diverged_at).astype(np.int64)
+
+    def ran_mask(self) -> np.ndarray:
+        """(N, T) bool: step t was run for simulation n."""
+        return np.arange(self.steps)[None, :] < self.steps_run()[:, None]
+
+    def slice_steps(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """Views of every array restricted to steps [start, stop).
+
+        ``(N, T+1)`` arrays give indices [start, stop] (the state before each step and
+        after the last); ``diverged_at`` is passed whole.
+        """
+        out: dict[str, np.ndarray] = {}
+        for f in fields(self):
+            a = getattr(self, f.name)
+            if f.name == "diverged_at":
+                out[f.name] = a
+            elif a.shape[1] == self.steps + 1:
+                out[f.name] = a[:, start:stop + 1]
+            else:
+                out[f.name] = a[:, start:stop]
+        return out
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """Every array by field name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def save_npz(self, path: str) -> None:
+        """Write all arrays to one ``.npz`` atomically (temp file, then os.replace)."""
+        import os
+        import tempfile
+        from pathlib import Path
+
+        p = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".npz")
+        os.close(fd)
+        try:
+            np.savez_compressed(tmp, **self.as_dict())
+            os.replace(tmp, p)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
