@@ -1,0 +1,411 @@
+"""RunRecorder: what is written to the .rrd equals what was logged, and means the physics.
+
+Files are read back with ``rerun.chunk.RrdReader`` only (not with the recorder's code).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from wncs_mj.errors import ConfigError
+from wncs_mj.plants import load_plant
+from wncs_mj.recording import SERIES, RunRecorder
+
+METHODS = ("proposed", "dkuc")
+SIM_IDS = (0, 2)
+N_SIMS, T, BLOCK = 3, 60, 25  # blocks [0,25) [25,50) [50,60)
+DELTA = 0.3
+
+
+# ------------------------------------------------------------------------- reading back
+
+
+def read_rrd(path: Path) -> dict[str, dict]:
+    """entity -> {"static": {component: value}, "steps": (n,), "sim_time_ns": (n,), component: list}.
+
+    Temporal rows of every chunk of an entity are concatenated and sorted by step.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # footer-less (killed) files warn
+        reader = RrdReader(path)
+        chunks = list(reader.stream())
+    out: dict[str, dict] = {}
+    for chunk in chunks:
+        ent = out.setdefault(chunk.entity_path, {"static": {}, "_rows": []})
+        rb = chunk.to_record_batch()
+        comps = [n for n in rb.schema.names if ":" in n]
+        if chunk.is_static:
+            for c in comps:
+                ent["static"][c] = rb.column(c).to_pylist()[-1]
+            continue
+        steps = rb.column("step").to_numpy()
+        sim_ns = rb.column("sim_time").cast(pa.int64()).to_numpy()
+        cols = {c: rb.column(c).to_pylist() for c in comps}
+        for i in range(len(steps)):
+            ent["_rows"].append((int(steps[i]), int(sim_ns[i]), {c: cols[c][i] for c in comps}))
+    for ent in out.values():
+        rows = sorted(ent.pop("_rows"), key=lambda r: r[0])
+        ent["steps"] = np.array([r[0] for r in rows], dtype=np.int64)
+        ent["sim_time_ns"] = np.array([r[1] for r in rows], dtype=np.int64)
+        for c in {c for r in rows for c in r[2]}:
+            ent[c] = [r[2].get(c) for r in rows]
+    return out
+
+
+def scalars(ent: dict) -> np.ndarray:
+    return np.array([v[0] for v in ent["Scalars:scalars"]], dtype=np.float64)
+
+
+# ------------------------------------------------------------------------- fixtures
+
+
+def synthetic_trace(plant, rng: np.random.Generator, n: int, t: int) -> dict[str, np.ndarray]:
+    """Trace arrays of docs/interfaces.md with random (but physical-range) contents."""
+    d, dp = plant.state_dim, plant.control_dim
+    return {
+        "x_true": rng.uniform(-0.4, 0.4, (n, t + 1, d)),
+        "x_tilde": rng.uniform(-0.4, 0.4, (n, t, d)),
+        "u_planned": rng.uniform(-1, 1, (n, t, dp)),
+        "u_applied": rng.uniform(-1, 1, (n, t, dp)),
+        "scheduled": rng.random((n, t)) < 0.5,
+        "sc_delivered": rng.random((n, t)) < 0.4,
+        "ca_delivered": rng.random((n, t)) < 0.9,
+        "aoi": rng.integers(1, 6, (n, t)).astype(np.float64),
+        "battery_j": rng.uniform(0, 1, (n, t + 1)),
+        "queue": rng.uniform(0, 3, (n, t + 1)),
+        "gamma": rng.uniform(0, 1, (n, t)),
+        "sc_power_w": rng.uniform(0, 1e-3, (n, t)),
+        "cost": rng.uniform(0, 10, (n, t)),
+        "error_estimate": rng.uniform(0, 1, (n, t)),
+        "error_true": rng.uniform(0, 1, (n, t)),
+        "diverged_at": np.array([-1, 7, 41]),
+    }
+
+
+def block_slice(trace: dict[str, np.ndarray], start: int, stop: int) -> dict[str, np.ndarray]:
+    return {k: (v if v.ndim == 1 else v[:, start:stop]) for k, v in trace.items()}
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load_plant("double_pendulum_cubic")
+
+
+@pytest.fixture(scope="module")
+def traces(plant):
+    rng = np.random.default_rng(1234)
+    return {m: synthetic_trace(plant, rng, N_SIMS, T) for m in METHODS}
+
+
+CONFIG = {"plant": "double_pendulum_cubic", "delta": DELTA, "sims": N_SIMS, "steps": T,
+          "methods": list(METHODS), "snr_db": 20.0}
+HASHES = {"proposed": "a" * 64, "dkuc": "b" * 64}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, plant, traces):
+    path = tmp_path_factory.mktemp("rec") / "run.rrd"
+    with RunRecorder(path, plant, CONFIG, METHODS, SIM_IDS, HASHES) as rec:
+        for m in METHODS:
+            for start in range(0, T, BLOCK):
+                stop = min(start + BLOCK, T)
+                rec.on_block(m, start, stop, block_slice(traces[m], start, stop))
+    return path, read_rrd(path)
+
+
+# ------------------------------------------------------------------------- tests
+
+
+def expected_series_entities(plant, method: str, k: int) -> set[str]:
+    root = f"/{method}/sim_{k}"
+    ents = set()
+    for spec in SERIES:
+        if spec.per == "state":
+            ents |= {f"{root}/{spec.entity.format(name=s)}" for s in plant.state_names}
+        elif spec.per == "control":
+            ents |= {f"{root}/{spec.entity.format(name=c)}" for c in plant.control_names}
+        else:
+            ents.add(f"{root}/{spec.entity}")
+    return ents | {f"{root}/error/delta"}
+
+
+def test_entities_are_grouped_per_method_and_recorded_sim(recorded, plant):
+    _, ents = recorded
+    for m in METHODS:
+        for k in SIM_IDS:
+            root = f"/{m}/sim_{k}"
+            want = expected_series_entities(plant, m, k) | {
+                f"{root}/plant/bodies/pendulum1", f"{root}/plant/bodies/pendulum2",
+                f"{root}/plant/tendons/spring",
+            }
+            assert want <= set(ents), sorted(want - set(ents))
+            assert f"{root}/state/theta1/true" in ents
+        assert not any(e.startswith(f"/{m}/sim_1/") for e in ents)  # sim 1 not recorded
+    assert {"/meta/config", "/meta/plant", "/meta/checkpoints"} <= set(ents)
+
+
+def test_series_values_equal_logged_arrays_exactly(recorded, plant, traces):
+    _, ents = recorded
+    for m in METHODS:
+        for k in SIM_IDS:
+            root = f"/{m}/sim_{k}"
+            for spec in SERIES:
+                arr = np.asarray(traces[m][spec.key], dtype=np.float64)[k, :T]
+                if spec.per is None:
+                    cols = {spec.entity: arr}
+                else:
+                    names = plant.state_names if spec.per == "state" else plant.control_names
+                    cols = {spec.entity.format(name=n): arr[:, j] for j, n in enumerate(names)}
+                for sub, want in cols.items():
+                    ent = ents[f"{root}/{sub}"]
+                    np.testing.assert_array_equal(ent["steps"], np.arange(T))
+                    np.testing.assert_array_equal(scalars(ent), want)  # float64, bit-exact
+            delta = ents[f"{root}/error/delta"]
+            np.testing.assert_array_equal(scalars(delta), np.full(T, DELTA))
+
+
+def test_two_timelines_step_and_sim_time(recorded, plant):
+    _, ents = recorded
+    dt_ns = plant.control_period_s * 1e9
+    for path, ent in ents.items():
+        if len(ent["steps"]) == 0:
+            continue
+        assert path.startswith(("/proposed/", "/dkuc/"))
+        np.testing.assert_array_equal(ent["sim_time_ns"], np.round(ent["steps"] * dt_ns).astype(np.int64))
+
+
+def test_body_transforms_are_hinge_rotations_about_y(recorded, plant, traces):
+    """pendulum i sits at its pivot (+-b/2, 0, 0) and is rotated by theta_i about +y."""
+    _, ents = recorded
+    i1, i2 = plant.state_names.index("theta1"), plant.state_names.index("theta2")
+    for m in METHODS:
+        for k in SIM_IDS:
+            x = traces[m]["x_true"][k, :T]
+            for body, idx, pivot_x in (("pendulum1", i1, 0.2), ("pendulum2", i2, -0.2)):
+                ent = ents[f"/{m}/sim_{k}/plant/bodies/{body}"]
+                np.testing.assert_array_equal(ent["steps"], np.arange(T))
+                trans = np.array([v[0] for v in ent["Transform3D:translation"]])
+                quat = np.array([v[0] for v in ent["Transform3D:quaternion"]])
+                np.testing.assert_allclose(trans, np.tile([pivot_x, 0, 0], (T, 1)), atol=1e-7)
+                th = x[:, idx]
+                want = np.stack([0 * th, np.sin(th / 2), 0 * th, np.cos(th / 2)], axis=1)
+                np.testing.assert_allclose(quat, want, atol=1e-6)
+
+
+def test_body_transforms_equal_mujoco_kinematics_in_float32(recorded, plant, traces):
+    _, ents = recorded
+    data = mujoco.MjData(plant.model)
+    bid = mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, "pendulum2")
+    m, k = "dkuc", 2
+    ent = ents[f"/{m}/sim_{k}/plant/bodies/pendulum2"]
+    for t in (0, 24, 25, 59):
+        plant.write_state(data, traces[m]["x_true"][k, t])
+        mujoco.mj_kinematics(plant.model, data)
+        q = data.xquat[bid]
+        np.testing.assert_array_equal(ent["Transform3D:translation"][t][0],
+                                      data.xpos[bid].astype(np.float32))
+        np.testing.assert_array_equal(ent["Transform3D:quaternion"][t][0],
+                                      np.array([q[1], q[2], q[3], q[0]], dtype=np.float32))
+
+
+def test_spring_line_joins_the_two_spring_sites(recorded, plant, traces):
+    """Sites at height s/2 = 0.25 m: (+-0.2 + 0.25 sin theta, 0, 0.25 cos theta)."""
+    _, ents = recorded
+    i1, i2 = plant.state_names.index("theta1"), plant.state_names.index("theta2")
+    m, k = "proposed", 0
+    ent = ents[f"/{m}/sim_{k}/plant/tendons/spring"]
+    np.testing.assert_array_equal(ent["steps"], np.arange(T))
+    x = traces[m]["x_true"][k, :T]
+    for t in range(T):
+        strips = ent["LineStrips3D:strips"][t]
+        assert len(strips) == 1 and len(strips[0]) == 2
+        th1, th2 = x[t, i1], x[t, i2]
+        want = [[0.2 + 0.25 * math.sin(th1), 0, 0.25 * math.cos(th1)],
+                [-0.2 + 0.25 * math.sin(th2), 0, 0.25 * math.cos(th2)]]
+        np.testing.assert_allclose(strips[0], want, atol=1e-6)
+    style = ents[f"/{m}/sim_{k}/plant/tendons/spring"]["static"]
+    assert style["LineStrips3D:radii"][0] == pytest.approx(0.005, rel=1e-6)
+
+
+def rgba_u32(rgba: np.ndarray) -> int:
+    r, g, b, a = (int(round(c * 255)) for c in rgba)
+    return (r << 24) | (g << 16) | (b << 8) | a
+
+
+def test_static_geometry_sizes_and_colours_from_the_model(recorded, plant):
+    _, ents = recorded
+    model = plant.model
+    root = "/proposed/sim_0/plant/bodies"
+    rod = ents[f"{root}/pendulum1/rod1"]["static"]
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "rod1")
+    assert rod["Capsules3D:lengths"] == pytest.approx([0.5])
+    assert rod["Capsules3D:radii"] == pytest.approx([0.01])
+    assert rod["Capsules3D:colors"] == [rgba_u32(model.geom_rgba[gid])]
+    # capsule runs from its translation along its rotated +z for its length: 0 .. 0.5 m up
+    q = rod["Capsules3D:quaternions"][0]
+    start = np.array(rod["Capsules3D:translations"][0])
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.array([q[3], q[0], q[1], q[2]]))
+    end = start + rot.reshape(3, 3)[:, 2] * 0.5
+    np.testing.assert_allclose(sorted([start[2], end[2]]), [0.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose([start[0], end[0]], [0, 0], atol=1e-6)
+    bob = ents[f"{root}/pendulum2/bob2"]["static"]
+    assert bob["Ellipsoids3D:half_sizes"] == [pytest.approx([0.04] * 3)]
+    assert bob["Ellipsoids3D:centers"] == [pytest.approx([0, 0, 0.5])]
+    base = ents[f"{root}/world/base"]["static"]
+    assert base["Boxes3D:half_sizes"] == [pytest.approx([0.35, 0.05, 0.03])]
+    assert base["Boxes3D:centers"] == [pytest.approx([0, 0, -0.03])]
+    assert base["Boxes3D:colors"] == [rgba_u32(np.array([0.4, 0.4, 0.4, 1.0]))]
+
+
+def test_static_metadata_and_blueprint(recorded, plant):
+    path, ents = recorded
+    config = json.loads(ents["/meta/config"]["static"]["TextDocument:text"][0])
+    assert config == CONFIG
+    plant_doc = ents["/meta/plant"]["static"]["TextDocument:text"][0]
+    assert plant.file_sha256 in plant_doc and str(plant.xml_path) in plant_doc
+    ck = ents["/meta/checkpoints"]["static"]["TextDocument:text"][0]
+    assert HASHES["proposed"] in ck and HASHES["dkuc"] in ck
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) == 1
+    assert reader.store() is not None  # closed file has its footer
+
+
+def test_divergence_event_at_its_step(recorded):
+    _, ents = recorded
+    ev = ents["/proposed/sim_2/events"]
+    np.testing.assert_array_equal(ev["steps"], [41])
+    assert ev["TextLog:text"] == [["diverged"]]
+    assert "/proposed/sim_0/events" not in ents  # never diverged
+
+
+def test_series_styles_name_each_series(recorded):
+    _, ents = recorded
+    st = ents["/proposed/sim_0/state/dtheta2/controller"]["static"]
+    assert st["SeriesLines:names"] == ["controller dtheta2"]
+    assert "SeriesPoints:names" in ents["/dkuc/sim_2/comms/scheduled"]["static"]
+
+
+# ------------------------------------------------------------------------- errors
+
+
+def test_bad_targets_raise_and_write_nothing(tmp_path, plant):
+    with pytest.raises(ConfigError, match=r"\.rrd"):
+        RunRecorder(tmp_path / "run.txt", plant, CONFIG, METHODS, SIM_IDS)
+    with pytest.raises(ConfigError, match="does not exist"):
+        RunRecorder(tmp_path / "nope" / "run.rrd", plant, CONFIG, METHODS, SIM_IDS)
+    with pytest.raises(ConfigError, match="sim_ids"):
+        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, (0, 0))
+    with pytest.raises(ConfigError, match="methods"):
+        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, (), SIM_IDS)
+    with pytest.raises(TypeError, match="JSON"):
+        RunRecorder(tmp_path / "a.rrd", plant, {"bad": object()}, METHODS, SIM_IDS)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_blocks_raise(tmp_path, plant, traces):
+    tr = traces["proposed"]
+    with RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS) as rec:
+        with pytest.raises(ConfigError, match="unknown method 'oracle'"):
+            rec.on_block("oracle", 0, 10, block_slice(tr, 0, 10))
+        with pytest.raises(ConfigError, match="x_tilde"):
+            bad = block_slice(tr, 0, 10) | {"x_tilde": tr["x_tilde"][:, :9]}
+            rec.on_block("proposed", 0, 10, bad)
+        with pytest.raises(ConfigError, match="out of range"):
+            rec.on_block("proposed", 0, 10, {k: v[:2] for k, v in block_slice(tr, 0, 10).items()})
+        rec.on_block("proposed", 0, 10, block_slice(tr, 0, 10))
+        with pytest.raises(ConfigError, match="overlaps"):
+            rec.on_block("proposed", 5, 15, block_slice(tr, 5, 15))
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.on_block("proposed", 10, 20, block_slice(tr, 10, 20))
+
+
+def test_existing_stream_target_is_left_open(tmp_path, plant, traces):
+    stream = rr.RecordingStream("wncs_test", recording_id="given")
+    path = tmp_path / "given.rrd"
+    stream.save(path)
+    with pytest.raises(ConfigError, match="connect"):
+        RunRecorder(stream, plant, CONFIG, METHODS, SIM_IDS, connect=True)
+    rec = RunRecorder(stream, plant, CONFIG, ("proposed",), (1,))
+    rec.on_block("proposed", 0, 5, block_slice(traces["proposed"], 0, 5))
+    rec.close()
+    stream.log("/after_close", rr.TextDocument("still mine"), static=True)  # stream still usable
+    stream.disconnect()
+    ents = read_rrd(path)
+    np.testing.assert_array_equal(scalars(ents["/proposed/sim_1/cost/J"]),
+                                  traces["proposed"]["cost"][1, :5])
+    assert "/after_close" in ents
+    assert RrdReader(path).recordings()[0].recording_id == "given"
+
+
+def test_non_finite_states_record_without_poses_failing(tmp_path, plant, traces):
+    tr = {k: np.array(v, copy=True) for k, v in block_slice(traces["proposed"], 0, 6).items()}
+    tr["x_true"][0, 3:] = np.nan
+    path = tmp_path / "nan.rrd"
+    with RunRecorder(path, plant, CONFIG, ("proposed",), (0,)) as rec:
+        rec.on_block("proposed", 0, 6, tr)
+    ents = read_rrd(path)
+    spring = ents["/proposed/sim_0/plant/tendons/spring"]["LineStrips3D:strips"]
+    assert [len(s) for s in spring] == [1, 1, 1, 0, 0, 0]
+    trans = np.array([v[0] for v in ents["/proposed/sim_0/plant/bodies/pendulum1"]["Transform3D:translation"]])
+    assert np.all(np.isfinite(trans[:3])) and np.all(np.isnan(trans[3:]))
+
+
+# ------------------------------------------------------------------------- streaming
+
+
+WRITER = textwrap.dedent(
+    """
+    import sys, time
+    import numpy as np
+    from wncs_mj.plants import load_plant
+    from wncs_mj.recording import RunRecorder
+    sys.path.insert(0, {tests!r})
+    from test_recording import synthetic_trace, block_slice
+    plant = load_plant("double_pendulum_cubic")
+    trace = synthetic_trace(plant, np.random.default_rng(7), 2, 200)
+    rec = RunRecorder({path!r}, plant, {{"delta": 0.3}}, ["proposed"], [1])
+    for start in range(0, 150, 50):
+        rec.on_block("proposed", start, start + 50, block_slice(trace, start, start + 50))
+    print("blocks written", flush=True)
+    time.sleep(120)
+    """
+)
+
+
+def test_killed_writer_leaves_a_readable_prefix(tmp_path, plant):
+    path = tmp_path / "killed.rrd"
+    script = WRITER.format(tests=str(Path(__file__).parent), path=str(path))
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip() == "blocks written", line
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    ents = read_rrd(path)
+    trace = synthetic_trace(plant, np.random.default_rng(7), 2, 200)
+    for key, sub in (("cost", "cost/J"), ("queue", "scheduler/queue")):
+        ent = ents[f"/proposed/sim_1/{sub}"]
+        np.testing.assert_array_equal(ent["steps"], np.arange(150))
+        np.testing.assert_array_equal(scalars(ent), trace[key][1, :150])
+    assert len(ents["/proposed/sim_1/plant/bodies/pendulum1"]["steps"]) == 150
+    assert "/meta/config" in ents
