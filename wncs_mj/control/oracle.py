@@ -241,9 +241,15 @@ def monotone_control_limits(plant: Any, grid: int = 4001) -> tuple[np.ndarray, n
     feedback would push the wrong way (with the shipped [-2, 2] limits, clipping at
     +-2 gives h = -+2/3, the opposite of what was asked).
 
+    Uses the plant's own ``monotone_control_low/high`` when it declares them, else
+    scans h' on a grid.
+
     Returns:
         (low (D',), high (D',)) in u units.
     """
+    if hasattr(plant, "monotone_control_low") and hasattr(plant, "monotone_control_high"):
+        return (np.asarray(plant.monotone_control_low, dtype=np.float64).copy(),
+                np.asarray(plant.monotone_control_high, dtype=np.float64).copy())
     lo = np.asarray(plant.control_low, dtype=np.float64)
     hi = np.asarray(plant.control_high, dtype=np.float64)
     u_hold = np.asarray(plant.holding_control, dtype=np.float64)

@@ -1,0 +1,23 @@
+"""Batched closed-loop evaluation: config, the loop, its trace and metrics.
+
+``run_evaluation(EvaluationConfig(...))`` runs every method's N simulations in lockstep
+and returns an :class:`EvaluationResult` (metrics, traces, ``to_json_dict()``).
+"""
+
+from wncs_mj.loop.closed_loop import (
+    EvaluationResult,
+    LinkSetup,
+    draw_randomness,
+    link_setup,
+    resolve_checkpoints,
+    run_evaluation,
+)
+from wncs_mj.loop.config import ACTUATOR_POLICIES, LEARNED_METHODS, METHODS, EvaluationConfig
+from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics
+from wncs_mj.loop.trace import TRACE_FIELDS, Trace
+
+__all__ = [
+    "ACTUATOR_POLICIES", "EvaluationConfig", "EvaluationResult", "LEARNED_METHODS", "LinkSetup",
+    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "compute_metrics", "draw_randomness",
+    "link_setup", "resolve_checkpoints", "run_evaluation",
+]

@@ -1,0 +1,373 @@
+"""The batched closed-loop evaluation: N simulations in lockstep, one method at a time.
+
+Per control step t and for every simulation (vectorised):
+
+1. Scheduler (exact drift-plus-penalty, :class:`wncs_mj.wireless.LyapunovScheduler`)
+   decides a_t and Gamma_t from the queue Q_t, battery p_b,t, AoI beta_{t-1}, the SC
+   energy p_SC, the sensing energy p_s, and ``error_if_skip`` =
+   E_hat(||x_last - x0||, beta_{t-1} + 1), x_last the last state the controller
+   received (at t = 0 the initial state). The norm is taken of the deviation from the
+   target because that is what the error models are fitted on
+   (``training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
+   where it equals the paper's ||x_{t - beta_t}||.
+2. SC link: delivered_t = a_t and p_SC |h_SC,t|^2 >= gamma0 N0 W L (fresh fading).
+3. Sensor update (battery, AoI, queue; :class:`wncs_mj.wireless.Sensor`).
+4. x_tilde_t = controller.observe(x_t, delivered_t); plan N_c actions from it.
+5. CA link: ca_t = p_CA |h_CA,t|^2 >= gamma0 N0 W L (fresh fading), False during the
+   forced-failure window; the actuator (cache | b1 | b2) gives u_applied.
+6. J_t = stage_cost(x_tilde_t, u_applied_t) (paper eq. our_stabilitycost).
+7. x_{t+1} = plant.step(x_t, u_applied_t) + n_t, n_t ~ N(0, noise_std^2 I) (the
+   transmission h is applied only inside the plant).
+8. controller.advance(u_sent = plan[:, 0]) (the controller gets no CA acknowledgement).
+
+Transmit powers: each link uses the channel's least power meeting the outage
+threshold (:meth:`RicianChannel.least_power_w`); one SC transmission costs p_SC J of
+battery (power x one step, the paper's convention).
+
+Randomness (common random numbers): simulation i draws everything it needs from
+``SeedSequence(seed).spawn(sims)[i]``, split into four child streams (initial state,
+SC fading, CA fading, plant noise), each drawn in one call for all T steps at the
+start. So the same seed gives the same run, simulation i's randomness does not depend
+on N, and every method sees the same initial states, fading and noise. Anything
+random in building a controller (the oracle's error-model samples) uses
+``SeedSequence(seed, spawn_key=(CONTROLLER_KEY, method index))``.
+
+``perfect_comms``: every state and every command is delivered; the scheduler is not
+consulted (a_t = Gamma_t = 1), the battery and queue follow their recursions with
+a_t = 1 (the energy cost of always sending; the battery floors at 0 and never blocks
+delivery), and lambda * 1 per step enters the total cost.
+
+``force_ca_failures = K``: the CA link fails on steps ca_failure_start ..
+ca_failure_start + K - 1 (default start 50), in every simulation.
+
+Divergence: a simulation whose state leaves the plant's divergence bound (or turns
+non-finite) is frozen (not stepped again; see :mod:`wncs_mj.loop.trace`) and counted;
+the run never crashes on it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from wncs_mj.errors import ConfigError
+from wncs_mj.loop.config import METHODS, EvaluationConfig
+from wncs_mj.loop.metrics import compute_metrics
+from wncs_mj.loop.trace import Trace
+
+OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
+"""``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
+
+CONTROLLER_KEY: int = 2**31 - 1
+"""Spawn-key prefix of the controllers' construction streams (away from sim indices)."""
+
+
+@dataclass(frozen=True)
+class LinkSetup:
+    """The wireless constants of one evaluation (both links share them).
+
+    Attributes:
+        sc_power_w: SC transmit power (W), also the battery energy of one SC
+            transmission (J per step).
+        ca_power_w: CA transmit power (W).
+        reference_power_w: gamma0 N0 W L (W): success iff p |h|^2 >= this.
+        noise_psd_dbm_per_hz, bandwidth_hz, los_phase_rad: channel constants used.
+    """
+
+    sc_power_w: float
+    ca_power_w: float
+    reference_power_w: float
+    noise_psd_dbm_per_hz: float
+    bandwidth_hz: float
+    los_phase_rad: float
+
+
+@dataclass
+class EvaluationResult:
+    """What :func:`run_evaluation` returns.
+
+    Attributes:
+        config: the settings.
+        dt_s: the plant's control period (s).
+        plant_name, plant_sha256: the plant evaluated.
+        links: the wireless constants used.
+        metrics: method -> {metric key: value} (see :mod:`wncs_mj.loop.metrics`).
+        traces: method -> :class:`Trace`.
+        wall_s: method -> wall-clock seconds of its closed loop (not of building it).
+        checkpoint_hashes: method -> checkpoint identity (learned methods), for records.
+    """
+
+    config: EvaluationConfig
+    dt_s: float
+    plant_name: str
+    plant_sha256: str
+    links: LinkSetup
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    traces: dict[str, Trace] = field(default_factory=dict)
+    wall_s: dict[str, float] = field(default_factory=dict)
+    checkpoint_hashes: dict[str, str] = field(default_factory=dict)
+
+    def config_dict(self) -> dict[str, Any]:
+        """Every setting used: the config plus dt, plant identity and link constants."""
+        out: dict[str, Any] = {"dt": self.dt_s}
+        out.update(self.config.to_dict())
+        out["checkpoints"] = str(resolve_checkpoints(self.config, self.plant_name))
+        out["plant_name"] = self.plant_name
+        out["plant_sha256"] = self.plant_sha256
+        out["sc_power_w"] = self.links.sc_power_w
+        out["ca_power_w"] = self.links.ca_power_w
+        out["noise_psd_dbm_per_hz"] = self.links.noise_psd_dbm_per_hz
+        out["bandwidth_hz"] = self.links.bandwidth_hz
+        out["los_phase_rad"] = self.links.los_phase_rad
+        return out
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """``{"config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
+        return {"config": self.config_dict(),
+                "methods": {m: dict(v) for m, v in self.metrics.items()}}
+
+
+def resolve_checkpoints(config: EvaluationConfig, plant_name: str) -> Path:
+    """The checkpoints folder: ``config.checkpoints`` or ``CHECKPOINTS_DIR / plant``."""
+    from wncs_mj import CHECKPOINTS_DIR
+
+    return Path(config.checkpoints) if config.checkpoints is not None else CHECKPOINTS_DIR / plant_name
+
+
+def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, Any]:
+    """The channel of both links and their least powers for ``config.outage``."""
+    from wncs_mj.wireless import RicianChannel, RicianChannelConfig
+
+    ch = RicianChannel(RicianChannelConfig(
+        kappa=config.kappa, snr_threshold_db=config.snr_db, path_loss_db=config.path_loss_db,
+        outage_threshold=config.outage))
+    p = ch.least_power_w()
+    c = ch.config
+    return LinkSetup(sc_power_w=p, ca_power_w=p, reference_power_w=ch.reference_power_w,
+                     noise_psd_dbm_per_hz=c.noise_psd_dbm_per_hz, bandwidth_hz=c.bandwidth_hz,
+                     los_phase_rad=c.los_phase_rad), ch
+
+
+@dataclass
+class _Randomness:
+    """Pre-drawn per-simulation randomness, shared by every method."""
+
+    x_init: np.ndarray   # (N, D)
+    sc_gain: np.ndarray  # (N, T) |h_SC|^2
+    ca_gain: np.ndarray  # (N, T) |h_CA|^2
+    noise: np.ndarray    # (N, T, D), already scaled by noise_std
+
+
+def draw_randomness(config: EvaluationConfig, plant: Any, channel: Any) -> _Randomness:
+    """Draw every simulation's randomness from its own stream (see module docstring)."""
+    n, t, d = config.sims, config.steps, plant.state_dim
+    x_init = np.empty((n, d))
+    sc = np.empty((n, t))
+    ca = np.empty((n, t))
+    noise = np.empty((n, t, d))
+    for i, ss in enumerate(np.random.SeedSequence(config.seed).spawn(n)):
+        s_init, s_sc, s_ca, s_noise = ss.spawn(4)
+        x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
+        sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
+        ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
+        noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
+    return _Randomness(x_init, sc, ca, noise)
+
+
+def controller_rng(seed: int, method: str) -> np.random.Generator:
+    """The generator a method's controller is built with (independent of N)."""
+    k = METHODS.index(method) if method in METHODS else len(METHODS)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
+
+
+def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
+                   block_steps: int = 50, progress: bool = True,
+                   controllers: Mapping[str, Any] | None = None,
+                   plant: Any = None) -> EvaluationResult:
+    """Run every method of ``config`` in closed loop and summarise it.
+
+    Args:
+        config: the settings.
+        on_block: called as ``on_block(method, start, stop, arrays)`` after every
+            ``block_steps`` steps (and the last, shorter block), arrays being
+            :meth:`Trace.slice_steps` of the method's trace (steps [start, stop)).
+        block_steps: steps per block (>= 1).
+        progress: show a tqdm bar over steps per method.
+        controllers: method -> a ready controller to use instead of building one
+            (tests, benches); the others are built with
+            :func:`wncs_mj.control.build_controller`.
+        plant: a loaded plant to use instead of ``load_plant(config.plant)``.
+
+    Returns:
+        :class:`EvaluationResult` with metrics and traces per method.
+
+    Raises:
+        ConfigError: bad arguments. CheckpointError: a learned method's checkpoint is
+        missing or belongs to another plant (raised before any simulation runs).
+    """
+    if not isinstance(config, EvaluationConfig):
+        raise ConfigError(f"config={config!r}: expected an EvaluationConfig")
+    if isinstance(block_steps, bool) or not isinstance(block_steps, int) or block_steps < 1:
+        raise ConfigError(f"block_steps={block_steps!r}: expected an integer >= 1")
+    if plant is None:
+        from wncs_mj.plants import load_plant
+
+        plant = load_plant(config.plant)
+    from wncs_mj.control import build_controller
+
+    links, channel = link_setup(config)
+    ckpt_root = resolve_checkpoints(config, plant.name)
+    built: dict[str, Any] = {}
+    given = dict(controllers or {})
+    for m in config.methods:  # build all first: a missing checkpoint fails before any run
+        built[m] = given[m] if m in given else build_controller(
+            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
+        if getattr(built[m], "error_model", None) is None:
+            raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
+    rnd = draw_randomness(config, plant, channel)
+
+    result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
+                              plant_sha256=plant.file_sha256, links=links)
+    for m, ctrl in built.items():
+        result.checkpoint_hashes[m] = _checkpoint_hash(ctrl)
+        t0 = time.perf_counter()
+        trace = _simulate(config, plant, ctrl, m, links, rnd, on_block, block_steps, progress)
+        result.wall_s[m] = time.perf_counter() - t0
+        result.traces[m] = trace
+        with np.errstate(invalid="ignore", over="ignore"):
+            true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
+        result.metrics[m] = compute_metrics(trace, config.lam, true_cost,
+                                            plant.is_stabilised(trace.x_true))
+    return result
+
+
+def _checkpoint_hash(ctrl: Any) -> str:
+    for attr in ("checkpoint_hash", "checkpoint_sha256"):
+        v = getattr(ctrl, attr, None)
+        if isinstance(v, str):
+            return v
+    meta = getattr(ctrl, "meta", None)
+    if isinstance(meta, Mapping):
+        for k in ("checkpoint_sha256", "model_sha256", "hash", "sha256"):
+            if isinstance(meta.get(k), str):
+                return str(meta[k])
+    return "oracle (no checkpoint)" if getattr(ctrl, "name", "") == "oracle" else "unknown"
+
+
+def _simulate(config: EvaluationConfig, plant: Any, ctrl: Any, method: str, links: LinkSetup,
+              rnd: _Randomness, on_block: OnBlock | None, block_steps: int,
+              progress: bool) -> Trace:
+    """One method's closed loop over all N simulations (see module docstring)."""
+    from wncs_mj.wireless import ActuatorCache, LyapunovScheduler, SchedulerConfig, Sensor, SensorConfig
+
+    n, T, D, Du = config.sims, config.steps, plant.state_dim, plant.control_dim
+    x0 = np.asarray(plant.target_state, dtype=np.float64)
+    tr = Trace.empty(n, T, D, Du)
+    sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
+                                 recharge_steps=config.recharge_steps), n)
+    scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
+    actuator = ActuatorCache(config.actuator, n, config.nc, Du)
+    p_sc, p_ca, ref = links.sc_power_w, links.ca_power_w, links.reference_power_w
+    forced = np.zeros(T, dtype=bool)
+    if config.force_ca_failures > 0:
+        forced[config.ca_failure_start:config.ca_failure_start + config.force_ca_failures] = True
+
+    x = rnd.x_init.copy()
+    ctrl.reset(x.copy())
+    x_last = x.copy()
+    tr.x_true[:, 0] = x
+    tr.battery_j[:, 0] = sensor.battery_j
+    tr.queue[:, 0] = sensor.queue
+    active = ~plant.is_diverged(x)
+    tr.diverged_at[~active] = 0
+    ones = np.ones(n, dtype=bool)
+    nan = np.nan
+
+    bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
+               leave=False, dynamic_ncols=True)
+    block_start = 0
+    try:
+        for t in range(T):
+            ran = active.copy()
+            beta_prev = sensor.aoi.copy()
+            with np.errstate(over="ignore", invalid="ignore"):
+                x_norm = np.linalg.norm(x_last - x0, axis=1)
+            err_skip = np.asarray(ctrl.error_model.predict(x_norm, beta_prev + 1.0), dtype=np.float64)
+            err_skip = np.where(np.isnan(err_skip), np.inf, err_skip)
+            if config.perfect_comms:
+                a = ones.copy()
+                gamma = np.ones(n)
+                delivered = ones.copy()
+                sc_cost = np.minimum(p_sc, sensor.battery_j)
+            else:
+                dec = scheduler.schedule(sensor.queue, sensor.battery_j, beta_prev, p_sc,
+                                         config.sensing_j, err_skip)
+                a = dec.a & ran
+                gamma = np.where(ran, dec.gamma, 0.0)
+                delivered = a & (p_sc * rnd.sc_gain[:, t] >= ref)
+                sc_cost = np.full(n, p_sc)
+            sensor.step(a, delivered, gamma, sc_cost)
+
+            # Frozen simulations: hand the controller the target as a delivered state so
+            # its belief stays finite; none of their values below is recorded.
+            frozen = ~ran
+            x_obs = np.where(frozen[:, None], x0, x)
+            x_tilde = ctrl.observe(x_obs, delivered | frozen)
+            x_last = np.where(delivered[:, None], x, x_last)
+            plan = np.asarray(ctrl.plan(config.nc), dtype=np.float64)
+            if plan.shape != (n, config.nc, Du):
+                raise ConfigError(f"controller {method!r} planned shape {plan.shape}: expected "
+                                  f"({n}, {config.nc}, {Du})")
+            if config.perfect_comms:
+                ca_ok = ones.copy()
+            else:
+                ca_ok = (p_ca * rnd.ca_gain[:, t] >= ref) & ~forced[t]
+            plan_safe = np.where(np.isfinite(plan), plan, 0.0)
+            u_app = actuator.apply(plan_safe, ca_ok)
+            with np.errstate(over="ignore", invalid="ignore"):
+                cost = plant.stage_cost(x_tilde, u_app)
+
+            x_new = x.copy()
+            if ran.any():
+                step_ok = ran & np.all(np.isfinite(u_app), axis=1)
+                if step_ok.any():
+                    x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + rnd.noise[step_ok, t]
+                bad_u = ran & ~step_ok  # a controller produced non-finite actions
+                x_new[bad_u] = np.nan
+            ctrl.advance(plan_safe[:, 0])
+            newly = ran & plant.is_diverged(x_new)
+            tr.diverged_at[newly] = t + 1
+            active = ran & ~newly
+
+            # record step t
+            r2 = ran[:, None]
+            tr.x_true[:, t + 1] = x_new
+            tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
+            tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
+            tr.u_applied[:, t] = np.where(r2, u_app, nan)
+            tr.scheduled[:, t] = a & ran
+            tr.sc_delivered[:, t] = delivered & ran
+            tr.ca_delivered[:, t] = ca_ok & ran
+            tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
+            tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
+            tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
+            tr.gamma[:, t] = np.where(ran, gamma, nan)
+            tr.sc_power_w[:, t] = np.where(ran, np.where(a, sc_cost, 0.0), nan)
+            tr.cost[:, t] = np.where(ran, cost, nan)
+            tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
+            with np.errstate(over="ignore", invalid="ignore"):
+                tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
+
+            x = x_new
+            bar.update(1)
+            if on_block is not None and (t + 1 - block_start >= block_steps or t + 1 == T):
+                on_block(method, block_start, t + 1, tr.slice_steps(block_start, t + 1))
+                block_start = t + 1
+    finally:
+        bar.close()
+    return tr
