@@ -598,3 +598,118 @@ class RunRecorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# ---------------------------------------------------------------------------------------
+# reading a recording back (for `wncs replay`)
+# ---------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordingSummary:
+    """What a .rrd file holds: ids, whether it was finished, methods, sims and steps.
+
+    ``complete`` is False for a file whose writer stopped before ``close()`` (no footer);
+    such a file is still readable up to its last block. ``steps`` is (first, last) step
+    logged on the ``step`` timeline, or None when no per-step data is present.
+    """
+
+    path: Path
+    application_id: str
+    recording_id: str
+    complete: bool
+    has_blueprint: bool
+    entities: int
+    methods: dict[str, tuple[int, ...]]
+    steps: tuple[int, int] | None
+    plant: str | None
+    plant_sha256: str | None
+
+    def lines(self) -> list[str]:
+        """Human-readable lines describing the recording."""
+        out = [
+            f"{self.path}: rerun recording {self.recording_id} (application {self.application_id})",
+            "  complete" if self.complete else "  incomplete: the writer stopped early; readable up to its last block",
+        ]
+        if self.plant:
+            out.append(f"  plant: {self.plant} (sha256 {self.plant_sha256})")
+        for m, sims in self.methods.items():
+            out.append(f"  method {m}: simulations {', '.join(str(k) for k in sims)}")
+        if self.steps is not None:
+            out.append(f"  steps {self.steps[0]}..{self.steps[1]}, {self.entities} entities")
+        out.append("  default blueprint included" if self.has_blueprint else "  no blueprint")
+        return out
+
+
+def summarize_recording(path: str | Path) -> RecordingSummary:
+    """Read a .rrd file's contents into a :class:`RecordingSummary`.
+
+    Raises RecordingError when the path is missing, not a file, not named ``.rrd`` or
+    not a readable rerun recording.
+    """
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    p = Path(path)
+    if not p.exists():
+        raise RecordingError(f"recording {str(p)!r} does not exist")
+    if not p.is_file():
+        raise RecordingError(f"recording {str(p)!r} is not a file")
+    if p.suffix != ".rrd":
+        raise RecordingError(f"recording {str(p)!r} is not a .rrd file (expected a name ending in .rrd)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a footer-less file warns; we report it instead
+            reader = RrdReader(p)
+            recordings = reader.recordings()
+            if not recordings:
+                raise RecordingError(f"{str(p)!r} holds no rerun recording")
+            store = recordings[0]
+            try:
+                reader.store(store=store)
+                complete = True
+            except (RuntimeError, ValueError):
+                complete = False
+            entities: set[str] = set()
+            methods: dict[str, set[int]] = {}
+            first: int | None = None
+            last: int | None = None
+            plant_name = plant_sha = None
+            for chunk in reader.stream(store=store):
+                ent = chunk.entity_path
+                entities.add(ent)
+                parts = ent.strip("/").split("/")
+                if len(parts) >= 2 and parts[1].startswith("sim_") and parts[1][4:].isdigit():
+                    methods.setdefault(parts[0], set()).add(int(parts[1][4:]))
+                if ent == "/__properties/plant":
+                    rb = chunk.to_record_batch()
+                    for name in rb.schema.names:
+                        field = name.split(":")[-1]
+                        if field == "name":
+                            plant_name = str(rb.column(name).to_pylist()[-1][0])
+                        elif field == "file_sha256":
+                            plant_sha = str(rb.column(name).to_pylist()[-1][0])
+                if not chunk.is_static and STEP_TIMELINE in chunk.timeline_names:
+                    steps = chunk.to_record_batch().column(STEP_TIMELINE).to_numpy()
+                    if len(steps):
+                        lo, hi = int(steps.min()), int(steps.max())
+                        first = lo if first is None else min(first, lo)
+                        last = hi if last is None else max(last, hi)
+            has_blueprint = bool(reader.blueprints())
+    except RecordingError:
+        raise
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise RecordingError(f"{str(p)!r} is not a readable rerun recording: {exc}") from exc
+    return RecordingSummary(
+        path=p,
+        application_id=store.application_id,
+        recording_id=store.recording_id,
+        complete=complete,
+        has_blueprint=has_blueprint,
+        entities=len(entities),
+        methods={m: tuple(sorted(s)) for m, s in sorted(methods.items())},
+        steps=None if first is None or last is None else (first, last),
+        plant=plant_name,
+        plant_sha256=plant_sha,
+    )
