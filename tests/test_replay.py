@@ -1,0 +1,107 @@
+"""`wncs replay`: summary of a recording, viewer launch only with a display, clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from eval import replay as replay_cmd
+from wncs_mj.cli import main
+from wncs_mj.errors import WncsError
+from wncs_mj.plants import load_plant
+from wncs_mj.recording import RecordingError, RunRecorder
+from wncs_mj.recording.rerun_log import summarize_recording
+
+
+@pytest.fixture(scope="module")
+def small_recording(tmp_path_factory) -> Path:
+    plant = load_plant("cartpole")
+    path = tmp_path_factory.mktemp("replay") / "cart.rrd"
+    rng = np.random.default_rng(3)
+    n, t = 4, 30
+    arrays = {"x_true": rng.normal(0, 0.1, (n, t + 1, plant.state_dim)),
+              "cost": rng.random((n, t)), "aoi": np.ones((n, t))}
+    with RunRecorder(path, plant, {"delta": 0.2}, ("proposed", "oracle"), (1, 3), {}) as rec:
+        for m in ("proposed", "oracle"):
+            rec.on_block(m, 0, 20, {k: v[:, 0:20] for k, v in arrays.items()})
+            rec.on_block(m, 20, 30, {k: v[:, 20:30] for k, v in arrays.items()})
+    return path
+
+
+def test_summary_names_methods_sims_steps_and_plant(small_recording):
+    s = summarize_recording(small_recording)
+    plant = load_plant("cartpole")
+    assert s.complete and s.has_blueprint
+    assert s.methods == {"oracle": (1, 3), "proposed": (1, 3)}
+    assert s.steps == (0, 29)
+    assert s.plant == "cartpole" and s.plant_sha256 == plant.file_sha256
+
+
+def test_headless_prints_how_to_open_and_starts_nothing(small_recording, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(replay_cmd.sys, "platform", "linux")
+    launched: list = []
+    monkeypatch.setattr(replay_cmd, "_detached_launch", launched.append)
+    assert main(["replay", str(small_recording)]) == 0
+    out = capsys.readouterr().out
+    assert f"rerun {small_recording}" in out
+    assert "no display" in out and "method proposed: simulations 1, 3" in out
+    assert launched == []
+
+
+def test_with_a_display_the_viewer_is_started_on_the_file(small_recording, capsys):
+    launched: list = []
+    rc = replay_cmd.replay(small_recording, environ={"DISPLAY": ":0"}, launcher=launched.append)
+    assert rc == 0
+    assert len(launched) == 1
+    argv = launched[0]
+    assert Path(argv[0]).name == "rerun" and argv[1:] == [str(small_recording)]
+    assert "opening the rerun viewer" in capsys.readouterr().out
+
+
+def test_no_viewer_flag_wins_over_a_display(small_recording, capsys):
+    launched: list = []
+    assert replay_cmd.replay(small_recording, no_viewer=True, environ={"DISPLAY": ":0"},
+                             launcher=launched.append) == 0
+    assert launched == [] and "rerun " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("env, platform, want", [
+    ({}, "linux", False), ({"DISPLAY": ":1"}, "linux", True), ({"WAYLAND_DISPLAY": "w"}, "linux", True),
+    ({"DISPLAY": ""}, "linux", False), ({}, "darwin", True), ({}, "win32", True),
+])
+def test_display_detection(env, platform, want):
+    assert replay_cmd.display_available(env, platform) is want
+
+
+def test_bad_files_are_one_line_errors_with_exit_2(tmp_path, capsys):
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(b"not a recording at all")
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    cases = [(tmp_path / "missing.rrd", "does not exist"), (text, "not a .rrd file"),
+             (garbage, "not a readable rerun recording"), (tmp_path, "not a file")]
+    for path, message in cases:
+        with pytest.raises(RecordingError, match=message):
+            summarize_recording(path)
+        assert main(["replay", str(path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("wncs replay: error:") and message in err and "\n" not in err
+    assert issubclass(RecordingError, WncsError)
+
+
+def test_footerless_file_is_reported_incomplete_but_readable(tmp_path):
+    path = tmp_path / "partial.rrd"
+    stream = rr.RecordingStream("wncs_mj", recording_id="partial")
+    stream.save(path, write_footer=False)
+    stream.send_columns("/proposed/sim_0/cost/J", indexes=[rr.TimeColumn("step", sequence=[0, 1, 2])],
+                        columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]))
+    stream.flush()
+    stream.disconnect()
+    s = summarize_recording(path)
+    assert not s.complete and s.steps == (0, 2) and s.methods == {"proposed": (0,)}
+    assert any("incomplete" in line for line in s.lines())
