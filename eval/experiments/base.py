@@ -1,0 +1,459 @@
+"""Machinery shared by the experiment modules: results, atomic files, config hashes,
+cached closed-loop evaluations and figure helpers.
+
+An experiment module defines ``NAME`` (the paper's figure/table label), ``TITLE``,
+a frozen ``Config`` dataclass and ``run(config, out_dir, progress) -> ExperimentResult``.
+:func:`run_experiment` wraps ``run`` so finished work whose configuration (and the
+checkpoints it reads) is unchanged is loaded instead of recomputed.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Iterable, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from wncs_mj.errors import ConfigError  # noqa: E402
+
+RESULT_SUFFIX = ".result.json"
+RESULT_FORMAT = 1
+"""Bump when the stored result's layout changes (forces recomputation)."""
+
+Row = dict[str, Any]
+
+
+@dataclass
+class ExperimentResult:
+    """What one experiment measured, as stored beside its CSV files.
+
+    Attributes:
+        name: the experiment's name (= the paper's label).
+        title: one line saying what it shows.
+        config: the experiment's configuration as JSON-ready data.
+        config_hash: sha256 over ``config`` and the fingerprint of what it reads.
+        tables: table name -> rows (each a flat dict); every table is one CSV.
+        files: file role -> file name relative to the output folder ("csv:<table>",
+            "png:<figure>").
+        summary: flat key -> number/string: the values the report quotes (keys match
+            :mod:`eval.paper_numbers` where the paper prints the same quantity).
+        verdicts: plain sentences: does the paper's claim hold here, and why not.
+        notes: settings the reader needs (path loss used, sizes, substitutions).
+        elapsed_s: wall time of the computation in s.
+        skipped: True when loaded from a previous run rather than computed.
+    """
+
+    name: str
+    title: str
+    config: dict[str, Any]
+    config_hash: str
+    tables: dict[str, list[Row]] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+    verdicts: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    skipped: bool = False
+
+    def to_json_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d.pop("skipped")
+        d["format"] = RESULT_FORMAT
+        return _jsonable(d)
+
+    @classmethod
+    def from_json_dict(cls, d: Mapping[str, Any]) -> "ExperimentResult":
+        keys = {f.name for f in dataclasses.fields(cls)} - {"skipped"}
+        return cls(**{k: d[k] for k in keys if k in d}, skipped=True)
+
+
+# ---------------------------------------------------------------- hashing, files
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types (tuples -> lists, paths -> str, numpy -> Python, NaN kept)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def config_dict(config: Any) -> dict[str, Any]:
+    """A frozen dataclass config as JSON-ready data."""
+    return _jsonable(dataclasses.asdict(config))
+
+
+def stable_hash(data: Any) -> str:
+    """sha256 (hex) of the canonical JSON of ``data``."""
+    text = json.dumps(_jsonable(data), sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def folder_hash(folder: Path) -> str:
+    """sha256 over the relative names and bytes of every file under ``folder``
+    ("missing" when it holds no file)."""
+    folder = Path(folder)
+    files = sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
+    if not files:
+        return "missing"
+    h = hashlib.sha256()
+    for p in files:
+        h.update(str(p.relative_to(folder)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def checkpoint_fingerprint(plants: Iterable[str], methods: Iterable[str],
+                           root: Path | None = None) -> dict[str, str]:
+    """:func:`folder_hash` of every ``<root>/<plant>/<method>/`` (root default: the
+    shipped ``checkpoints/``). A retrained or newly shipped checkpoint changes the
+    fingerprint, so experiments that read it are rerun rather than loaded.
+    """
+    from wncs_mj import CHECKPOINTS_DIR
+
+    base_dir = Path(root) if root is not None else CHECKPOINTS_DIR
+    return {f"{plant}/{method}": folder_hash(base_dir / plant / method)
+            for plant in sorted(set(plants)) for method in sorted(set(methods))
+            if method != "oracle"}
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temp file in the same folder and os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def write_csv(path: Path, rows: Sequence[Row]) -> None:
+    """Write rows (dicts with the same keys, in order) as CSV, atomically."""
+    if not rows:
+        raise ValueError(f"{path}: no rows to write")
+    columns = list(rows[0].keys())
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        if list(row.keys()) != columns:
+            raise ValueError(f"{path}: row keys {list(row)} differ from columns {columns}")
+        writer.writerow({k: _fmt(v) for k, v in row.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return v
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def save_figure(fig: "plt.Figure", path: Path) -> None:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def finish(result: ExperimentResult, out_dir: Path,
+           figures: Mapping[str, "plt.Figure"]) -> ExperimentResult:
+    """Write every table as CSV and every figure as PNG under ``out_dir``.
+
+    The main table (named like the experiment) is ``<name>.csv``, others
+    ``<name>_<table>.csv``; figures likewise (``<figure>.png``). The result JSON is
+    written last by :func:`run_experiment`, so a crash leaves no finished marker.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for table, rows in result.tables.items():
+        fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
+        write_csv(out_dir / fname, rows)
+        result.files[f"csv:{table}"] = fname
+    for fig_name, fig in figures.items():
+        fname = f"{fig_name}.png"
+        save_figure(fig, out_dir / fname)
+        result.files[f"png:{fig_name}"] = fname
+    return result
+
+
+# ---------------------------------------------------------------- running with skip
+
+
+def experiment_fingerprint(module: ModuleType, config: Any) -> dict[str, Any]:
+    """What the stored result depends on: the config and the checkpoints it reads."""
+    reads = getattr(module, "checkpoints_read", None)
+    fp: dict[str, Any] = {"experiment": module.NAME, "config": config_dict(config),
+                          "format": RESULT_FORMAT}
+    if reads is not None:
+        plants, methods, root = reads(config)
+        fp["checkpoints"] = checkpoint_fingerprint(plants, methods, root)
+    return fp
+
+
+def result_path(out_dir: Path, name: str) -> Path:
+    return Path(out_dir) / f"{name}{RESULT_SUFFIX}"
+
+
+def load_finished(module: ModuleType, config: Any, out_dir: Path) -> ExperimentResult | None:
+    """The stored result if it exists, matches the config hash and its files exist."""
+    path = result_path(out_dir, module.NAME)
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    want = stable_hash(experiment_fingerprint(module, config))
+    if stored.get("format") != RESULT_FORMAT or stored.get("config_hash") != want:
+        return None
+    result = ExperimentResult.from_json_dict(stored)
+    if not all((Path(out_dir) / f).is_file() for f in result.files.values()):
+        return None
+    return result
+
+
+def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: bool = True,
+                   force: bool = False) -> ExperimentResult:
+    """Run one experiment, or load it when finished with the same configuration.
+
+    Writes ``<out_dir>/<name>.result.json`` (config hash + result) atomically after
+    the CSV and PNG files, so it marks finished work.
+    """
+    out_dir = Path(out_dir)
+    if not force:
+        done = load_finished(module, config, out_dir)
+        if done is not None:
+            return done
+    t0 = time.perf_counter()
+    result: ExperimentResult = module.run(config, out_dir, progress)
+    result.elapsed_s = time.perf_counter() - t0
+    result.config_hash = stable_hash(experiment_fingerprint(module, config))
+    result.skipped = False
+    atomic_write_text(result_path(out_dir, module.NAME),
+                      json.dumps(result.to_json_dict(), indent=1, allow_nan=True))
+    return result
+
+
+def new_result(module_name: str, title: str, config: Any) -> ExperimentResult:
+    return ExperimentResult(name=module_name, title=title, config=config_dict(config),
+                            config_hash="")
+
+
+# ---------------------------------------------------------------- closed-loop runs
+
+
+def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
+                    first_steps: int = 30) -> dict[str, Any]:
+    """Per-method numbers the experiments need from one evaluation.
+
+    Args:
+        metrics: ``result.metrics[method]`` of ``run_evaluation``.
+        trace: ``result.traces[method]`` (arrays of shape (N, T) / (N, T+1)).
+        lam: the total cost's weight lambda of the transmission count.
+        first_steps: how many initial steps of ``scheduled`` to keep per step.
+
+    Returns:
+        ``metrics`` (floats) plus per-simulation lists: ``control_cost_per_sim``
+        (mean J_t over the steps run), ``total_cost_per_sim`` (control cost + lam
+        times transmissions per step), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
+        (sum of a_t p_SC: battery energy spent on SC transmissions, J),
+        ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
+        ``battery_empty_fraction`` (sims whose battery fell below one packet's
+        energy), and ``scheduled_first`` (fraction of sims with a_t = 1 for
+        t < first_steps).
+    """
+    cost = np.asarray(trace.cost, float)
+    sched = np.asarray(trace.scheduled, bool)
+    n, t = sched.shape
+    ran = np.arange(t)[None, :] < np.where(np.asarray(trace.diverged_at) < 0, t,
+                                           np.asarray(trace.diverged_at))[:, None]
+    steps_run = np.maximum(ran.sum(axis=1), 1)
+    ctrl = np.where(ran, cost, 0.0).sum(axis=1) / steps_run
+    sc_count = (sched & ran).sum(axis=1)
+    total = ctrl + lam * sc_count / steps_run
+    power = np.asarray(trace.sc_power_w, float)
+    sent = sched & ran & np.isfinite(power)
+    energy = np.where(sent, power, 0.0).sum(axis=1)
+    packet_power = float(power[sent].mean()) if sent.any() else float("nan")
+    battery = np.asarray(trace.battery_j, float)
+    bmin = np.nanmin(battery, axis=1)
+    thresh = packet_power if math.isfinite(packet_power) else 0.0
+    k = min(first_steps, t)
+    return {
+        "metrics": {k_: float(v) for k_, v in metrics.items()},
+        "sims": int(n),
+        "steps": int(t),
+        "control_cost_per_sim": ctrl.tolist(),
+        "total_cost_per_sim": total.tolist(),
+        "sc_count_per_sim": sc_count.astype(int).tolist(),
+        "sc_energy_j_per_sim": energy.tolist(),
+        "sc_packet_power_w": packet_power,
+        "battery_empty_fraction": float(np.mean(bmin < thresh)) if thresh > 0 else 0.0,
+        "scheduled_first": sched[:, :k].mean(axis=0).tolist(),
+        "aoi_all_mean": float(np.nanmean(np.where(ran, trace.aoi, np.nan))),
+        "aoi_all_var": float(np.nanvar(np.where(ran, trace.aoi, np.nan))),
+    }
+
+
+def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool,
+             on_block: Any = None) -> dict[str, dict[str, Any]]:
+    """Run ``run_evaluation`` with ``EvaluationConfig(**settings)``; summarised per method.
+
+    Results are cached as JSON under ``cache_dir`` keyed by the settings and the
+    fingerprint of the checkpoints read, so experiments sharing a run (e.g. the
+    kappa/SNR sweeps) and reruns after an interruption do not recompute it.
+    ``on_block`` (a recorder) disables the cache: the recording needs the run.
+    """
+    from wncs_mj.loop import EvaluationConfig, run_evaluation
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    cfg = EvaluationConfig(**settings)
+    folder = cfg.checkpoints if cfg.checkpoints is not None else CHECKPOINTS_DIR / cfg.plant
+    key = stable_hash({"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
+                       "checkpoints": {m: folder_hash(folder / m) for m in cfg.methods
+                                       if m != "oracle"}})
+    path = Path(cache_dir) / f"{key}.json" if cache_dir is not None else None
+    if path is not None and on_block is None and path.is_file():
+        try:
+            return json.loads(path.read_text())["methods"]
+        except (OSError, json.JSONDecodeError, KeyError):
+            pass
+    result = run_evaluation(cfg, on_block=on_block, progress=progress)
+    out = {m: summarise_trace(result.metrics[m], result.traces[m], cfg.lam) for m in cfg.methods}
+    if path is not None:
+        atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
+                                           allow_nan=True))
+    return out
+
+
+def cache_dir_for(out_dir: Path) -> Path:
+    return Path(out_dir) / "_evaluations"
+
+
+# ---------------------------------------------------------------- small helpers
+
+
+def safe_log10(x: float) -> float:
+    """log10 of a positive number; NaN for non-positive or NaN, inf stays inf."""
+    if not isinstance(x, (int, float)) or math.isnan(x) or x <= 0:
+        return float("nan")
+    return math.log10(x)
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """A number for prose: 4 significant digits, NaN/inf spelled out."""
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return str(int(x))
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(v):
+        return "nan"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.{digits}g}"
+
+
+def check_choice(name: str, value: Any, accepted: Iterable[Any]) -> None:
+    accepted = tuple(accepted)
+    if value not in accepted:
+        raise ConfigError(f"{name}={value!r}: accepted are {', '.join(map(str, accepted))}")
+
+
+def check_positive_int(name: str, value: Any, low: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{name}={value!r}: expected an integer >= {low}")
+
+
+def check_nonempty_tuple(name: str, value: Any) -> None:
+    if not isinstance(value, tuple) or not value:
+        raise ConfigError(f"{name}={value!r}: expected a non-empty tuple")
+
+
+def check_finite(name: str, value: Any, low: float | None = None,
+                 high: float | None = None, low_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        rng = ""
+        if low is not None:
+            rng += f" {'>' if low_open else '>='} {low}"
+        if high is not None:
+            rng += f" and <= {high}"
+        raise ConfigError(f"{name}={value!r}: expected a finite number{rng}")
+
+
+def monotone(values: Sequence[float], increasing: bool = True) -> bool:
+    """True when the finite sequence never decreases (or never increases)."""
+    v = np.asarray(values, float)
+    if v.size < 2 or not np.all(np.isfinite(v)):
+        return False
+    d = np.diff(v)
+    return bool(np.all(d >= 0)) if increasing else bool(np.all(d <= 0))
+
+
+def root_path(checkpoints_root: str | None) -> Path | None:
+    """The checkpoints root (holding ``<plant>/<method>/``) or None for the shipped one."""
+    return Path(checkpoints_root) if checkpoints_root else None
+
+
+def plant_checkpoints(checkpoints_root: str | None, plant: str) -> Path | None:
+    """``EvaluationConfig.checkpoints`` for one plant: ``<root>/<plant>`` or None."""
+    root = root_path(checkpoints_root)
+    return root / plant if root is not None else None
+
+
+def missing_checkpoints(plant: str, methods: Iterable[str],
+                        checkpoints_root: str | None) -> list[str]:
+    """Learned methods whose ``<root>/<plant>/<method>/`` folder does not exist."""
+    from wncs_mj import CHECKPOINTS_DIR
+
+    root = root_path(checkpoints_root) or CHECKPOINTS_DIR
+    return [m for m in methods if m != "oracle" and not (root / plant / m).is_dir()]

@@ -1,0 +1,145 @@
+"""Fig. battery_usage_snr: SC transmit power against the SNR threshold for several
+prediction-error thresholds delta.
+
+Paper Sec. V-B-5: cubic double pendulum, outage threshold 1e-3, delta in
+{0.05, 0.08, 0.1, 0.4}, SNR threshold 5..40 dB; "power initially remains very low and
+nearly constant ... up to around 20 dB ... beyond 25 dB the power consumption begins
+to increase". Which quantity: the figure's y-axis is "battery power usage for SC
+transmission"; we plot the battery energy spent on SC transmissions per simulation
+(sum_t a_t p_SC, J) and, beside it, the per-packet power p_SC (W). See
+:mod:`eval.experiments.power_sweep` for definitions and the path loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from eval.experiments import base, power_sweep
+
+NAME = "battery_usage_snr"
+TITLE = "SC transmission energy and per-packet power vs SNR threshold, per delta"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Attributes:
+        plant, method: paper: cubic double pendulum, proposed.
+        deltas: prediction-error thresholds delta (state units).
+        snr_dbs: SNR thresholds gamma0 (dB).
+        outage: outage threshold (paper: 1e-3).
+        kappa: Rician factor (paper default 10).
+        delta: unused here (the swept parameter); kept for the shared sweep.
+        path_loss_db: extra path loss (dB) the powers must overcome.
+        V: drift-plus-penalty weight; battery_j: p_b,0 (J).
+        sims, steps, seed: sizes and root seed.
+        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+    """
+
+    plant: str = "double_pendulum_cubic"
+    method: str = "proposed"
+    deltas: tuple[float, ...] = (0.05, 0.08, 0.1, 0.4)
+    snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+    outage: float = 1e-3
+    kappa: float = 10.0
+    delta: float = 0.3
+    path_loss_db: float = 0.0
+    V: float = 10.0
+    battery_j: float = 1.0
+    sims: int = 100
+    steps: int = 1000
+    seed: int = 0
+    checkpoints_root: str | None = None
+
+    def __post_init__(self) -> None:
+        _validate(self, "deltas", self.deltas, low_open=True)
+
+
+def _validate(c: object, name: str, values: tuple[float, ...], low_open: bool) -> None:
+    base.check_choice("method", c.method, ("proposed", "dkac", "dkuc", "oracle"))  # type: ignore[attr-defined]
+    base.check_nonempty_tuple(name, values)
+    for v in values:
+        base.check_finite(f"{name} entry", v, 0.0, low_open=low_open)
+    base.check_nonempty_tuple("snr_dbs", c.snr_dbs)  # type: ignore[attr-defined]
+    for v in c.snr_dbs:  # type: ignore[attr-defined]
+        base.check_finite("snr_dbs entry", v)
+    base.check_finite("outage", c.outage, 0.0, 0.999999, low_open=True)  # type: ignore[attr-defined]
+    base.check_finite("kappa", c.kappa, 0.0)  # type: ignore[attr-defined]
+    base.check_finite("delta", c.delta, 0.0, low_open=True)  # type: ignore[attr-defined]
+    base.check_finite("path_loss_db", c.path_loss_db, 0.0)  # type: ignore[attr-defined]
+    base.check_finite("V", c.V, 0.0)  # type: ignore[attr-defined]
+    base.check_finite("battery_j", c.battery_j, 0.0, low_open=True)  # type: ignore[attr-defined]
+    base.check_positive_int("sims", c.sims)  # type: ignore[attr-defined]
+    base.check_positive_int("steps", c.steps)  # type: ignore[attr-defined]
+    base.check_positive_int("seed", c.seed, 0)  # type: ignore[attr-defined]
+
+
+validate_sweep = _validate
+
+
+def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
+    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
+    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+
+
+def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+    """Sweep SNR x delta; write the CSV and the figure."""
+    res = base.new_result(NAME, TITLE, config)
+    rows = power_sweep.sweep(config, "delta", config.deltas, out_dir, progress, NAME)
+    res.tables = {NAME: rows}
+    f = base.fmt
+    s = res.summary
+    for r in rows:
+        k = f"delta={r['delta']:g}/snr={r['snr_db']:g}"
+        s[f"{k}/sc_energy_j"] = r["sc_energy_j"]
+        s[f"{k}/sc_packet_power_w"] = r["sc_packet_power_w"]
+    s["path_loss_db"] = config.path_loss_db
+    s["least_power_w_paper_parameters"] = power_sweep.least_power_w(20.0, 10.0, 1e-3, 0.0)
+    lo, hi = min(config.snr_dbs), max(config.snr_dbs)
+    mid = max((x for x in config.snr_dbs if x <= 20.0), default=lo)
+    grow, flat = [], []
+    for d in config.deltas:
+        snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
+        grow.append(base.monotone(e) and e[-1] > e[0])
+        flat.append(e[snr.index(mid)] <= 0.1 * e[-1] if e[-1] > 0 else False)
+    res.verdicts.append(
+        f"{'holds' if all(grow) else 'does not hold'}: the SC energy per simulation grows with the SNR "
+        f"threshold for {sum(grow)} of {len(grow)} delta values ("
+        + "; ".join(f"delta {d:g}: {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][0])} J at {lo:g} dB "
+                    f"-> {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][-1])} J at {hi:g} dB"
+                    for d in config.deltas) + ").")
+    res.verdicts.append(
+        f"{'holds' if all(flat) else 'does not hold'}: up to {mid:g} dB the energy stays below 10% of "
+        f"its {hi:g} dB value for {sum(flat)} of {len(flat)} delta values (the per-packet power is "
+        f"gamma0 N0 W L / F^-1(O~), proportional to 10^(SNR/10), so on a linear axis it looks flat and "
+        f"then rises; the battery caps the energy at {config.battery_j:g} J).")
+    empty = [r for r in rows if r["battery_empty_fraction"] > 0]
+    if empty:
+        first = min(empty, key=lambda r: r["snr_db"])
+        res.verdicts.append(f"the battery ran empty in some simulations from {first['snr_db']:g} dB "
+                            f"(delta {first['delta']:g}), capping the energy spent.")
+    res.notes.append(power_sweep.path_loss_note(config))
+    res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, kappa {config.kappa:g}, "
+                     f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
+                     f"{config.battery_j:g} J, no recharge.")
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for d in config.deltas:
+        snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
+        ax1.plot(snr, e, marker="o", label=f"delta = {d:g}")
+    ax1.set_xlabel("SNR threshold (dB)")
+    ax1.set_ylabel("SC transmission energy per sim (J)")
+    ax1.legend(fontsize=8)
+    ax1.set_title("battery energy spent on SC transmissions")
+    snr, p = power_sweep.series(rows, "delta", config.deltas[0], "least_power_w")
+    ax2.semilogy(snr, p, marker="o", label=f"p_SC, path loss {config.path_loss_db:g} dB")
+    snr, p0 = power_sweep.series(rows, "delta", config.deltas[0], "least_power_w_no_path_loss")
+    ax2.semilogy(snr, p0, ls="--", label="p_SC, paper parameters (0 dB)")
+    ax2.axhline(config.battery_j, color="k", lw=0.6, label="battery p_b,0")
+    ax2.set_xlabel("SNR threshold (dB)")
+    ax2.set_ylabel("per-packet SC power (W)")
+    ax2.legend(fontsize=7)
+    ax2.set_title(f"outage {config.outage:g}, kappa {config.kappa:g}")
+    return base.finish(res, out_dir, {NAME: fig})

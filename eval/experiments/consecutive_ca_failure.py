@@ -1,0 +1,149 @@
+"""Fig. consecutive_ca_failure: control cost against K consecutive CA-link failures.
+
+Paper Sec. V-B-3: the time-averaged control cost (1/T) sum J_t, mean and standard
+deviation over simulations, for B1 (no control on a failure), B2 (repeat the last
+received action) and the proposed planned cache, N_c = 25, T = 200, 100 simulations.
+Here the K failures are forced on every simulation from step ``ca_failure_start``
+(``EvaluationConfig.force_ca_failures``); all three policies use the same controller
+and the same scheduler.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from eval.experiments import base
+
+NAME = "consecutive_ca_failure"
+TITLE = "Control cost vs consecutive CA failures: B1, B2, proposed cache"
+
+POLICIES = (("b1", "B1 (no control)"), ("b2", "B2 (hold last)"), ("cache", "proposed (cache)"))
+
+
+@dataclass(frozen=True)
+class Config:
+    """Attributes:
+        plant: the system (the paper does not name it; cubic double pendulum here).
+        method: controller used by all three actuator policies.
+        failures: the K values (consecutive CA failures) on the x-axis.
+        nc: planned actions per packet N_c (paper: 25; K <= nc is where the cache can cover).
+        sims, steps: paper: 100 x 200.
+        ca_failure_start: first forced-failure step.
+        seed: root seed.
+        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+    """
+
+    plant: str = "double_pendulum_cubic"
+    method: str = "proposed"
+    failures: tuple[int, ...] = (0, 5, 10, 15, 20, 25)
+    nc: int = 25
+    sims: int = 100
+    steps: int = 200
+    ca_failure_start: int = 50
+    seed: int = 0
+    checkpoints_root: str | None = None
+
+    def __post_init__(self) -> None:
+        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_nonempty_tuple("failures", self.failures)
+        for k in self.failures:
+            base.check_positive_int("failures entry", k, 0)
+        base.check_positive_int("nc", self.nc)
+        base.check_positive_int("sims", self.sims)
+        base.check_positive_int("steps", self.steps)
+        base.check_positive_int("ca_failure_start", self.ca_failure_start, 0)
+        base.check_positive_int("seed", self.seed, 0)
+        if self.ca_failure_start + max(self.failures) > self.steps:
+            raise base.ConfigError(
+                f"failures up to {max(self.failures)} from step {self.ca_failure_start} do not fit "
+                f"in steps={self.steps}; accepted: ca_failure_start + max(failures) <= steps")
+
+
+def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
+    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
+    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+
+
+def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+    """Sweep K for each actuator policy, write the CSV and the figure."""
+    from tqdm.auto import tqdm
+
+    res = base.new_result(NAME, TITLE, config)
+    cache = base.cache_dir_for(out_dir)
+    rows: list[base.Row] = []
+    jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
+    for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+        out = base.evaluate(dict(
+            plant=config.plant, methods=(config.method,), actuator=pol, nc=config.nc,
+            sims=config.sims, steps=config.steps, seed=config.seed, force_ca_failures=k,
+            ca_failure_start=config.ca_failure_start,
+            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            cache, progress)[config.method]
+        per_sim = np.asarray(out["control_cost_per_sim"], float)
+        rows.append({"policy": pol, "failures": int(k),
+                     "control_cost_mean": float(np.nanmean(per_sim)),
+                     "control_cost_std": float(np.nanstd(per_sim)),
+                     "true_cost": out["metrics"]["true_cost"],
+                     "stabilised_fraction": out["metrics"]["stabilised_fraction"]})
+    res.tables = {NAME: rows}
+    s = res.summary
+    for r in rows:
+        s[f"{r['policy']}/K={r['failures']}/control_cost_mean"] = r["control_cost_mean"]
+        s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
+    _assess(res, rows, config)
+    res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
+                     f"{config.sims} sims x {config.steps} steps, failures forced from step "
+                     f"{config.ca_failure_start}.")
+    return base.finish(res, out_dir, {NAME: _figure(rows, config)})
+
+
+def _series(rows: list[base.Row], pol: str, key: str) -> list[float]:
+    return [r[key] for r in sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"])]
+
+
+def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) -> None:
+    f = base.fmt
+    ks = sorted(config.failures)
+    b1, b2, pr = (_series(rows, p, "control_cost_mean") for p in ("b1", "b2", "cache"))
+    if len(ks) >= 2:
+        ok = b1[-1] > 2 * b1[0]
+        res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B1's control cost "
+                            f"{'rises' if ok else 'does not rise'} markedly with K "
+                            f"({f(b1[0])} at K={ks[0]} to {f(b1[-1])} at K={ks[-1]}; 'markedly' = over 2x).")
+    better = sum(x < y for x, y in zip(b2, b1))
+    ok = better == len(ks)
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B2 is below B1 at {better} of {len(ks)} K values.")
+    lowest = sum(p <= min(x, y) for p, x, y in zip(pr, b1, b2))
+    ok = lowest == len(ks)
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the proposed cache has the lowest control "
+                        f"cost at {lowest} of {len(ks)} K values (at K={ks[-1]}: cache {f(pr[-1])}, "
+                        f"B1 {f(b1[-1])}, B2 {f(b2[-1])}).")
+    sd = {p: _series(rows, p, "control_cost_std")[-1] for p in ("b1", "b2", "cache")}
+    ok = sd["cache"] <= min(sd["b1"], sd["b2"])
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the cache's standard deviation at K={ks[-1]} "
+                        f"({f(sd['cache'])}) is {'the' if ok else 'not the'} narrowest "
+                        f"(B1 {f(sd['b1'])}, B2 {f(sd['b2'])}).")
+    if any(k > config.nc for k in ks):
+        res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
+
+
+def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for pol, label in POLICIES:
+        sub = sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"])
+        k = np.array([r["failures"] for r in sub])
+        m = np.array([r["control_cost_mean"] for r in sub])
+        sd = np.array([r["control_cost_std"] for r in sub])
+        ax.plot(k, m, marker="o", label=label)
+        ax.fill_between(k, np.maximum(m - sd, 1e-12), m + sd, alpha=0.2)
+    ax.set_yscale("log")
+    ax.set_xlabel("consecutive CA failures K")
+    ax.set_ylabel("control cost (1/T) sum J_t")
+    ax.set_title(f"{config.plant}, N_c = {config.nc}, T = {config.steps}")
+    ax.legend(fontsize=8)
+    return fig

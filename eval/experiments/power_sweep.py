@@ -1,0 +1,89 @@
+"""The SNR sweep shared by battery_usage_snr, battery_usage_k and totalcost_k.
+
+Not an experiment itself: it runs the proposed controller on the cubic pendulum at
+each SNR threshold for each value of a second parameter (delta or kappa) and returns
+one row per point. Runs are cached per evaluation config, so battery_usage_k and
+totalcost_k (the same sweep, two views) compute it once.
+
+Quantities (units): ``sc_packet_power_w`` is the per-packet SC transmit power p_SC
+(W), the least power meeting the outage threshold through the path loss, measured
+from the trace; ``least_power_w`` is the same from the channel formula and
+``least_power_w_no_path_loss`` with the paper's own parameters (0 dB loss);
+``sc_energy_j`` is the battery energy spent on SC transmissions per simulation,
+sum_t a_t p_SC (J; the loop's battery is in J per step, as the paper's "1 W" battery);
+``battery_empty_fraction`` is the share of simulations whose battery fell below one
+packet's energy, after which the sensor cannot transmit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval.experiments import base
+
+
+def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: float) -> float:
+    """The channel layer's least SC power (W) meeting ``outage`` at ``snr_db``."""
+    from wncs_mj.wireless.channel import RicianChannel, RicianChannelConfig
+
+    return RicianChannel(RicianChannelConfig(kappa=kappa, snr_threshold_db=snr_db,
+                                             path_loss_db=path_loss_db,
+                                             outage_threshold=outage)).least_power_w()
+
+
+def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, progress: bool,
+          desc: str) -> list[base.Row]:
+    """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
+    path_loss_db, kappa, delta, V, battery_j, sims, steps, seed, checkpoints_root."""
+    from tqdm.auto import tqdm
+
+    cache = base.cache_dir_for(out_dir)
+    rows: list[base.Row] = []
+    jobs = [(v, snr) for v in values for snr in config.snr_dbs]
+    for v, snr in tqdm(jobs, desc=desc, disable=not progress, leave=False):
+        kappa = float(v) if param == "kappa" else float(config.kappa)
+        delta = float(v) if param == "delta" else float(config.delta)
+        out = base.evaluate(dict(
+            plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=kappa,
+            delta=delta, outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
+            battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
+            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            cache, progress)[config.method]
+        met = out["metrics"]
+        energy = np.asarray(out["sc_energy_j_per_sim"], float)
+        rows.append({
+            param: float(v), "snr_db": float(snr),
+            "sc_packet_power_w": out["sc_packet_power_w"],
+            "least_power_w": least_power_w(snr, kappa, config.outage, config.path_loss_db),
+            "least_power_w_no_path_loss": least_power_w(snr, kappa, config.outage, 0.0),
+            "sc_energy_j": float(energy.mean()),
+            "sc_energy_j_std": float(energy.std()),
+            "sc_transmissions": met["sc_scheduled"],
+            "battery_empty_fraction": out["battery_empty_fraction"],
+            "battery_min_j": met["battery_min"],
+            "total_cost": met["total_cost"],
+            "log10_total_cost": base.safe_log10(met["total_cost"]),
+            "true_cost": met["true_cost"],
+            "stabilised_fraction": met["stabilised_fraction"],
+        })
+    return rows
+
+
+def series(rows: list[base.Row], param: str, value: float, key: str) -> tuple[list[float], list[float]]:
+    """(snr_dbs, values of ``key``) for one parameter value, sorted by SNR."""
+    sub = sorted((r for r in rows if r[param] == value), key=lambda r: r["snr_db"])
+    return [r["snr_db"] for r in sub], [r[key] for r in sub]
+
+
+def path_loss_note(config: Any) -> str:
+    """The sentence stating the path loss used and what it does to the powers."""
+    p0 = least_power_w(20.0, 10.0, 1e-3, 0.0)
+    pmax = max(least_power_w(max(config.snr_dbs), k, config.outage, config.path_loss_db)
+               for k in getattr(config, "kappas", (config.kappa,)))
+    return (f"path loss {config.path_loss_db:g} dB (the paper states none: with its own parameters, "
+            f"N0 = -168 dBm/Hz, W = 2.4 GHz, 20 dB, kappa = 10, outage 1e-3, the least power is "
+            f"{p0:.3g} W, far below its figures' ~1 W; with this loss the largest per-packet power in "
+            f"this sweep is {pmax:.3g} W against a {config.battery_j:g} J battery).")

@@ -1,0 +1,165 @@
+"""Table stat_no_of_a and Fig. a_vs_time: SC transmissions and AoI against the outage
+threshold.
+
+Paper Sec. V-B-4: tanh double pendulum, SNR threshold 20 dB, V = 20, outage thresholds
+1e-4, 1e-3, 1e-2, 1e-1, 100 simulations of 1000 steps. Fig. a_vs_time shows the SC
+transmissions over the first 30 steps; the table gives the mean and variance of the
+AoI and the number of SC transmissions per simulation.
+
+Which AoI statistic: the paper's mean AoI (~20 with ~50 transmissions in 1000 steps,
+2.19 with 454) is the inter-delivery interval, i.e. the AoI just before each delivery
+(``peak_aoi_mean``/``peak_aoi_var`` of the loop's metrics); the time average of beta_t
+(``aoi_mean``) would be about half of it. Both are in the CSV; the table compares the
+peak statistics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from eval.experiments import base
+
+NAME = "stat_no_of_a"
+TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
+FIGURE_A_VS_TIME = "a_vs_time"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Attributes:
+        plant: paper: tanh double pendulum.
+        method: controller (paper: proposed).
+        outages: outage-probability thresholds.
+        first_steps: steps shown in Fig. a_vs_time (paper: 30).
+        V: drift-plus-penalty weight (paper: 20).
+        snr_db: SNR threshold (paper: 20 dB).
+        sims, steps: paper: 100 x 1000.
+        seed: root seed.
+        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+    """
+
+    plant: str = "double_pendulum_tanh"
+    method: str = "proposed"
+    outages: tuple[float, ...] = (1e-4, 1e-3, 1e-2, 1e-1)
+    first_steps: int = 30
+    V: float = 20.0
+    snr_db: float = 20.0
+    sims: int = 100
+    steps: int = 1000
+    seed: int = 0
+    checkpoints_root: str | None = None
+
+    def __post_init__(self) -> None:
+        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_nonempty_tuple("outages", self.outages)
+        for o in self.outages:
+            base.check_finite("outages entry", o, 0.0, 0.999999, low_open=True)
+        base.check_positive_int("first_steps", self.first_steps)
+        base.check_finite("V", self.V, 0.0)
+        base.check_finite("snr_db", self.snr_db)
+        base.check_positive_int("sims", self.sims)
+        base.check_positive_int("steps", self.steps)
+        base.check_positive_int("seed", self.seed, 0)
+
+
+def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
+    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
+    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+
+
+def _key(outage: float) -> str:
+    return f"outage={outage:g}"
+
+
+def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+    """Sweep the outage threshold; write the table CSV, the per-step CSV and both figures."""
+    from tqdm.auto import tqdm
+
+    res = base.new_result(NAME, TITLE, config)
+    cache = base.cache_dir_for(out_dir)
+    table: list[base.Row] = []
+    per_step: list[base.Row] = []
+    for o in tqdm(config.outages, desc=NAME, disable=not progress, leave=False):
+        out = base.evaluate(dict(
+            plant=config.plant, methods=(config.method,), outage=float(o), V=config.V,
+            snr_db=config.snr_db, sims=config.sims, steps=config.steps, seed=config.seed,
+            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            cache, progress)[config.method]
+        met = out["metrics"]
+        sc = met["sc_scheduled"]
+        table.append({"outage": float(o), "peak_aoi_mean": met["peak_aoi_mean"],
+                      "peak_aoi_var": met["peak_aoi_var"], "aoi_time_mean": met["aoi_mean"],
+                      "aoi_time_var": met["aoi_var"], "sc_transmissions": sc,
+                      "sc_per_1000_steps": 1000.0 * sc / out["steps"],
+                      "sc_delivered": met["sc_delivered"],
+                      "stabilised_fraction": met["stabilised_fraction"],
+                      "total_cost": met["total_cost"]})
+        first = out["scheduled_first"][: config.first_steps]
+        cum = np.cumsum(first)
+        for t, (a, c) in enumerate(zip(first, cum)):
+            per_step.append({"outage": float(o), "step": t, "scheduled_fraction": float(a),
+                             "cumulative_transmissions": float(c)})
+        k = _key(float(o))
+        res.summary[f"{k}/aoi_mean"] = met["peak_aoi_mean"]
+        res.summary[f"{k}/aoi_var"] = met["peak_aoi_var"]
+        res.summary[f"{k}/aoi_time_mean"] = met["aoi_mean"]
+        res.summary[f"{k}/sc_per_1000_steps"] = 1000.0 * sc / out["steps"]
+        res.summary[f"{k}/sc_transmissions"] = sc
+    res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
+    _assess(res, table)
+    res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
+                     f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
+                     "AoI mean/variance: the AoI just before each delivery (see module doc); "
+                     "SC transmissions: scheduled a_t = 1 per simulation, also scaled to 1000 steps.")
+    return base.finish(res, out_dir, {NAME: _table_figure(table, config),
+                                      FIGURE_A_VS_TIME: _time_figure(per_step, config)})
+
+
+def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
+    f = base.fmt
+    rows = sorted(table, key=lambda r: r["outage"])
+    sc = [r["sc_transmissions"] for r in rows]
+    aoi = [r["peak_aoi_mean"] for r in rows]
+    lo, hi = rows[0], rows[-1]
+    ok = base.monotone(sc) and sc[-1] > sc[0]
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: SC transmissions "
+                        f"{'grow' if ok else 'do not grow monotonically'} with the outage threshold ("
+                        + ", ".join(f"{r['outage']:g}: {f(r['sc_transmissions'])}" for r in rows) + ").")
+    ok = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the mean AoI "
+                        f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
+                        + ", ".join(f"{r['outage']:g}: {f(r['peak_aoi_mean'])}" for r in rows) + ").")
+    res.verdicts.append(f"at the strictest threshold ({lo['outage']:g}) transmissions come every "
+                        f"{f(lo['peak_aoi_mean'], 3)} steps on average (paper: about 20); at "
+                        f"{hi['outage']:g} every {f(hi['peak_aoi_mean'], 3)} (paper: 2.19).")
+
+
+def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
+    rows = sorted(table, key=lambda r: r["outage"])
+    fig, ax = plt.subplots(figsize=(6.4, 1.0 + 0.35 * len(rows)))
+    ax.axis("off")
+    cells = [[f"{r['outage']:g}", base.fmt(r["peak_aoi_mean"]), base.fmt(r["peak_aoi_var"]),
+              base.fmt(r["sc_transmissions"]), base.fmt(r["sc_per_1000_steps"])] for r in rows]
+    t = ax.table(cellText=cells, colLabels=["outage", "mean AoI", "var AoI", "SC tx / sim",
+                                            "SC tx / 1000 steps"], loc="center")
+    t.scale(1, 1.3)
+    ax.set_title(f"{config.plant}, V = {config.V}, {config.sims} x {config.steps} steps", fontsize=9)
+    return fig
+
+
+def _time_figure(per_step: list[base.Row], config: Config) -> "plt.Figure":
+    outs = sorted({r["outage"] for r in per_step})
+    fig, axes = plt.subplots(len(outs), 1, figsize=(6.0, 1.2 + 1.0 * len(outs)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, o in zip(axes, outs):
+        sub = [r for r in per_step if r["outage"] == o]
+        ax.bar([r["step"] for r in sub], [r["scheduled_fraction"] for r in sub], color="C0")
+        ax.set_ylim(0, 1)
+        ax.set_ylabel(f"O~={o:g}", fontsize=8)
+    axes[-1].set_xlabel("time step")
+    axes[0].set_title(f"share of simulations transmitting (a_t = 1), first {config.first_steps} steps")
+    return fig

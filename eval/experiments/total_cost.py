@@ -1,0 +1,218 @@
+"""Fig. total_cost: log total cost per system for DKAC, DKUC and the proposed model.
+
+Paper Sec. V-B-2: eq. (mainProblem)'s total cost (1/T)(sum J_t + lambda sum a_t),
+100 simulations of 1000 steps, V = 10, on the tanh double pendulum, the cartpole and
+the cubic double pendulum, with the time-averaged control cost and SC transmissions
+per step. Our references beside them: the proposed model with perfect communication
+(every state and command delivered) and the oracle (LQR on MuJoCo's linearisation).
+Because J_t is measured on the controller's belief x_tilde, we also give the cost on
+the true state and the fraction of simulations that were stabilised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from eval.experiments import base
+
+NAME = "total_cost"
+TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
+
+PLANTS = ("double_pendulum_tanh", "cartpole", "double_pendulum_cubic")
+STABLE_FRACTION = 0.9
+"""A method 'achieves stability' here when at least this share of simulations is stabilised."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Attributes:
+        plants: systems, in the figure's order.
+        methods: compared controllers (paper: dkac, dkuc, proposed).
+        perfect_comms_method: method rerun with perfect communication (None: skip).
+        include_oracle: also run the oracle controller.
+        sims, steps: simulations and steps per simulation (paper: 100 x 1000).
+        V: drift-plus-penalty weight (paper: 10).
+        seed: root seed (same initial states and channel draws for every method).
+        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+    """
+
+    plants: tuple[str, ...] = PLANTS
+    methods: tuple[str, ...] = ("dkac", "dkuc", "proposed")
+    perfect_comms_method: str | None = "proposed"
+    include_oracle: bool = True
+    sims: int = 100
+    steps: int = 1000
+    V: float = 10.0
+    seed: int = 0
+    checkpoints_root: str | None = None
+
+    def __post_init__(self) -> None:
+        base.check_nonempty_tuple("plants", self.plants)
+        base.check_nonempty_tuple("methods", self.methods)
+        for m in self.methods:
+            base.check_choice("methods entry", m, ("proposed", "dkac", "dkuc", "oracle"))
+        if self.perfect_comms_method is not None:
+            base.check_choice("perfect_comms_method", self.perfect_comms_method,
+                              ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_positive_int("sims", self.sims)
+        base.check_positive_int("steps", self.steps)
+        base.check_positive_int("seed", self.seed, 0)
+        base.check_finite("V", self.V, 0.0)
+
+
+def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
+    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
+    methods = list(config.methods)
+    if config.perfect_comms_method:
+        methods.append(config.perfect_comms_method)
+    return list(config.plants), methods, base.root_path(config.checkpoints_root)
+
+
+def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
+                  perfect: bool = False) -> dict[str, Any]:
+    """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
+    return dict(plant=plant, methods=methods, sims=config.sims, steps=config.steps,
+                seed=config.seed, V=config.V, perfect_comms=perfect,
+                checkpoints=base.plant_checkpoints(config.checkpoints_root, plant))
+
+
+def run(config: Config, out_dir: Path, progress: bool = True,
+        on_block: Callable[..., Any] | None = None) -> base.ExperimentResult:
+    """Evaluate every plant, write the CSV and the bar chart (see module docstring)."""
+    from tqdm.auto import tqdm
+
+    res = base.new_result(NAME, TITLE, config)
+    cache = base.cache_dir_for(out_dir)
+    rows: list[base.Row] = []
+    jobs: list[tuple[str, tuple[str, ...], bool]] = []
+    for plant in config.plants:
+        methods = tuple(config.methods) + (("oracle",) if config.include_oracle
+                                           and "oracle" not in config.methods else ())
+        missing = base.missing_checkpoints(plant, methods, config.checkpoints_root)
+        if missing:
+            res.notes.append(f"{plant}: no checkpoint for {', '.join(missing)}; left out.")
+        methods = tuple(m for m in methods if m not in missing)
+        if methods:
+            jobs.append((plant, methods, False))
+        pc = config.perfect_comms_method
+        if pc and pc not in base.missing_checkpoints(plant, (pc,), config.checkpoints_root):
+            jobs.append((plant, (pc,), True))
+    for plant, methods, perfect in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+        out = base.evaluate(eval_settings(config, plant, methods, perfect), cache, progress)
+        for m in methods:
+            met = out[m]["metrics"]
+            label = f"{m}_perfect_comms" if perfect else m
+            steps = out[m]["steps"]
+            rows.append({
+                "plant": plant, "method": label,
+                "total_cost": met["total_cost"],
+                "log10_total_cost": base.safe_log10(met["total_cost"]),
+                "control_cost": met["control_cost"],
+                "true_cost": met["true_cost"],
+                "sc_per_step": met["sc_scheduled"] / steps,
+                "stabilised_fraction": met["stabilised_fraction"],
+                "diverged_fraction": met["diverged"] / out[m]["sims"],
+                "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
+            })
+    if not rows:
+        raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
+    res.tables = {NAME: rows}
+    s = res.summary
+    for r in rows:
+        for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction"):
+            s[f"{r['plant']}/{r['method']}/{k}"] = r[k]
+    _assess(res, config)
+    res.notes.append(f"{config.sims} simulations x {config.steps} steps per method, V = {config.V}, "
+                     "other settings the paper's table (EvaluationConfig defaults). log = log10.")
+    return base.finish(res, out_dir, {NAME: _figure(rows, config)})
+
+
+def _get(s: dict[str, Any], plant: str, method: str, key: str) -> float:
+    return float(s.get(f"{plant}/{method}/{key}", math.nan))
+
+
+def _assess(res: base.ExperimentResult, config: Config) -> None:
+    s, f = res.summary, base.fmt
+    trio = [m for m in ("dkac", "dkuc", "proposed") if m in config.methods]
+    p = "double_pendulum_tanh"
+    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
+        fr = {m: _get(s, p, m, "stabilised_fraction") for m in trio}
+        ok = all(v >= STABLE_FRACTION for v in fr.values())
+        res.verdicts.append(
+            f"{'holds' if ok else 'does not hold'}: on the tanh pendulum "
+            + ("all three methods stabilise" if ok else "not all three methods stabilise")
+            + f" (stabilised fraction " + ", ".join(f"{m} {f(v)}" for m, v in fr.items())
+            + f"; total cost " + ", ".join(f"{m} {f(_get(s, p, m, 'total_cost'))}" for m in trio)
+            + f"; threshold {STABLE_FRACTION}).")
+    p = "cartpole"
+    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
+        tc = {m: _get(s, p, m, "total_cost") for m in trio}
+        ok = tc["dkuc"] > 10 * max(tc["dkac"], tc["proposed"])
+        res.verdicts.append(
+            f"{'holds' if ok else 'does not hold'}: on the cartpole DKUC's total cost "
+            f"({f(tc['dkuc'])}) is {'more' if ok else 'not more'} than 10x that of DKAC "
+            f"({f(tc['dkac'])}) and the proposed model ({f(tc['proposed'])}).")
+    p = "double_pendulum_cubic"
+    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
+        tc = {m: _get(s, p, m, "total_cost") for m in trio}
+        best_base = min(tc["dkac"], tc["dkuc"])
+        red = 100.0 * (1.0 - tc["proposed"] / best_base) if best_base > 0 else math.nan
+        s[f"{p}/reduction_vs_best_baseline_pct"] = red
+        ok = tc["proposed"] < best_base
+        res.verdicts.append(
+            f"{'holds' if ok else 'does not hold'}: on the cubic pendulum the proposed model "
+            f"{'has' if ok else 'does not have'} the lowest total cost ({f(tc['proposed'])} against "
+            f"DKAC {f(tc['dkac'])}, DKUC {f(tc['dkuc'])}; reduction vs the better baseline "
+            f"{f(red, 3)}%, paper 99.9%).")
+        sc = {m: _get(s, p, m, "sc_per_step") for m in trio}
+        res.verdicts.append(
+            "SC transmissions per step on the cubic pendulum: "
+            + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + " (paper: 0.104 for all three).")
+    # The belief-cost caveat: where J on x_tilde hides a true plant that is not stabilised.
+    hidden = []
+    for p in config.plants:
+        for m in list(trio) + ["proposed_perfect_comms", "oracle"]:
+            tc, tr = _get(s, p, m, "control_cost"), _get(s, p, m, "true_cost")
+            fr = _get(s, p, m, "stabilised_fraction")
+            if math.isfinite(tc) and (fr < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):
+                hidden.append(f"{m} on {p} (J on belief {f(tc)}, on true state {f(tr)}, "
+                              f"stabilised {f(fr, 3)})")
+    if hidden:
+        res.verdicts.append("caution, the belief cost J flatters or the plant is not stabilised: "
+                            + "; ".join(hidden) + ".")
+    else:
+        res.verdicts.append("the cost on the true state agrees with J on the belief within 2x, and "
+                            f"every method stabilised >= {STABLE_FRACTION} of its simulations.")
+
+
+def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
+    plants = [p for p in config.plants if any(r["plant"] == p for r in rows)]
+    methods: list[str] = []
+    for r in rows:
+        if r["method"] not in methods:
+            methods.append(r["method"])
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(1.8 + 2.2 * len(plants), 3.6))
+    for j, m in enumerate(methods):
+        xs, ys = [], []
+        for i, p in enumerate(plants):
+            for r in rows:
+                if r["plant"] == p and r["method"] == m:
+                    xs.append(i + (j - (len(methods) - 1) / 2) * width)
+                    ys.append(r["log10_total_cost"])
+        ref = m.endswith("_perfect_comms") or m == "oracle"
+        ax.bar(xs, ys, width, label=m, hatch="//" if ref else None,
+               alpha=0.6 if ref else 1.0)
+    ax.set_xticks(range(len(plants)))
+    ax.set_xticklabels(plants, fontsize=8)
+    ax.set_ylabel("log10 total cost")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V}")
+    return fig

@@ -1,0 +1,108 @@
+"""Sizes of ``wncs reproduce`` as data: ``quick`` (default), ``paper``, and ``tiny``
+(tests only).
+
+Each preset maps an experiment name to the keyword arguments of that experiment's
+``Config`` (anything left out keeps the Config default, which is the paper's value),
+plus a ``_recording`` entry for the headline rerun recording. Presets are data: the
+experiments run the same code at every size.
+
+The path loss of the power experiments (battery_usage_snr, battery_usage_k,
+totalcost_k) is POWER_PATH_LOSS_DB: the loss at which the least per-packet SC power for
+kappa = 3 at 40 dB and outage 1e-3 (the paper's most demanding point) equals the 1 J
+battery, i.e. 10 log10(1 W / 7.724e-5 W) = 41.12 dB with the paper's N0 = -168 dBm/Hz
+and W = 2.4 GHz. With the paper's own parameters (0 dB) the powers are 3.4e-8 W at
+20 dB and kappa 10, far below the paper's up-to-1 W figures (DESIGN.md, "Wireless
+layer"), and the 1 J battery could never run out.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from wncs_mj.errors import ConfigError
+
+POWER_PATH_LOSS_DB: float = 41.12
+"""Extra path loss (dB) of the power experiments; see the module docstring."""
+
+PRESET_NAMES: tuple[str, ...] = ("quick", "paper", "tiny")
+"""Accepted by ``wncs reproduce --preset`` (``tiny`` is for tests)."""
+
+_SNR_FULL = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+_SNR_QUICK = (5.0, 15.0, 25.0, 30.0, 35.0, 40.0)
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    # The paper's sizes: 100 simulations of 1000 steps (T = 200 for the CA experiment),
+    # 1e5 error samples, full grids.
+    "paper": {
+        "poly_error_vs_real_error": {"samples": 100_000},
+        "total_cost": {"sims": 100, "steps": 1000},
+        "consecutive_ca_failure": {"sims": 100, "steps": 200,
+                                   "failures": (0, 5, 10, 15, 20, 25)},
+        "stat_no_of_a": {"sims": 100, "steps": 1000},
+        "battery_usage_snr": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
+                              "path_loss_db": POWER_PATH_LOSS_DB},
+        "battery_usage_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
+                            "path_loss_db": POWER_PATH_LOSS_DB},
+        "totalcost_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
+                        "path_loss_db": POWER_PATH_LOSS_DB},
+        "_recording": {"sims": 2, "steps": 1000},
+    },
+    # Sized to finish within 15 minutes on 2 cores with the shipped checkpoints.
+    "quick": {
+        "poly_error_vs_real_error": {"samples": 6000},
+        "total_cost": {"sims": 20, "steps": 500},
+        "consecutive_ca_failure": {"sims": 20, "steps": 200, "failures": (0, 5, 10, 15, 20, 25)},
+        "stat_no_of_a": {"sims": 20, "steps": 500},
+        "battery_usage_snr": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+                              "path_loss_db": POWER_PATH_LOSS_DB},
+        "battery_usage_k": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+                            "path_loss_db": POWER_PATH_LOSS_DB},
+        "totalcost_k": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+                        "path_loss_db": POWER_PATH_LOSS_DB},
+        "_recording": {"sims": 2, "steps": 300},
+    },
+    # Tests only: the oracle controller (no checkpoint needed), minimal grids.
+    "tiny": {
+        "poly_error_vs_real_error": {"method": "oracle", "samples": 600, "max_beta": 12,
+                                     "betas": (3, 6)},
+        "total_cost": {"plants": ("double_pendulum_cubic", "cartpole"), "methods": ("oracle",),
+                       "perfect_comms_method": "oracle", "include_oracle": False,
+                       "sims": 2, "steps": 20},
+        "consecutive_ca_failure": {"method": "oracle", "sims": 2, "steps": 30, "nc": 5,
+                                   "failures": (0, 6), "ca_failure_start": 10},
+        "stat_no_of_a": {"method": "oracle", "sims": 2, "steps": 30, "outages": (1e-3, 1e-1),
+                         "first_steps": 10},
+        "battery_usage_snr": {"method": "oracle", "sims": 2, "steps": 20, "deltas": (0.05, 0.4),
+                              "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+        "battery_usage_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
+                            "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+        "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
+                        "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+        "_recording": {"methods": ("oracle",), "sims": 1, "steps": 10},
+    },
+}
+
+
+def preset(name: str) -> Mapping[str, dict[str, Any]]:
+    """The preset's experiment settings; ConfigError naming the valid presets."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}: valid presets are {', '.join(PRESET_NAMES)}")
+    return PRESETS[name]
+
+
+def experiment_config(preset_name: str, experiment: str, **overrides: Any) -> Any:
+    """The experiment's ``Config`` at a preset's sizes (plus ``overrides``)."""
+    from eval.experiments import experiment_module
+
+    module = experiment_module(experiment)
+    settings = dict(preset(preset_name).get(experiment, {}))
+    settings.update(overrides)
+    try:
+        return module.Config(**settings)
+    except TypeError as exc:
+        raise ConfigError(f"preset {preset_name!r}, experiment {experiment!r}: {exc}") from None
+
+
+def recording_settings(preset_name: str) -> dict[str, Any]:
+    """Sizes of the headline recording (total_cost on the cubic pendulum)."""
+    return dict(preset(preset_name).get("_recording", {}))

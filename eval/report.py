@@ -1,0 +1,197 @@
+"""Write ``report.md``: per experiment, under a heading naming the paper's label, the
+figure, our numbers beside the paper's (``eval.paper_numbers``), and plain sentences on
+whether the paper's claim holds here, all computed from the measured values.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+from eval.experiments import EXPERIMENT_FIGURES, EXPERIMENT_NAMES
+from eval.experiments.base import ExperimentResult, atomic_write_text, fmt
+from eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
+                                PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
+                                paper_numbers_for)
+
+MAX_TABLE_ROWS = 40
+"""Tables with more rows are linked (CSV) rather than printed."""
+
+POWER_EXPERIMENTS = ("battery_usage_snr", "battery_usage_k", "totalcost_k")
+
+
+@dataclass
+class ReportInputs:
+    """Everything the report needs besides the results.
+
+    Attributes:
+        preset: the preset name.
+        out_dir: where the files are (links in the report are relative to it).
+        results: name -> result, for the experiments that ran (or were loaded).
+        failures: name -> one-line reason, for experiments that could not run.
+        requested: names asked for, in the paper's order.
+        wall_s: total wall time of this invocation (s).
+        recording: file name of the headline recording, or None.
+        recording_note: what happened with the recording (skipped, why).
+    """
+
+    preset: str
+    out_dir: Path
+    results: dict[str, ExperimentResult]
+    failures: dict[str, str] = field(default_factory=dict)
+    requested: Sequence[str] = EXPERIMENT_NAMES
+    wall_s: float = 0.0
+    recording: str | None = None
+    recording_note: str = ""
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        out.append("| " + " | ".join(fmt(v) if not isinstance(v, str) else v for v in r) + " |")
+    return out
+
+
+def _verdict_counts(verdicts: Sequence[str]) -> tuple[int, int]:
+    held = sum(v.startswith("holds") for v in verdicts)
+    judged = sum(v.startswith(("holds", "does not hold")) for v in verdicts)
+    return held, judged
+
+
+def _comparison(result: ExperimentResult) -> list[str]:
+    nums = paper_numbers_for(result.name)
+    if not nums:
+        return []
+    rows = []
+    for p in nums:
+        ours = result.summary.get(p.key, math.nan)
+        ratio = (ours / p.value) if isinstance(ours, (int, float)) and p.value else math.nan
+        rows.append([p.label, p.value, ours, ratio, p.where])
+    return (["**Ours beside the paper's printed numbers** (ratio = ours / paper):", ""]
+            + _md_table(["quantity", "paper", "ours", "ratio", "paper source"], rows) + [""])
+
+
+def _tables(result: ExperimentResult) -> list[str]:
+    out: list[str] = []
+    for table, rows in result.tables.items():
+        csv_name = result.files.get(f"csv:{table}", "")
+        if not rows:
+            continue
+        if len(rows) > MAX_TABLE_ROWS:
+            out += [f"Table `{table}`: {len(rows)} rows in [{csv_name}]({csv_name}).", ""]
+            continue
+        cols = list(rows[0].keys())
+        out += [f"Table `{table}` ([{csv_name}]({csv_name})):", ""]
+        out += _md_table(cols, [[r[c] for c in cols] for r in rows]) + [""]
+    return out
+
+
+def transmit_power_finding() -> list[str]:
+    """DESIGN.md's finding, recomputed from the wireless layer's formula."""
+    from eval.experiments.power_sweep import least_power_w
+
+    p0 = least_power_w(PAPER_SNR_DB, PAPER_KAPPA, PAPER_OUTAGE, 0.0)
+    p40 = least_power_w(40.0, 3.0, PAPER_OUTAGE, 0.0)
+    return [
+        f"With the paper's own parameters (N0 = {PAPER_NOISE_DBM_PER_HZ:g} dBm/Hz, "
+        f"W = {PAPER_BANDWIDTH_HZ:g} Hz, gamma0 = {PAPER_SNR_DB:g} dB, kappa = {PAPER_KAPPA:g}, "
+        f"outage {PAPER_OUTAGE:g}) the least SC power meeting the outage threshold is "
+        f"{p0:.3g} W, and {p40:.3g} W at 40 dB with kappa = 3. The paper's power figures reach "
+        f"about {PAPER_MAX_POWER_W:g} W, so its absolute powers cannot come from its stated "
+        f"parameters (a factor {PAPER_MAX_POWER_W / p40:.3g} at its most demanding point). The "
+        "power experiments therefore add an explicit path loss, stated under each of them; "
+        "the shape of every power curve (proportional to 10^(SNR/10), larger for smaller kappa) "
+        "does not depend on it, only the absolute scale and whether the battery can run out.",
+    ]
+
+
+def render(inputs: ReportInputs) -> str:
+    """The report as markdown text."""
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = [
+        "# wncs-mj: the paper's experiments, reproduced",
+        "",
+        f"Preset `{inputs.preset}`, written {now}, {fmt(inputs.wall_s, 3)} s of wall time for this "
+        f"invocation on {platform.machine()} (loaded results count 0 s). Paper: "
+        "*Stability-aware WNCS* (`paper/stability_aware_wncs.tex`), Section V. "
+        "Every verdict below is computed from the measured numbers.",
+        "",
+    ]
+    rows = []
+    for name in inputs.requested:
+        if name in inputs.results:
+            r = inputs.results[name]
+            held, judged = _verdict_counts(r.verdicts)
+            status = "loaded (unchanged config)" if r.skipped else "ran"
+            rows.append([f"[{name}](#{name})", status, f"{held} of {judged}", fmt(r.elapsed_s, 3)])
+        elif name in inputs.failures:
+            rows.append([f"[{name}](#{name})", "failed", "-", "-"])
+    lines += _md_table(["experiment", "status", "claims holding", "compute time (s)"], rows) + [""]
+
+    for name in inputs.requested:
+        lines += [f"## {name}", ""]
+        if name in inputs.failures:
+            lines += [f"Not run: {inputs.failures[name]}", ""]
+            continue
+        if name not in inputs.results:
+            continue
+        r = inputs.results[name]
+        lines += [f"*{r.title}.*", ""]
+        for label in EXPERIMENT_FIGURES.get(name, (name,)):
+            png = r.files.get(f"png:{label}")
+            if label != name:
+                lines += [f"### {label}", ""]
+            if png:
+                lines += [f"![{label}]({png})", ""]
+        lines += _comparison(r)
+        if r.verdicts:
+            lines += ["**Does the paper's claim hold here?**", ""]
+            lines += [f"- {v}" for v in r.verdicts] + [""]
+        if r.notes:
+            lines += ["Settings: " + " ".join(r.notes), ""]
+        if name in POWER_EXPERIMENTS:
+            pl = r.config.get("path_loss_db")
+            lines += [f"Path loss used: **{fmt(pl)} dB**.", ""]
+        lines += _tables(r)
+
+    lines += ["## Transmit power (DESIGN.md finding)", ""] + transmit_power_finding() + [""]
+    used = [f"{n}: {fmt(inputs.results[n].config.get('path_loss_db'))} dB"
+            for n in POWER_EXPERIMENTS if n in inputs.results]
+    if used:
+        lines += ["Path loss per power experiment: " + "; ".join(used) + ".", ""]
+    lines += ["## Recording", ""]
+    if inputs.recording:
+        lines += [f"The headline comparison (total_cost on the cubic pendulum) is recorded in "
+                  f"[{inputs.recording}]({inputs.recording}); open it with "
+                  f"`rerun {inputs.recording}` (or `wncs replay {inputs.recording}`).", ""]
+    if inputs.recording_note:
+        lines += [inputs.recording_note, ""]
+    return "\n".join(lines)
+
+
+def write_report(inputs: ReportInputs, path: Path | None = None) -> Path:
+    """Render and write ``report.md`` atomically; returns its path."""
+    path = Path(path) if path is not None else Path(inputs.out_dir) / "report.md"
+    atomic_write_text(path, render(inputs))
+    return path
+
+
+def load_results(out_dir: Path, names: Sequence[str] = EXPERIMENT_NAMES) -> dict[str, ExperimentResult]:
+    """Stored results under ``out_dir`` (no config check), for re-rendering a report."""
+    import json
+
+    from eval.experiments.base import result_path
+
+    out: dict[str, ExperimentResult] = {}
+    for n in names:
+        p = result_path(out_dir, n)
+        if p.is_file():
+            out[n] = ExperimentResult.from_json_dict(json.loads(p.read_text()))
+    return out
+
+
+__all__ = ["ReportInputs", "render", "write_report", "load_results", "transmit_power_finding"]

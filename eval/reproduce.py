@@ -1,0 +1,193 @@
+"""``wncs reproduce``: run the paper's experiments, write figures, CSVs, a recording and
+``report.md``.
+
+    wncs reproduce [--preset quick|paper] [--out DIR] [--only NAME,...] [--force]
+                   [--no-recording] [--checkpoints DIR]
+
+Writes under DIR (default ``runs/reproduce-<preset>/``): per experiment
+``<name>.csv`` (+ ``<name>_<table>.csv``), ``<name>.png`` (``a_vs_time.png`` for the
+SC-transmissions figure) and ``<name>.result.json`` (config hash + result: finished
+work whose configuration and checkpoints are unchanged is loaded, not recomputed,
+unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
+``total_cost_double_pendulum_cubic.rrd`` (rerun recording of the headline comparison,
+a couple of simulations per method); and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Sequence
+
+from eval.experiments import EXPERIMENT_NAMES, experiment_module
+from eval.experiments import base
+from eval.presets import PRESET_NAMES, experiment_config, recording_settings
+from eval.report import ReportInputs, write_report
+from wncs_mj.errors import ConfigError, WncsError
+
+RECORDING_PLANT = "double_pendulum_cubic"
+RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``wncs reproduce``."""
+    parser.add_argument("--preset", default="quick", metavar="NAME",
+                        help="sizes: quick (default, ~15 min on 2 cores) or paper (100 sims x 1000 "
+                             "steps, hours); tiny is for tests")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output folder (default runs/reproduce-<preset>/)")
+    parser.add_argument("--only", default=None, metavar="NAME,...",
+                        help="comma-separated experiments to run: " + ", ".join(EXPERIMENT_NAMES))
+    parser.add_argument("--force", action="store_true",
+                        help="recompute even where a finished result with the same config exists")
+    parser.add_argument("--no-recording", action="store_true",
+                        help="do not write the rerun recording of the headline comparison")
+    parser.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
+                        help="folder holding <plant>/<model>/ checkpoints (default: the shipped checkpoints/)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+def parse_only(text: str | None) -> tuple[str, ...]:
+    """The experiments named by ``--only`` in the paper's order (all when None)."""
+    if text is None:
+        return EXPERIMENT_NAMES
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ConfigError(f"--only {text!r}: name at least one of {', '.join(EXPERIMENT_NAMES)}")
+    bad = [n for n in names if n not in EXPERIMENT_NAMES]
+    if bad:
+        raise ConfigError(f"--only: unknown experiment {', '.join(map(repr, bad))}; valid names are "
+                          f"{', '.join(EXPERIMENT_NAMES)}")
+    return tuple(n for n in EXPERIMENT_NAMES if n in names)
+
+
+def build_configs(preset_name: str, names: Sequence[str],
+                  checkpoints: Path | None) -> dict[str, Any]:
+    """Every requested experiment's Config, validated before anything runs."""
+    if preset_name not in PRESET_NAMES:
+        raise ConfigError(f"--preset {preset_name!r}: valid presets are {', '.join(PRESET_NAMES)}")
+    extra = {"checkpoints_root": str(checkpoints)} if checkpoints is not None else {}
+    return {n: experiment_config(preset_name, n, **extra) for n in names}
+
+
+def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
+                    progress: bool) -> tuple[str | None, str]:
+    """Record total_cost on the cubic pendulum (a couple of sims per method) with rerun.
+
+    Returns (file name or None, a note for the report). The recording is written to a
+    temporary ``.rrd`` and renamed when complete; an identical earlier one is kept.
+    """
+    try:
+        from wncs_mj.recording import RunRecorder
+    except ImportError as exc:
+        return None, f"Recording skipped: the rerun recorder is not available ({exc})."
+    from eval.experiments.total_cost import eval_settings
+    from wncs_mj.control import build_controller
+    from wncs_mj.loop import (EvaluationConfig, checkpoint_hash, controller_rng,
+                              resolve_checkpoints, run_evaluation)
+    from wncs_mj.plants import load_plant
+
+    rec_cfg = recording_settings(preset_name)
+    methods = tuple(rec_cfg.pop("methods", tuple(total_cost_config.methods) + ("oracle",)))
+    missing = base.missing_checkpoints(RECORDING_PLANT, methods, total_cost_config.checkpoints_root)
+    methods = tuple(dict.fromkeys(m for m in methods if m not in missing))
+    if not methods:
+        return None, "Recording skipped: no checkpoint for the cubic pendulum."
+    settings = eval_settings(total_cost_config, RECORDING_PLANT, methods)
+    settings.update(rec_cfg)
+    cfg = EvaluationConfig(**settings)
+    plant = load_plant(RECORDING_PLANT)
+    root = resolve_checkpoints(cfg, plant.name)
+    final = Path(out_dir) / RECORDING_NAME
+    stamp = Path(out_dir) / f".{RECORDING_NAME}.json"
+    key = base.stable_hash({"config": cfg.to_dict(),
+                            "checkpoints": {m: base.folder_hash(root / m) for m in methods
+                                            if m != "oracle"}})
+    note = (f"{cfg.sims} simulation(s) x {cfg.steps} steps per method ({', '.join(methods)})"
+            + (f"; no checkpoint for {', '.join(missing)}" if missing else "") + ".")
+    if final.is_file() and stamp.is_file():
+        try:
+            if json.loads(stamp.read_text()).get("key") == key:
+                return final.name, "Recording unchanged since the last run: " + note
+        except (OSError, json.JSONDecodeError):
+            pass
+    controllers = {m: build_controller(m, plant, root, cfg.nc, controller_rng(cfg.seed, m))
+                   for m in methods}
+    hashes = {m: checkpoint_hash(c) for m, c in controllers.items()}
+    tmp = Path(out_dir) / f".partial-{os.getpid()}-{RECORDING_NAME}"
+    recorder = RunRecorder(tmp, plant, cfg.to_dict(), methods, range(cfg.sims), hashes)
+    try:
+        run_evaluation(cfg, on_block=recorder.on_block, progress=progress,
+                       controllers=controllers, plant=plant)
+        recorder.close()
+        os.replace(tmp, final)
+    except BaseException:
+        try:
+            recorder.close()
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        raise
+    base.atomic_write_text(stamp, json.dumps({"key": key}))
+    return final.name, "Recorded: " + note
+
+
+def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
+              only: Sequence[str] | None = None, force: bool = False, recording: bool = True,
+              checkpoints: Path | None = None, progress: bool = True) -> ReportInputs:
+    """Run (or load) the experiments and write the report; returns what the report shows."""
+    from tqdm.auto import tqdm
+
+    names = tuple(only) if only is not None else EXPERIMENT_NAMES
+    configs = build_configs(preset_name, names, checkpoints)
+    out = Path(out_dir) if out_dir is not None else Path("runs") / f"reproduce-{preset_name}"
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
+    bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
+    for name in bar:
+        bar.set_postfix_str(name)
+        try:
+            inputs.results[name] = base.run_experiment(experiment_module(name), configs[name], out,
+                                                       progress=progress, force=force)
+        except WncsError as exc:
+            inputs.failures[name] = str(exc)
+        except Exception as exc:  # a bug in one experiment must not lose the others
+            traceback.print_exc(file=sys.stderr)
+            inputs.failures[name] = f"{type(exc).__name__}: {exc}"
+    if recording and "total_cost" in names:
+        try:
+            inputs.recording, inputs.recording_note = record_headline(
+                preset_name, configs["total_cost"], out, progress)
+        except WncsError as exc:
+            inputs.recording_note = f"Recording failed: {exc}"
+    elif not recording:
+        inputs.recording_note = "Recording skipped (--no-recording)."
+    inputs.wall_s = time.perf_counter() - t0
+    write_report(inputs)
+    return inputs
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``wncs reproduce``; 0 if every experiment ran, 1 if some failed."""
+    names = parse_only(args.only)
+    inputs = reproduce(args.preset, args.out, names, force=args.force,
+                       recording=not args.no_recording, checkpoints=args.checkpoints,
+                       progress=not args.no_progress)
+    out = inputs.out_dir
+    for name in names:
+        if name in inputs.failures:
+            print(f"{name}: FAILED: {inputs.failures[name]}", file=sys.stderr)
+        else:
+            r = inputs.results[name]
+            state = "loaded" if r.skipped else f"{r.elapsed_s:.1f} s"
+            print(f"{name}: {state}: " + ", ".join(str(out / f) for f in r.files.values()))
+    if inputs.recording:
+        print(f"recording: {out / inputs.recording}  (open: rerun {out / inputs.recording})")
+    print(f"report: {out / 'report.md'}")
+    return 1 if inputs.failures else 0
