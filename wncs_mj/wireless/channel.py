@@ -59,10 +59,9 @@ def dbm_per_hz_to_w_per_hz(value_dbm_per_hz: float) -> float:
 
 
 def _finite(name: str, value: float, accepted: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name}={value!r} is not a number; accepted: {accepted}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name}={value!r} is not a number; accepted: {accepted}")
+    v = float(value)
     if not math.isfinite(v):
         raise ConfigError(f"{name}={value!r} is not finite; accepted: {accepted}")
     return v
