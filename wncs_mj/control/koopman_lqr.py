@@ -6,7 +6,10 @@ The belief lives in the latent space, one row per simulation:
 * ``observe(x, delivered)``: z := g_x(x) where a state was delivered, otherwise z is kept;
   returns x_tilde = decode_state(z) (the x part of z, de-normalised);
 * ``plan(h)``: h actions from the latent LQR, rolling the closed latent loop from z
-  (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the plant's limits;
+  (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the plant's monotone control
+  limits (``plant.monotone_control_low/high``: the control limits, narrowed to where h
+  is monotone -- [-1, 1] for the cubic transmission, beyond which more u gives less
+  torque), as the oracle controller clips;
 * ``advance(u_sent)``: z := K_x z + K_u w(u_sent), the latent model under the action the
   controller sent (it cannot know which action the actuator really applied).
 
@@ -82,8 +85,8 @@ class KoopmanLQRController:
             plant.target_state,
             plant.state_weights,
             plant.control_weights,
-            plant.control_low,
-            plant.control_high,
+            getattr(plant, "monotone_control_low", plant.control_low),
+            getattr(plant, "monotone_control_high", plant.control_high),
             LQRConfig(eps=eps, feedforward=feedforward),
         )
         self.name: str = model.kind
@@ -163,3 +166,34 @@ class KoopmanLQRController:
         if u.shape != (z.shape[0], self.model.control_dim):
             raise ConfigError(f"u_sent has shape {u.shape}; accepted ({z.shape[0]}, {self.model.control_dim})")
         self._z = self.lqr.step_belief(z, torch.as_tensor(u, dtype=torch.float32))
+
+
+def perfect_communication_rollout(
+    controller: Any, plant: Any, x_initial: np.ndarray, steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed loop with perfect links: the true state every step, first planned action applied.
+
+    Args:
+        controller: any controller of the interface (reset/observe/plan/advance).
+        x_initial: (N, D) initial states; steps: T control periods.
+
+    Returns:
+        (states (N, T+1, D), controls (N, T, D')) from MuJoCo (``plant.step``).
+    """
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ConfigError(f"steps={steps!r}: must be a positive integer")
+    x = np.asarray(x_initial, dtype=np.float64)
+    n = x.shape[0]
+    states = np.empty((n, steps + 1, plant.state_dim))
+    controls = np.empty((n, steps, plant.control_dim))
+    states[:, 0] = x
+    controller.reset(x)
+    delivered = np.ones(n, dtype=bool)
+    for t in range(steps):
+        controller.observe(x, delivered)
+        u = controller.plan(1)[:, 0]
+        controller.advance(u)
+        x = plant.step(x, u)
+        states[:, t + 1] = x
+        controls[:, t] = u
+    return states, controls

@@ -7,6 +7,9 @@ and returns an :class:`EvaluationResult` (metrics, traces, ``to_json_dict()``).
 from wncs_mj.loop.closed_loop import (
     EvaluationResult,
     LinkSetup,
+    checkpoint_hash,
+    controller_rng,
+    settings_dict,
     draw_randomness,
     link_setup,
     resolve_checkpoints,
@@ -18,6 +21,6 @@ from wncs_mj.loop.trace import TRACE_FIELDS, Trace
 
 __all__ = [
     "ACTUATOR_POLICIES", "EvaluationConfig", "EvaluationResult", "LEARNED_METHODS", "LinkSetup",
-    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "compute_metrics", "draw_randomness",
+    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "checkpoint_hash", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
     "link_setup", "resolve_checkpoints", "run_evaluation",
 ]

@@ -38,7 +38,8 @@ a_t = 1 (the energy cost of always sending; the battery floors at 0 and never bl
 delivery), and lambda * 1 per step enters the total cost.
 
 ``force_ca_failures = K``: the CA link fails on steps ca_failure_start ..
-ca_failure_start + K - 1 (default start 50), in every simulation.
+ca_failure_start + K - 1 (default start 50), in every simulation (with
+``perfect_comms`` too: then the window is the only CA failure).
 
 Divergence: a simulation whose state leaves the plant's divergence bound (or turns
 non-finite) is frozen (not stepped again; see :mod:`wncs_mj.loop.trace`) and counted;
@@ -114,22 +115,32 @@ class EvaluationResult:
 
     def config_dict(self) -> dict[str, Any]:
         """Every setting used: the config plus dt, plant identity and link constants."""
-        out: dict[str, Any] = {"dt": self.dt_s}
-        out.update(self.config.to_dict())
-        out["checkpoints"] = str(resolve_checkpoints(self.config, self.plant_name))
-        out["plant_name"] = self.plant_name
-        out["plant_sha256"] = self.plant_sha256
-        out["sc_power_w"] = self.links.sc_power_w
-        out["ca_power_w"] = self.links.ca_power_w
-        out["noise_psd_dbm_per_hz"] = self.links.noise_psd_dbm_per_hz
-        out["bandwidth_hz"] = self.links.bandwidth_hz
-        out["los_phase_rad"] = self.links.los_phase_rad
-        return out
+        return settings_dict(self.config, self.dt_s, self.plant_name, self.plant_sha256, self.links)
 
     def to_json_dict(self) -> dict[str, Any]:
         """``{"config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
         return {"config": self.config_dict(),
                 "methods": {m: dict(v) for m, v in self.metrics.items()}}
+
+
+def settings_dict(config: EvaluationConfig, dt_s: float, plant_name: str, plant_sha256: str,
+                  links: LinkSetup) -> dict[str, Any]:
+    """The JSON ``config`` block: ``{"dt": s, **config, plant identity, link constants}``.
+
+    Units: dt in s, powers in W, battery and sensing in J, snr_db and path_loss_db in
+    dB, noise_psd in dBm/Hz, bandwidth in Hz, noise_std in state units.
+    """
+    out: dict[str, Any] = {"dt": float(dt_s)}
+    out.update(config.to_dict())
+    out["checkpoints"] = str(resolve_checkpoints(config, plant_name))
+    out["plant_name"] = plant_name
+    out["plant_sha256"] = plant_sha256
+    out["sc_power_w"] = links.sc_power_w
+    out["ca_power_w"] = links.ca_power_w
+    out["noise_psd_dbm_per_hz"] = links.noise_psd_dbm_per_hz
+    out["bandwidth_hz"] = links.bandwidth_hz
+    out["los_phase_rad"] = links.los_phase_rad
+    return out
 
 
 def resolve_checkpoints(config: EvaluationConfig, plant_name: str) -> Path:
@@ -234,7 +245,7 @@ def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
     result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
                               plant_sha256=plant.file_sha256, links=links)
     for m, ctrl in built.items():
-        result.checkpoint_hashes[m] = _checkpoint_hash(ctrl)
+        result.checkpoint_hashes[m] = checkpoint_hash(ctrl)
         t0 = time.perf_counter()
         trace = _simulate(config, plant, ctrl, m, links, rnd, on_block, block_steps, progress)
         result.wall_s[m] = time.perf_counter() - t0
@@ -246,7 +257,8 @@ def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
     return result
 
 
-def _checkpoint_hash(ctrl: Any) -> str:
+def checkpoint_hash(ctrl: Any) -> str:
+    """A controller's checkpoint identity for records (``"oracle (no checkpoint)"``)."""
     for attr in ("checkpoint_hash", "checkpoint_sha256"):
         v = getattr(ctrl, attr, None)
         if isinstance(v, str):
@@ -324,7 +336,7 @@ def _simulate(config: EvaluationConfig, plant: Any, ctrl: Any, method: str, link
                 raise ConfigError(f"controller {method!r} planned shape {plan.shape}: expected "
                                   f"({n}, {config.nc}, {Du})")
             if config.perfect_comms:
-                ca_ok = ones.copy()
+                ca_ok = ~np.full(n, forced[t])
             else:
                 ca_ok = (p_ca * rnd.ca_gain[:, t] >= ref) & ~forced[t]
             plan_safe = np.where(np.isfinite(plan), plan, 0.0)

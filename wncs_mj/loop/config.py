@@ -53,7 +53,8 @@ class EvaluationConfig:
         sensing_j: sensing energy p_s per step in J (>= 0).
         recharge_steps: battery recharge period T' in steps (>= 1), ``None``: never.
         perfect_comms: every state and every command delivered (a_t = 1 each step;
-            the battery and queue still follow their recursions with a_t = 1).
+            the battery and queue still follow their recursions with a_t = 1);
+            forced CA failures still apply.
         force_ca_failures: K >= 0 consecutive CA failures on every simulation for
             steps ``ca_failure_start .. ca_failure_start + K - 1``.
         ca_failure_start: first step of the forced CA failures (default 50).

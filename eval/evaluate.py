@@ -1,0 +1,191 @@
+"""``wncs evaluate``: the batched closed-loop evaluation of one plant, several methods.
+
+Defaults are the paper's parameter table (100 simulations x 1000 steps, V = 10,
+lambda = 1, delta = 0.3, N_c = 10, kappa = 10, outage 1e-3, 20 dB, p_s = 1e-5,
+p_b,0 = 1) and the shipped checkpoints ``checkpoints/<plant>/<method>/``. Prints a table
+(one column per method); ``--json FILE`` writes, atomically,
+
+    {"config": {"dt": <control period s>, ...every setting used...},
+     "methods": {"<method>": {<metric>: <value>, ...}}}
+
+and ``--record FILE.rrd`` streams the first ``--record-sims`` simulations of every
+method into a rerun recording (``--connect`` also to a running viewer).
+
+Examples::
+
+    wncs evaluate --plant double_pendulum_cubic
+    wncs evaluate --plant cartpole --methods oracle --sims 8 --steps 200 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from wncs_mj.errors import ConfigError
+
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register ``wncs evaluate``'s options on ``parser``."""
+    from wncs_mj.loop.config import ACTUATOR_POLICIES, METHODS, EvaluationConfig
+
+    d = EvaluationConfig()
+    parser.add_argument("--plant", required=True, help="registered plant name or MJCF path")
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help=f"comma-separated methods among {','.join(METHODS)} (default: all)")
+    parser.add_argument("--actuator", default=d.actuator, help=f"CA-failure policy: {'|'.join(ACTUATOR_POLICIES)}")
+    parser.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
+                        help="folder holding <method>/ checkpoints (default checkpoints/<plant>/)")
+    parser.add_argument("--sims", type=int, default=d.sims, help="simulations N (default %(default)s)")
+    parser.add_argument("--steps", type=int, default=d.steps, help="control steps T (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="root seed (default %(default)s)")
+    parser.add_argument("--outage", type=float, default=d.outage, help="outage threshold in (0,1) (default %(default)s)")
+    parser.add_argument("--snr-db", type=float, default=d.snr_db, help="SNR threshold gamma0, dB (default %(default)s)")
+    parser.add_argument("--kappa", type=float, default=d.kappa, help="Rician K-factor (default %(default)s)")
+    parser.add_argument("--V", type=float, default=d.V, dest="V", help="drift-plus-penalty weight V (default %(default)s)")
+    parser.add_argument("--lambda", type=float, default=d.lam, dest="lam",
+                        help="weight of transmissions in the total cost (default %(default)s)")
+    parser.add_argument("--delta", type=float, default=d.delta, help="prediction-error threshold (default %(default)s)")
+    parser.add_argument("--nc", type=int, default=d.nc, help="planned actions per command packet N_c (default %(default)s)")
+    parser.add_argument("--path-loss-db", type=float, default=d.path_loss_db, help="path loss, dB (default %(default)s)")
+    parser.add_argument("--battery-j", type=float, default=d.battery_j, help="initial battery, J (default %(default)s)")
+    parser.add_argument("--sensing-j", type=float, default=d.sensing_j, help="sensing energy per step, J (default %(default)s)")
+    parser.add_argument("--recharge-steps", type=int, default=None, metavar="T'", help="recharge period in steps (default: never)")
+    parser.add_argument("--perfect-comms", action="store_true", help="deliver every state and command")
+    parser.add_argument("--force-ca-failures", type=int, default=0, metavar="K",
+                        help="K consecutive CA failures from --ca-failure-start (default 0)")
+    parser.add_argument("--ca-failure-start", type=int, default=d.ca_failure_start,
+                        help="first step of the forced CA failures (default %(default)s)")
+    parser.add_argument("--noise-std", type=float, default=d.noise_std,
+                        help="plant-noise std per state entry (default %(default)s)")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
+    parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
+    parser.add_argument("--record-sims", type=int, default=3, metavar="K",
+                        help="record the first K simulations of each method (default %(default)s)")
+    parser.add_argument("--connect", action="store_true", help="also stream the recording to a running rerun viewer")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+def config_from_args(args: argparse.Namespace) -> Any:
+    """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
+    from wncs_mj.loop.config import EvaluationConfig
+
+    methods = tuple(m.strip() for m in str(args.methods).split(",") if m.strip())
+    return EvaluationConfig(
+        plant=args.plant, methods=methods, actuator=args.actuator, checkpoints=args.checkpoints,
+        sims=args.sims, steps=args.steps, seed=args.seed, outage=args.outage, snr_db=args.snr_db,
+        kappa=args.kappa, V=args.V, lam=args.lam, delta=args.delta, nc=args.nc,
+        path_loss_db=args.path_loss_db, battery_j=args.battery_j, sensing_j=args.sensing_j,
+        recharge_steps=args.recharge_steps, perfect_comms=bool(args.perfect_comms),
+        force_ca_failures=args.force_ca_failures, ca_failure_start=args.ca_failure_start,
+        noise_std=args.noise_std)
+
+
+def format_table(metrics: dict[str, dict[str, float]]) -> str:
+    """Metrics as a plain-text table: one row per metric, one column per method."""
+    from wncs_mj.loop.metrics import METRIC_KEYS
+
+    methods = list(metrics)
+    keys = [k for k in METRIC_KEYS if any(k in metrics[m] for m in methods)]
+    w0 = max(len(k) for k in keys)
+    cols = [max(12, len(m)) for m in methods]
+    lines = ["  ".join([" " * w0] + [m.rjust(c) for m, c in zip(methods, cols)])]
+    for k in keys:
+        cells = []
+        for m, c in zip(methods, cols):
+            v = metrics[m].get(k, float("nan"))
+            cells.append(_fmt(v).rjust(c))
+        lines.append("  ".join([k.ljust(w0)] + cells))
+    return "\n".join(lines)
+
+
+def _fmt(v: float) -> str:
+    if not isinstance(v, (int, float)) or math.isnan(v):
+        return "nan"
+    if v == int(v) and abs(v) < 1e6:
+        return f"{int(v)}"
+    if abs(v) >= 1e4 or abs(v) < 1e-3:
+        return f"{v:.4g}"
+    return f"{v:.4f}"
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write ``payload`` as JSON to ``path`` via a temp file in the same folder."""
+    path = Path(path)
+    text = json.dumps(payload, indent=2, sort_keys=False, allow_nan=True) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the evaluation the arguments describe; print the table; exit code 0."""
+    from wncs_mj.control import build_controller
+    from wncs_mj.loop.closed_loop import (checkpoint_hash, controller_rng, link_setup,
+                                          resolve_checkpoints, run_evaluation, settings_dict)
+    from wncs_mj.plants import load_plant
+
+    config = config_from_args(args)
+    if isinstance(args.record_sims, bool) or args.record_sims < 1:
+        raise ConfigError(f"--record-sims {args.record_sims}: expected an integer >= 1")
+    if args.json is not None and not Path(args.json).parent.resolve().is_dir():
+        raise ConfigError(f"--json {args.json}: folder {Path(args.json).parent} does not exist")
+    if args.record is not None:
+        if Path(args.record).suffix != ".rrd":
+            raise ConfigError(f"--record {args.record}: expected a path ending in .rrd")
+        if not Path(args.record).parent.resolve().is_dir():
+            raise ConfigError(f"--record {args.record}: folder {Path(args.record).parent} does not exist")
+    if args.connect and args.record is None:
+        raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
+
+    plant = load_plant(config.plant)
+    ckpt_root = resolve_checkpoints(config, plant.name)
+    controllers = {m: build_controller(m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
+                   for m in config.methods}
+
+    recorder = None
+    if args.record is not None:
+        try:
+            from wncs_mj.recording import RunRecorder
+        except ImportError as exc:
+            raise ConfigError(f"--record needs wncs_mj.recording.RunRecorder, not in this build ({exc})") from exc
+        links, _ = link_setup(config)
+        settings = settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links)
+        sim_ids = range(min(args.record_sims, config.sims))
+        recorder = RunRecorder(args.record, plant, settings, config.methods, sim_ids,
+                               {m: checkpoint_hash(c) for m, c in controllers.items()},
+                               connect=bool(args.connect))
+    try:
+        result = run_evaluation(config, on_block=recorder.on_block if recorder else None,
+                                progress=not args.no_progress, controllers=controllers, plant=plant)
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+    payload = result.to_json_dict()
+    if args.json is not None:
+        write_json_atomic(args.json, payload)
+    print(f"{plant.name}: {config.sims} sims x {config.steps} steps, dt {plant.control_period_s} s, "
+          f"actuator {config.actuator}, SC/CA power {result.links.sc_power_w:.3g} W"
+          + (", perfect comms" if config.perfect_comms else ""))
+    print(format_table(result.metrics))
+    walls = ", ".join(f"{m} {s:.1f} s" for m, s in result.wall_s.items())
+    print(f"wall time: {walls}", file=sys.stderr)
+    if args.json is not None:
+        print(f"wrote {args.json}")
+    if args.record is not None:
+        print(f"wrote {args.record}")
+    return 0
