@@ -11,10 +11,10 @@ from wncs_mj.errors import ConfigError
 from wncs_mj.wireless import RicianChannel, RicianChannelConfig, db_to_linear, dbm_per_hz_to_w_per_hz, linear_to_db
 
 
-@pytest.mark.parametrize("kappa", [0.0, 1.0, 3.0, 10.0])
+@pytest.mark.parametrize("kappa, snr_db", [(0.0, 0.0), (1.0, 10.0), (3.0, 40.0), (10.0, 20.0)])
 @pytest.mark.parametrize("target", [1e-2, 0.2, 0.6])
-def test_monte_carlo_outage_matches_formula(kappa: float, target: float) -> None:
-    ch = RicianChannel(RicianChannelConfig(kappa=kappa, los_phase_rad=0.7, snr_threshold_db=20.0, path_loss_db=30.0))
+def test_monte_carlo_outage_matches_formula(kappa: float, snr_db: float, target: float) -> None:
+    ch = RicianChannel(RicianChannelConfig(kappa=kappa, los_phase_rad=0.7, snr_threshold_db=snr_db, path_loss_db=30.0))
     p = ch.least_power_w(target)
     n = 1_000_000
     rng = np.random.default_rng(int(kappa * 100 + target * 1000))
@@ -24,6 +24,11 @@ def test_monte_carlo_outage_matches_formula(kappa: float, target: float) -> None
     assert abs(o - target) < 1e-9 * max(1.0, 1 / target)
     se = math.sqrt(o * (1 - o) / n)
     assert abs(o_mc - o) < 4 * se, (o_mc, o, se)
+    # and at a power the inverse did not produce (half of it): outage is larger there
+    success_half = ch.transmit(rng, np.full(n, p / 2))
+    o_half = float(ch.outage_probability(p / 2))
+    assert o_half > o
+    assert abs((1.0 - success_half.mean()) - o_half) < 4 * math.sqrt(o_half * (1 - o_half) / n)
 
 
 @pytest.mark.parametrize("kappa", [0.0, 2.0, 10.0])
