@@ -174,3 +174,7 @@ def test_rejects_bad_input() -> None:
         s.schedule(np.zeros(3), np.ones(3), np.ones(2), 0.1, 0.0, np.zeros(3))
     with pytest.raises(ConfigError, match="error_if_skip"):
         s.schedule(np.zeros(1), np.ones(1), np.ones(1), 0.1, 0.0, np.array([np.nan]))
+    with pytest.raises(ConfigError, match="error_if_skip"):
+        s.schedule(np.zeros(2), np.ones(2), np.ones(2), 0.1, 0.0, np.zeros(3))
+    with pytest.raises(ConfigError, match="queue"):
+        s.schedule(-np.ones(2), np.ones(2), np.ones(2), 0.1, 0.0, np.zeros(2))

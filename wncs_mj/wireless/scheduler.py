@@ -165,15 +165,18 @@ class LyapunovScheduler:
             sensing_j: scalar or (N,) p_s >= 0 (J).
             error_if_skip: (N,) E_hat(||x_last||, beta_{t-1} + 1); +inf forces a = 1.
         """
-        q = np.asarray(queue, dtype=float)
-        if q.ndim != 1:
-            raise ConfigError(f"queue has shape {q.shape}; accepted: (N,)")
-        n = q.shape[0]
+        q0 = np.asarray(queue, dtype=float)
+        if q0.ndim != 1:
+            raise ConfigError(f"queue has shape {q0.shape}; accepted: (N,)")
+        n = q0.shape[0]
+        q = _vec("queue", q0, n)
         pb = _vec("battery_j", battery_j, n)
         beta = _vec("aoi_prev", aoi_prev, n)
         p_sc = _vec("sc_power_w", sc_power_w, n)
         p_s = _vec("sensing_j", sensing_j, n)
-        err = np.broadcast_to(np.asarray(error_if_skip, dtype=float), (n,))
+        err = np.asarray(error_if_skip, dtype=float)
+        if err.shape != (n,):
+            raise ConfigError(f"error_if_skip has shape {err.shape}; accepted: ({n},)")
         if np.any(np.isnan(err)):
             raise ConfigError("error_if_skip has NaN entries; accepted: numbers or +inf")
         V = float(self.config.V)
@@ -216,7 +219,8 @@ class LyapunovScheduler:
                 cons += [p["c1"] * cp.square(a) + p["c2"] * a + p["c3"] <= 0]
             obj = cp.Minimize(p["c_gamma"] * g + p["c_a"] * a + p["const"])
             prob = cp.Problem(obj, cons)
-            assert prob.is_dcp(dpp=True)
+            if not prob.is_dcp(dpp=True):  # a programming error, not a user error
+                raise RuntimeError("scheduler reference problem is not DPP")
             return {"problem": prob, "a": a, "gamma": g, "params": p}
 
         return {"convex": build(False), "sdp": build(True)}
