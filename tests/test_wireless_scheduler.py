@@ -178,3 +178,44 @@ def test_rejects_bad_input() -> None:
         s.schedule(np.zeros(2), np.ones(2), np.ones(2), 0.1, 0.0, np.zeros(3))
     with pytest.raises(ConfigError, match="queue"):
         s.schedule(-np.ones(2), np.ones(2), np.ones(2), 0.1, 0.0, np.zeros(2))
+
+
+def test_wireless_loop_keeps_the_error_bound() -> None:
+    """Scheduler + sensor + channel over many steps: E_hat(beta) <= delta is kept.
+
+    E_hat = 0.01 beta (degree 1) and delta = 0.1 allow skipping only while
+    beta_{t-1} + 1 <= 10. With a reliable link (outage 1e-9) the AoI therefore never
+    exceeds 10; the battery never goes negative and pays every transmission; the queue
+    stays bounded (Q <= V + 1: above V the objective prefers Gamma = 1).
+    """
+    from wncs_mj.wireless import RicianChannel, RicianChannelConfig, Sensor, SensorConfig
+
+    rng = np.random.default_rng(7)
+    n, steps = 200, 400
+    model = PredictionErrorModel(1, (0.0, 0.01))
+    ch = RicianChannel(RicianChannelConfig(outage_threshold=1e-9))
+    p_sc = ch.least_power_w()
+    sensor = Sensor(SensorConfig(battery_j=1.0, sensing_j=1e-5), n)
+    sched = LyapunovScheduler(SchedulerConfig(V=10.0, delta=0.1))
+    sent = 0
+    for _ in range(steps):
+        err = model.predict(rng.uniform(0, 2, n), sensor.aoi + 1)
+        dec = sched.schedule(sensor.queue, sensor.battery_j, sensor.aoi, p_sc, 1e-5, err)
+        assert not dec.infeasible.any()
+        delivered = dec.a & ch.transmit(rng, np.where(dec.a, p_sc, 0.0))
+        sensor.step(dec.a, delivered, dec.gamma, p_sc)
+        sent += dec.a.sum()
+        assert sensor.aoi.max() <= 10
+        assert np.all(sensor.queue <= 11.0) and np.all(sensor.battery_j >= 0)
+    assert 0 < sent / (n * steps) < 0.5  # it does skip: sending every step is not optimal
+
+    # a battery that cannot pay: the error bound becomes infeasible and is flagged
+    poor = Sensor(SensorConfig(battery_j=1e-3, sensing_j=0.0), n)
+    flagged = False
+    for _ in range(30):
+        err = model.predict(np.ones(n), poor.aoi + 1)
+        dec = sched.schedule(poor.queue, poor.battery_j, poor.aoi, 4e-4, 0.0, err)
+        flagged |= bool(dec.infeasible.any())
+        poor.step(dec.a, dec.a.copy(), dec.gamma, 4e-4)
+        assert np.all(poor.battery_j >= 0)
+    assert flagged and poor.aoi.max() > 10
