@@ -68,8 +68,11 @@ def _comparison(result: ExperimentResult) -> list[str]:
         return []
     rows = []
     for p in nums:
-        ours = result.summary.get(p.key, math.nan)
-        ratio = (ours / p.value) if isinstance(ours, (int, float)) and p.value else math.nan
+        ours = result.summary.get(p.key)
+        if not isinstance(ours, (int, float)) or isinstance(ours, bool):
+            rows.append([p.label, p.value, "not measured", "-", p.where])
+            continue
+        ratio = ours / p.value if p.value else math.nan
         rows.append([p.label, p.value, ours, ratio, p.where])
     return (["**Ours beside the paper's printed numbers** (ratio = ours / paper):", ""]
             + _md_table(["quantity", "paper", "ours", "ratio", "paper source"], rows) + [""])

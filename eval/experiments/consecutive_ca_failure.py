@@ -10,7 +10,6 @@ and the same scheduler.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,6 +88,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      "control_cost_mean": float(np.nanmean(per_sim)),
                      "control_cost_std": float(np.nanstd(per_sim)),
                      "true_cost": out["metrics"]["true_cost"],
+                     "ca_failures": out["metrics"]["ca_failures"],
                      "stabilised_fraction": out["metrics"]["stabilised_fraction"]})
     res.tables = {NAME: rows}
     s = res.summary

@@ -87,6 +87,16 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         f"<= 25 dB mean) for kappa "
         + (", ".join(f"{k:g}" for k in ks if rises[k]) or "none")
         + f" (paper: 3 and 5, not 10). " + "; ".join(parts) + ".")
+    true_parts = []
+    for k in ks:
+        snr, tr = power_sweep.series(rows, "kappa", k, "true_cost")
+        ref = float(np.mean([c for x, c in zip(snr, tr) if x in low_snr]))
+        s[f"kappa={k:g}/true_rise_ratio"] = tr[-1] / ref if ref > 0 else float("nan")
+        true_parts.append(f"kappa {k:g}: {f(ref)} -> {f(tr[-1])}")
+    res.verdicts.append("on the true state (not the controller's belief) the cost goes from SNR <= 25 dB "
+                        f"to {snr_hi:g} dB: " + "; ".join(true_parts) + ". With an empty battery the "
+                        "belief is pure prediction, so J on the belief can stay low while the true "
+                        "plant drifts, and the lambda sum a_t term vanishes.")
     flat = []
     for k in ks:
         snr, tc = power_sweep.series(rows, "kappa", k, "total_cost")

@@ -1,0 +1,233 @@
+"""The paper's experiments at the ``tiny`` preset (oracle controller, no checkpoint):
+CSV columns and finite values, the physics and arithmetic they report, the report's
+headings, and skipping finished work on a rerun."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+from eval.experiments import EXPERIMENT_NAMES, base, experiment_module  # noqa: E402
+from eval.presets import POWER_PATH_LOSS_DB, experiment_config  # noqa: E402
+from wncs_mj.errors import ConfigError  # noqa: E402
+
+EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
+    "poly_error_vs_real_error": {
+        "poly_error_vs_real_error": {"beta", "x_norm", "real_error", "approx_error"},
+        "degrees": {"degree", "holdout_rmse"},
+    },
+    "total_cost": {"total_cost": {"plant", "method", "total_cost", "log10_total_cost", "control_cost",
+                                  "true_cost", "sc_per_step", "stabilised_fraction"}},
+    "consecutive_ca_failure": {"consecutive_ca_failure": {"policy", "failures", "control_cost_mean",
+                                                          "control_cost_std"}},
+    "stat_no_of_a": {"stat_no_of_a": {"outage", "peak_aoi_mean", "peak_aoi_var", "sc_transmissions"},
+                     "a_vs_time": {"outage", "step", "scheduled_fraction", "cumulative_transmissions"}},
+    "battery_usage_snr": {"battery_usage_snr": {"delta", "snr_db", "sc_packet_power_w", "sc_energy_j",
+                                                "least_power_w"}},
+    "battery_usage_k": {"battery_usage_k": {"kappa", "snr_db", "sc_packet_power_w", "sc_energy_j",
+                                            "least_power_w"}},
+    "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
+                                    "battery_empty_fraction"}},
+}
+TEXT_COLUMNS = {"plant", "method", "policy"}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory):
+    from eval.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce-tiny")
+    inputs = reproduce("tiny", out, progress=False)
+    return out, inputs
+
+
+def _csv(out: Path, result: base.ExperimentResult, table: str) -> list[dict[str, str]]:
+    return base.read_csv(out / result.files[f"csv:{table}"])
+
+
+def test_every_experiment_ran(tiny_run) -> None:
+    out, inputs = tiny_run
+    assert inputs.failures == {}
+    assert list(inputs.results) == list(EXPERIMENT_NAMES)
+
+
+@pytest.mark.parametrize("name", EXPERIMENT_NAMES)
+def test_csv_columns_and_finite_values(tiny_run, name: str) -> None:
+    out, inputs = tiny_run
+    r = inputs.results[name]
+    for table, cols in EXPECTED_COLUMNS[name].items():
+        rows = _csv(out, r, table)
+        assert rows, f"{name}/{table} is empty"
+        assert cols <= set(rows[0]), f"{name}/{table} lacks {cols - set(rows[0])}"
+        for row in rows:
+            for k, v in row.items():
+                if k not in TEXT_COLUMNS:
+                    assert math.isfinite(float(v)), f"{name}/{table}: {k}={v}"
+    for key, fname in r.files.items():
+        assert (out / fname).is_file(), key
+        if key.startswith("png:"):
+            assert (out / fname).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_lists_every_experiment_under_its_label(tiny_run) -> None:
+    out, inputs = tiny_run
+    text = (out / "report.md").read_text()
+    headings = [ln for ln in text.splitlines() if ln.startswith("## ")]
+    for name in EXPERIMENT_NAMES:
+        assert f"## {name}" in headings
+    assert "### a_vs_time" in text
+    assert [h[3:] for h in headings if h[3:] in EXPERIMENT_NAMES] == list(EXPERIMENT_NAMES)
+    assert "3.41e-08 W" in text  # the transmit-power finding, recomputed
+    assert f"Path loss used: **{POWER_PATH_LOSS_DB:g} dB**" in text
+    for r in inputs.results.values():
+        for fname in r.files.values():
+            if fname.endswith(".png"):
+                assert f"]({fname})" in text
+        for v in r.verdicts:
+            assert v in text
+
+
+def test_rerun_skips_finished_and_changed_config_reruns(tiny_run) -> None:
+    from eval.reproduce import reproduce
+
+    out, first = tiny_run
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob("*.csv")}
+    again = reproduce("tiny", out, progress=False)
+    assert all(r.skipped for r in again.results.values())
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*.csv")} == mtimes
+    for name in EXPERIMENT_NAMES:
+        assert again.results[name].summary == pytest.approx(first.results[name].summary, nan_ok=True)
+
+    module = experiment_module("stat_no_of_a")
+    changed = experiment_config("tiny", "stat_no_of_a", steps=31)
+    r = base.run_experiment(module, changed, out, progress=False)
+    assert not r.skipped
+    stored = json.loads(base.result_path(out, "stat_no_of_a").read_text())
+    assert stored["config"]["steps"] == 31
+    assert base.load_finished(module, experiment_config("tiny", "stat_no_of_a"), out) is None
+
+
+def test_power_sweep_matches_channel_formula(tiny_run) -> None:
+    from eval.experiments.power_sweep import least_power_w
+
+    out, inputs = tiny_run
+    rows = inputs.results["battery_usage_k"].tables["battery_usage_k"]
+    for r in rows:
+        # the loop's per-packet power is the least power meeting the outage threshold
+        assert r["sc_packet_power_w"] == pytest.approx(r["least_power_w"], rel=1e-9)
+        # the path loss multiplies the power by 10^(L/10)
+        assert r["least_power_w"] / r["least_power_w_no_path_loss"] == pytest.approx(
+            10 ** (POWER_PATH_LOSS_DB / 10), rel=1e-9)
+        # energy spent on SC transmissions cannot exceed the battery
+        assert r["sc_energy_j"] <= 1.0 + 1e-12
+        assert r["sc_energy_j"] == pytest.approx(r["sc_packet_power_w"] * r["sc_transmissions"], rel=1e-9)
+    by = {(r["kappa"], r["snr_db"]): r["least_power_w"] for r in rows}
+    assert by[(3.0, 40.0)] > by[(10.0, 40.0)]  # weaker LOS needs more power
+    assert by[(3.0, 40.0)] / by[(3.0, 20.0)] == pytest.approx(100.0, rel=1e-9)  # p ~ gamma0
+    # the chosen path loss makes the paper's most demanding packet cost the whole 1 J battery
+    assert least_power_w(40.0, 3.0, 1e-3, POWER_PATH_LOSS_DB) == pytest.approx(1.0, rel=1e-3)
+    # and the paper's own parameters give DESIGN.md's 3.4e-8 W
+    assert least_power_w(20.0, 10.0, 1e-3, 0.0) == pytest.approx(3.4e-8, rel=0.01)
+
+
+def test_total_cost_rows_are_consistent(tiny_run) -> None:
+    out, inputs = tiny_run
+    rows = inputs.results["total_cost"].tables["total_cost"]
+    for r in rows:
+        # total = control + lambda * transmissions per step (lambda = 1)
+        assert r["total_cost"] == pytest.approx(r["control_cost"] + r["sc_per_step"], rel=1e-9)
+        assert r["log10_total_cost"] == pytest.approx(math.log10(r["total_cost"]))
+        if r["method"].endswith("_perfect_comms"):
+            assert r["sc_per_step"] == pytest.approx(1.0)  # a_t = 1 every step
+            # every state delivered: the belief is the true state, so both costs agree
+            assert r["control_cost"] == pytest.approx(r["true_cost"], rel=1e-6)
+
+
+def test_consecutive_failures_policies_agree_without_failures(tiny_run) -> None:
+    out, inputs = tiny_run
+    rows = inputs.results["consecutive_ca_failure"].tables["consecutive_ca_failure"]
+    k0 = [r for r in rows if r["failures"] == 0]
+    assert {r["policy"] for r in k0} == {"b1", "b2", "cache"}
+    if all(r["ca_failures"] == 0 for r in k0):  # no CA loss at all: policies are identical
+        assert len({r["control_cost_mean"] for r in k0}) == 1
+    forced = [r for r in rows if r["failures"] > 0]
+    assert all(r["ca_failures"] >= r["failures"] for r in forced)
+
+
+def test_a_vs_time_is_cumulative(tiny_run) -> None:
+    out, inputs = tiny_run
+    r = inputs.results["stat_no_of_a"]
+    steps = r.tables["a_vs_time"]
+    for o in {s["outage"] for s in steps}:
+        sub = sorted((s for s in steps if s["outage"] == o), key=lambda s: s["step"])
+        frac = np.array([s["scheduled_fraction"] for s in sub])
+        assert np.all((frac >= 0) & (frac <= 1))
+        assert np.allclose(np.cumsum(frac), [s["cumulative_transmissions"] for s in sub])
+    for row in r.tables["stat_no_of_a"]:
+        assert row["sc_per_1000_steps"] == pytest.approx(1000 * row["sc_transmissions"] / r.config["steps"])
+
+
+def test_poly_degrees_are_compared_on_held_out_samples(tiny_run) -> None:
+    out, inputs = tiny_run
+    r = inputs.results["poly_error_vs_real_error"]
+    degrees = r.tables["degrees"]
+    assert [d["degree"] for d in degrees] == [1, 2, 3]
+    assert all(d["holdout_rmse"] >= 0 for d in degrees)
+    assert r.summary["best_holdout_degree"] == min(degrees, key=lambda d: d["holdout_rmse"])["degree"]
+    assert {row["beta"] for row in r.tables["poly_error_vs_real_error"]} <= {3, 6}
+    assert all(row["real_error"] >= 0 and row["approx_error"] >= 0
+               for row in r.tables["poly_error_vs_real_error"])
+
+
+def test_summarise_trace_matches_loop_metrics() -> None:
+    """Our per-simulation costs agree with the loop's metrics on a hand-made trace."""
+    from wncs_mj.loop import Trace, compute_metrics
+
+    rng = np.random.default_rng(3)
+    n, t = 3, 12
+    tr = Trace.empty(n, t, 2, 1)
+    tr.x_true[:] = 0.0
+    tr.cost[:] = rng.uniform(0, 2, (n, t))
+    tr.scheduled[:] = rng.uniform(size=(n, t)) < 0.3
+    tr.sc_power_w[:] = np.where(tr.scheduled, 0.25, 0.0)
+    tr.aoi[:] = 1.0
+    tr.battery_j[:] = 1.0
+    tr.diverged_at[1] = 7  # frozen after 7 steps
+    tr.cost[1, 7:] = np.nan
+    tr.scheduled[1, 7:] = False
+    met = compute_metrics(tr, 1.0, np.zeros((n, t)), np.ones(n, bool))
+    s = base.summarise_trace(met, tr, 1.0, first_steps=5)
+    assert np.mean(s["total_cost_per_sim"]) == pytest.approx(met["total_cost"])
+    assert np.mean(s["control_cost_per_sim"]) == pytest.approx(met["control_cost"])
+    assert np.mean(s["sc_count_per_sim"]) == pytest.approx(met["sc_scheduled"])
+    assert s["sc_energy_j_per_sim"] == pytest.approx(0.25 * np.array(s["sc_count_per_sim"]))
+    assert len(s["scheduled_first"]) == 5
+
+
+def test_configs_reject_bad_values() -> None:
+    with pytest.raises(ConfigError, match="outages"):
+        experiment_config("tiny", "stat_no_of_a", outages=(1.5,))
+    with pytest.raises(ConfigError, match="failures"):
+        experiment_config("tiny", "consecutive_ca_failure", failures=(0, 40))
+    with pytest.raises(ConfigError, match="method"):
+        experiment_config("tiny", "battery_usage_k", method="lqr")
+    with pytest.raises(ConfigError, match="unknown experiment"):
+        experiment_module("nope")
+    with pytest.raises(ConfigError, match="valid presets"):
+        experiment_config("huge", "total_cost")
+
+
+def test_csv_write_is_all_or_nothing(tmp_path: Path) -> None:
+    with pytest.raises(ValueError):
+        base.write_csv(tmp_path / "a.csv", [{"x": 1.0}, {"y": 2.0}])
+    assert list(tmp_path.iterdir()) == []
+    base.write_csv(tmp_path / "a.csv", [{"x": 0.1}, {"x": 2.0}])
+    assert base.read_csv(tmp_path / "a.csv") == [{"x": "0.1"}, {"x": "2.0"}]
+    assert [p.name for p in tmp_path.iterdir()] == ["a.csv"]

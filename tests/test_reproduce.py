@@ -1,0 +1,55 @@
+"""``wncs reproduce`` on the command line: bad input fails cleanly, --only selects."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+from eval.experiments import EXPERIMENT_NAMES  # noqa: E402
+from eval.reproduce import parse_only  # noqa: E402
+from wncs_mj.cli import main  # noqa: E402
+from wncs_mj.errors import ConfigError  # noqa: E402
+
+
+def test_unknown_only_name_lists_valid_names_and_writes_nothing(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    rc = main(["reproduce", "--preset", "tiny", "--out", str(out), "--only", "total_cost,bogus"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1
+    assert "'bogus'" in err
+    for name in EXPERIMENT_NAMES:
+        assert name in err
+    assert not out.exists()
+
+
+def test_unknown_preset_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    rc = main(["reproduce", "--preset", "huge", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "valid presets" in err and "quick" in err and "paper" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_parse_only_keeps_paper_order() -> None:
+    assert parse_only(None) == EXPERIMENT_NAMES
+    assert parse_only("totalcost_k, total_cost") == ("total_cost", "totalcost_k")
+    with pytest.raises(ConfigError):
+        parse_only(" , ")
+
+
+def test_only_runs_the_named_experiment(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    rc = main(["reproduce", "--preset", "tiny", "--out", str(out), "--only", "battery_usage_k",
+               "--no-progress"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "battery_usage_k.csv" in printed and "report.md" in printed
+    assert (out / "battery_usage_k.csv").is_file() and (out / "battery_usage_k.png").is_file()
+    assert not (out / "total_cost.csv").exists()
+    text = (out / "report.md").read_text()
+    assert "## battery_usage_k" in text and "## total_cost" not in text
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
