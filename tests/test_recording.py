@@ -409,3 +409,63 @@ def test_killed_writer_leaves_a_readable_prefix(tmp_path, plant):
         np.testing.assert_array_equal(scalars(ent), trace[key][1, :150])
     assert len(ents["/proposed/sim_1/plant/bodies/pendulum1"]["steps"]) == 150
     assert "/meta/config" in ents
+
+
+# ------------------------------------------------------------------------- live viewer
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_to_absent_viewer_is_a_config_error_before_writing(tmp_path, plant):
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    with pytest.raises(ConfigError, match="no rerun viewer listening"):
+        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS, connect=url)
+    with pytest.raises(ConfigError, match="not a rerun gRPC url"):
+        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS, connect="http://x")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_connect_streams_to_a_viewer_and_the_file_survives_its_loss(tmp_path, plant, traces):
+    """A headless `rerun --save` stands in for the viewer; it is stopped half-way."""
+    import socket
+    import time
+
+    port = free_port()
+    received = tmp_path / "viewer.rrd"
+    exe = Path(sys.executable).with_name("rerun")
+    server = subprocess.Popen([str(exe), "--port", str(port), "--save", str(received)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(200):
+            try:
+                socket.create_connection(("127.0.0.1", port), 0.2).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        tr = traces["proposed"]
+        rec = RunRecorder(tmp_path / "run.rrd", plant, CONFIG, ("proposed",), (0,),
+                          connect=f"rerun+http://127.0.0.1:{port}/proxy")
+        rec.on_block("proposed", 0, 30, block_slice(tr, 0, 30))
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=20)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rec.on_block("proposed", 30, 45, block_slice(tr, 30, 45))
+            rec.on_block("proposed", 45, 60, block_slice(tr, 45, 60))
+            rec.close()
+        assert sum("viewer unreachable" in str(w.message) for w in caught) <= 1
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait()
+    viewer_side = read_rrd(received)["/proposed/sim_0/cost/J"]
+    np.testing.assert_array_equal(viewer_side["steps"], np.arange(30))
+    np.testing.assert_array_equal(scalars(viewer_side), tr["cost"][0, :30])
+    file_side = read_rrd(tmp_path / "run.rrd")["/proposed/sim_0/cost/J"]
+    np.testing.assert_array_equal(scalars(file_side), tr["cost"][0, :T])

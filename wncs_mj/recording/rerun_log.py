@@ -27,6 +27,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import socket
+import urllib.parse
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -120,6 +123,27 @@ def series_entity(spec: SeriesSpec, name: str | None = None) -> str:
         return spec.entity
     assert name is not None
     return spec.entity.format(name=rr.escape_entity_path_part(name))
+
+
+DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def _grpc_url(connect: bool | str) -> str | None:
+    """The viewer url for ``connect`` (None: no viewer), checked to be listening."""
+    if connect is False:
+        return None
+    url = DEFAULT_GRPC_URL if connect is True else str(connect)
+    parsed = urllib.parse.urlparse(url)
+    if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname or not parsed.port:
+        raise ConfigError(f"viewer url {url!r} is not a rerun gRPC url like {DEFAULT_GRPC_URL!r}")
+    try:
+        socket.create_connection((parsed.hostname, parsed.port), timeout=2.0).close()
+    except OSError as exc:
+        raise ConfigError(
+            f"no rerun viewer listening at {url} ({exc.strerror or exc}); start one with `rerun` "
+            "or record to the file only"
+        ) from None
+    return url
 
 
 def _json_default(obj: Any) -> Any:
@@ -423,7 +447,11 @@ class RunRecorder:
     checkpoint_hashes:
         method -> checkpoint hash, stored as metadata.
     connect:
-        also stream to a running viewer over gRPC (default url) — only with a path target.
+        also stream to a running viewer over gRPC — only with a path target. ``True``
+        uses rerun's default url (:data:`DEFAULT_GRPC_URL`, what ``rerun`` listens on),
+        a string is the viewer's url. A viewer that is not listening is a ConfigError
+        before anything is written; one that goes away mid-run is warned about once and
+        the file keeps being written.
     """
 
     def __init__(
@@ -434,7 +462,7 @@ class RunRecorder:
         methods: Sequence[str],
         sim_ids: Iterable[int],
         checkpoint_hashes: Mapping[str, str] | None = None,
-        connect: bool = False,
+        connect: bool | str = False,
     ) -> None:
         self.methods: tuple[str, ...] = tuple(methods)
         self.sim_ids: tuple[int, ...] = tuple(int(k) for k in sim_ids)
@@ -465,11 +493,13 @@ class RunRecorder:
         self.delta = _find_delta(config_map)
         self._next_start: dict[str, int] = {m: 0 for m in self.methods}
         self._closed = False
+        self._connected = connect is not False
+        self._viewer_lost = False
 
         blueprint = default_blueprint(self.methods, self.sim_ids)
         if isinstance(target, rr.RecordingStream):
-            if connect:
-                raise ConfigError("connect=True needs a file path target; connect the given stream yourself")
+            if connect is not False:
+                raise ConfigError("connect needs a file path target; connect the given stream yourself")
             self.path: Path | None = None
             self.rec = target
             self._owns_stream = False
@@ -480,11 +510,12 @@ class RunRecorder:
                 raise ConfigError(f"recording path must end in .rrd, got {str(path)!r}")
             if not path.parent.is_dir():
                 raise ConfigError(f"recording folder {str(path.parent)!r} does not exist")
+            url = _grpc_url(connect)
             self.path = path
             self.rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
             self._owns_stream = True
-            if connect:
-                self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(), default_blueprint=blueprint)
+            if url is not None:
+                self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(url), default_blueprint=blueprint)
             else:
                 self.rec.save(path, default_blueprint=blueprint)
         self.rec.send_recording_name(f"{plant.name}: {', '.join(self.methods)}")
@@ -498,7 +529,7 @@ class RunRecorder:
                 log_series_styles(
                     self.rec, root, plant.state_names, plant.control_names, self.delta is not None
                 )
-        self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        self._flush()
 
     # -- per block ------------------------------------------------------------------------
 
@@ -580,16 +611,27 @@ class RunRecorder:
                 if start <= d < stop:
                     send_divergence(self.rec, root, _time_columns(np.array([d], dtype=np.int64), self.dt_s))
         self._next_start[method] = stop
-        self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        self._flush()
 
     # -- lifetime -------------------------------------------------------------------------
+
+    def _flush(self) -> None:
+        """Push everything logged so far to the sinks (the file gets it even if a viewer is gone)."""
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            if not self._connected:
+                raise
+            if not self._viewer_lost:
+                self._viewer_lost = True
+                warnings.warn(f"rerun viewer unreachable ({exc}); still writing {self.path}", stacklevel=3)
 
     def close(self) -> None:
         """Flush and, for a recorder that opened its own file, finish it (footer). Idempotent."""
         if self._closed:
             return
         self._closed = True
-        self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        self._flush()
         if self._owns_stream:
             self.rec.disconnect()
 
@@ -647,8 +689,6 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
     Raises RecordingError when the path is missing, not a file, not named ``.rrd`` or
     not a readable rerun recording.
     """
-    import warnings
-
     from rerun.chunk import RrdReader
 
     p = Path(path)
