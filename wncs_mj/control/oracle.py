@@ -19,8 +19,10 @@ tests check that both routes agree on an Euler copy of the plant.
 Control: K from python-control ``dlqr(A, B_u, Q, R)`` with the plant's Q and R;
 u = clip(u_hold - K (x - x0)) to the control limits, narrowed to where h is increasing
 (:func:`monotone_control_limits`: |u| <= 1 for the cubic, whose force folds back beyond).
-Prediction (``advance``) and planning use the same linear model:
-x' = x0 + A (x - x0) + B_u (u - u_hold); the plan rolls the closed linear loop.
+Prediction (``advance``) and planning use the same linearised physics with the
+transmission kept exact (the oracle knows h): x' = x0 + A (x - x0) + B (h(u) - h(u_hold)),
+B with respect to the force command; the plan rolls that closed loop. (A model linear
+in u would overestimate the cubic's torque wherever the LQR saturates.)
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ class Linearisation:
 
     Attributes:
         A: (D, D) state matrix in the plant's state order.
-        B: (D, D') input matrix with respect to u (before h).
+        B: (D, D') input matrix with respect to u (before h), B = B_force h'(u_hold).
+        B_force: (D, D') input matrix with respect to the force command c = h(u).
         x0: (D,) target state.
         u_hold: (D',) holding control (before h).
         substeps: physics steps per control period.
@@ -63,6 +66,7 @@ class Linearisation:
     x0: np.ndarray
     u_hold: np.ndarray
     substeps: int
+    B_force: np.ndarray | None = None
 
 
 def _velocity_aliases(joint: str) -> tuple[str, ...]:
@@ -170,7 +174,11 @@ def linearise(plant: Any, eps: float = 1e-6, method: str = "auto") -> Linearisat
     substeps = int(plant.n_substeps)
     if method == "rollout":
         A, B = _linearise_rollout(plant, x0, u_hold, eps)
-        return Linearisation(A=A, B=B, x0=x0.copy(), u_hold=u_hold.copy(), substeps=substeps)
+        dh = np.asarray(plant.transmission.derivative(u_hold), dtype=np.float64)
+        if np.any(dh == 0):
+            raise PlantError(f"plant {plant.name!r}: h'(u_hold) = 0, the oracle cannot act at the target")
+        return Linearisation(A=A, B=B, x0=x0.copy(), u_hold=u_hold.copy(), substeps=substeps,
+                             B_force=B / dh[None, :])
 
     d = mujoco.MjData(m)
     tidx = tangent_indices(plant)
@@ -193,8 +201,9 @@ def linearise(plant: Any, eps: float = 1e-6, method: str = "auto") -> Linearisat
     B_T = S @ B_s
     A = A_T[np.ix_(tidx, tidx)]
     dh = np.asarray(plant.transmission.derivative(u_hold), dtype=np.float64)
-    B = B_T[np.ix_(tidx, aidx)] * dh[None, :]
-    return Linearisation(A=A, B=B, x0=x0.copy(), u_hold=u_hold.copy(), substeps=substeps)
+    B_force = B_T[np.ix_(tidx, aidx)]
+    return Linearisation(A=A, B=B_force * dh[None, :], x0=x0.copy(), u_hold=u_hold.copy(),
+                         substeps=substeps, B_force=B_force)
 
 
 def _linearise_rollout(plant: Any, x0: np.ndarray, u_hold: np.ndarray,
@@ -288,6 +297,12 @@ class OracleController:
         self.K = lqr_gain(self.lin, np.asarray(plant.state_weights), np.asarray(plant.control_weights))
         self.error_model = error_model
         self._low, self._high = monotone_control_limits(plant)
+        if self.lin.B_force is not None:
+            self._B_force = self.lin.B_force
+        else:
+            self._B_force = self.lin.B / np.asarray(plant.transmission.derivative(self.lin.u_hold))[None, :]
+        self._plant_force = plant.force_command
+        self._c_hold = plant.force_command(self.lin.u_hold)
         self._belief: np.ndarray | None = None
 
     @classmethod
@@ -334,8 +349,13 @@ class OracleController:
         return np.clip(u, self._low, self._high)
 
     def predict_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The linear model's next state x0 + A (x - x0) + B (u - u_hold), (..., D)."""
-        return self.lin.x0 + (np.asarray(x) - self.lin.x0) @ self.lin.A.T + (np.asarray(u) - self.lin.u_hold) @ self.lin.B.T
+        """Next state x0 + A (x - x0) + B_force (h(u) - h(u_hold)), (..., D).
+
+        The physics linearised, the (known) transmission exact: where the LQR saturates
+        the cubic's h, a model linear in u would overestimate the torque.
+        """
+        dc = self._plant_force(u) - self._c_hold
+        return self.lin.x0 + (np.asarray(x) - self.lin.x0) @ self.lin.A.T + dc @ self._B_force.T
 
     def plan(self, horizon: int) -> np.ndarray:
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
