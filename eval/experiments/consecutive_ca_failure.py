@@ -128,6 +128,12 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the cache's standard deviation at K={ks[-1]} "
                         f"({f(sd['cache'])}) is {'the' if ok else 'not the'} narrowest "
                         f"(B1 {f(sd['b1'])}, B2 {f(sd['b2'])}).")
+    tr = {p: _series(rows, p, "true_cost")[-1] for p in ("b1", "b2", "cache")}
+    st = {p: _series(rows, p, "stabilised_fraction")[-1] for p in ("b1", "b2", "cache")}
+    res.verdicts.append(f"on the true state at K={ks[-1]} (J uses the controller's belief, which does not "
+                        f"see what the actuator applied): cost cache {f(tr['cache'])}, B1 {f(tr['b1'])}, "
+                        f"B2 {f(tr['b2'])}; stabilised fraction cache {f(st['cache'], 3)}, "
+                        f"B1 {f(st['b1'], 3)}, B2 {f(st['b2'], 3)}.")
     if any(k > config.nc for k in ks):
         res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
 
