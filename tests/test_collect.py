@@ -1,0 +1,109 @@
+"""Data collection: distributions, drop-and-count, determinism, file round trip."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from training.collect import (PRESETS, CollectConfig, collect, load_dataset, preset,
+                              random_actions, save_dataset)
+from wncs_mj.errors import ConfigError, DatasetError
+from wncs_mj.plants import load_plant
+from wncs_mj.cli import main
+
+
+@pytest.fixture(scope="module")
+def cubic():
+    return load_plant("double_pendulum_cubic")
+
+
+@pytest.fixture(scope="module")
+def small(cubic):
+    return collect(cubic, 300, 20, seed=5, progress=False, batch_size=128)
+
+
+def test_dataset_is_real_physics_within_bounds(cubic, small):
+    x, u = small.states, small.actions
+    assert x.shape == (300, 21, 4) and u.shape == (300, 20, 2)
+    assert x.dtype == np.float64 and u.dtype == np.float64
+    np.testing.assert_array_equal(cubic.rollout(x[:, 0], u), x)
+    assert not cubic.is_diverged(x).any()
+    half = 1.5 * (cubic.initial_state_high - cubic.initial_state_low)  # widened 3x
+    assert np.all(np.abs(x[:, 0] - cubic.target_state) <= half + 1e-12)
+    assert np.abs(x[:, 0]).max() > 0.05  # beyond the evaluation box of 0.03
+    m = small.meta
+    assert m["n_trajectories"] == 300 and m["plant_sha256"] == cubic.file_sha256
+    assert m["dropped"] == m["dropped_nonfinite"] + m["dropped_beyond_bound"]
+    assert m["n_trajectories"] + m["dropped"] <= m["attempted"]
+
+
+def test_actions_cover_limits_fold_and_equilibrium(cubic):
+    rng = np.random.default_rng(0)
+    u = random_actions(cubic, rng, 4000, 50, CollectConfig())
+    assert np.all(u >= cubic.control_low) and np.all(u <= cubic.control_high)
+    assert (np.abs(u) > 1.0).mean() > 0.1          # the cubic's fold beyond |u| = 1
+    assert np.abs(u).max() > 1.95                  # reaches the limits
+    near = np.abs(u - cubic.holding_control) < 0.2
+    assert near.mean() > 0.2                       # dense about the equilibrium input
+    # Half the trajectories are temporally correlated (AR(1), rho = 0.9), half i.i.d.
+    e = u - u.mean(axis=1, keepdims=True)
+    lag1 = (e[:, 1:] * e[:, :-1]).sum(axis=(1, 2)) / (e**2).sum(axis=(1, 2))
+    assert 0.35 < (lag1 > 0.5).mean() < 0.65
+    assert 0.35 < (np.abs(lag1) < 0.3).mean() < 0.65
+
+
+def test_same_seed_same_data_any_thread_count(cubic, small):
+    one = load_plant("double_pendulum_cubic", nthread=1)
+    again = collect(one, 300, 20, seed=5, progress=False, batch_size=128)
+    np.testing.assert_array_equal(again.states, small.states)
+    np.testing.assert_array_equal(again.actions, small.actions)
+    other = collect(cubic, 300, 20, seed=6, progress=False, batch_size=128)
+    assert not np.array_equal(other.states[:, 0], small.states[:, 0])
+
+
+def test_diverged_rollouts_are_dropped_and_counted(cubic):
+    ds = collect(cubic, 100, 40, seed=0, progress=False, max_attempts_factor=2)
+    assert ds.meta["dropped_beyond_bound"] > 0       # 0.8 s: many fall
+    assert not cubic.is_diverged(ds.states).any()
+    assert ds.states.shape[0] == ds.meta["n_trajectories"] <= 100
+    with pytest.raises(DatasetError, match="accepted fewer steps"):
+        collect(cubic, 50, 300, seed=0, progress=False, max_attempts_factor=1)
+    keep_all = collect(cubic, 20, 300, seed=0, progress=False, divergence_factor=math.inf)
+    assert keep_all.states.shape == (20, 301, 4)
+    assert cubic.is_diverged(keep_all.states).any(axis=1).all()  # they all fall
+    assert np.isfinite(keep_all.states).all()
+
+
+def test_presets_are_data():
+    assert preset("paper").n_trajectories == 5000 and preset("paper").n_steps == 2000
+    assert preset("paper").divergence_factor == math.inf
+    q = preset("quick")
+    assert q.n_trajectories * q.n_steps <= 200_000 and q.n_steps * 0.02 <= 0.5
+    assert set(PRESETS) == {"quick", "paper"}
+    assert preset("quick", n_steps=7, seed=None).n_steps == 7
+    with pytest.raises(ConfigError, match="state_widen"):
+        CollectConfig(state_widen=0.5)
+
+
+def test_save_load_round_trip_and_plant_check(tmp_path, cubic, small):
+    path = tmp_path / "d.npz"
+    save_dataset(path, small)
+    back = load_dataset(path, plant=cubic)
+    np.testing.assert_array_equal(back.states, small.states)
+    assert back.meta == json.loads(json.dumps(small.meta))
+    with pytest.raises(DatasetError, match="collected on 'double_pendulum_cubic'"):
+        load_dataset(path, plant=load_plant("double_pendulum_tanh"))
+    assert [p.name for p in tmp_path.iterdir()] == ["d.npz"]  # no temp file left
+
+
+def test_cli_collect_writes_dataset(tmp_path, capsys):
+    out = tmp_path / "cp.npz"
+    rc = main(["collect", "--plant", "cartpole", "--trajectories", "40", "--steps", "10",
+               "--seed", "3", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    ds = load_dataset(out, plant=load_plant("cartpole"))
+    assert ds.states.shape == (40, 11, 4) and ds.meta["seed"] == 3
+    assert "kept 40" in capsys.readouterr().out
