@@ -339,8 +339,7 @@ def _simulate(config: EvaluationConfig, plant: Any, ctrl: Any, method: str, link
                 ca_ok = ~np.full(n, forced[t])
             else:
                 ca_ok = (p_ca * rnd.ca_gain[:, t] >= ref) & ~forced[t]
-            plan_safe = np.where(np.isfinite(plan), plan, 0.0)
-            u_app = actuator.apply(plan_safe, ca_ok)
+            u_app = actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
             with np.errstate(over="ignore", invalid="ignore"):
                 cost = plant.stage_cost(x_tilde, u_app)
 
@@ -351,7 +350,7 @@ def _simulate(config: EvaluationConfig, plant: Any, ctrl: Any, method: str, link
                     x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + rnd.noise[step_ok, t]
                 bad_u = ran & ~step_ok  # a controller produced non-finite actions
                 x_new[bad_u] = np.nan
-            ctrl.advance(plan_safe[:, 0])
+            ctrl.advance(np.where(np.isfinite(plan[:, 0]), plan[:, 0], 0.0))
             newly = ran & plant.is_diverged(x_new)
             tr.diverged_at[newly] = t + 1
             active = ran & ~newly
