@@ -284,6 +284,18 @@ def test_static_metadata_and_blueprint(recorded, plant):
     assert len(reader.recordings()) == 1
     assert len(reader.blueprints()) == 1
     assert reader.store() is not None  # closed file has its footer
+    views: list[tuple[str, str]] = []
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:class_identifier" in rb.schema.names:
+            views.append((rb.column("ViewBlueprint:class_identifier").to_pylist()[-1][0],
+                          rb.column("ViewBlueprint:space_origin").to_pylist()[-1][0]))
+    for m in METHODS:
+        for k in SIM_IDS:
+            assert ("3D", f"/{m}/sim_{k}/plant") in views
+            assert ("TimeSeries", f"/{m}/sim_{k}/state") in views
+            assert ("TimeSeries", f"/{m}/sim_{k}/action") in views
+    assert ("TextDocument", "/meta") in views
 
 
 def test_divergence_event_at_its_step(recorded):

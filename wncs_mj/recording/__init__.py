@@ -6,9 +6,11 @@ from wncs_mj.recording.rerun_log import (
     SIM_TIME_TIMELINE,
     STEP_TIMELINE,
     RecordingError,
+    RecordingSummary,
     RunRecorder,
     default_blueprint,
     sim_root,
+    summarize_recording,
 )
 
 __all__ = [
@@ -17,7 +19,9 @@ __all__ = [
     "SIM_TIME_TIMELINE",
     "STEP_TIMELINE",
     "RecordingError",
+    "RecordingSummary",
     "RunRecorder",
     "default_blueprint",
     "sim_root",
+    "summarize_recording",
 ]

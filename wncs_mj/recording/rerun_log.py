@@ -483,13 +483,11 @@ class RunRecorder:
         self._qpos_of = _qpos_mapper(plant)
         self.geoms, self.skipped_geoms = geom_shapes(self.model)
         self.tendons = spatial_tendons(self.model)
-        world = object_name(self.model, mujoco.mjtObj.mjOBJ_BODY, 0, "body")
         moving = sorted({int(self.model.geom_bodyid[g]) for g in range(self.model.ngeom)} - {0})
         self.body_ids: tuple[int, ...] = tuple(moving)
         self.body_names: tuple[str, ...] = tuple(
             object_name(self.model, mujoco.mjtObj.mjOBJ_BODY, b, "body") for b in moving
         )
-        assert world not in self.body_names
         self.delta = _find_delta(config_map)
         self._next_start: dict[str, int] = {m: 0 for m in self.methods}
         self._closed = False
