@@ -47,7 +47,10 @@ def viewer_command(path: Path) -> list[str]:
     beside = Path(sys.executable).with_name("rerun")
     exe = str(beside) if beside.is_file() else shutil.which("rerun")
     if exe is None:
-        raise RecordingError("the rerun viewer executable was not found; install rerun-sdk 0.41 (pip install 'rerun-sdk==0.41.*')")
+        raise RecordingError(
+            "the rerun viewer executable was not found; install rerun-sdk 0.41 "
+            "(pip install 'rerun-sdk==0.41.*')"
+        )
     return [exe, str(path)]
 
 
@@ -77,7 +80,10 @@ def replay(path: Path, *, no_viewer: bool = False, environ: Mapping[str, str] | 
         return 0
     argv = viewer_command(path)
     print(f"opening the rerun viewer: {' '.join(argv)}")
-    launcher(argv)
+    try:
+        launcher(argv)
+    except OSError as exc:
+        raise RecordingError(f"could not start the rerun viewer {argv[0]!r}: {exc}") from exc
     return 0
 
 

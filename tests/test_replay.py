@@ -105,3 +105,11 @@ def test_footerless_file_is_reported_incomplete_but_readable(tmp_path):
     s = summarize_recording(path)
     assert not s.complete and s.steps == (0, 2) and s.methods == {"proposed": (0,)}
     assert any("incomplete" in line for line in s.lines())
+
+
+def test_a_viewer_that_cannot_start_is_a_recording_error(small_recording):
+    def broken(argv):
+        raise FileNotFoundError(2, "No such file or directory", argv[0])
+
+    with pytest.raises(RecordingError, match="could not start the rerun viewer"):
+        replay_cmd.replay(small_recording, environ={"DISPLAY": ":0"}, launcher=broken)
