@@ -1,0 +1,116 @@
+"""``wncs evaluate`` through ``wncs_mj.cli.main``: output, JSON schema, bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+
+from wncs_mj.cli import main
+from wncs_mj.loop import METRIC_KEYS, EvaluationConfig
+
+SMALL = ["--sims", "3", "--steps", "40", "--no-progress"]
+
+
+def test_oracle_run_prints_a_table_and_writes_the_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--seed", "3",
+               "--lambda", "2", "--V", "5", "--json", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "oracle" in text and "total_cost" in text and "stabilised_fraction" in text
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"config", "methods"}
+    cfg = doc["config"]
+    assert cfg["dt"] == pytest.approx(0.02)
+    for f in fields(EvaluationConfig):
+        assert f.name in cfg
+    assert cfg["sims"] == 3 and cfg["steps"] == 40 and cfg["seed"] == 3
+    assert cfg["lam"] == 2.0 and cfg["V"] == 5.0 and cfg["methods"] == ["oracle"]
+    assert set(doc["methods"]["oracle"]) == set(METRIC_KEYS)
+    assert not [p for p in tmp_path.iterdir() if p.name != "run.json"]  # no temp file left
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--outage", "0"], "outage"),
+        (["--outage", "1.5"], "outage"),
+        (["--sims", "-1"], "sims"),
+        (["--steps", "0"], "steps"),
+        (["--battery-j", "-1"], "battery_j"),
+        (["--sensing-j=-1e-5"], "sensing_j"),
+        (["--delta", "0"], "delta"),
+        (["--nc", "0"], "nc"),
+        (["--force-ca-failures", "-2"], "force_ca_failures"),
+        (["--recharge-steps", "0"], "recharge_steps"),
+        (["--methods", "oracle,lqg"], "lqg"),
+        (["--actuator", "b3"], "b3"),
+        (["--kappa", "-1"], "kappa"),
+        (["--connect"], "--record"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          extra: list[str], needle: str) -> None:
+    out = tmp_path / "x.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--json", str(out), *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and needle in err
+    assert not out.exists()
+
+
+def test_unknown_plant(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", "--plant", "no_such_plant", "--methods", "oracle", *SMALL]) == 2
+    assert "no_such_plant" in capsys.readouterr().err
+
+
+def test_missing_checkpoint_names_the_path_and_how_to_train(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle,proposed", "--checkpoints",
+               str(tmp_path), *SMALL])
+    err = capsys.readouterr().err
+    assert rc == 2 and str(tmp_path / "proposed") in err and "wncs train" in err
+
+
+def test_checkpoint_of_another_plant_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    torch = pytest.importorskip("torch")
+    from wncs_mj.koopman.checkpoint import save_checkpoint
+    from wncs_mj.koopman.models import KoopmanConfig, build_model
+    from wncs_mj.plants import load_plant
+
+    cart = load_plant("cartpole")
+    model = build_model(KoopmanConfig(kind="dkuc", state_dim=4, control_dim=1, latent_dim=4, hidden=(8,)))
+    save_checkpoint(tmp_path / "dkuc", model, {"plant": cart.name, "plant_sha256": cart.file_sha256})
+    del torch
+    rc = main(["evaluate", "--plant", "double_pendulum_tanh", "--methods", "dkuc", "--checkpoints",
+               str(tmp_path), *SMALL])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cartpole" in err and len(err.strip().splitlines()) == 1
+
+
+def test_record_writes_a_rerun_file(tmp_path: Path) -> None:
+    pytest.importorskip("wncs_mj.recording")
+    rrd = tmp_path / "run.rrd"
+    rc = main(["evaluate", "--plant", "double_pendulum_cubic", "--methods", "oracle", *SMALL,
+               "--record", str(rrd), "--record-sims", "2"])
+    assert rc == 0 and rrd.stat().st_size > 0
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = list(RrdReader(rrd).stream())
+    paths = {str(c.entity_path) for c in chunks}
+    assert any(p.startswith("/oracle/sim_0/") for p in paths)
+    assert any(p.startswith("/oracle/sim_1/") for p in paths)
+    assert not any("sim_2" in p for p in paths)  # --record-sims 2
+    steps = [int(s) for c in chunks if not c.is_static for s in c.to_record_batch().column("step").to_numpy()]
+    assert min(steps) == 0 and max(steps) == 39  # every streamed block of the 40 steps
+
+
+def test_record_path_must_be_rrd(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--record", str(tmp_path / "x.txt")])
+    assert rc == 2 and ".rrd" in capsys.readouterr().err
