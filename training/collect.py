@@ -190,7 +190,13 @@ def collect_with_config(plant: Plant, config: CollectConfig,
                file=sys.stderr)
     try:
         while kept < want and attempted < cap:
-            n = min(config.batch_size, cap - attempted)
+            # Draw what is still needed, scaled up by the survival rate seen so far.
+            need = want - kept
+            if attempted:
+                rate = max((attempted - nonfinite - beyond) / attempted,
+                           1.0 / config.max_attempts_factor)
+                need = math.ceil(1.1 * need / rate)
+            n = min(config.batch_size, cap - attempted, need)
             x0 = initial_states(plant, rng, n, config.state_widen)
             u = random_actions(plant, rng, n, config.n_steps, config)
             x = plant.rollout(x0, u)
