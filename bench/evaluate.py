@@ -1,0 +1,226 @@
+"""Closed-loop evaluation speed: the batched loop against raw MuJoCo and a naive loop.
+
+    python bench/evaluate.py [--plant double_pendulum_cubic] [--method proposed]
+        [--sims 100] [--steps 1000] [--naive-sims 2] [--naive-steps 100]
+        [--cvxpy-decisions 200] [--seed 0]
+
+Rows (all for the same sims x steps control steps of the same plant):
+
+- batched loop: ``run_evaluation`` of one method (proposed; the oracle, with a printed
+  note, while no proposed checkpoint exists), closed-loop time only (building the
+  controller excluded): scheduler, links, sensor, controller, actuator, physics, trace.
+- raw mj_step: the physics alone, like for like: the same controls the batched loop
+  applied (``u_applied`` of its trace), one Python ``mj_step(m, d, nstep=n_substeps)``
+  per control step after setting ``ctrl = h(u)`` (sub-steps counted the same way as
+  ``plant.step``: a control period is ``n_substeps`` physics steps).
+- mujoco.rollout: the same controls as one open-loop ``mujoco.rollout`` call, all
+  threads (the physics floor, no Python per step).
+- naive loop: one dm-control environment per simulation (``wncs_mj.tasks``), the
+  controller run on one simulation at a time (N = 1), the cvxpy reference scheduler,
+  the wireless layer at N = 1; measured on ``--naive-sims`` x ``--naive-steps`` and
+  scaled linearly to sims x steps.
+
+and the scheduler alone, per decision: the exact vectorised solver (N = sims per call)
+against the cvxpy reference (one decision per solve). Targets: batched loop within 3x
+of raw mj_step; exact scheduler >= 1000x faster than cvxpy. Prints one table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from dataclasses import dataclass
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import mujoco  # noqa: E402
+import mujoco.rollout  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from wncs_mj import CHECKPOINTS_DIR  # noqa: E402
+from wncs_mj.control import build_controller  # noqa: E402
+from wncs_mj.loop import EvaluationConfig, link_setup, run_evaluation  # noqa: E402
+from wncs_mj.loop.closed_loop import controller_rng, draw_randomness  # noqa: E402
+from wncs_mj.plants import force_command, load_plant  # noqa: E402
+
+TARGET_VS_RAW = 3.0
+TARGET_SCHEDULER = 1000.0
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Settings of one bench run (see module docstring)."""
+
+    plant: str = "double_pendulum_cubic"
+    method: str = "proposed"
+    sims: int = 100
+    steps: int = 1000
+    naive_sims: int = 2
+    naive_steps: int = 100
+    cvxpy_decisions: int = 200
+    seed: int = 0
+
+
+def raw_mj_step(plant, u: np.ndarray, x0: np.ndarray) -> float:
+    """Seconds for sims x steps control periods with Python mj_step, same controls."""
+    m = plant.model
+    d = mujoco.MjData(m)
+    ctrl = force_command(plant, u)  # (N, T, D'), h applied once up front
+    k = plant.n_substeps
+    t0 = time.perf_counter()
+    for i in range(u.shape[0]):
+        mujoco.mj_resetData(m, d)
+        plant.write_state(d, x0[i])
+        ci = ctrl[i]
+        for t in range(u.shape[1]):
+            d.ctrl[:] = ci[t]
+            mujoco.mj_step(m, d, k)
+    return time.perf_counter() - t0
+
+
+def raw_rollout(plant, u: np.ndarray, x0: np.ndarray) -> float:
+    """Seconds for one open-loop mujoco.rollout of the same controls, all threads."""
+    m = plant.model
+    nthread = os.cpu_count() or 1
+    ctrl = np.repeat(force_command(plant, u), plant.n_substeps, axis=1)
+    init = plant.physics_initial_state(x0)
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    with mujoco.rollout.Rollout(nthread=nthread) as r:
+        r.rollout(m, datas, init[:2], ctrl[:2, :2], nstep=2)  # warm the pool
+        t0 = time.perf_counter()
+        r.rollout(m, datas, init, np.ascontiguousarray(ctrl), nstep=ctrl.shape[1])
+        return time.perf_counter() - t0
+
+
+def naive_loop(cfg: BenchConfig, ev: EvaluationConfig, plant, method: str) -> float:
+    """Seconds for naive_sims x naive_steps of the unbatched loop (module docstring)."""
+    from wncs_mj.tasks import load_from_path
+    from wncs_mj.wireless import ActuatorCache, LyapunovScheduler, SchedulerConfig, Sensor, SensorConfig
+
+    small = EvaluationConfig(**{**ev.to_dict(), "sims": cfg.naive_sims, "steps": cfg.naive_steps,
+                                "methods": (method,), "checkpoints": ev.checkpoints})
+    links, channel = link_setup(small)
+    rnd = draw_randomness(small, plant, channel)
+    ctrl = build_controller(method, plant, CHECKPOINTS_DIR / plant.name, small.nc,
+                            controller_rng(small.seed, method))
+    sch = LyapunovScheduler(SchedulerConfig(V=small.V, delta=small.delta))
+    x0 = plant.target_state
+    total = 0.0
+    for i in range(cfg.naive_sims):
+        env = load_from_path(plant.xml_path, random=i)
+        env.reset()
+        sensor = Sensor(SensorConfig(small.battery_j, small.sensing_j, small.recharge_steps), 1)
+        act = ActuatorCache(small.actuator, 1, small.nc, plant.control_dim)
+        rng = np.random.default_rng(i)
+        t0 = time.perf_counter()
+        env.physics.set_state_vector(rnd.x_init[i])
+        x = env.physics.state()[None]
+        ctrl.reset(x)
+        x_last = x.copy()
+        for t in range(cfg.naive_steps):
+            dec = sch.schedule_cvxpy(sensor.queue[0], sensor.battery_j[0], sensor.aoi[0], links.sc_power_w,
+                                     small.sensing_j, float(np.linalg.norm(x_last - x0)), ctrl.error_model)
+            a = np.array([np.isfinite(dec.a) and dec.a > 0.5])
+            gamma = np.array([1.0 if a[0] else (dec.gamma if np.isfinite(dec.gamma) else 0.0)])
+            gamma = np.clip(gamma, a.astype(float), 1.0)
+            delivered = a & channel.transmit(rng, np.where(a, links.sc_power_w, 0.0))
+            sensor.step(a, delivered, gamma, links.sc_power_w)
+            ctrl.observe(x, delivered)
+            if delivered[0]:
+                x_last = x.copy()
+            plan = ctrl.plan(small.nc)
+            ca = channel.transmit(rng, np.array([links.ca_power_w]))
+            u = act.apply(plan, ca)
+            env.step(u[0])
+            x = (env.physics.state() + rnd.noise[i, t])[None]
+            env.physics.set_state_vector(x[0])
+            ctrl.advance(plan[:, 0])
+        total += time.perf_counter() - t0
+    return total
+
+
+def scheduler_per_decision(cfg: BenchConfig, error_model) -> tuple[float, float]:
+    """(exact s/decision at N = sims per call, cvxpy s/decision)."""
+    from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig
+
+    rng = np.random.default_rng(cfg.seed)
+    n = cfg.sims
+    sch = LyapunovScheduler(SchedulerConfig())
+    q, pb = rng.uniform(0, 20, n), rng.uniform(0.5, 1, n)
+    beta = rng.integers(1, 31, n).astype(float)
+    r = rng.uniform(0, 0.1, n)
+    err = error_model.predict(r, beta + 1)
+    reps = 2000
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        sch.schedule(q, pb, beta, 3.4e-8, 1e-5, err)
+    exact = (time.perf_counter() - t0) / (reps * n)
+    sch.schedule_cvxpy(q[0], pb[0], beta[0], 3.4e-8, 1e-5, r[0], error_model)  # build once
+    m = cfg.cvxpy_decisions
+    t0 = time.perf_counter()
+    for j in tqdm(range(m), desc="cvxpy scheduler", leave=False):
+        sch.schedule_cvxpy(q[j % n], pb[j % n], beta[j % n], 3.4e-8, 1e-5, r[j % n], error_model)
+    return exact, (time.perf_counter() - t0) / m
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    d = BenchConfig()
+    for f, v in d.__dict__.items():
+        ap.add_argument("--" + f.replace("_", "-"), type=type(v), default=v)
+    cfg = BenchConfig(**vars(ap.parse_args()))
+
+    plant = load_plant(cfg.plant)
+    method = cfg.method
+    if method != "oracle" and not (CHECKPOINTS_DIR / plant.name / method).is_dir():
+        print(f"note: no {method} checkpoint at {CHECKPOINTS_DIR / plant.name / method}; "
+              f"benchmarking the oracle controller instead")
+        method = "oracle"
+    ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed)
+    run_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
+                   progress=False, plant=plant)  # warm-up (imports, thread pool)
+    res = run_evaluation(ev, progress=True, plant=plant)
+    loop_s = res.wall_s[method]
+    tr = res.traces[method]
+    if np.any(tr.diverged_at >= 0):
+        print(f"note: {int((tr.diverged_at >= 0).sum())} simulations diverged (frozen; raw rows step all)")
+    u = np.where(np.isfinite(tr.u_applied), tr.u_applied, 0.0)
+    x0 = tr.x_true[:, 0]
+    raw_s = raw_mj_step(plant, u, x0)
+    roll_s = raw_rollout(plant, u, x0)
+    naive_meas = naive_loop(cfg, ev, plant, method)
+    scale = (cfg.sims * cfg.steps) / (cfg.naive_sims * cfg.naive_steps)
+    naive_s = naive_meas * scale
+    exact_s, cvx_s = scheduler_per_decision(cfg, res_error_model(res, plant, method, ev))
+
+    n_steps = cfg.sims * cfg.steps
+    print()
+    print(f"{plant.name}, {method}: {cfg.sims} sims x {cfg.steps} steps = {n_steps} control steps "
+          f"({plant.n_substeps} physics step(s) each, {plant.model.opt.timestep} s, "
+          f"{mujoco.mjtIntegrator(int(plant.model.opt.integrator)).name}), {os.cpu_count()} cores")
+    rows = [
+        ("batched loop (run_evaluation)", loop_s, "1.00x"),
+        ("raw mj_step, same controls", raw_s, f"loop / raw = {loop_s / raw_s:.2f}x (target <= {TARGET_VS_RAW:g}x)"),
+        ("mujoco.rollout, same controls", roll_s, f"loop / rollout = {loop_s / roll_s:.2f}x"),
+        (f"naive loop (scaled from {cfg.naive_sims}x{cfg.naive_steps})", naive_s,
+         f"naive / loop = {naive_s / loop_s:.1f}x"),
+    ]
+    w = max(len(r[0]) for r in rows)
+    print(f"{'path'.ljust(w)}  {'wall s':>9}  {'us/step':>9}  ratio")
+    for name, s, ratio in rows:
+        print(f"{name.ljust(w)}  {s:9.3f}  {s / n_steps * 1e6:9.2f}  {ratio}")
+    print(f"{'scheduler exact, per decision'.ljust(w)}  {'':>9}  {exact_s * 1e6:9.3f}  "
+          f"cvxpy / exact = {cvx_s / exact_s:.0f}x (target >= {TARGET_SCHEDULER:g}x)")
+    print(f"{'scheduler cvxpy, per decision'.ljust(w)}  {'':>9}  {cvx_s * 1e6:9.1f}")
+
+
+def res_error_model(res, plant, method: str, ev: EvaluationConfig):
+    """The error model of the benchmarked controller (rebuilt the same way)."""
+    return build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
+                            controller_rng(ev.seed, method)).error_model
+
+
+if __name__ == "__main__":
+    main()
