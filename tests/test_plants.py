@@ -381,3 +381,14 @@ def test_user_mjcf_gets_documented_defaults(tmp_path: Path):
     mujoco.mj_forward(p.model, d)
     np.testing.assert_allclose(d.qacc, 0.0, atol=1e-9)
     assert p.holding_control[1] == pytest.approx(0.5 * 9.81 / 10)
+
+
+def test_plant_pickles_and_rolls_out_the_same(plants):
+    import pickle
+
+    p = plants["double_pendulum_tanh"]
+    q = pickle.loads(pickle.dumps(p))
+    x0 = p.sample_initial_states(np.random.default_rng(8), 5)
+    u = np.zeros((5, 10, 2))
+    np.testing.assert_array_equal(q.rollout(x0, u), p.rollout(x0, u))
+    assert q.file_sha256 == p.file_sha256 and q.state_names == p.state_names

@@ -80,6 +80,14 @@ def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
     return plant.transmission.apply(np.clip(u, plant.control_low, plant.control_high))
 
 
+def _usable_cores() -> int:
+    """CPU cores this process may run on (affinity-aware), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def _text(model: mujoco.MjModel, name: str) -> str | None:
     i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, name)
     if i < 0:
@@ -202,7 +210,7 @@ class Plant:
                              f"must be non-negative")
 
         # Batched rollout machinery (one MjData per thread, persistent thread pool).
-        self.nthread: int = int(nthread) if nthread is not None else (os.cpu_count() or 1)
+        self.nthread: int = int(nthread) if nthread is not None else _usable_cores()
         if self.nthread < 1:
             raise ConfigError(f"nthread {nthread} is not accepted: accepted an integer >= 1")
         self._lock = threading.Lock()
@@ -472,6 +480,16 @@ class Plant:
             raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
                               f"(N, {self.control_dim})")
         return self.rollout(states, u[:, None, :])[:, 1]
+
+    def __getstate__(self) -> dict:
+        """Pickle without the thread pool, lock and per-thread data (rebuilt lazily)."""
+        state = self.__dict__.copy()
+        state.update(_rollout=None, _datas=[], _lock=None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return (f"Plant({self.name!r}, D={self.state_dim}, D'={self.control_dim}, "
