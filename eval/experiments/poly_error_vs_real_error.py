@@ -99,7 +99,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                                   config.nc, rng)
     shipped = controller.error_model
     x_norm, beta, error = _as_arrays(
-        sample_prediction_errors(controller, plant, config.samples, config.max_beta, rng))
+        sample_prediction_errors(controller, plant, config.samples, config.max_beta, rng,
+                                 progress=progress))
     ok = np.isfinite(x_norm) & np.isfinite(beta) & np.isfinite(error)
     x_norm, beta, error = x_norm[ok], beta[ok], error[ok]
     refit = fit_error_model(x_norm, beta, error, degrees=config.degrees,
