@@ -47,6 +47,11 @@ class KoopmanConfig:
         control_latent_dim: q' for the proposed model (None -> D', the paper's choice);
             ignored by the baselines, whose latent control has D' entries.
         gain_floor: DKAC only, the least |g(x)| used when decoding u = v / g(x).
+        latent_decay_init: initial diagonal of K_x on the learned coordinates (the state
+            block starts at the identity). A value < 1 starts the learned coordinates as
+            decaying modes: starting them near 1 leaves spurious, weakly controllable
+            latent modes with |lambda| slightly above 1, which the latent LQR must then
+            stabilise with very large gains.
     """
 
     kind: str
@@ -56,6 +61,7 @@ class KoopmanConfig:
     hidden: tuple[int, ...] = (128, 128, 128)
     control_latent_dim: int | None = None
     gain_floor: float = 1e-2
+    latent_decay_init: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
@@ -78,6 +84,8 @@ class KoopmanConfig:
             )
         if not (np.isfinite(self.gain_floor) and self.gain_floor > 0):
             raise ConfigError(f"gain_floor={self.gain_floor!r}: must be a positive finite number")
+        if not (np.isfinite(self.latent_decay_init) and 0.0 <= self.latent_decay_init <= 1.0):
+            raise ConfigError(f"latent_decay_init={self.latent_decay_init!r}: must be in [0, 1]")
 
     @property
     def q(self) -> int:
@@ -170,8 +178,10 @@ class KoopmanModel(nn.Module):
         self.K_x = nn.Linear(q, q, bias=False)
         self.K_u = nn.Linear(qp, q, bias=False)
         with torch.no_grad():
-            # Near-identity start: one control period is short, so z' ~ z.
-            self.K_x.weight.copy_(torch.eye(q) + 0.01 * torch.randn(q, q, generator=gen))
+            # One control period is short, so the state block starts at x' ~ x.
+            diag = torch.ones(q)
+            diag[D:] = config.latent_decay_init
+            self.K_x.weight.copy_(torch.diag(diag) + 0.01 * torch.randn(q, q, generator=gen))
             self.K_u.weight.copy_(0.1 * torch.randn(q, qp, generator=gen) / np.sqrt(qp))
         self.control_encoder: nn.Module | None = None
         self.control_decoder: nn.Module | None = None

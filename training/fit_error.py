@@ -1,0 +1,198 @@
+"""``wncs fit-error``: fit the polynomial prediction-error model E_hat(||x_last||, beta).
+
+    wncs fit-error --checkpoint checkpoints/double_pendulum_tanh/proposed [--samples 100000] [--max-beta 30]
+
+Sampling (paper Sec. V-A, "10^5 prediction error values ... beta limited to 30"): draw
+x_last from the plant's initial-state sampler and beta uniform in 1..max_beta; the
+controller plans max_beta actions from x_last (reset at x_last, then ``plan``); the
+controller's own open-loop belief under those actions (``advance`` without delivered
+states) gives x_hat after beta steps, MuJoCo (``plant.rollout``) the true x under the same
+actions; the sample is E = ||x_hat_beta - x_beta||. Samples whose true rollout is
+non-finite are dropped (counted). The polynomial of degree 1, 2 or 3 with the least
+held-out error is kept (``wncs_mj.koopman.error_model.fit_error_model``) and written to
+``error_model.json`` in the checkpoint directory, with a figure ``error_fit.png``
+comparing the real and the approximated error for beta = 5, 10, 15, 20 (the paper's
+figure poly_error_vs_real_error).
+
+``sample_prediction_errors`` uses only the controller interface, so the oracle
+controller's error model is fitted the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wncs_mj.errors import ConfigError
+from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
+from wncs_mj.koopman.error_model import PredictionErrorModel, fit_error_model
+
+FIGURE_FILE = "error_fit.png"
+FIGURE_BETAS: tuple[int, ...] = (5, 10, 15, 20)
+
+
+def sample_prediction_errors(
+    controller: Any,
+    plant: Any,
+    n: int,
+    max_beta: int,
+    rng: np.random.Generator,
+    chunk: int = 5000,
+    progress: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Draw ``n`` prediction-error samples for ``controller`` on ``plant``.
+
+    Args:
+        controller: implements reset / observe / plan / advance (docs/interfaces.md).
+        plant: the plant (sample_initial_states, rollout).
+        n: number of samples (>= 1); max_beta: largest AoI (>= 1).
+        rng: the one generator (initial states, then beta), same seed -> same samples.
+        chunk: simulations per batch.
+
+    Returns:
+        (x_norm (M,), beta (M,), error (M,)), M <= n: ||x_last||, beta in 1..max_beta,
+        ||x_hat - x|| after beta steps; samples with a non-finite true state are dropped.
+    """
+    from tqdm import tqdm
+
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ConfigError(f"n={n!r}: the number of samples must be a positive integer")
+    if isinstance(max_beta, bool) or not isinstance(max_beta, (int, np.integer)) or max_beta < 1:
+        raise ConfigError(f"max_beta={max_beta!r}: must be a positive integer")
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
+    x_last = plant.sample_initial_states(rng, int(n))
+    beta = rng.integers(1, int(max_beta) + 1, size=int(n))
+    err = np.empty(int(n))
+    D = plant.state_dim
+    with tqdm(total=int(n), desc="prediction errors", unit="sample", disable=not progress) as bar:
+        for s in range(0, int(n), chunk):
+            xs = x_last[s : s + chunk]
+            m = xs.shape[0]
+            controller.reset(xs)
+            u = np.asarray(controller.plan(int(max_beta)), dtype=np.float64)  # (m, max_beta, D')
+            x_hat = np.empty((m, int(max_beta) + 1, D))
+            none = np.zeros(m, dtype=bool)
+            x_hat[:, 0] = controller.observe(xs, np.ones(m, dtype=bool))
+            for k in range(int(max_beta)):
+                controller.advance(u[:, k])
+                x_hat[:, k + 1] = controller.observe(xs, none)
+            x_true = plant.rollout(xs, u)
+            b = beta[s : s + m]
+            rows = np.arange(m)
+            with np.errstate(invalid="ignore", over="ignore"):
+                err[s : s + m] = np.linalg.norm(x_hat[rows, b] - x_true[rows, b], axis=1)
+            bar.update(m)
+    x_norm = np.linalg.norm(x_last, axis=1)
+    keep = np.isfinite(err)
+    return x_norm[keep], beta[keep].astype(np.float64), err[keep]
+
+
+def plot_error_fit(
+    path: Path, model: PredictionErrorModel, x_norm: np.ndarray, beta: np.ndarray, error: np.ndarray, title: str
+) -> None:
+    """Real vs approximated error against ||x_last|| for beta in FIGURE_BETAS (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(FIGURE_BETAS), figsize=(14, 3.4), sharey=True)
+    r_grid = np.linspace(float(x_norm.min()), float(x_norm.max()), 100) if x_norm.size else np.zeros(1)
+    for ax, b in zip(axes, FIGURE_BETAS):
+        sel = beta == b
+        ax.scatter(x_norm[sel], error[sel], s=4, alpha=0.4, label="real E")
+        ax.plot(r_grid, model.predict(r_grid, np.full_like(r_grid, b)), "r", lw=2,
+                label=f"approx. (degree {model.degree})")
+        ax.set_title(f"AoI beta = {b}")
+        ax.set_xlabel("||x_last||")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("prediction error ||x_hat - x||")
+    axes[0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    atomic_savefig(fig, path)
+    plt.close(fig)
+
+
+def fit_and_store(
+    checkpoint: str | Path,
+    plant: Any,
+    controller: Any,
+    samples: int,
+    max_beta: int,
+    seed: int,
+    progress: bool = True,
+) -> PredictionErrorModel:
+    """Sample, fit (degrees 1-3), write ``error_model.json`` + ``error_fit.png``; return the model."""
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    x_norm, beta, error = sample_prediction_errors(controller, plant, samples, max_beta, rng, progress=progress)
+    if x_norm.size < 20:
+        raise ConfigError(
+            f"only {x_norm.size} of {samples} prediction-error samples were finite; "
+            "the model's planned actions make the plant diverge"
+        )
+    model = fit_error_model(x_norm, beta, error, degrees=(1, 2, 3), rng=rng, holdout_fraction=0.2)
+    checkpoint = Path(checkpoint)
+    atomic_write_json(checkpoint / ERROR_MODEL_FILE, {
+        "model": model.to_dict(),
+        "controller": getattr(controller, "name", type(controller).__name__),
+        "samples_requested": int(samples),
+        "samples_finite": int(x_norm.size),
+        "max_beta": int(max_beta),
+        "seed": int(seed),
+        "x_last_sampler": "plant.sample_initial_states",
+        "error": "||x_hat - x|| after beta steps of open-loop prediction under the planned actions",
+        "error_mean": float(np.mean(error)),
+        "error_max": float(np.max(error)),
+        "seconds": time.perf_counter() - t0,
+    })
+    plot_error_fit(checkpoint / FIGURE_FILE, model, x_norm, beta, error,
+                   f"{plant.name} / {getattr(controller, 'name', '')}: real vs polynomial error "
+                   f"(degree {model.degree})")
+    return model
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, help="checkpoint directory (e.g. checkpoints/<plant>/<model>)")
+    parser.add_argument("--samples", type=int, default=100_000, help="prediction-error samples (paper 1e5)")
+    parser.add_argument("--max-beta", type=int, default=30, help="largest AoI beta (paper 30)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sampling and the held-out split")
+    parser.add_argument("--plant", default=None, help="plant name or MJCF path (default: the one in meta.json)")
+    parser.add_argument("--nc", type=int, default=10, help="planning horizon N_c of the controller")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from wncs_mj.control.koopman_lqr import KoopmanLQRController
+    from wncs_mj.plants import load_plant
+
+    for name in ("samples", "max_beta", "nc", "threads"):
+        v = getattr(args, name)
+        if v < 1:
+            raise ConfigError(f"--{name.replace('_', '-')}={v}: must be a positive integer")
+    if args.seed < 0:
+        raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    torch.set_num_threads(args.threads)
+    meta = read_meta(args.checkpoint)
+    plant = load_plant(args.plant or meta.get("plant_xml") or meta["plant"])
+    controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
+    model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
+                          progress=not args.no_progress)
+    rmse = ", ".join(f"deg {d}: {v:.3g}" for d, v in sorted(model.holdout_rmse.items()))
+    print(f"{plant.name}/{controller.name}: chose degree {model.degree} (held-out RMSE {rmse}) -> "
+          f"{Path(args.checkpoint) / ERROR_MODEL_FILE}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(json.dumps({"usage": "wncs fit-error --checkpoint DIR"}))

@@ -1,0 +1,152 @@
+"""Training presets: data, not code branches.
+
+``TrainConfig`` holds everything a training run needs besides the plant and the model
+kind. ``preset(name, plant_name)`` returns the named preset with the plant's overrides
+applied (``PLANT_OVERRIDES``), and command-line flags override single fields on top
+(``dataclasses.replace``).
+
+* ``paper``: the paper's data size (5000 trajectories x 2000 steps), architecture
+  (latent 20, hidden 128-128-128), Adam lr 1e-3, batch 1000.
+* ``quick``: the preset the shipped checkpoints were trained with (training/ship.sh),
+  sized so all nine (3 plants x 3 models) train in about 40 min on a 2-core machine,
+  two jobs at a time, one torch thread each. Same architecture and optimiser as the paper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wncs_mj.errors import ConfigError
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ConfigError(f"{name}={value!r}: must be a positive integer")
+
+
+def _positive_float(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"{name}={value!r}: must be a positive finite number")
+
+
+def _nonneg_float(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value >= 0):
+        raise ConfigError(f"{name}={value!r}: must be a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (units: steps are control periods of the plant).
+
+    Attributes:
+        n_trajectories, n_steps: dataset size collected when no --data is given.
+        collect_seed: seed of that collection.
+        horizon: N_p, the number of predicted steps in the loss.
+        epochs: maximum number of epochs.
+        samples_per_epoch: windows drawn (without replacement, all if fewer) per epoch.
+        batch_size: windows per Adam step (paper 1000).
+        lr: Adam learning rate (paper 1e-3).
+        patience: epochs without a better validation error before stopping early.
+        val_fraction: share of trajectories held out for validation.
+        val_horizon: steps of the held-out open-loop state prediction (the early-stopping
+            metric: mean squared normalised-state error over these steps).
+        val_windows: at most this many validation windows.
+        latent_dim, hidden: architecture (paper: 20, (128, 128, 128)).
+        latent_decay_init: initial K_x diagonal on the learned coordinates (models.py).
+        latent_weight, state_weight, control_weight: weights of the loss terms (see
+            training/train.py: latent = paper's, state = extra normalised-state term,
+            control = paper's reconstruction term, proposed only).
+        seed: model initialisation, split and shuffling.
+    """
+
+    n_trajectories: int = 1000
+    n_steps: int = 200
+    collect_seed: int = 0
+    horizon: int = 10
+    epochs: int = 50
+    samples_per_epoch: int = 100_000
+    batch_size: int = 1000
+    lr: float = 1e-3
+    patience: int = 10
+    val_fraction: float = 0.1
+    val_horizon: int = 50
+    val_windows: int = 2000
+    latent_dim: int = 20
+    hidden: tuple[int, ...] = (128, 128, 128)
+    latent_decay_init: float = 0.5
+    latent_weight: float = 1.0
+    state_weight: float = 1.0
+    control_weight: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("n_trajectories", "n_steps", "horizon", "epochs", "samples_per_epoch",
+                     "batch_size", "patience", "val_horizon", "val_windows"):
+            _positive_int(name, getattr(self, name))
+        for name in ("collect_seed", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ConfigError(f"{name}={v!r}: must be an integer >= 0")
+        _positive_float("lr", self.lr)
+        if not (isinstance(self.val_fraction, (int, float)) and 0.0 < self.val_fraction < 1.0):
+            raise ConfigError(f"val_fraction={self.val_fraction!r}: must be in (0, 1)")
+        if isinstance(self.latent_dim, bool) or not isinstance(self.latent_dim, (int, np.integer)) or self.latent_dim < 0:
+            raise ConfigError(f"latent_dim={self.latent_dim!r}: must be an integer >= 0")
+        hidden = tuple(self.hidden)
+        if not hidden or any(isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1 for h in hidden):
+            raise ConfigError(f"hidden={self.hidden!r}: must be a non-empty tuple of positive integers")
+        object.__setattr__(self, "hidden", tuple(int(h) for h in hidden))
+        for name in ("latent_weight", "state_weight", "control_weight"):
+            _nonneg_float(name, getattr(self, name))
+        if self.latent_weight == 0 and self.state_weight == 0:
+            raise ConfigError("latent_weight and state_weight are both 0: nothing to fit")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"unknown TrainConfig keys {sorted(unknown)}; accepted: {sorted(names)}")
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(
+        n_trajectories=5000, n_steps=2000, horizon=10, epochs=200, samples_per_epoch=1_000_000,
+        patience=20, val_horizon=50,
+    ),
+    "quick": dict(
+        n_trajectories=1000, n_steps=200, horizon=10, epochs=60, samples_per_epoch=100_000,
+        patience=12, val_horizon=50,
+    ),
+}
+"""Preset name -> TrainConfig fields (the rest take the dataclass defaults)."""
+
+PLANT_OVERRIDES: dict[str, dict[str, dict[str, Any]]] = {
+    "quick": {},
+    "paper": {},
+}
+"""Preset name -> plant name -> fields that differ for that plant."""
+
+
+def preset(name: str, plant_name: str | None = None, **overrides: Any) -> TrainConfig:
+    """The named preset for ``plant_name`` with keyword ``overrides`` applied last."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; accepted: {', '.join(sorted(PRESETS))}")
+    fields = dict(PRESETS[name])
+    if plant_name is not None:
+        fields.update(PLANT_OVERRIDES.get(name, {}).get(plant_name, {}))
+    fields.update({k: v for k, v in overrides.items() if v is not None})
+    return TrainConfig(**fields)

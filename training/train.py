@@ -1,0 +1,434 @@
+"""``wncs train``: fit a deep Koopman model (proposed, dkuc, dkac) to a plant's rollouts.
+
+    wncs train --plant double_pendulum_tanh --model proposed --out checkpoints/double_pendulum_tanh \
+        [--data FILE.npz] [--preset quick|paper] [--horizon NP] [--epochs E] [--seed S] [--resume]
+
+Data. ``--data`` loads a dataset (training.collect format; refused if it was collected on
+another plant). Without it the preset's ``n_trajectories x n_steps`` are collected with
+``training.collect.collect``. Training windows are all (trajectory, start) pairs whose
+N_p + 1 states are finite; a share ``val_fraction`` of the trajectories is held out.
+
+Loss (per window of N_p steps, open-loop from the window's first state):
+
+* ``latent`` -- the paper's eq. loss_function: sum over k = 1..N_p of
+  MSE(g_x(x_k), z_hat_k), z_hat_k rolled by the latent dynamics;
+* ``control`` -- the paper's control reconstruction MSE(u, g_rho(g_mu(u))) (proposed only;
+  the baselines' decoders are exact inverses, w = u for DKUC and u = v / g(x) for DKAC);
+* ``state`` -- an extra term, sum over k of MSE on the *normalised* state x_n,k. The
+  state is inside z, so this only re-weights the state part of the latent loss: with
+  q = D + 20 the paper's latent MSE gives the D state coordinates a weight D/q, and the
+  encoder can lower the latent term by shrinking g_phi instead of predicting the state.
+  The baselines get the same latent + state terms, so the comparison differs only in how
+  the control enters.
+
+Optimiser Adam (lr 1e-3, batch 1000, paper). Early stopping on the held-out open-loop
+state error over ``val_horizon`` steps (mean squared normalised error); the best model is
+written atomically to ``<out>/<model>/`` with metadata (plant name and MJCF sha256,
+model kind and config, training config, data sha256, loss curves). ``resume.pt`` (model,
+optimiser, RNG state, curves) is written every epoch so ``--resume`` continues an
+interrupted run exactly. A figure ``training.png`` shows the curves and the held-out
+prediction error against the horizon.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from wncs_mj.errors import CheckpointError, ConfigError, DatasetError
+from wncs_mj.koopman.checkpoint import (
+    META_FILE,
+    MODEL_FILE,
+    RESUME_FILE,
+    atomic_savefig,
+    atomic_torch_save,
+    save_checkpoint,
+    sha256_file,
+)
+from wncs_mj.koopman.models import MODEL_KINDS, KoopmanConfig, KoopmanModel
+from training.presets import PRESETS, TrainConfig, preset
+
+FIGURE_FILE = "training.png"
+
+
+# ----------------------------------------------------------------------------- data
+def dataset_sha256(states: np.ndarray, actions: np.ndarray) -> str:
+    """sha256 over the float64 bytes of states then actions (for in-memory datasets)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(states, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(actions, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def check_dataset(states: np.ndarray, actions: np.ndarray, plant: Any) -> None:
+    """DatasetError unless states (N, T+1, D) and actions (N, T, D') fit ``plant``."""
+    if states.ndim != 3 or actions.ndim != 3:
+        raise DatasetError(f"states {states.shape} / actions {actions.shape}: expected (N, T+1, D) / (N, T, D')")
+    N, T1, D = states.shape
+    if actions.shape[:2] != (N, T1 - 1):
+        raise DatasetError(f"states {states.shape} and actions {actions.shape} disagree on N or T")
+    if D != plant.state_dim or actions.shape[2] != plant.control_dim:
+        raise DatasetError(
+            f"dataset dims D={D}, D'={actions.shape[2]} do not match plant {plant.name!r} "
+            f"({plant.state_dim}, {plant.control_dim})"
+        )
+
+
+def window_index(states: np.ndarray, actions: np.ndarray, length: int) -> np.ndarray:
+    """(M, 2) int64 (trajectory, start) of every window of ``length`` steps with finite data."""
+    N, T1, _ = states.shape
+    T = T1 - 1
+    if T < length:
+        return np.zeros((0, 2), dtype=np.int64)
+    ok_x = np.all(np.isfinite(states), axis=2)  # (N, T+1)
+    ok_u = np.all(np.isfinite(actions), axis=2)  # (N, T)
+    ok_step = ok_x[:, :-1] & ok_u  # step t usable: x_t, u_t finite
+    # window [s, s+length] needs ok_step[s:s+length] and ok_x[s+length]
+    c = np.concatenate([np.zeros((N, 1), dtype=np.int64), np.cumsum(~ok_step, axis=1)], axis=1)
+    bad_steps = c[:, length:] - c[:, : T - length + 1]  # (N, T-length+1)
+    good = (bad_steps == 0) & ok_x[:, length:]
+    traj, start = np.nonzero(good)
+    return np.stack([traj, start], axis=1).astype(np.int64)
+
+
+def gather_windows(
+    states: torch.Tensor, actions: torch.Tensor, idx: torch.Tensor, length: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows x (B, length+1, D), u (B, length, D') for idx (B, 2) (trajectory, start)."""
+    steps = idx[:, 1:2] + torch.arange(length + 1)
+    x = states[idx[:, 0:1], steps]
+    u = actions[idx[:, 0:1], steps[:, :-1]]
+    return x, u
+
+
+def split_trajectories(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) trajectory indices; at least one of each when n >= 2."""
+    if n < 2:
+        raise DatasetError(f"dataset has {n} trajectories; need at least 2 (train and validation)")
+    perm = np.random.default_rng(seed).permutation(n)
+    n_val = min(max(1, int(round(val_fraction * n))), n - 1)
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+@torch.no_grad()
+def prediction_error_curve(
+    model: KoopmanModel, x: torch.Tensor, u: torch.Tensor
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Open-loop prediction over windows x (B, H+1, D), u (B, H, D').
+
+    Returns (metric, mse_norm (H,), err_norm (H,)): metric = mean over steps and states of
+    the squared normalised error; mse_norm[k] its value at step k+1; err_norm[k] the mean
+    Euclidean error ||x_hat - x|| (SI units) at step k+1.
+    """
+    x_hat = model.predict(x[:, 0], u)[:, 1:]
+    diff_n = (x_hat - x[:, 1:]) / model.state_std
+    mse = (diff_n**2).mean(dim=(0, 2))
+    err = torch.linalg.vector_norm(x_hat - x[:, 1:], dim=2).mean(dim=0)
+    mse_np = mse.double().numpy()
+    metric = float(np.mean(mse_np)) if np.all(np.isfinite(mse_np)) else math.inf
+    return metric, mse_np, err.double().numpy()
+
+
+# ----------------------------------------------------------------------------- training
+@dataclasses.dataclass
+class TrainResult:
+    """What a finished run wrote."""
+
+    directory: Path
+    best_epoch: int
+    best_val: float
+    epochs_run: int
+    history: dict[str, list[float]]
+
+
+def _rng_state_bytes(gen: torch.Generator) -> torch.Tensor:
+    return gen.get_state().clone()
+
+
+def _plot(directory: Path, history: dict[str, list[float]], err_curve: np.ndarray, kind: str, plant_name: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ep = np.arange(1, len(history["train_loss"]) + 1)
+    axes[0].semilogy(ep, history["train_loss"], label="training loss")
+    axes[0].semilogy(ep, history["val_error"], label="held-out state MSE (normalised)")
+    axes[0].set_xlabel("epoch")
+    axes[0].set_title(f"{plant_name} / {kind}")
+    axes[0].legend()
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[1].plot(np.arange(1, len(err_curve) + 1), err_curve)
+    axes[1].set_xlabel("prediction horizon (steps)")
+    axes[1].set_ylabel("mean ||x_hat - x|| (held out)")
+    axes[1].set_title("open-loop prediction error, best model")
+    axes[1].grid(True, alpha=0.3)
+    fig.tight_layout()
+    atomic_savefig(fig, directory / FIGURE_FILE)
+    plt.close(fig)
+
+
+def train(
+    plant: Any,
+    kind: str,
+    config: TrainConfig,
+    out_dir: str | os.PathLike[str],
+    states: np.ndarray,
+    actions: np.ndarray,
+    data_sha256: str,
+    data_meta: dict[str, Any] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    on_epoch: Any = None,
+) -> TrainResult:
+    """Train one model on (states (N, T+1, D), actions (N, T, D')) and write ``out_dir/<kind>/``.
+
+    The checkpoint directory is only written once the first epoch has finished (so a bad
+    argument never leaves a half-written checkpoint). With ``resume`` the run continues
+    from ``resume.pt`` (CheckpointError if absent or made for other data/settings; the
+    epoch budget may differ).
+    """
+    from tqdm import tqdm
+
+    if kind not in MODEL_KINDS:
+        raise ConfigError(f"model kind {kind!r} is not one of {', '.join(MODEL_KINDS)}")
+    states = np.asarray(states, dtype=np.float64)
+    actions = np.asarray(actions, dtype=np.float64)
+    check_dataset(states, actions, plant)
+    directory = Path(out_dir) / kind
+    if directory.exists() and not directory.is_dir():
+        raise ConfigError(f"--out {out_dir}: {directory} exists and is not a directory")
+
+    train_traj, val_traj = split_trajectories(states.shape[0], config.val_fraction, config.seed)
+    Np = config.horizon
+    idx_all = window_index(states, actions, Np)
+    train_idx = idx_all[np.isin(idx_all[:, 0], train_traj)]
+    if train_idx.shape[0] == 0:
+        raise DatasetError(
+            f"no training window of {Np + 1} finite states (trajectories have {states.shape[1]} states); "
+            "lower --horizon or collect longer trajectories"
+        )
+    val_h = min(config.val_horizon, states.shape[1] - 1)
+    val_idx = window_index(states[val_traj], actions[val_traj], val_h)
+    while val_idx.shape[0] == 0 and val_h > 1:
+        val_h = max(1, val_h // 2)
+        val_idx = window_index(states[val_traj], actions[val_traj], val_h)
+    if val_idx.shape[0] == 0:
+        raise DatasetError("no finite validation window in the held-out trajectories")
+    sel = np.random.default_rng(config.seed + 1).permutation(val_idx.shape[0])[: config.val_windows]
+    val_idx = val_idx[np.sort(sel)]
+
+    # normalisation from the training trajectories' finite states
+    tr_states = states[train_traj].reshape(-1, states.shape[2])
+    tr_states = tr_states[np.all(np.isfinite(tr_states), axis=1)]
+    mean, std = tr_states.mean(axis=0), tr_states.std(axis=0)
+
+    S = torch.as_tensor(np.nan_to_num(states), dtype=torch.float32)
+    U = torch.as_tensor(np.nan_to_num(actions), dtype=torch.float32)
+    S_val = S[torch.as_tensor(val_traj)]
+    U_val = U[torch.as_tensor(val_traj)]
+    x_val, u_val = gather_windows(S_val, U_val, torch.as_tensor(val_idx), val_h)
+    train_idx_t = torch.as_tensor(train_idx)
+
+    mcfg = KoopmanConfig(
+        kind=kind,
+        state_dim=plant.state_dim,
+        control_dim=plant.control_dim,
+        latent_dim=config.latent_dim,
+        hidden=config.hidden,
+        latent_decay_init=config.latent_decay_init,
+    )
+    model = KoopmanModel(mcfg, mean, std, seed=config.seed)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    gen = torch.Generator().manual_seed(config.seed)
+    history: dict[str, list[float]] = {"train_loss": [], "val_error": [], "latent": [], "state": [], "control": []}
+    best_val, best_epoch, start_epoch, bad_epochs = math.inf, 0, 0, 0
+    best_state: dict[str, torch.Tensor] | None = None
+    run_key = {
+        "plant_sha256": plant.file_sha256,
+        "kind": kind,
+        "data_sha256": data_sha256,
+        "config": {k: v for k, v in config.to_dict().items() if k != "epochs"},
+    }
+
+    resume_path = directory / RESUME_FILE
+    if resume:
+        if not resume_path.is_file():
+            raise CheckpointError(f"--resume: nothing to resume, {resume_path} does not exist")
+        try:
+            blob = torch.load(resume_path, map_location="cpu", weights_only=True)
+            saved_key = json.loads(blob["run_key"])
+        except Exception as exc:
+            raise CheckpointError(f"--resume: corrupt {resume_path}: {exc}") from None
+        if saved_key != run_key:
+            diff = sorted(k for k in run_key if saved_key.get(k) != run_key[k])
+            raise CheckpointError(f"--resume: {resume_path} was made with different {', '.join(diff)}")
+        model.load_state_dict(blob["model"])
+        opt.load_state_dict(blob["optimizer"])
+        gen.set_state(blob["generator"])
+        history = json.loads(blob["history"])
+        best_val, best_epoch, start_epoch, bad_epochs = (
+            float(blob["best_val"]), int(blob["best_epoch"]), int(blob["epoch"]), int(blob["bad_epochs"])
+        )
+        best_state = blob["best_state"]
+
+    n_train = train_idx_t.shape[0]
+    per_epoch = min(config.samples_per_epoch, n_train)
+    n_batches = max(1, math.ceil(per_epoch / config.batch_size))
+    meta_base = {
+        "plant": plant.name,
+        "plant_sha256": plant.file_sha256,
+        "plant_xml": str(getattr(plant, "xml_path", "")),
+        "data_sha256": data_sha256,
+        "data_meta": data_meta or {},
+        "n_trajectories": int(states.shape[0]),
+        "n_train_windows": int(n_train),
+        "n_val_windows": int(val_idx.shape[0]),
+        "val_horizon": int(val_h),
+        "train_config": config.to_dict(),
+        "loss": "sum_k MSE(z_k, z_hat_k) * latent_weight + sum_k MSE(x_n,k, x_hat_n,k) * state_weight"
+        + (" + MSE(u, g_rho(g_mu(u))) * control_weight" if kind == "proposed" else ""),
+    }
+
+    stopped = start_epoch >= config.epochs or (bad_epochs >= config.patience and start_epoch > 0)
+    bar = tqdm(total=config.epochs, initial=start_epoch, disable=not progress, desc=f"{plant.name}/{kind}",
+               unit="epoch", dynamic_ncols=True)
+    epoch = start_epoch
+    t0 = time.perf_counter()
+    while not stopped and epoch < config.epochs:
+        model.train()
+        perm = torch.randperm(n_train, generator=gen)[:per_epoch]
+        sums = {"total": 0.0, "latent": 0.0, "state": 0.0, "control": 0.0}
+        for b in range(n_batches):
+            batch = train_idx_t[perm[b * config.batch_size : (b + 1) * config.batch_size]]
+            x, u = gather_windows(S, U, batch, Np)
+            loss, parts = model.loss(x, u, config.latent_weight, config.state_weight, config.control_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            for k in sums:
+                sums[k] += parts.get(k, 0.0) / n_batches
+        model.eval()
+        val_err, _, _ = prediction_error_curve(model, x_val, u_val)
+        epoch += 1
+        if on_epoch is not None:
+            on_epoch(epoch, model, val_err)
+        history["train_loss"].append(sums["total"])
+        history["latent"].append(sums["latent"])
+        history["state"].append(sums["state"])
+        history["control"].append(sums["control"])
+        history["val_error"].append(val_err if math.isfinite(val_err) else float("nan"))
+        improved = val_err < best_val
+        if improved:
+            best_val, best_epoch, bad_epochs = val_err, epoch, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            best_model = KoopmanModel(mcfg, mean, std)
+            best_model.load_state_dict(best_state)
+            save_checkpoint(directory, best_model, dict(meta_base, best_epoch=best_epoch, best_val_error=best_val,
+                                                        epochs_run=epoch, history=history, finished=False))
+        else:
+            bad_epochs += 1
+        atomic_torch_save(resume_path, {
+            "run_key": json.dumps(run_key),
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "generator": _rng_state_bytes(gen),
+            "history": json.dumps(history),
+            "best_val": best_val,
+            "best_epoch": best_epoch,
+            "epoch": epoch,
+            "bad_epochs": bad_epochs,
+            "best_state": best_state if best_state is not None else model.state_dict(),
+        })
+        bar.update(1)
+        bar.set_postfix(loss=f"{sums['total']:.3g}", val=f"{val_err:.3g}", best=best_epoch)
+        if bad_epochs >= config.patience:
+            stopped = True
+    bar.close()
+    if best_state is None:
+        raise ConfigError("training produced no finite validation error; nothing was saved")
+
+    best_model = KoopmanModel(mcfg, mean, std)
+    best_model.load_state_dict(best_state)
+    best_model.eval()
+    _, mse_curve, err_curve = prediction_error_curve(best_model, x_val, u_val)
+    save_checkpoint(directory, best_model, dict(
+        meta_base, best_epoch=best_epoch, best_val_error=best_val, epochs_run=epoch, history=history,
+        finished=True, val_mse_by_step=mse_curve.tolist(), val_error_by_step=err_curve.tolist(),
+        train_seconds_last_session=time.perf_counter() - t0,
+    ))
+    _plot(directory, history, err_curve, kind, plant.name)
+    return TrainResult(directory, best_epoch, best_val, epoch, history)
+
+
+# ----------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plant", required=True, help="registered plant name or path to an MJCF file")
+    parser.add_argument("--model", required=True, choices=MODEL_KINDS, help="model kind")
+    parser.add_argument("--data", default=None, help="dataset .npz (default: collect with the preset)")
+    parser.add_argument("--out", required=True, help="output folder; the checkpoint goes to OUT/<model>/")
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="training preset")
+    parser.add_argument("--horizon", type=int, default=None, help="prediction horizon N_p of the loss")
+    parser.add_argument("--epochs", type=int, default=None, help="maximum epochs")
+    parser.add_argument("--seed", type=int, default=None, help="seed (init, split, shuffling)")
+    parser.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT/<model>/")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--save-data", default=None, help="also write the collected dataset to this .npz")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _positive(name: str, value: int | None) -> None:
+    if value is not None and value < 1:
+        raise ConfigError(f"{name}={value}: must be a positive integer")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wncs_mj.plants import load_plant
+
+    _positive("--horizon", args.horizon)
+    _positive("--epochs", args.epochs)
+    _positive("--threads", args.threads)
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    plant = load_plant(args.plant)
+    config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
+    torch.set_num_threads(args.threads)
+    if args.data is not None:
+        from training.collect import load_dataset
+
+        ds = load_dataset(args.data, plant=plant)
+        data_sha = sha256_file(args.data)
+    else:
+        from training.collect import collect
+
+        ds = collect(plant, config.n_trajectories, config.n_steps, config.collect_seed, progress=not args.no_progress)
+        data_sha = dataset_sha256(ds.states, ds.actions)
+        if args.save_data:
+            _save_dataset(args.save_data, ds)
+    meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)
+    res = train(plant, args.model, config, args.out, ds.states, ds.actions, data_sha, meta,
+                resume=args.resume, progress=not args.no_progress)
+    print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "
+          f"held-out state MSE {res.best_val:.4g} -> {res.directory}")
+    return 0
+
+
+def _save_dataset(path: str, ds: Any) -> None:
+    from wncs_mj.koopman.checkpoint import atomic_write_bytes
+
+    buf = io.BytesIO()
+    meta = ds.meta if isinstance(ds.meta, str) else json.dumps(ds.meta)
+    np.savez_compressed(buf, states=ds.states, actions=ds.actions, meta=np.array(meta))
+    atomic_write_bytes(path, buf.getvalue())
