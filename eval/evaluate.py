@@ -166,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
         settings = settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links)
         sim_ids = range(min(args.record_sims, config.sims))
         recorder = RunRecorder(args.record, plant, settings, config.methods, sim_ids,
-                               {m: checkpoint_hash(c) for m, c in controllers.items()},
+                               {m: checkpoint_hash(c, ckpt_root / m if m != "oracle" else None)
+                                for m, c in controllers.items()},
                                connect=bool(args.connect))
     try:
         result = run_evaluation(config, on_block=recorder.on_block if recorder else None,

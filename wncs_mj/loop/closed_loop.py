@@ -48,7 +48,10 @@ the run never crashes on it.
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -245,9 +248,10 @@ def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
     result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
                               plant_sha256=plant.file_sha256, links=links)
     for m, ctrl in built.items():
-        result.checkpoint_hashes[m] = checkpoint_hash(ctrl)
+        result.checkpoint_hashes[m] = checkpoint_hash(ctrl, ckpt_root / m if m != "oracle" else None)
         t0 = time.perf_counter()
-        trace = _simulate(config, plant, ctrl, m, links, rnd, on_block, block_steps, progress)
+        with single_thread_torch():
+            trace = _simulate(config, plant, ctrl, m, links, rnd, on_block, block_steps, progress)
         result.wall_s[m] = time.perf_counter() - t0
         result.traces[m] = trace
         with np.errstate(invalid="ignore", over="ignore"):
@@ -257,8 +261,42 @@ def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
     return result
 
 
-def checkpoint_hash(ctrl: Any) -> str:
-    """A controller's checkpoint identity for records (``"oracle (no checkpoint)"``)."""
+@contextlib.contextmanager
+def single_thread_torch() -> Iterator[None]:
+    """Run torch single-threaded inside the block (restored after), if torch is loaded.
+
+    The loop's inference batches are tiny (N x 128 per layer): intra-op threads only
+    add synchronisation, and on a busy machine they cost 100x (measured here: a
+    100 x 128 x 128 linear layer 36 us on one thread, 2.7 ms on two with the cores
+    shared).
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def checkpoint_hash(ctrl: Any, directory: str | Path | None = None) -> str:
+    """A controller's checkpoint identity for records.
+
+    The ``model_sha256`` of ``directory/meta.json`` when given and present, else what
+    the controller exposes, else ``"oracle (no checkpoint)"`` / ``"unknown"``.
+    """
+    if directory is not None and (Path(directory) / "meta.json").is_file():
+        try:
+            from wncs_mj.koopman.checkpoint import read_meta
+
+            v = read_meta(directory).get("model_sha256")
+            if isinstance(v, str):
+                return v
+        except Exception:  # a record label must never stop a run
+            pass
     for attr in ("checkpoint_hash", "checkpoint_sha256"):
         v = getattr(ctrl, attr, None)
         if isinstance(v, str):
