@@ -89,9 +89,8 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
     if not ckpt.is_dir():
         raise CheckpointError(
             f"no {method} checkpoint for plant {plant.name!r} at {ckpt}: train one with "
-            f"`wncs collect --plant {plant.name} ...`, `wncs train --plant {plant.name} "
-            f"--model {method} ...` and `wncs fit-error ...` (see README), or pass "
-            f"--checkpoints DIR holding {method}/"
+            f"`wncs train --plant {plant.name} --model {method} --out {root}` then "
+            f"`wncs fit-error --checkpoint {ckpt}`, or pass --checkpoints DIR holding {method}/"
         )
     try:
         from wncs_mj.control.koopman_lqr import KoopmanLQRController
