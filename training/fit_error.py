@@ -3,11 +3,11 @@
     wncs fit-error --checkpoint checkpoints/double_pendulum_tanh/proposed [--samples 100000] [--max-beta 30]
 
 Sampling (paper Sec. V-A, "10^5 prediction error values ... beta limited to 30"): draw
-x_last from the plant's initial-state sampler and beta uniform in 1..max_beta; the
-controller plans max_beta actions from x_last (reset at x_last, then ``plan``); the
-controller's own open-loop belief under those actions (``advance`` without delivered
-states) gives x_hat after beta steps, MuJoCo (``plant.rollout``) the true x under the same
-actions; the sample is E = ||x_hat_beta - x_beta||. Samples whose true rollout is
+ceil(n / max_beta) states x_last from the plant's initial-state sampler; the controller
+plans max_beta actions from x_last (reset at x_last, then ``plan``); the controller's own
+open-loop belief under those actions (``advance`` without delivered states) gives x_hat,
+MuJoCo (``plant.rollout``) the true x under the same actions; each trajectory gives one
+sample E = ||x_hat_beta - x_beta|| for every beta = 1..max_beta. Samples whose true rollout is
 non-finite are dropped (counted). The polynomial of degree 1, 2 or 3 with the least
 held-out error is kept (``wncs_mj.koopman.error_model.fit_error_model``) and written to
 ``error_model.json`` in the checkpoint directory, with a figure ``error_fit.png``
@@ -54,9 +54,13 @@ def sample_prediction_errors(
         rng: the one generator (initial states, then beta), same seed -> same samples.
         chunk: simulations per batch.
 
+    From ceil(n / max_beta) states x_last, each trajectory gives one sample per
+    beta = 1..max_beta (as the oracle's sampler), so M >= n before dropping.
+
     Returns:
-        (x_norm (M,), beta (M,), error (M,)), M <= n: ||x_last||, beta in 1..max_beta,
-        ||x_hat - x|| after beta steps; samples with a non-finite true state are dropped.
+        (x_norm (M,), beta (M,), error (M,)): ||x_last - x0|| (x0 = 0 for the shipped
+        plants, so this is the paper's ||x_last||), beta in 1..max_beta, ||x_hat - x||
+        after beta steps; samples with a non-finite true state are dropped.
     """
     from tqdm import tqdm
 
@@ -66,31 +70,31 @@ def sample_prediction_errors(
         raise ConfigError(f"max_beta={max_beta!r}: must be a positive integer")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
-    x_last = plant.sample_initial_states(rng, int(n))
-    beta = rng.integers(1, int(max_beta) + 1, size=int(n))
-    err = np.empty(int(n))
+    max_beta = int(max_beta)
+    n_traj = -(-int(n) // max_beta)
+    x_last = plant.sample_initial_states(rng, n_traj)
     D = plant.state_dim
-    with tqdm(total=int(n), desc="prediction errors", unit="sample", disable=not progress) as bar:
-        for s in range(0, int(n), chunk):
+    err = np.empty((n_traj, max_beta))
+    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
+        for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
             m = xs.shape[0]
             controller.reset(xs)
-            u = np.asarray(controller.plan(int(max_beta)), dtype=np.float64)  # (m, max_beta, D')
-            x_hat = np.empty((m, int(max_beta) + 1, D))
+            u = np.asarray(controller.plan(max_beta), dtype=np.float64)  # (m, max_beta, D')
+            x_hat = np.empty((m, max_beta, D))
             none = np.zeros(m, dtype=bool)
-            x_hat[:, 0] = controller.observe(xs, np.ones(m, dtype=bool))
-            for k in range(int(max_beta)):
+            for k in range(max_beta):
                 controller.advance(u[:, k])
-                x_hat[:, k + 1] = controller.observe(xs, none)
-            x_true = plant.rollout(xs, u)
-            b = beta[s : s + m]
-            rows = np.arange(m)
+                x_hat[:, k] = controller.observe(xs, none)
+            x_true = plant.rollout(xs, u)[:, 1:]
             with np.errstate(invalid="ignore", over="ignore"):
-                err[s : s + m] = np.linalg.norm(x_hat[rows, b] - x_true[rows, b], axis=1)
+                err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)
             bar.update(m)
-    x_norm = np.linalg.norm(x_last, axis=1)
-    keep = np.isfinite(err)
-    return x_norm[keep], beta[keep].astype(np.float64), err[keep]
+    x_norm = np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), max_beta)
+    beta = np.tile(np.arange(1, max_beta + 1, dtype=np.float64), n_traj)
+    err = err.reshape(-1)
+    keep = np.isfinite(err) & np.isfinite(x_norm)
+    return x_norm[keep], beta[keep], err[keep]
 
 
 def plot_error_fit(
