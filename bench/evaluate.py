@@ -109,7 +109,8 @@ def naive_loop(cfg: BenchConfig, ev: EvaluationConfig, plant, method: str) -> fl
     x0 = plant.target_state
     total = 0.0
     for i in range(cfg.naive_sims):
-        env = load_from_path(plant.xml_path, random=i)
+        env = load_from_path(plant.xml_path, random=i, terminate_on_divergence=False,
+                             time_limit=2.0 * cfg.naive_steps * plant.control_period_s)
         env.reset()
         sensor = Sensor(SensorConfig(small.battery_j, small.sensing_j, small.recharge_steps), 1)
         act = ActuatorCache(small.actuator, 1, small.nc, plant.control_dim)
