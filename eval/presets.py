@@ -28,7 +28,6 @@ PRESET_NAMES: tuple[str, ...] = ("quick", "paper", "tiny")
 """Accepted by ``wncs reproduce --preset`` (``tiny`` is for tests)."""
 
 _SNR_FULL = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-_SNR_QUICK = (5.0, 15.0, 25.0, 30.0, 35.0, 40.0)
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # The paper's sizes: 100 simulations of 1000 steps (T = 200 for the CA experiment),
@@ -49,17 +48,17 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     # Sized to finish within 15 minutes on 2 cores with the shipped checkpoints.
     "quick": {
-        "poly_error_vs_real_error": {"samples": 6000},
-        "total_cost": {"sims": 20, "steps": 500},
+        "poly_error_vs_real_error": {"samples": 50_000},
+        "total_cost": {"sims": 30, "steps": 1000},
         "consecutive_ca_failure": {"sims": 20, "steps": 200, "failures": (0, 5, 10, 15, 20, 25)},
-        "stat_no_of_a": {"sims": 20, "steps": 500},
-        "battery_usage_snr": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+        "stat_no_of_a": {"sims": 20, "steps": 1000},
+        "battery_usage_snr": {"sims": 10, "steps": 1000, "snr_dbs": _SNR_FULL,
                               "path_loss_db": POWER_PATH_LOSS_DB},
-        "battery_usage_k": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+        "battery_usage_k": {"sims": 10, "steps": 1000, "snr_dbs": _SNR_FULL,
                             "path_loss_db": POWER_PATH_LOSS_DB},
-        "totalcost_k": {"sims": 10, "steps": 500, "snr_dbs": _SNR_QUICK,
+        "totalcost_k": {"sims": 10, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
-        "_recording": {"sims": 2, "steps": 300},
+        "_recording": {"sims": 2, "steps": 500},
     },
     # Tests only: the oracle controller (no checkpoint needed), minimal grids.
     "tiny": {
