@@ -76,7 +76,7 @@ def build_configs(preset_name: str, names: Sequence[str],
 
 
 def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
-                    progress: bool) -> tuple[str | None, str]:
+                    progress: bool, force: bool = False) -> tuple[str | None, str]:
     """Record total_cost on the cubic pendulum (a couple of sims per method) with rerun.
 
     Returns (file name or None, a note for the report). The recording is written to a
@@ -110,7 +110,7 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
                                             if m != "oracle"}})
     note = (f"{cfg.sims} simulation(s) x {cfg.steps} steps per method ({', '.join(methods)})"
             + (f"; no checkpoint for {', '.join(missing)}" if missing else "") + ".")
-    if final.is_file() and stamp.is_file():
+    if final.is_file() and stamp.is_file() and not force:
         try:
             if json.loads(stamp.read_text()).get("key") == key:
                 return final.name, "Recording unchanged since the last run: " + note
@@ -150,6 +150,37 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
     t0 = time.perf_counter()
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
     bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
+    with base.refreshing(force):
+        _run_all(bar, configs, out, inputs, progress, force)
+    if recording and "total_cost" in names:
+        try:
+            inputs.recording, inputs.recording_note = record_headline(
+                preset_name, configs["total_cost"], out, progress, force)
+        except WncsError as exc:
+            inputs.recording_note = f"Recording failed: {exc}"
+    elif not recording:
+        inputs.recording_note = "Recording skipped (--no-recording)."
+    _add_finished_others(preset_name, names, checkpoints, out, inputs)
+    inputs.wall_s = time.perf_counter() - t0
+    write_report(inputs)
+    return inputs
+
+
+def _add_finished_others(preset_name: str, names: Sequence[str], checkpoints: Path | None,
+                         out: Path, inputs: ReportInputs) -> None:
+    """Put finished, unchanged results of experiments not asked for this time into the
+    report too, so ``--only`` refreshes part of the report without dropping the rest."""
+    others = [n for n in EXPERIMENT_NAMES if n not in names]
+    for name, cfg in build_configs(preset_name, others, checkpoints).items():
+        done = base.load_finished(experiment_module(name), cfg, out)
+        if done is not None:
+            inputs.results[name] = done
+    inputs.requested = tuple(n for n in EXPERIMENT_NAMES
+                             if n in inputs.results or n in inputs.failures)
+
+
+def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs, progress: bool,
+             force: bool) -> None:
     for name in bar:
         bar.set_postfix_str(name)
         try:
@@ -160,17 +191,6 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
         except Exception as exc:  # a bug in one experiment must not lose the others
             traceback.print_exc(file=sys.stderr)
             inputs.failures[name] = f"{type(exc).__name__}: {exc}"
-    if recording and "total_cost" in names:
-        try:
-            inputs.recording, inputs.recording_note = record_headline(
-                preset_name, configs["total_cost"], out, progress)
-        except WncsError as exc:
-            inputs.recording_note = f"Recording failed: {exc}"
-    elif not recording:
-        inputs.recording_note = "Recording skipped (--no-recording)."
-    inputs.wall_s = time.perf_counter() - t0
-    write_report(inputs)
-    return inputs
 
 
 def run(args: argparse.Namespace) -> int:

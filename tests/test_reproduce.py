@@ -53,3 +53,24 @@ def test_only_runs_the_named_experiment(tmp_path: Path, capsys) -> None:
     text = (out / "report.md").read_text()
     assert "## battery_usage_k" in text and "## total_cost" not in text
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+
+
+def test_only_keeps_other_finished_results_in_the_report(tmp_path: Path) -> None:
+    from eval.reproduce import reproduce
+
+    out = tmp_path / "run"
+    reproduce("tiny", out, only=("battery_usage_k",), progress=False, recording=False)
+    second = reproduce("tiny", out, only=("totalcost_k",), progress=False, recording=False)
+    assert second.results["battery_usage_k"].skipped
+    assert not second.results["totalcost_k"].skipped
+    text = (out / "report.md").read_text()
+    assert text.index("## battery_usage_k") < text.index("## totalcost_k")
+    # --force recomputes, including the cached closed-loop runs
+    cache = out / "_evaluations"
+    before = {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
+    forced = reproduce("tiny", out, only=("totalcost_k",), progress=False, recording=False, force=True)
+    assert not forced.results["totalcost_k"].skipped
+    after = {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
+    assert set(after) == set(before) and all(after[k] > before[k] for k in before)
+    assert forced.results["totalcost_k"].summary == pytest.approx(
+        second.results["totalcost_k"].summary, nan_ok=True)  # same seed, same numbers

@@ -9,6 +9,7 @@ checkpoints it reads) is unchanged is loaded instead of recomputed.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -21,7 +22,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import matplotlib
 
@@ -356,7 +357,8 @@ def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool
                        "checkpoints": {m: folder_hash(folder / m) for m in cfg.methods
                                        if m != "oracle"}})
     path = Path(cache_dir) / f"{key}.json" if cache_dir is not None else None
-    if path is not None and on_block is None and path.is_file():
+    usable = not _REFRESH["on"] or key in _REFRESH["fresh"]
+    if path is not None and on_block is None and usable and path.is_file():
         try:
             return json.loads(path.read_text())["methods"]
         except (OSError, json.JSONDecodeError, KeyError):
@@ -366,7 +368,23 @@ def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool
     if path is not None:
         atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
                                            allow_nan=True))
+        _REFRESH["fresh"].add(key)
     return out
+
+
+_REFRESH: dict[str, Any] = {"on": False, "fresh": set()}
+"""While ``on``, cached evaluations are reused only if computed since it was switched on."""
+
+
+@contextlib.contextmanager
+def refreshing(on: bool = True) -> Iterator[None]:
+    """Within this block :func:`evaluate` recomputes every cached run once (``--force``)."""
+    prev = dict(_REFRESH)
+    _REFRESH["on"], _REFRESH["fresh"] = bool(on), set()
+    try:
+        yield
+    finally:
+        _REFRESH.update(prev)
 
 
 def cache_dir_for(out_dir: Path) -> Path:

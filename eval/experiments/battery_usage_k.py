@@ -94,7 +94,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
     for k in config.kappas:
         snr, p = power_sweep.series(rows, "kappa", k, "least_power_w")
         line, = ax1.semilogy(snr, p, marker="o", label=f"kappa = {k:g}")

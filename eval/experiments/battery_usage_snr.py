@@ -125,7 +125,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
     for d in config.deltas:
         snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
         ax1.plot(snr, e, marker="o", label=f"delta = {d:g}")

@@ -139,7 +139,7 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig, ax = plt.subplots(layout="constrained", figsize=(5.5, 3.6))
     for pol, label in POLICIES:
         sub = sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"])
         k = np.array([r["failures"] for r in sub])

@@ -170,7 +170,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     res.notes.append(f"{x_norm.size} fresh samples, AoI 1..{config.max_beta}, {config.method} controller on "
                      f"{config.plant}; E_hat is the shipped error model (degree {s['shipped_degree']}).")
 
-    fig, axes = plt.subplots(1, len(per_beta) + 1, figsize=(3.2 * (len(per_beta) + 1), 3.2))
+    n_panels = len(per_beta) + 1
+    fig, axes = plt.subplots(1, n_panels, layout="constrained", figsize=(3.2 * n_panels, 3.2))
     ax0 = axes[0]
     ax0.bar([str(r["degree"]) for r in deg_rows], [r["holdout_rmse"] for r in deg_rows], color="C0")
     ax0.set_xlabel("polynomial degree")

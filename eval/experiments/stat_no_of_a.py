@@ -140,7 +140,7 @@ def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
 
 def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
     rows = sorted(table, key=lambda r: r["outage"])
-    fig, ax = plt.subplots(figsize=(6.4, 1.0 + 0.35 * len(rows)))
+    fig, ax = plt.subplots(layout="constrained", figsize=(6.4, 1.0 + 0.35 * len(rows)))
     ax.axis("off")
     cells = [[f"{r['outage']:g}", base.fmt(r["peak_aoi_mean"]), base.fmt(r["peak_aoi_var"]),
               base.fmt(r["sc_transmissions"]), base.fmt(r["sc_per_1000_steps"])] for r in rows]
@@ -153,7 +153,8 @@ def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
 
 def _time_figure(per_step: list[base.Row], config: Config) -> "plt.Figure":
     outs = sorted({r["outage"] for r in per_step})
-    fig, axes = plt.subplots(len(outs), 1, figsize=(6.0, 1.2 + 1.0 * len(outs)), sharex=True)
+    fig, axes = plt.subplots(len(outs), 1, layout="constrained", figsize=(6.0, 1.2 + 1.0 * len(outs)),
+                             sharex=True)
     axes = np.atleast_1d(axes)
     for ax, o in zip(axes, outs):
         sub = [r for r in per_step if r["outage"] == o]

@@ -198,7 +198,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
         if r["method"] not in methods:
             methods.append(r["method"])
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(1.8 + 2.2 * len(plants), 3.6))
+    fig, ax = plt.subplots(layout="constrained", figsize=(1.8 + 2.2 * len(plants), 3.6))
     for j, m in enumerate(methods):
         xs, ys = [], []
         for i, p in enumerate(plants):

@@ -108,7 +108,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      + " This loss was chosen so that the per-packet power at the lowest kappa and "
                        "highest SNR equals the battery, so the paper's battery mechanism can show.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
     for k in config.kappas:
         snr, lc = power_sweep.series(rows, "kappa", k, "log10_total_cost")
         ax1.plot(snr, lc, marker="o", label=f"kappa = {k:g}")
