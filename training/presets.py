@@ -128,10 +128,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         patience=20, val_horizon=50,
     ),
     # training.collect's quick data (4000 trajectories x 25 steps, 0.5 s: random actions
-    # make these plants fall within about 0.5 s); 1200 Adam steps of 1000 windows at most.
+    # make these plants fall within about 0.5 s); at most 500 Adam steps of 1000 windows.
     "quick": dict(
-        n_trajectories=4000, n_steps=25, horizon=10, epochs=60, samples_per_epoch=20_000,
-        patience=15, val_horizon=25,
+        n_trajectories=4000, n_steps=25, horizon=10, epochs=25, samples_per_epoch=20_000,
+        patience=10, val_horizon=25,
     ),
 }
 """Preset name -> TrainConfig fields (the rest take the dataclass defaults)."""

@@ -3,7 +3,7 @@
 #
 # Preset "quick" (training/presets.py): training.collect's quick data (4000 random-action
 # trajectories x 25 steps, collect seed 0), N_p = 10, Adam lr 1e-3, batch 1000, at most
-# 60 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
+# 25 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
 # Two jobs at a time, one torch thread each (about 40 min for all nine on 2 cores).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
 # (optimiser, RNG) is deleted: it is not shipped.
@@ -22,8 +22,11 @@ MODELS="proposed dkac dkuc"
 jobs_list() { for p in $PLANTS; do for m in $MODELS; do echo "$p $m"; done; done; }
 
 # 1. train (each: wncs train --plant P --model M --preset quick --seed 0 --out checkpoints/P)
+# A run that was interrupted (its resume.pt exists) continues where it stopped (--resume
+# gives exactly the uninterrupted result).
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
-  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "checkpoints/$0" \
+  RESUME=""; [ -f "checkpoints/$0/$1/resume.pt" ] && RESUME="--resume"
+  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "checkpoints/$0" $RESUME \
     --threads 1 --no-progress > "$LOG_DIR/train_$0_$1.log" 2>&1 \
   && echo "trained $0/$1" || { echo "FAILED train $0/$1 (see $LOG_DIR/train_$0_$1.log)"; exit 255; }'
 

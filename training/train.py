@@ -260,7 +260,7 @@ def train(
         "plant_sha256": plant.file_sha256,
         "kind": kind,
         "data_sha256": data_sha256,
-        "config": {k: v for k, v in config.to_dict().items() if k != "epochs"},
+        "config": {k: v for k, v in config.to_dict().items() if k not in ("epochs", "patience")},
     }
 
     resume_path = directory / RESUME_FILE
