@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.errors import CheckpointError
 
 NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
@@ -104,7 +105,11 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         if pc and pc not in base.missing_checkpoints(plant, (pc,), config.checkpoints_root):
             jobs.append((plant, (pc,), True))
     for plant, methods, perfect in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
-        out = base.evaluate(eval_settings(config, plant, methods, perfect), cache, progress)
+        try:
+            out = base.evaluate(eval_settings(config, plant, methods, perfect), cache, progress)
+        except CheckpointError as exc:  # one unusable checkpoint must not lose the other plants
+            res.notes.append(f"{plant}: {', '.join(methods)} not run: {exc}")
+            continue
         for m in methods:
             met = out[m]["metrics"]
             label = f"{m}_perfect_comms" if perfect else m
