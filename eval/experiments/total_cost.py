@@ -107,9 +107,17 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     for plant, methods, perfect in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
         try:
             out = base.evaluate(eval_settings(config, plant, methods, perfect), cache, progress)
-        except CheckpointError as exc:  # one unusable checkpoint must not lose the other plants
-            res.notes.append(f"{plant}: {', '.join(methods)} not run: {exc}")
-            continue
+        except CheckpointError:
+            # One unusable checkpoint must not lose the others: run them one by one (the
+            # per-simulation randomness does not depend on which methods run together).
+            out = {}
+            for m in methods:
+                try:
+                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect), cache,
+                                             progress))
+                except CheckpointError as exc:
+                    res.notes.append(f"{plant}: {m} not run: {exc}")
+            methods = tuple(m for m in methods if m in out)
         for m in methods:
             met = out[m]["metrics"]
             label = f"{m}_perfect_comms" if perfect else m
