@@ -1,0 +1,94 @@
+"""Prediction-error sampling and the fit-error command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from training.fit_error import fit_and_store, sample_prediction_errors
+from wncs_mj.control.koopman_lqr import KoopmanLQRController, load_error_model
+from wncs_mj.errors import ConfigError
+from wncs_mj.koopman.checkpoint import save_checkpoint
+from wncs_mj.koopman.models import KoopmanConfig, KoopmanModel
+from wncs_mj.plants import load_plant
+
+
+class ExactController:
+    """Belief rolled by MuJoCo itself: a perfect predictor (error must be 0)."""
+
+    name = "exact"
+
+    def __init__(self, plant, frozen: bool = False) -> None:
+        self.plant, self.frozen = plant, frozen
+
+    def reset(self, x):
+        self.x = np.array(x, dtype=float)
+
+    def observe(self, x, delivered):
+        self.x[delivered] = x[delivered]
+        return self.x.copy()
+
+    def plan(self, horizon):
+        n = self.x.shape[0]
+        return np.broadcast_to(self.plant.holding_control, (n, horizon, self.plant.control_dim)).copy()
+
+    def advance(self, u):
+        if not self.frozen:
+            self.x = self.plant.step(self.x, u)
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load_plant("double_pendulum_tanh")
+
+
+def test_perfect_predictor_has_zero_error(plant) -> None:
+    x_norm, beta, err = sample_prediction_errors(ExactController(plant), plant, 90, 30, np.random.default_rng(0))
+    assert x_norm.shape == beta.shape == err.shape == (90,)
+    assert set(beta.tolist()) == set(range(1, 31))
+    np.testing.assert_allclose(err, 0.0, atol=1e-9)
+
+
+def test_frozen_belief_error_is_the_true_displacement(plant) -> None:
+    rng = np.random.default_rng(5)
+    x_norm, beta, err = sample_prediction_errors(ExactController(plant, frozen=True), plant, 20, 10, rng)
+    x_last = plant.sample_initial_states(np.random.default_rng(5), 2)
+    u = np.broadcast_to(plant.holding_control, (2, 10, 2))
+    x_true = plant.rollout(x_last, u)
+    expected = np.linalg.norm(x_true[:, 1:] - x_last[:, None], axis=2).reshape(-1)
+    np.testing.assert_allclose(err, expected, rtol=1e-12)
+    np.testing.assert_allclose(x_norm, np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), 10))
+    # unstable upright: the further ahead, the larger the displacement
+    assert err.reshape(2, 10)[:, -1].min() > err.reshape(2, 10)[:, 0].max()
+
+
+def test_same_seed_same_samples_and_bad_arguments(plant) -> None:
+    c = ExactController(plant, frozen=True)
+    a = sample_prediction_errors(c, plant, 40, 5, np.random.default_rng(1))
+    b = sample_prediction_errors(c, plant, 40, 5, np.random.default_rng(1))
+    for p, q in zip(a, b):
+        np.testing.assert_array_equal(p, q)
+    with pytest.raises(ConfigError, match="samples"):
+        sample_prediction_errors(c, plant, 0, 5, np.random.default_rng(1))
+    with pytest.raises(ConfigError, match="max_beta"):
+        sample_prediction_errors(c, plant, 10, 0, np.random.default_rng(1))
+    with pytest.raises(ConfigError, match="Generator"):
+        sample_prediction_errors(c, plant, 10, 5, 0)
+
+
+def test_fit_and_store_writes_a_loadable_error_model(plant, tmp_path) -> None:
+    m = KoopmanModel(KoopmanConfig("dkuc", 4, 2, latent_dim=2, hidden=(8,)), seed=0)
+    save_checkpoint(tmp_path, m, {"plant": plant.name, "plant_sha256": plant.file_sha256})
+    ctrl = KoopmanLQRController.from_checkpoint(tmp_path, plant, nc=5, require_error_model=False)
+    em = fit_and_store(tmp_path, plant, ctrl, 600, 30, seed=0, progress=False)
+    assert em.degree in (1, 2, 3)
+    stored = json.loads((tmp_path / "error_model.json").read_text())
+    assert stored["samples_finite"] <= 600 and stored["max_beta"] == 30
+    assert (tmp_path / "error_fit.png").stat().st_size > 1000
+    loaded = load_error_model(tmp_path)
+    r, b = np.array([0.01, 0.05]), np.array([5.0, 20.0])
+    np.testing.assert_allclose(loaded.predict(r, b), em.predict(r, b))
+    ctrl2 = KoopmanLQRController.from_checkpoint(tmp_path, plant, nc=5)
+    assert ctrl2.error_model.degree == em.degree
