@@ -8,8 +8,9 @@ p_b,0 = 1) and the shipped checkpoints ``checkpoints/<plant>/<method>/``. Prints
     {"config": {"dt": <control period s>, ...every setting used...},
      "methods": {"<method>": {<metric>: <value>, ...}}}
 
-and ``--record FILE.rrd`` streams the first ``--record-sims`` simulations of every
-method into a rerun recording (``--connect`` also to a running viewer).
+(NaN, e.g. a time average over no steps, is written as null), and ``--record FILE.rrd``
+streams the first ``--record-sims`` simulations of every method into a rerun recording
+(``--connect`` also to a running viewer).
 
 Examples::
 
@@ -116,10 +117,21 @@ def _fmt(v: float) -> str:
     return f"{v:.4f}"
 
 
+def _strict(obj: Any) -> Any:
+    """NaN/inf floats -> None (strict JSON), recursively."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    return obj
+
+
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write ``payload`` as JSON to ``path`` via a temp file in the same folder."""
+    """Write ``payload`` as strict JSON (NaN -> null) to ``path`` via a temp file beside it."""
     path = Path(path)
-    text = json.dumps(payload, indent=2, sort_keys=False, allow_nan=True) + "\n"
+    text = json.dumps(_strict(payload), indent=2, sort_keys=False, allow_nan=False) + "\n"
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
