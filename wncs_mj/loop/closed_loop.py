@@ -143,6 +143,11 @@ def settings_dict(config: EvaluationConfig, dt_s: float, plant_name: str, plant_
     out["noise_psd_dbm_per_hz"] = links.noise_psd_dbm_per_hz
     out["bandwidth_hz"] = links.bandwidth_hz
     out["los_phase_rad"] = links.los_phase_rad
+    if "oracle" in config.methods:
+        from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
+
+        out["oracle_error_samples"] = DEFAULT_ERROR_SAMPLES
+        out["oracle_error_max_beta"] = DEFAULT_MAX_BETA
     return out
 
 
