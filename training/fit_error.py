@@ -51,7 +51,7 @@ def sample_prediction_errors(
         controller: implements reset / observe / plan / advance (docs/interfaces.md).
         plant: the plant (sample_initial_states, rollout).
         n: number of samples (>= 1); max_beta: largest AoI (>= 1).
-        rng: the one generator (initial states, then beta), same seed -> same samples.
+        rng: the generator of the initial states; same seed -> same samples.
         chunk: simulations per batch.
 
     From ceil(n / max_beta) states x_last, each trajectory gives one sample per
@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
-    from wncs_mj.plants import load_plant
+    from wncs_mj.plants import load_plant, registered_plants
 
     for name in ("samples", "max_beta", "nc", "threads"):
         v = getattr(args, name)
@@ -188,7 +188,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
-    plant = load_plant(args.plant or meta.get("plant_xml") or meta["plant"])
+    if args.plant:
+        spec = args.plant
+    elif meta["plant"] in registered_plants():
+        spec = meta["plant"]
+    else:  # a user's own MJCF: the path it was trained from
+        spec = meta.get("plant_xml") or meta["plant"]
+    plant = load_plant(spec)
     controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
                           progress=not args.no_progress)
