@@ -39,9 +39,9 @@ DEFAULT_ERROR_SAMPLES: int = 4000
 """Prediction-error samples drawn to fit the oracle's error model at construction.
 
 The Koopman models use 1e5 (the paper); the oracle's error is smooth in (||x||, beta)
-and a linear model is cheap to roll, so 4000 samples (about a second on one core) fit
-the degree-1..3 polynomial to well under the scheduler's delta. Not cached: the samples
-depend on the generator passed in, and the fit is fast.
+and a linear model is cheap to roll, so 4000 samples (134 trajectories x beta 1..30,
+about 0.2 s here) fit the degree-1..3 polynomial to well under the scheduler's delta.
+Not cached: the samples depend on the generator passed in, and the fit is fast.
 """
 
 DEFAULT_MAX_BETA: int = 30
