@@ -8,7 +8,8 @@ Rows (all for the same sims x steps control steps of the same plant):
 
 - batched loop: ``run_evaluation`` of one method (proposed; the oracle, with a printed
   note, while no proposed checkpoint exists), closed-loop time only (building the
-  controller excluded): scheduler, links, sensor, controller, actuator, physics, trace.
+  controller excluded): scheduler, links, sensor, controller, actuator, physics, trace;
+  split into the controller's calls, ``plant.step`` and the rest.
 - raw mj_step: the physics alone, like for like: the same controls the batched loop
   applied (``u_applied`` of its trace), one Python ``mj_step(m, d, nstep=n_substeps)``
   per control step after setting ``ctrl = h(u)`` (sub-steps counted the same way as
@@ -42,7 +43,7 @@ from tqdm import tqdm  # noqa: E402
 from wncs_mj import CHECKPOINTS_DIR  # noqa: E402
 from wncs_mj.control import build_controller  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, link_setup, run_evaluation  # noqa: E402
-from wncs_mj.loop.closed_loop import controller_rng, draw_randomness  # noqa: E402
+from wncs_mj.loop.closed_loop import controller_rng, draw_randomness, single_thread_torch  # noqa: E402
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
 TARGET_VS_RAW = 3.0
@@ -61,6 +62,28 @@ class BenchConfig:
     naive_steps: int = 100
     cvxpy_decisions: int = 200
     seed: int = 0
+
+
+class _Timed:
+    """Delegating proxy that adds up the wall time of the named methods."""
+
+    def __init__(self, inner, names: tuple[str, ...]) -> None:
+        object.__setattr__(self, "_inner", inner)
+        object.__setattr__(self, "_names", names)
+        object.__setattr__(self, "seconds", 0.0)
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._inner, name)
+        if name not in self._names:
+            return attr
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return attr(*a, **k)
+            finally:
+                object.__setattr__(self, "seconds", self.seconds + time.perf_counter() - t0)
+        return timed
 
 
 def raw_mj_step(plant, u: np.ndarray, x0: np.ndarray) -> float:
@@ -182,8 +205,12 @@ def main() -> None:
     ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed)
     run_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
                    progress=False, plant=plant)  # warm-up (imports, thread pool)
-    res = run_evaluation(ev, progress=True, plant=plant)
+    ctrl = _Timed(build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
+                                   controller_rng(ev.seed, method)), ("reset", "observe", "plan", "advance"))
+    timed_plant = _Timed(plant, ("step",))
+    res = run_evaluation(ev, progress=True, plant=timed_plant, controllers={method: ctrl})
     loop_s = res.wall_s[method]
+    ctrl_s, step_s = ctrl.seconds, timed_plant.seconds
     tr = res.traces[method]
     if np.any(tr.diverged_at >= 0):
         print(f"note: {int((tr.diverged_at >= 0).sum())} simulations diverged (frozen; raw rows step all)")
@@ -191,7 +218,8 @@ def main() -> None:
     x0 = tr.x_true[:, 0]
     raw_s = raw_mj_step(plant, u, x0)
     roll_s = raw_rollout(plant, u, x0)
-    naive_meas = naive_loop(cfg, ev, plant, method)
+    with single_thread_torch():  # same torch threading as the batched loop
+        naive_meas = naive_loop(cfg, ev, plant, method)
     scale = (cfg.sims * cfg.steps) / (cfg.naive_sims * cfg.naive_steps)
     naive_s = naive_meas * scale
     exact_s, cvx_s = scheduler_per_decision(cfg, res_error_model(res, plant, method, ev))
@@ -203,6 +231,10 @@ def main() -> None:
           f"{mujoco.mjtIntegrator(int(plant.model.opt.integrator)).name}), {os.cpu_count()} cores")
     rows = [
         ("batched loop (run_evaluation)", loop_s, "1.00x"),
+        ("  of which controller calls", ctrl_s, f"{ctrl_s / loop_s:.0%} of the loop"),
+        ("  of which plant.step calls", step_s, f"{step_s / loop_s:.0%} of the loop"),
+        ("  of which the rest (wireless, trace)", loop_s - ctrl_s - step_s,
+         f"{(loop_s - ctrl_s - step_s) / loop_s:.0%} of the loop"),
         ("raw mj_step, same controls", raw_s, f"loop / raw = {loop_s / raw_s:.2f}x (target <= {TARGET_VS_RAW:g}x)"),
         ("mujoco.rollout, same controls", roll_s, f"loop / rollout = {loop_s / roll_s:.2f}x"),
         (f"naive loop (scaled from {cfg.naive_sims}x{cfg.naive_steps})", naive_s,
