@@ -128,10 +128,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         patience=20, val_horizon=50,
     ),
     # training.collect's quick data (4000 trajectories x 25 steps, 0.5 s: random actions
-    # make these plants fall within about 0.5 s); at most 500 Adam steps of 1000 windows.
+    # make these plants fall within about 0.5 s); N_p = 20 (measured on the tanh pendulum:
+    # mean open-loop error under the planned actions after 5 steps 0.024 after 55 epochs,
+    # against 0.037 with N_p = 10 after 100 epochs); at most 1200 Adam steps of 1000 windows.
     "quick": dict(
-        n_trajectories=4000, n_steps=25, horizon=10, epochs=25, samples_per_epoch=20_000,
-        patience=10, val_horizon=25,
+        n_trajectories=4000, n_steps=25, horizon=20, epochs=60, samples_per_epoch=20_000,
+        patience=15, val_horizon=25,
     ),
 }
 """Preset name -> TrainConfig fields (the rest take the dataclass defaults)."""

@@ -2,19 +2,21 @@
 # The exact commands that produce the shipped checkpoints in checkpoints/<plant>/<model>/.
 #
 # Preset "quick" (training/presets.py): training.collect's quick data (4000 random-action
-# trajectories x 25 steps, collect seed 0), N_p = 10, Adam lr 1e-3, batch 1000, at most
-# 25 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
+# trajectories x 25 steps, collect seed 0), N_p = 20, Adam lr 1e-3, batch 1000, at most
+# 60 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
 # Two jobs at a time, one torch thread each (about 40 min for all nine on 2 cores).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
 # (optimiser, RNG) is deleted: it is not shipped.
 #
-# Usage: training/ship.sh            (from anywhere; logs in ${LOG_DIR:-/tmp/wncs_ship_logs})
+# Usage: training/ship.sh            (from anywhere, venv active; logs in ${LOG_DIR:-/tmp/wncs_ship_logs};
+#        OUT_ROOT=DIR training/ship.sh writes DIR/<plant>/<model>/ instead of checkpoints/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 LOG_DIR=${LOG_DIR:-/tmp/wncs_ship_logs}
+OUT_ROOT=${OUT_ROOT:-checkpoints}
 JOBS=${JOBS:-2}
 mkdir -p "$LOG_DIR"
-export LOG_DIR
+export LOG_DIR OUT_ROOT
 
 PLANTS="double_pendulum_tanh double_pendulum_cubic cartpole"
 MODELS="proposed dkac dkuc"
@@ -25,16 +27,16 @@ jobs_list() { for p in $PLANTS; do for m in $MODELS; do echo "$p $m"; done; done
 # A run that was interrupted (its resume.pt exists) continues where it stopped (--resume
 # gives exactly the uninterrupted result).
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
-  RESUME=""; [ -f "checkpoints/$0/$1/resume.pt" ] && RESUME="--resume"
-  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "checkpoints/$0" $RESUME \
+  RESUME=""; [ -f "$OUT_ROOT/$0/$1/resume.pt" ] && RESUME="--resume"
+  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "$OUT_ROOT/$0" $RESUME \
     --threads 1 --no-progress > "$LOG_DIR/train_$0_$1.log" 2>&1 \
   && echo "trained $0/$1" || { echo "FAILED train $0/$1 (see $LOG_DIR/train_$0_$1.log)"; exit 255; }'
 
 # 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0)
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
-  wncs fit-error --checkpoint "checkpoints/$0/$1" --samples 100000 --max-beta 30 --seed 0 \
+  wncs fit-error --checkpoint "$OUT_ROOT/$0/$1" --samples 100000 --max-beta 30 --seed 0 \
     --threads 1 --no-progress > "$LOG_DIR/fit_error_$0_$1.log" 2>&1 \
   && echo "fitted $0/$1" || { echo "FAILED fit-error $0/$1 (see $LOG_DIR/fit_error_$0_$1.log)"; exit 255; }'
 
 # 3. the resume state is not shipped
-rm -f checkpoints/*/*/resume.pt
+rm -f "$OUT_ROOT"/*/*/resume.pt

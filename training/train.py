@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
-import io
 import json
 import math
 import os
@@ -416,19 +415,12 @@ def run(args: argparse.Namespace) -> int:
         ds = collect(plant, config.n_trajectories, config.n_steps, config.collect_seed, progress=not args.no_progress)
         data_sha = dataset_sha256(ds.states, ds.actions)
         if args.save_data:
-            _save_dataset(args.save_data, ds)
+            from training.collect import save_dataset
+
+            save_dataset(args.save_data, ds)
     meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)
     res = train(plant, args.model, config, args.out, ds.states, ds.actions, data_sha, meta,
                 resume=args.resume, progress=not args.no_progress)
     print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "
           f"held-out state MSE {res.best_val:.4g} -> {res.directory}")
     return 0
-
-
-def _save_dataset(path: str, ds: Any) -> None:
-    from wncs_mj.koopman.checkpoint import atomic_write_bytes
-
-    buf = io.BytesIO()
-    meta = ds.meta if isinstance(ds.meta, str) else json.dumps(ds.meta)
-    np.savez_compressed(buf, states=ds.states, actions=ds.actions, meta=np.array(meta))
-    atomic_write_bytes(path, buf.getvalue())
