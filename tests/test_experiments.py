@@ -171,7 +171,12 @@ def test_a_vs_time_is_cumulative(tiny_run) -> None:
         assert np.all((frac >= 0) & (frac <= 1))
         assert np.allclose(np.cumsum(frac), [s["cumulative_transmissions"] for s in sub])
     for row in r.tables["stat_no_of_a"]:
-        assert row["sc_per_1000_steps"] == pytest.approx(1000 * row["sc_transmissions"] / r.config["steps"])
+        nominal = 1000 * row["sc_transmissions"] / r.config["steps"]
+        # the rate is over the steps each simulation ran (fewer if it diverged)
+        assert row["sc_per_1000_steps"] >= nominal - 1e-9
+        if row["diverged_fraction"] == 0:
+            assert row["steps_run_mean"] == r.config["steps"]
+            assert row["sc_per_1000_steps"] == pytest.approx(nominal)
 
 
 def test_poly_degrees_are_compared_on_held_out_samples(tiny_run) -> None:

@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
-RESULT_FORMAT = 1
+RESULT_FORMAT = 2
 """Bump when the stored result's layout changes (forces recomputation)."""
 
 Row = dict[str, Any]
@@ -296,7 +296,9 @@ def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
         first_steps: how many initial steps of ``scheduled`` to keep per step.
 
     Returns:
-        ``metrics`` (floats) plus per-simulation lists: ``control_cost_per_sim``
+        ``metrics`` (floats) plus per-simulation lists: ``steps_run_per_sim`` (T, or
+        fewer for a diverged simulation), ``sc_rate_per_sim`` (transmissions per step
+        run), ``control_cost_per_sim``
         (mean J_t over the steps run), ``total_cost_per_sim`` (control cost + lam
         times transmissions per step), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
         (sum of a_t p_SC: battery energy spent on SC transmissions, J),
@@ -329,6 +331,8 @@ def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
         "control_cost_per_sim": ctrl.tolist(),
         "total_cost_per_sim": total.tolist(),
         "sc_count_per_sim": sc_count.astype(int).tolist(),
+        "steps_run_per_sim": ran.sum(axis=1).astype(int).tolist(),
+        "sc_rate_per_sim": (sc_count / steps_run).tolist(),
         "sc_energy_j_per_sim": energy.tolist(),
         "sc_packet_power_w": packet_power,
         "battery_empty_fraction": float(np.mean(bmin < thresh)) if thresh > 0 else 0.0,

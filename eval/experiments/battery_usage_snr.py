@@ -102,11 +102,17 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     grow, flat = [], []
     for d in config.deltas:
         snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
-        grow.append(base.monotone(e) and e[-1] > e[0])
+        _, empty = power_sweep.series(rows, "delta", d, "battery_empty_fraction")
+        free = [x for x, em in zip(e, empty) if em == 0]
+        capped = [x for x, em in zip(e, empty) if em > 0]
+        # grows until the battery caps it: rising where no battery ran empty, and every
+        # capped point at least the largest uncapped one
+        grow.append(e[-1] > e[0] and (len(free) < 2 or base.monotone(free))
+                    and all(c >= max(free, default=0.0) for c in capped))
         flat.append(e[snr.index(mid)] <= 0.1 * e[-1] if e[-1] > 0 else False)
     res.verdicts.append(
         f"{'holds' if all(grow) else 'does not hold'}: the SC energy per simulation grows with the SNR "
-        f"threshold for {sum(grow)} of {len(grow)} delta values ("
+        f"threshold (until the battery caps it) for {sum(grow)} of {len(grow)} delta values ("
         + "; ".join(f"delta {d:g}: {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][0])} J at {lo:g} dB "
                     f"-> {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][-1])} J at {hi:g} dB"
                     for d in config.deltas) + ").")
@@ -115,11 +121,24 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         f"its {hi:g} dB value for {sum(flat)} of {len(flat)} delta values (the per-packet power is "
         f"gamma0 N0 W L / F^-1(O~), proportional to 10^(SNR/10), so on a linear axis it looks flat and "
         f"then rises; the battery caps the energy at {config.battery_j:g} J).")
+    spread = []
+    for snr in config.snr_dbs:
+        e = [r["sc_energy_j"] for r in rows if r["snr_db"] == snr]
+        spread.append((max(e) - min(e)) / max(max(e), 1e-300))
+    s["delta_spread_max"] = max(spread)
+    tx = {d: power_sweep.series(rows, "delta", d, "sc_transmissions")[1][0] for d in config.deltas}
+    res.verdicts.append(
+        f"delta changes the SC energy by at most {f(100 * max(spread), 3)}% at any SNR (transmissions per "
+        "simulation at the lowest SNR: " + ", ".join(f"delta {d:g}: {f(v)}" for d, v in tx.items())
+        + "); where this is small the scheduler's transmissions are set by its queue and V, not by "
+          "the prediction-error constraint.")
     empty = [r for r in rows if r["battery_empty_fraction"] > 0]
     if empty:
         first = min(empty, key=lambda r: r["snr_db"])
         res.verdicts.append(f"the battery ran empty in some simulations from {first['snr_db']:g} dB "
-                            f"(delta {first['delta']:g}), capping the energy spent.")
+                            f"(delta {first['delta']:g}), capping the energy spent; stabilised fraction "
+                            f"there {f(first['stabilised_fraction'], 3)}, true-state cost "
+                            f"{f(first['true_cost'])}.")
     res.notes.append(power_sweep.path_loss_note(config))
     res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, kappa {config.kappa:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "

@@ -68,6 +68,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "log10_total_cost": base.safe_log10(met["total_cost"]),
             "true_cost": met["true_cost"],
             "stabilised_fraction": met["stabilised_fraction"],
+            "diverged_fraction": met["diverged"] / out["sims"],
         })
     return rows
 

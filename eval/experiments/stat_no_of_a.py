@@ -91,11 +91,14 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
             cache, progress)[config.method]
         met = out["metrics"]
         sc = met["sc_scheduled"]
+        rate = 1000.0 * float(np.mean(out["sc_rate_per_sim"]))
         table.append({"outage": float(o), "peak_aoi_mean": met["peak_aoi_mean"],
                       "peak_aoi_var": met["peak_aoi_var"], "aoi_time_mean": met["aoi_mean"],
                       "aoi_time_var": met["aoi_var"], "sc_transmissions": sc,
-                      "sc_per_1000_steps": 1000.0 * sc / out["steps"],
+                      "sc_per_1000_steps": rate,
                       "sc_delivered": met["sc_delivered"],
+                      "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
+                      "diverged_fraction": met["diverged"] / out["sims"],
                       "stabilised_fraction": met["stabilised_fraction"],
                       "total_cost": met["total_cost"]})
         first = out["scheduled_first"][: config.first_steps]
@@ -107,14 +110,14 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         res.summary[f"{k}/aoi_mean"] = met["peak_aoi_mean"]
         res.summary[f"{k}/aoi_var"] = met["peak_aoi_var"]
         res.summary[f"{k}/aoi_time_mean"] = met["aoi_mean"]
-        res.summary[f"{k}/sc_per_1000_steps"] = 1000.0 * sc / out["steps"]
+        res.summary[f"{k}/sc_per_1000_steps"] = rate
         res.summary[f"{k}/sc_transmissions"] = sc
     res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
     _assess(res, table)
     res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
-                     "SC transmissions: scheduled a_t = 1 per simulation, also scaled to 1000 steps.")
+                     "SC transmissions: scheduled a_t = 1 per simulation, and the rate per 1000 steps run.")
     return base.finish(res, out_dir, {NAME: _table_figure(table, config),
                                       FIGURE_A_VS_TIME: _time_figure(per_step, config)})
 
@@ -133,6 +136,13 @@ def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the mean AoI "
                         f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
                         + ", ".join(f"{r['outage']:g}: {f(r['peak_aoi_mean'])}" for r in rows) + ").")
+    div = [r for r in rows if r["diverged_fraction"] > 0]
+    if div:
+        res.verdicts.append(
+            "caution: the plant diverged in " + ", ".join(
+                f"{f(100 * r['diverged_fraction'], 3)}% of sims at {r['outage']:g} (mean {f(r['steps_run_mean'], 4)} "
+                f"steps run)" for r in div)
+            + "; counts are per simulation over the steps run, the per-1000-steps rate over those steps.")
     res.verdicts.append(f"at the strictest threshold ({lo['outage']:g}) transmissions come every "
                         f"{f(lo['peak_aoi_mean'], 3)} steps on average (paper: about 20); at "
                         f"{hi['outage']:g} every {f(hi['peak_aoi_mean'], 3)} (paper: 2.19).")
