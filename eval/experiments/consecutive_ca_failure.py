@@ -146,10 +146,11 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
         m = np.array([r["control_cost_mean"] for r in sub])
         sd = np.array([r["control_cost_std"] for r in sub])
         ax.plot(k, m, marker="o", label=label)
-        ax.fill_between(k, np.maximum(m - sd, 1e-12), m + sd, alpha=0.2)
+        ax.fill_between(k, np.maximum(m - sd, 0.1 * m), m + sd, alpha=0.2)
     ax.set_yscale("log")
     ax.set_xlabel("consecutive CA failures K")
     ax.set_ylabel("control cost (1/T) sum J_t")
-    ax.set_title(f"{config.plant}, N_c = {config.nc}, T = {config.steps}")
+    ax.set_title(f"{config.plant}, N_c = {config.nc}, T = {config.steps}\n"
+                 "band: mean +- 1 std over sims (lower edge clipped at mean/10)", fontsize=9)
     ax.legend(fontsize=8)
     return fig

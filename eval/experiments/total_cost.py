@@ -187,6 +187,13 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
         res.verdicts.append(
             "SC transmissions per step on the cubic pendulum: "
             + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + " (paper: 0.104 for all three).")
+    shares = [(r_p, r_m, 1.0 - _get(s, r_p, r_m, "control_cost") / _get(s, r_p, r_m, "total_cost"))
+              for r_p in config.plants for r_m in trio if f"{r_p}/{r_m}/total_cost" in s]
+    if shares:
+        lo = min(x[2] for x in shares)
+        res.verdicts.append(f"the lambda sum a_t term is at least {f(100 * lo, 3)}% of every learned method's "
+                            "total cost here, so the total cost mostly counts transmissions; the true-state "
+                            "cost (right panel) separates the controllers.")
     # The belief-cost caveat: where J on x_tilde hides a true plant that is not stabilised.
     hidden = []
     for p in config.plants:
@@ -205,27 +212,34 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
+    """Two panels of markers (a bar of log 0 would be invisible): the paper's total cost
+    and the cost on the true state, log10, per plant and method."""
     plants = [p for p in config.plants if any(r["plant"] == p for r in rows)]
     methods: list[str] = []
     for r in rows:
         if r["method"] not in methods:
             methods.append(r["method"])
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(layout="constrained", figsize=(1.8 + 2.2 * len(plants), 3.6))
-    for j, m in enumerate(methods):
-        xs, ys = [], []
-        for i, p in enumerate(plants):
-            for r in rows:
-                if r["plant"] == p and r["method"] == m:
-                    xs.append(i + (j - (len(methods) - 1) / 2) * width)
-                    ys.append(r["log10_total_cost"])
-        ref = m.endswith("_perfect_comms") or m == "oracle"
-        ax.bar(xs, ys, width, label=m, hatch="//" if ref else None,
-               alpha=0.6 if ref else 1.0)
-    ax.set_xticks(range(len(plants)))
-    ax.set_xticklabels(plants, fontsize=8)
-    ax.set_ylabel("log10 total cost")
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V}")
+    fig, axes = plt.subplots(1, 2, layout="constrained", figsize=(3.0 + 3.0 * len(plants), 3.8))
+    panels = (("log10_total_cost", "log10 total cost (paper, J on belief + lambda a)"),
+              ("true_cost", "log10 time-averaged cost on the true state"))
+    for ax, (key, label) in zip(axes, panels):
+        for j, m in enumerate(methods):
+            xs, ys = [], []
+            for i, p in enumerate(plants):
+                for r in rows:
+                    if r["plant"] == p and r["method"] == m:
+                        xs.append(i + (j - (len(methods) - 1) / 2) * width)
+                        v = r[key]
+                        ys.append(v if key.startswith("log10") else base.safe_log10(v))
+            ref = m.endswith("_perfect_comms") or m == "oracle"
+            ax.plot(xs, ys, ls="none", marker="s" if ref else "o", ms=7,
+                    mfc="none" if ref else None, label=m)
+        ax.set_xticks(range(len(plants)))
+        ax.set_xticklabels(plants, fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"{config.sims} sims x {config.steps} steps, V = {config.V} "
+                 "(hollow squares: our references)", fontsize=9)
     return fig
