@@ -219,6 +219,7 @@ def test_metrics_by_hand() -> None:
     assert m["ca_failures"] == pytest.approx((1 + 1) / 2)
     assert m["aoi_mean"] == pytest.approx((2.5 + 1.0) / 2)
     assert m["aoi_var"] == pytest.approx((1.25 + 0.0) / 2)
-    assert m["peak_aoi_mean"] == 1.0  # only sim 1 has a delivery after t = 0, at AoI 1
+    assert m["peak_aoi_mean"] == 1.0  # deliveries at t = 0 (after beta_{-1} = 1) and t = 1
+    assert m["peak_aoi_var"] == 0.0
     assert m["stabilised_fraction"] == 0.5 and m["diverged"] == 1.0
     assert m["battery_min"] == pytest.approx((0.8 + 0.2) / 2)

@@ -76,11 +76,11 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
     with np.errstate(invalid="ignore"):
         aoi_mean = np.nanmean(np.where(has[:, None], aoi, 0.0), axis=1)
         aoi_var = np.nanvar(np.where(has[:, None], aoi, 0.0), axis=1)
-    # AoI just before each delivery: beta_{t-1} (beta_{-1} = 0 is skipped).
-    prev = np.concatenate([np.zeros((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)
+    # AoI just before each delivery: beta_{t-1}, with beta_{-1} = 1 (the sensor's start).
+    prev = np.concatenate([np.ones((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)
     peak_means, peak_vars = [], []
     for n in range(trace.sims):
-        vals = prev[n][deliv[n] & (prev[n] > 0)]
+        vals = prev[n][deliv[n]]
         if vals.size:
             peak_means.append(vals.mean())
             peak_vars.append(vals.var())
