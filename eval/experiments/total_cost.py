@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -83,8 +83,7 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
                 checkpoints=base.plant_checkpoints(config.checkpoints_root, plant))
 
 
-def run(config: Config, out_dir: Path, progress: bool = True,
-        on_block: Callable[..., Any] | None = None) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
     """Evaluate every plant, write the CSV and the bar chart (see module docstring)."""
     from tqdm.auto import tqdm
 
@@ -160,8 +159,8 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
         res.verdicts.append(
             f"{'holds' if ok else 'does not hold'}: on the tanh pendulum "
             + ("all three methods stabilise" if ok else "not all three methods stabilise")
-            + f" (stabilised fraction " + ", ".join(f"{m} {f(v)}" for m, v in fr.items())
-            + f"; total cost " + ", ".join(f"{m} {f(_get(s, p, m, 'total_cost'))}" for m in trio)
+            + " (stabilised fraction " + ", ".join(f"{m} {f(v)}" for m, v in fr.items())
+            + "; total cost " + ", ".join(f"{m} {f(_get(s, p, m, 'total_cost'))}" for m in trio)
             + f"; threshold {STABLE_FRACTION}).")
     p = "cartpole"
     if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):

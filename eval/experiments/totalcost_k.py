@@ -86,7 +86,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         f"{'holds' if ok else 'does not hold'}: the total cost rises at high SNR (over {RISE_FACTOR}x its "
         f"<= 25 dB mean) for kappa "
         + (", ".join(f"{k:g}" for k in ks if rises[k]) or "none")
-        + f" (paper: 3 and 5, not 10). " + "; ".join(parts) + ".")
+        + " (paper: 3 and 5, not 10). " + "; ".join(parts) + ".")
     true_parts = []
     for k in ks:
         snr, tr = power_sweep.series(rows, "kappa", k, "true_cost")
