@@ -236,3 +236,19 @@ def test_csv_write_is_all_or_nothing(tmp_path: Path) -> None:
     base.write_csv(tmp_path / "a.csv", [{"x": 0.1}, {"x": 2.0}])
     assert base.read_csv(tmp_path / "a.csv") == [{"x": "0.1"}, {"x": "2.0"}]
     assert [p.name for p in tmp_path.iterdir()] == ["a.csv"]
+
+
+def test_headline_recording_is_complete(tiny_run) -> None:
+    from eval.presets import recording_settings
+    from eval.reproduce import RECORDING_NAME
+    from wncs_mj.recording.rerun_log import summarize_recording
+
+    out, inputs = tiny_run
+    assert inputs.recording == RECORDING_NAME
+    summary = summarize_recording(out / RECORDING_NAME)
+    rec = recording_settings("tiny")
+    assert summary.complete
+    assert set(summary.methods) == set(rec["methods"])
+    assert all(len(sims) == rec["sims"] for sims in summary.methods.values())
+    assert summary.steps == (0, rec["steps"] - 1)
+    assert not list(out.glob(".partial-*"))
