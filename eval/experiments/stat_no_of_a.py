@@ -125,13 +125,14 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
 def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
     f = base.fmt
     rows = sorted(table, key=lambda r: r["outage"])
-    sc = [r["sc_transmissions"] for r in rows]
+    sc = [r["sc_per_1000_steps"] for r in rows]
     aoi = [r["peak_aoi_mean"] for r in rows]
     lo, hi = rows[0], rows[-1]
     ok = base.monotone(sc) and sc[-1] > sc[0]
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: SC transmissions "
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: SC transmissions per 1000 steps "
                         f"{'grow' if ok else 'do not grow monotonically'} with the outage threshold ("
-                        + ", ".join(f"{r['outage']:g}: {f(r['sc_transmissions'])}" for r in rows) + ").")
+                        + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])}" for r in rows)
+                        + "; paper: 50.07, 53.45, 103.37, 454.38).")
     ok = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the mean AoI "
                         f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
