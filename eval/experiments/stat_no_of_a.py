@@ -132,7 +132,8 @@ def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: SC transmissions per 1000 steps "
                         f"{'grow' if ok else 'do not grow monotonically'} with the outage threshold ("
                         + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])}" for r in rows)
-                        + "; paper: 50.07, 53.45, 103.37, 454.38).")
+                        + "; paper: " + ", ".join(f"{r['outage']:g}: {f(_paper(r['outage']))}" for r in rows)
+                        + ").")
     ok = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the mean AoI "
                         f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
@@ -147,6 +148,16 @@ def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
     res.verdicts.append(f"at the strictest threshold ({lo['outage']:g}) transmissions come every "
                         f"{f(lo['peak_aoi_mean'], 3)} steps on average (paper: about 20); at "
                         f"{hi['outage']:g} every {f(hi['peak_aoi_mean'], 3)} (paper: 2.19).")
+
+
+def _paper(outage: float, what: str = "sc_per_1000_steps") -> float:
+    """The paper's printed value for this outage threshold (NaN where it prints none)."""
+    from eval.paper_numbers import paper_numbers_for
+
+    for p in paper_numbers_for(NAME):
+        if p.key == f"{_key(outage)}/{what}":
+            return p.value
+    return float("nan")
 
 
 def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
