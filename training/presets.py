@@ -8,8 +8,9 @@ applied (``PLANT_OVERRIDES``), and command-line flags override single fields on 
 * ``paper``: the paper's data size (5000 trajectories x 2000 steps), architecture
   (latent 20, hidden 128-128-128), Adam lr 1e-3, batch 1000.
 * ``quick``: the preset the shipped checkpoints were trained with (training/ship.sh),
-  sized so all nine (3 plants x 3 models) train in about 40 min on a 2-core machine,
-  two jobs at a time, one torch thread each. Same architecture and optimiser as the paper.
+  sized so all nine (3 plants x 3 models) train well inside 40 min on a 2-core machine,
+  two jobs at a time, one torch thread each (measured: 19 min). Same architecture and
+  optimiser as the paper; N_p = 20 on 25-step trajectories.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 # Preset "quick" (training/presets.py): training.collect's quick data (4000 random-action
 # trajectories x 25 steps, collect seed 0), N_p = 20, Adam lr 1e-3, batch 1000, at most
 # 60 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
-# Two jobs at a time, one torch thread each (about 40 min for all nine on 2 cores).
+# Two jobs at a time, one torch thread each. Measured on the shared 2-core machine: all nine
+# trained in 19 min, the nine fit-error runs in 2.5 min (21.5 min wall in all).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
 # (optimiser, RNG) is deleted: it is not shipped.
 #
