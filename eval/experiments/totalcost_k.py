@@ -88,15 +88,21 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         + (", ".join(f"{k:g}" for k in ks if rises[k]) or "none")
         + " (paper: 3 and 5, not 10). " + "; ".join(parts) + ".")
     true_parts = []
+    true_rises: dict[float, bool] = {}
     for k in ks:
         snr, tr = power_sweep.series(rows, "kappa", k, "true_cost")
         ref = float(np.mean([c for x, c in zip(snr, tr) if x in low_snr]))
+        true_rises[k] = tr[-1] > RISE_FACTOR * ref
         s[f"kappa={k:g}/true_rise_ratio"] = tr[-1] / ref if ref > 0 else float("nan")
         true_parts.append(f"kappa {k:g}: {f(ref)} -> {f(tr[-1])}")
-    res.verdicts.append("on the true state (not the controller's belief) the cost goes from SNR <= 25 dB "
-                        f"to {snr_hi:g} dB: " + "; ".join(true_parts) + ". With an empty battery the "
-                        "belief is pure prediction, so J on the belief can stay low while the true "
-                        "plant drifts, and the lambda sum a_t term vanishes.")
+    ok = all(true_rises[k] for k in low_k) and not any(true_rises[k] for k in high_k)
+    res.verdicts.append(
+        f"{'holds' if ok else 'does not hold'} on the true state: the cost on the true plant (not the "
+        f"controller's belief) rises at {snr_hi:g} dB for kappa "
+        + (", ".join(f"{k:g}" for k in ks if true_rises[k]) or "none")
+        + " (paper: 3 and 5, not 10); from SNR <= 25 dB: " + "; ".join(true_parts)
+        + ". With an empty battery the belief is pure prediction, so J on the belief can stay low "
+          "while the true plant drifts, and the lambda sum a_t term vanishes.")
     flat = []
     for k in ks:
         snr, tc = power_sweep.series(rows, "kappa", k, "total_cost")
