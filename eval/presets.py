@@ -46,7 +46,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                         "path_loss_db": POWER_PATH_LOSS_DB},
         "_recording": {"sims": 2, "steps": 1000},
     },
-    # Sized to finish within 15 minutes on 2 cores with the shipped checkpoints.
+    # Sized to finish well within 15 minutes on 2 cores with the shipped checkpoints:
+    # measured 4 min 20 s (wall) for all seven experiments and the recording; the paper
+    # preset took 7 min 9 s on the same machine (the loop's cost is mostly per step, so
+    # fewer simulations save less than one might expect).
     "quick": {
         "poly_error_vs_real_error": {"samples": 50_000},
         "total_cost": {"sims": 50, "steps": 1000},

@@ -37,8 +37,8 @@ RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``wncs reproduce``."""
     parser.add_argument("--preset", default="quick", metavar="NAME",
-                        help="sizes: quick (default, ~15 min on 2 cores) or paper (100 sims x 1000 "
-                             "steps, hours); tiny is for tests")
+                        help="sizes: quick (default; 4.3 min measured on 2 cores) or paper (100 sims "
+                             "x 1000 steps, 1e5 error samples; 7.2 min measured); tiny is for tests")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="output folder (default runs/reproduce-<preset>/)")
     parser.add_argument("--only", default=None, metavar="NAME,...",
