@@ -58,7 +58,7 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]
 
 def _verdict_counts(verdicts: Sequence[str]) -> tuple[int, int]:
     held = sum(v.startswith("holds") for v in verdicts)
-    judged = sum(v.startswith(("holds", "does not hold")) for v in verdicts)
+    judged = sum(v.startswith(("holds", "does not hold", "not shown")) for v in verdicts)
     return held, judged
 
 

@@ -252,3 +252,12 @@ def test_headline_recording_is_complete(tiny_run) -> None:
     assert all(len(sims) == rec["sims"] for sims in summary.methods.values())
     assert summary.steps == (0, rec["steps"] - 1)
     assert not list(out.glob(".partial-*"))
+
+
+def test_changed_experiment_code_invalidates_stored_results(tiny_run, monkeypatch) -> None:
+    out, inputs = tiny_run
+    module = experiment_module("battery_usage_k")
+    cfg = experiment_config("tiny", "battery_usage_k")
+    assert base.load_finished(module, cfg, out) is not None
+    monkeypatch.setattr(base, "code_hash", lambda: "edited")
+    assert base.load_finished(module, cfg, out) is None

@@ -222,11 +222,22 @@ def finish(result: ExperimentResult, out_dir: Path,
 # ---------------------------------------------------------------- running with skip
 
 
+def code_hash() -> str:
+    """sha256 of the experiment modules' source: changed analysis code reruns the
+    experiments (cheaply: their closed-loop runs stay cached under ``_evaluations/``)."""
+    h = hashlib.sha256()
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
 def experiment_fingerprint(module: ModuleType, config: Any) -> dict[str, Any]:
-    """What the stored result depends on: the config and the checkpoints it reads."""
+    """What the stored result depends on: the config, the checkpoints it reads and the
+    experiment code."""
     reads = getattr(module, "checkpoints_read", None)
     fp: dict[str, Any] = {"experiment": module.NAME, "config": config_dict(config),
-                          "format": RESULT_FORMAT}
+                          "format": RESULT_FORMAT, "code": code_hash()}
     if reads is not None:
         plants, methods, root = reads(config)
         fp["checkpoints"] = checkpoint_fingerprint(plants, methods, root)

@@ -137,7 +137,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     res.tables = {NAME: rows}
     s = res.summary
     for r in rows:
-        for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction"):
+        for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction",
+                  "total_cost_std"):
             s[f"{r['plant']}/{r['method']}/{k}"] = r[k]
     _assess(res, config)
     res.notes.append(f"{config.sims} simulations x {config.steps} steps per method, V = {config.V}, "
@@ -176,12 +177,25 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
         best_base = min(tc["dkac"], tc["dkuc"])
         red = 100.0 * (1.0 - tc["proposed"] / best_base) if best_base > 0 else math.nan
         s[f"{p}/reduction_vs_best_baseline_pct"] = red
-        ok = tc["proposed"] < best_base
+        base_m = "dkac" if tc["dkac"] <= tc["dkuc"] else "dkuc"
+        se = math.hypot(_get(s, p, "proposed", "total_cost_std"), _get(s, p, base_m, "total_cost_std"))
+        se /= math.sqrt(config.sims)
+        gap = best_base - tc["proposed"]
+        word = ("holds" if gap > 2 * se else
+                "not shown" if gap > 0 else "does not hold")
         res.verdicts.append(
-            f"{'holds' if ok else 'does not hold'}: on the cubic pendulum the proposed model "
-            f"{'has' if ok else 'does not have'} the lowest total cost ({f(tc['proposed'])} against "
-            f"DKAC {f(tc['dkac'])}, DKUC {f(tc['dkuc'])}; reduction vs the better baseline "
-            f"{f(red, 3)}%, paper 99.9%).")
+            f"{word}: on the cubic pendulum the proposed model "
+            f"{'has' if gap > 0 else 'does not have'} the lowest total cost ({f(tc['proposed'])} against "
+            f"DKAC {f(tc['dkac'])}, DKUC {f(tc['dkuc'])}; gap to {base_m} {f(gap)} against 2 standard "
+            f"errors {f(2 * se)}; reduction vs the better baseline {f(red, 3)}%, paper 99.9%).")
+        tr = {m: _get(s, p, m, "true_cost") for m in trio}
+        st = {m: _get(s, p, m, "stabilised_fraction") for m in trio}
+        ok = tr["proposed"] < min(tr["dkac"], tr["dkuc"]) and st["proposed"] >= max(st["dkac"], st["dkuc"])
+        res.verdicts.append(
+            f"{'holds' if ok else 'does not hold'} on the true state: on the cubic pendulum the proposed "
+            f"model {'has' if ok else 'does not have'} both the lowest true-state cost and the largest "
+            "stabilised fraction (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
+            + "; stabilised " + ", ".join(f"{m} {f(v, 3)}" for m, v in st.items()) + ").")
         sc = {m: _get(s, p, m, "sc_per_step") for m in trio}
         res.verdicts.append(
             "SC transmissions per step on the cubic pendulum: "
