@@ -133,7 +133,8 @@ def render(inputs: ReportInputs) -> str:
             rows.append([f"[{name}](#{name})", status, f"{held} of {judged}", fmt(r.elapsed_s, 3)])
         elif name in inputs.failures:
             rows.append([f"[{name}](#{name})", "failed", "-", "-"])
-    lines += _md_table(["experiment", "status", "claims holding", "compute time (s)"], rows) + [""]
+    lines += _md_table(["experiment", "status", "claims holding",
+                        "time (s; cached closed-loop runs reused)"], rows) + [""]
 
     for name in inputs.requested:
         lines += [f"## {name}", ""]
