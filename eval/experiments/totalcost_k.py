@@ -84,8 +84,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     ok = all(rises[k] for k in low_k) and not any(rises[k] for k in high_k)
     res.verdicts.append(
         f"{'holds' if ok else 'does not hold'}: the total cost rises at high SNR (over {RISE_FACTOR}x its "
-        f"<= 25 dB mean) for kappa "
-        + (", ".join(f"{k:g}" for k in ks if rises[k]) or "none")
+        f"<= 25 dB mean) for "
+        + (("kappa " + ", ".join(f"{k:g}" for k in ks if rises[k])) if any(rises.values()) else "no kappa")
         + " (paper: 3 and 5, not 10). " + "; ".join(parts) + ".")
     true_parts = []
     true_rises: dict[float, bool] = {}
@@ -98,8 +98,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     ok = all(true_rises[k] for k in low_k) and not any(true_rises[k] for k in high_k)
     res.verdicts.append(
         f"{'holds' if ok else 'does not hold'} on the true state: the cost on the true plant (not the "
-        f"controller's belief) rises at {snr_hi:g} dB for kappa "
-        + (", ".join(f"{k:g}" for k in ks if true_rises[k]) or "none")
+        f"controller's belief) rises at {snr_hi:g} dB for "
+        + (("kappa " + ", ".join(f"{k:g}" for k in ks if true_rises[k])) if any(true_rises.values()) else "no kappa")
         + " (paper: 3 and 5, not 10); from SNR <= 25 dB: " + "; ".join(true_parts)
         + ". With an empty battery the belief is pure prediction, so J on the belief can stay low "
           "while the true plant drifts, and the lambda sum a_t term vanishes.")
