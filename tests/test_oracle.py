@@ -10,12 +10,12 @@ import pytest
 import scipy.linalg as sl
 
 from wncs_mj.control import build_controller
+from training.fit_error import sample_prediction_errors
 from wncs_mj.control.oracle import (
     OracleController,
     closed_loop_spectral_radius,
     linearise,
     monotone_control_limits,
-    sample_linear_prediction_errors,
 )
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.plants import load_plant, registered_plants
@@ -162,11 +162,11 @@ def test_error_model_grows_with_age_and_fits_its_samples() -> None:
     r = np.full(3, 0.02)
     e = em.predict(r, np.array([1.0, 10.0, 30.0]))
     assert e[0] < e[1] < e[2]
-    s = sample_linear_prediction_errors(ctrl, plant, 600, 30, np.random.default_rng(4))
-    resid = em.predict(s["x_norm"], s["beta"]) - s["error"]
-    assert np.sqrt(np.mean(resid**2)) < 0.8 * np.std(s["error"])
-    # physics exact to first order, h exact: one-step errors are second order in ||x||
-    assert np.max(s["error"][s["beta"] == 1]) < 1e-3
+    x_norm, beta, error = sample_prediction_errors(ctrl, plant, 600, 30, np.random.default_rng(4))
+    resid = em.predict(x_norm, beta) - error
+    assert np.sqrt(np.mean(resid**2)) < 0.8 * np.std(error)
+    # physics exact to first order, h exact: one-step errors (AoI 2) are second order in ||x||
+    assert np.max(error[beta == 2]) < 1e-3
 
 
 def test_build_controller_errors(tmp_path: Path) -> None:

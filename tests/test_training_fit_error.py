@@ -46,19 +46,20 @@ def plant():
 
 def test_perfect_predictor_has_zero_error(plant) -> None:
     x_norm, beta, err = sample_prediction_errors(ExactController(plant), plant, 90, 30, np.random.default_rng(0))
-    assert x_norm.shape == beta.shape == err.shape == (90,)
-    assert set(beta.tolist()) == set(range(1, 31))
+    assert x_norm.shape == beta.shape == err.shape == (4 * 29,)  # ceil(90 / 29) trajectories x 29 steps
+    assert set(beta.tolist()) == set(range(2, 31))  # AoI of a belief predicted 1..29 steps
     np.testing.assert_allclose(err, 0.0, atol=1e-9)
 
 
 def test_frozen_belief_error_is_the_true_displacement(plant) -> None:
     rng = np.random.default_rng(5)
-    x_norm, beta, err = sample_prediction_errors(ExactController(plant, frozen=True), plant, 20, 10, rng)
+    x_norm, beta, err = sample_prediction_errors(ExactController(plant, frozen=True), plant, 20, 11, rng)  # AoI 2..11
     x_last = plant.sample_initial_states(np.random.default_rng(5), 2)
     u = np.broadcast_to(plant.holding_control, (2, 10, 2))
     x_true = plant.rollout(x_last, u)
     expected = np.linalg.norm(x_true[:, 1:] - x_last[:, None], axis=2).reshape(-1)
     np.testing.assert_allclose(err, expected, rtol=1e-12)
+    np.testing.assert_array_equal(beta, np.tile(np.arange(2, 12), 2))
     np.testing.assert_allclose(x_norm, np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), 10))
     # unstable upright: the further ahead, the larger the displacement
     assert err.reshape(2, 10)[:, -1].min() > err.reshape(2, 10)[:, 0].max()
@@ -85,7 +86,7 @@ def test_fit_and_store_writes_a_loadable_error_model(plant, tmp_path) -> None:
     em = fit_and_store(tmp_path, plant, ctrl, 600, 30, seed=0, progress=False)
     assert em.degree in (1, 2, 3)
     stored = json.loads((tmp_path / "error_model.json").read_text())
-    assert stored["samples_finite"] <= 600 and stored["max_beta"] == 30
+    assert stored["samples_finite"] <= 21 * 29 and stored["max_beta"] == 30  # ceil(600 / 29) trajectories
     assert (tmp_path / "error_fit.png").stat().st_size > 1000
     loaded = load_error_model(tmp_path)
     r, b = np.array([0.01, 0.05]), np.array([5.0, 20.0])

@@ -4,10 +4,13 @@
 
 Sampling (paper Sec. V-A, "10^5 prediction error values ... beta limited to 30"): draw
 ceil(n / max_beta) states x_last from the plant's initial-state sampler; the controller
-plans max_beta actions from x_last (reset at x_last, then ``plan``); the controller's own
+plans max_beta - 1 actions from x_last (reset at x_last, then ``plan``); the controller's own
 open-loop belief under those actions (``advance`` without delivered states) gives x_hat,
 MuJoCo (``plant.rollout``) the true x under the same actions; each trajectory gives one
-sample E = ||x_hat_beta - x_beta|| for every beta = 1..max_beta. Samples whose true rollout is
+sample E = ||x_hat_k - x_k|| after every k = 1..max_beta - 1 prediction steps, labelled with
+the AoI of that belief, beta = k + 1 (the paper's beta_t = 1 + (1 - a_t) beta_{t-1}: beta = 1
+is a delivered state, whose error is 0), so the loop's query E_hat(||x_last||, beta_t) with
+beta_t = beta_{t-1} + 1 for a skipped step is the paper's constraint, no step off. Samples whose true rollout is
 non-finite are dropped (counted). The polynomial of degree 1, 2 or 3 with the least
 held-out error is kept (``wncs_mj.koopman.error_model.fit_error_model``) and written to
 ``error_model.json`` in the checkpoint directory, with a figure ``error_fit.png``
@@ -50,48 +53,50 @@ def sample_prediction_errors(
     Args:
         controller: implements reset / observe / plan / advance (docs/interfaces.md).
         plant: the plant (sample_initial_states, rollout).
-        n: number of samples (>= 1); max_beta: largest AoI (>= 1).
+        n: number of samples (>= 1); max_beta: largest AoI (>= 2; max_beta - 1 prediction steps).
         rng: the generator of the initial states; same seed -> same samples.
         chunk: simulations per batch.
 
-    From ceil(n / max_beta) states x_last, each trajectory gives one sample per
-    beta = 1..max_beta (as the oracle's sampler), so M >= n before dropping.
+    From ceil(n / (max_beta - 1)) states x_last, each trajectory gives one sample per
+    AoI beta = 2..max_beta (after beta - 1 prediction steps), so M >= n before dropping.
 
     Returns:
         (x_norm (M,), beta (M,), error (M,)): ||x_last - x0|| (x0 = 0 for the shipped
-        plants, so this is the paper's ||x_last||), beta in 1..max_beta, ||x_hat - x||
-        after beta steps; samples with a non-finite true state are dropped.
+        plants, so this is the paper's ||x_last||), the AoI beta in 2..max_beta, and
+        ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true state
+        are dropped.
     """
     from tqdm import tqdm
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ConfigError(f"n={n!r}: the number of samples must be a positive integer")
-    if isinstance(max_beta, bool) or not isinstance(max_beta, (int, np.integer)) or max_beta < 1:
-        raise ConfigError(f"max_beta={max_beta!r}: must be a positive integer")
+    if isinstance(max_beta, bool) or not isinstance(max_beta, (int, np.integer)) or max_beta < 2:
+        raise ConfigError(f"max_beta={max_beta!r}: the largest AoI must be an integer >= 2")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
     max_beta = int(max_beta)
-    n_traj = -(-int(n) // max_beta)
+    steps = max_beta - 1
+    n_traj = -(-int(n) // steps)
     x_last = plant.sample_initial_states(rng, n_traj)
     D = plant.state_dim
-    err = np.empty((n_traj, max_beta))
+    err = np.empty((n_traj, steps))
     with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
             m = xs.shape[0]
             controller.reset(xs)
-            u = np.asarray(controller.plan(max_beta), dtype=np.float64)  # (m, max_beta, D')
-            x_hat = np.empty((m, max_beta, D))
+            u = np.asarray(controller.plan(steps), dtype=np.float64)  # (m, steps, D')
+            x_hat = np.empty((m, steps, D))
             none = np.zeros(m, dtype=bool)
-            for k in range(max_beta):
+            for k in range(steps):
                 controller.advance(u[:, k])
                 x_hat[:, k] = controller.observe(xs, none)
             x_true = plant.rollout(xs, u)[:, 1:]
             with np.errstate(invalid="ignore", over="ignore"):
                 err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)
             bar.update(m)
-    x_norm = np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), max_beta)
-    beta = np.tile(np.arange(1, max_beta + 1, dtype=np.float64), n_traj)
+    x_norm = np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), steps)
+    beta = np.tile(np.arange(2, max_beta + 1, dtype=np.float64), n_traj)
     err = err.reshape(-1)
     keep = np.isfinite(err) & np.isfinite(x_norm)
     return x_norm[keep], beta[keep], err[keep]
@@ -152,7 +157,7 @@ def fit_and_store(
         "max_beta": int(max_beta),
         "seed": int(seed),
         "x_last_sampler": "plant.sample_initial_states",
-        "error": "||x_hat - x|| after beta steps of open-loop prediction under the planned actions",
+        "error": "||x_hat - x|| at AoI beta, i.e. after beta - 1 steps of open-loop prediction under the planned actions",
         "error_mean": float(np.mean(error)),
         "error_max": float(np.max(error)),
         "seconds": time.perf_counter() - t0,

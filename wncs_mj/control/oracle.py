@@ -313,18 +313,14 @@ class OracleController:
         The error model is fitted exactly as the Koopman models' (the training layer's
         ``training.fit_error.sample_prediction_errors`` then
         ``wncs_mj.koopman.error_model.fit_error_model``) on ``n_samples`` samples drawn
-        with ``rng``; where the training layer is not installed,
-        :func:`sample_linear_prediction_errors` draws the same kind of samples.
+        with ``rng``.
         """
-        ctrl = cls(plant)
+        from training.fit_error import sample_prediction_errors
         from wncs_mj.koopman.error_model import fit_error_model
 
-        try:
-            from training.fit_error import sample_prediction_errors
-        except ImportError:
-            sample_prediction_errors = sample_linear_prediction_errors
-        samples = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
-        ctrl.error_model = _fit(fit_error_model, samples, rng)
+        ctrl = cls(plant)
+        x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
+        ctrl.error_model = fit_error_model(x_norm, beta, error, rng=rng)
         return ctrl
 
     # -- the Controller interface -------------------------------------------------
@@ -388,46 +384,6 @@ class OracleController:
         if self._belief is None:
             raise ConfigError("controller used before reset(x_initial)")
         return self._belief
-
-
-def sample_linear_prediction_errors(ctrl: "OracleController", plant: Any, n: int, max_beta: int,
-                                    rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Prediction-error samples of the oracle's linear predictor (DESIGN, error model).
-
-    From ceil(n / max_beta) states x_last uniform in the plant's initial-state box, the
-    oracle plans max_beta actions (its closed linear loop, as it does between
-    deliveries); x_hat is the linear model's open-loop prediction under them and x the
-    true MuJoCo rollout under the same actions. Each trajectory gives one sample per
-    beta = 1..max_beta: (||x_last - x0||, beta, ||x_hat_beta - x_beta||).
-
-    Returns:
-        ``{"x_norm": (M,), "beta": (M,), "error": (M,)}`` with M >= n, finite only.
-    """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"n={n!r}: expected an integer >= 1")
-    if isinstance(max_beta, bool) or not isinstance(max_beta, int) or max_beta < 1:
-        raise ConfigError(f"max_beta={max_beta!r}: expected an integer >= 1")
-    n_traj = -(-n // max_beta)
-    x_last = plant.sample_initial_states(rng, n_traj)
-    ctrl.reset(x_last)
-    u = ctrl.plan(max_beta)
-    x_hat = ctrl.predict(x_last, u)
-    x_true = plant.rollout(x_last, u)
-    err = np.linalg.norm(x_hat[:, 1:] - x_true[:, 1:], axis=-1)  # (n_traj, max_beta)
-    x_norm = np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), max_beta)
-    beta = np.tile(np.arange(1, max_beta + 1, dtype=np.float64), n_traj)
-    err = err.reshape(-1)
-    ok = np.isfinite(err) & np.isfinite(x_norm)
-    return {"x_norm": x_norm[ok], "beta": beta[ok], "error": err[ok]}
-
-
-def _fit(fit_error_model: Any, samples: Any, rng: np.random.Generator) -> Any:
-    """Call ``fit_error_model(x_norm, beta, error, rng=rng)`` on the samples."""
-    if isinstance(samples, dict):
-        return fit_error_model(samples["x_norm"], samples["beta"], samples["error"], rng=rng)
-    if isinstance(samples, tuple):
-        return fit_error_model(*samples[:3], rng=rng)
-    return fit_error_model(samples.x_norm, samples.beta, samples.error, rng=rng)
 
 
 def closed_loop_spectral_radius(ctrl: OracleController) -> float:

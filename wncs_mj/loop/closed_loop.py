@@ -5,8 +5,10 @@ Per control step t and for every simulation (vectorised):
 1. Scheduler (exact drift-plus-penalty, :class:`wncs_mj.wireless.LyapunovScheduler`)
    decides a_t and Gamma_t from the queue Q_t, battery p_b,t, AoI beta_{t-1}, the SC
    energy p_SC, the sensing energy p_s, and ``error_if_skip`` =
-   E_hat(||x_last - x0||, beta_{t-1} + 1), x_last the last state the controller
-   received (at t = 0 the initial state). The norm is taken of the deviation from the
+   E_hat(||x_last - x0||, beta_{t-1} + 1), the error at the AoI the belief would have
+   if this step is skipped (the error models are fitted on AoI-labelled samples: after
+   beta - 1 prediction steps), x_last the last state the controller received (at t = 0
+   the initial state). The norm is taken of the deviation from the
    target because that is what the error models are fitted on
    (``training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
    where it equals the paper's ||x_{t - beta_t}||.
