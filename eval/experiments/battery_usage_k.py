@@ -16,39 +16,23 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from eval.experiments import base, power_sweep
-from eval.experiments.battery_usage_snr import validate_sweep
 
 NAME = "battery_usage_k"
 TITLE = "SC per-packet power and transmission energy vs SNR threshold, per Rician factor"
 
 
 @dataclass(frozen=True)
-class Config:
-    """Attributes as :class:`eval.experiments.battery_usage_snr.Config`, sweeping
-    ``kappas`` (Rician factors) at the fixed ``delta``."""
+class Config(power_sweep.SweepConfig):
+    """The SNR x kappa sweep; attributes as :class:`power_sweep.SweepConfig` plus
+    ``kappas``, the Rician factors."""
 
-    plant: str = "double_pendulum_cubic"
-    method: str = "proposed"
+    SWEEP = "kappas"
+    SWEEP_LOW_OPEN = False
+
     kappas: tuple[float, ...] = (3.0, 5.0, 10.0)
-    snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-    outage: float = 1e-3
-    kappa: float = 10.0
-    delta: float = 0.3
-    path_loss_db: float = 0.0
-    V: float = 10.0
-    battery_j: float = 1.0
-    sims: int = 100
-    steps: int = 1000
-    seed: int = 0
-    checkpoints_root: str | None = None
-
-    def __post_init__(self) -> None:
-        validate_sweep(self, "kappas", self.kappas, low_open=False)
 
 
-def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
-    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
-    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+checkpoints_read = power_sweep.checkpoints_read
 
 
 def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:

@@ -24,64 +24,17 @@ TITLE = "SC transmission energy and per-packet power vs SNR threshold, per delta
 
 
 @dataclass(frozen=True)
-class Config:
-    """Attributes:
-        plant, method: paper: cubic double pendulum, proposed.
-        deltas: prediction-error thresholds delta (state units).
-        snr_dbs: SNR thresholds gamma0 (dB).
-        outage: outage threshold (paper: 1e-3).
-        kappa: Rician factor (paper default 10).
-        delta: unused here (the swept parameter); kept for the shared sweep.
-        path_loss_db: extra path loss (dB) the powers must overcome.
-        V: drift-plus-penalty weight; battery_j: p_b,0 (J).
-        sims, steps, seed: sizes and root seed.
-        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
-    """
+class Config(power_sweep.SweepConfig):
+    """The SNR x delta sweep; attributes as :class:`power_sweep.SweepConfig` plus
+    ``deltas``, the prediction-error thresholds delta (state units)."""
 
-    plant: str = "double_pendulum_cubic"
-    method: str = "proposed"
+    SWEEP = "deltas"
+    SWEEP_LOW_OPEN = True
+
     deltas: tuple[float, ...] = (0.05, 0.08, 0.1, 0.4)
-    snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-    outage: float = 1e-3
-    kappa: float = 10.0
-    delta: float = 0.3
-    path_loss_db: float = 0.0
-    V: float = 10.0
-    battery_j: float = 1.0
-    sims: int = 100
-    steps: int = 1000
-    seed: int = 0
-    checkpoints_root: str | None = None
-
-    def __post_init__(self) -> None:
-        _validate(self, "deltas", self.deltas, low_open=True)
 
 
-def _validate(c: object, name: str, values: tuple[float, ...], low_open: bool) -> None:
-    base.check_choice("method", c.method, ("proposed", "dkac", "dkuc", "oracle"))  # type: ignore[attr-defined]
-    base.check_nonempty_tuple(name, values)
-    for v in values:
-        base.check_finite(f"{name} entry", v, 0.0, low_open=low_open)
-    base.check_nonempty_tuple("snr_dbs", c.snr_dbs)  # type: ignore[attr-defined]
-    for v in c.snr_dbs:  # type: ignore[attr-defined]
-        base.check_finite("snr_dbs entry", v)
-    base.check_finite("outage", c.outage, 0.0, 0.999999, low_open=True)  # type: ignore[attr-defined]
-    base.check_finite("kappa", c.kappa, 0.0)  # type: ignore[attr-defined]
-    base.check_finite("delta", c.delta, 0.0, low_open=True)  # type: ignore[attr-defined]
-    base.check_finite("path_loss_db", c.path_loss_db, 0.0)  # type: ignore[attr-defined]
-    base.check_finite("V", c.V, 0.0)  # type: ignore[attr-defined]
-    base.check_finite("battery_j", c.battery_j, 0.0, low_open=True)  # type: ignore[attr-defined]
-    base.check_positive_int("sims", c.sims)  # type: ignore[attr-defined]
-    base.check_positive_int("steps", c.steps)  # type: ignore[attr-defined]
-    base.check_positive_int("seed", c.seed, 0)  # type: ignore[attr-defined]
-
-
-validate_sweep = _validate
-
-
-def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
-    """(plants, methods, checkpoints root) this experiment reads, for its fingerprint."""
-    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+checkpoints_read = power_sweep.checkpoints_read
 
 
 def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:

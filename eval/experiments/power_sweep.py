@@ -17,12 +17,73 @@ packet's energy, after which the sensor cannot transmit.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from eval.experiments import base
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Settings shared by the three power experiments; each subclass adds the swept
+    tuple named by ``SWEEP`` (``deltas`` or ``kappas``).
+
+    Attributes:
+        plant, method: paper: cubic double pendulum, proposed.
+        snr_dbs: SNR thresholds gamma0 (dB).
+        outage: outage threshold (paper: 1e-3).
+        kappa: Rician factor (paper default 10; unused where kappa is swept).
+        delta: prediction-error threshold (paper default 0.3; unused where delta is swept).
+        path_loss_db: extra path loss (dB) the powers must overcome.
+        V: drift-plus-penalty weight; battery_j: p_b,0 (J).
+        sims, steps, seed: sizes and root seed.
+        checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+    """
+
+    SWEEP: ClassVar[str] = ""
+    SWEEP_LOW_OPEN: ClassVar[bool] = False
+    """Whether the swept values must be strictly positive (deltas) or only >= 0 (kappas)."""
+
+    plant: str = "double_pendulum_cubic"
+    method: str = "proposed"
+    snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+    outage: float = 1e-3
+    kappa: float = 10.0
+    delta: float = 0.3
+    path_loss_db: float = 0.0
+    V: float = 10.0
+    battery_j: float = 1.0
+    sims: int = 100
+    steps: int = 1000
+    seed: int = 0
+    checkpoints_root: str | None = None
+
+    def __post_init__(self) -> None:
+        values = getattr(self, self.SWEEP)
+        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_nonempty_tuple(self.SWEEP, values)
+        for v in values:
+            base.check_finite(f"{self.SWEEP} entry", v, 0.0, low_open=self.SWEEP_LOW_OPEN)
+        base.check_nonempty_tuple("snr_dbs", self.snr_dbs)
+        for v in self.snr_dbs:
+            base.check_finite("snr_dbs entry", v)
+        base.check_finite("outage", self.outage, 0.0, 0.999999, low_open=True)
+        base.check_finite("kappa", self.kappa, 0.0)
+        base.check_finite("delta", self.delta, 0.0, low_open=True)
+        base.check_finite("path_loss_db", self.path_loss_db, 0.0)
+        base.check_finite("V", self.V, 0.0)
+        base.check_finite("battery_j", self.battery_j, 0.0, low_open=True)
+        base.check_positive_int("sims", self.sims)
+        base.check_positive_int("steps", self.steps)
+        base.check_positive_int("seed", self.seed, 0)
+
+
+def checkpoints_read(config: SweepConfig) -> tuple[list[str], list[str], Path | None]:
+    """(plants, methods, checkpoints root) a power experiment reads, for its fingerprint."""
+    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
 
 
 def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: float) -> float:
