@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_discrete_are
 
+from wncs_mj.errors import ConfigError
 from wncs_mj.plants import TRANSMISSIONS, force_command, load_plant, registered_plants
 
 # Paper, table of simulation parameters.
@@ -337,6 +338,37 @@ def test_sampler_is_seeded_and_in_box(plants):
     np.testing.assert_array_equal(a, b)
     assert (a >= p.initial_state_low).all() and (a <= p.initial_state_high).all()
     assert a.std(axis=0).min() > 0.01
+
+
+
+def test_step_fast_path_matches_rollout_across_batch_sizes(plants, tmp_path: Path):
+    """Plant.step's preallocated fast path: bit-identical to rollout for changing N, repeated
+    calls (buffers reused), a single-thread plant and a sub-stepping user MJCF; inputs
+    untouched and outputs never aliased between calls."""
+    path = tmp_path / "user_arm.xml"
+    path.write_text(USER_MJCF)
+    cases = [plants["double_pendulum_cubic"], load_plant("cartpole", nthread=1), load_plant(path)]
+    assert cases[2].n_substeps == 4
+    rng = np.random.default_rng(9)
+    for p in cases:
+        for n in (1, 3, 100, 3, 1, 100):
+            x = p.sample_initial_states(rng, n)
+            u = rng.uniform(p.control_low, p.control_high, (n, p.control_dim))
+            x_copy, u_copy = x.copy(), u.copy()
+            first = p.step(x, u)
+            second = p.step(x, u)
+            ref = p.rollout(x, u[:, None, :])[:, 1]
+            np.testing.assert_array_equal(first, ref)
+            np.testing.assert_array_equal(second, ref)
+            assert first is not second and not np.shares_memory(first, second)
+            np.testing.assert_array_equal(x, x_copy)
+            np.testing.assert_array_equal(u, u_copy)
+        assert p.step(np.empty((0, p.state_dim)), np.empty((0, p.control_dim))).shape == (0, p.state_dim)
+    p = cases[0]
+    with pytest.raises(ConfigError):
+        p.step(np.zeros((2, p.state_dim)), np.zeros((3, p.control_dim)))
+    with pytest.raises(ConfigError):
+        p.step(np.full((1, p.state_dim), np.nan), np.zeros((1, p.control_dim)))
 
 
 # ---------------------------------------------------------------------- user MJCF defaults

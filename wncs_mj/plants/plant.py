@@ -59,6 +59,7 @@ SETTLE_FRACTION = 0.1
 _MAX_ROLLOUT_FLOATS = 20_000_000
 
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 
 
 def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
@@ -102,6 +103,19 @@ def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray | None:
         return None
     return np.array(model.numeric(i).data, dtype=np.float64)
 
+
+class _StepBuffers:
+    """Preallocated arrays of :meth:`Plant.step` for one batch size N."""
+
+    def __init__(self, plant: "Plant", n: int) -> None:
+        m, k = plant.model, plant.n_substeps
+        self.init = np.tile(plant._template, (n, 1))
+        self.control = np.zeros((n, k, m.nu))
+        self.state = np.empty((n, k, plant._template.size))
+        self.sensordata = np.empty((n, k, m.nsensordata))
+        self.models = [m] * n
+        # One contiguous chunk per thread: no per-chunk dispatch for these tiny jobs.
+        self.chunk = max(1, -(-n // plant.nthread))
 
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
@@ -222,6 +236,9 @@ class Plant:
         self._template[0] = 0.0
         self._qpos_off = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
         self._qvel_off = self._qpos_off + model.nq
+        # x[i] = full_physics_state[_state_cols[i]] (qvel follows qpos in the state vector).
+        self._state_cols = self._qpos_off + self._src
+        self._step_buffers: dict[int, _StepBuffers] = {}
 
         self.holding_control: np.ndarray = self._solve_holding_control()
 
@@ -474,17 +491,54 @@ class Plant:
         return out
 
     def step(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        """One control period for a batch: x (N, D), u (N, D') -> x' (N, D)."""
+        """One control period for a batch: x (N, D), u (N, D') -> x' (N, D).
+
+        The same physics as ``rollout(states, controls[:, None])[:, 1]``, bit for bit, on a
+        fast path for the closed loop's one-period calls: the persistent thread pool is
+        called with ``skip_checks`` on per-batch-size preallocated buffers (the full-physics
+        initial states keep the template's time/act entries and only get qpos/qvel
+        written), and the state is read back by one precomputed index. Measured here for
+        (100, 4) on the cubic pendulum: 1.0 ms -> about the physics alone (the checked
+        ``mujoco.rollout`` wrapper, ``np.tile``/``concatenate`` and output allocation
+        were the overhead).
+        """
+        x = np.asarray(states, dtype=np.float64)
         u = np.asarray(controls, dtype=np.float64)
+        D, Du = self.state_dim, self.control_dim
         if u.ndim != 2:
             raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
-                              f"(N, {self.control_dim})")
-        return self.rollout(states, u[:, None, :])[:, 1]
+                              f"(N, {Du})")
+        if x.ndim != 2 or x.shape[1] != D:
+            raise ConfigError(f"initial_states shape {x.shape} is not accepted: accepted (N, {D})")
+        if u.shape[0] != x.shape[0] or u.shape[1] != Du:
+            raise ConfigError(f"controls shape {u[:, None, :].shape} is not accepted: accepted "
+                              f"({x.shape[0]}, T, {Du})")
+        if not np.all(np.isfinite(x)):
+            raise ConfigError("initial_states contain non-finite values: accepted finite numbers")
+        if not np.all(np.isfinite(u)):
+            raise ConfigError("controls contain non-finite values: accepted finite numbers")
+        N = x.shape[0]
+        if N == 0:
+            return np.empty((0, D))
+        ctrl = force_command(self, u)
+        k = self.n_substeps
+        with self._lock:
+            pool = self._ensure_pool()
+            buf = self._step_buffers.get(N)
+            if buf is None:
+                buf = _StepBuffers(self, N)
+                self._step_buffers = {N: buf}  # keep one size (the loop's batch)
+            buf.init[:, self._state_cols] = x
+            buf.control[:] = ctrl[:, None, :]
+            pool.rollout(buf.models, self._datas, buf.init, buf.control,
+                         control_spec=_CTRL_SPEC, skip_checks=True, nstep=k,
+                         state=buf.state, sensordata=buf.sensordata, chunk_size=buf.chunk)
+            return buf.state[:, k - 1, self._state_cols]
 
     def __getstate__(self) -> dict:
         """Pickle without the thread pool, lock and per-thread data (rebuilt lazily)."""
         state = self.__dict__.copy()
-        state.update(_rollout=None, _datas=[], _lock=None)
+        state.update(_rollout=None, _datas=[], _lock=None, _step_buffers={})
         return state
 
     def __setstate__(self, state: dict) -> None:
