@@ -15,6 +15,14 @@ The belief lives in the latent space, one row per simulation:
 
 Keeping z (rather than re-encoding the decoded x each step) is the paper's "iteratively
 predicting future embedding space states using the Koopman layer K". numpy in and out.
+
+Plan cache (speed only, same bits): ``plan`` keeps the closed latent loop it rolled,
+[z_0 = z, z_1, ...] and [u_0, u_1, ...]. ``advance(u_sent)`` with u_sent bit-equal to the
+cached u_0 (the loop sends the first planned action) takes z := the cached z_1 -- the
+same operations on the same inputs as computing it again -- and shifts the cache, so
+while no state is delivered (``observe`` leaves z unchanged) the next plan reuses N_c - 1
+cached actions and rolls one new step: 2 network evaluations instead of 2 N_c. Any other
+change of z (reset, a delivery, another u_sent) drops the cache.
 """
 
 from __future__ import annotations
@@ -91,6 +99,9 @@ class KoopmanLQRController:
         )
         self.name: str = model.kind
         self._z: torch.Tensor | None = None
+        # Closed latent loop rolled from self._z (module docstring): _zs[0] is self._z.
+        self._zs: list[torch.Tensor] = []
+        self._us: list[torch.Tensor] = []
 
     @classmethod
     def from_checkpoint(
@@ -156,7 +167,17 @@ class KoopmanLQRController:
     @torch.no_grad()
     def plan(self, horizon: int | None = None) -> np.ndarray:
         """(N, horizon, D') planned u (before h) from the belief; [:, 0] is now."""
-        return self.lqr.plan(self._require(), self.nc if horizon is None else horizon).double().numpy()
+        h = self.nc if horizon is None else horizon
+        if not isinstance(h, (int, np.integer)) or h < 1:
+            raise ConfigError(f"plan horizon={h!r}: must be a positive integer")
+        z = self._require()
+        if not self._zs or self._zs[0] is not z:
+            self._zs, self._us = [z], []
+        while len(self._us) < h:
+            u, z_next = self.lqr.act_step(self._zs[-1])
+            self._us.append(u)
+            self._zs.append(z_next)
+        return torch.stack(self._us[: int(h)], dim=1).double().numpy()
 
     @torch.no_grad()
     def advance(self, u_sent: np.ndarray) -> None:
@@ -165,7 +186,14 @@ class KoopmanLQRController:
         u = np.asarray(u_sent, dtype=np.float64)
         if u.shape != (z.shape[0], self.model.control_dim):
             raise ConfigError(f"u_sent has shape {u.shape}; accepted ({z.shape[0]}, {self.model.control_dim})")
-        self._z = self.lqr.step_belief(z, torch.as_tensor(u, dtype=torch.float32))
+        ut = torch.as_tensor(u, dtype=torch.float32)
+        if (self._us and self._zs[0] is z
+                and torch.equal(ut.view(torch.int32), self._us[0].view(torch.int32))):
+            self._zs, self._us = self._zs[1:], self._us[1:]  # z_1 = step_belief(z, u_0), cached
+            self._z = self._zs[0]
+            return
+        self._zs, self._us = [], []
+        self._z = self.lqr.step_belief(z, ut)
 
 
 def perfect_communication_rollout(

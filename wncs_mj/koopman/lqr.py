@@ -192,13 +192,40 @@ class LatentLQR:
         return self.model.latent_step(z, self.model.encode_control(u, x))
 
     @torch.no_grad()
-    def plan(self, z: torch.Tensor, horizon: int) -> torch.Tensor:
-        """Plan ``horizon`` actions by rolling the closed latent loop: z (N, q) -> u (N, horizon, D')."""
+    def act_step(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step of the closed latent loop: z (N, q) -> (u (N, D'), z' (N, q)).
+
+        Exactly ``u = action(z)`` then ``z' = step_belief(z, u)`` (same operations, same
+        bits), with what the two share computed once: DKAC's x = decode_state(z) and its
+        input gain g(x) (one gain-net evaluation instead of two). The decoded action is
+        clipped *before* it is re-encoded, so the latent loop is not linear in general
+        (and for the proposed model g_mu(g_rho(w)) != w): every step needs its decode and
+        re-encode, and the N_c decodes cannot be batched into one call.
+        """
+        m = self.model
+        w = self.latent_action(z)
+        if m.kind == "dkac":
+            g = m.gain(m.decode_state(z))
+            u = torch.clamp(w / g, self._low, self._high)
+            return u, m.latent_step(z, g * u)
+        u = torch.clamp(m.decode_control(w, None), self._low, self._high)
+        return u, m.latent_step(z, m.encode_control(u, None))
+
+    @torch.no_grad()
+    def rollout(self, z: torch.Tensor, horizon: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The closed latent loop from z (N, q): ([u_0..u_{h-1}] (N, D'), [z_0..z_h] (N, q))."""
         if not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ConfigError(f"plan horizon={horizon!r}: must be a positive integer")
-        us = []
+        us: list[torch.Tensor] = []
+        zs = [z]
         for _ in range(int(horizon)):
-            u = self.action(z)
+            u, z = self.act_step(z)
             us.append(u)
-            z = self.step_belief(z, u)
+            zs.append(z)
+        return us, zs
+
+    @torch.no_grad()
+    def plan(self, z: torch.Tensor, horizon: int) -> torch.Tensor:
+        """Plan ``horizon`` actions by rolling the closed latent loop: z (N, q) -> u (N, horizon, D')."""
+        us, _ = self.rollout(z, horizon)
         return torch.stack(us, dim=1)
