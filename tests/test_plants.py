@@ -342,16 +342,16 @@ def test_sampler_is_seeded_and_in_box(plants):
 
 
 def test_step_fast_path_matches_rollout_across_batch_sizes(plants, tmp_path: Path):
-    """Plant.step's preallocated fast path: bit-identical to rollout for changing N, repeated
-    calls (buffers reused), a single-thread plant and a sub-stepping user MJCF; inputs
-    untouched and outputs never aliased between calls."""
+    """Plant.step's preallocated fast path (inline and pool): bit-identical to rollout for
+    changing N, repeated calls (buffers reused), a single-thread plant and a sub-stepping
+    user MJCF; inputs untouched and outputs never aliased between calls."""
     path = tmp_path / "user_arm.xml"
     path.write_text(USER_MJCF)
     cases = [plants["double_pendulum_cubic"], load_plant("cartpole", nthread=1), load_plant(path)]
     assert cases[2].n_substeps == 4
     rng = np.random.default_rng(9)
     for p in cases:
-        for n in (1, 3, 100, 3, 1, 100):
+        for n in (1, 3, 100, 1200, 3, 1, 100):  # 1200: the thread-pool path
             x = p.sample_initial_states(rng, n)
             u = rng.uniform(p.control_low, p.control_high, (n, p.control_dim))
             x_copy, u_copy = x.copy(), u.copy()

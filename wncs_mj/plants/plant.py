@@ -60,6 +60,11 @@ _MAX_ROLLOUT_FLOATS = 20_000_000
 
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+# Plant.step batches with fewer physics steps (N x n_substeps) than this run in the calling
+# thread: waking the pool costs more than it saves for such tiny jobs (measured here in the
+# closed loop, 100 x 1 RK4 steps on the cubic pendulum, 2 shared cores: 0.69 ms inline
+# against 0.84-0.97 ms on the 2-thread pool).
+_INLINE_STEP_MAX = 1000
 
 
 def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
@@ -114,8 +119,6 @@ class _StepBuffers:
         self.state = np.empty((n, k, plant._template.size))
         self.sensordata = np.empty((n, k, m.nsensordata))
         self.models = [m] * n
-        # One contiguous chunk per thread: no per-chunk dispatch for these tiny jobs.
-        self.chunk = max(1, -(-n // plant.nthread))
 
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
@@ -239,6 +242,8 @@ class Plant:
         # x[i] = full_physics_state[_state_cols[i]] (qvel follows qpos in the state vector).
         self._state_cols = self._qpos_off + self._src
         self._step_buffers: dict[int, _StepBuffers] = {}
+        self._inline: mujoco.rollout.Rollout | None = None  # nthread=0: the calling thread
+        self._inline_datas: list[mujoco.MjData] = []
 
         self.holding_control: np.ndarray = self._solve_holding_control()
 
@@ -431,6 +436,13 @@ class Plant:
             weakref.finalize(self, self._rollout.close)
         return self._rollout
 
+    def _ensure_inline(self) -> mujoco.rollout.Rollout:
+        if self._inline is None:
+            self._inline = mujoco.rollout.Rollout(nthread=0)
+            self._inline_datas = [mujoco.MjData(self.model)]
+            weakref.finalize(self, self._inline.close)
+        return self._inline
+
     def physics_initial_state(self, states: np.ndarray) -> np.ndarray:
         """MuJoCo full-physics state vectors (N, nstate) for x (N, D): time 0, zero act."""
         states = np.asarray(states, dtype=np.float64)
@@ -500,7 +512,8 @@ class Plant:
         written), and the state is read back by one precomputed index. Measured here for
         (100, 4) on the cubic pendulum: 1.0 ms -> about the physics alone (the checked
         ``mujoco.rollout`` wrapper, ``np.tile``/``concatenate`` and output allocation
-        were the overhead).
+        were the overhead). Batches under ``_INLINE_STEP_MAX`` physics steps run in the
+        calling thread (``mujoco.rollout`` with nthread=0), larger ones on the pool.
         """
         x = np.asarray(states, dtype=np.float64)
         u = np.asarray(controls, dtype=np.float64)
@@ -523,22 +536,27 @@ class Plant:
         ctrl = force_command(self, u)
         k = self.n_substeps
         with self._lock:
-            pool = self._ensure_pool()
+            if N * k < _INLINE_STEP_MAX or self.nthread == 1:
+                pool, datas, chunk = self._ensure_inline(), self._inline_datas, N
+            else:
+                pool, datas = self._ensure_pool(), self._datas
+                chunk = max(1, -(-N // self.nthread))  # one chunk per thread
             buf = self._step_buffers.get(N)
             if buf is None:
                 buf = _StepBuffers(self, N)
                 self._step_buffers = {N: buf}  # keep one size (the loop's batch)
             buf.init[:, self._state_cols] = x
             buf.control[:] = ctrl[:, None, :]
-            pool.rollout(buf.models, self._datas, buf.init, buf.control,
+            pool.rollout(buf.models, datas, buf.init, buf.control,
                          control_spec=_CTRL_SPEC, skip_checks=True, nstep=k,
-                         state=buf.state, sensordata=buf.sensordata, chunk_size=buf.chunk)
+                         state=buf.state, sensordata=buf.sensordata, chunk_size=chunk)
             return buf.state[:, k - 1, self._state_cols]
 
     def __getstate__(self) -> dict:
         """Pickle without the thread pool, lock and per-thread data (rebuilt lazily)."""
         state = self.__dict__.copy()
-        state.update(_rollout=None, _datas=[], _lock=None, _step_buffers={})
+        state.update(_rollout=None, _datas=[], _lock=None, _step_buffers={}, _inline=None,
+                     _inline_datas=[])
         return state
 
     def __setstate__(self, state: dict) -> None:
