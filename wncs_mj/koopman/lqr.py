@@ -27,14 +27,46 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from typing import Callable
+
 import control
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.models import KoopmanModel
 
 FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
+
+
+def _functional_mlp(net: nn.Module | None) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """``net(x)`` without the nn.Module call machinery, for an nn.Sequential of Linear/ReLU.
+
+    Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls: the same kernel,
+    the same bits) and each ReLU after a Linear runs in place on that Linear's fresh output
+    (elementwise max(0, x): the same values). Saves ~25 us of a ~100 us evaluation at
+    N = 100 here. Any other structure gets ``net`` itself back. The weights are captured
+    when the LQR is built, as its gain is: rebuild the LQR after changing the model.
+    """
+    if net is None or not isinstance(net, nn.Sequential):
+        return net
+    ops: list[tuple[torch.Tensor, torch.Tensor | None] | None] = []
+    for layer in net:
+        if type(layer) is nn.Linear:
+            ops.append((layer.weight, layer.bias))
+        elif type(layer) is nn.ReLU and ops and ops[-1] is not None:
+            ops.append(None)
+        else:
+            return net
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        for op in ops:
+            x = x.relu_() if op is None else F.linear(x, op[0], op[1])
+        return x
+
+    return forward
 
 
 @dataclass(frozen=True)
@@ -171,6 +203,12 @@ class LatentLQR:
         self._w_eq = torch.as_tensor(self.w_eq, dtype=torch.float32)
         self._low = torch.as_tensor(np.asarray(control_low, dtype=np.float64), dtype=torch.float32)
         self._high = torch.as_tensor(np.asarray(control_high, dtype=np.float64), dtype=torch.float32)
+        # Fast, bit-identical forms of the model maps used per planning step (_functional_mlp).
+        self._Kx_w = model.K_x.weight
+        self._Ku_w = model.K_u.weight
+        self._enc = _functional_mlp(model.control_encoder)
+        self._dec = _functional_mlp(model.control_decoder)
+        self._gain_net = _functional_mlp(model.gain_net)
 
     @torch.no_grad()
     def latent_action(self, z: torch.Tensor) -> torch.Tensor:
@@ -185,11 +223,30 @@ class LatentLQR:
         u = self.model.decode_control(w, x)
         return torch.clamp(u, self._low, self._high)
 
+    def _latent_step(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """model.latent_step, z' = K_x z + K_u w, on the captured weights (same bits)."""
+        return F.linear(z, self._Kx_w) + F.linear(w, self._Ku_w)
+
+    def _gain(self, z: torch.Tensor) -> torch.Tensor:
+        """DKAC's g(x) at x = decode_state(z): model.gain's operations, functional MLP."""
+        m = self.model
+        g = self._gain_net(m.normalise(m.decode_state(z)))
+        sign = torch.where(g >= 0, torch.ones_like(g), -torch.ones_like(g))
+        return sign * torch.clamp(g.abs(), min=m.config.gain_floor)
+
+    def _encode_control(self, u: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """model.encode_control(u, decode_state(z)) (same bits)."""
+        kind = self.model.kind
+        if kind == "proposed":
+            return self._enc(u)
+        if kind == "dkuc":
+            return u
+        return self._gain(z) * u
+
     @torch.no_grad()
     def step_belief(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Roll the latent belief one step under sent controls: z (N, q), u (N, D') -> z'."""
-        x = self.model.decode_state(z) if self.model.kind == "dkac" else None
-        return self.model.latent_step(z, self.model.encode_control(u, x))
+        return self._latent_step(z, self._encode_control(u, z))
 
     @torch.no_grad()
     def act_step(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -202,14 +259,14 @@ class LatentLQR:
         (and for the proposed model g_mu(g_rho(w)) != w): every step needs its decode and
         re-encode, and the N_c decodes cannot be batched into one call.
         """
-        m = self.model
+        kind = self.model.kind
         w = self.latent_action(z)
-        if m.kind == "dkac":
-            g = m.gain(m.decode_state(z))
+        if kind == "dkac":
+            g = self._gain(z)
             u = torch.clamp(w / g, self._low, self._high)
-            return u, m.latent_step(z, g * u)
-        u = torch.clamp(m.decode_control(w, None), self._low, self._high)
-        return u, m.latent_step(z, m.encode_control(u, None))
+            return u, self._latent_step(z, g * u)
+        u = torch.clamp(self._dec(w) if kind == "proposed" else w, self._low, self._high)
+        return u, self._latent_step(z, self._encode_control(u, z))
 
     @torch.no_grad()
     def rollout(self, z: torch.Tensor, horizon: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
