@@ -2,7 +2,10 @@
 
     python bench/evaluate.py [--plant double_pendulum_cubic] [--method proposed]
         [--sims 100] [--steps 1000] [--naive-sims 2] [--naive-steps 100]
-        [--cvxpy-decisions 200] [--seed 0]
+        [--cvxpy-decisions 200] [--seed 0] [--skip-naive]
+
+``--skip-naive`` leaves out the naive loop and the cvxpy scheduler rows (the slow part)
+while iterating on the batched loop.
 
 Rows (all for the same sims x steps control steps of the same plant):
 
@@ -194,7 +197,11 @@ def main() -> None:
     d = BenchConfig()
     for f, v in d.__dict__.items():
         ap.add_argument("--" + f.replace("_", "-"), type=type(v), default=v)
-    cfg = BenchConfig(**vars(ap.parse_args()))
+    ap.add_argument("--skip-naive", action="store_true",
+                    help="skip the naive loop and the scheduler rows (fast iteration)")
+    args = vars(ap.parse_args())
+    skip_naive = args.pop("skip_naive")
+    cfg = BenchConfig(**args)
 
     plant = load_plant(cfg.plant)
     method = cfg.method
@@ -218,11 +225,12 @@ def main() -> None:
     x0 = tr.x_true[:, 0]
     raw_s = raw_mj_step(plant, u, x0)
     roll_s = raw_rollout(plant, u, x0)
-    with single_thread_torch():  # same torch threading as the batched loop
-        naive_meas = naive_loop(cfg, ev, plant, method)
-    scale = (cfg.sims * cfg.steps) / (cfg.naive_sims * cfg.naive_steps)
-    naive_s = naive_meas * scale
-    exact_s, cvx_s = scheduler_per_decision(cfg, res_error_model(res, plant, method, ev))
+    if not skip_naive:
+        with single_thread_torch():  # same torch threading as the batched loop
+            naive_meas = naive_loop(cfg, ev, plant, method)
+        scale = (cfg.sims * cfg.steps) / (cfg.naive_sims * cfg.naive_steps)
+        naive_s = naive_meas * scale
+        exact_s, cvx_s = scheduler_per_decision(cfg, res_error_model(res, plant, method, ev))
 
     n_steps = cfg.sims * cfg.steps
     print()
@@ -237,13 +245,17 @@ def main() -> None:
          f"{(loop_s - ctrl_s - step_s) / loop_s:.0%} of the loop"),
         ("raw mj_step, same controls", raw_s, f"loop / raw = {loop_s / raw_s:.2f}x (target <= {TARGET_VS_RAW:g}x)"),
         ("mujoco.rollout, same controls", roll_s, f"loop / rollout = {loop_s / roll_s:.2f}x"),
-        (f"naive loop (scaled from {cfg.naive_sims}x{cfg.naive_steps})", naive_s,
-         f"naive / loop = {naive_s / loop_s:.1f}x"),
     ]
+    if not skip_naive:
+        rows.append((f"naive loop (scaled from {cfg.naive_sims}x{cfg.naive_steps})", naive_s,
+                     f"naive / loop = {naive_s / loop_s:.1f}x"))
     w = max(len(r[0]) for r in rows)
     print(f"{'path'.ljust(w)}  {'wall s':>9}  {'us/step':>9}  ratio")
     for name, s, ratio in rows:
         print(f"{name.ljust(w)}  {s:9.3f}  {s / n_steps * 1e6:9.2f}  {ratio}")
+    if skip_naive:
+        print("(naive loop and scheduler rows skipped: --skip-naive)")
+        return
     print(f"{'scheduler exact, per decision'.ljust(w)}  {'':>9}  {exact_s * 1e6:9.3f}  "
           f"cvxpy / exact = {cvx_s / exact_s:.0f}x (target >= {TARGET_SCHEDULER:g}x)")
     print(f"{'scheduler cvxpy, per decision'.ljust(w)}  {'':>9}  {cvx_s * 1e6:9.1f}")
