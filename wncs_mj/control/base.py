@@ -21,7 +21,7 @@ CONTROLLER_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
 
 @runtime_checkable
 class PredictionErrorModelLike(Protocol):
-    """E_hat: expected prediction error after beta steps from a state of norm x_norm."""
+    """E_hat: expected prediction error of a belief with AoI beta (beta - 1 prediction steps) from a last state of norm x_norm."""
 
     def predict(self, x_norm: np.ndarray, beta: np.ndarray) -> np.ndarray:
         """(N,) norms and (N,) AoI in, (N,) expected errors (state units) out."""
