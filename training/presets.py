@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.koopman.models import config_from_dict, config_to_dict
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -107,20 +108,13 @@ class TrainConfig:
             raise ConfigError("latent_weight and state_weight are both 0: nothing to fit")
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
+        """JSON-friendly dict (tuples become lists)."""
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ConfigError(f"unknown TrainConfig keys {sorted(unknown)}; accepted: {sorted(names)}")
-        d = dict(d)
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
-        return cls(**d)
+        """Inverse of :meth:`to_dict`; unknown keys raise ConfigError."""
+        return config_from_dict(cls, d)
 
 
 PRESETS: dict[str, dict[str, Any]] = {

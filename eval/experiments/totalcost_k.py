@@ -10,13 +10,12 @@ verdict says whether the battery ran out and whether the cost rose.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval.experiments import base, power_sweep
+from eval.experiments import base, battery_usage_k, power_sweep
 
 NAME = "totalcost_k"
 TITLE = "Log total cost vs SNR threshold, per Rician factor"
@@ -24,16 +23,8 @@ RISE_FACTOR = 1.5
 """The cost 'rises' at high SNR when it exceeds RISE_FACTOR x its mean at SNR <= 25 dB."""
 
 
-@dataclass(frozen=True)
-class Config(power_sweep.SweepConfig):
-    """The SNR x kappa sweep (shared with battery_usage_k); attributes as
-    :class:`power_sweep.SweepConfig` plus ``kappas``, the Rician factors."""
-
-    SWEEP = "kappas"
-    SWEEP_LOW_OPEN = False
-
-    kappas: tuple[float, ...] = (3.0, 5.0, 10.0)
-
+Config = battery_usage_k.Config
+"""The SNR x kappa sweep of battery_usage_k (the same runs, cached once; two views)."""
 
 checkpoints_read = power_sweep.checkpoints_read
 

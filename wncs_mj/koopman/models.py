@@ -34,6 +34,21 @@ from wncs_mj.errors import ConfigError
 MODEL_KINDS: tuple[str, ...] = ("proposed", "dkuc", "dkac")
 
 
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """A frozen config dataclass as a JSON-friendly dict (tuple fields become lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()}
+
+
+def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
+    """Inverse of :func:`config_to_dict` for the dataclass ``cls``: list values become
+    tuples; unknown keys raise ConfigError naming the accepted ones."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(d) - names
+    if unknown:
+        raise ConfigError(f"unknown {cls.__name__} keys {sorted(unknown)}; accepted: {sorted(names)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
 @dataclass(frozen=True)
 class KoopmanConfig:
     """Architecture of one deep Koopman model (paper's NN table by default).
@@ -101,21 +116,12 @@ class KoopmanConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (tuples become lists)."""
-        d = dataclasses.asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "KoopmanConfig":
         """Inverse of :meth:`to_dict`; unknown keys raise ConfigError."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ConfigError(f"unknown KoopmanConfig keys {sorted(unknown)}; accepted: {sorted(names)}")
-        d = dict(d)
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 def _init_linear(layer: nn.Linear, generator: torch.Generator) -> None:
