@@ -51,17 +51,13 @@ from typing import Any
 
 import numpy as np
 
+from wncs_mj.validation import check_int
 from wncs_mj.errors import ConfigError, DatasetError
 from wncs_mj.plants import Plant, load_plant
 
 __all__ = ["CollectConfig", "PRESETS", "Dataset", "collect", "collect_with_config",
            "load_dataset", "save_dataset", "random_actions", "initial_states",
            "add_arguments", "run"]
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigError(f"{name} {value!r} is not accepted: accepted an integer >= {minimum}")
 
 
 @dataclass(frozen=True)
@@ -95,11 +91,11 @@ class CollectConfig:
     max_attempts_factor: int = 10
 
     def __post_init__(self) -> None:
-        _check_int("n_trajectories", self.n_trajectories, 1)
-        _check_int("n_steps", self.n_steps, 1)
-        _check_int("seed", self.seed, 0)
-        _check_int("batch_size", self.batch_size, 1)
-        _check_int("max_attempts_factor", self.max_attempts_factor, 1)
+        check_int("n_trajectories", self.n_trajectories, 1)
+        check_int("n_steps", self.n_steps, 1)
+        check_int("seed", self.seed, 0)
+        check_int("batch_size", self.batch_size, 1)
+        check_int("max_attempts_factor", self.max_attempts_factor, 1)
         checks = [
             ("state_widen", self.state_widen, lambda v: math.isfinite(v) and v >= 1.0,
              "a finite number >= 1"),
@@ -377,7 +373,7 @@ def run(args: argparse.Namespace) -> int:
     config = preset(args.preset, n_trajectories=args.trajectories, n_steps=args.steps,
                     seed=args.seed)
     if args.threads is not None:
-        _check_int("--threads", args.threads, 1)
+        check_int("--threads", args.threads, 1)
     _check_out_path(out)
     plant = load_plant(args.plant, nthread=args.threads)
     dataset = collect_with_config(plant, config, progress=not args.no_progress)

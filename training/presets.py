@@ -22,22 +22,8 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_finite, check_int
 from wncs_mj.koopman.models import config_from_dict, config_to_dict
-
-
-def _positive_int(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ConfigError(f"{name}={value!r}: must be a positive integer")
-
-
-def _positive_float(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
-        raise ConfigError(f"{name}={value!r}: must be a positive finite number")
-
-
-def _nonneg_float(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value >= 0):
-        raise ConfigError(f"{name}={value!r}: must be a finite number >= 0")
 
 
 @dataclass(frozen=True)
@@ -88,22 +74,18 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("n_trajectories", "n_steps", "horizon", "epochs", "samples_per_epoch",
                      "batch_size", "patience", "val_horizon", "val_windows"):
-            _positive_int(name, getattr(self, name))
-        for name in ("collect_seed", "seed"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ConfigError(f"{name}={v!r}: must be an integer >= 0")
-        _positive_float("lr", self.lr)
+            check_int(name, getattr(self, name))
+        for name in ("collect_seed", "seed", "latent_dim"):
+            check_int(name, getattr(self, name), 0)
+        check_finite("lr", self.lr, 0.0, low_open=True)
         if not (isinstance(self.val_fraction, (int, float)) and 0.0 < self.val_fraction < 1.0):
             raise ConfigError(f"val_fraction={self.val_fraction!r}: must be in (0, 1)")
-        if isinstance(self.latent_dim, bool) or not isinstance(self.latent_dim, (int, np.integer)) or self.latent_dim < 0:
-            raise ConfigError(f"latent_dim={self.latent_dim!r}: must be an integer >= 0")
         hidden = tuple(self.hidden)
         if not hidden or any(isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1 for h in hidden):
             raise ConfigError(f"hidden={self.hidden!r}: must be a non-empty tuple of positive integers")
         object.__setattr__(self, "hidden", tuple(int(h) for h in hidden))
         for name in ("latent_weight", "state_weight", "control_weight"):
-            _nonneg_float(name, getattr(self, name))
+            check_finite(name, getattr(self, name), 0.0)
         if self.latent_weight == 0 and self.state_weight == 0:
             raise ConfigError("latent_weight and state_weight are both 0: nothing to fit")
 

@@ -31,6 +31,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from wncs_mj.validation import check_choice, check_finite, check_int, check_nonempty_tuple  # noqa: F401  (re-exported)
+
 from wncs_mj.errors import ConfigError  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
@@ -431,36 +433,8 @@ def fmt(x: Any, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
-def check_choice(name: str, value: Any, accepted: Iterable[Any]) -> None:
-    accepted = tuple(accepted)
-    if value not in accepted:
-        raise ConfigError(f"{name}={value!r}: accepted are {', '.join(map(str, accepted))}")
-
-
-def check_positive_int(name: str, value: Any, low: int = 1) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(f"{name}={value!r}: expected an integer >= {low}")
-
-
-def check_nonempty_tuple(name: str, value: Any) -> None:
-    if not isinstance(value, tuple) or not value:
-        raise ConfigError(f"{name}={value!r}: expected a non-empty tuple")
-
-
-def check_finite(name: str, value: Any, low: float | None = None,
-                 high: float | None = None, low_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if ok and low is not None:
-        ok = value > low if low_open else value >= low
-    if ok and high is not None:
-        ok = value <= high
-    if not ok:
-        rng = ""
-        if low is not None:
-            rng += f" {'>' if low_open else '>='} {low}"
-        if high is not None:
-            rng += f" and <= {high}"
-        raise ConfigError(f"{name}={value!r}: expected a finite number{rng}")
+check_positive_int = check_int
+"""Experiments' name for :func:`wncs_mj.validation.check_int`."""
 
 
 def monotone(values: Sequence[float], increasing: bool = True) -> bool:

@@ -60,8 +60,8 @@ class Config:
         base.check_positive_int("seed", self.seed, 0)
         base.check_nonempty_tuple("betas", self.betas)
         for b in self.betas:
-            if isinstance(b, bool) or not isinstance(b, int) or not 1 <= b <= self.max_beta:
-                raise base.ConfigError(f"betas entry {b!r}: expected integers in 1..max_beta={self.max_beta}")
+            if isinstance(b, bool) or not isinstance(b, int) or not 2 <= b <= self.max_beta:
+                raise base.ConfigError(f"betas entry {b!r}: accepted integers in 2..max_beta={self.max_beta} (AoI 1 is a delivered state, error 0)")
         base.check_nonempty_tuple("degrees", self.degrees)
         for d in self.degrees:
             base.check_choice("degrees entry", d, (1, 2, 3))

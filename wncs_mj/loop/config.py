@@ -11,11 +11,11 @@ here: plant noise std (``noise_std``), the step at which forced CA failures star
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
 
 METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
@@ -105,20 +105,20 @@ class EvaluationConfig:
             )
         if self.checkpoints is not None:
             object.__setattr__(self, "checkpoints", Path(self.checkpoints))
-        _int_at_least("sims", self.sims, 1)
-        _int_at_least("steps", self.steps, 1)
-        _int_at_least("seed", self.seed, 0)
-        _int_at_least("nc", self.nc, 1)
-        _int_at_least("force_ca_failures", self.force_ca_failures, 0)
-        _int_at_least("ca_failure_start", self.ca_failure_start, 0)
+        check_int("sims", self.sims, 1)
+        check_int("steps", self.steps, 1)
+        check_int("seed", self.seed, 0)
+        check_int("nc", self.nc, 1)
+        check_int("force_ca_failures", self.force_ca_failures, 0)
+        check_int("ca_failure_start", self.ca_failure_start, 0)
         if self.recharge_steps is not None:
-            _int_at_least("recharge_steps", self.recharge_steps, 1)
-        _finite("outage", self.outage)
+            check_int("recharge_steps", self.recharge_steps, 1)
+        check_finite("outage", self.outage)
         if not 0.0 < self.outage < 1.0:
             raise ConfigError(f"outage={self.outage!r}: the outage threshold must lie in (0, 1)")
         for name in ("snr_db", "kappa", "V", "lam", "delta", "path_loss_db", "battery_j",
                      "sensing_j", "noise_std"):
-            _finite(name, getattr(self, name))
+            check_finite(name, getattr(self, name))
         for name in ("kappa", "V", "lam", "path_loss_db", "sensing_j", "noise_std"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: must be >= 0")
@@ -145,13 +145,3 @@ class EvaluationConfig:
         return out
 
 
-def _int_at_least(name: str, value: object, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name}={value!r}: expected an integer >= {low}")
-    if value < low:
-        raise ConfigError(f"{name}={value!r}: must be an integer >= {low}")
-
-
-def _finite(name: str, value: object) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name}={value!r}: expected a finite number")
