@@ -23,12 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from wncs_mj.atomic import atomic_write_text
 from wncs_mj.errors import ConfigError
 
 
@@ -129,18 +128,8 @@ def _strict(obj: Any) -> Any:
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write ``payload`` as strict JSON (NaN -> null) to ``path`` via a temp file beside it."""
-    path = Path(path)
-    text = json.dumps(_strict(payload), indent=2, sort_keys=False, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``payload`` as strict JSON (NaN -> null) to ``path`` atomically."""
+    atomic_write_text(path, json.dumps(_strict(payload), indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 def run(args: argparse.Namespace) -> int:

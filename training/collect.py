@@ -39,11 +39,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import math
 import os
 import sys
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from wncs_mj.atomic import atomic_write_bytes
 from wncs_mj.validation import check_int
 from wncs_mj.errors import ConfigError, DatasetError
 from wncs_mj.plants import Plant, load_plant
@@ -289,16 +290,9 @@ def save_dataset(path: str | os.PathLike[str], dataset: Dataset) -> None:
     """Write ``dataset`` to ``path`` (.npz) atomically (temp file beside it, then replace)."""
     path = Path(path)
     _check_out_path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, states=dataset.states, actions=dataset.actions,
-                     meta=np.array(json.dumps(dataset.meta)))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    np.savez(buf, states=dataset.states, actions=dataset.actions, meta=np.array(json.dumps(dataset.meta)))
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def load_dataset(path: str | os.PathLike[str], plant: Plant | None = None) -> Dataset:

@@ -16,8 +16,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from wncs_mj.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 from wncs_mj.validation import check_choice, check_finite, check_int, check_nonempty_tuple  # noqa: F401  (re-exported)
 
 from wncs_mj.errors import ConfigError  # noqa: E402
@@ -145,25 +144,6 @@ def checkpoint_fingerprint(plants: Iterable[str], methods: Iterable[str],
     return {f"{plant}/{method}": folder_hash(base_dir / plant / method)
             for plant in sorted(set(plants)) for method in sorted(set(methods))
             if method != "oracle"}
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same folder and os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
 
 
 def write_csv(path: Path, rows: Sequence[Row]) -> None:

@@ -127,17 +127,10 @@ class Trace:
 
     def save_npz(self, path: str) -> None:
         """Write all arrays to one ``.npz`` atomically (temp file, then os.replace)."""
-        import os
-        import tempfile
-        from pathlib import Path
+        import io
 
-        p = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".npz")
-        os.close(fd)
-        try:
-            np.savez_compressed(tmp, **self.as_dict())
-            os.replace(tmp, p)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        from wncs_mj.atomic import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **self.as_dict())
+        atomic_write_bytes(path, buf.getvalue())
