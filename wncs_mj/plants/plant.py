@@ -468,16 +468,8 @@ class Plant:
         """
         x0 = np.asarray(initial_states, dtype=np.float64)
         u = np.asarray(controls, dtype=np.float64)
-        D, Du = self.state_dim, self.control_dim
-        if x0.ndim != 2 or x0.shape[1] != D:
-            raise ConfigError(f"initial_states shape {x0.shape} is not accepted: accepted (N, {D})")
-        if u.ndim != 3 or u.shape[0] != x0.shape[0] or u.shape[2] != Du:
-            raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
-                              f"({x0.shape[0]}, T, {Du})")
-        if not np.all(np.isfinite(x0)):
-            raise ConfigError("initial_states contain non-finite values: accepted finite numbers")
-        if not np.all(np.isfinite(u)):
-            raise ConfigError("controls contain non-finite values: accepted finite numbers")
+        self._check_batch(x0, u)
+        D = self.state_dim
         N, T = x0.shape[0], u.shape[1]
         out = np.empty((N, T + 1, D))
         out[:, 0] = x0
@@ -502,6 +494,19 @@ class Plant:
                 out[a:b, 1:] = self.state_from_qpos_qvel(qpos, qvel)
         return out
 
+    def _check_batch(self, x0: np.ndarray, u: np.ndarray) -> None:
+        """Shapes and finiteness of a batch: x0 (N, D), u (N, T, D'); ConfigError otherwise."""
+        D, Du = self.state_dim, self.control_dim
+        if x0.ndim != 2 or x0.shape[1] != D:
+            raise ConfigError(f"initial_states shape {x0.shape} is not accepted: accepted (N, {D})")
+        if u.ndim != 3 or u.shape[0] != x0.shape[0] or u.shape[2] != Du:
+            raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
+                              f"({x0.shape[0]}, T, {Du})")
+        if not np.all(np.isfinite(x0)):
+            raise ConfigError("initial_states contain non-finite values: accepted finite numbers")
+        if not np.all(np.isfinite(u)):
+            raise ConfigError("controls contain non-finite values: accepted finite numbers")
+
     def step(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """One control period for a batch: x (N, D), u (N, D') -> x' (N, D).
 
@@ -521,15 +526,7 @@ class Plant:
         if u.ndim != 2:
             raise ConfigError(f"controls shape {u.shape} is not accepted: accepted "
                               f"(N, {Du})")
-        if x.ndim != 2 or x.shape[1] != D:
-            raise ConfigError(f"initial_states shape {x.shape} is not accepted: accepted (N, {D})")
-        if u.shape[0] != x.shape[0] or u.shape[1] != Du:
-            raise ConfigError(f"controls shape {u[:, None, :].shape} is not accepted: accepted "
-                              f"({x.shape[0]}, T, {Du})")
-        if not np.all(np.isfinite(x)):
-            raise ConfigError("initial_states contain non-finite values: accepted finite numbers")
-        if not np.all(np.isfinite(u)):
-            raise ConfigError("controls contain non-finite values: accepted finite numbers")
+        self._check_batch(x, u[:, None, :])
         N = x.shape[0]
         if N == 0:
             return np.empty((0, D))
