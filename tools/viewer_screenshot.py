@@ -17,7 +17,9 @@ blank page).
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -76,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     web_port, grpc_port = free_port(), free_port()
     server = subprocess.Popen([args.rerun, str(args.rrd), "--web-viewer", "--bind", "127.0.0.1",
                                "--web-viewer-port", str(web_port), "--port", str(grpc_port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)  # the rerun wrapper starts the viewer as a child
     try:
         base = f"http://127.0.0.1:{web_port}"
         wait_for_http(base + "/", 30.0)
@@ -90,11 +93,11 @@ def main(argv: list[str] | None = None) -> int:
             page.screenshot(path=str(args.out))
             browser.close()
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)  # the whole group: wrapper and viewer
         try:
             server.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            server.kill()
+            os.killpg(server.pid, signal.SIGKILL)
     print(f"wrote {args.out}")
     return 0
 
