@@ -43,10 +43,11 @@ import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from wncs_mj import CHECKPOINTS_DIR  # noqa: E402
 from wncs_mj.control import build_controller  # noqa: E402
-from wncs_mj.loop import EvaluationConfig, link_setup, run_evaluation  # noqa: E402
-from wncs_mj.loop.closed_loop import controller_rng, draw_randomness, single_thread_torch  # noqa: E402
+from wncs_mj.control.registry import (REFERENCE_METHODS, checkpoint_dir, missing_checkpoints,  # noqa: E402
+                                      plant_checkpoints)
+from wncs_mj.loop import EvaluationConfig, link_setup, prepare_evaluation, run_evaluation  # noqa: E402
+from wncs_mj.loop.closed_loop import controller_rng, single_thread_torch  # noqa: E402
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
 TARGET_VS_RAW = 3.0
@@ -127,10 +128,9 @@ def naive_loop(cfg: BenchConfig, ev: EvaluationConfig, plant, method: str) -> fl
 
     small = EvaluationConfig(**{**ev.to_dict(), "sims": cfg.naive_sims, "steps": cfg.naive_steps,
                                 "methods": (method,), "checkpoints": ev.checkpoints})
-    links, channel = link_setup(small)
-    rnd = draw_randomness(small, plant, channel)
-    ctrl = build_controller(method, plant, CHECKPOINTS_DIR / plant.name, small.nc,
-                            controller_rng(small.seed, method))
+    setup = prepare_evaluation(small, plant=plant)
+    links, rnd, ctrl = setup.links, setup.randomness, setup.controllers[method]
+    _, channel = link_setup(small)  # the naive loop draws its fading on the fly
     sch = LyapunovScheduler(SchedulerConfig(V=small.V, delta=small.delta))
     x0 = plant.target_state
     total = 0.0
@@ -205,17 +205,17 @@ def main() -> None:
 
     plant = load_plant(cfg.plant)
     method = cfg.method
-    if method != "oracle" and not (CHECKPOINTS_DIR / plant.name / method).is_dir():
-        print(f"note: no {method} checkpoint at {CHECKPOINTS_DIR / plant.name / method}; "
-              f"benchmarking the oracle controller instead")
-        method = "oracle"
+    if missing_checkpoints(plant_checkpoints(None, plant.name), (method,)):
+        print(f"note: no {method} checkpoint at {checkpoint_dir(plant_checkpoints(None, plant.name), method)}; "
+              f"benchmarking the {REFERENCE_METHODS[0]} controller instead")
+        method = REFERENCE_METHODS[0]
     ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed)
-    run_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
-                   progress=False, plant=plant)  # warm-up (imports, thread pool)
-    ctrl = _Timed(build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
+    run_evaluation(prepare_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
+                                      plant=plant), progress=False)  # warm-up (imports, thread pool)
+    ctrl = _Timed(build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
                                    controller_rng(ev.seed, method)), ("reset", "observe", "plan", "advance"))
     timed_plant = _Timed(plant, ("step",))
-    res = run_evaluation(ev, progress=True, plant=timed_plant, controllers={method: ctrl})
+    res = run_evaluation(prepare_evaluation(ev, plant=timed_plant, controllers={method: ctrl}), progress=True)
     loop_s = res.wall_s[method]
     ctrl_s, step_s = ctrl.seconds, timed_plant.seconds
     tr = res.traces[method]
@@ -263,7 +263,7 @@ def main() -> None:
 
 def res_error_model(res, plant, method: str, ev: EvaluationConfig):
     """The error model of the benchmarked controller (rebuilt the same way)."""
-    return build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
+    return build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
                             controller_rng(ev.seed, method)).error_model
 
 

@@ -29,13 +29,12 @@ from typing import Any
 
 from wncs_mj.atomic import atomic_write_text
 from wncs_mj.errors import ConfigError
-
-
+from wncs_mj.loop import (ACTUATOR_POLICIES, METHODS, METRIC_KEYS, EvaluationConfig,
+                          prepare_evaluation, run_evaluation)
+from wncs_mj.recording import RunRecorder
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register ``wncs evaluate``'s options on ``parser``."""
-    from wncs_mj.loop.config import ACTUATOR_POLICIES, METHODS, EvaluationConfig
-
     d = EvaluationConfig()
     parser.add_argument("--plant", required=True, help="registered plant name or MJCF path")
     parser.add_argument("--methods", default=",".join(METHODS),
@@ -73,10 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
 
 
-def config_from_args(args: argparse.Namespace) -> Any:
+def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
-    from wncs_mj.loop.config import EvaluationConfig
-
     methods = tuple(m.strip() for m in str(args.methods).split(",") if m.strip())
     return EvaluationConfig(
         plant=args.plant, methods=methods, actuator=args.actuator, checkpoints=args.checkpoints,
@@ -90,8 +87,6 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:
     """Metrics as a plain-text table: one row per metric, one column per method."""
-    from wncs_mj.loop.metrics import METRIC_KEYS
-
     methods = list(metrics)
     keys = [k for k in METRIC_KEYS if any(k in metrics[m] for m in methods)]
     w0 = max(len(k) for k in keys)
@@ -134,11 +129,6 @@ def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the evaluation the arguments describe; print the table; exit code 0."""
-    from wncs_mj.control import build_controller
-    from wncs_mj.loop.closed_loop import (checkpoint_hash, controller_rng, link_setup,
-                                          resolve_checkpoints, run_evaluation, settings_dict)
-    from wncs_mj.plants import load_plant
-
     config = config_from_args(args)
     if isinstance(args.record_sims, bool) or args.record_sims < 1:
         raise ConfigError(f"--record-sims {args.record_sims}: expected an integer >= 1")
@@ -152,30 +142,18 @@ def run(args: argparse.Namespace) -> int:
     if args.connect and args.record is None:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
 
-    plant = load_plant(config.plant)
-    ckpt_root = resolve_checkpoints(config, plant.name)
-    controllers = {m: build_controller(m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
-                   for m in config.methods}
-
+    setup = prepare_evaluation(config)
     recorder = None
     if args.record is not None:
-        try:
-            from wncs_mj.recording import RunRecorder
-        except ImportError as exc:
-            raise ConfigError(f"--record needs wncs_mj.recording.RunRecorder, not in this build ({exc})") from exc
-        links, _ = link_setup(config)
-        settings = settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links)
-        sim_ids = range(min(args.record_sims, config.sims))
-        recorder = RunRecorder(args.record, plant, settings, config.methods, sim_ids,
-                               {m: checkpoint_hash(c, ckpt_root / m if m != "oracle" else None)
-                                for m, c in controllers.items()},
+        recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
                                connect=bool(args.connect))
     try:
-        result = run_evaluation(config, on_block=recorder.on_block if recorder else None,
-                                progress=not args.no_progress, controllers=controllers, plant=plant)
+        result = run_evaluation(setup, on_block=recorder.on_block if recorder else None,
+                                progress=not args.no_progress)
     finally:
         if recorder is not None:
             recorder.close()
+    plant = setup.plant
 
     payload = result.to_json_dict()
     if args.json is not None:

@@ -27,8 +27,12 @@ from typing import Any, Sequence
 from eval.experiments import EXPERIMENT_NAMES, experiment_module
 from eval.experiments import base
 from eval.presets import PRESET_NAMES, experiment_config, recording_settings
+from eval.experiments.total_cost import eval_settings
 from eval.report import ReportInputs, write_report
+from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
+from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
+from wncs_mj.recording import RunRecorder
 
 RECORDING_PLANT = "double_pendulum_cubic"
 RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
@@ -82,18 +86,8 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
     Returns (file name or None, a note for the report). The recording is written to a
     temporary ``.rrd`` and renamed when complete; an identical earlier one is kept.
     """
-    try:
-        from wncs_mj.recording import RunRecorder
-    except ImportError as exc:
-        return None, f"Recording skipped: the rerun recorder is not available ({exc})."
-    from eval.experiments.total_cost import eval_settings
-    from wncs_mj.control import build_controller
-    from wncs_mj.loop import (EvaluationConfig, checkpoint_hash, controller_rng,
-                              resolve_checkpoints, run_evaluation)
-    from wncs_mj.plants import load_plant
-
     rec_cfg = recording_settings(preset_name)
-    methods = tuple(rec_cfg.pop("methods", tuple(total_cost_config.methods) + ("oracle",)))
+    methods = tuple(rec_cfg.pop("methods", tuple(total_cost_config.methods) + REFERENCE_METHODS))
     missing = base.missing_checkpoints(RECORDING_PLANT, methods, total_cost_config.checkpoints_root)
     methods = tuple(dict.fromkeys(m for m in methods if m not in missing))
     if not methods:
@@ -101,13 +95,12 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
     settings = eval_settings(total_cost_config, RECORDING_PLANT, methods)
     settings.update(rec_cfg)
     cfg = EvaluationConfig(**settings)
-    plant = load_plant(RECORDING_PLANT)
-    root = resolve_checkpoints(cfg, plant.name)
+    root = resolve_checkpoints(cfg, RECORDING_PLANT)
     final = Path(out_dir) / RECORDING_NAME
     stamp = Path(out_dir) / f".{RECORDING_NAME}.json"
     key = base.stable_hash({"config": cfg.to_dict(),
-                            "checkpoints": {m: base.folder_hash(root / m) for m in methods
-                                            if m != "oracle"}})
+                            "checkpoints": {m: base.folder_hash(checkpoint_dir(root, m))
+                                            for m in learned(methods)}})
     note = (f"{cfg.sims} simulation(s) x {cfg.steps} steps per method ({', '.join(methods)})"
             + (f"; no checkpoint for {', '.join(missing)}" if missing else "") + ".")
     if final.is_file() and stamp.is_file() and not force:
@@ -116,14 +109,11 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
                 return final.name, "Recording unchanged since the last run: " + note
         except (OSError, json.JSONDecodeError):
             pass
-    controllers = {m: build_controller(m, plant, root, cfg.nc, controller_rng(cfg.seed, m))
-                   for m in methods}
-    hashes = {m: checkpoint_hash(c) for m, c in controllers.items()}
+    setup = prepare_evaluation(cfg)
     tmp = Path(out_dir) / f".partial-{os.getpid()}-{RECORDING_NAME}"
-    recorder = RunRecorder(tmp, plant, cfg.to_dict(), methods, range(cfg.sims), hashes)
+    recorder = RunRecorder(tmp, setup, range(cfg.sims))
     try:
-        run_evaluation(cfg, on_block=recorder.on_block, progress=progress,
-                       controllers=controllers, plant=plant)
+        run_evaluation(setup, on_block=recorder.on_block, progress=progress)
         recorder.close()
         os.replace(tmp, final)
     except BaseException:

@@ -19,6 +19,7 @@ from wncs_mj.loop import (
     compute_metrics,
     draw_randomness,
     link_setup,
+    prepare_evaluation,
     run_evaluation,
 )
 from wncs_mj.plants import load_plant, registered_plants
@@ -29,7 +30,7 @@ SMALL = dict(methods=("oracle",), sims=8, steps=200)
 
 def _run(plant: str = "double_pendulum_cubic", **kw):
     cfg = EvaluationConfig(plant=plant, **{**SMALL, **kw})
-    return cfg, run_evaluation(cfg, progress=False)
+    return cfg, run_evaluation(prepare_evaluation(cfg), progress=False)
 
 
 @pytest.mark.parametrize("name", sorted(registered_plants()))
@@ -168,7 +169,7 @@ def test_non_finite_actions_diverge_the_simulation() -> None:
     plant = load_plant("cartpole")
     ctrl = _NaNController(plant, PredictionErrorModel(degree=1, coefficients=(0.1, 0.001)))
     cfg = EvaluationConfig(plant="cartpole", methods=("oracle",), sims=4, steps=30)
-    res = run_evaluation(cfg, progress=False, controllers={"oracle": ctrl}, plant=plant)
+    res = run_evaluation(prepare_evaluation(cfg, controllers={"oracle": ctrl}, plant=plant), progress=False)
     tr = res.traces["oracle"]
     assert list(tr.diverged_at) == [6, -1, 6, -1]
     assert res.metrics["oracle"]["diverged"] == 2
@@ -177,7 +178,7 @@ def test_non_finite_actions_diverge_the_simulation() -> None:
 def test_on_block_streams_contiguous_blocks() -> None:
     seen: list[tuple[str, int, int, dict]] = []
     cfg = EvaluationConfig(plant="cartpole", methods=("oracle",), sims=3, steps=55)
-    res = run_evaluation(cfg, on_block=lambda m, a, b, arr: seen.append((m, a, b, arr)),
+    res = run_evaluation(prepare_evaluation(cfg), on_block=lambda m, a, b, arr: seen.append((m, a, b, arr)),
                          block_steps=20, progress=False)
     assert [(m, a, b) for m, a, b, _ in seen] == [("oracle", 0, 20), ("oracle", 20, 40), ("oracle", 40, 55)]
     tr = res.traces["oracle"]

@@ -13,7 +13,7 @@ pytest.importorskip("torch")
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, save_checkpoint  # noqa: E402
 from wncs_mj.koopman.error_model import PredictionErrorModel  # noqa: E402
 from wncs_mj.koopman.models import KoopmanConfig, build_model  # noqa: E402
-from wncs_mj.loop import EvaluationConfig, run_evaluation  # noqa: E402
+from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation  # noqa: E402
 from wncs_mj.plants import load_plant  # noqa: E402
 
 
@@ -32,7 +32,7 @@ def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_learned_methods_run_and_their_belief_is_the_delivered_state(checkpoints: Path) -> None:
     cfg = EvaluationConfig(plant="double_pendulum_tanh", methods=("proposed", "dkuc", "dkac"),
                            checkpoints=checkpoints, sims=4, steps=40)
-    res = run_evaluation(cfg, progress=False)
+    res = run_evaluation(prepare_evaluation(cfg), progress=False)
     assert set(res.metrics) == {"proposed", "dkuc", "dkac"}
     for m, tr in res.traces.items():
         ran = tr.ran_mask()
@@ -50,3 +50,4 @@ def test_learned_methods_run_and_their_belief_is_the_delivered_state(checkpoints
             x_last = np.where(d[:, t, None], tr.x_true[:, t], x_last)
             beta_prev = np.where(r, tr.aoi[:, t], beta_prev)
         assert res.checkpoint_hashes[m] not in ("", "unknown")
+        assert res.checkpoint_hashes[m] == json.loads((checkpoints / m / "meta.json").read_text())["model_sha256"]

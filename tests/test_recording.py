@@ -23,9 +23,16 @@ from rerun.chunk import RrdReader
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.plants import load_plant
-from wncs_mj.recording import SERIES, RunRecorder
+from wncs_mj.recording import SERIES, RecordingHeader, RunRecorder
 
 METHODS = ("proposed", "dkuc")
+
+
+def header(plant, config, methods, hashes=None) -> RecordingHeader:
+    """The recorder's view of an evaluation of ``methods`` with settings ``config``
+    (its ``delta``, when it has one, is the threshold drawn beside the error)."""
+    delta = config.get("delta") if isinstance(config.get("delta"), (int, float)) else None
+    return RecordingHeader(plant, config, methods, dict(hashes or {}), delta)
 SIM_IDS = (0, 2)
 N_SIMS, T, BLOCK = 3, 60, 25  # blocks [0,25) [25,50) [50,60)
 DELTA = 0.3
@@ -119,7 +126,7 @@ HASHES = {"proposed": "a" * 64, "dkuc": "b" * 64}
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory, plant, traces):
     path = tmp_path_factory.mktemp("rec") / "run.rrd"
-    with RunRecorder(path, plant, CONFIG, METHODS, SIM_IDS, HASHES) as rec:
+    with RunRecorder(path, header(plant, CONFIG, METHODS, HASHES), SIM_IDS) as rec:
         for m in METHODS:
             for start in range(0, T, BLOCK):
                 stop = min(start + BLOCK, T)
@@ -318,21 +325,21 @@ def test_series_styles_name_each_series(recorded):
 
 def test_bad_targets_raise_and_write_nothing(tmp_path, plant):
     with pytest.raises(ConfigError, match=r"\.rrd"):
-        RunRecorder(tmp_path / "run.txt", plant, CONFIG, METHODS, SIM_IDS)
+        RunRecorder(tmp_path / "run.txt", header(plant, CONFIG, METHODS), SIM_IDS)
     with pytest.raises(ConfigError, match="does not exist"):
-        RunRecorder(tmp_path / "nope" / "run.rrd", plant, CONFIG, METHODS, SIM_IDS)
+        RunRecorder(tmp_path / "nope" / "run.rrd", header(plant, CONFIG, METHODS), SIM_IDS)
     with pytest.raises(ConfigError, match="sim_ids"):
-        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, (0, 0))
+        RunRecorder(tmp_path / "a.rrd", header(plant, CONFIG, METHODS), (0, 0))
     with pytest.raises(ConfigError, match="methods"):
-        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, (), SIM_IDS)
+        RunRecorder(tmp_path / "a.rrd", header(plant, CONFIG, ()), SIM_IDS)
     with pytest.raises(TypeError, match="JSON"):
-        RunRecorder(tmp_path / "a.rrd", plant, {"bad": object()}, METHODS, SIM_IDS)
+        RunRecorder(tmp_path / "a.rrd", header(plant, {"bad": object()}, METHODS), SIM_IDS)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_blocks_raise(tmp_path, plant, traces):
     tr = traces["proposed"]
-    with RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS) as rec:
+    with RunRecorder(tmp_path / "a.rrd", header(plant, CONFIG, METHODS), SIM_IDS) as rec:
         with pytest.raises(ConfigError, match="unknown method 'oracle'"):
             rec.on_block("oracle", 0, 10, block_slice(tr, 0, 10))
         with pytest.raises(ConfigError, match="x_tilde"):
@@ -352,8 +359,8 @@ def test_existing_stream_target_is_left_open(tmp_path, plant, traces):
     path = tmp_path / "given.rrd"
     stream.save(path)
     with pytest.raises(ConfigError, match="connect"):
-        RunRecorder(stream, plant, CONFIG, METHODS, SIM_IDS, connect=True)
-    rec = RunRecorder(stream, plant, CONFIG, ("proposed",), (1,))
+        RunRecorder(stream, header(plant, CONFIG, METHODS), SIM_IDS, connect=True)
+    rec = RunRecorder(stream, header(plant, CONFIG, ("proposed",)), (1,))
     rec.on_block("proposed", 0, 5, block_slice(traces["proposed"], 0, 5))
     rec.close()
     stream.log("/after_close", rr.TextDocument("still mine"), static=True)  # stream still usable
@@ -369,7 +376,7 @@ def test_non_finite_states_record_without_poses_failing(tmp_path, plant, traces)
     tr = {k: np.array(v, copy=True) for k, v in block_slice(traces["proposed"], 0, 6).items()}
     tr["x_true"][0, 3:] = np.nan
     path = tmp_path / "nan.rrd"
-    with RunRecorder(path, plant, CONFIG, ("proposed",), (0,)) as rec:
+    with RunRecorder(path, header(plant, CONFIG, ("proposed",)), (0,)) as rec:
         rec.on_block("proposed", 0, 6, tr)
     ents = read_rrd(path)
     spring = ents["/proposed/sim_0/plant/tendons/spring"]["LineStrips3D:strips"]
@@ -386,12 +393,12 @@ WRITER = textwrap.dedent(
     import sys, time
     import numpy as np
     from wncs_mj.plants import load_plant
-    from wncs_mj.recording import RunRecorder
+    from wncs_mj.recording import RecordingHeader, RunRecorder
     sys.path.insert(0, {tests!r})
     from test_recording import synthetic_trace, block_slice
     plant = load_plant("double_pendulum_cubic")
     trace = synthetic_trace(plant, np.random.default_rng(7), 2, 200)
-    rec = RunRecorder({path!r}, plant, {{"delta": 0.3}}, ["proposed"], [1])
+    rec = RunRecorder({path!r}, RecordingHeader(plant, {{"delta": 0.3}}, ["proposed"], delta=0.3), [1])
     for start in range(0, 150, 50):
         rec.on_block("proposed", start, start + 50, block_slice(trace, start, start + 50))
     print("blocks written", flush=True)
@@ -437,9 +444,9 @@ def free_port() -> int:
 def test_connect_to_absent_viewer_is_a_config_error_before_writing(tmp_path, plant):
     url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
     with pytest.raises(ConfigError, match="no rerun viewer listening"):
-        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS, connect=url)
+        RunRecorder(tmp_path / "a.rrd", header(plant, CONFIG, METHODS), SIM_IDS, connect=url)
     with pytest.raises(ConfigError, match="not a rerun gRPC url"):
-        RunRecorder(tmp_path / "a.rrd", plant, CONFIG, METHODS, SIM_IDS, connect="http://x")
+        RunRecorder(tmp_path / "a.rrd", header(plant, CONFIG, METHODS), SIM_IDS, connect="http://x")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -461,7 +468,7 @@ def test_connect_streams_to_a_viewer_and_the_file_survives_its_loss(tmp_path, pl
             except OSError:
                 time.sleep(0.05)
         tr = traces["proposed"]
-        rec = RunRecorder(tmp_path / "run.rrd", plant, CONFIG, ("proposed",), (0,),
+        rec = RunRecorder(tmp_path / "run.rrd", header(plant, CONFIG, ("proposed",)), (0,),
                           connect=f"rerun+http://127.0.0.1:{port}/proxy")
         rec.on_block("proposed", 0, 30, block_slice(tr, 0, 30))
         server.send_signal(signal.SIGINT)

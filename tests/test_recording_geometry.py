@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 
 from wncs_mj.errors import PlantError
 from wncs_mj.plants import load_plant
-from wncs_mj.recording import RunRecorder
+from wncs_mj.recording import RecordingHeader, RunRecorder
 from wncs_mj.recording.geometry import (
     INFINITE_PLANE_HALF_M,
     StateLayout,
@@ -198,7 +198,7 @@ def test_recorder_draws_every_kind_and_poses_free_body(tmp_path, zoo):
                      zoo.control_names, 0.01)
     x = random_states(zoo, np.random.default_rng(4), 2 * 11).reshape(2, 11, zoo.state_dim)
     path = tmp_path / "zoo.rrd"
-    with RunRecorder(path, duck, {"delta": 0.1}, ["m"], [1], {}) as rec:
+    with RunRecorder(path, RecordingHeader(duck, {"delta": 0.1}, ["m"], {}, 0.1), [1]) as rec:
         rec.on_block("m", 0, 10, {"x_true": x[:, :11]})  # (N, n+1, D) accepted, last row ignored
     archetypes: dict[str, set[str]] = {}
     free: list = []

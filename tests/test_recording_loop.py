@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from wncs_mj.loop import EvaluationConfig, run_evaluation
+from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 
@@ -32,9 +31,10 @@ def test_recording_of_a_real_evaluation_equals_its_traces(tmp_path):
     plant = load_plant("double_pendulum_cubic")
     config = EvaluationConfig(plant="double_pendulum_cubic", methods=("oracle",), sims=3, steps=70, seed=5)
     path = tmp_path / "eval.rrd"
-    rec = RunRecorder(path, plant, dataclasses.asdict(config), config.methods, (0, 2), {})
+    setup = prepare_evaluation(config, plant=plant)
+    rec = RunRecorder(path, setup, (0, 2))
     try:
-        result = run_evaluation(config, on_block=rec.on_block, block_steps=30, progress=False, plant=plant)
+        result = run_evaluation(setup, on_block=rec.on_block, block_steps=30, progress=False)
     finally:
         rec.close()
     trace = result.traces["oracle"]

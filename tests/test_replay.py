@@ -12,7 +12,7 @@ from eval import replay as replay_cmd
 from wncs_mj.cli import main
 from wncs_mj.errors import WncsError
 from wncs_mj.plants import load_plant
-from wncs_mj.recording import RecordingError, RunRecorder
+from wncs_mj.recording import RecordingError, RecordingHeader, RunRecorder
 from wncs_mj.recording.rerun_log import summarize_recording
 
 
@@ -24,7 +24,7 @@ def small_recording(tmp_path_factory) -> Path:
     n, t = 4, 30
     arrays = {"x_true": rng.normal(0, 0.1, (n, t + 1, plant.state_dim)),
               "cost": rng.random((n, t)), "aoi": np.ones((n, t))}
-    with RunRecorder(path, plant, {"delta": 0.2}, ("proposed", "oracle"), (1, 3), {}) as rec:
+    with RunRecorder(path, RecordingHeader(plant, {"delta": 0.2}, ("proposed", "oracle"), {}, 0.2), (1, 3)) as rec:
         for m in ("proposed", "oracle"):
             rec.on_block(m, 0, 20, {k: v[:, 0:20] for k, v in arrays.items()})
             rec.on_block(m, 20, 30, {k: v[:, 20:30] for k, v in arrays.items()})

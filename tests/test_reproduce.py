@@ -74,3 +74,26 @@ def test_only_keeps_other_finished_results_in_the_report(tmp_path: Path) -> None
     assert set(after) == set(before) and all(after[k] > before[k] for k in before)
     assert forced.results["totalcost_k"].summary == pytest.approx(
         second.results["totalcost_k"].summary, nan_ok=True)  # same seed, same numbers
+
+
+def test_headline_recording_holds_every_learned_methods_real_checkpoint_hash(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``/meta/checkpoints`` of the headline recording names the sha256 each learned
+    controller was loaded from (meta.json's model_sha256), never ``unknown``."""
+    import json
+
+    import eval.reproduce as reproduce_mod
+    from eval.presets import experiment_config
+    from test_recording import read_rrd
+    from wncs_mj import CHECKPOINTS_DIR
+    from wncs_mj.control.registry import LEARNED_METHODS
+
+    monkeypatch.setattr(reproduce_mod, "recording_settings", lambda _: {"sims": 1, "steps": 3})
+    cfg = experiment_config("tiny", "total_cost", methods=LEARNED_METHODS)
+    name, note = reproduce_mod.record_headline("tiny", cfg, tmp_path, progress=False)
+    assert name == reproduce_mod.RECORDING_NAME, note
+    doc = read_rrd(tmp_path / name)["/meta/checkpoints"]["static"]["TextDocument:text"][0]
+    for m in LEARNED_METHODS:
+        sha = json.loads((CHECKPOINTS_DIR / reproduce_mod.RECORDING_PLANT / m / "meta.json").read_text())
+        assert f"| {m} | `{sha['model_sha256']}` |" in doc
+    assert "unknown" not in doc

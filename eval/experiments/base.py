@@ -32,7 +32,10 @@ import numpy as np  # noqa: E402
 from wncs_mj.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 from wncs_mj.validation import check_choice, check_finite, check_int, check_nonempty_tuple  # noqa: F401  (re-exported)
 
+from wncs_mj.control.registry import checkpoint_dir, learned, plant_checkpoints  # noqa: E402
+from wncs_mj.control.registry import missing_checkpoints as registry_missing  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
+from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
 RESULT_FORMAT = 2
@@ -138,12 +141,8 @@ def checkpoint_fingerprint(plants: Iterable[str], methods: Iterable[str],
     shipped ``checkpoints/``). A retrained or newly shipped checkpoint changes the
     fingerprint, so experiments that read it are rerun rather than loaded.
     """
-    from wncs_mj import CHECKPOINTS_DIR
-
-    base_dir = Path(root) if root is not None else CHECKPOINTS_DIR
-    return {f"{plant}/{method}": folder_hash(base_dir / plant / method)
-            for plant in sorted(set(plants)) for method in sorted(set(methods))
-            if method != "oracle"}
+    return {f"{plant}/{method}": folder_hash(checkpoint_dir(plant_checkpoints(root, plant), method))
+            for plant in sorted(set(plants)) for method in learned(sorted(set(methods)))}
 
 
 def write_csv(path: Path, rows: Sequence[Row]) -> None:
@@ -344,15 +343,11 @@ def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool
     kappa/SNR sweeps) and reruns after an interruption do not recompute it.
     ``on_block`` (a recorder) disables the cache: the recording needs the run.
     """
-    from wncs_mj.loop import EvaluationConfig, run_evaluation
-
-    from wncs_mj import CHECKPOINTS_DIR
-
     cfg = EvaluationConfig(**settings)
-    folder = cfg.checkpoints if cfg.checkpoints is not None else CHECKPOINTS_DIR / cfg.plant
+    folder = resolve_checkpoints(cfg, cfg.plant)
     key = stable_hash({"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
-                       "checkpoints": {m: folder_hash(folder / m) for m in cfg.methods
-                                       if m != "oracle"}})
+                       "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
+                                       for m in learned(cfg.methods)}})
     path = Path(cache_dir) / f"{key}.json" if cache_dir is not None else None
     usable = not _REFRESH["on"] or key in _REFRESH["fresh"]
     if path is not None and on_block is None and usable and path.is_file():
@@ -360,7 +355,7 @@ def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool
             return json.loads(path.read_text())["methods"]
         except (OSError, json.JSONDecodeError, KeyError):
             pass
-    result = run_evaluation(cfg, on_block=on_block, progress=progress)
+    result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
     out = {m: summarise_trace(result.metrics[m], result.traces[m], cfg.lam) for m in cfg.methods}
     if path is not None:
         atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
@@ -431,16 +426,14 @@ def root_path(checkpoints_root: str | None) -> Path | None:
     return Path(checkpoints_root) if checkpoints_root else None
 
 
-def plant_checkpoints(checkpoints_root: str | None, plant: str) -> Path | None:
-    """``EvaluationConfig.checkpoints`` for one plant: ``<root>/<plant>`` or None."""
+def plant_checkpoints_or_default(checkpoints_root: str | None, plant: str) -> Path | None:
+    """``EvaluationConfig.checkpoints`` for one plant: ``<root>/<plant>``, or None (the
+    config's default, the shipped folder) when no root is given."""
     root = root_path(checkpoints_root)
-    return root / plant if root is not None else None
+    return plant_checkpoints(root, plant) if root is not None else None
 
 
 def missing_checkpoints(plant: str, methods: Iterable[str],
                         checkpoints_root: str | None) -> list[str]:
     """Learned methods whose ``<root>/<plant>/<method>/`` folder does not exist."""
-    from wncs_mj import CHECKPOINTS_DIR
-
-    root = root_path(checkpoints_root) or CHECKPOINTS_DIR
-    return [m for m in methods if m != "oracle" and not (root / plant / m).is_dir()]
+    return registry_missing(plant_checkpoints(root_path(checkpoints_root), plant), methods)

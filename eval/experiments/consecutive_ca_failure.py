@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 NAME = "consecutive_ca_failure"
 TITLE = "Control cost vs consecutive CA failures: B1, B2, proposed cache"
@@ -48,7 +49,7 @@ class Config:
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple("failures", self.failures)
         for k in self.failures:
             base.check_positive_int("failures entry", k, 0)
@@ -81,7 +82,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
             plant=config.plant, methods=(config.method,), actuator=pol, nc=config.nc,
             sims=config.sims, steps=config.steps, seed=config.seed, force_ca_failures=k,
             ca_failure_start=config.ca_failure_start,
-            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
             cache, progress)[config.method]
         per_sim = np.asarray(out["control_cost_per_sim"], float)
         rows.append({"policy": pol, "failures": int(k),

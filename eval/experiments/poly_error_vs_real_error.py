@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 NAME = "poly_error_vs_real_error"
 TITLE = "Prediction-error polynomial: degree selection and real vs approximated error"
@@ -53,7 +54,7 @@ class Config:
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_positive_int("samples", self.samples, 10)
         base.check_positive_int("max_beta", self.max_beta, 1)
         base.check_positive_int("nc", self.nc, 1)
@@ -95,7 +96,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     plant = load_plant(config.plant)
     rng = np.random.default_rng(config.seed)
     controller = build_controller(config.method, plant,
-                                  base.plant_checkpoints(config.checkpoints_root, config.plant),
+                                  base.plant_checkpoints_or_default(config.checkpoints_root, config.plant),
                                   config.nc, rng)
     shipped = controller.error_model
     x_norm, beta, error = _as_arrays(

@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         values = getattr(self, self.SWEEP)
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple(self.SWEEP, values)
         for v in values:
             base.check_finite(f"{self.SWEEP} entry", v, 0.0, low_open=self.SWEEP_LOW_OPEN)
@@ -111,7 +112,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=kappa,
             delta=delta, outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
             battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
-            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
             cache, progress)[config.method]
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)

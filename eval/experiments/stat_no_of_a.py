@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 NAME = "stat_no_of_a"
 TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
@@ -54,7 +55,7 @@ class Config:
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple("outages", self.outages)
         for o in self.outages:
             base.check_finite("outages entry", o, 0.0, 0.999999, low_open=True)
@@ -87,7 +88,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         out = base.evaluate(dict(
             plant=config.plant, methods=(config.method,), outage=float(o), V=config.V,
             snr_db=config.snr_db, sims=config.sims, steps=config.steps, seed=config.seed,
-            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
             cache, progress)[config.method]
         met = out["metrics"]
         sc = met["sc_scheduled"]

@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 
 NAME = "total_cost"
@@ -57,10 +58,10 @@ class Config:
         base.check_nonempty_tuple("plants", self.plants)
         base.check_nonempty_tuple("methods", self.methods)
         for m in self.methods:
-            base.check_choice("methods entry", m, ("proposed", "dkac", "dkuc", "oracle"))
+            base.check_choice("methods entry", m, METHODS)
         if self.perfect_comms_method is not None:
             base.check_choice("perfect_comms_method", self.perfect_comms_method,
-                              ("proposed", "dkac", "dkuc", "oracle"))
+                              METHODS)
         base.check_positive_int("sims", self.sims)
         base.check_positive_int("steps", self.steps)
         base.check_positive_int("seed", self.seed, 0)
@@ -80,7 +81,7 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
     """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
     return dict(plant=plant, methods=methods, sims=config.sims, steps=config.steps,
                 seed=config.seed, V=config.V, perfect_comms=perfect,
-                checkpoints=base.plant_checkpoints(config.checkpoints_root, plant))
+                checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
 
 
 def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
@@ -92,8 +93,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     rows: list[base.Row] = []
     jobs: list[tuple[str, tuple[str, ...], bool]] = []
     for plant in config.plants:
-        methods = tuple(config.methods) + (("oracle",) if config.include_oracle
-                                           and "oracle" not in config.methods else ())
+        methods = tuple(config.methods) + (tuple(m for m in REFERENCE_METHODS if m not in config.methods)
+                                           if config.include_oracle else ())
         missing = base.missing_checkpoints(plant, methods, config.checkpoints_root)
         if missing:
             res.notes.append(f"{plant}: no checkpoint for {', '.join(missing)}; left out.")
@@ -210,7 +211,7 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     # The belief-cost caveat: where J on x_tilde hides a true plant that is not stabilised.
     hidden = []
     for p in config.plants:
-        for m in list(trio) + ["proposed_perfect_comms", "oracle"]:
+        for m in list(trio) + ["proposed_perfect_comms", *REFERENCE_METHODS]:
             tc, tr = _get(s, p, m, "control_cost"), _get(s, p, m, "true_cost")
             fr = _get(s, p, m, "stabilised_fraction")
             if math.isfinite(tc) and (fr < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):
@@ -245,7 +246,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
                         xs.append(i + (j - (len(methods) - 1) / 2) * width)
                         v = r[key]
                         ys.append(v if key.startswith("log10") else base.safe_log10(v))
-            ref = m.endswith("_perfect_comms") or m == "oracle"
+            ref = m.endswith("_perfect_comms") or m in REFERENCE_METHODS
             ax.plot(xs, ys, ls="none", marker="s" if ref else "o", ms=7,
                     mfc="none" if ref else None, label=m)
         ax.set_xticks(range(len(plants)))

@@ -13,10 +13,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from wncs_mj.control.oracle import OracleController
+from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_learned, plant_checkpoints
 from wncs_mj.errors import CheckpointError, ConfigError
 
-CONTROLLER_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
-"""Names :func:`build_controller` accepts."""
+CONTROLLER_METHODS: tuple[str, ...] = METHODS
+"""Names :func:`build_controller` accepts (:data:`wncs_mj.control.registry.METHODS`)."""
 
 
 @runtime_checkable
@@ -34,6 +36,8 @@ class Controller(Protocol):
 
     name: str
     error_model: Any
+    checkpoint_sha256: str | None
+    """sha256 of the checkpoint's model file as loaded (None: the method has none)."""
 
     def reset(self, x_initial: np.ndarray) -> None:
         """Start the belief at the true initial states, (N, D)."""
@@ -71,32 +75,23 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         CheckpointError: a learned method's checkpoint is missing, corrupt, or belongs
             to another plant (the message names the path and how to train one).
     """
-    if method not in CONTROLLER_METHODS:
-        raise ConfigError(f"unknown method {method!r}: accepted are {', '.join(CONTROLLER_METHODS)}")
+    check_method(method)
     if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:
         raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
-    if method == "oracle":
-        from wncs_mj.control.oracle import OracleController
-
+    if not is_learned(method):
         return OracleController.build(plant, rng=rng)
 
-    from wncs_mj import CHECKPOINTS_DIR
-
-    root = Path(checkpoints_dir) if checkpoints_dir is not None else CHECKPOINTS_DIR / plant.name
-    ckpt = root / method
+    root = Path(checkpoints_dir) if checkpoints_dir is not None else plant_checkpoints(None, plant.name)
+    ckpt = checkpoint_dir(root, method)
     if not ckpt.is_dir():
         raise CheckpointError(
             f"no {method} checkpoint for plant {plant.name!r} at {ckpt}: train one with "
             f"`wncs train --plant {plant.name} --model {method} --out {root}` then "
             f"`wncs fit-error --checkpoint {ckpt}`, or pass --checkpoints DIR holding {method}/"
         )
-    try:
-        from wncs_mj.control.koopman_lqr import KoopmanLQRController
-    except ImportError as exc:  # the learned-controller layer is not in this build
-        raise CheckpointError(
-            f"cannot load the {method} controller: wncs_mj.control.koopman_lqr is not "
-            f"available ({exc})"
-        ) from exc
+    # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
+    from wncs_mj.control.koopman_lqr import KoopmanLQRController
+
     return KoopmanLQRController.from_checkpoint(ckpt, plant, nc)

@@ -66,6 +66,8 @@ class KoopmanLQRController:
         nc: default planning horizon N_c (plan(horizon) may ask for any positive number).
         feedforward: "equilibrium" (w_eq - K (z - z0), default) or "plain" (-K (z - z0)).
         eps: weight of the learned latent coordinates in Q_hat.
+        checkpoint_sha256: sha256 of the checkpoint's ``model.pt`` the model was loaded
+            from (set by :meth:`from_checkpoint`; None for a model built in memory).
     """
 
     def __init__(
@@ -76,6 +78,7 @@ class KoopmanLQRController:
         nc: int = 10,
         feedforward: str = "equilibrium",
         eps: float = 1e-3,
+        checkpoint_sha256: str | None = None,
     ) -> None:
         if not isinstance(nc, (int, np.integer)) or nc < 1:
             raise ConfigError(f"nc={nc!r}: must be a positive integer")
@@ -93,11 +96,12 @@ class KoopmanLQRController:
             plant.target_state,
             plant.state_weights,
             plant.control_weights,
-            getattr(plant, "monotone_control_low", plant.control_low),
-            getattr(plant, "monotone_control_high", plant.control_high),
+            plant.monotone_control_low,
+            plant.monotone_control_high,
             LQRConfig(eps=eps, feedforward=feedforward),
         )
         self.name: str = model.kind
+        self.checkpoint_sha256: str | None = checkpoint_sha256
         self._z: torch.Tensor | None = None
         # Closed latent loop rolled from self._z (module docstring): _zs[0] is self._z.
         self._zs: list[torch.Tensor] = []
@@ -113,11 +117,13 @@ class KoopmanLQRController:
         require_error_model: bool = True,
     ) -> "KoopmanLQRController":
         """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
-        model, _ = load_checkpoint(directory, plant)
+        model, meta = load_checkpoint(directory, plant)
         error_model = load_error_model(directory) if require_error_model else None
         if error_model is None and (Path(directory) / ERROR_MODEL_FILE).is_file():
             error_model = load_error_model(directory)
-        return cls(model, plant, error_model, nc=nc, feedforward=feedforward)
+        # load_checkpoint verified meta's model_sha256 against model.pt's bytes.
+        return cls(model, plant, error_model, nc=nc, feedforward=feedforward,
+                   checkpoint_sha256=str(meta["model_sha256"]))
 
     @property
     def error_model(self) -> PredictionErrorModel:

@@ -290,6 +290,8 @@ class OracleController:
     """
 
     name = "oracle"
+    checkpoint_sha256: str | None = None
+    """The oracle reads no checkpoint."""
 
     def __init__(self, plant: Any, error_model: Any = None, lin: Linearisation | None = None) -> None:
         self.plant = plant

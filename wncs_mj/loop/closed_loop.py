@@ -61,10 +61,16 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
+from wncs_mj.control import Controller, build_controller
+from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
+from wncs_mj.control.registry import METHODS, plant_checkpoints
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop.config import METHODS, EvaluationConfig
+from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import compute_metrics
 from wncs_mj.loop.trace import Trace
+from wncs_mj.plants import Plant, load_plant
+from wncs_mj.wireless import (ActuatorCache, LyapunovScheduler, RicianChannel, RicianChannelConfig,
+                              SchedulerConfig, Sensor, SensorConfig)
 
 OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
 """``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
@@ -93,6 +99,59 @@ class LinkSetup:
     los_phase_rad: float
 
 
+@dataclass(frozen=True)
+class Randomness:
+    """Pre-drawn per-simulation randomness, shared by every method.
+
+    Attributes:
+        x_init: (N, D) initial states.
+        sc_gain, ca_gain: (N, T) fading power gains |h|^2 of the SC and CA links.
+        noise: (N, T, D) plant noise, already scaled by ``noise_std`` (state units).
+    """
+
+    x_init: np.ndarray
+    sc_gain: np.ndarray
+    ca_gain: np.ndarray
+    noise: np.ndarray
+
+
+@dataclass(frozen=True)
+class EvaluationSetup:
+    """Everything one evaluation runs on, built once by :func:`prepare_evaluation`.
+
+    :func:`run_evaluation` simulates it, :class:`wncs_mj.recording.RunRecorder`
+    records it; neither rebuilds any part.
+
+    Attributes:
+        config: the settings.
+        plant: the plant evaluated.
+        controllers: method -> ready controller, in ``config.methods`` order.
+        links: the wireless constants.
+        randomness: every simulation's initial state, fading and noise.
+        checkpoint_hashes: method -> the sha256 of the checkpoint its controller was
+            loaded from (``"<method> (no checkpoint)"`` where there is none).
+        settings: the JSON ``config`` block (:func:`settings_dict`).
+    """
+
+    config: EvaluationConfig
+    plant: Plant
+    controllers: Mapping[str, Controller]
+    links: LinkSetup
+    randomness: Randomness
+    checkpoint_hashes: Mapping[str, str]
+    settings: Mapping[str, Any]
+
+    @property
+    def methods(self) -> tuple[str, ...]:
+        """The methods evaluated, in order."""
+        return self.config.methods
+
+    @property
+    def delta(self) -> float:
+        """The scheduler's prediction-error threshold (state units)."""
+        return float(self.config.delta)
+
+
 @dataclass
 class EvaluationResult:
     """What :func:`run_evaluation` returns.
@@ -105,7 +164,8 @@ class EvaluationResult:
         metrics: method -> {metric key: value} (see :mod:`wncs_mj.loop.metrics`).
         traces: method -> :class:`Trace`.
         wall_s: method -> wall-clock seconds of its closed loop (not of building it).
-        checkpoint_hashes: method -> checkpoint identity (learned methods), for records.
+        checkpoint_hashes: method -> checkpoint identity, for records.
+        settings: the JSON ``config`` block (:func:`settings_dict`).
     """
 
     config: EvaluationConfig
@@ -113,6 +173,7 @@ class EvaluationResult:
     plant_name: str
     plant_sha256: str
     links: LinkSetup
+    settings: Mapping[str, Any]
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
     traces: dict[str, Trace] = field(default_factory=dict)
     wall_s: dict[str, float] = field(default_factory=dict)
@@ -120,7 +181,7 @@ class EvaluationResult:
 
     def config_dict(self) -> dict[str, Any]:
         """Every setting used: the config plus dt, plant identity and link constants."""
-        return settings_dict(self.config, self.dt_s, self.plant_name, self.plant_sha256, self.links)
+        return dict(self.settings)
 
     def to_json_dict(self) -> dict[str, Any]:
         """``{"config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
@@ -145,25 +206,19 @@ def settings_dict(config: EvaluationConfig, dt_s: float, plant_name: str, plant_
     out["noise_psd_dbm_per_hz"] = links.noise_psd_dbm_per_hz
     out["bandwidth_hz"] = links.bandwidth_hz
     out["los_phase_rad"] = links.los_phase_rad
-    if "oracle" in config.methods:
-        from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
-
+    if "oracle" in config.methods:  # the oracle's construction constants
         out["oracle_error_samples"] = DEFAULT_ERROR_SAMPLES
         out["oracle_error_max_beta"] = DEFAULT_MAX_BETA
     return out
 
 
 def resolve_checkpoints(config: EvaluationConfig, plant_name: str) -> Path:
-    """The checkpoints folder: ``config.checkpoints`` or ``CHECKPOINTS_DIR / plant``."""
-    from wncs_mj import CHECKPOINTS_DIR
-
-    return Path(config.checkpoints) if config.checkpoints is not None else CHECKPOINTS_DIR / plant_name
+    """The checkpoints folder: ``config.checkpoints`` or the registry's folder of the plant."""
+    return Path(config.checkpoints) if config.checkpoints is not None else plant_checkpoints(None, plant_name)
 
 
-def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, Any]:
+def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, RicianChannel]:
     """The channel of both links and their least powers for ``config.outage``."""
-    from wncs_mj.wireless import RicianChannel, RicianChannelConfig
-
     ch = RicianChannel(RicianChannelConfig(
         kappa=config.kappa, snr_threshold_db=config.snr_db, path_loss_db=config.path_loss_db,
         outage_threshold=config.outage))
@@ -174,17 +229,7 @@ def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, Any]:
                      los_phase_rad=c.los_phase_rad), ch
 
 
-@dataclass
-class _Randomness:
-    """Pre-drawn per-simulation randomness, shared by every method."""
-
-    x_init: np.ndarray   # (N, D)
-    sc_gain: np.ndarray  # (N, T) |h_SC|^2
-    ca_gain: np.ndarray  # (N, T) |h_CA|^2
-    noise: np.ndarray    # (N, T, D), already scaled by noise_std
-
-
-def draw_randomness(config: EvaluationConfig, plant: Any, channel: Any) -> _Randomness:
+def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel) -> Randomness:
     """Draw every simulation's randomness from its own stream (see module docstring)."""
     n, t, d = config.sims, config.steps, plant.state_dim
     x_init = np.empty((n, d))
@@ -197,7 +242,7 @@ def draw_randomness(config: EvaluationConfig, plant: Any, channel: Any) -> _Rand
         sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
         ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
         noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
-    return _Randomness(x_init, sc, ca, noise)
+    return Randomness(x_init, sc, ca, noise)
 
 
 def controller_rng(seed: int, method: str) -> np.random.Generator:
@@ -206,59 +251,79 @@ def controller_rng(seed: int, method: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
 
 
-def run_evaluation(config: EvaluationConfig, on_block: OnBlock | None = None,
-                   block_steps: int = 50, progress: bool = True,
-                   controllers: Mapping[str, Any] | None = None,
-                   plant: Any = None) -> EvaluationResult:
-    """Run every method of ``config`` in closed loop and summarise it.
+def checkpoint_label(method: str, controller: Controller) -> str:
+    """The checkpoint identity recorded for a method: its controller's
+    ``checkpoint_sha256``, or ``"<method> (no checkpoint)"`` where it has none."""
+    sha = controller.checkpoint_sha256
+    return sha if sha is not None else f"{method} (no checkpoint)"
+
+
+def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Controller] | None = None,
+                       plant: Plant | None = None) -> EvaluationSetup:
+    """Build everything ``config`` evaluates: plant, controllers, links, randomness.
 
     Args:
         config: the settings.
-        on_block: called as ``on_block(method, start, stop, arrays)`` after every
-            ``block_steps`` steps (and the last, shorter block), arrays being
-            :meth:`Trace.slice_steps` of the method's trace (steps [start, stop)).
-        block_steps: steps per block (>= 1).
-        progress: show a tqdm bar over steps per method.
         controllers: method -> a ready controller to use instead of building one
             (tests, benches); the others are built with
             :func:`wncs_mj.control.build_controller`.
         plant: a loaded plant to use instead of ``load_plant(config.plant)``.
 
+    Raises:
+        ConfigError: bad arguments, or a controller without an error model.
+        CheckpointError: a learned method's checkpoint is missing or belongs to another
+            plant (raised before any simulation runs).
+    """
+    if not isinstance(config, EvaluationConfig):
+        raise ConfigError(f"config={config!r}: expected an EvaluationConfig")
+    if plant is None:
+        plant = load_plant(config.plant)
+    links, channel = link_setup(config)
+    ckpt_root = resolve_checkpoints(config, plant.name)
+    given = dict(controllers or {})
+    built: dict[str, Controller] = {}
+    for m in config.methods:  # build all first: a missing checkpoint fails before any run
+        built[m] = given[m] if m in given else build_controller(
+            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
+        if built[m].error_model is None:
+            raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
+    return EvaluationSetup(
+        config=config, plant=plant, controllers=built, links=links,
+        randomness=draw_randomness(config, plant, channel),
+        checkpoint_hashes={m: checkpoint_label(m, c) for m, c in built.items()},
+        settings=settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links))
+
+
+def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
+                   block_steps: int = 50, progress: bool = True) -> EvaluationResult:
+    """Run every method of ``setup`` in closed loop and summarise it.
+
+    Args:
+        setup: what to run (:func:`prepare_evaluation`).
+        on_block: called as ``on_block(method, start, stop, arrays)`` after every
+            ``block_steps`` steps (and the last, shorter block), arrays being
+            :meth:`Trace.slice_steps` of the method's trace (steps [start, stop)).
+        block_steps: steps per block (>= 1).
+        progress: show a tqdm bar over steps per method.
+
     Returns:
         :class:`EvaluationResult` with metrics and traces per method.
 
     Raises:
-        ConfigError: bad arguments. CheckpointError: a learned method's checkpoint is
-        missing or belongs to another plant (raised before any simulation runs).
+        ConfigError: bad arguments.
     """
-    if not isinstance(config, EvaluationConfig):
-        raise ConfigError(f"config={config!r}: expected an EvaluationConfig")
+    if not isinstance(setup, EvaluationSetup):
+        raise ConfigError(f"setup={setup!r}: expected an EvaluationSetup from prepare_evaluation")
     if isinstance(block_steps, bool) or not isinstance(block_steps, int) or block_steps < 1:
         raise ConfigError(f"block_steps={block_steps!r}: expected an integer >= 1")
-    if plant is None:
-        from wncs_mj.plants import load_plant
-
-        plant = load_plant(config.plant)
-    from wncs_mj.control import build_controller
-
-    links, channel = link_setup(config)
-    ckpt_root = resolve_checkpoints(config, plant.name)
-    built: dict[str, Any] = {}
-    given = dict(controllers or {})
-    for m in config.methods:  # build all first: a missing checkpoint fails before any run
-        built[m] = given[m] if m in given else build_controller(
-            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
-        if getattr(built[m], "error_model", None) is None:
-            raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
-    rnd = draw_randomness(config, plant, channel)
-
+    plant, config = setup.plant, setup.config
     result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
-                              plant_sha256=plant.file_sha256, links=links)
-    for m, ctrl in built.items():
-        result.checkpoint_hashes[m] = checkpoint_hash(ctrl, ckpt_root / m if m != "oracle" else None)
+                              plant_sha256=plant.file_sha256, links=setup.links,
+                              settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes))
+    for m in setup.controllers:
         t0 = time.perf_counter()
         with single_thread_torch():
-            trace = _simulate(config, plant, ctrl, m, links, rnd, on_block, block_steps, progress)
+            trace = _simulate(setup, m, on_block, block_steps, progress)
         result.wall_s[m] = time.perf_counter() - t0
         result.traces[m] = trace
         with np.errstate(invalid="ignore", over="ignore"):
@@ -289,39 +354,11 @@ def single_thread_torch() -> Iterator[None]:
         torch.set_num_threads(old)
 
 
-def checkpoint_hash(ctrl: Any, directory: str | Path | None = None) -> str:
-    """A controller's checkpoint identity for records.
-
-    The ``model_sha256`` of ``directory/meta.json`` when given and present, else what
-    the controller exposes, else ``"oracle (no checkpoint)"`` / ``"unknown"``.
-    """
-    if directory is not None and (Path(directory) / "meta.json").is_file():
-        try:
-            from wncs_mj.koopman.checkpoint import read_meta
-
-            v = read_meta(directory).get("model_sha256")
-            if isinstance(v, str):
-                return v
-        except Exception:  # a record label must never stop a run
-            pass
-    for attr in ("checkpoint_hash", "checkpoint_sha256"):
-        v = getattr(ctrl, attr, None)
-        if isinstance(v, str):
-            return v
-    meta = getattr(ctrl, "meta", None)
-    if isinstance(meta, Mapping):
-        for k in ("checkpoint_sha256", "model_sha256", "hash", "sha256"):
-            if isinstance(meta.get(k), str):
-                return str(meta[k])
-    return "oracle (no checkpoint)" if getattr(ctrl, "name", "") == "oracle" else "unknown"
-
-
-def _simulate(config: EvaluationConfig, plant: Any, ctrl: Any, method: str, links: LinkSetup,
-              rnd: _Randomness, on_block: OnBlock | None, block_steps: int,
+def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
               progress: bool) -> Trace:
     """One method's closed loop over all N simulations (see module docstring)."""
-    from wncs_mj.wireless import ActuatorCache, LyapunovScheduler, SchedulerConfig, Sensor, SensorConfig
-
+    config, plant, ctrl = setup.config, setup.plant, setup.controllers[method]
+    links, rnd = setup.links, setup.randomness
     n, T, D, Du = config.sims, config.steps, plant.state_dim, plant.control_dim
     x0 = np.asarray(plant.target_state, dtype=np.float64)
     tr = Trace.empty(n, T, D, Du)

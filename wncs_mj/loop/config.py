@@ -15,14 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
 
-METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
-"""Every controller ``run_evaluation`` knows (learned ones need a checkpoint)."""
-
-LEARNED_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc")
-"""Methods backed by a deep-Koopman checkpoint in ``checkpoints/<plant>/<method>/``."""
+__all__ = ["ACTUATOR_POLICIES", "EvaluationConfig", "LEARNED_METHODS", "METHODS"]
 
 ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
 """Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
@@ -95,8 +92,7 @@ class EvaluationConfig:
         if not methods:
             raise ConfigError(f"methods={methods!r}: expected at least one of {', '.join(METHODS)}")
         for m in methods:
-            if m not in METHODS:
-                raise ConfigError(f"method {m!r} is unknown: accepted are {', '.join(METHODS)}")
+            check_method(m)
         if len(set(methods)) != len(methods):
             raise ConfigError(f"methods={methods!r}: each method may appear once")
         if self.actuator not in ACTUATOR_POLICIES:

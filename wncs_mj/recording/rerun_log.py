@@ -72,6 +72,41 @@ class PlantLike(Protocol):
     control_period_s: float
 
 
+class RecordedSetup(Protocol):
+    """What the recorder needs from an evaluation (:class:`wncs_mj.loop.EvaluationSetup`
+    has it all; :class:`RecordingHeader` spells it out for recordings of other runs).
+
+    Attributes:
+        plant: the evaluated plant.
+        settings: every setting (JSON-serialisable mapping), stored as ``/meta/config``.
+        methods: the method names ``on_block`` will be called with.
+        checkpoint_hashes: method -> checkpoint identity, stored as ``/meta/checkpoints``.
+        delta: the scheduler's error threshold drawn beside the error series (None: none).
+    """
+
+    @property
+    def plant(self) -> PlantLike: ...
+    @property
+    def settings(self) -> Mapping[str, Any]: ...
+    @property
+    def methods(self) -> Sequence[str]: ...
+    @property
+    def checkpoint_hashes(self) -> Mapping[str, str]: ...
+    @property
+    def delta(self) -> float | None: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordingHeader:
+    """A :class:`RecordedSetup` given field by field (see there)."""
+
+    plant: PlantLike
+    settings: Mapping[str, Any]
+    methods: Sequence[str]
+    checkpoint_hashes: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    delta: float | None = None
+
+
 @dataclasses.dataclass(frozen=True)
 class SeriesSpec:
     """A per-step scalar trace array logged as one time series per column.
@@ -167,13 +202,6 @@ def config_json(config: Mapping[str, Any] | Any) -> str:
     if not isinstance(config, Mapping):
         raise ConfigError(f"config must be a mapping or a dataclass, got {type(config).__name__}")
     return json.dumps(config, sort_keys=True, indent=2, default=_json_default)
-
-
-def _find_delta(config: Mapping[str, Any]) -> float | None:
-    for cfg in (config, config.get("config")):
-        if isinstance(cfg, Mapping) and isinstance(cfg.get("delta"), (int, float)):
-            return float(cfg["delta"])
-    return None
 
 
 def _time_columns(steps: np.ndarray, dt_s: float) -> list[rr.TimeColumn]:
@@ -435,17 +463,12 @@ class RunRecorder:
         path of a ``.rrd`` file to write (parent folder must exist), or an existing
         ``rr.RecordingStream`` (its sinks are left as they are; the recorder never uses
         rerun's global stream).
-    plant:
-        the evaluated plant (see :class:`PlantLike`).
-    config:
-        the evaluation config (mapping or dataclass, JSON-serialisable); its ``delta``
-        (top level or under ``"config"``) is drawn beside the error series.
-    methods:
-        the method names ``on_block`` will be called with.
+    setup:
+        what was evaluated (:class:`RecordedSetup`: an
+        :class:`wncs_mj.loop.EvaluationSetup` or a :class:`RecordingHeader`): plant,
+        settings, methods, checkpoint hashes and the threshold delta.
     sim_ids:
         indices (into the N simulations) to record.
-    checkpoint_hashes:
-        method -> checkpoint hash, stored as metadata.
     connect:
         also stream to a running viewer over gRPC — only with a path target. ``True``
         uses rerun's default url (:data:`DEFAULT_GRPC_URL`, what ``rerun`` listens on),
@@ -457,13 +480,11 @@ class RunRecorder:
     def __init__(
         self,
         target: str | Path | rr.RecordingStream,
-        plant: PlantLike,
-        config: Mapping[str, Any] | Any,
-        methods: Sequence[str],
+        setup: RecordedSetup,
         sim_ids: Iterable[int],
-        checkpoint_hashes: Mapping[str, str] | None = None,
         connect: bool | str = False,
     ) -> None:
+        plant, methods = setup.plant, setup.methods
         self.methods: tuple[str, ...] = tuple(methods)
         self.sim_ids: tuple[int, ...] = tuple(int(k) for k in sim_ids)
         if not self.methods or len(set(self.methods)) != len(self.methods):
@@ -472,9 +493,9 @@ class RunRecorder:
             raise ConfigError(f"sim_ids must be distinct non-negative integers, got {self.sim_ids}")
         if not (math.isfinite(plant.control_period_s) and plant.control_period_s > 0):
             raise ConfigError(f"plant control_period_s must be > 0, got {plant.control_period_s}")
-        config_text = config_json(config)  # validates serialisability before any file exists
+        config_text = config_json(setup.settings)  # validates serialisability before any file exists
         config_map: Mapping[str, Any] = json.loads(config_text)
-        checkpoint_hashes = dict(checkpoint_hashes or {})
+        checkpoint_hashes = dict(setup.checkpoint_hashes)
 
         self.plant = plant
         self.dt_s = float(plant.control_period_s)
@@ -488,7 +509,7 @@ class RunRecorder:
         self.body_names: tuple[str, ...] = tuple(
             object_name(self.model, mujoco.mjtObj.mjOBJ_BODY, b, "body") for b in moving
         )
-        self.delta = _find_delta(config_map)
+        self.delta = None if setup.delta is None else float(setup.delta)
         self._next_start: dict[str, int] = {m: 0 for m in self.methods}
         self._closed = False
         self._connected = connect is not False
