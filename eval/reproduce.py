@@ -140,8 +140,7 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
     t0 = time.perf_counter()
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
     bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
-    with base.refreshing(force):
-        _run_all(bar, configs, out, inputs, progress, force)
+    _run_all(bar, configs, out, inputs, progress, force, base.EvaluationCache.under(out, refresh=force))
     if recording and "total_cost" in names:
         try:
             inputs.recording, inputs.recording_note = record_headline(
@@ -170,12 +169,12 @@ def _add_finished_others(preset_name: str, names: Sequence[str], checkpoints: Pa
 
 
 def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs, progress: bool,
-             force: bool) -> None:
+             force: bool, cache: base.EvaluationCache) -> None:
     for name in bar:
         bar.set_postfix_str(name)
         try:
             inputs.results[name] = base.run_experiment(experiment_module(name), configs[name], out,
-                                                       progress=progress, force=force)
+                                                       progress=progress, force=force, cache=cache)
         except WncsError as exc:
             inputs.failures[name] = str(exc)
         except Exception as exc:  # a bug in one experiment must not lose the others

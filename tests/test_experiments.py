@@ -194,6 +194,7 @@ def test_poly_degrees_are_compared_on_held_out_samples(tiny_run) -> None:
 def test_summarise_trace_matches_loop_metrics() -> None:
     """Our per-simulation costs agree with the loop's metrics on a hand-made trace."""
     from wncs_mj.loop import Trace, compute_metrics
+    from wncs_mj.loop.metrics import per_simulation
 
     rng = np.random.default_rng(3)
     n, t = 3, 12
@@ -208,7 +209,7 @@ def test_summarise_trace_matches_loop_metrics() -> None:
     tr.cost[1, 7:] = np.nan
     tr.scheduled[1, 7:] = False
     met = compute_metrics(tr, 1.0, np.zeros((n, t)), np.ones(n, bool))
-    s = base.summarise_trace(met, tr, 1.0, first_steps=5)
+    s = per_simulation(tr, 1.0, first_steps=5)
     assert np.mean(s["total_cost_per_sim"]) == pytest.approx(met["total_cost"])
     assert np.mean(s["control_cost_per_sim"]) == pytest.approx(met["control_cost"])
     assert np.mean(s["sc_count_per_sim"]) == pytest.approx(met["sc_scheduled"])

@@ -302,7 +302,9 @@ def test_static_metadata_and_blueprint(recorded, plant):
             assert ("3D", f"/{m}/sim_{k}/plant") in views
             assert ("TimeSeries", f"/{m}/sim_{k}/state") in views
             assert ("TimeSeries", f"/{m}/sim_{k}/action") in views
-    assert ("TextDocument", "/meta") in views
+    for doc in ("/meta/plant", "/meta/config", "/meta/checkpoints"):  # one view per document
+        assert ("TextDocument", doc) in views
+    assert ("TextDocument", "/meta") not in views
 
 
 def test_divergence_event_at_its_step(recorded):

@@ -9,7 +9,6 @@ checkpoints it reads) is unchanged is loaded instead of recomputed.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -20,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import matplotlib
 
@@ -36,6 +35,7 @@ from wncs_mj.control.registry import checkpoint_dir, learned, plant_checkpoints 
 from wncs_mj.control.registry import missing_checkpoints as registry_missing  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation  # noqa: E402
+from wncs_mj.loop.metrics import per_simulation  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
 RESULT_FORMAT = 2
@@ -248,11 +248,13 @@ def load_finished(module: ModuleType, config: Any, out_dir: Path) -> ExperimentR
 
 
 def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: bool = True,
-                   force: bool = False) -> ExperimentResult:
+                   force: bool = False, cache: "EvaluationCache | None" = None) -> ExperimentResult:
     """Run one experiment, or load it when finished with the same configuration.
 
     Writes ``<out_dir>/<name>.result.json`` (config hash + result) atomically after
-    the CSV and PNG files, so it marks finished work.
+    the CSV and PNG files, so it marks finished work. ``cache`` (default: a fresh
+    :class:`EvaluationCache` under ``out_dir`` refreshing when ``force``) is shared
+    by experiments that run the same evaluations.
     """
     out_dir = Path(out_dir)
     if not force:
@@ -260,7 +262,9 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
         if done is not None:
             return done
     t0 = time.perf_counter()
-    result: ExperimentResult = module.run(config, out_dir, progress)
+    if cache is None:
+        cache = EvaluationCache.under(out_dir, refresh=force)
+    result: ExperimentResult = module.run(config, out_dir, progress, cache)
     result.elapsed_s = time.perf_counter() - t0
     result.config_hash = stable_hash(experiment_fingerprint(module, config))
     result.skipped = False
@@ -277,68 +281,32 @@ def new_result(module_name: str, title: str, config: Any) -> ExperimentResult:
 # ---------------------------------------------------------------- closed-loop runs
 
 
-def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
-                    first_steps: int = 30) -> dict[str, Any]:
-    """Per-method numbers the experiments need from one evaluation.
+@dataclass
+class EvaluationCache:
+    """Where cached closed-loop runs live and whether to recompute them.
 
-    Args:
-        metrics: ``result.metrics[method]`` of ``run_evaluation``.
-        trace: ``result.traces[method]`` (arrays of shape (N, T) / (N, T+1)).
-        lam: the total cost's weight lambda of the transmission count.
-        first_steps: how many initial steps of ``scheduled`` to keep per step.
-
-    Returns:
-        ``metrics`` (floats) plus per-simulation lists: ``steps_run_per_sim`` (T, or
-        fewer for a diverged simulation), ``sc_rate_per_sim`` (transmissions per step
-        run), ``control_cost_per_sim``
-        (mean J_t over the steps run), ``total_cost_per_sim`` (control cost + lam
-        times transmissions per step), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
-        (sum of a_t p_SC: battery energy spent on SC transmissions, J),
-        ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
-        ``battery_empty_fraction`` (sims whose battery fell below one packet's
-        energy), and ``scheduled_first`` (fraction of sims with a_t = 1 for
-        t < first_steps).
+    Attributes:
+        folder: the cache folder (None: no cache).
+        refresh: recompute every cached run once (``--force``): a stored run is used
+            only if this cache computed it.
+        fresh: keys computed by this cache (filled by :func:`evaluate`).
     """
-    cost = np.asarray(trace.cost, float)
-    sched = np.asarray(trace.scheduled, bool)
-    n, t = sched.shape
-    ran = np.arange(t)[None, :] < np.where(np.asarray(trace.diverged_at) < 0, t,
-                                           np.asarray(trace.diverged_at))[:, None]
-    steps_run = np.maximum(ran.sum(axis=1), 1)
-    ctrl = np.where(ran, cost, 0.0).sum(axis=1) / steps_run
-    sc_count = (sched & ran).sum(axis=1)
-    total = ctrl + lam * sc_count / steps_run
-    power = np.asarray(trace.sc_power_w, float)
-    sent = sched & ran & np.isfinite(power)
-    energy = np.where(sent, power, 0.0).sum(axis=1)
-    packet_power = float(power[sent].mean()) if sent.any() else float("nan")
-    battery = np.asarray(trace.battery_j, float)
-    bmin = np.nanmin(battery, axis=1)
-    thresh = packet_power if math.isfinite(packet_power) else 0.0
-    k = min(first_steps, t)
-    return {
-        "metrics": {k_: float(v) for k_, v in metrics.items()},
-        "sims": int(n),
-        "steps": int(t),
-        "control_cost_per_sim": ctrl.tolist(),
-        "total_cost_per_sim": total.tolist(),
-        "sc_count_per_sim": sc_count.astype(int).tolist(),
-        "steps_run_per_sim": ran.sum(axis=1).astype(int).tolist(),
-        "sc_rate_per_sim": (sc_count / steps_run).tolist(),
-        "sc_energy_j_per_sim": energy.tolist(),
-        "sc_packet_power_w": packet_power,
-        "battery_empty_fraction": float(np.mean(bmin < thresh)) if thresh > 0 else 0.0,
-        "scheduled_first": sched[:, :k].mean(axis=0).tolist(),
-        "aoi_all_mean": float(np.nanmean(np.where(ran, trace.aoi, np.nan))),
-        "aoi_all_var": float(np.nanvar(np.where(ran, trace.aoi, np.nan))),
-    }
+
+    folder: Path | None
+    refresh: bool = False
+    fresh: set[str] = field(default_factory=set)
+
+    @classmethod
+    def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":
+        """The cache of an output folder: ``<out_dir>/_evaluations``."""
+        return cls(cache_dir_for(out_dir), refresh)
 
 
-def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool,
+def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
              on_block: Any = None) -> dict[str, dict[str, Any]]:
     """Run ``run_evaluation`` with ``EvaluationConfig(**settings)``; summarised per method.
 
-    Results are cached as JSON under ``cache_dir`` keyed by the settings and the
+    Results are cached as JSON under ``cache.folder`` keyed by the settings and the
     fingerprint of the checkpoints read, so experiments sharing a run (e.g. the
     kappa/SNR sweeps) and reruns after an interruption do not recompute it.
     ``on_block`` (a recorder) disables the cache: the recording needs the run.
@@ -348,35 +316,21 @@ def evaluate(settings: Mapping[str, Any], cache_dir: Path | None, progress: bool
     key = stable_hash({"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
                        "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
                                        for m in learned(cfg.methods)}})
-    path = Path(cache_dir) / f"{key}.json" if cache_dir is not None else None
-    usable = not _REFRESH["on"] or key in _REFRESH["fresh"]
+    path = Path(cache.folder) / f"{key}.json" if cache.folder is not None else None
+    usable = not cache.refresh or key in cache.fresh
     if path is not None and on_block is None and usable and path.is_file():
         try:
             return json.loads(path.read_text())["methods"]
         except (OSError, json.JSONDecodeError, KeyError):
             pass
     result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
-    out = {m: summarise_trace(result.metrics[m], result.traces[m], cfg.lam) for m in cfg.methods}
+    out = {m: {"metrics": {k: float(v) for k, v in result.metrics[m].items()},
+               **per_simulation(result.traces[m], cfg.lam)} for m in cfg.methods}
     if path is not None:
         atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
                                            allow_nan=True))
-        _REFRESH["fresh"].add(key)
+        cache.fresh.add(key)
     return out
-
-
-_REFRESH: dict[str, Any] = {"on": False, "fresh": set()}
-"""While ``on``, cached evaluations are reused only if computed since it was switched on."""
-
-
-@contextlib.contextmanager
-def refreshing(on: bool = True) -> Iterator[None]:
-    """Within this block :func:`evaluate` recomputes every cached run once (``--force``)."""
-    prev = dict(_REFRESH)
-    _REFRESH["on"], _REFRESH["fresh"] = bool(on), set()
-    try:
-        yield
-    finally:
-        _REFRESH.update(prev)
 
 
 def cache_dir_for(out_dir: Path) -> Path:

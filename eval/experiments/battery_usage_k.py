@@ -35,10 +35,11 @@ class Config(power_sweep.SweepConfig):
 checkpoints_read = power_sweep.checkpoints_read
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep SNR x kappa; write the CSV and the figure."""
     res = base.new_result(NAME, TITLE, config)
-    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME)
+    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
     res.tables = {NAME: rows}
     f = base.fmt
     s = res.summary

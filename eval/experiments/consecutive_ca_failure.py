@@ -69,12 +69,13 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
     return [config.plant], [config.method], base.root_path(config.checkpoints_root)
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep K for each actuator policy, write the CSV and the figure."""
     from tqdm.auto import tqdm
 
     res = base.new_result(NAME, TITLE, config)
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
     for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):

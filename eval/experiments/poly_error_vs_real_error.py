@@ -86,7 +86,8 @@ def _as_arrays(samples: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(x_norm, float), np.asarray(beta, float), np.asarray(error, float)
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sample, compare degrees, write the CSVs and the figure (see module docstring)."""
     from training.fit_error import sample_prediction_errors
     from wncs_mj.control.base import build_controller

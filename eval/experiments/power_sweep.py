@@ -97,12 +97,12 @@ def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: floa
 
 
 def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, progress: bool,
-          desc: str) -> list[base.Row]:
+          desc: str, cache: base.EvaluationCache | None = None) -> list[base.Row]:
     """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
     path_loss_db, kappa, delta, V, battery_j, sims, steps, seed, checkpoints_root."""
     from tqdm.auto import tqdm
 
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(v, snr) for v in values for snr in config.snr_dbs]
     for v, snr in tqdm(jobs, desc=desc, disable=not progress, leave=False):

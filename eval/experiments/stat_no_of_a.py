@@ -76,12 +76,13 @@ def _key(outage: float) -> str:
     return f"outage={outage:g}"
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep the outage threshold; write the table CSV, the per-step CSV and both figures."""
     from tqdm.auto import tqdm
 
     res = base.new_result(NAME, TITLE, config)
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     table: list[base.Row] = []
     per_step: list[base.Row] = []
     for o in tqdm(config.outages, desc=NAME, disable=not progress, leave=False):

@@ -84,12 +84,13 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
                 checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Evaluate every plant, write the CSV and the bar chart (see module docstring)."""
     from tqdm.auto import tqdm
 
     res = base.new_result(NAME, TITLE, config)
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs: list[tuple[str, tuple[str, ...], bool]] = []
     for plant in config.plants:

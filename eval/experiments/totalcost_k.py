@@ -29,10 +29,11 @@ Config = battery_usage_k.Config
 checkpoints_read = power_sweep.checkpoints_read
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep SNR x kappa (shared with battery_usage_k); write the CSV and the figure."""
     res = base.new_result(NAME, TITLE, config)
-    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME)
+    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
     rows = [{k: r[k] for k in ("kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
                                "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
                                "battery_min_j", "least_power_w")} for r in rows]

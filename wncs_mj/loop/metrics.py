@@ -26,6 +26,9 @@ Keys (units):
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
 from wncs_mj.loop.trace import Trace
@@ -102,4 +105,58 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         "stabilised_fraction": float(np.mean(np.asarray(stabilised, bool) & ~diverged)),
         "diverged": float(diverged.sum()),
         "battery_min": _nanmean(battery_min),
+    }
+
+
+def per_simulation(trace: Trace, lam: float, first_steps: int = 30) -> dict[str, Any]:
+    """Per-simulation numbers of one method's trace (the experiments' input).
+
+    Args:
+        trace: one method's trace (arrays of shape (N, T) / (N, T+1)).
+        lam: the total cost's weight lambda of the transmission count.
+        first_steps: how many initial steps of ``scheduled`` to keep per step.
+
+    Returns:
+        ``sims``, ``steps`` and per-simulation lists: ``steps_run_per_sim`` (T, or
+        fewer for a diverged simulation), ``sc_rate_per_sim`` (transmissions per step
+        run), ``control_cost_per_sim``
+        (mean J_t over the steps run), ``total_cost_per_sim`` (control cost + lam
+        times transmissions per step), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
+        (sum of a_t p_SC: battery energy spent on SC transmissions, J),
+        ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
+        ``battery_empty_fraction`` (sims whose battery fell below one packet's
+        energy), and ``scheduled_first`` (fraction of sims with a_t = 1 for
+        t < first_steps), ``aoi_all_mean``/``aoi_all_var`` (AoI over every step run).
+    """
+    cost = np.asarray(trace.cost, float)
+    sched = np.asarray(trace.scheduled, bool)
+    n, t = sched.shape
+    ran = np.arange(t)[None, :] < np.where(np.asarray(trace.diverged_at) < 0, t,
+                                           np.asarray(trace.diverged_at))[:, None]
+    steps_run = np.maximum(ran.sum(axis=1), 1)
+    ctrl = np.where(ran, cost, 0.0).sum(axis=1) / steps_run
+    sc_count = (sched & ran).sum(axis=1)
+    total = ctrl + lam * sc_count / steps_run
+    power = np.asarray(trace.sc_power_w, float)
+    sent = sched & ran & np.isfinite(power)
+    energy = np.where(sent, power, 0.0).sum(axis=1)
+    packet_power = float(power[sent].mean()) if sent.any() else float("nan")
+    battery = np.asarray(trace.battery_j, float)
+    bmin = np.nanmin(battery, axis=1)
+    thresh = packet_power if math.isfinite(packet_power) else 0.0
+    k = min(first_steps, t)
+    return {
+        "sims": int(n),
+        "steps": int(t),
+        "control_cost_per_sim": ctrl.tolist(),
+        "total_cost_per_sim": total.tolist(),
+        "sc_count_per_sim": sc_count.astype(int).tolist(),
+        "steps_run_per_sim": ran.sum(axis=1).astype(int).tolist(),
+        "sc_rate_per_sim": (sc_count / steps_run).tolist(),
+        "sc_energy_j_per_sim": energy.tolist(),
+        "sc_packet_power_w": packet_power,
+        "battery_empty_fraction": float(np.mean(bmin < thresh)) if thresh > 0 else 0.0,
+        "scheduled_first": sched[:, :k].mean(axis=0).tolist(),
+        "aoi_all_mean": float(np.nanmean(np.where(ran, trace.aoi, np.nan))),
+        "aoi_all_var": float(np.nanvar(np.where(ran, trace.aoi, np.nan))),
     }

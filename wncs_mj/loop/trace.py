@@ -124,13 +124,3 @@ class Trace:
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every array by field name."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def save_npz(self, path: str) -> None:
-        """Write all arrays to one ``.npz`` atomically (temp file, then os.replace)."""
-        import io
-
-        from wncs_mj.atomic import atomic_write_bytes
-
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **self.as_dict())
-        atomic_write_bytes(path, buf.getvalue())

@@ -343,6 +343,17 @@ def log_series_styles(
         rec.log(f"{root}/{DELTA_ENTITY}", rr.SeriesLines(colors=[(0, 0, 0)], names=["delta"]), static=True)
 
 
+META_DOCUMENTS: tuple[tuple[str, str], ...] = (
+    ("/meta/plant", "plant"), ("/meta/config", "config"), ("/meta/checkpoints", "checkpoints"))
+"""(entity, tab name) of the static text documents :func:`log_metadata` writes."""
+
+
+def metadata_views() -> rrb.Tabs:
+    """One text view per metadata document, as tabs (a text view shows one document:
+    rerun 0.41 refuses a view over ``/meta`` with "can only show one text document")."""
+    return rrb.Tabs(*[rrb.TextDocumentView(origin=e, name=n) for e, n in META_DOCUMENTS])
+
+
 def default_blueprint(methods: Sequence[str], sim_ids: Sequence[int]) -> rrb.Blueprint:
     """One tab comparing the methods' first recorded simulation, then a tab per method and sim."""
     tabs: list[rrb.Container] = []
@@ -371,7 +382,7 @@ def default_blueprint(methods: Sequence[str], sim_ids: Sequence[int]) -> rrb.Blu
                 rrb.Horizontal(
                     rrb.Vertical(
                         rrb.Spatial3DView(origin=f"{root}/plant", name="plant"),
-                        rrb.TextDocumentView(origin="/meta", name="metadata"),
+                        metadata_views(),
                         row_shares=[3, 1],
                     ),
                     rrb.Vertical(
