@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 NAME = "consecutive_ca_failure"
 TITLE = "Control cost vs consecutive CA failures: B1, B2, proposed cache"
@@ -48,7 +49,7 @@ class Config:
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple("failures", self.failures)
         for k in self.failures:
             base.check_positive_int("failures entry", k, 0)
@@ -68,12 +69,13 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
     return [config.plant], [config.method], base.root_path(config.checkpoints_root)
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep K for each actuator policy, write the CSV and the figure."""
     from tqdm.auto import tqdm
 
     res = base.new_result(NAME, TITLE, config)
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
     for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
@@ -81,7 +83,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
             plant=config.plant, methods=(config.method,), actuator=pol, nc=config.nc,
             sims=config.sims, steps=config.steps, seed=config.seed, force_ca_failures=k,
             ca_failure_start=config.ca_failure_start,
-            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
             cache, progress)[config.method]
         per_sim = np.asarray(out["control_cost_per_sim"], float)
         rows.append({"policy": pol, "failures": int(k),

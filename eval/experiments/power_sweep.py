@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         values = getattr(self, self.SWEEP)
-        base.check_choice("method", self.method, ("proposed", "dkac", "dkuc", "oracle"))
+        base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple(self.SWEEP, values)
         for v in values:
             base.check_finite(f"{self.SWEEP} entry", v, 0.0, low_open=self.SWEEP_LOW_OPEN)
@@ -96,12 +97,12 @@ def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: floa
 
 
 def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, progress: bool,
-          desc: str) -> list[base.Row]:
+          desc: str, cache: base.EvaluationCache | None = None) -> list[base.Row]:
     """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
     path_loss_db, kappa, delta, V, battery_j, sims, steps, seed, checkpoints_root."""
     from tqdm.auto import tqdm
 
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(v, snr) for v in values for snr in config.snr_dbs]
     for v, snr in tqdm(jobs, desc=desc, disable=not progress, leave=False):
@@ -111,7 +112,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=kappa,
             delta=delta, outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
             battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
-            checkpoints=base.plant_checkpoints(config.checkpoints_root, config.plant)),
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
             cache, progress)[config.method]
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)
