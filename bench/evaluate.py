@@ -3,6 +3,8 @@
     python bench/evaluate.py [--plant double_pendulum_cubic] [--method proposed]
         [--sims 100] [--steps 1000] [--naive-sims 2] [--naive-steps 100]
         [--cvxpy-decisions 200] [--seed 0] [--skip-naive]
+    python bench/evaluate.py --scaling [--scaling-sims 100,1000,10000] [--steps 100]
+        [--repeats 2] [--raw-max-sims 1000]
 
 ``--skip-naive`` leaves out the naive loop and the cvxpy scheduler rows (the slow part)
 while iterating on the batched loop.
@@ -27,6 +29,15 @@ Rows (all for the same sims x steps control steps of the same plant):
 and the scheduler alone, per decision: the exact vectorised solver (N = sims per call)
 against the cvxpy reference (one decision per solve). Targets: batched loop within 3x
 of raw mj_step; exact scheduler >= 1000x faster than cvxpy. Prints one table.
+
+``--scaling`` prints instead one row per batch size N in ``--scaling-sims``, in us per
+simulation-step (wall time / (N x steps)): the batched loop, its ``plant.step`` and
+controller shares, one ``mujoco.rollout`` call of the loop's applied controls on all
+threads (the physics floor), raw Python ``mj_step`` (only for N <= ``--raw-max-sims``:
+it is one thread and slow), and the ratios loop / rollout, step / rollout and loop / raw.
+Each N runs loop, rollout and raw ``--repeats`` times interleaved in one process and keeps
+the best of each (the machine is shared: compare the ratios, not the absolute numbers).
+Targets: loop / rollout <= 2 at N = 1000, loop / raw <= 3 at N = 100.
 """
 
 from __future__ import annotations
@@ -51,6 +62,7 @@ from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
 TARGET_VS_RAW = 3.0
 TARGET_SCHEDULER = 1000.0
+TARGET_VS_ROLLOUT_1000 = 2.0
 
 
 @dataclass(frozen=True)
@@ -192,6 +204,76 @@ def scheduler_per_decision(cfg: BenchConfig, error_model) -> tuple[float, float]
     return exact, (time.perf_counter() - t0) / m
 
 
+@dataclass(frozen=True)
+class LoopTiming:
+    """One timed closed loop: wall seconds of the loop and of its parts, and what it applied.
+
+    Attributes:
+        loop_s: ``run_evaluation`` closed-loop wall time (building the controller excluded).
+        ctrl_s: seconds inside the controller's reset/observe/plan/advance.
+        step_s: seconds inside ``plant.step``.
+        u: (N, T, D') applied controls (non-finite replaced by 0), for the raw rows.
+        x0: (N, D) initial states.
+        diverged: how many simulations diverged (frozen in the loop; the raw rows step all).
+    """
+
+    loop_s: float
+    ctrl_s: float
+    step_s: float
+    u: np.ndarray
+    x0: np.ndarray
+    diverged: int
+
+
+def timed_loop(plant, method: str, sims: int, steps: int, seed: int, progress: bool) -> LoopTiming:
+    """Run one method's closed loop with timed controller and plant (module docstring)."""
+    ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=sims, steps=steps, seed=seed)
+    ctrl = _Timed(build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
+                                   controller_rng(ev.seed, method)), ("reset", "observe", "plan", "advance"))
+    timed_plant = _Timed(plant, ("step",))
+    res = run_evaluation(ev, progress=progress, plant=timed_plant, controllers={method: ctrl})
+    tr = res.traces[method]
+    u = np.where(np.isfinite(tr.u_applied), tr.u_applied, 0.0)
+    return LoopTiming(res.wall_s[method], ctrl.seconds, timed_plant.seconds, u, tr.x_true[:, 0].copy(),
+                      int((tr.diverged_at >= 0).sum()))
+
+
+def scaling(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeats: int,
+            raw_max_sims: int) -> None:
+    """Print the scaling table (module docstring): best of ``repeats`` interleaved runs per N."""
+    print(f"{plant.name}, {method}: {cfg.steps} steps per simulation, {plant.n_substeps} physics "
+          f"step(s) per control step, {mujoco.mjtIntegrator(int(plant.model.opt.integrator)).name}, "
+          f"plant.nthread = {plant.nthread}, {os.cpu_count()} cores, load average at start "
+          f"{os.getloadavg()[0]:.1f}")
+    head = (f"{'N':>6}  {'loop':>7}  {'step':>7}  {'ctrl':>7}  {'rest':>7}  {'rollout':>7}  {'raw':>7}  "
+            f"{'loop/roll':>9}  {'step/roll':>9}  {'loop/raw':>8}")
+    rows = []
+    for n in sizes:
+        best: dict[str, float] = {}
+        parts: LoopTiming | None = None
+        for _ in range(repeats):
+            lt = timed_loop(plant, method, n, cfg.steps, cfg.seed, progress=False)
+            if parts is None or lt.loop_s < parts.loop_s:
+                parts = lt
+            roll = raw_rollout(plant, lt.u, lt.x0)
+            best["rollout"] = min(best.get("rollout", np.inf), roll)
+            if n <= raw_max_sims:
+                best["raw"] = min(best.get("raw", np.inf), raw_mj_step(plant, lt.u, lt.x0))
+        assert parts is not None
+        per = 1e6 / (n * cfg.steps)
+        loop, step, ctrl = parts.loop_s * per, parts.step_s * per, parts.ctrl_s * per
+        roll = best["rollout"] * per
+        raw = best["raw"] * per if "raw" in best else float("nan")
+        if parts.diverged:
+            print(f"note: N = {n}: {parts.diverged} simulations diverged (frozen; raw rows step all)")
+        rows.append(f"{n:>6}  {loop:7.2f}  {step:7.2f}  {ctrl:7.2f}  {loop - step - ctrl:7.2f}  {roll:7.2f}  "
+                    f"{raw:7.2f}  {loop / roll:8.2f}x  {step / roll:8.2f}x  {loop / raw:7.2f}x")
+        print(rows[-1] if len(rows) > 1 else head + "\n" + rows[-1], flush=True)
+    print(f"(us per simulation-step, best of {repeats}; loop = step + ctrl + rest; load average at end "
+          f"{os.getloadavg()[0]:.1f}; targets: loop/roll <= {TARGET_VS_ROLLOUT_1000:g}x at N = 1000, "
+          f"loop/raw <= {TARGET_VS_RAW:g}x at N = 100)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     d = BenchConfig()
@@ -199,8 +281,18 @@ def main() -> None:
         ap.add_argument("--" + f.replace("_", "-"), type=type(v), default=v)
     ap.add_argument("--skip-naive", action="store_true",
                     help="skip the naive loop and the scheduler rows (fast iteration)")
+    ap.add_argument("--scaling", action="store_true",
+                    help="print the scaling table over --scaling-sims instead (module docstring)")
+    ap.add_argument("--scaling-sims", default="100,1000,10000",
+                    help="comma-separated batch sizes N for --scaling")
+    ap.add_argument("--repeats", type=int, default=2, help="best-of runs per N for --scaling")
+    ap.add_argument("--raw-max-sims", type=int, default=1000,
+                    help="largest N that also times raw Python mj_step in --scaling")
     args = vars(ap.parse_args())
     skip_naive = args.pop("skip_naive")
+    do_scaling = args.pop("scaling")
+    sizes = tuple(int(v) for v in args.pop("scaling_sims").split(","))
+    repeats, raw_max_sims = args.pop("repeats"), args.pop("raw_max_sims")
     cfg = BenchConfig(**args)
 
     plant = load_plant(cfg.plant)
@@ -212,17 +304,13 @@ def main() -> None:
     ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed)
     run_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
                    progress=False, plant=plant)  # warm-up (imports, thread pool)
-    ctrl = _Timed(build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
-                                   controller_rng(ev.seed, method)), ("reset", "observe", "plan", "advance"))
-    timed_plant = _Timed(plant, ("step",))
-    res = run_evaluation(ev, progress=True, plant=timed_plant, controllers={method: ctrl})
-    loop_s = res.wall_s[method]
-    ctrl_s, step_s = ctrl.seconds, timed_plant.seconds
-    tr = res.traces[method]
-    if np.any(tr.diverged_at >= 0):
-        print(f"note: {int((tr.diverged_at >= 0).sum())} simulations diverged (frozen; raw rows step all)")
-    u = np.where(np.isfinite(tr.u_applied), tr.u_applied, 0.0)
-    x0 = tr.x_true[:, 0]
+    if do_scaling:
+        scaling(cfg, plant, method, sizes, repeats, raw_max_sims)
+        return
+    lt = timed_loop(plant, method, cfg.sims, cfg.steps, cfg.seed, progress=True)
+    loop_s, ctrl_s, step_s, u, x0 = lt.loop_s, lt.ctrl_s, lt.step_s, lt.u, lt.x0
+    if lt.diverged:
+        print(f"note: {lt.diverged} simulations diverged (frozen; raw rows step all)")
     raw_s = raw_mj_step(plant, u, x0)
     roll_s = raw_rollout(plant, u, x0)
     if not skip_naive:
@@ -230,7 +318,7 @@ def main() -> None:
             naive_meas = naive_loop(cfg, ev, plant, method)
         scale = (cfg.sims * cfg.steps) / (cfg.naive_sims * cfg.naive_steps)
         naive_s = naive_meas * scale
-        exact_s, cvx_s = scheduler_per_decision(cfg, res_error_model(res, plant, method, ev))
+        exact_s, cvx_s = scheduler_per_decision(cfg, error_model_of(plant, method, ev))
 
     n_steps = cfg.sims * cfg.steps
     print()
@@ -261,7 +349,7 @@ def main() -> None:
     print(f"{'scheduler cvxpy, per decision'.ljust(w)}  {'':>9}  {cvx_s * 1e6:9.1f}")
 
 
-def res_error_model(res, plant, method: str, ev: EvaluationConfig):
+def error_model_of(plant, method: str, ev: EvaluationConfig):
     """The error model of the benchmarked controller (rebuilt the same way)."""
     return build_controller(method, plant, CHECKPOINTS_DIR / plant.name, ev.nc,
                             controller_rng(ev.seed, method)).error_model
