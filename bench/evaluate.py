@@ -263,11 +263,12 @@ def scaling(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeat
         per = 1e6 / (n * cfg.steps)
         loop, step, ctrl = parts.loop_s * per, parts.step_s * per, parts.ctrl_s * per
         roll = best["rollout"] * per
-        raw = best["raw"] * per if "raw" in best else float("nan")
+        raw_us, vs_raw = ((f"{best['raw'] * per:7.2f}", f"{parts.loop_s / best['raw']:7.2f}x") if "raw" in best
+                          else (f"{'-':>7}", f"{'-':>8}"))
         if parts.diverged:
             print(f"note: N = {n}: {parts.diverged} simulations diverged (frozen; raw rows step all)")
         rows.append(f"{n:>6}  {loop:7.2f}  {step:7.2f}  {ctrl:7.2f}  {loop - step - ctrl:7.2f}  {roll:7.2f}  "
-                    f"{raw:7.2f}  {loop / roll:8.2f}x  {step / roll:8.2f}x  {loop / raw:7.2f}x")
+                    f"{raw_us}  {loop / roll:8.2f}x  {step / roll:8.2f}x  {vs_raw}")
         print(rows[-1] if len(rows) > 1 else head + "\n" + rows[-1], flush=True)
     print(f"(us per simulation-step, best of {repeats}; loop = step + ctrl + rest; load average at end "
           f"{os.getloadavg()[0]:.1f}; targets: loop/roll <= {TARGET_VS_ROLLOUT_1000:g}x at N = 1000, "
