@@ -64,6 +64,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="first step of the forced CA failures (default %(default)s)")
     parser.add_argument("--noise-std", type=float, default=d.noise_std,
                         help="plant-noise std per state entry (default %(default)s)")
+    # -- issue 8's options (EvaluationConfig clip, ca_feedback, divergence_cost). One
+    # block, so that a generator of flags from dataclasses.fields(EvaluationConfig)
+    # can replace it whole.
+    parser.add_argument("--clip", default=d.clip,
+                        help="what controllers clip u to: range = the admissible control range "
+                             "(MJCF ctrlrange), monotone = h's monotone branch, prior knowledge "
+                             "(default %(default)s)")
+    parser.add_argument("--ca-feedback", default=d.ca_feedback,
+                        help="what the controller learns of applied actions: none, piggyback "
+                             "(= none with zero delay), ack (per-step, same fading block) "
+                             "(default %(default)s)")
+    parser.add_argument("--divergence-cost", default=d.divergence_cost,
+                        help="diverged sims: hold = last finite state's stage cost for the "
+                             "remaining steps, averages over T; steps_run = old averaging "
+                             "(default %(default)s)")
+    # -- end of issue 8's options
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
@@ -82,7 +98,8 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
         path_loss_db=args.path_loss_db, battery_j=args.battery_j, sensing_j=args.sensing_j,
         recharge_steps=args.recharge_steps, perfect_comms=bool(args.perfect_comms),
         force_ca_failures=args.force_ca_failures, ca_failure_start=args.ca_failure_start,
-        noise_std=args.noise_std)
+        noise_std=args.noise_std, clip=args.clip, ca_feedback=args.ca_feedback,
+        divergence_cost=args.divergence_cost)
 
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:

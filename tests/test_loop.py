@@ -25,7 +25,9 @@ from wncs_mj.loop import (
 from wncs_mj.plants import load_plant, registered_plants
 from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig
 
-SMALL = dict(methods=("oracle",), sims=8, steps=200)
+# The loop-mechanics tests use the oracle with the monotone clip: under the default range
+# clip the oracle does not stabilise the cubic pendulum (its LQR saturates into the fold).
+SMALL = dict(methods=("oracle",), sims=8, steps=200, clip="monotone")
 
 
 def _run(plant: str = "double_pendulum_cubic", **kw):
@@ -212,7 +214,15 @@ def test_metrics_by_hand() -> None:
     tr.battery_j[:] = [[1, 0.9, 0.9, 0.8, 0.8], [1, 0.5, 0.2, 0.2, 0.2]]
     tr.diverged_at[:] = [-1, 2]
     true = np.ones((n, T))
-    m = compute_metrics(tr, lam=2.0, stage_cost_true=true, stabilised=np.array([True, True]))
+    tr.tail_cost[:] = [0.0, 7.0]
+    hold = compute_metrics(tr, lam=2.0, stage_cost_true=true, stabilised=np.array([True, True]))
+    # hold: the diverged simulation pays 7 for each of its 2 missing steps, all over T = 4
+    assert hold["control_cost"] == pytest.approx((10 / 4 + (10 + 2 * 7) / 4) / 2)
+    assert hold["total_cost"] == pytest.approx(((10 + 2 * 2) / 4 + (10 + 14 + 2 * 2) / 4) / 2)
+    assert hold["true_cost"] == pytest.approx((1.0 + (2 + 14) / 4) / 2)
+    assert hold["sc_per_step"] == pytest.approx((2 / 4 + 2 / 2) / 2)  # rates: per step run
+    m = compute_metrics(tr, lam=2.0, stage_cost_true=true, stabilised=np.array([True, True]),
+                        divergence_cost="steps_run")
     assert m["total_cost"] == pytest.approx(((10 + 2 * 2) / 4 + (10 + 2 * 2) / 2) / 2)
     assert m["control_cost"] == pytest.approx((2.5 + 5.0) / 2)
     assert m["true_cost"] == pytest.approx(1.0)

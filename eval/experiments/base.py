@@ -325,12 +325,57 @@ def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool
             pass
     result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
     out = {m: {"metrics": {k: float(v) for k, v in result.metrics[m].items()},
-               **per_simulation(result.traces[m], cfg.lam)} for m in cfg.methods}
+               **per_simulation(result.traces[m], cfg.lam, divergence_cost=cfg.divergence_cost)}
+           for m in cfg.methods}
     if path is not None:
         atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
                                            allow_nan=True))
         cache.fresh.add(key)
     return out
+
+
+def mechanism_columns(metrics: Mapping[str, float]) -> dict[str, float]:
+    """The CSV columns saying whether the paper's mechanisms acted in a run:
+    ``error_bound_share`` (share of steps where E_hat > delta forced a transmission) and
+    ``nonaffine_share`` (share of applied controls outside h's affine range), see
+    :mod:`wncs_mj.loop.metrics`."""
+    return {"error_bound_share": float(metrics.get("error_bound_share", math.nan)),
+            "nonaffine_share": float(metrics.get("nonaffine_share", math.nan))}
+
+
+DELTA_RULE = ("delta on the model's scale: E_hat(m, beta = V/2) of the evaluated method's own "
+              "error model, m the median closed-loop ||x - x0|| of the reference run (the paper's "
+              "delta = 0.3 at this experiment's other settings), times each multiple")
+"""The rule :func:`model_scale_deltas` applies, for notes."""
+
+
+def model_scale_deltas(settings: Mapping[str, Any], method: str, multiples: Sequence[float],
+                       cache: EvaluationCache, progress: bool) -> tuple[list[float], float, float]:
+    """delta values on the error model's own scale (:data:`DELTA_RULE`).
+
+    Args:
+        settings: ``EvaluationConfig`` keywords of the reference run (one method).
+        method: the method whose error model sets the scale.
+        multiples: factors applied to the base value.
+
+    Returns:
+        (deltas (state units, one per multiple), base value E_hat(m, V/2), m).
+    """
+    from wncs_mj.control import build_controller
+    from wncs_mj.loop import controller_rng
+    from wncs_mj.plants import load_plant
+
+    cfg = EvaluationConfig(**settings)
+    ref = evaluate(settings, cache, progress)[method]
+    m = float(ref["metrics"]["x_norm_median"])
+    plant = load_plant(cfg.plant)
+    ctrl = build_controller(method, plant, resolve_checkpoints(cfg, plant.name), cfg.nc,
+                            controller_rng(cfg.seed, method), clip=cfg.clip)
+    e = float(np.asarray(ctrl.error_model.predict(np.array([m]), np.array([max(cfg.V / 2.0, 1.0)])))[0])
+    if not math.isfinite(e) or e <= 0:
+        raise ConfigError(f"model-scale delta: E_hat({m:.3g}, {cfg.V / 2:g}) = {e!r} for {method}; "
+                          "accepted is a positive finite estimate")
+    return [float(k * e) for k in multiples], e, m
 
 
 def cache_dir_for(out_dir: Path) -> Path:

@@ -26,12 +26,21 @@ TITLE = "SC transmission energy and per-packet power vs SNR threshold, per delta
 @dataclass(frozen=True)
 class Config(power_sweep.SweepConfig):
     """The SNR x delta sweep; attributes as :class:`power_sweep.SweepConfig` plus
-    ``deltas``, the prediction-error thresholds delta (state units)."""
+    ``deltas``, the paper's prediction-error thresholds delta (state units), and
+    ``delta_multiples``: multiples of the delta on the model's own error scale
+    (:func:`base.model_scale_deltas`, reference run at 20 dB and the paper's delta =
+    ``delta``), swept as well (empty: none)."""
 
     SWEEP = "deltas"
     SWEEP_LOW_OPEN = True
 
     deltas: tuple[float, ...] = (0.05, 0.08, 0.1, 0.4)
+    delta_multiples: tuple[float, ...] = (1.0, 4.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for k in self.delta_multiples:
+            base.check_finite("delta_multiples entry", k, 0.0, low_open=True)
 
 
 checkpoints_read = power_sweep.checkpoints_read
@@ -41,7 +50,19 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep SNR x delta; write the CSV and the figure."""
     res = base.new_result(NAME, TITLE, config)
-    rows = power_sweep.sweep(config, "delta", config.deltas, out_dir, progress, NAME, cache)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
+    deltas = tuple(config.deltas)
+    if config.delta_multiples:
+        ref = power_sweep.settings(config, 20.0, config.kappa, config.delta)
+        model, e, xm = base.model_scale_deltas(ref, config.method, config.delta_multiples, cache, progress)
+        deltas += tuple(d for d in model if d not in deltas)
+        res.summary["model_delta/base"] = e
+        res.summary["model_delta/x_norm_median"] = xm
+        res.notes.append(f"{base.DELTA_RULE}; reference run at 20 dB, delta {config.delta:g}: median ||x|| "
+                         f"{base.fmt(xm, 3)}, E_hat = {base.fmt(e, 3)}; model-scale deltas "
+                         + ", ".join(base.fmt(d, 3) for d in model) + " (in the CSV and the verdicts; the "
+                         "figure keeps the paper's deltas).")
+    rows = power_sweep.sweep(config, "delta", deltas, out_dir, progress, NAME, cache)
     res.tables = {NAME: rows}
     f = base.fmt
     s = res.summary
@@ -54,7 +75,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     lo, hi = min(config.snr_dbs), max(config.snr_dbs)
     mid = max((x for x in config.snr_dbs if x <= 20.0), default=lo)
     grow, flat = [], []
-    for d in config.deltas:
+    for d in deltas:
         snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
         _, empty = power_sweep.series(rows, "delta", d, "battery_empty_fraction")
         free = [x for x, em in zip(e, empty) if em == 0]
@@ -69,7 +90,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         f"threshold (until the battery caps it) for {sum(grow)} of {len(grow)} delta values ("
         + "; ".join(f"delta {d:g}: {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][0])} J at {lo:g} dB "
                     f"-> {f(power_sweep.series(rows, 'delta', d, 'sc_energy_j')[1][-1])} J at {hi:g} dB"
-                    for d in config.deltas) + ").")
+                    for d in deltas) + ").")
     res.verdicts.append(
         f"{'holds' if all(flat) else 'does not hold'}: up to {mid:g} dB the energy stays below 10% of "
         f"its {hi:g} dB value for {sum(flat)} of {len(flat)} delta values (the per-packet power is "
@@ -80,10 +101,12 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         e = [r["sc_energy_j"] for r in rows if r["snr_db"] == snr]
         spread.append((max(e) - min(e)) / max(max(e), 1e-300))
     s["delta_spread_max"] = max(spread)
-    tx = {d: power_sweep.series(rows, "delta", d, "sc_transmissions")[1][0] for d in config.deltas}
+    tx = {d: power_sweep.series(rows, "delta", d, "sc_transmissions")[1][0] for d in deltas}
+    eb = {d: power_sweep.series(rows, "delta", d, "error_bound_share")[1][0] for d in deltas}
     res.verdicts.append(
         f"delta changes the SC energy by at most {f(100 * max(spread), 3)}% at any SNR (transmissions per "
-        "simulation at the lowest SNR: " + ", ".join(f"delta {d:g}: {f(v)}" for d, v in tx.items())
+        "simulation at the lowest SNR: " + ", ".join(f"delta {f(d, 3)}: {f(v)} (E_hat > delta forced "
+                                                     f"{f(100 * eb[d], 3)}% of steps)" for d, v in tx.items())
         + "); where this is small the scheduler's transmissions are set by its queue and V, not by "
           "the prediction-error constraint.")
     empty = [r for r in rows if r["battery_empty_fraction"] > 0]

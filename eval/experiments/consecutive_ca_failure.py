@@ -91,7 +91,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "control_cost_std": float(np.nanstd(per_sim)),
                      "true_cost": out["metrics"]["true_cost"],
                      "ca_failures": out["metrics"]["ca_failures"],
-                     "stabilised_fraction": out["metrics"]["stabilised_fraction"]})
+                     "stabilised_fraction": out["metrics"]["stabilised_fraction"],
+                     "diverged_fraction": out["metrics"]["diverged"] / out["sims"],
+                     **base.mechanism_columns(out["metrics"])})
     res.tables = {NAME: rows}
     s = res.summary
     for r in rows:

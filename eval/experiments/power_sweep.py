@@ -96,6 +96,15 @@ def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: floa
                                              outage_threshold=outage)).least_power_w()
 
 
+def settings(config: Any, snr: float, kappa: float, delta: float) -> dict[str, Any]:
+    """The EvaluationConfig keywords of one power-sweep run."""
+    return dict(
+        plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=float(kappa),
+        delta=float(delta), outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
+        battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
+        checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
+
+
 def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, progress: bool,
           desc: str, cache: base.EvaluationCache | None = None) -> list[base.Row]:
     """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
@@ -108,12 +117,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
     for v, snr in tqdm(jobs, desc=desc, disable=not progress, leave=False):
         kappa = float(v) if param == "kappa" else float(config.kappa)
         delta = float(v) if param == "delta" else float(config.delta)
-        out = base.evaluate(dict(
-            plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=kappa,
-            delta=delta, outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
-            battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
-            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
-            cache, progress)[config.method]
+        out = base.evaluate(settings(config, snr, kappa, delta), cache, progress)[config.method]
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)
         rows.append({
@@ -131,6 +135,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "true_cost": met["true_cost"],
             "stabilised_fraction": met["stabilised_fraction"],
             "diverged_fraction": met["diverged"] / out["sims"],
+            **base.mechanism_columns(met),
         })
     return rows
 

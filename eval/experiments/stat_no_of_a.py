@@ -23,6 +23,7 @@ import numpy as np
 
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS
+from wncs_mj.loop import CA_FEEDBACK_MODES
 
 NAME = "stat_no_of_a"
 TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
@@ -38,6 +39,12 @@ class Config:
         first_steps: steps shown in Fig. a_vs_time (paper: 30).
         V: drift-plus-penalty weight (paper: 20).
         snr_db: SNR threshold (paper: 20 dB).
+        delta: the paper's prediction-error threshold (0.3), the main table's.
+        delta_multiples: multiples of the model-scale delta
+            (:func:`base.model_scale_deltas`) also swept over every outage (table
+            ``deltas``); empty: none.
+        feedback_outage: outage at which every CA-feedback mode is run (table
+            ``ca_feedback``; None: skip).
         sims, steps: paper: 100 x 1000.
         seed: root seed.
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
@@ -49,6 +56,9 @@ class Config:
     first_steps: int = 30
     V: float = 20.0
     snr_db: float = 20.0
+    delta: float = 0.3
+    delta_multiples: tuple[float, ...] = (1.0, 4.0)
+    feedback_outage: float | None = 0.1
     sims: int = 100
     steps: int = 1000
     seed: int = 0
@@ -62,6 +72,11 @@ class Config:
         base.check_positive_int("first_steps", self.first_steps)
         base.check_finite("V", self.V, 0.0)
         base.check_finite("snr_db", self.snr_db)
+        base.check_finite("delta", self.delta, 0.0, low_open=True)
+        for k in self.delta_multiples:
+            base.check_finite("delta_multiples entry", k, 0.0, low_open=True)
+        if self.feedback_outage is not None:
+            base.check_finite("feedback_outage", self.feedback_outage, 0.0, 0.999999, low_open=True)
         base.check_positive_int("sims", self.sims)
         base.check_positive_int("steps", self.steps)
         base.check_positive_int("seed", self.seed, 0)
@@ -86,11 +101,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     table: list[base.Row] = []
     per_step: list[base.Row] = []
     for o in tqdm(config.outages, desc=NAME, disable=not progress, leave=False):
-        out = base.evaluate(dict(
-            plant=config.plant, methods=(config.method,), outage=float(o), V=config.V,
-            snr_db=config.snr_db, sims=config.sims, steps=config.steps, seed=config.seed,
-            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
-            cache, progress)[config.method]
+        out = base.evaluate(_settings(config, float(o), config.delta), cache, progress)[config.method]
         met = out["metrics"]
         sc = met["sc_scheduled"]
         rate = 1000.0 * float(np.mean(out["sc_rate_per_sim"]))
@@ -102,7 +113,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                       "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
                       "diverged_fraction": met["diverged"] / out["sims"],
                       "stabilised_fraction": met["stabilised_fraction"],
-                      "total_cost": met["total_cost"]})
+                      "total_cost": met["total_cost"], "delta": config.delta,
+                      **base.mechanism_columns(met)})
         first = out["scheduled_first"][: config.first_steps]
         cum = np.cumsum(first)
         for t, (a, c) in enumerate(zip(first, cum)):
@@ -116,6 +128,38 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         res.summary[f"{k}/sc_transmissions"] = sc
     res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
     _assess(res, table)
+    if config.delta_multiples:
+        ref_outage = 1e-3 if 1e-3 in config.outages else float(config.outages[0])
+        deltas, e, xm = base.model_scale_deltas(_settings(config, ref_outage, config.delta),
+                                                config.method, config.delta_multiples, cache, progress)
+        res.summary["model_delta/base"] = e
+        res.summary["model_delta/x_norm_median"] = xm
+        rows_d: list[base.Row] = []
+        for k, d in zip(config.delta_multiples, deltas):
+            for o in config.outages:
+                out = base.evaluate(_settings(config, float(o), d), cache, progress)[config.method]
+                rows_d.append(_row(float(o), d, k, out))
+        res.tables["deltas"] = rows_d
+        res.notes.append(f"{base.DELTA_RULE}; reference run at outage {ref_outage:g}: median ||x|| "
+                         f"{base.fmt(xm, 3)}, E_hat = {base.fmt(e, 3)}; multiples "
+                         + ", ".join(f"{k:g} (delta {base.fmt(d, 3)})" for k, d in zip(config.delta_multiples, deltas))
+                         + ".")
+        for k, d in zip(config.delta_multiples, deltas):
+            sub = [r for r in rows_d if r["delta_multiple"] == k]
+            _assess(res, sub, f"delta = {base.fmt(d, 3)} ({k:g} x the model-scale value): ")
+    if config.feedback_outage is not None:
+        rows_f: list[base.Row] = []
+        for mode in CA_FEEDBACK_MODES:
+            out = base.evaluate(_settings(config, config.feedback_outage, config.delta, ca_feedback=mode),
+                                cache, progress)[config.method]
+            rows_f.append({"ca_feedback": mode, **_row(config.feedback_outage, config.delta, 1.0, out)})
+        res.tables["ca_feedback"] = rows_f
+        res.verdicts.append(
+            f"CA feedback at outage {config.feedback_outage:g}, V = {config.V}, delta {config.delta:g}: diverged "
+            + ", ".join(f"{r['ca_feedback']} {int(round(r['diverged_fraction'] * config.sims))}/{config.sims}"
+                        for r in rows_f)
+            + " (the default is ack: a lost command advanced as if applied diverges the plant; piggyback equals "
+              "none with zero delay).")
     res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
@@ -124,29 +168,54 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                                       FIGURE_A_VS_TIME: _time_figure(per_step, config)})
 
 
-def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
+def _settings(config: Config, outage: float, delta: float, **extra: object) -> dict[str, object]:
+    """The EvaluationConfig keywords of one run."""
+    return dict(plant=config.plant, methods=(config.method,), outage=float(outage), V=config.V,
+                snr_db=config.snr_db, sims=config.sims, steps=config.steps, seed=config.seed,
+                delta=float(delta),
+                checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant),
+                **extra)
+
+
+def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
+    met = out["metrics"]
+    return {"outage": outage, "delta": float(delta), "delta_multiple": float(multiple),
+            "peak_aoi_mean": met["peak_aoi_mean"], "peak_aoi_var": met["peak_aoi_var"],
+            "sc_transmissions": met["sc_scheduled"],
+            "sc_per_1000_steps": 1000.0 * float(np.mean(out["sc_rate_per_sim"])),
+            "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
+            "diverged_fraction": met["diverged"] / out["sims"],
+            "stabilised_fraction": met["stabilised_fraction"], "total_cost": met["total_cost"],
+            **base.mechanism_columns(met)}
+
+
+def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
     f = base.fmt
     rows = sorted(table, key=lambda r: r["outage"])
     sc = [r["sc_per_1000_steps"] for r in rows]
     aoi = [r["peak_aoi_mean"] for r in rows]
     lo, hi = rows[0], rows[-1]
     ok = base.monotone(sc) and sc[-1] > sc[0]
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: SC transmissions per 1000 steps "
+    res.verdicts.append(f"{prefix}{'holds' if ok else 'does not hold'}: SC transmissions per 1000 steps "
                         f"{'grow' if ok else 'do not grow monotonically'} with the outage threshold ("
                         + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])}" for r in rows)
                         + "; paper: " + ", ".join(f"{r['outage']:g}: {f(_paper(r['outage']))}" for r in rows)
-                        + ").")
+                        + "; E_hat > delta forced "
+                        + ", ".join(f"{f(100 * r['error_bound_share'], 3)}%" for r in rows)
+                        + " of steps).")
     ok = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the mean AoI "
+    res.verdicts.append(f"{prefix}{'holds' if ok else 'does not hold'}: the mean AoI "
                         f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
                         + ", ".join(f"{r['outage']:g}: {f(r['peak_aoi_mean'])}" for r in rows) + ").")
     div = [r for r in rows if r["diverged_fraction"] > 0]
     if div:
         res.verdicts.append(
-            "caution: the plant diverged in " + ", ".join(
+            prefix + "caution: the plant diverged in " + ", ".join(
                 f"{f(100 * r['diverged_fraction'], 3)}% of sims at {r['outage']:g} (mean {f(r['steps_run_mean'], 4)} "
                 f"steps run)" for r in div)
             + "; counts are per simulation over the steps run, the per-1000-steps rate over those steps.")
+    if prefix:
+        return
     res.verdicts.append(f"at the strictest threshold ({lo['outage']:g}) transmissions come every "
                         f"{f(lo['peak_aoi_mean'], 3)} steps on average (paper: about 20); at "
                         f"{hi['outage']:g} every {f(hi['peak_aoi_mean'], 3)} (paper: 2.19).")

@@ -22,6 +22,7 @@ import numpy as np
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
+from wncs_mj.loop import CLIP_MODES
 
 NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
@@ -42,6 +43,14 @@ class Config:
         V: drift-plus-penalty weight (paper: 10).
         seed: root seed (same initial states and channel draws for every method).
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+        clip: the controllers' clip of the main runs (EvaluationConfig ``clip``,
+            default ``range``: the admissible range only).
+        variant_plants: plants also run under every variant below (paper-free
+            settings, rows labelled ``<method>@<variant>``).
+        variant_clips: the other clip modes run there (``monotone``: h's monotone
+            branch, prior knowledge of h).
+        box_scale: the larger initial box run there (EvaluationConfig
+            ``initial_box_scale``; None: skip), under every clip mode.
     """
 
     plants: tuple[str, ...] = PLANTS
@@ -53,8 +62,17 @@ class Config:
     V: float = 10.0
     seed: int = 0
     checkpoints_root: str | None = None
+    clip: str = "range"
+    variant_plants: tuple[str, ...] = ("double_pendulum_cubic",)
+    variant_clips: tuple[str, ...] = ("monotone",)
+    box_scale: float | None = 2.0
 
     def __post_init__(self) -> None:
+        base.check_choice("clip", self.clip, CLIP_MODES)
+        for c in self.variant_clips:
+            base.check_choice("variant_clips entry", c, CLIP_MODES)
+        if self.box_scale is not None:
+            base.check_finite("box_scale", self.box_scale, 0.0, low_open=True)
         base.check_nonempty_tuple("plants", self.plants)
         base.check_nonempty_tuple("methods", self.methods)
         for m in self.methods:
@@ -77,11 +95,23 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
 
 
 def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
-                  perfect: bool = False) -> dict[str, Any]:
+                  perfect: bool = False, clip: str | None = None,
+                  box_scale: float = 1.0) -> dict[str, Any]:
     """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
     return dict(plant=plant, methods=methods, sims=config.sims, steps=config.steps,
                 seed=config.seed, V=config.V, perfect_comms=perfect,
+                clip=config.clip if clip is None else clip, initial_box_scale=float(box_scale),
                 checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
+
+
+def variants(config: Config) -> list[tuple[str, str, float]]:
+    """(label suffix, clip, box scale) of the extra runs on ``variant_plants``."""
+    out = [(f"@{c}", c, 1.0) for c in config.variant_clips if c != config.clip]
+    if config.box_scale is not None:
+        for c in (config.clip, *config.variant_clips):
+            out.append((f"@box{config.box_scale:g}" + ("" if c == config.clip else f"-{c}"), c,
+                        float(config.box_scale)))
+    return out
 
 
 def run(config: Config, out_dir: Path, progress: bool = True,
@@ -92,7 +122,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
-    jobs: list[tuple[str, tuple[str, ...], bool]] = []
+    jobs: list[tuple[str, tuple[str, ...], bool, str, str, float]] = []
     for plant in config.plants:
         methods = tuple(config.methods) + (tuple(m for m in REFERENCE_METHODS if m not in config.methods)
                                            if config.include_oracle else ())
@@ -100,39 +130,43 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         if missing:
             res.notes.append(f"{plant}: no checkpoint for {', '.join(missing)}; left out.")
         methods = tuple(m for m in methods if m not in missing)
-        if methods:
-            jobs.append((plant, methods, False))
         pc = config.perfect_comms_method
-        if pc and pc not in base.missing_checkpoints(plant, (pc,), config.checkpoints_root):
-            jobs.append((plant, (pc,), True))
-    for plant, methods, perfect in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+        pc_ok = bool(pc) and pc not in base.missing_checkpoints(plant, (pc,), config.checkpoints_root)
+        runs = [("", config.clip, 1.0)] + (variants(config) if plant in config.variant_plants else [])
+        for suffix, clip, box in runs:
+            if methods:
+                jobs.append((plant, methods, False, suffix, clip, box))
+            if pc_ok:
+                jobs.append((plant, (pc,), True, suffix, clip, box))
+    for plant, methods, perfect, suffix, clip, box in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
         try:
-            out = base.evaluate(eval_settings(config, plant, methods, perfect), cache, progress)
+            out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box), cache, progress)
         except CheckpointError:
             # One unusable checkpoint must not lose the others: run them one by one (the
             # per-simulation randomness does not depend on which methods run together).
             out = {}
             for m in methods:
                 try:
-                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect), cache,
-                                             progress))
+                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect, clip, box),
+                                             cache, progress))
                 except CheckpointError as exc:
                     res.notes.append(f"{plant}: {m} not run: {exc}")
             methods = tuple(m for m in methods if m in out)
         for m in methods:
             met = out[m]["metrics"]
-            label = f"{m}_perfect_comms" if perfect else m
-            steps = out[m]["steps"]
+            label = (f"{m}_perfect_comms" if perfect else m) + suffix
             rows.append({
                 "plant": plant, "method": label,
                 "total_cost": met["total_cost"],
                 "log10_total_cost": base.safe_log10(met["total_cost"]),
                 "control_cost": met["control_cost"],
                 "true_cost": met["true_cost"],
-                "sc_per_step": met["sc_scheduled"] / steps,
+                "sc_per_step": float(np.mean(out[m]["sc_rate_per_sim"])),
                 "stabilised_fraction": met["stabilised_fraction"],
                 "diverged_fraction": met["diverged"] / out[m]["sims"],
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
+                "clip": clip, "initial_box_scale": box,
+                **base.mechanism_columns(met),
             })
     if not rows:
         raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
@@ -140,11 +174,19 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     s = res.summary
     for r in rows:
         for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction",
-                  "total_cost_std"):
+                  "total_cost_std", "diverged_fraction", "error_bound_share", "nonaffine_share"):
             s[f"{r['plant']}/{r['method']}/{k}"] = r[k]
     _assess(res, config)
+    _assess_variants(res, config)
     res.notes.append(f"{config.sims} simulations x {config.steps} steps per method, V = {config.V}, "
-                     "other settings the paper's table (EvaluationConfig defaults). log = log10.")
+                     f"clip = {config.clip}, other settings the paper's table (EvaluationConfig "
+                     "defaults). log = log10. clip = range: a controller clips its u only to the "
+                     "plant's admissible range (MJCF ctrlrange, +-2 on the pendulums), as none of the "
+                     "paper's methods knows h; @monotone rows clip to h's monotone branch (|u| <= 1 for "
+                     "u - u^3/3), prior knowledge of h; @box<s> rows draw the initial states from the "
+                     "plant's box scaled by s about the target (controls leave h's affine range: see "
+                     "nonaffine_share). A diverged simulation costs, for each remaining step, the stage "
+                     "cost of its last finite state (averages over T).")
     return base.finish(res, out_dir, {NAME: _figure(rows, config)})
 
 
@@ -224,6 +266,29 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     else:
         res.verdicts.append("the cost on the true state agrees with J on the belief within 2x, and "
                             f"every method stabilised >= {STABLE_FRACTION} of its simulations.")
+
+
+def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
+    """Say, per variant plant, what the clip mode and the larger box change."""
+    s, f = res.summary, base.fmt
+    for p in config.variant_plants:
+        labels = [("", config.clip, 1.0)] + variants(config)
+        parts = []
+        for suffix, clip, box in labels:
+            cells = []
+            for m in ("oracle", "proposed", "dkac", "dkuc", "proposed_perfect_comms"):
+                key = f"{p}/{m}{suffix}/stabilised_fraction"
+                if key in s:
+                    cells.append(f"{m} {f(s[key], 3)} (nonaffine {f(s[f'{p}/{m}{suffix}/nonaffine_share'], 2)})")
+            if cells:
+                parts.append(f"clip {clip}, box x{box:g}: " + ", ".join(cells))
+        if parts:
+            res.verdicts.append(f"stabilised fraction on {p} per setting: " + "; ".join(parts) + ".")
+        ora = s.get(f"{p}/oracle@box{config.box_scale:g}-monotone/stabilised_fraction") if config.box_scale else None
+        if ora is not None:
+            res.verdicts.append(
+                f"the box x{config.box_scale:g} {'is' if ora >= 0.95 else 'is not'} one where the oracle "
+                f"(monotone clip) still catches >= 95% ({f(ora, 3)}).")
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":

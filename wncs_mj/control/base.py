@@ -56,8 +56,28 @@ class Controller(Protocol):
         ...
 
 
+CLIP_CHOICES: tuple[str, ...] = ("range", "monotone")
+"""``clip`` values :func:`build_controller` accepts (EvaluationConfig ``clip``)."""
+
+
+def clip_limits(plant: Any, clip: str) -> tuple[np.ndarray, np.ndarray]:
+    """The (low, high) bounds, each (D',), a controller clips its u to under ``clip``.
+
+    ``range``: the admissible control range (``plant.control_low/high``, MJCF
+    ctrlrange). ``monotone``: the transmission's monotone branch inside it
+    (``plant.monotone_control_low/high``), knowledge of h none of the paper's methods has.
+    """
+    if clip not in CLIP_CHOICES:
+        raise ConfigError(f"clip={clip!r}: accepted are {', '.join(CLIP_CHOICES)}")
+    if clip == "range":
+        return (np.asarray(plant.control_low, dtype=np.float64).copy(),
+                np.asarray(plant.control_high, dtype=np.float64).copy())
+    return (np.asarray(plant.monotone_control_low, dtype=np.float64).copy(),
+            np.asarray(plant.monotone_control_high, dtype=np.float64).copy())
+
+
 def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None,
-                     nc: int, rng: np.random.Generator) -> Controller:
+                     nc: int, rng: np.random.Generator, clip: str = "range") -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
     Args:
@@ -69,6 +89,8 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         nc: number of planned actions N_c per command packet (>= 1).
         rng: generator for anything random at construction (the oracle's error-model
             samples).
+        clip: what the controller clips its u to (:func:`clip_limits`): ``range``
+            (default, the admissible range) or ``monotone`` (h's monotone branch).
 
     Raises:
         ConfigError: unknown method or bad nc.
@@ -80,8 +102,9 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
+    limits = clip_limits(plant, clip)
     if not is_learned(method):
-        return OracleController.build(plant, rng=rng)
+        return OracleController.build(plant, rng=rng, control_limits=limits)
 
     root = Path(checkpoints_dir) if checkpoints_dir is not None else plant_checkpoints(None, plant.name)
     ckpt = checkpoint_dir(root, method)
@@ -94,4 +117,4 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, control_limits=limits)

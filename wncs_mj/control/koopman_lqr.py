@@ -68,6 +68,10 @@ class KoopmanLQRController:
         eps: weight of the learned latent coordinates in Q_hat.
         checkpoint_sha256: sha256 of the checkpoint's ``model.pt`` the model was loaded
             from (set by :meth:`from_checkpoint`; None for a model built in memory).
+        control_limits: (low, high), each (D',), the bounds the decoded u is clipped
+            to; None: the plant's monotone branch (``plant.monotone_control_low/high``).
+            :func:`wncs_mj.control.build_controller` always passes them
+            (EvaluationConfig ``clip``).
     """
 
     def __init__(
@@ -79,6 +83,7 @@ class KoopmanLQRController:
         feedforward: str = "equilibrium",
         eps: float = 1e-3,
         checkpoint_sha256: str | None = None,
+        control_limits: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         if not isinstance(nc, (int, np.integer)) or nc < 1:
             raise ConfigError(f"nc={nc!r}: must be a positive integer")
@@ -91,13 +96,17 @@ class KoopmanLQRController:
         self.plant = plant
         self.nc = int(nc)
         self._error_model = error_model
+        low, high = (control_limits if control_limits is not None
+                     else (plant.monotone_control_low, plant.monotone_control_high))
+        self.control_low = np.asarray(low, dtype=np.float64).copy()
+        self.control_high = np.asarray(high, dtype=np.float64).copy()
         self.lqr = LatentLQR(
             model,
             plant.target_state,
             plant.state_weights,
             plant.control_weights,
-            plant.monotone_control_low,
-            plant.monotone_control_high,
+            self.control_low,
+            self.control_high,
             LQRConfig(eps=eps, feedforward=feedforward),
         )
         self.name: str = model.kind
@@ -115,6 +124,7 @@ class KoopmanLQRController:
         nc: int = 10,
         feedforward: str = "equilibrium",
         require_error_model: bool = True,
+        control_limits: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> "KoopmanLQRController":
         """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
         model, meta = load_checkpoint(directory, plant)
@@ -123,7 +133,7 @@ class KoopmanLQRController:
             error_model = load_error_model(directory)
         # load_checkpoint verified meta's model_sha256 against model.pt's bytes.
         return cls(model, plant, error_model, nc=nc, feedforward=feedforward,
-                   checkpoint_sha256=str(meta["model_sha256"]))
+                   checkpoint_sha256=str(meta["model_sha256"]), control_limits=control_limits)
 
     @property
     def error_model(self) -> PredictionErrorModel:

@@ -287,18 +287,24 @@ class OracleController:
         error_model: the scheduler's E_hat (an object with ``predict(x_norm, beta)``);
             ``None`` leaves it unset (use :meth:`build` to fit one).
         lin: a precomputed :class:`Linearisation` (default: :func:`linearise`).
+        control_limits: (low, high), each (D',), the bounds u is clipped to; None:
+            :func:`monotone_control_limits` (:func:`wncs_mj.control.build_controller`
+            always passes them, EvaluationConfig ``clip``).
     """
 
     name = "oracle"
     checkpoint_sha256: str | None = None
     """The oracle reads no checkpoint."""
 
-    def __init__(self, plant: Any, error_model: Any = None, lin: Linearisation | None = None) -> None:
+    def __init__(self, plant: Any, error_model: Any = None, lin: Linearisation | None = None,
+                 control_limits: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.plant = plant
         self.lin = lin if lin is not None else linearise(plant)
         self.K = lqr_gain(self.lin, np.asarray(plant.state_weights), np.asarray(plant.control_weights))
         self.error_model = error_model
-        self._low, self._high = monotone_control_limits(plant)
+        low, high = control_limits if control_limits is not None else monotone_control_limits(plant)
+        self._low = np.asarray(low, dtype=np.float64).copy()
+        self._high = np.asarray(high, dtype=np.float64).copy()
         if self.lin.B_force is not None:
             self._B_force = self.lin.B_force
         else:
@@ -309,7 +315,8 @@ class OracleController:
 
     @classmethod
     def build(cls, plant: Any, rng: np.random.Generator, n_samples: int = DEFAULT_ERROR_SAMPLES,
-              max_beta: int = DEFAULT_MAX_BETA) -> "OracleController":
+              max_beta: int = DEFAULT_MAX_BETA,
+              control_limits: tuple[np.ndarray, np.ndarray] | None = None) -> "OracleController":
         """Linearise, design the LQR, and fit its prediction-error model.
 
         The error model is fitted exactly as the Koopman models' (the training layer's
@@ -320,7 +327,7 @@ class OracleController:
         from training.fit_error import sample_prediction_errors
         from wncs_mj.koopman.error_model import fit_error_model
 
-        ctrl = cls(plant)
+        ctrl = cls(plant, control_limits=control_limits)
         x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
         ctrl.error_model = fit_error_model(x_norm, beta, error, rng=rng)
         return ctrl

@@ -20,7 +20,42 @@ Per control step t and for every simulation (vectorised):
 6. J_t = stage_cost(x_tilde_t, u_applied_t) (paper eq. our_stabilitycost).
 7. x_{t+1} = plant.step(x_t, u_applied_t) + n_t, n_t ~ N(0, noise_std^2 I) (the
    transmission h is applied only inside the plant).
-8. controller.advance(u_sent = plan[:, 0]) (the controller gets no CA acknowledgement).
+8. controller.advance(u): u = plan[:, 0], the action it sent (``ca_feedback`` none or
+   piggyback), or u = u_applied (``ack``).
+
+CA feedback (``EvaluationConfig.ca_feedback``; the paper does not say how the
+controller learns what was applied). Within step t everything happens with zero delay:
+the SC packet (x_t) arrives before the controller plans, the command packet after, and
+the belief for step t + 1 is the one-step prediction from the belief of step t under
+some action u. Which u the controller can use is the question:
+
+- ``none``: the action it sent, plan[:, 0]. A lost command (the actuator applies its
+  cache, zero, or the last action) goes unnoticed until the next delivery. This is
+  what the paper's description implies.
+- ``piggyback``: each SC packet carries the actions the actuator applied since the
+  last delivery (sensor and actuator sit at the plant). With zero delay this changes
+  nothing: the packet arrives together with x_t, which already is the true state
+  after those actions, so the belief after a delivery is x_t (g_x(x_t) for the
+  Koopman models) and re-predicting from x_last under the applied actions would only
+  give a worse estimate of the same x_t; between deliveries the controller still knows
+  nothing new. It is offered so that the equivalence is shown, not assumed (a test
+  checks the traces are bit-identical to ``none``); it would matter with SC delay.
+- ``ack`` (default): the actuator acknowledges every command packet on the reverse CA
+  link within the same step. Decided: the ack is subject to fading, but to the *same*
+  fading block as the command (fresh h each step, reciprocal channel, same power and
+  SNR threshold), so it arrives iff the command did; a missing ack therefore means
+  exactly a lost command, and the controller, knowing the actuator's policy and the
+  packets it sent, knows the applied action. It advances its belief with u_applied.
+  (An ack on an independently fading link would leave lost acks ambiguous; not
+  modelled.)
+
+Error-forced transmissions: ``Trace.error_forced`` marks steps where the scheduler sent
+(a_t = 1) but, solved again with the error constraint removed (E_hat := 0), would not
+have: the constraint (1 - a) E_hat <= delta forced the transmission.
+
+Divergence cost (``EvaluationConfig.divergence_cost``): see :mod:`wncs_mj.loop.metrics`;
+``Trace.tail_cost`` is the stage cost of each diverged simulation's last finite true
+state (u = 0), charged per remaining step under ``hold``.
 
 Transmit powers: each link uses the channel's least power meeting the outage
 threshold (:meth:`RicianChannel.least_power_w`); one SC transmission costs p_SC J of
@@ -230,15 +265,23 @@ def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, RicianChannel]:
 
 
 def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel) -> Randomness:
-    """Draw every simulation's randomness from its own stream (see module docstring)."""
+    """Draw every simulation's randomness from its own stream (see module docstring);
+    initial states from the plant's box scaled by ``config.initial_box_scale`` about x0."""
     n, t, d = config.sims, config.steps, plant.state_dim
     x_init = np.empty((n, d))
     sc = np.empty((n, t))
     ca = np.empty((n, t))
     noise = np.empty((n, t, d))
+    scale = float(config.initial_box_scale)
+    x0 = np.asarray(plant.target_state, dtype=np.float64)
+    lo = x0 + scale * (np.asarray(plant.initial_state_low, dtype=np.float64) - x0)
+    hi = x0 + scale * (np.asarray(plant.initial_state_high, dtype=np.float64) - x0)
     for i, ss in enumerate(np.random.SeedSequence(config.seed).spawn(n)):
         s_init, s_sc, s_ca, s_noise = ss.spawn(4)
-        x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
+        if scale == 1.0:  # the plant's own sampler (bit-identical to earlier runs)
+            x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
+        else:
+            x_init[i] = np.random.default_rng(s_init).uniform(lo, hi, size=(1, d))[0]
         sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
         ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
         noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
@@ -284,7 +327,7 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     built: dict[str, Controller] = {}
     for m in config.methods:  # build all first: a missing checkpoint fails before any run
         built[m] = given[m] if m in given else build_controller(
-            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m))
+            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip)
         if built[m].error_model is None:
             raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
     return EvaluationSetup(
@@ -329,7 +372,9 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         with np.errstate(invalid="ignore", over="ignore"):
             true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
         result.metrics[m] = compute_metrics(trace, config.lam, true_cost,
-                                            plant.is_stabilised(trace.x_true))
+                                            plant.is_stabilised(trace.x_true),
+                                            divergence_cost=config.divergence_cost,
+                                            target=plant.target_state)
     return result
 
 
@@ -380,7 +425,11 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     active = ~plant.is_diverged(x)
     tr.diverged_at[~active] = 0
     ones = np.ones(n, dtype=bool)
+    zero_err = np.zeros(n)
     nan = np.nan
+    ack = config.ca_feedback == "ack"
+    h, h0 = plant.transmission.apply, np.asarray(plant.transmission.derivative(np.zeros(Du)), float)
+    u_low, u_high = np.asarray(plant.control_low, float), np.asarray(plant.control_high, float)
 
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
                leave=False, dynamic_ncols=True)
@@ -398,9 +447,13 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                 gamma = np.ones(n)
                 delivered = ones.copy()
                 sc_cost = np.minimum(p_sc, sensor.battery_j)
+                forced_tx = np.zeros(n, dtype=bool)
             else:
                 dec = scheduler.schedule(sensor.queue, sensor.battery_j, beta_prev, p_sc,
                                          config.sensing_j, err_skip)
+                free = scheduler.schedule(sensor.queue, sensor.battery_j, beta_prev, p_sc,
+                                          config.sensing_j, zero_err).a
+                forced_tx = dec.a & ~free & ran
                 a = dec.a & ran
                 gamma = np.where(ran, dec.gamma, 0.0)
                 delivered = a & (p_sc * rnd.sc_gain[:, t] >= ref)
@@ -432,7 +485,8 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                     x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + rnd.noise[step_ok, t]
                 bad_u = ran & ~step_ok  # a controller produced non-finite actions
                 x_new[bad_u] = np.nan
-            ctrl.advance(np.where(np.isfinite(plan[:, 0]), plan[:, 0], 0.0))
+            u_belief = u_app if ack else plan[:, 0]
+            ctrl.advance(np.where(np.isfinite(u_belief), u_belief, 0.0))
             newly = ran & plant.is_diverged(x_new)
             tr.diverged_at[newly] = t + 1
             active = ran & ~newly
@@ -453,6 +507,8 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
             tr.sc_power_w[:, t] = np.where(ran, np.where(a, sc_cost, 0.0), nan)
             tr.cost[:, t] = np.where(ran, cost, nan)
             tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
+            tr.error_forced[:, t] = forced_tx
+            tr.nonaffine[:, t] = ran[:, None] & nonaffine_controls(u_app, h, h0, u_low, u_high)
             with np.errstate(over="ignore", invalid="ignore"):
                 tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
 
@@ -463,4 +519,40 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                 block_start = t + 1
     finally:
         bar.close()
+    tr.tail_cost[:] = tail_costs(plant, tr)
     return tr
+
+
+NONAFFINE_TOLERANCE: float = 0.05
+"""``nonaffine``: |h(u) - h'(0) u| > this share of |h'(0) u|."""
+
+
+def nonaffine_controls(u: np.ndarray, h: Callable[[np.ndarray], np.ndarray], h0: np.ndarray,
+                       low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """(N, D') bool: |h(u_c) - h'(0) u_c| > 5% of |h'(0) u_c|, u_c = clip(u, low, high).
+
+    Args:
+        u: (N, D') applied controls (before h; non-finite entries give False).
+        h: the transmission; h0: (D',) its slope at 0; low, high: (D',) admissible range.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        uc = np.clip(np.where(np.isfinite(u), u, 0.0), low, high)
+        lin = h0 * uc
+        return np.abs(np.asarray(h(uc)) - lin) > NONAFFINE_TOLERANCE * np.abs(lin)
+
+
+def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
+    """(N,) the stage cost of each diverged simulation's last finite true state with
+    u = 0 (the cost charged per step after divergence); 0 where it never diverged."""
+    out = np.zeros(trace.sims)
+    du = trace.u_applied.shape[2]
+    for i in np.flatnonzero(trace.diverged_at >= 0):
+        xs = trace.x_true[i, :int(trace.diverged_at[i]) + 1]
+        finite = np.flatnonzero(np.all(np.isfinite(xs), axis=1))
+        if finite.size:
+            with np.errstate(over="ignore", invalid="ignore"):
+                c = float(np.asarray(plant.stage_cost(xs[finite[-1]][None], np.zeros((1, du))))[0])
+            out[i] = c if np.isfinite(c) else np.inf
+        else:
+            out[i] = np.inf
+    return out

@@ -15,14 +15,31 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wncs_mj.control.base import CLIP_CHOICES
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
+from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
 
-__all__ = ["ACTUATOR_POLICIES", "EvaluationConfig", "LEARNED_METHODS", "METHODS"]
+__all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DIVERGENCE_COSTS",
+           "EvaluationConfig", "LEARNED_METHODS", "METHODS"]
 
 ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
 """Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
+
+CLIP_MODES: tuple[str, ...] = CLIP_CHOICES
+"""What a controller clips its planned u to: the plant's admissible range (MJCF
+ctrlrange, default), or the transmission's monotone branch inside it (prior knowledge of
+h none of the paper's methods has; an explicit option)."""
+
+CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
+"""What the controller learns of the actions the actuator applied (see
+:mod:`wncs_mj.loop.closed_loop`, "CA feedback")."""
+
+DIVERGENCE_COSTS: tuple[str, ...] = DIVERGENCE_COST_MODES
+"""How a diverged simulation enters the time averages: ``hold`` (default) charges each
+remaining step the stage cost of its last finite state and averages over T;
+``steps_run`` is the old averaging over the steps it ran (caps the cost)."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +76,27 @@ class EvaluationConfig:
             added to every state entry after each control period (state units;
             default 1e-4: small against the divergence bounds, non-zero so the
             predictor is never exact).
+        clip: what the controllers clip their planned u to, one of
+            :data:`CLIP_MODES`: ``range`` (default) the plant's admissible control
+            range (MJCF ctrlrange, ``plant.control_low/high``); ``monotone`` the
+            transmission's monotone branch inside it (``plant.monotone_control_low/
+            high``: |u| <= 1 for the cubic u - u^3/3), prior knowledge of h.
+        ca_feedback: what the controller learns of the applied actions, one of
+            :data:`CA_FEEDBACK_MODES`: ``none`` it advances its belief with the
+            action it sent; ``piggyback`` each SC packet carries the actions applied
+            since the last delivery (with zero delay identical to ``none``: the
+            delivered x_t already contains them); ``ack`` a per-step acknowledgement
+            on the reverse CA link in the same fading block (reciprocal channel: it
+            arrives iff the command did), so the controller advances its belief with
+            the action the actuator applied (default).
+        initial_box_scale: the initial states are drawn uniformly from the plant's
+            initial-state box scaled about the target x0 by this factor (> 0; default
+            1, the MJCF box): x0 + s (box - x0). Larger boxes take the controls out of
+            h's affine range.
+        divergence_cost: how a diverged simulation enters the time averages, one of
+            :data:`DIVERGENCE_COSTS`: ``hold`` (default) each remaining step costs
+            the stage cost of its last finite true state (u = 0) and every time
+            average is over T; ``steps_run`` the old averaging over the steps run.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -83,6 +121,10 @@ class EvaluationConfig:
     force_ca_failures: int = 0
     ca_failure_start: int = 50
     noise_std: float = 1e-4
+    clip: str = "range"
+    ca_feedback: str = "ack"
+    divergence_cost: str = "hold"
+    initial_box_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.plant, str) or not self.plant:
@@ -99,6 +141,10 @@ class EvaluationConfig:
             raise ConfigError(
                 f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
             )
+        for name, accepted in (("clip", CLIP_MODES), ("ca_feedback", CA_FEEDBACK_MODES),
+                               ("divergence_cost", DIVERGENCE_COSTS)):
+            if getattr(self, name) not in accepted:
+                raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:
             object.__setattr__(self, "checkpoints", Path(self.checkpoints))
         check_int("sims", self.sims, 1)
@@ -113,12 +159,12 @@ class EvaluationConfig:
         if not 0.0 < self.outage < 1.0:
             raise ConfigError(f"outage={self.outage!r}: the outage threshold must lie in (0, 1)")
         for name in ("snr_db", "kappa", "V", "lam", "delta", "path_loss_db", "battery_j",
-                     "sensing_j", "noise_std"):
+                     "sensing_j", "noise_std", "initial_box_scale"):
             check_finite(name, getattr(self, name))
         for name in ("kappa", "V", "lam", "path_loss_db", "sensing_j", "noise_std"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: must be >= 0")
-        for name in ("delta", "battery_j"):
+        for name in ("delta", "battery_j", "initial_box_scale"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: must be > 0")
         if self.force_ca_failures > 0 and self.ca_failure_start + self.force_ca_failures > self.steps:

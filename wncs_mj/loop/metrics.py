@@ -1,10 +1,17 @@
 """Per-method summary numbers of a closed-loop trace.
 
 Each metric is computed per simulation and then averaged over the N simulations.
-A diverged simulation is frozen (see :mod:`wncs_mj.loop.trace`): its time averages run
-over the steps it ran (``diverged_at`` of them), its counts over those steps, it is
-never stabilised, and it is counted in ``diverged``. A simulation that diverged before
-its first step contributes zero to counts and is left out of the time averages.
+A diverged simulation is frozen (see :mod:`wncs_mj.loop.trace`), never stabilised, and
+counted in ``diverged``; its counts run over the steps it ran and rates (per step) are
+divided by the steps it ran. Its cost time averages depend on ``divergence_cost``
+(EvaluationConfig):
+
+- ``hold`` (default): each of the T - steps_run remaining steps costs
+  ``trace.tail_cost``, the stage cost of its last finite true state with u = 0, and
+  no transmission; every cost average is (1/T) sum over all T steps. So divergence
+  costs what the state it reached costs, for the rest of the horizon.
+- ``steps_run``: the old averaging over the steps it ran only (a simulation that
+  diverged before its first step is left out); this caps a diverging method's cost.
 
 Keys (units):
     total_cost: the paper's eq. (mainProblem), (1/T)(sum_t J_t + lambda sum_t a_t),
@@ -22,6 +29,16 @@ Keys (units):
         diverged.
     diverged: number of diverged simulations (not averaged).
     battery_min: the lowest battery level (J) over the run.
+    sc_per_step: transmissions a_t = 1 per step run, averaged over simulations.
+    error_bound_share: share of all steps run where E_hat > delta forced the
+        transmission (``trace.error_forced``): how often the paper's error constraint
+        bound.
+    nonaffine_share: share of all applied control entries with
+        |h(u) - h'(0) u| > 5% of |h'(0) u| (``trace.nonaffine``): how often the
+        control left h's affine range.
+    x_norm_median: median of ||x_t - x0|| over every step run of every simulation
+        (state units; NaN unless the target x0 is given): the closed loop's typical
+        state size, the scale on which the error model's E_hat is read.
 """
 
 from __future__ import annotations
@@ -36,8 +53,53 @@ from wncs_mj.loop.trace import Trace
 METRIC_KEYS: tuple[str, ...] = (
     "total_cost", "control_cost", "true_cost", "sc_scheduled", "sc_delivered",
     "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
-    "stabilised_fraction", "diverged", "battery_min",
+    "stabilised_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
+    "nonaffine_share", "x_norm_median",
 )
+
+DIVERGENCE_COST_MODES: tuple[str, ...] = ("hold", "steps_run")
+"""Accepted ``divergence_cost`` values (see the module docstring)."""
+
+
+def _check_mode(divergence_cost: str) -> None:
+    if divergence_cost not in DIVERGENCE_COST_MODES:
+        from wncs_mj.errors import ConfigError
+        raise ConfigError(f"divergence_cost={divergence_cost!r}: accepted are "
+                          f"{', '.join(DIVERGENCE_COST_MODES)}")
+
+
+def time_averages(trace: Trace, per_step: np.ndarray, divergence_cost: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-simulation time average of a per-step cost and which simulations count.
+
+    Args:
+        trace: the trace (its ``diverged_at``, ``tail_cost``).
+        per_step: (N, T) cost per step (NaN where not run).
+        divergence_cost: ``hold`` or ``steps_run`` (module docstring).
+
+    Returns:
+        ((N,) averages, (N,) bool: the simulation enters the mean over simulations).
+    """
+    _check_mode(divergence_cost)
+    ran = trace.ran_mask()
+    n_run = trace.steps_run()
+    run_sum = np.where(ran, per_step, 0.0).sum(axis=1)
+    if divergence_cost == "steps_run":
+        return run_sum / np.maximum(n_run, 1), n_run > 0
+    tail = np.where(n_run < trace.steps, np.asarray(trace.tail_cost, float) * (trace.steps - n_run), 0.0)
+    return (run_sum + tail) / trace.steps, np.ones(trace.sims, dtype=bool)
+
+
+def shares(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """Per-simulation (N,) ``error_bound_share`` (forced steps / steps run) and
+    ``nonaffine_share`` (non-affine control entries / applied entries); NaN where a
+    simulation ran no step."""
+    ran = trace.ran_mask()
+    n_run = trace.steps_run().astype(float)
+    du = trace.nonaffine.shape[2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        forced = (trace.error_forced & ran).sum(axis=1) / n_run
+        nonaff = (trace.nonaffine & ran[:, :, None]).sum(axis=(1, 2)) / (n_run * du)
+    return np.where(n_run > 0, forced, np.nan), np.where(n_run > 0, nonaff, np.nan)
 
 
 def _nanmean(a: np.ndarray) -> float:
@@ -47,7 +109,8 @@ def _nanmean(a: np.ndarray) -> float:
 
 
 def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
-                    stabilised: np.ndarray) -> dict[str, float]:
+                    stabilised: np.ndarray, divergence_cost: str = "hold",
+                    target: np.ndarray | None = None) -> dict[str, float]:
     """Summarise one method's trace.
 
     Args:
@@ -56,6 +119,8 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         stage_cost_true: (N, T) stage cost on (x_true[:, :T], u_applied), NaN where
             not run.
         stabilised: (N,) bool ``plant.is_stabilised(trace.x_true)``.
+        divergence_cost: ``hold`` (default) or ``steps_run`` (module docstring).
+        target: (D,) the target state x0 for ``x_norm_median`` (None: NaN).
 
     Returns:
         ``{key: value}`` for every key in :data:`METRIC_KEYS`.
@@ -65,15 +130,15 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
     has = n_run > 0
     denom = np.maximum(n_run, 1).astype(float)
 
-    cost = np.where(ran, trace.cost, 0.0)
     sched = trace.scheduled & ran
     deliv = trace.sc_delivered & ran
     ca_fail = (~trace.ca_delivered) & ran
-    true_c = np.where(ran, stage_cost_true, 0.0)
 
-    control = cost.sum(1) / denom
-    total = (cost.sum(1) + lam * sched.sum(1)) / denom
-    true = true_c.sum(1) / denom
+    control, counts = time_averages(trace, trace.cost, divergence_cost)
+    true, _ = time_averages(trace, stage_cost_true, divergence_cost)
+    horizon = denom if divergence_cost == "steps_run" else float(trace.steps)
+    total = control + lam * sched.sum(1) / horizon
+    run_total = float(n_run.sum())
 
     aoi = np.where(ran, trace.aoi, np.nan)
     with np.errstate(invalid="ignore"):
@@ -89,12 +154,17 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
             peak_vars.append(vals.var())
 
     diverged = trace.diverged_at >= 0
+    x_med = float("nan")
+    if target is not None and ran.any():
+        with np.errstate(over="ignore", invalid="ignore"):
+            norms = np.linalg.norm(trace.x_true[:, :-1][ran] - np.asarray(target, float), axis=1)
+        x_med = float(np.median(norms))
     battery_min = np.nanmin(trace.battery_j, axis=1)
 
     return {
-        "total_cost": _nanmean(total[has]),
-        "control_cost": _nanmean(control[has]),
-        "true_cost": _nanmean(true[has]),
+        "total_cost": _nanmean(total[counts]),
+        "control_cost": _nanmean(control[counts]),
+        "true_cost": _nanmean(true[counts]),
         "sc_scheduled": float(sched.sum(1).mean()),
         "sc_delivered": float(deliv.sum(1).mean()),
         "aoi_mean": _nanmean(aoi_mean[has]),
@@ -105,23 +175,33 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         "stabilised_fraction": float(np.mean(np.asarray(stabilised, bool) & ~diverged)),
         "diverged": float(diverged.sum()),
         "battery_min": _nanmean(battery_min),
+        "sc_per_step": _nanmean((sched.sum(1) / denom)[has]),
+        "error_bound_share": (float((trace.error_forced & ran).sum()) / run_total
+                              if run_total else float("nan")),
+        "nonaffine_share": (float((trace.nonaffine & ran[:, :, None]).sum())
+                            / (run_total * trace.nonaffine.shape[2]) if run_total else float("nan")),
+        "x_norm_median": x_med,
     }
 
 
-def per_simulation(trace: Trace, lam: float, first_steps: int = 30) -> dict[str, Any]:
+def per_simulation(trace: Trace, lam: float, first_steps: int = 30,
+                   divergence_cost: str = "hold") -> dict[str, Any]:
     """Per-simulation numbers of one method's trace (the experiments' input).
 
     Args:
         trace: one method's trace (arrays of shape (N, T) / (N, T+1)).
         lam: the total cost's weight lambda of the transmission count.
         first_steps: how many initial steps of ``scheduled`` to keep per step.
+        divergence_cost: ``hold`` (default) or ``steps_run``: how the cost averages
+            treat a diverged simulation (module docstring).
 
     Returns:
         ``sims``, ``steps`` and per-simulation lists: ``steps_run_per_sim`` (T, or
         fewer for a diverged simulation), ``sc_rate_per_sim`` (transmissions per step
-        run), ``control_cost_per_sim``
-        (mean J_t over the steps run), ``total_cost_per_sim`` (control cost + lam
-        times transmissions per step), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
+        run), ``control_cost_per_sim`` (time mean of J_t, see ``divergence_cost``),
+        ``total_cost_per_sim`` (control cost + lam times
+        transmissions over the same horizon), ``error_bound_share_per_sim``,
+        ``nonaffine_share_per_sim`` (:func:`shares`), ``sc_count_per_sim``, ``sc_energy_j_per_sim``
         (sum of a_t p_SC: battery energy spent on SC transmissions, J),
         ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
         ``battery_empty_fraction`` (sims whose battery fell below one packet's
@@ -134,9 +214,11 @@ def per_simulation(trace: Trace, lam: float, first_steps: int = 30) -> dict[str,
     ran = np.arange(t)[None, :] < np.where(np.asarray(trace.diverged_at) < 0, t,
                                            np.asarray(trace.diverged_at))[:, None]
     steps_run = np.maximum(ran.sum(axis=1), 1)
-    ctrl = np.where(ran, cost, 0.0).sum(axis=1) / steps_run
+    ctrl, _ = time_averages(trace, cost, divergence_cost)
     sc_count = (sched & ran).sum(axis=1)
-    total = ctrl + lam * sc_count / steps_run
+    horizon = steps_run if divergence_cost == "steps_run" else t
+    total = ctrl + lam * sc_count / horizon
+    forced_share, nonaff_share = shares(trace)
     power = np.asarray(trace.sc_power_w, float)
     sent = sched & ran & np.isfinite(power)
     energy = np.where(sent, power, 0.0).sum(axis=1)
@@ -159,4 +241,7 @@ def per_simulation(trace: Trace, lam: float, first_steps: int = 30) -> dict[str,
         "scheduled_first": sched[:, :k].mean(axis=0).tolist(),
         "aoi_all_mean": float(np.nanmean(np.where(ran, trace.aoi, np.nan))),
         "aoi_all_var": float(np.nanvar(np.where(ran, trace.aoi, np.nan))),
+        "error_bound_share_per_sim": forced_share.tolist(),
+        "nonaffine_share_per_sim": nonaff_share.tolist(),
+        "diverged_per_sim": (np.asarray(trace.diverged_at) >= 0).tolist(),
     }

@@ -20,7 +20,7 @@ import numpy as np
 TRACE_FIELDS: tuple[str, ...] = (
     "x_true", "x_tilde", "u_planned", "u_applied", "scheduled", "sc_delivered",
     "ca_delivered", "aoi", "battery_j", "queue", "gamma", "sc_power_w", "cost",
-    "error_estimate", "error_true", "diverged_at",
+    "error_estimate", "error_true", "error_forced", "nonaffine", "diverged_at", "tail_cost",
 )
 
 
@@ -45,7 +45,15 @@ class Trace:
         error_estimate: (N, T) E_hat(||x_last - x0||, beta_{t-1} + 1): the prediction
             error the scheduler expected if it skipped step t.
         error_true: (N, T) ||x_tilde - x_true|| at step t.
+        error_forced: (N, T) bool, E_hat > delta forced the transmission at step t
+            (a_t = 1, and the scheduler would have chosen a_t = 0 without the error
+            constraint).
+        nonaffine: (N, T, D') bool, the applied control is where h is not affine:
+            |h(u) - h'(0) u| > 5% of |h'(0) u| (u clipped to the admissible range
+            first, as the plant does).
         diverged_at: (N,) int, first diverged index into x_true, -1 if never.
+        tail_cost: (N,) the stage cost charged per step after divergence: the stage
+            cost of the last finite true state with u = 0 (0 if never diverged).
     """
 
     x_true: np.ndarray
@@ -63,7 +71,10 @@ class Trace:
     cost: np.ndarray
     error_estimate: np.ndarray
     error_true: np.ndarray
+    error_forced: np.ndarray
+    nonaffine: np.ndarray
     diverged_at: np.ndarray
+    tail_cost: np.ndarray
 
     @classmethod
     def empty(cls, n: int, t: int, d: int, d_u: int) -> "Trace":
@@ -85,7 +96,10 @@ class Trace:
             cost=np.full((n, t), nan),
             error_estimate=np.full((n, t), nan),
             error_true=np.full((n, t), nan),
+            error_forced=np.zeros((n, t), bool),
+            nonaffine=np.zeros((n, t, d_u), bool),
             diverged_at=np.full(n, -1, dtype=np.int64),
+            tail_cost=np.zeros(n),
         )
 
     @property
@@ -108,12 +122,13 @@ class Trace:
         """Views of every array restricted to steps [start, stop).
 
         ``(N, T+1)`` arrays give indices [start, stop] (the state before each step and
-        after the last); ``diverged_at`` is passed whole.
+        after the last); the per-simulation ``diverged_at`` and ``tail_cost`` are
+        passed whole.
         """
         out: dict[str, np.ndarray] = {}
         for f in fields(self):
             a = getattr(self, f.name)
-            if f.name == "diverged_at":
+            if a.ndim == 1:
                 out[f.name] = a
             elif a.shape[1] == self.steps + 1:
                 out[f.name] = a[:, start:stop + 1]
