@@ -33,6 +33,7 @@ prediction error against the horizon.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -40,12 +41,13 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import torch
 
 from wncs_mj.errors import CheckpointError, ConfigError, DatasetError
+from wncs_mj.validation import check_choice
 from wncs_mj.koopman.checkpoint import (
     META_FILE,
     MODEL_FILE,
@@ -105,7 +107,7 @@ def gather_windows(
     states: torch.Tensor, actions: torch.Tensor, idx: torch.Tensor, length: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Windows x (B, length+1, D), u (B, length, D') for idx (B, 2) (trajectory, start)."""
-    steps = idx[:, 1:2] + torch.arange(length + 1)
+    steps = idx[:, 1:2] + torch.arange(length + 1, device=idx.device)
     x = states[idx[:, 0:1], steps]
     u = actions[idx[:, 0:1], steps[:, :-1]]
     return x, u
@@ -134,9 +136,9 @@ def prediction_error_curve(
     diff_n = (x_hat - x[:, 1:]) / model.state_std
     mse = (diff_n**2).mean(dim=(0, 2))
     err = torch.linalg.vector_norm(x_hat - x[:, 1:], dim=2).mean(dim=0)
-    mse_np = mse.double().numpy()
+    mse_np = mse.double().cpu().numpy()
     metric = float(np.mean(mse_np)) if np.all(np.isfinite(mse_np)) else math.inf
-    return metric, mse_np, err.double().numpy()
+    return metric, mse_np, err.double().cpu().numpy()
 
 
 # ----------------------------------------------------------------------------- training
@@ -151,10 +153,278 @@ class TrainResult:
     history: dict[str, list[float]]
 
 
-def _rng_state_bytes(gen: torch.Generator) -> torch.Tensor:
-    return gen.get_state().clone()
+# ----------------------------------------------------------------------------- device and threads
+DEVICES = ("auto", "cpu", "cuda")
+"""Accepted ``--device`` values: ``auto`` is CUDA when torch sees it, else the CPU."""
+
+CUBLAS_WORKSPACE = ":4096:8"
+"""``CUBLAS_WORKSPACE_CONFIG`` that makes cuBLAS deterministic (CUDA docs, "Reproducibility")."""
 
 
+def resolve_device(name: str | torch.device) -> torch.device:
+    """``auto`` / ``cpu`` / ``cuda`` -> a torch.device; ConfigError for ``cuda`` when absent."""
+    if isinstance(name, torch.device):
+        name = name.type
+    check_choice("--device", name, DEVICES)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        build = "built without CUDA" if torch.version.cuda is None else f"CUDA {torch.version.cuda}, no device visible"
+        raise ConfigError(f"--device cuda: torch {torch.__version__} sees no CUDA device ({build}); "
+                          "accepted here: cpu, auto")
+    return torch.device(name)
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity``; ``os.cpu_count`` elsewhere)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def device_description(device: torch.device) -> dict[str, Any]:
+    """What the checkpoint meta records about the device a run trained on."""
+    info: dict[str, Any] = {"device": device.type, "torch_version": torch.__version__,
+                            "torch_threads": torch.get_num_threads()}
+    if device.type == "cuda":
+        info.update(device_name=torch.cuda.get_device_name(device), cuda_version=torch.version.cuda,
+                    cublas_workspace_config=os.environ.get("CUBLAS_WORKSPACE_CONFIG"))
+    return info
+
+
+@contextlib.contextmanager
+def deterministic_on(device: torch.device) -> Iterator[None]:
+    """On CUDA: deterministic algorithms and cuBLAS workspace for the block, restored after.
+
+    On the CPU nothing changes (the CPU kernels used here are already deterministic for a
+    given thread count). ``CUBLAS_WORKSPACE_CONFIG`` is set only when absent; it takes
+    effect if no cuBLAS handle exists yet in this process (the CLI trains in a fresh one).
+    """
+    if device.type != "cuda":
+        yield
+        return
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_WORKSPACE)
+    previous = (torch.are_deterministic_algorithms_enabled(),
+                torch.is_deterministic_algorithms_warn_only_enabled(), torch.backends.cudnn.benchmark)
+    torch.use_deterministic_algorithms(True)
+    torch.backends.cudnn.benchmark = False
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
+        torch.backends.cudnn.benchmark = previous[2]
+
+
+# ----------------------------------------------------------------------------- windows
+@dataclasses.dataclass(frozen=True)
+class Windows:
+    """A dataset cut into training and validation windows, on the training device.
+
+    Attributes:
+        states, actions: (N, T+1, D) / (N, T, D') float32, non-finite entries set to 0
+            (windows never cover them).
+        train_idx: (M, 2) int64 (trajectory, start) of the training windows of N_p steps.
+        x_val, u_val: (V, val_h+1, D) / (V, val_h, D') held-out windows.
+        val_h: held-out prediction horizon (steps), at most ``config.val_horizon``.
+        mean, std: (D,) float64 normalisation of the training trajectories' finite states.
+    """
+
+    states: torch.Tensor
+    actions: torch.Tensor
+    train_idx: torch.Tensor
+    x_val: torch.Tensor
+    u_val: torch.Tensor
+    val_h: int
+    mean: np.ndarray
+    std: np.ndarray
+
+
+def prepare_windows(states: np.ndarray, actions: np.ndarray, config: TrainConfig,
+                    device: torch.device) -> Windows:
+    """Split trajectories (seeded by ``config.seed``), index finite windows, normalise.
+
+    ``states`` (N, T+1, D) and ``actions`` (N, T, D') are float64 SI values. DatasetError
+    when no training or validation window of finite data exists.
+    """
+    train_traj, val_traj = split_trajectories(states.shape[0], config.val_fraction, config.seed)
+    Np = config.horizon
+    idx_all = window_index(states, actions, Np)
+    train_idx = idx_all[np.isin(idx_all[:, 0], train_traj)]
+    if train_idx.shape[0] == 0:
+        raise DatasetError(
+            f"no training window of {Np + 1} finite states (trajectories have {states.shape[1]} states); "
+            "lower --horizon or collect longer trajectories"
+        )
+    val_h = min(config.val_horizon, states.shape[1] - 1)
+    val_idx = window_index(states[val_traj], actions[val_traj], val_h)
+    while val_idx.shape[0] == 0 and val_h > 1:
+        val_h = max(1, val_h // 2)
+        val_idx = window_index(states[val_traj], actions[val_traj], val_h)
+    if val_idx.shape[0] == 0:
+        raise DatasetError("no finite validation window in the held-out trajectories")
+    sel = np.random.default_rng(config.seed + 1).permutation(val_idx.shape[0])[: config.val_windows]
+    val_idx = val_idx[np.sort(sel)]
+
+    tr_states = states[train_traj].reshape(-1, states.shape[2])
+    tr_states = tr_states[np.all(np.isfinite(tr_states), axis=1)]
+    mean, std = tr_states.mean(axis=0), tr_states.std(axis=0)
+
+    S = torch.as_tensor(np.nan_to_num(states), dtype=torch.float32).to(device)
+    U = torch.as_tensor(np.nan_to_num(actions), dtype=torch.float32).to(device)
+    val_traj_t = torch.as_tensor(val_traj, device=device)
+    x_val, u_val = gather_windows(S[val_traj_t], U[val_traj_t], torch.as_tensor(val_idx, device=device), val_h)
+    return Windows(S, U, torch.as_tensor(train_idx, device=device), x_val, u_val, val_h, mean, std)
+
+
+# ----------------------------------------------------------------------------- run state and resume
+@dataclasses.dataclass
+class RunState:
+    """Everything an epoch changes; ``resume.pt`` holds exactly this.
+
+    ``generator`` is a CPU generator on every device (the batch order is the same on
+    CPU and GPU); ``best_state`` is a CPU copy of the best model's state_dict.
+    """
+
+    model: KoopmanModel
+    optimizer: torch.optim.Optimizer
+    generator: torch.Generator
+    history: dict[str, list[float]]
+    best_val: float = math.inf
+    best_epoch: int = 0
+    epoch: int = 0
+    bad_epochs: int = 0
+    best_state: dict[str, torch.Tensor] | None = None
+
+
+def new_run_state(mcfg: KoopmanConfig, windows: Windows, config: TrainConfig, device: torch.device) -> RunState:
+    """Fresh model (initialised on the CPU from ``config.seed``, then moved), Adam, generator."""
+    model = KoopmanModel(mcfg, windows.mean, windows.std, seed=config.seed).to(device)
+    return RunState(
+        model=model,
+        optimizer=torch.optim.Adam(model.parameters(), lr=config.lr),
+        generator=torch.Generator().manual_seed(config.seed),
+        history={"train_loss": [], "val_error": [], "latent": [], "state": [], "control": []},
+    )
+
+
+def save_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
+    """Write ``resume.pt`` atomically (tensors as they are; loading maps them to any device)."""
+    atomic_torch_save(path, {
+        "run_key": json.dumps(run_key),
+        "model": state.model.state_dict(),
+        "optimizer": state.optimizer.state_dict(),
+        "generator": state.generator.get_state().clone(),
+        "history": json.dumps(state.history),
+        "best_val": state.best_val,
+        "best_epoch": state.best_epoch,
+        "epoch": state.epoch,
+        "bad_epochs": state.bad_epochs,
+        "best_state": state.best_state if state.best_state is not None else state.model.state_dict(),
+    })
+
+
+def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
+    """Restore ``state`` in place from ``resume.pt``.
+
+    CheckpointError if the file is absent, corrupt, or was made for another run key
+    (plant, kind, data, settings other than epochs and patience). The file may come from
+    another device: tensors load on the CPU and are copied to the model's device.
+    """
+    if not path.is_file():
+        raise CheckpointError(f"--resume: nothing to resume, {path} does not exist")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        saved_key = json.loads(blob["run_key"])
+    except Exception as exc:
+        raise CheckpointError(f"--resume: corrupt {path}: {exc}") from None
+    if saved_key != run_key:
+        diff = sorted(k for k in run_key if saved_key.get(k) != run_key[k])
+        raise CheckpointError(f"--resume: {path} was made with different {', '.join(diff)}")
+    state.model.load_state_dict(blob["model"])
+    state.optimizer.load_state_dict(blob["optimizer"])
+    state.generator.set_state(blob["generator"])
+    state.history = json.loads(blob["history"])
+    state.best_val, state.best_epoch = float(blob["best_val"]), int(blob["best_epoch"])
+    state.epoch, state.bad_epochs = int(blob["epoch"]), int(blob["bad_epochs"])
+    state.best_state = {k: v.to("cpu", copy=True) for k, v in blob["best_state"].items()}
+
+
+# ----------------------------------------------------------------------------- epoch loop
+def train_epoch(state: RunState, windows: Windows, config: TrainConfig) -> dict[str, float]:
+    """One epoch of Adam steps on ``samples_per_epoch`` windows; returns the mean loss parts."""
+    model, opt = state.model, state.optimizer
+    idx = windows.train_idx
+    n_train = idx.shape[0]
+    per_epoch = min(config.samples_per_epoch, n_train)
+    n_batches = max(1, math.ceil(per_epoch / config.batch_size))
+    model.train()
+    perm = torch.randperm(n_train, generator=state.generator)[:per_epoch].to(idx.device)
+    sums = {"total": 0.0, "latent": 0.0, "state": 0.0, "control": 0.0}
+    for b in range(n_batches):
+        batch = idx[perm[b * config.batch_size : (b + 1) * config.batch_size]]
+        x, u = gather_windows(windows.states, windows.actions, batch, config.horizon)
+        loss, parts = model.loss(x, u, config.latent_weight, config.state_weight, config.control_weight)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        for k in sums:
+            sums[k] += parts.get(k, 0.0) / n_batches
+    model.eval()
+    return sums
+
+
+def run_epochs(
+    state: RunState,
+    windows: Windows,
+    config: TrainConfig,
+    directory: Path,
+    run_key: dict[str, Any],
+    meta_base: dict[str, Any],
+    progress: bool,
+    on_epoch: Callable[[int, KoopmanModel, float], None] | None,
+    desc: str,
+) -> None:
+    """Epochs until ``config.epochs`` or ``config.patience`` epochs without improvement.
+
+    After each epoch: the held-out error, ``on_epoch(epoch, model, val_err)``, the curves,
+    the best checkpoint (when it improved, ``finished=False``) and ``resume.pt``.
+    """
+    from tqdm import tqdm
+
+    mcfg = state.model.config
+    stopped = state.epoch >= config.epochs or (state.bad_epochs >= config.patience and state.epoch > 0)
+    bar = tqdm(total=config.epochs, initial=state.epoch, disable=not progress, desc=desc,
+               unit="epoch", dynamic_ncols=True)
+    while not stopped and state.epoch < config.epochs:
+        sums = train_epoch(state, windows, config)
+        val_err, _, _ = prediction_error_curve(state.model, windows.x_val, windows.u_val)
+        state.epoch += 1
+        if on_epoch is not None:
+            on_epoch(state.epoch, state.model, val_err)
+        h = state.history
+        for key, part in (("train_loss", "total"), ("latent", "latent"), ("state", "state"), ("control", "control")):
+            h[key].append(sums[part])
+        h["val_error"].append(val_err if math.isfinite(val_err) else float("nan"))
+        if val_err < state.best_val:
+            state.best_val, state.best_epoch, state.bad_epochs = val_err, state.epoch, 0
+            state.best_state = {k: v.detach().to("cpu", copy=True) for k, v in state.model.state_dict().items()}
+            best_model = KoopmanModel(mcfg, windows.mean, windows.std)
+            best_model.load_state_dict(state.best_state)
+            save_checkpoint(directory, best_model, dict(
+                meta_base, best_epoch=state.best_epoch, best_val_error=state.best_val, epochs_run=state.epoch,
+                history=h, finished=False))
+        else:
+            state.bad_epochs += 1
+        save_resume(directory / RESUME_FILE, run_key, state)
+        bar.update(1)
+        bar.set_postfix(loss=f"{sums['total']:.3g}", val=f"{val_err:.3g}", best=state.best_epoch)
+        if state.bad_epochs >= config.patience:
+            stopped = True
+    bar.close()
+
+
+# ----------------------------------------------------------------------------- training
 def _plot(directory: Path, history: dict[str, list[float]], err_curve: np.ndarray, kind: str, plant_name: str) -> None:
     import matplotlib
 
@@ -190,19 +460,21 @@ def train(
     data_meta: dict[str, Any] | None = None,
     resume: bool = False,
     progress: bool = True,
-    on_epoch: Any = None,
+    on_epoch: Callable[[int, KoopmanModel, float], None] | None = None,
+    device: str | torch.device = "cpu",
 ) -> TrainResult:
     """Train one model on (states (N, T+1, D), actions (N, T, D')) and write ``out_dir/<kind>/``.
 
     The checkpoint directory is only written once the first epoch has finished (so a bad
     argument never leaves a half-written checkpoint). With ``resume`` the run continues
     from ``resume.pt`` (CheckpointError if absent or made for other data/settings; the
-    epoch budget may differ).
+    epoch budget may differ). ``device`` is ``auto``, ``cpu`` or ``cuda`` (see
+    :func:`resolve_device`); the checkpoint is written with CPU tensors either way, and a
+    resume may continue on another device (then not bit-identical to an uninterrupted run).
     """
-    from tqdm import tqdm
-
     if kind not in MODEL_KINDS:
         raise ConfigError(f"model kind {kind!r} is not one of {', '.join(MODEL_KINDS)}")
+    dev = resolve_device(device)
     states = np.asarray(states, dtype=np.float64)
     actions = np.asarray(actions, dtype=np.float64)
     check_dataset(states, actions, plant)
@@ -210,166 +482,57 @@ def train(
     if directory.exists() and not directory.is_dir():
         raise ConfigError(f"--out {out_dir}: {directory} exists and is not a directory")
 
-    train_traj, val_traj = split_trajectories(states.shape[0], config.val_fraction, config.seed)
-    Np = config.horizon
-    idx_all = window_index(states, actions, Np)
-    train_idx = idx_all[np.isin(idx_all[:, 0], train_traj)]
-    if train_idx.shape[0] == 0:
-        raise DatasetError(
-            f"no training window of {Np + 1} finite states (trajectories have {states.shape[1]} states); "
-            "lower --horizon or collect longer trajectories"
+    with deterministic_on(dev):
+        windows = prepare_windows(states, actions, config, dev)
+        mcfg = KoopmanConfig(
+            kind=kind,
+            state_dim=plant.state_dim,
+            control_dim=plant.control_dim,
+            latent_dim=config.latent_dim,
+            hidden=config.hidden,
+            latent_decay_init=config.latent_decay_init,
         )
-    val_h = min(config.val_horizon, states.shape[1] - 1)
-    val_idx = window_index(states[val_traj], actions[val_traj], val_h)
-    while val_idx.shape[0] == 0 and val_h > 1:
-        val_h = max(1, val_h // 2)
-        val_idx = window_index(states[val_traj], actions[val_traj], val_h)
-    if val_idx.shape[0] == 0:
-        raise DatasetError("no finite validation window in the held-out trajectories")
-    sel = np.random.default_rng(config.seed + 1).permutation(val_idx.shape[0])[: config.val_windows]
-    val_idx = val_idx[np.sort(sel)]
-
-    # normalisation from the training trajectories' finite states
-    tr_states = states[train_traj].reshape(-1, states.shape[2])
-    tr_states = tr_states[np.all(np.isfinite(tr_states), axis=1)]
-    mean, std = tr_states.mean(axis=0), tr_states.std(axis=0)
-
-    S = torch.as_tensor(np.nan_to_num(states), dtype=torch.float32)
-    U = torch.as_tensor(np.nan_to_num(actions), dtype=torch.float32)
-    S_val = S[torch.as_tensor(val_traj)]
-    U_val = U[torch.as_tensor(val_traj)]
-    x_val, u_val = gather_windows(S_val, U_val, torch.as_tensor(val_idx), val_h)
-    train_idx_t = torch.as_tensor(train_idx)
-
-    mcfg = KoopmanConfig(
-        kind=kind,
-        state_dim=plant.state_dim,
-        control_dim=plant.control_dim,
-        latent_dim=config.latent_dim,
-        hidden=config.hidden,
-        latent_decay_init=config.latent_decay_init,
-    )
-    model = KoopmanModel(mcfg, mean, std, seed=config.seed)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-    gen = torch.Generator().manual_seed(config.seed)
-    history: dict[str, list[float]] = {"train_loss": [], "val_error": [], "latent": [], "state": [], "control": []}
-    best_val, best_epoch, start_epoch, bad_epochs = math.inf, 0, 0, 0
-    best_state: dict[str, torch.Tensor] | None = None
-    run_key = {
-        "plant_sha256": plant.file_sha256,
-        "kind": kind,
-        "data_sha256": data_sha256,
-        "config": {k: v for k, v in config.to_dict().items() if k not in ("epochs", "patience")},
-    }
-
-    resume_path = directory / RESUME_FILE
-    if resume:
-        if not resume_path.is_file():
-            raise CheckpointError(f"--resume: nothing to resume, {resume_path} does not exist")
-        try:
-            blob = torch.load(resume_path, map_location="cpu", weights_only=True)
-            saved_key = json.loads(blob["run_key"])
-        except Exception as exc:
-            raise CheckpointError(f"--resume: corrupt {resume_path}: {exc}") from None
-        if saved_key != run_key:
-            diff = sorted(k for k in run_key if saved_key.get(k) != run_key[k])
-            raise CheckpointError(f"--resume: {resume_path} was made with different {', '.join(diff)}")
-        model.load_state_dict(blob["model"])
-        opt.load_state_dict(blob["optimizer"])
-        gen.set_state(blob["generator"])
-        history = json.loads(blob["history"])
-        best_val, best_epoch, start_epoch, bad_epochs = (
-            float(blob["best_val"]), int(blob["best_epoch"]), int(blob["epoch"]), int(blob["bad_epochs"])
-        )
-        best_state = blob["best_state"]
-
-    n_train = train_idx_t.shape[0]
-    per_epoch = min(config.samples_per_epoch, n_train)
-    n_batches = max(1, math.ceil(per_epoch / config.batch_size))
-    meta_base = {
-        "plant": plant.name,
-        "plant_sha256": plant.file_sha256,
-        "plant_xml": str(getattr(plant, "xml_path", "")),
-        "data_sha256": data_sha256,
-        "data_meta": data_meta or {},
-        "n_trajectories": int(states.shape[0]),
-        "n_train_windows": int(n_train),
-        "n_val_windows": int(val_idx.shape[0]),
-        "val_horizon": int(val_h),
-        "train_config": config.to_dict(),
-        "loss": "sum_k MSE(z_k, z_hat_k) * latent_weight + sum_k MSE(x_n,k, x_hat_n,k) * state_weight"
-        + (" + MSE(u, g_rho(g_mu(u))) * control_weight" if kind == "proposed" else ""),
-    }
-
-    stopped = start_epoch >= config.epochs or (bad_epochs >= config.patience and start_epoch > 0)
-    bar = tqdm(total=config.epochs, initial=start_epoch, disable=not progress, desc=f"{plant.name}/{kind}",
-               unit="epoch", dynamic_ncols=True)
-    epoch = start_epoch
-    t0 = time.perf_counter()
-    while not stopped and epoch < config.epochs:
-        model.train()
-        perm = torch.randperm(n_train, generator=gen)[:per_epoch]
-        sums = {"total": 0.0, "latent": 0.0, "state": 0.0, "control": 0.0}
-        for b in range(n_batches):
-            batch = train_idx_t[perm[b * config.batch_size : (b + 1) * config.batch_size]]
-            x, u = gather_windows(S, U, batch, Np)
-            loss, parts = model.loss(x, u, config.latent_weight, config.state_weight, config.control_weight)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            for k in sums:
-                sums[k] += parts.get(k, 0.0) / n_batches
-        model.eval()
-        val_err, _, _ = prediction_error_curve(model, x_val, u_val)
-        epoch += 1
-        if on_epoch is not None:
-            on_epoch(epoch, model, val_err)
-        history["train_loss"].append(sums["total"])
-        history["latent"].append(sums["latent"])
-        history["state"].append(sums["state"])
-        history["control"].append(sums["control"])
-        history["val_error"].append(val_err if math.isfinite(val_err) else float("nan"))
-        improved = val_err < best_val
-        if improved:
-            best_val, best_epoch, bad_epochs = val_err, epoch, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-            best_model = KoopmanModel(mcfg, mean, std)
-            best_model.load_state_dict(best_state)
-            save_checkpoint(directory, best_model, dict(meta_base, best_epoch=best_epoch, best_val_error=best_val,
-                                                        epochs_run=epoch, history=history, finished=False))
-        else:
-            bad_epochs += 1
-        atomic_torch_save(resume_path, {
-            "run_key": json.dumps(run_key),
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "generator": _rng_state_bytes(gen),
-            "history": json.dumps(history),
-            "best_val": best_val,
-            "best_epoch": best_epoch,
-            "epoch": epoch,
-            "bad_epochs": bad_epochs,
-            "best_state": best_state if best_state is not None else model.state_dict(),
-        })
-        bar.update(1)
-        bar.set_postfix(loss=f"{sums['total']:.3g}", val=f"{val_err:.3g}", best=best_epoch)
-        if bad_epochs >= config.patience:
-            stopped = True
-    bar.close()
-    if best_state is None:
-        raise ConfigError("training produced no finite validation error; nothing was saved")
-
-    best_model = KoopmanModel(mcfg, mean, std)
-    best_model.load_state_dict(best_state)
-    best_model.eval()
-    _, mse_curve, err_curve = prediction_error_curve(best_model, x_val, u_val)
+        state = new_run_state(mcfg, windows, config, dev)
+        run_key = {
+            "plant_sha256": plant.file_sha256,
+            "kind": kind,
+            "data_sha256": data_sha256,
+            "config": {k: v for k, v in config.to_dict().items() if k not in ("epochs", "patience")},
+        }
+        if resume:
+            load_resume(directory / RESUME_FILE, run_key, state)
+        meta_base = {
+            "plant": plant.name,
+            "plant_sha256": plant.file_sha256,
+            "plant_xml": str(getattr(plant, "xml_path", "")),
+            "data_sha256": data_sha256,
+            "data_meta": data_meta or {},
+            "n_trajectories": int(states.shape[0]),
+            "n_train_windows": int(windows.train_idx.shape[0]),
+            "n_val_windows": int(windows.x_val.shape[0]),
+            "val_horizon": int(windows.val_h),
+            "train_config": config.to_dict(),
+            "training_device": device_description(dev),
+            "loss": "sum_k MSE(z_k, z_hat_k) * latent_weight + sum_k MSE(x_n,k, x_hat_n,k) * state_weight"
+            + (" + MSE(u, g_rho(g_mu(u))) * control_weight" if kind == "proposed" else ""),
+        }
+        t0 = time.perf_counter()
+        run_epochs(state, windows, config, directory, run_key, meta_base, progress, on_epoch,
+                   desc=f"{plant.name}/{kind}")
+        if state.best_state is None:
+            raise ConfigError("training produced no finite validation error; nothing was saved")
+        best_model = KoopmanModel(mcfg, windows.mean, windows.std)
+        best_model.load_state_dict(state.best_state)
+        best_model.eval()
+        _, mse_curve, err_curve = prediction_error_curve(
+            best_model, windows.x_val.cpu(), windows.u_val.cpu())
     save_checkpoint(directory, best_model, dict(
-        meta_base, best_epoch=best_epoch, best_val_error=best_val, epochs_run=epoch, history=history,
-        finished=True, val_mse_by_step=mse_curve.tolist(), val_error_by_step=err_curve.tolist(),
-        train_seconds_last_session=time.perf_counter() - t0,
+        meta_base, best_epoch=state.best_epoch, best_val_error=state.best_val, epochs_run=state.epoch,
+        history=state.history, finished=True, val_mse_by_step=mse_curve.tolist(),
+        val_error_by_step=err_curve.tolist(), train_seconds_last_session=time.perf_counter() - t0,
     ))
-    _plot(directory, history, err_curve, kind, plant.name)
-    return TrainResult(directory, best_epoch, best_val, epoch, history)
+    _plot(directory, state.history, err_curve, kind, plant.name)
+    return TrainResult(directory, state.best_epoch, state.best_val, state.epoch, state.history)
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -383,7 +546,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=None, help="maximum epochs")
     parser.add_argument("--seed", type=int, default=None, help="seed (init, split, shuffling)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT/<model>/")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--device", default="auto", choices=DEVICES,
+                        help="auto: CUDA when torch sees it, else the CPU (default auto)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads (default: the cores this process may use, "
+                             f"{available_cores()} here); the CPU result bits depend on this number")
     parser.add_argument("--save-data", default=None, help="also write the collected dataset to this .npz")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -401,9 +568,10 @@ def run(args: argparse.Namespace) -> int:
     _positive("--threads", args.threads)
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    device = resolve_device(args.device)
     plant = load_plant(args.plant)
     config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads if args.threads is not None else available_cores())
     if args.data is not None:
         from training.collect import load_dataset
 
@@ -420,7 +588,8 @@ def run(args: argparse.Namespace) -> int:
             save_dataset(args.save_data, ds)
     meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)
     res = train(plant, args.model, config, args.out, ds.states, ds.actions, data_sha, meta,
-                resume=args.resume, progress=not args.no_progress)
+                resume=args.resume, progress=not args.no_progress, device=device)
     print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "
-          f"held-out state MSE {res.best_val:.4g} -> {res.directory}")
+          f"held-out state MSE {res.best_val:.4g} on {device.type} ({torch.get_num_threads()} CPU threads) "
+          f"-> {res.directory}")
     return 0

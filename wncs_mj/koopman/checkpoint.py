@@ -115,8 +115,13 @@ def check_plant(meta: dict[str, Any], plant: Any, directory: str | os.PathLike[s
         )
 
 
-def load_checkpoint(directory: str | os.PathLike[str], plant: Any) -> tuple[KoopmanModel, dict[str, Any]]:
-    """Load (model in eval mode, meta) from ``directory`` for ``plant``.
+def load_checkpoint(
+    directory: str | os.PathLike[str], plant: Any, device: str | torch.device = "cpu"
+) -> tuple[KoopmanModel, dict[str, Any]]:
+    """Load (model in eval mode on ``device``, meta) from ``directory`` for ``plant``.
+
+    ``model.pt`` always holds CPU tensors (:func:`save_checkpoint`), and it is read with
+    ``map_location="cpu"``, so a checkpoint trained on any device loads on any other.
 
     Raises CheckpointError if the directory or a file is missing, a file is corrupt or
     does not match the sha256 recorded in meta.json, or the checkpoint belongs to
@@ -146,4 +151,4 @@ def load_checkpoint(directory: str | os.PathLike[str], plant: Any) -> tuple[Koop
             f"plant {plant.name!r} has {plant.state_dim}/{plant.control_dim}"
         )
     model.eval()
-    return model, meta
+    return model.to(device), meta

@@ -304,10 +304,11 @@ class KoopmanModel(nn.Module):
 
     @torch.no_grad()
     def predict_numpy(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """numpy wrapper of :meth:`predict` (float64 out)."""
-        x = torch.as_tensor(np.asarray(x0), dtype=torch.float32)
-        uu = torch.as_tensor(np.asarray(u), dtype=torch.float32)
-        return self.predict(x, uu).double().numpy()
+        """numpy wrapper of :meth:`predict` (float64 out; runs on the model's device)."""
+        dev = self.state_mean.device
+        x = torch.as_tensor(np.asarray(x0), dtype=torch.float32, device=dev)
+        uu = torch.as_tensor(np.asarray(u), dtype=torch.float32, device=dev)
+        return self.predict(x, uu).double().cpu().numpy()
 
     def latent_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """(A (q, q), B (q, q')) of z' = A z + B w, float64 numpy copies."""
