@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import types
 
 import numpy as np
@@ -125,3 +126,140 @@ def test_cli_fit_error_missing_or_corrupt_checkpoint(tmp_path, capsys) -> None:
     assert main(["fit-error", "--checkpoint", str(tmp_path / "bad")]) == 2
     assert "corrupt" in capsys.readouterr().err
     assert main(["fit-error", "--checkpoint", str(tmp_path / "bad"), "--samples", "0"]) == 2
+
+
+# ----------------------------------------------------------------------------- device and threads
+def _state_dict(directory) -> dict[str, torch.Tensor]:
+    return torch.load(directory / "model.pt", weights_only=True)["state_dict"]
+
+
+def test_device_cpu_and_auto_without_cuda(tmp_path, monkeypatch) -> None:
+    from training.train import resolve_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto") == torch.device("cpu")
+    with pytest.raises(ConfigError, match="--device cuda: .*sees no CUDA device"):
+        resolve_device("cuda")
+    with pytest.raises(ConfigError, match="accepted are auto, cpu, cuda"):
+        resolve_device("tpu")
+    x, u = data()
+    cfg = TrainConfig(**{**TINY.to_dict(), "hidden": (16,), "epochs": 2})
+    a = train(plant2(), "dkac", cfg, tmp_path / "cpu", x, u, "e" * 64, progress=False, device="cpu")
+    b = train(plant2(), "dkac", cfg, tmp_path / "auto", x, u, "e" * 64, progress=False, device="auto")
+    sa, sb = _state_dict(a.directory), _state_dict(b.directory)
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    meta = json.loads((b.directory / "meta.json").read_text())
+    assert meta["training_device"]["device"] == "cpu"
+    assert meta["training_device"]["torch_threads"] == torch.get_num_threads()
+
+
+def test_cli_cuda_absent_is_one_line(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "o"), "--device", "cuda"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--device cuda" in err and "cpu, auto" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_threads_default_to_the_available_cores(tmp_path) -> None:
+    from training.collect import collect, save_dataset
+    from training.train import available_cores
+    from wncs_mj.plants import load_plant
+
+    ds = collect(load_plant("cartpole"), 20, 12, seed=0, progress=False)
+    save_dataset(tmp_path / "d.npz", ds)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(max(1, available_cores() + 1))  # so the default really has to set it
+        rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "o"),
+                   "--data", str(tmp_path / "d.npz"), "--epochs", "1", "--horizon", "5", "--device", "cpu",
+                   "--no-progress"])
+        threads = json.loads((tmp_path / "o" / "dkuc" / "meta.json").read_text())["training_device"]["torch_threads"]
+    finally:
+        torch.set_num_threads(before)
+    assert rc == 0
+    assert threads == available_cores()
+
+
+def _other_device() -> torch.device:
+    return torch.device("cuda") if torch.cuda.is_available() else torch.device("cpu")
+
+
+def test_checkpoint_loads_and_predicts_identically_on_the_device_torch_reports(tmp_path) -> None:
+    from wncs_mj.koopman.checkpoint import load_checkpoint
+
+    x, u = data()
+    cfg = TrainConfig(**{**TINY.to_dict(), "hidden": (16,), "epochs": 2})
+    res = train(plant2(), "proposed", cfg, tmp_path, x, u, "e" * 64, progress=False, device="cpu")
+    on_cpu, _ = load_checkpoint(res.directory, plant2(), device="cpu")
+    dev = _other_device()
+    other, _ = load_checkpoint(res.directory, plant2(), device=dev)
+    assert other.state_mean.device.type == dev.type
+    sa, sb = on_cpu.state_dict(), other.state_dict()
+    assert all(torch.equal(sa[k], sb[k].cpu()) for k in sa)
+    pa = on_cpu.predict_numpy(x[:8, 0], u[:8, :10])
+    pb = other.predict_numpy(x[:8, 0], u[:8, :10])
+    if dev.type == "cpu":
+        np.testing.assert_array_equal(pa, pb)
+    else:  # different kernels: the same weights, predictions to float32 rounding
+        np.testing.assert_allclose(pa, pb, rtol=1e-5, atol=1e-6)
+    # the comparison can fail: another seed predicts differently
+    cfg1 = TrainConfig(**{**cfg.to_dict(), "hidden": (16,), "seed": 1})
+    res1 = train(plant2(), "proposed", cfg1, tmp_path / "s1", x, u, "e" * 64, progress=False, device="cpu")
+    m1, _ = load_checkpoint(res1.directory, plant2(), device="cpu")
+    assert not np.array_equal(m1.predict_numpy(x[:8, 0], u[:8, :10]), pa)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device; torch sees none here")
+def test_cuda_training_is_deterministic_and_loads_on_cpu(tmp_path) -> None:
+    from wncs_mj.koopman.checkpoint import load_checkpoint
+
+    x, u = data()
+    a = train(plant2(), "dkac", TINY, tmp_path / "a", x, u, "e" * 64, progress=False, device="cuda")
+    b = train(plant2(), "dkac", TINY, tmp_path / "b", x, u, "e" * 64, progress=False, device="cuda")
+    sa, sb = _state_dict(a.directory), _state_dict(b.directory)
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert a.history == b.history
+    meta = json.loads((a.directory / "meta.json").read_text())
+    assert meta["training_device"]["device"] == "cuda"
+    on_cpu, _ = load_checkpoint(a.directory, plant2(), device="cpu")
+    on_gpu, _ = load_checkpoint(a.directory, plant2(), device="cuda")
+    np.testing.assert_allclose(on_cpu.predict_numpy(x[:8, 0], u[:8, :10]),
+                               on_gpu.predict_numpy(x[:8, 0], u[:8, :10]), rtol=1e-5, atol=1e-6)
+
+
+def test_train_all_runs_one_process_per_pair(tmp_path, capsys) -> None:
+    from training.train_all import main as train_all_main
+
+    rc = train_all_main(["--preset", "quick", "--out", str(tmp_path / "ck"), "--jobs", "2", "--threads", "1",
+                         "--device", "cpu", "--plants", "cartpole", "--models", "dkuc,dkac", "--epochs", "1",
+                         "--log-dir", str(tmp_path / "logs")])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert sorted(line.split()[1] for line in out.splitlines()) == ["cartpole/dkac", "cartpole/dkuc"]
+    for m in ("dkuc", "dkac"):
+        meta = json.loads((tmp_path / "ck" / "cartpole" / m / "meta.json").read_text())
+        assert meta["finished"] and meta["epochs_run"] == 1
+        assert meta["training_device"] == {**meta["training_device"], "device": "cpu", "torch_threads": 1}
+        assert (tmp_path / "logs" / f"train_cartpole_{m}.log").is_file()
+
+
+def test_train_all_resumes_and_refuses_bad_settings(tmp_path, capsys, monkeypatch) -> None:
+    from training.train_all import TrainAllConfig, main as train_all_main, train_command
+
+    cfg = TrainAllConfig(("cartpole",), ("dkuc",), "quick", tmp_path, 1, 1, "cpu", 0, tmp_path / "logs")
+    assert "--resume" not in train_command(cfg, "cartpole", "dkuc")
+    (tmp_path / "cartpole" / "dkuc").mkdir(parents=True)
+    (tmp_path / "cartpole" / "dkuc" / "resume.pt").write_bytes(b"")
+    assert "--resume" in train_command(cfg, "cartpole", "dkuc")
+    with pytest.raises(ConfigError, match="jobs=0"):
+        TrainAllConfig(("cartpole",), ("dkuc",), "quick", tmp_path, 0, 1, "cpu", 0, tmp_path)
+    with pytest.raises(ConfigError, match="model='koop'"):
+        TrainAllConfig(("cartpole",), ("koop",), "quick", tmp_path, 1, 1, "cpu", 0, tmp_path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert train_all_main(["--out", str(tmp_path / "o"), "--device", "cuda"]) == 2
+    err = capsys.readouterr().err
+    assert "--device cuda" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

@@ -24,14 +24,13 @@ MODELS="proposed dkac dkuc"
 
 jobs_list() { for p in $PLANTS; do for m in $MODELS; do echo "$p $m"; done; done; }
 
-# 1. train (each: wncs train --plant P --model M --preset quick --seed 0 --out checkpoints/P)
+# 1. train (each: wncs train --plant P --model M --preset quick --seed 0 --out checkpoints/P
+#    --device cpu --threads 1; one process per pair, JOBS at a time: training/train_all.py).
 # A run that was interrupted (its resume.pt exists) continues where it stopped (--resume
-# gives exactly the uninterrupted result).
-jobs_list | xargs -P "$JOBS" -L 1 sh -c '
-  RESUME=""; [ -f "$OUT_ROOT/$0/$1/resume.pt" ] && RESUME="--resume"
-  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "$OUT_ROOT/$0" $RESUME \
-    --threads 1 --no-progress > "$LOG_DIR/train_$0_$1.log" 2>&1 \
-  && echo "trained $0/$1" || { echo "FAILED train $0/$1 (see $LOG_DIR/train_$0_$1.log)"; exit 255; }'
+# gives exactly the uninterrupted result). --threads 1 --device cpu: the CPU result bits
+# depend on the thread count, and these are the settings the shipped checkpoints used.
+python -m training.train_all --preset quick --seed 0 --out "$OUT_ROOT" --jobs "$JOBS" \
+  --device cpu --threads 1 --plants "${PLANTS// /,}" --models "${MODELS// /,}" --log-dir "$LOG_DIR"
 
 # 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0)
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
