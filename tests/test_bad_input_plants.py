@@ -3,6 +3,7 @@ the value and what is accepted, exit status 2, no output file left behind."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -32,14 +33,14 @@ CASES = {
     "malformed": (lambda t: _write(t, "<mujoco><worldbody><body></mujoco>"), "cannot load MJCF"),
     "no_actuators": (lambda t: _mjcf(t, actuator=""), "has no actuators"),
     "unknown_transmission": (lambda t: _mjcf(t, '<text name="transmission" data="sigmoid"/>'),
-                             "unknown transmission 'sigmoid': accepted cubic, identity, tanh"),
+                             "unknown transmission 'sigmoid': use one of cubic, identity, tanh"),
     "target_length": (lambda t: _mjcf(t, '<numeric name="target_state" data="0 0 0"/>'),
-                      "target_state.*has 3 values: accepted 2"),
+                      "target_state.*has 3 values: declare 2"),
     "weights_length": (lambda t: _mjcf(t, '<numeric name="state_weights" data="1 1 1"/>'),
-                       "state_weights.*has 3 values: accepted 2 \\(diagonal\\) or 4"),
+                       "state_weights.*has 3 values: declare 2 \\(diagonal\\) or 4"),
     "control_weights_length": (
         lambda t: _mjcf(t, '<numeric name="control_weights" data="1 1"/>'),
-        "control_weights.*has 2 values: accepted 1 \\(diagonal\\) or 1"),
+        "control_weights.*has 2 values: declare 1 \\(diagonal\\) or 1"),
     "unholdable_target": (
         lambda t: _mjcf(t, '<numeric name="target_state" data="1.0 0"/>'
                            '<text name="transmission" data="tanh"/>'),
@@ -70,8 +71,8 @@ def test_bad_plant_file(case, tmp_path, capsys):
                "--out", str(out), "--no-progress"])
     assert rc == 2
     err = _one_line_error(capsys)
-    assert str(xml.name) in err and "accepted" in err
-    import re
+    # One style: what is wrong, then (after ": ") what would work.
+    assert str(xml.name) in err and re.search(r": (use|declare|give|widen) ", err), err
     assert re.search(pattern, err), err
     assert not out.exists()
     with pytest.raises(PlantError):
@@ -122,5 +123,5 @@ def test_no_survivors_leaves_no_file(tmp_path, capsys):
     rc = main(["collect", "--plant", "double_pendulum_tanh", "--trajectories", "5",
                "--steps", "400", "--out", str(out), "--no-progress"])
     assert rc == 2
-    assert "accepted fewer steps" in _one_line_error(capsys)
+    assert "would work: --steps" in _one_line_error(capsys)
     assert not out.exists()

@@ -37,7 +37,7 @@ def test_dataset_is_real_physics_within_bounds(cubic, small):
     m = small.meta
     assert m["n_trajectories"] == 300 and m["plant_sha256"] == cubic.file_sha256
     assert m["dropped"] == m["dropped_nonfinite"] + m["dropped_beyond_bound"]
-    assert m["n_trajectories"] + m["dropped"] <= m["attempted"]
+    assert m["n_trajectories"] + m["dropped"] == m["attempted"]
 
 
 def test_actions_cover_limits_fold_and_equilibrium(cubic):
@@ -65,11 +65,11 @@ def test_same_seed_same_data_any_thread_count(cubic, small):
 
 
 def test_diverged_rollouts_are_dropped_and_counted(cubic):
-    ds = collect(cubic, 100, 40, seed=0, progress=False, max_attempts_factor=2)
-    assert ds.meta["dropped_beyond_bound"] > 0       # 0.8 s: many fall
+    ds = collect(cubic, 100, 30, seed=0, progress=False, max_attempts_factor=4)
+    assert ds.meta["dropped_beyond_bound"] > 0       # 0.6 s: many fall
     assert not cubic.is_diverged(ds.states).any()
-    assert ds.states.shape[0] == ds.meta["n_trajectories"] <= 100
-    with pytest.raises(DatasetError, match="accepted fewer steps"):
+    assert ds.states.shape[0] == ds.meta["n_trajectories"] == 100
+    with pytest.raises(DatasetError, match="would work: --steps"):
         collect(cubic, 50, 300, seed=0, progress=False, max_attempts_factor=1)
     keep_all = collect(cubic, 20, 300, seed=0, progress=False, divergence_factor=math.inf)
     assert keep_all.states.shape == (20, 301, 4)

@@ -401,11 +401,16 @@ def test_user_mjcf_gets_documented_defaults(tmp_path: Path):
     assert p.state_names == ("shoulder", "dshoulder", "ext", "dext")
     assert p.n_substeps == 4  # 0.02 s / 0.005 s
     np.testing.assert_array_equal(p.target_state, np.zeros(4))
-    np.testing.assert_array_equal(p.state_weights, np.eye(4))
-    np.testing.assert_array_equal(p.control_weights, np.eye(2))
+    # Per joint type: hinge 0.5 rad / slide 1.0 m, rates 5; each bound costs 1 in Q.
+    np.testing.assert_array_equal(p.divergence_bound, [0.5, 5.0, 1.0, 5.0])
+    np.testing.assert_allclose(p.state_weights, np.diag([4.0, 0.04, 1.0, 0.04]))
+    # Control weights from the half-range of the limits: a full-range command costs 1.
+    np.testing.assert_allclose(p.control_weights, np.diag([0.25, 1.0]))
     np.testing.assert_array_equal(p.control_low, [-2, -1])
     np.testing.assert_array_equal(p.control_high, [2, 1])
-    np.testing.assert_allclose(p.initial_state_high - p.initial_state_low, 0.02)
+    np.testing.assert_allclose(p.initial_state_high - p.initial_state_low, 0.1)
+    np.testing.assert_allclose(p.settle_tolerance, 0.02)
+    assert set(p.provenance.values()) == {"default"}
     # Hanging at rest needs a pushing force on the slide against gravity: mj_inverse.
     d = mujoco.MjData(p.model)
     p.write_state(d, p.target_state)

@@ -78,6 +78,18 @@ XML = """
 def zoo_path(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("zoo") / "zoo.xml"
     path.write_text(XML)
+    # Free and ball joints have no default scales: declare them in a side-car (issue 9).
+    import json
+
+    import mujoco
+    m = mujoco.MjModel.from_xml_path(str(path))
+    x0 = []
+    for j in range(m.njnt):
+        q_end = m.jnt_qposadr[j + 1] if j + 1 < m.njnt else m.nq
+        v_end = m.jnt_dofadr[j + 1] if j + 1 < m.njnt else m.nv
+        x0 += list(m.qpos0[m.jnt_qposadr[j]:q_end]) + [0.0] * int(v_end - m.jnt_dofadr[j])
+    path.with_name("zoo.wncs.json").write_text(json.dumps(
+        {"initial_state_low": x0, "initial_state_high": x0, "divergence_bound": [1e3] * len(x0)}))
     return path
 
 

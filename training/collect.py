@@ -26,7 +26,9 @@ Divergence: these plants are unstable, and random actions make them fall within 
 0.5 s (measured: median first divergence at step 31-41 for the pendulums, 19-24 for the
 cartpole). A rollout that leaves ``divergence_factor * plant.divergence_bound`` (or is
 non-finite) anywhere is dropped and counted, never written; batches are drawn until
-``n_trajectories`` survive or ``max_attempts_factor * n_trajectories`` rollouts were tried.
+``n_trajectories`` survive; exactly that many are written, or collection fails (as soon as
+the survival seen shows ``max_attempts_factor * n_trajectories`` tries cannot suffice)
+with settings that would work. ``kept + dropped == attempted`` in the meta.
 Hence the ``quick`` preset uses short trajectories (25 steps = 0.5 s). The ``paper``
 preset (5000 x 2000 steps, the paper's protocol) keeps every finite rollout
 (``divergence_factor = inf``): all of them fall and swing through the hanging position.
@@ -168,12 +170,49 @@ def random_actions(plant: Plant, rng: np.random.Generator, n: int, n_steps: int,
     return np.clip(u, lo, hi)
 
 
+def _first_exit(x: np.ndarray, target: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """(n,) int: the first step (0..T) at which each rollout x (n, T+1, D) is non-finite or
+    beyond ``bound``; T+1 for a rollout that never leaves."""
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.isfinite(x).all(axis=2) & np.all(np.abs(x - target) <= bound, axis=2))
+    any_bad = bad.any(axis=1)
+    return np.where(any_bad, bad.argmax(axis=1), x.shape[1])
+
+
+def _what_would_work(plant: Plant, config: CollectConfig, exits: np.ndarray,
+                     n_finite: int) -> str:
+    """Concrete settings under which ``config`` would succeed, from the exit steps seen."""
+    want, cap = config.n_trajectories, config.max_attempts_factor * config.n_trajectories
+    need = min(1.0, 1.5 * want / cap)  # survival rate that reaches N with a margin
+    options = []
+    horizons = [t for t in range(1, config.n_steps) if np.mean(exits > t) >= need]
+    if horizons:
+        options.append(f"--steps {horizons[-1]} (about {np.mean(exits > horizons[-1]):.0%} "
+                       f"survive that long)")
+    rate = float(np.mean(exits > config.n_steps))
+    feasible = int(rate * cap / 1.5)
+    if feasible >= 1:
+        options.append(f"--trajectories {feasible}")
+    if math.isfinite(config.divergence_factor) and n_finite >= need * exits.size:
+        options.append("--preset paper (keeps every finite rollout)")
+    return ", or ".join(options) if options else (
+        "declare a smaller initial_state box or a wider divergence_bound for the plant")
+
+
 def collect_with_config(plant: Plant, config: CollectConfig,
                         progress: bool = True) -> Dataset:
-    """Collect ``config.n_trajectories`` surviving rollouts (fewer if the attempt cap is hit).
+    """Collect exactly ``config.n_trajectories`` surviving rollouts, or raise.
+
+    Rollouts are judged in the order they are drawn; ``attempted`` counts those judged
+    (up to the one that completes N; the rest of that last batch is simulated but never
+    judged), so ``n_trajectories + dropped == attempted`` always. After every batch, if
+    even an optimistic survival rate ((survivors + 3) / judged, a rule-of-three upper
+    bound) cannot reach N within ``max_attempts_factor * N`` tries, collection stops at
+    once (after the first batch: seconds) instead of drawing the rest.
 
     Raises:
-        DatasetError: no rollout survived (the message says how to get some).
+        DatasetError: N cannot be reached under the drop rule; the message says what
+            would work (fewer steps, fewer trajectories, or the paper preset).
     """
     from tqdm import tqdm
 
@@ -182,7 +221,8 @@ def collect_with_config(plant: Plant, config: CollectConfig,
     want, cap = config.n_trajectories, config.max_attempts_factor * config.n_trajectories
     kept_x: list[np.ndarray] = []
     kept_u: list[np.ndarray] = []
-    kept = attempted = nonfinite = beyond = 0
+    exits: list[np.ndarray] = []
+    kept = attempted = nonfinite = beyond = survivors = 0
     bar = tqdm(total=want, desc=f"collect {plant.name}", unit="traj", disable=not progress,
                file=sys.stderr)
     try:
@@ -197,32 +237,48 @@ def collect_with_config(plant: Plant, config: CollectConfig,
             x0 = initial_states(plant, rng, n, config.state_widen)
             u = random_actions(plant, rng, n, config.n_steps, config)
             x = plant.rollout(x0, u)
-            attempted += n
             finite = np.all(np.isfinite(x), axis=(1, 2))
             with np.errstate(invalid="ignore"):
                 inside = np.all(np.abs(x - plant.target_state) <= bound, axis=(1, 2))
             ok = finite & inside
-            nonfinite += int((~finite).sum())
-            beyond += int((finite & ~inside).sum())
-            take = np.flatnonzero(ok)[: want - kept]
+            ok_idx = np.flatnonzero(ok)
+            take = ok_idx[: want - kept]
+            # Judge rollouts in order up to the one completing N (all of them otherwise).
+            judged = int(take[-1]) + 1 if take.size == want - kept else n
+            attempted += judged
+            survivors += int(ok[:judged].sum())
+            nonfinite += int((~finite[:judged]).sum())
+            beyond += int((finite & ~inside)[:judged].sum())
+            exits.append(_first_exit(x[:judged], plant.target_state, bound))
             if take.size:
                 kept_x.append(x[take])
                 kept_u.append(u[take])
                 kept += take.size
                 bar.update(take.size)
             bar.set_postfix(dropped=nonfinite + beyond)
+            optimistic = min(1.0, (survivors + 3) / attempted)
+            if kept < want and kept + optimistic * (cap - attempted) < want:
+                break
     finally:
         bar.close()
-    if kept == 0:
+    if kept < want:
+        seen = np.concatenate(exits)
         raise DatasetError(
-            f"no rollout of {config.n_steps} steps stayed within {config.divergence_factor} x "
-            f"the divergence bound of {plant.name} in {attempted} tries (random actions make "
-            f"these plants fall within about 0.5 s): accepted fewer steps (e.g. --steps 25) "
-            f"or the paper preset, which keeps every finite rollout")
+            f"{plant.name}: {survivors} of {attempted} rollouts of {config.n_steps} steps "
+            f"stayed within {config.divergence_factor} x the divergence bound, so "
+            f"{want} trajectories cannot be had within {cap} tries "
+            f"(max_attempts_factor {config.max_attempts_factor} x {want}); would work: "
+            f"{_what_would_work(plant, config, seen, attempted - nonfinite)}")
     meta = {
         "plant": plant.name,
         "plant_file": plant.xml_path.name,
         "plant_sha256": plant.file_sha256,
+        "plant_mjcf_sha256": plant.mjcf_sha256,
+        "plant_spec": plant.spec,
+        "plant_spec_sha256": plant.spec_sha256,
+        "plant_spec_file": str(plant.spec_path) if plant.spec_path else None,
+        "plant_provenance": dict(plant.provenance),
+        "target_state": plant.target_state.tolist(),
         "dt": plant.control_period_s,
         "transmission": plant.transmission.name,
         "state_names": list(plant.state_names),
@@ -349,6 +405,8 @@ def load_dataset(path: str | os.PathLike[str], plant: Plant | None = None) -> Da
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", required=True,
                         help="registered plant name or path to an MJCF file")
+    parser.add_argument("--plant-spec", default=None, metavar="SPEC.json",
+                        help="side-car spec for the plant (default: FILE.wncs.json beside it)")
     parser.add_argument("--out", required=True, help="output FILE.npz")
     parser.add_argument("--preset", default="quick", choices=list(PRESETS),
                         help="sizes and drop rule (default quick: 4000 x 25 steps)")
@@ -369,11 +427,11 @@ def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
         check_int("--threads", args.threads, 1)
     _check_out_path(out)
-    plant = load_plant(args.plant, nthread=args.threads)
+    plant = load_plant(args.plant, nthread=args.threads, spec=args.plant_spec)
     dataset = collect_with_config(plant, config, progress=not args.no_progress)
     save_dataset(out, dataset)
     m = dataset.meta
     print(f"{plant.name}: kept {m['n_trajectories']} of {m['attempted']} rollouts x "
-          f"{m['n_steps']} steps (dropped {m['dropped_nonfinite']} non-finite, "
+          f"{m['n_steps']} steps (dropped {m['dropped']}: {m['dropped_nonfinite']} non-finite, "
           f"{m['dropped_beyond_bound']} beyond the bound) -> {out}")
     return 0

@@ -39,6 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
             cmd.set_defaults(_module=None)
             continue
         module.add_arguments(cmd)
+        options = {o for a in cmd._actions for o in a.option_strings}
+        if "--plant" in options and "--plant-spec" not in options:
+            cmd.add_argument("--plant-spec", default=None, metavar="SPEC.json",
+                             help="side-car spec for --plant (default: FILE.wncs.json beside it)")
         cmd.set_defaults(_module=module)
     return parser
 
@@ -51,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wncs {args.command}: not available in this build", file=sys.stderr)
         return 2
     try:
+        if getattr(args, "plant", None) is not None:
+            from wncs_mj.plants import use_spec
+
+            use_spec(args.plant, getattr(args, "plant_spec", None))
         return int(args._module.run(args) or 0)
     except WncsError as exc:
         print(f"wncs {args.command}: error: {exc}", file=sys.stderr)

@@ -9,18 +9,27 @@ name                      kind / length   meaning (default when undeclared)
                                           (default ``identity``)
 ``control_period_s``      numeric, 1      one control step, a whole multiple of the MJCF
                                           ``timestep`` (default 0.02 s)
-``target_state``          numeric, D      x0 (default: qpos0 with zero velocity)
-``state_weights``         numeric, D/D*D  Q, diagonal or full row-major (default identity)
-``control_weights``       numeric, D'/D'^2  R (default identity)
+``target_state``          numeric, D      x0 (default: qpos0 at rest if the actuators can hold
+                                          it, else the nearest holdable rest pose, found by
+                                          :func:`~wncs_mj.plants.equilibrium.find_equilibrium`)
+``state_weights``         numeric, D/D*D  Q, diagonal or full row-major (default
+                                          diag(1 / divergence_bound^2): every entry's bound
+                                          costs 1)
+``control_weights``       numeric, D'/D'^2  R (default diag(1 / half-width of [control_low,
+                                          control_high])^2: a full-range command costs 1)
 ``control_low/high``      numeric, D'     admissible u before h (default: the actuator's
                                           ctrlrange if limited, else [-1, 1])
-``initial_state_low/high`` numeric, D     evaluation's initial-state box, absolute
-                                          (default x0 -+ 0.01 in every entry)
+``initial_state_low/high`` numeric, D     evaluation's initial-state box, absolute (default
+                                          x0 -+ the per-joint-type half-width)
 ``divergence_bound``      numeric, D      |x - x0| > bound in any entry => diverged
-                                          (default 1.0 in every entry)
-``settle_tolerance``      numeric, D      used by :meth:`Plant.is_stabilised` (default: the
-                                          half-widths of the initial-state box)
+                                          (default: per joint type)
+``settle_tolerance``      numeric, D      used by :meth:`Plant.is_stabilised` (default 0.4 x
+                                          the half-widths of the initial-state box)
 ========================  ==============  =====================================================
+
+Per-joint-type defaults (hinge in rad, slide in m, kept inside the joint ranges; free and
+ball joints must declare them): :mod:`wncs_mj.plants.equilibrium`. Every key may also come
+from a side-car spec (:mod:`wncs_mj.plants.spec`); ``<custom>`` wins where both declare it.
 
 State x (length D = nq + nv) is, per joint in MJCF order, its qpos entries then its qvel
 entries: the pendulum is [theta1, dtheta1, theta2, dtheta2], the cartpole
@@ -38,20 +47,23 @@ import os
 import threading
 import weakref
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 
 from wncs_mj.errors import ConfigError, PlantError
+from wncs_mj.plants.equilibrium import default_scales, find_equilibrium, force_balance
+from wncs_mj.plants.spec import SPEC_KEYS, custom_numeric, custom_text, load_side_car
 from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission
 
-__all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "DEFAULT_INITIAL_HALF_WIDTH",
-           "DEFAULT_DIVERGENCE_BOUND", "SETTLE_FRACTION"]
+__all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "SETTLE_TOLERANCE_OF_HALF_WIDTH",
+           "SETTLE_FRACTION"]
 
 DEFAULT_CONTROL_PERIOD_S = 0.02
-DEFAULT_INITIAL_HALF_WIDTH = 0.01
-DEFAULT_DIVERGENCE_BOUND = 1.0
+SETTLE_TOLERANCE_OF_HALF_WIDTH = 0.4
+"""Default settle tolerance as a fraction of the initial-state box half-widths."""
 SETTLE_FRACTION = 0.1
 """Fraction of the final steps over which :meth:`Plant.is_stabilised` checks settling."""
 
@@ -94,21 +106,6 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _text(model: mujoco.MjModel, name: str) -> str | None:
-    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, name)
-    if i < 0:
-        return None
-    adr, size = int(model.text_adr[i]), int(model.text_size[i])
-    return bytes(model.text_data[adr : adr + size]).split(b"\x00", 1)[0].decode()
-
-
-def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray | None:
-    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
-    if i < 0:
-        return None
-    return np.array(model.numeric(i).data, dtype=np.float64)
-
-
 class _StepBuffers:
     """Preallocated arrays of :meth:`Plant.step` for one batch size N."""
 
@@ -125,32 +122,49 @@ class Plant:
 
     Construct with :func:`wncs_mj.plants.load_plant`. All array attributes are float64
     numpy arrays; see ``docs/interfaces.md`` for the contract.
+
+    Identity: ``file_sha256`` is the sha256 of the MJCF bytes when no side-car spec is
+    used (so the shipped plants keep their hash), else the sha256 of
+    ``mjcf_sha256 + ":" + spec_sha256``: datasets, checkpoints and recordings that carry it
+    refuse a plant whose file or spec changed. ``provenance`` maps every key of
+    :data:`~wncs_mj.plants.spec.SPEC_KEYS` to ``declared`` (``<custom>``), ``side-car``,
+    ``default`` or ``found`` (the equilibrium search).
     """
 
     def __init__(self, xml_path: str | os.PathLike[str], name: str | None = None,
-                 nthread: int | None = None) -> None:
+                 nthread: int | None = None,
+                 spec: str | os.PathLike[str] | None = None) -> None:
         path = Path(xml_path)
         if not path.is_file():
-            raise PlantError(f"plant file {str(path)!r} does not exist: accepted a registered "
-                             f"name or a path to an MJCF file")
+            raise PlantError(f"plant file {str(path)!r} does not exist: give a registered "
+                             f"name or the path of an MJCF file")
         try:
             model = mujoco.MjModel.from_xml_path(str(path))
         except Exception as exc:  # mujoco raises ValueError with a multi-line message
             first = " ".join(str(exc).split())
-            raise PlantError(f"cannot load MJCF {str(path)!r}: {first}: accepted a valid MJCF "
+            raise PlantError(f"cannot load MJCF {str(path)!r}: {first}: give a valid MJCF "
                              f"file") from None
         if model.nu == 0:
-            raise PlantError(f"MJCF {str(path)!r} has no actuators: accepted a model with at "
+            raise PlantError(f"MJCF {str(path)!r} has no actuators: give a model with at "
                              f"least one <actuator>")
         # Let a diverging simulation run to inf/nan instead of silently resetting to qpos0,
         # so that divergence is seen by is_diverged.
         model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
         self.xml_path: Path = path.resolve()
-        self.file_sha256: str = hashlib.sha256(path.read_bytes()).hexdigest()
+        self.mjcf_sha256: str = hashlib.sha256(path.read_bytes()).hexdigest()
         self.model: mujoco.MjModel = model
         self.name: str = name if name is not None else path.stem
         self._where = f"plant {self.name!r} ({path.name})"
+        side_car = load_side_car(path, spec)
+        self._side_car = side_car
+        self.spec_path: Path | None = side_car.path if side_car else None
+        self.spec: dict[str, Any] | None = dict(side_car.spec) if side_car else None
+        self.spec_sha256: str | None = side_car.sha256 if side_car else None
+        self.file_sha256: str = self.mjcf_sha256 if side_car is None else hashlib.sha256(
+            f"{self.mjcf_sha256}:{side_car.sha256}".encode()).hexdigest()
+        self.provenance: dict[str, str] = {}
+        self.equilibrium_distance: float = 0.0
 
         self._build_state_maps()
         self.control_names: tuple[str, ...] = tuple(
@@ -161,12 +175,17 @@ class Plant:
         D, Du = self.state_dim, self.control_dim
 
         # Transmission.
-        tname = _text(model, "transmission")
-        tname = "identity" if tname is None else tname.strip()
+        tname, source = custom_text(model, "transmission"), "declared"
+        if tname is None and side_car is not None and "transmission" in side_car.values:
+            tname, source = side_car.values["transmission"], "side-car"
+        if tname is None:
+            tname, source = "identity", "default"
+        tname = tname.strip()
         if tname not in TRANSMISSIONS:
-            raise PlantError(f"{self._where}: unknown transmission {tname!r}: accepted "
+            raise PlantError(f"{self._where}: unknown transmission {tname!r}: use one of "
                              f"{', '.join(sorted(TRANSMISSIONS))}")
         self.transmission: Transmission = TRANSMISSIONS[tname]
+        self.provenance["transmission"] = source
 
         # Control period and sub-steps.
         period = self._declared("control_period_s", 1)
@@ -175,19 +194,11 @@ class Plant:
         ratio = self.control_period_s / model.opt.timestep
         if not np.isfinite(ratio) or ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise PlantError(f"{self._where}: control_period_s {self.control_period_s} is not a "
-                             f"whole multiple of the timestep {model.opt.timestep}: accepted "
+                             f"whole multiple of the timestep {model.opt.timestep}: declare "
                              f"k * timestep, k >= 1")
         self.n_substeps: int = int(round(ratio))
 
-        # Target, weights.
-        tgt = self._declared("target_state", D)
-        if tgt is None:
-            tgt = self.state_from_qpos_qvel(np.array(model.qpos0), np.zeros(model.nv))
-        self.target_state: np.ndarray = tgt
-        self.state_weights: np.ndarray = self._weights("state_weights", D)
-        self.control_weights: np.ndarray = self._weights("control_weights", Du)
-
-        # Control limits.
+        # Control limits (needed by the default control weights).
         lo, hi = self._declared("control_low", Du), self._declared("control_high", Du)
         limited = np.asarray(model.actuator_ctrllimited, dtype=bool)
         rng_lo = np.where(limited, model.actuator_ctrlrange[:, 0], -1.0)
@@ -195,36 +206,54 @@ class Plant:
         self.control_low: np.ndarray = lo if lo is not None else rng_lo.astype(np.float64)
         self.control_high: np.ndarray = hi if hi is not None else rng_hi.astype(np.float64)
         if np.any(self.control_low >= self.control_high):
-            raise PlantError(f"{self._where}: control_low {self.control_low.tolist()} must be "
-                             f"below control_high {self.control_high.tolist()} in every entry")
-
+            raise PlantError(f"{self._where}: control_low {self.control_low.tolist()} is not "
+                             f"below control_high {self.control_high.tolist()} in every entry: "
+                             f"declare limits with low < high")
         self.monotone_control_low: np.ndarray = np.maximum(self.control_low,
                                                            self.transmission.monotone_low)
         self.monotone_control_high: np.ndarray = np.minimum(self.control_high,
                                                             self.transmission.monotone_high)
 
-        # Initial-state box, divergence bound, settle tolerance.
+        # Target: declared, else qpos0 at rest if holdable, else the nearest holdable pose.
+        tgt = self._declared("target_state", D)
+        if tgt is None:
+            qpos, found = find_equilibrium(self)
+            tgt = self.state_from_qpos_qvel(qpos, np.zeros(model.nv))
+            self.provenance["target_state"] = "found" if found else "default"
+            self.equilibrium_distance = float(np.linalg.norm(qpos - model.qpos0))
+        self.target_state: np.ndarray = tgt
+
+        # Initial-state box, divergence bound, settle tolerance: declared, or per joint type.
         lo, hi = self._declared("initial_state_low", D), self._declared("initial_state_high", D)
+        bound = self._declared("divergence_bound", D)
+        scales = default_scales(self)
         self.initial_state_low: np.ndarray = lo if lo is not None \
-            else self.target_state - DEFAULT_INITIAL_HALF_WIDTH
+            else self.target_state - scales.initial_half_width
         self.initial_state_high: np.ndarray = hi if hi is not None \
-            else self.target_state + DEFAULT_INITIAL_HALF_WIDTH
+            else self.target_state + scales.initial_half_width
         if np.any(self.initial_state_low > self.initial_state_high):
             raise PlantError(f"{self._where}: initial_state_low {self.initial_state_low.tolist()} "
-                             f"must not exceed initial_state_high "
-                             f"{self.initial_state_high.tolist()}")
-        bound = self._declared("divergence_bound", D)
+                             f"exceeds initial_state_high {self.initial_state_high.tolist()}: "
+                             f"declare low <= high in every entry")
         self.divergence_bound: np.ndarray = bound if bound is not None \
-            else np.full(D, DEFAULT_DIVERGENCE_BOUND)
+            else scales.divergence_bound
         if np.any(self.divergence_bound <= 0):
             raise PlantError(f"{self._where}: divergence_bound {self.divergence_bound.tolist()} "
-                             f"must be positive in every entry")
+                             f"is not positive in every entry: declare bounds > 0")
         tol = self._declared("settle_tolerance", D)
         self.settle_tolerance: np.ndarray = tol if tol is not None else \
-            0.5 * (self.initial_state_high - self.initial_state_low)
+            SETTLE_TOLERANCE_OF_HALF_WIDTH * 0.5 * (self.initial_state_high
+                                                    - self.initial_state_low)
         if np.any(self.settle_tolerance < 0):
             raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
-                             f"must be non-negative")
+                             f"is negative: declare tolerances >= 0")
+
+        # Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1.
+        self.state_weights: np.ndarray = self._weights(
+            "state_weights", D, np.diag(1.0 / self.divergence_bound ** 2))
+        half_range = 0.5 * (self.control_high - self.control_low)
+        self.control_weights: np.ndarray = self._weights(
+            "control_weights", Du, np.diag(1.0 / half_range ** 2))
 
         # Batched rollout machinery (one MjData per thread, persistent thread pool).
         self.nthread: int = int(nthread) if nthread is not None else _usable_cores()
@@ -248,40 +277,98 @@ class Plant:
         self.holding_control: np.ndarray = self._solve_holding_control()
 
     # ------------------------------------------------------------------ parsing helpers
+    def _raw(self, name: str) -> np.ndarray | None:
+        """The value of ``name``: ``<custom>`` first, then the side-car; records provenance."""
+        value = custom_numeric(self.model, name)
+        if value is not None:
+            self.provenance[name] = "declared"
+            return value
+        if self._side_car is not None and name in self._side_car.values:
+            self.provenance[name] = "side-car"
+            return np.array(self._side_car.values[name], dtype=np.float64)
+        self.provenance[name] = "default"
+        return None
+
+    def _source_text(self, name: str) -> str:
+        where = {"declared": f"<numeric name={name!r}>",
+                 "side-car": f"side-car {name!r} ({self.spec_path})"}
+        return where.get(self.provenance.get(name, ""), name)
+
     def _declared(self, name: str, length: int) -> np.ndarray | None:
-        value = _numeric(self.model, name)
+        value = self._raw(name)
         if value is None:
             return None
         if value.shape != (length,):
-            raise PlantError(f"{self._where}: <numeric name={name!r}> has {value.size} values: "
-                             f"accepted {length}")
+            raise PlantError(f"{self._where}: {self._source_text(name)} has {value.size} values: "
+                             f"declare {length}")
         if not np.all(np.isfinite(value)):
-            raise PlantError(f"{self._where}: <numeric name={name!r}> has non-finite values "
-                             f"{value.tolist()}: accepted finite numbers")
+            raise PlantError(f"{self._where}: {self._source_text(name)} has non-finite values "
+                             f"{value.tolist()}: declare finite numbers")
         return value
 
-    def _weights(self, name: str, n: int) -> np.ndarray:
-        value = _numeric(self.model, name)
+    def _weights(self, name: str, n: int, default: np.ndarray) -> np.ndarray:
+        value = self._raw(name)
         if value is None:
-            return np.eye(n)
+            return default
         if value.size == n:
             w = np.diag(value)
         elif value.size == n * n:
             w = value.reshape(n, n)
         else:
-            raise PlantError(f"{self._where}: <numeric name={name!r}> has {value.size} values: "
-                             f"accepted {n} (diagonal) or {n * n} (full matrix)")
+            raise PlantError(f"{self._where}: {self._source_text(name)} has {value.size} values: "
+                             f"declare {n} (diagonal) or {n * n} (full matrix)")
         if not np.all(np.isfinite(w)) or not np.allclose(w, w.T):
-            raise PlantError(f"{self._where}: {name} must be a finite symmetric matrix, got "
-                             f"{value.tolist()}")
+            raise PlantError(f"{self._where}: {name} {value.tolist()} is not a finite symmetric "
+                             f"matrix: declare a symmetric one")
         eig = np.linalg.eigvalsh(w)
         if name == "control_weights" and eig.min() <= 0:
-            raise PlantError(f"{self._where}: control_weights must be positive definite, "
-                             f"eigenvalues {eig.tolist()}")
+            raise PlantError(f"{self._where}: control_weights have eigenvalues "
+                             f"{eig.tolist()}: declare a positive definite matrix")
         if eig.min() < -1e-12:
-            raise PlantError(f"{self._where}: {name} must be positive semi-definite, "
-                             f"eigenvalues {eig.tolist()}")
+            raise PlantError(f"{self._where}: {name} have eigenvalues {eig.tolist()}: declare a "
+                             f"positive semi-definite matrix")
         return w
+
+    def describe(self) -> dict[str, Any]:
+        """Every derived quantity and where it came from, JSON-ready.
+
+        ``spec`` holds the keys of ``<custom>`` (a valid side-car as it stands);
+        ``provenance`` maps each to ``declared``, ``side-car``, ``default`` or ``found``.
+        Weights are full row-major matrices.
+        """
+        m = self.model
+        integrator = mujoco.mjtIntegrator(int(m.opt.integrator)).name.removeprefix("mjINT_")
+        return {
+            "plant": self.name,
+            "file": str(self.xml_path),
+            "file_sha256": self.file_sha256,
+            "mjcf_sha256": self.mjcf_sha256,
+            "spec_file": str(self.spec_path) if self.spec_path else None,
+            "spec_sha256": self.spec_sha256,
+            "spec": {
+                "transmission": self.transmission.name,
+                "control_period_s": self.control_period_s,
+                "target_state": self.target_state.tolist(),
+                "state_weights": self.state_weights.ravel().tolist(),
+                "control_weights": self.control_weights.ravel().tolist(),
+                "control_low": self.control_low.tolist(),
+                "control_high": self.control_high.tolist(),
+                "initial_state_low": self.initial_state_low.tolist(),
+                "initial_state_high": self.initial_state_high.tolist(),
+                "divergence_bound": self.divergence_bound.tolist(),
+                "settle_tolerance": self.settle_tolerance.tolist(),
+            },
+            "provenance": {k: self.provenance[k] for k in SPEC_KEYS},
+            "holding_control": self.holding_control.tolist(),
+            "equilibrium_distance": self.equilibrium_distance,
+            "monotone_control_low": self.monotone_control_low.tolist(),
+            "monotone_control_high": self.monotone_control_high.tolist(),
+            "timestep_s": float(m.opt.timestep),
+            "integrator": integrator,
+            "n_substeps": self.n_substeps,
+            "state_names": list(self.state_names),
+            "control_names": list(self.control_names),
+        }
 
     def _build_state_maps(self) -> None:
         m = self.model
@@ -337,26 +424,7 @@ class Plant:
         """u with h(u) holding x0 (qacc = 0 at the target state), from mj_inverse."""
         m = self.model
         d = mujoco.MjData(m)
-        self.write_state(d, self.target_state)
-        d.qacc[:] = 0.0
-        mujoco.mj_inverse(m, d)
-        needed = np.array(d.qfrc_inverse)
-        # Generalised actuator force is affine in ctrl: measure it without ctrl clamping.
-        saved = int(m.opt.disableflags)
-        m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL)
-        try:
-            d.ctrl[:] = 0.0
-            mujoco.mj_forward(m, d)
-            base = np.array(d.qfrc_actuator)
-            gain = np.empty((m.nv, m.nu))
-            for i in range(m.nu):
-                d.ctrl[:] = 0.0
-                d.ctrl[i] = 1.0
-                mujoco.mj_forward(m, d)
-                gain[:, i] = d.qfrc_actuator - base
-        finally:
-            m.opt.disableflags = saved
-            d.ctrl[:] = 0.0
+        needed, base, gain = force_balance(m, d, *self.qpos_qvel_from_state(self.target_state))
         ctrl, *_ = np.linalg.lstsq(gain, needed - base, rcond=None)
         residual = gain @ ctrl + base - needed
         scale = max(1.0, float(np.abs(needed).max(initial=0.0)))
@@ -364,21 +432,23 @@ class Plant:
             raise PlantError(
                 f"{self._where}: the actuators cannot hold the target state "
                 f"{self.target_state.tolist()} at rest (generalised force needed "
-                f"{needed.tolist()}, best achievable leaves {residual.tolist()}): accepted a "
-                f"target that is an equilibrium under some actuator command")
+                f"{needed.tolist()}, best achievable leaves {residual.tolist()}): declare a "
+                f"target_state that some actuator command holds, or leave it out to have "
+                f"the nearest holdable rest pose found")
         lo, hi = self.transmission.output_low, self.transmission.output_high
         try:
             u = self.transmission.inverse(ctrl)
         except ValueError:
             raise PlantError(
                 f"{self._where}: holding the target needs force command {ctrl.tolist()}, outside "
-                f"what {self.transmission.name} can produce: accepted commands in ({lo}, {hi})"
+                f"what {self.transmission.name} can produce, ({lo}, {hi}): declare a target_state "
+                f"held by commands inside that range, or another transmission"
             ) from None
         if np.any(u < self.control_low - 1e-12) or np.any(u > self.control_high + 1e-12):
             raise PlantError(
                 f"{self._where}: holding control {u.tolist()} is outside the control limits "
-                f"[{self.control_low.tolist()}, {self.control_high.tolist()}]: accepted a target "
-                f"that can be held within the limits")
+                f"[{self.control_low.tolist()}, {self.control_high.tolist()}]: widen "
+                f"control_low/high, or declare a target_state held within them")
         return u
 
     # ------------------------------------------------------------------ sampling, criteria

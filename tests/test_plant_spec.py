@@ -1,0 +1,273 @@
+"""Any MJCF plant a user brings: the equilibrium found (not assumed), the side-car spec and
+its hash, defaults from the plant's own joint scales, ``wncs plants --describe``, and a
+collection that keeps its word (exactly N or a clear, fast error; counts that add up)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+import dm_control
+import numpy as np
+import pytest
+
+from wncs_mj.cli import main
+from wncs_mj.errors import CheckpointError, DatasetError, PlantError
+from wncs_mj.plants import load_plant, registered_plants
+from wncs_mj.plants.equilibrium import EQUILIBRIUM_SEARCH_RADIUS
+from wncs_mj.plants.spec import SPEC_KEYS
+from training.collect import collect, load_dataset, save_dataset
+
+SUITE = Path(dm_control.__file__).resolve().parent / "suite"
+DM_PLANTS = [SUITE / "cartpole.xml", SUITE / "pendulum.xml", SUITE / "acrobot.xml"]
+
+
+def offaxis_cartpole(offset: float = 0.001, custom: str = "") -> str:
+    """dm_control-style cart-pole whose pole geom sits ``offset`` m off the hinge axis."""
+    return f"""<mujoco model="offaxis">
+  <option timestep="0.01" integrator="RK4"><flag contact="disable"/></option>
+  {'<custom>' + custom + '</custom>' if custom else ''}
+  <worldbody>
+    <body name="cart" pos="0 0 1">
+      <joint name="slider" type="slide" limited="true" axis="1 0 0" range="-1.8 1.8"/>
+      <geom name="cart" type="box" size="0.2 0.15 0.1" mass="1"/>
+      <body name="pole">
+        <joint name="hinge" type="hinge" axis="0 1 0"/>
+        <geom name="pole" type="capsule" fromto="{offset} 0 0 {offset} 0 1" size="0.045" mass="0.1"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor name="slide" joint="slider" gear="10" ctrllimited="true" ctrlrange="-1 1"/></actuator>
+</mujoco>"""
+
+
+@pytest.fixture()
+def offaxis(tmp_path: Path) -> Path:
+    path = tmp_path / "offaxis.xml"
+    path.write_text(offaxis_cartpole())
+    return path
+
+
+# ---------------------------------------------------------------------- equilibrium
+def test_offaxis_target_is_found_at_the_analytic_upright(offaxis: Path) -> None:
+    p = load_plant(offaxis, nthread=1)
+    # The pole's centre of mass (0.001, 0, 0.5) in the pole frame is above the hinge when
+    # 0.001 cos(theta) + 0.5 sin(theta) = 0.
+    upright = -math.atan(0.001 / 0.5)
+    assert p.provenance["target_state"] == "found"
+    assert abs(p.target_state[p.state_index["hinge"]] - upright) < 1e-6
+    assert p.target_state[p.state_index["slider"]] == 0.0      # actuated: left at qpos0
+    assert p.equilibrium_distance == pytest.approx(abs(upright), abs=1e-6)
+    traj = p.rollout(p.target_state[None], np.tile(p.holding_control, (1, 100, 1)))
+    assert np.abs(traj - p.target_state).max() < 1e-8           # it really rests there
+    # qpos0 itself is not held: the pole falls from it.
+    x = p.target_state.copy()
+    x[p.state_index["hinge"]] = 0.0
+    assert np.abs(p.rollout(x[None], np.zeros((1, 100, 1)))[0, -1, 2]) > 1e-3
+
+
+def test_offaxis_collect_train_evaluate(offaxis: Path, tmp_path: Path) -> None:
+    data, out, report = tmp_path / "d.npz", tmp_path / "ckpt", tmp_path / "r.json"
+    assert main(["collect", "--plant", str(offaxis), "--trajectories", "200", "--steps", "20",
+                 "--out", str(data), "--no-progress"]) == 0
+    meta = load_dataset(data).meta
+    assert meta["plant_provenance"]["target_state"] == "found"
+    assert meta["target_state"][2] == pytest.approx(-math.atan(0.002), abs=1e-6)
+    assert main(["train", "--plant", str(offaxis), "--model", "proposed", "--data", str(data),
+                 "--out", str(out), "--epochs", "1", "--horizon", "3", "--no-progress"]) == 0
+    assert main(["fit-error", "--checkpoint", str(out / "proposed"), "--samples", "300",
+                 "--max-beta", "10", "--no-progress"]) == 0
+    assert main(["evaluate", "--plant", str(offaxis), "--methods", "proposed,oracle",
+                 "--checkpoints", str(out), "--sims", "4", "--steps", "300", "--perfect-comms",
+                 "--json", str(report), "--no-progress"]) == 0
+    result = json.loads(report.read_text())
+    # The oracle's LQR on the found upright catches the default initial box.
+    assert result["methods"]["oracle"]["stabilised_fraction"] == 1.0
+
+
+def test_no_holdable_pose_within_the_radius_is_refused_in_one_line(tmp_path: Path,
+                                                                   capsys) -> None:
+    # An unactuated vertical slide under gravity: no rest pose anywhere can be held.
+    path = tmp_path / "falling.xml"
+    path.write_text("""<mujoco><worldbody><body name="b">
+      <joint name="drop" type="slide" axis="0 0 1"/><geom type="sphere" size="0.1" mass="1"/>
+      <body name="arm"><joint name="q" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="1"/></body>
+      </body></worldbody>
+      <actuator><motor name="tau" joint="q"/></actuator></mujoco>""")
+    with pytest.raises(PlantError) as info:
+        load_plant(path, nthread=1)
+    msg = str(info.value)
+    assert "\n" not in msg and f"within {EQUILIBRIUM_SEARCH_RADIUS}" in msg
+    assert "declare target_state" in msg and "falling.wncs.json" in msg and "--plant-spec" in msg
+    assert main(["plants", "--describe", str(path)]) == 2
+    assert "falling.wncs.json" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- side-car spec
+def test_side_car_precedence_and_hashing(tmp_path: Path) -> None:
+    xml = tmp_path / "arm.xml"
+    xml.write_text(offaxis_cartpole(custom='<numeric name="control_weights" data="0.5"/>'))
+    bare = load_plant(xml, nthread=1)
+    assert bare.spec is None and bare.file_sha256 == hashlib.sha256(xml.read_bytes()).hexdigest()
+
+    side = tmp_path / "arm.wncs.json"
+    side.write_text(json.dumps({"control_weights": [7.0], "state_weights": [1, 2, 3, 4],
+                                "target_state": [0, 0, -0.002, 0]}, indent=4))
+    p = load_plant(xml, nthread=1)
+    assert p.provenance["control_weights"] == "declared"      # <custom> wins
+    np.testing.assert_array_equal(p.control_weights, [[0.5]])
+    assert p.provenance["state_weights"] == "side-car"
+    np.testing.assert_array_equal(np.diag(p.state_weights), [1, 2, 3, 4])
+    assert p.provenance["target_state"] == "side-car"
+    assert p.spec_path == side.resolve() and p.mjcf_sha256 == bare.file_sha256
+    assert p.file_sha256 not in (bare.file_sha256, p.spec_sha256)
+
+    side.write_text(json.dumps(json.loads(side.read_text())))  # re-indented: same identity
+    assert load_plant(xml, nthread=1).file_sha256 == p.file_sha256
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"state_weights": [1, 2, 3, 5]}))
+    q = load_plant(xml, nthread=1, spec=other)                # --plant-spec beats the default
+    assert q.spec == {"state_weights": [1.0, 2.0, 3.0, 5.0]}
+    assert q.file_sha256 != p.file_sha256
+
+    # Data and checkpoints refuse the plant once its spec changed.
+    ds = collect(p, 10, 5, seed=0, progress=False)
+    assert ds.meta["plant_spec"] == p.spec and ds.meta["plant_spec_sha256"] == p.spec_sha256
+    save_dataset(tmp_path / "d.npz", ds)
+    load_dataset(tmp_path / "d.npz", p)
+    with pytest.raises(DatasetError, match="sha256"):
+        load_dataset(tmp_path / "d.npz", q)
+    from wncs_mj.koopman.checkpoint import check_plant
+    meta = {"plant": p.name, "plant_sha256": p.file_sha256}
+    check_plant(meta, p, tmp_path)
+    with pytest.raises(CheckpointError):
+        check_plant(meta, q, tmp_path)
+
+    side.write_text(json.dumps({"target_state": [0, 0, 0]}))
+    with pytest.raises(PlantError, match="side-car 'target_state'.*has 3 values: declare 4"):
+        load_plant(xml, nthread=1)
+    side.write_text(json.dumps({"target": [0, 0, 0, 0]}))
+    with pytest.raises(PlantError, match="unknown keys \\['target'\\]"):
+        load_plant(xml, nthread=1)
+    with pytest.raises(PlantError, match="does not exist"):
+        load_plant(xml, nthread=1, spec=tmp_path / "nope.json")
+
+
+def test_plant_spec_flag_reaches_every_command(tmp_path: Path, offaxis: Path, capsys) -> None:
+    spec = tmp_path / "mine.json"
+    spec.write_text(json.dumps({"divergence_bound": [1.5, 5, 0.3, 5]}))
+    assert main(["plants", "--describe", str(offaxis), "--plant-spec", str(spec), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["provenance"]["divergence_bound"] == "side-car" and d["spec_file"] == str(spec.resolve())
+    out = tmp_path / "d.npz"
+    assert main(["collect", "--plant", str(offaxis), "--plant-spec", str(spec), "--trajectories",
+                 "5", "--steps", "5", "--out", str(out), "--no-progress"]) == 0
+    assert load_dataset(out).meta["plant_spec"] == {"divergence_bound": [1.5, 5.0, 0.3, 5.0]}
+
+
+# ---------------------------------------------------------------------- defaults, describe
+def _ranges_hold(p) -> None:
+    m = p.model
+    for j in range(m.njnt):
+        if m.jnt_limited[j]:
+            name = p.state_names[int(np.flatnonzero(p._src == m.jnt_qposadr[j])[0])]
+            i = p.state_index[name]
+            lo, hi = m.jnt_range[j]
+            assert lo <= p.target_state[i] - p.divergence_bound[i] + 1e-12
+            assert p.target_state[i] + p.divergence_bound[i] <= hi + 1e-12
+            # the collection's 3x widened box stays inside too
+            half = 1.5 * (p.initial_state_high[i] - p.initial_state_low[i])
+            assert lo <= p.target_state[i] - half and p.target_state[i] + half <= hi
+
+
+@pytest.mark.parametrize("plant", list(registered_plants()) + [str(f) for f in DM_PLANTS])
+def test_describe_every_plant(plant: str, capsys) -> None:
+    assert main(["plants", "--describe", plant]) == 0
+    text = capsys.readouterr().out
+    for key in SPEC_KEYS + ("holding_control", "integrator", "sub-steps", "state ("):
+        assert key in text
+    assert main(["plants", "--describe", plant, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d["spec"]) == set(SPEC_KEYS) == set(d["provenance"])
+    p = load_plant(plant, nthread=1)
+    np.testing.assert_array_equal(d["spec"]["target_state"], p.target_state)
+    assert d["state_names"] == list(p.state_names) and d["n_substeps"] == p.n_substeps
+    if plant in registered_plants():
+        # shipped plants keep their identity: the MJCF bytes' hash, nothing folded in
+        assert d["file_sha256"] == hashlib.sha256(p.xml_path.read_bytes()).hexdigest()
+        assert d["provenance"]["target_state"] == "declared"
+    else:
+        assert set(d["provenance"].values()) == {"default"}     # dm_control declares nothing
+        bound = np.array(d["spec"]["divergence_bound"])
+        np.testing.assert_allclose(np.diag(np.reshape(d["spec"]["state_weights"],
+                                                      (p.state_dim, p.state_dim))), bound ** -2)
+        _ranges_hold(p)
+    # The JSON spec is a valid side-car as it stands and reproduces the plant.
+    side = Path(os.environ.get("TMPDIR", "/tmp")) / f"wncs_describe_{os.getpid()}.json"
+    side.write_text(json.dumps(d["spec"]))
+    try:
+        q = load_plant(plant, nthread=1, spec=side)
+        np.testing.assert_allclose(q.state_weights, p.state_weights)
+        np.testing.assert_allclose(q.initial_state_low, p.initial_state_low)
+    finally:
+        side.unlink()
+
+
+def test_defaults_stay_inside_short_joint_ranges_and_refuse_free_joints(tmp_path: Path) -> None:
+    short = tmp_path / "short.xml"
+    short.write_text(offaxis_cartpole().replace('range="-1.8 1.8"', 'range="-0.1 0.3"'))
+    p = load_plant(short, nthread=1)
+    i = p.state_index["slider"]
+    assert p.divergence_bound[i] == pytest.approx(0.1)            # room to the nearer end
+    assert p.initial_state_high[i] - p.initial_state_low[i] == pytest.approx(0.05)  # 2 x room/4
+    _ranges_hold(p)
+    free = tmp_path / "free.xml"
+    free.write_text("""<mujoco><worldbody><body name="b"><freejoint name="f"/>
+      <geom type="sphere" size="0.1" mass="1"/></body></worldbody>
+      <actuator><motor name="m" joint="f" gear="0 0 1 0 0 0"/></actuator></mujoco>""")
+    with pytest.raises(PlantError, match="free/ball joints \\['f'\\].*declare them"):
+        load_plant(free, nthread=1)
+
+
+# ---------------------------------------------------------------------- collection's word
+def test_exactly_n_or_a_clear_error_and_counts_that_add_up() -> None:
+    cart = load_plant("cartpole", nthread=1)
+    ds = collect(cart, 13, 30, seed=0, progress=False)
+    m = ds.meta
+    assert ds.states.shape[0] == m["n_trajectories"] == 13
+    assert m["n_trajectories"] + m["dropped"] == m["attempted"]
+    assert m["dropped"] == m["dropped_nonfinite"] + m["dropped_beyond_bound"] > 0
+    with pytest.raises(DatasetError, match=r"16 trajectories cannot be had.*would work: "
+                                           r"--steps \d+.*--trajectories \d+"):
+        collect(cart, 16, 40, seed=0, progress=False)
+
+
+def test_a_hopeless_request_fails_after_one_batch() -> None:
+    cubic = load_plant("double_pendulum_cubic", nthread=1)
+    calls = []
+    rollout = cubic.rollout
+    cubic.rollout = lambda x0, u: calls.append(len(x0)) or rollout(x0, u)  # type: ignore[method-assign]
+    with pytest.raises(DatasetError, match=r"0 of 1000 rollouts of 500 steps.*--steps \d+"):
+        collect(cubic, 4000, 500, seed=0, progress=False)
+    assert calls == [1000]          # stopped after the first batch, not 40 of them
+
+
+@pytest.mark.slow
+def test_dm_control_cartpole_whole_pipeline_quick(tmp_path: Path) -> None:
+    xml = str(SUITE / "cartpole.xml")
+    data, out, report = tmp_path / "d.npz", tmp_path / "ckpt", tmp_path / "r.json"
+    assert main(["collect", "--plant", xml, "--preset", "quick", "--out", str(data),
+                 "--no-progress"]) == 0
+    assert main(["train", "--plant", xml, "--model", "proposed", "--data", str(data),
+                 "--preset", "quick", "--out", str(out), "--no-progress"]) == 0
+    assert main(["fit-error", "--checkpoint", str(out / "proposed"), "--samples", "20000",
+                 "--no-progress"]) == 0
+    assert main(["evaluate", "--plant", xml, "--methods", "proposed", "--checkpoints", str(out),
+                 "--sims", "20", "--perfect-comms", "--json", str(report),
+                 "--no-progress"]) == 0
+    frac = json.loads(report.read_text())["methods"]["proposed"]["stabilised_fraction"]
+    assert frac >= 0.9
