@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from training.fit_error import fit_and_store, sample_prediction_errors
+from training.fit_error import fit_and_store
+from wncs_mj.koopman.error_model import sample_prediction_errors, sample_x_last
 from wncs_mj.control.koopman_lqr import KoopmanLQRController, load_error_model
 from wncs_mj.errors import ConfigError
 from wncs_mj.koopman.checkpoint import save_checkpoint
@@ -54,15 +55,17 @@ def test_perfect_predictor_has_zero_error(plant) -> None:
 def test_frozen_belief_error_is_the_true_displacement(plant) -> None:
     rng = np.random.default_rng(5)
     x_norm, beta, err = sample_prediction_errors(ExactController(plant, frozen=True), plant, 20, 11, rng)  # AoI 2..11
-    x_last = plant.sample_initial_states(np.random.default_rng(5), 2)
+    x_last = sample_x_last(plant, np.random.default_rng(5), 2)
     u = np.broadcast_to(plant.holding_control, (2, 10, 2))
     x_true = plant.rollout(x_last, u)
     expected = np.linalg.norm(x_true[:, 1:] - x_last[:, None], axis=2).reshape(-1)
     np.testing.assert_allclose(err, expected, rtol=1e-12)
     np.testing.assert_array_equal(beta, np.tile(np.arange(2, 12), 2))
     np.testing.assert_allclose(x_norm, np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), 10))
-    # unstable upright: the further ahead, the larger the displacement
-    assert err.reshape(2, 10)[:, -1].min() > err.reshape(2, 10)[:, 0].max()
+    # unstable upright: the further ahead, the larger the displacement (per trajectory:
+    # x_last now spans decades of ||x||, so one trajectory's last step may be below another's first)
+    per_traj = err.reshape(2, 10)
+    assert np.all(per_traj[:, -1] > per_traj[:, 0])
 
 
 def test_same_seed_same_samples_and_bad_arguments(plant) -> None:

@@ -2,29 +2,27 @@
 
     wncs fit-error --checkpoint checkpoints/double_pendulum_tanh/proposed [--samples 100000] [--max-beta 30]
 
-Sampling (paper Sec. V-A, "10^5 prediction error values ... beta limited to 30"): draw
-ceil(n / max_beta) states x_last from the plant's initial-state sampler; the controller
-plans max_beta - 1 actions from x_last (reset at x_last, then ``plan``); the controller's own
-open-loop belief under those actions (``advance`` without delivered states) gives x_hat,
-MuJoCo (``plant.rollout``) the true x under the same actions; each trajectory gives one
-sample E = ||x_hat_k - x_k|| after every k = 1..max_beta - 1 prediction steps, labelled with
-the AoI of that belief, beta = k + 1 (the paper's beta_t = 1 + (1 - a_t) beta_{t-1}: beta = 1
-is a delivered state, whose error is 0), so the loop's query E_hat(||x_last||, beta_t) with
-beta_t = beta_{t-1} + 1 for a skipped step is the paper's constraint, no step off. Samples whose true rollout is
-non-finite are dropped (counted). The polynomial of degree 1, 2 or 3 with the least
-held-out error is kept (``wncs_mj.koopman.error_model.fit_error_model``) and written to
+Sampling (paper Sec. V-A, "10^5 prediction error values ... beta limited to 30"):
+``wncs_mj.koopman.error_model.sample_prediction_errors`` draws ceil(n / (max_beta - 1))
+states x_last by the rule of ``ErrorSamplingConfig`` (half in the initial-state box, half
+out to the divergence bound with a log-uniform scale from 1e-4 of the bound), plans
+max_beta - 1 actions from each and compares the controller's open-loop belief with MuJoCo
+under the same actions; each trajectory gives one sample E = ||x_hat - x|| per AoI
+beta = 2..max_beta (the paper's beta_t = 1 + (1 - a_t) beta_{t-1}: beta = 1 is a delivered
+state, whose error is 0), so the loop's query E_hat(||x_last||, beta_{t-1} + 1) is the
+paper's constraint, no step off. Samples whose true rollout is non-finite are dropped
+(counted). ``fit_error_model`` fits degrees 1, 2, 3 by least squares constrained (cvxpy,
+Clarabel) to be non-decreasing in ||x|| and beta over the fitted range, keeps the degree
+with the least held-out (relative-weighted) error, and carries the edge value beyond the
+range; the model, its fitted range and the sampling rule are written to
 ``error_model.json`` in the checkpoint directory, with a figure ``error_fit.png``
 comparing the real and the approximated error for beta = 5, 10, 15, 20 (the paper's
-figure poly_error_vs_real_error).
-
-``sample_prediction_errors`` uses only the controller interface, so the oracle
-controller's error model is fitted the same way.
+figure poly_error_vs_real_error), log ||x_last|| axis.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -33,73 +31,16 @@ import numpy as np
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
-from wncs_mj.koopman.error_model import PredictionErrorModel, fit_error_model
+from wncs_mj.koopman.error_model import (
+    WEIGHTINGS,
+    ErrorSamplingConfig,
+    PredictionErrorModel,
+    fit_error_model,
+    sample_prediction_errors,
+)
 
 FIGURE_FILE = "error_fit.png"
 FIGURE_BETAS: tuple[int, ...] = (5, 10, 15, 20)
-
-
-def sample_prediction_errors(
-    controller: Any,
-    plant: Any,
-    n: int,
-    max_beta: int,
-    rng: np.random.Generator,
-    chunk: int = 5000,
-    progress: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Draw ``n`` prediction-error samples for ``controller`` on ``plant``.
-
-    Args:
-        controller: implements reset / observe / plan / advance (docs/interfaces.md).
-        plant: the plant (sample_initial_states, rollout).
-        n: number of samples (>= 1); max_beta: largest AoI (>= 2; max_beta - 1 prediction steps).
-        rng: the generator of the initial states; same seed -> same samples.
-        chunk: simulations per batch.
-
-    From ceil(n / (max_beta - 1)) states x_last, each trajectory gives one sample per
-    AoI beta = 2..max_beta (after beta - 1 prediction steps), so M >= n before dropping.
-
-    Returns:
-        (x_norm (M,), beta (M,), error (M,)): ||x_last - x0|| (x0 = 0 for the shipped
-        plants, so this is the paper's ||x_last||), the AoI beta in 2..max_beta, and
-        ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true state
-        are dropped.
-    """
-    from tqdm import tqdm
-
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ConfigError(f"n={n!r}: the number of samples must be a positive integer")
-    if isinstance(max_beta, bool) or not isinstance(max_beta, (int, np.integer)) or max_beta < 2:
-        raise ConfigError(f"max_beta={max_beta!r}: the largest AoI must be an integer >= 2")
-    if not isinstance(rng, np.random.Generator):
-        raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
-    max_beta = int(max_beta)
-    steps = max_beta - 1
-    n_traj = -(-int(n) // steps)
-    x_last = plant.sample_initial_states(rng, n_traj)
-    D = plant.state_dim
-    err = np.empty((n_traj, steps))
-    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
-        for s in range(0, n_traj, chunk):
-            xs = x_last[s : s + chunk]
-            m = xs.shape[0]
-            controller.reset(xs)
-            u = np.asarray(controller.plan(steps), dtype=np.float64)  # (m, steps, D')
-            x_hat = np.empty((m, steps, D))
-            none = np.zeros(m, dtype=bool)
-            for k in range(steps):
-                controller.advance(u[:, k])
-                x_hat[:, k] = controller.observe(xs, none)
-            x_true = plant.rollout(xs, u)[:, 1:]
-            with np.errstate(invalid="ignore", over="ignore"):
-                err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)
-            bar.update(m)
-    x_norm = np.repeat(np.linalg.norm(x_last - plant.target_state, axis=1), steps)
-    beta = np.tile(np.arange(2, max_beta + 1, dtype=np.float64), n_traj)
-    err = err.reshape(-1)
-    keep = np.isfinite(err) & np.isfinite(x_norm)
-    return x_norm[keep], beta[keep], err[keep]
 
 
 def plot_error_fit(
@@ -112,7 +53,9 @@ def plot_error_fit(
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(FIGURE_BETAS), figsize=(14, 3.4), sharey=True)
-    r_grid = np.linspace(float(x_norm.min()), float(x_norm.max()), 100) if x_norm.size else np.zeros(1)
+    lo = float(np.min(x_norm[x_norm > 0])) if np.any(x_norm > 0) else 1e-6
+    hi = max(float(np.max(x_norm)), lo * 10) if x_norm.size else 1.0
+    r_grid = np.geomspace(lo, 2 * hi, 200)  # out to twice the sampled range: the edge value carried
     for ax, b in zip(axes, FIGURE_BETAS):
         sel = beta == b
         ax.scatter(x_norm[sel], error[sel], s=4, alpha=0.4, label="real E")
@@ -120,6 +63,8 @@ def plot_error_fit(
                 label=f"approx. (degree {model.degree})")
         ax.set_title(f"AoI beta = {b}")
         ax.set_xlabel("||x_last||")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("prediction error ||x_hat - x||")
     axes[0].legend()
@@ -137,17 +82,25 @@ def fit_and_store(
     max_beta: int,
     seed: int,
     progress: bool = True,
+    sampling: ErrorSamplingConfig = ErrorSamplingConfig(),
+    weighting: str = "relative",
 ) -> PredictionErrorModel:
-    """Sample, fit (degrees 1-3), write ``error_model.json`` + ``error_fit.png``; return the model."""
+    """Sample, fit (degrees 1-3), write ``error_model.json`` + ``error_fit.png``; return the model.
+
+    ``sampling``: how x_last is drawn; ``weighting``: "relative" or "absolute"
+    (``wncs_mj.koopman.error_model``).
+    """
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
-    x_norm, beta, error = sample_prediction_errors(controller, plant, samples, max_beta, rng, progress=progress)
+    x_norm, beta, error = sample_prediction_errors(controller, plant, samples, max_beta, rng, progress=progress,
+                                                   sampling=sampling)
     if x_norm.size < 20:
         raise ConfigError(
             f"only {x_norm.size} of {samples} prediction-error samples were finite; "
             "the model's planned actions make the plant diverge"
         )
-    model = fit_error_model(x_norm, beta, error, degrees=(1, 2, 3), rng=rng, holdout_fraction=0.2)
+    model = fit_error_model(x_norm, beta, error, degrees=(1, 2, 3), rng=rng, holdout_fraction=0.2,
+                            weighting=weighting)
     checkpoint = Path(checkpoint)
     atomic_write_json(checkpoint / ERROR_MODEL_FILE, {
         "model": model.to_dict(),
@@ -156,7 +109,12 @@ def fit_and_store(
         "samples_finite": int(x_norm.size),
         "max_beta": int(max_beta),
         "seed": int(seed),
-        "x_last_sampler": "plant.sample_initial_states",
+        "x_last_sampling": sampling.to_dict(),
+        "x_norm_sampled": [float(np.min(x_norm)), float(np.max(x_norm))],
+        "fitted_range": {"x_norm": list(model.x_norm_range), "beta": list(model.beta_range),
+                         "beyond": "edge value carried upward"},
+        "fit": "constrained least squares (cvxpy, Clarabel): dE/dr >= 0, dE/dbeta >= 0 on a grid "
+               "over the fitted range",
         "error": "||x_hat - x|| at AoI beta, i.e. after beta - 1 steps of open-loop prediction under the planned actions",
         "error_mean": float(np.mean(error)),
         "error_max": float(np.max(error)),
@@ -173,6 +131,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=100_000, help="prediction-error samples (paper 1e5)")
     parser.add_argument("--max-beta", type=int, default=30, help="largest AoI beta (paper 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampling and the held-out split")
+    parser.add_argument("--box-share", type=float, default=ErrorSamplingConfig.box_share,
+                        help="share of x_last drawn in the initial-state box (the rest out to the divergence bound)")
+    parser.add_argument("--scale-min", type=float, default=ErrorSamplingConfig.scale_min,
+                        help="smallest log-uniform scale of x_last relative to the divergence bound")
+    parser.add_argument("--weighting", choices=WEIGHTINGS, default="relative",
+                        help="least-squares weights: relative (1/(||x||+floor)^2) or absolute")
     parser.add_argument("--plant", default=None, help="plant name or MJCF path (default: the one in meta.json)")
     parser.add_argument("--nc", type=int, default=10, help="planning horizon N_c of the controller")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
@@ -191,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{name.replace('_', '-')}={v}: must be a positive integer")
     if args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    sampling = ErrorSamplingConfig(box_share=args.box_share, scale_min=args.scale_min)
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
     if args.plant:
@@ -202,12 +167,10 @@ def run(args: argparse.Namespace) -> int:
     plant = load_plant(spec)
     controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, sampling=sampling, weighting=args.weighting)
     rmse = ", ".join(f"deg {d}: {v:.3g}" for d, v in sorted(model.holdout_rmse.items()))
     print(f"{plant.name}/{controller.name}: chose degree {model.degree} (held-out RMSE {rmse}) -> "
           f"{Path(args.checkpoint) / ERROR_MODEL_FILE}")
     return 0
 
 
-if __name__ == "__main__":  # pragma: no cover
-    print(json.dumps({"usage": "wncs fit-error --checkpoint DIR"}))

@@ -310,13 +310,12 @@ class OracleController:
               max_beta: int = DEFAULT_MAX_BETA) -> "OracleController":
         """Linearise, design the LQR, and fit its prediction-error model.
 
-        The error model is fitted exactly as the Koopman models' (the training layer's
-        ``training.fit_error.sample_prediction_errors`` then
+        The error model is fitted exactly as the Koopman models' (
+        ``wncs_mj.koopman.error_model.sample_prediction_errors`` then
         ``wncs_mj.koopman.error_model.fit_error_model``) on ``n_samples`` samples drawn
         with ``rng``.
         """
-        from training.fit_error import sample_prediction_errors
-        from wncs_mj.koopman.error_model import fit_error_model
+        from wncs_mj.koopman.error_model import fit_error_model, sample_prediction_errors
 
         ctrl = cls(plant)
         x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
