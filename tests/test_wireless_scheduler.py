@@ -21,7 +21,7 @@ import pytest
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.koopman.error_model import PredictionErrorModel, polynomial_exponents
-from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig, error_constraint_coefficients
+from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig, Sensor, SensorConfig, error_constraint_coefficients
 
 V, DELTA = 10.0, 0.3
 
@@ -95,6 +95,39 @@ def test_ties_and_fallback() -> None:
     # a large queue makes skipping (Gamma = 1 serves it) cheaper than sending
     dec = sched.schedule(np.array([30.0]), np.array([1.0]), np.array([12.0]), 0.1, 0.0, np.array([0.0]))
     assert not dec.a[0] and dec.gamma[0] == 1.0
+
+
+def _transmission_steps(V: float, p_sc: float, steps: int) -> np.ndarray:
+    """Steps at which the scheduler sends, perfect link, error bound never binding."""
+    sched = LyapunovScheduler(SchedulerConfig(V=V, delta=DELTA))
+    sensor = Sensor(SensorConfig(battery_j=1.0, sensing_j=1e-5), 1)
+    sent = []
+    for t in range(steps):
+        dec = sched.schedule(sensor.queue, sensor.battery_j, sensor.aoi, p_sc, 1e-5, np.zeros(1))
+        sensor.step(dec.a, dec.a, dec.gamma, p_sc)
+        if dec.a[0]:
+            sent.append(t)
+    return np.asarray(sent)
+
+
+def test_period_does_not_depend_on_sc_power() -> None:
+    # at beta_{t-1} = V the two objectives differ by p_b p_SC only (1e-12 J and up here);
+    # an exact comparison sends then, for every p_SC: the period is V steps
+    for p_sc in np.geomspace(1e-12, 1e-2, 21):
+        sent = _transmission_steps(20.0, float(p_sc), 400)
+        assert sent.size >= 19
+        np.testing.assert_array_equal(np.diff(sent), 20, err_msg=f"p_SC = {p_sc:.1e}")
+
+
+def test_tie_is_decided_by_the_smallest_term() -> None:
+    sched = LyapunovScheduler(SchedulerConfig(V=20.0, delta=DELTA))
+    one = np.ones(1)
+    # beta_{t-1} = V: f0 - f1 = p_b p_SC = 1e-15 > 0 -> send; the old relative tolerance called it a tie
+    assert sched.schedule(np.zeros(1), 1e-3 * one, 20.0 * one, 1e-12, 1e-5, np.zeros(1)).a[0]
+    # no energy term: an exact tie, skip
+    assert not sched.schedule(np.zeros(1), one, 20.0 * one, 0.0, 1e-5, np.zeros(1)).a[0]
+    # beta_{t-1} = V - 1: skipping is cheaper by 1 - p_b p_SC
+    assert not sched.schedule(np.zeros(1), one, 19.0 * one, 1e-2, 1e-5, np.zeros(1)).a[0]
 
 
 def test_quadratic_coefficients_match_substitution() -> None:

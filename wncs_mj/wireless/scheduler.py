@@ -16,8 +16,17 @@ for each a the best G in [a, 1] is an end point:
     a = 0:  G = 0 if V - Q >= 0 else 1;   f0 = min(0, V - Q) + beta_{t-1} - p_b p_s
     a = 1:  G = 1;                        f1 = V - p_b (p_SC + p_s)
 
-Ties (|f0 - f1| <= 1e-9 (1 + |f0| + |f1|)) go to a = 0, and ties in G (V = Q) to the
-smaller G: never spend energy or queue service for nothing. If neither a is feasible
+The comparison is exact, on the difference written so that the common terms cancel
+before rounding:
+
+    f0 - f1 = (min(0, V - Q) + beta_{t-1} - V) + p_b p_SC
+
+(p_b p_s is in both and drops out). The bracket is exact for the integer AoI and a queue
+at or below V, so a term p_b p_SC as small as the smallest positive double still decides
+(a tolerance would have to stay below it: the old relative 1e-9 (1 + |f0| + |f1|), about
+2e-8, exceeded p_b p_SC <= 3.4e-8 W and flipped decisions, and so the period, with
+p_SC). Only an exact tie f0 = f1 goes to a = 0, and ties in G (V = Q) to the smaller G:
+never spend energy or queue service for nothing. If neither a is feasible
 (the error bound needs a transmission the battery cannot pay for) the fallback is
 a = 0 with its best G, flagged ``infeasible``: nothing can be sent.
 
@@ -39,7 +48,8 @@ and used as is (c1 a^2 via cp.square). If c1 < 0 it is the paper's LMI/SDP form:
 A ~ a^2 with [[A, a], [a, 1]] >= 0 (PSD, i.e. A >= a^2) and A <= a (valid on [0, 1]),
 and impose c1 A + c2 a + c3 <= 0; its feasible a are exactly those under the secant of
 g on [0, 1], the convex hull of {a in [0, 1] : g(a) <= 0}. Degrees 1 and 3 use the
-secant through the binary end points (c1 = 0). The battery constraint is a <= p_b/p_SC.
+secant through the binary end points (c1 = 0), as does a degree-2 model queried beyond
+its fitted range. The battery constraint is a <= p_b/p_SC.
 
 How the two relate: the relaxed objective is linear in (a, G) and the relaxed feasible
 a form an interval I containing every binary-feasible a, so its optimum lies at an end
@@ -64,8 +74,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from wncs_mj.koopman.error_model import PredictionErrorModel
 
 __all__ = ["LyapunovScheduler", "RelaxedDecision", "ScheduleDecision", "SchedulerConfig", "error_constraint_coefficients"]
-
-_TIE_RTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -116,14 +124,17 @@ def error_constraint_coefficients(
     """(c1, c2, c3) of the relaxed error constraint c1 a^2 + c2 a + c3 <= 0 (module doc).
 
     For the degree-2 model these are the paper's coefficients of
-    E_hat(r, 1 + (1 - a) beta) - delta (with the a = 1 correction); for other degrees
-    the secant through a = 0 and a = 1 (c1 = 0).
+    E_hat(r, 1 + (1 - a) beta) - delta (with the a = 1 correction); for other degrees,
+    and for a degree-2 model queried beyond its fitted range (where E_hat carries its
+    edge value and is no longer the polynomial), the secant through a = 0 and a = 1 (c1 = 0).
     """
     r = float(x_norm)
     beta = float(aoi_prev)
     g0 = float(model.predict(np.array([r]), np.array([1.0 + beta]))[0]) - delta
     g1 = float(model.predict(np.array([r]), np.array([1.0]))[0]) - delta
-    if model.degree == 2:
+    inside = (model.x_norm_range is None or r <= model.x_norm_range[1]) and (
+        model.beta_range is None or 1.0 + beta <= model.beta_range[1])
+    if model.degree == 2 and inside:
         al1, al2, al3, al4, al5 = model.coefficients
         c1 = al4 * beta**2
         c2 = -beta * (al2 + 2.0 * al4 * (1.0 + beta) + al5 * r)
@@ -186,8 +197,7 @@ class LyapunovScheduler:
         f1 = V - pb * (p_sc + p_s)
         ok0 = err <= self.config.delta
         ok1 = p_sc <= pb
-        tie = np.abs(f0 - f1) <= _TIE_RTOL * (1.0 + np.abs(f0) + np.abs(f1))
-        prefer1 = (f1 < f0) & ~tie
+        prefer1 = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc > 0.0  # f0 - f1 > 0, exactly (module doc)
         a = ok1 & (~ok0 | prefer1)
         gamma = np.where(a, 1.0, gamma0)
         objective = np.where(a, f1, f0)
