@@ -7,7 +7,12 @@
 # Two jobs at a time, one torch thread each. Measured on the shared 2-core machine: all nine
 # trained in 19 min, the nine fit-error runs in 2.5 min (21.5 min wall in all).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
-# (optimiser, RNG) is deleted: it is not shipped.
+# (optimiser, RNG) is deleted: it is not shipped. fit-error's defaults are the shipped rule:
+# x_last half in the initial-state box, half out to the divergence bound with a log-uniform
+# scale in [1e-4, 1] (--box-share 0.5 --scale-min 1e-4), relative weighting, degree 1-3
+# fitted monotone in ||x|| and beta by constrained least squares (cvxpy, Clarabel).
+# The monotone refit of the nine (step 2 alone, same command) took about 10 min on the
+# shared 2-core machine, two jobs at a time.
 #
 # Usage: training/ship.sh            (from anywhere, venv active; logs in ${LOG_DIR:-/tmp/wncs_ship_logs};
 #        OUT_ROOT=DIR training/ship.sh writes DIR/<plant>/<model>/ instead of checkpoints/)
@@ -33,7 +38,8 @@ jobs_list | xargs -P "$JOBS" -L 1 sh -c '
     --threads 1 --no-progress > "$LOG_DIR/train_$0_$1.log" 2>&1 \
   && echo "trained $0/$1" || { echo "FAILED train $0/$1 (see $LOG_DIR/train_$0_$1.log)"; exit 255; }'
 
-# 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0)
+# 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0;
+#    the defaults --box-share 0.5 --scale-min 1e-4 --weighting relative are the shipped sampling and fit)
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
   wncs fit-error --checkpoint "$OUT_ROOT/$0/$1" --samples 100000 --max-beta 30 --seed 0 \
     --threads 1 --no-progress > "$LOG_DIR/fit_error_$0_$1.log" 2>&1 \
