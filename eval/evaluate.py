@@ -79,6 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="diverged sims: hold = last finite state's stage cost for the "
                              "remaining steps, averages over T; steps_run = old averaging "
                              "(default %(default)s)")
+    parser.add_argument("--initial-box-scale", type=float, default=d.initial_box_scale,
+                        help="scale of the plant's initial-state box about x0 (default %(default)s)")
     # -- end of issue 8's options
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
@@ -99,7 +101,7 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
         recharge_steps=args.recharge_steps, perfect_comms=bool(args.perfect_comms),
         force_ca_failures=args.force_ca_failures, ca_failure_start=args.ca_failure_start,
         noise_std=args.noise_std, clip=args.clip, ca_feedback=args.ca_feedback,
-        divergence_cost=args.divergence_cost)
+        divergence_cost=args.divergence_cost, initial_box_scale=args.initial_box_scale)
 
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:
