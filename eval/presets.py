@@ -3,7 +3,10 @@
 
 Each preset maps an experiment name to the keyword arguments of that experiment's
 ``Config`` (anything left out keeps the Config default, which is the paper's value),
-plus a ``_recording`` entry for the headline rerun recording. Presets are data: the
+plus a ``_recording`` entry for the headline rerun recording. Keys naming an
+``EvaluationConfig`` field (``sims``, ``steps``, ``nc``, ``path_loss_db``, ...) override
+the experiment's ``evaluation`` (validated there, :func:`eval.experiments.base.with_evaluation`);
+the others are the experiment's own (sweeps, subject). Presets are data: the
 experiments run the same code at every size.
 
 The path loss of the power experiments (battery_usage_snr, battery_usage_k,
@@ -97,12 +100,13 @@ def preset(name: str) -> Mapping[str, dict[str, Any]]:
 def experiment_config(preset_name: str, experiment: str, **overrides: Any) -> Any:
     """The experiment's ``Config`` at a preset's sizes (plus ``overrides``)."""
     from eval.experiments import experiment_module
+    from eval.experiments.base import with_evaluation
 
     module = experiment_module(experiment)
     settings = dict(preset(preset_name).get(experiment, {}))
     settings.update(overrides)
     try:
-        return module.Config(**settings)
+        return with_evaluation(module.Config, settings)
     except TypeError as exc:
         raise ConfigError(f"preset {preset_name!r}, experiment {experiment!r}: {exc}") from None
 

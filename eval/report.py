@@ -56,6 +56,12 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]
     return out
 
 
+def _setting(result: ExperimentResult, name: str) -> Any:
+    """A loop setting of a stored result: in its config's ``evaluation`` (or top level)."""
+    ev = result.config.get("evaluation")
+    return ev.get(name) if isinstance(ev, dict) and name in ev else result.config.get(name)
+
+
 def _verdict_counts(verdicts: Sequence[str]) -> tuple[int, int]:
     held = sum(v.startswith("holds") for v in verdicts)
     judged = sum(v.startswith(("holds", "does not hold", "not shown")) for v in verdicts)
@@ -158,12 +164,12 @@ def render(inputs: ReportInputs) -> str:
         if r.notes:
             lines += ["Settings: " + " ".join(r.notes), ""]
         if name in POWER_EXPERIMENTS:
-            pl = r.config.get("path_loss_db")
+            pl = _setting(r, "path_loss_db")
             lines += [f"Path loss used: **{fmt(pl)} dB**.", ""]
         lines += _tables(r)
 
     lines += ["## Transmit power (DESIGN.md finding)", ""] + transmit_power_finding() + [""]
-    used = [f"{n}: {fmt(inputs.results[n].config.get('path_loss_db'))} dB"
+    used = [f"{n}: {fmt(_setting(inputs.results[n], 'path_loss_db'))} dB"
             for n in POWER_EXPERIMENTS if n in inputs.results]
     if used:
         lines += ["Path loss per power experiment: " + "; ".join(used) + ".", ""]

@@ -4,6 +4,7 @@ headings, and skipping finished work on a rerun."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -36,7 +37,7 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
     "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
                                     "battery_empty_fraction"}},
 }
-TEXT_COLUMNS = {"plant", "method", "policy"}
+TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting"}
 
 
 @pytest.fixture(scope="module")
@@ -262,3 +263,33 @@ def test_changed_experiment_code_invalidates_stored_results(tiny_run, monkeypatc
     assert base.load_finished(module, cfg, out) is not None
     monkeypatch.setattr(base, "code_hash", lambda: "edited")
     assert base.load_finished(module, cfg, out) is None
+
+
+def test_experiment_configs_carry_an_evaluation_config() -> None:
+    """Loop settings live once, in the experiment's EvaluationConfig; presets override
+    them as flat data, validated there, and the configs read them through."""
+    from wncs_mj.loop import EvaluationConfig
+
+    cfg = experiment_config("quick", "consecutive_ca_failure")
+    assert isinstance(cfg.evaluation, EvaluationConfig)
+    assert (cfg.sims, cfg.steps, cfg.nc) == (50, 200, 25)
+    assert not {"sims", "steps", "seed", "V", "outage", "kappa", "nc"} & {
+        f.name for f in dataclasses.fields(cfg)}
+    stat = experiment_config("quick", "stat_no_of_a")
+    assert stat.V == 20.0 and stat.evaluation.V == 20.0
+    settings = experiment_module("stat_no_of_a")._settings(stat, 0.01, 0.05)
+    assert EvaluationConfig(**settings) == EvaluationConfig(
+        plant="double_pendulum_tanh", methods=("proposed",), sims=50, steps=1000, V=20.0,
+        outage=0.01, delta=0.05)
+    with pytest.raises(ConfigError, match="sims"):
+        experiment_config("tiny", "total_cost", sims=0)
+    with pytest.raises(ConfigError, match="unknown evaluation setting"):
+        base.run_settings(stat.evaluation, sim=3)
+
+
+def test_wilson_interval() -> None:
+    lo, hi = base.wilson_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
+    lo, hi = base.wilson_interval(15, 20)
+    assert lo == pytest.approx(0.5313, abs=1e-4) and hi == pytest.approx(0.8881, abs=1e-4)
+    assert base.share_text(0.75, 20) == "15/20 [0.53, 0.89]"

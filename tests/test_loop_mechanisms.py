@@ -147,3 +147,23 @@ def test_nonaffine_share_by_hand() -> None:
     assert got[:, 0].tolist() == [False, False, True, False, True]
     _, res = _run(plant="cartpole", steps=40, sims=3)
     assert res.metrics["oracle"]["nonaffine_share"] == 0.0  # identity h: always affine
+
+
+def test_link_outage_and_cache_cover_metrics() -> None:
+    """The loop's measured outages and the cache's cover: forced CA failures are lost
+    commands; B1 applies zero on all of them, the cache (K <= N_c) on none."""
+    k = 5
+    out = {}
+    for pol in ("b1", "cache"):
+        cfg, res = _run(actuator=pol, force_ca_failures=k, ca_failure_start=20, nc=10, steps=60)
+        tr = res.traces["oracle"]
+        met = res.metrics["oracle"]
+        ran = tr.ran_mask()
+        lost = ~tr.ca_delivered & ran
+        assert met["ca_outage_rate"] == pytest.approx(lost.sum() / ran.sum())
+        assert met["ca_failures"] >= k
+        sched = tr.scheduled & ran
+        assert met["sc_outage_rate"] == pytest.approx((sched & ~tr.sc_delivered).sum() / sched.sum())
+        out[pol] = met
+    assert out["b1"]["ca_failures_covered"] == 0.0
+    assert out["cache"]["ca_failures_covered"] >= k

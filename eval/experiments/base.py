@@ -278,6 +278,125 @@ def new_result(module_name: str, title: str, config: Any) -> ExperimentResult:
                             config_hash="")
 
 
+# ---------------------------------------------------------------- evaluation settings
+
+
+class EvaluationView:
+    """Read-only views of an experiment Config's ``evaluation`` (an
+    :class:`EvaluationConfig`): each loop setting is spelled once, in the evaluation
+    config, and read as ``config.sims``, ``config.V``, ... by the analysis and figure
+    code. The evaluation's ``plant``, ``methods`` and ``checkpoints`` are replaced per run
+    by the experiment's subject (its plant(s), method(s) and checkpoints root); its
+    other fields are every run's settings except the experiment's swept ones."""
+
+    evaluation: EvaluationConfig
+
+    @property
+    def sims(self) -> int:
+        """Simulations per run."""
+        return self.evaluation.sims
+
+    @property
+    def steps(self) -> int:
+        """Control steps T per simulation."""
+        return self.evaluation.steps
+
+    @property
+    def seed(self) -> int:
+        """Root seed of every run."""
+        return self.evaluation.seed
+
+    @property
+    def V(self) -> float:  # noqa: N802  (the paper's symbol)
+        """Drift-plus-penalty weight."""
+        return self.evaluation.V
+
+    @property
+    def outage(self) -> float:
+        """Outage threshold (where not swept)."""
+        return self.evaluation.outage
+
+    @property
+    def kappa(self) -> float:
+        """Rician K-factor (where not swept)."""
+        return self.evaluation.kappa
+
+    @property
+    def nc(self) -> int:
+        """Planned actions N_c per command packet."""
+        return self.evaluation.nc
+
+    @property
+    def snr_db(self) -> float:
+        """SNR threshold gamma0 in dB (where not swept)."""
+        return self.evaluation.snr_db
+
+    @property
+    def delta(self) -> float:
+        """Prediction-error threshold delta in state units (where not swept)."""
+        return self.evaluation.delta
+
+    @property
+    def path_loss_db(self) -> float:
+        """Extra path loss in dB."""
+        return self.evaluation.path_loss_db
+
+    @property
+    def battery_j(self) -> float:
+        """Initial battery p_b,0 in J."""
+        return self.evaluation.battery_j
+
+    @property
+    def clip(self) -> str:
+        """The controllers' clip mode of the main runs."""
+        return self.evaluation.clip
+
+    @property
+    def ca_failure_start(self) -> int:
+        """First step of forced CA failures."""
+        return self.evaluation.ca_failure_start
+
+
+def check_evaluation(config: Any) -> None:
+    """``config.evaluation`` must be an :class:`EvaluationConfig` (validated on construction)."""
+    if not isinstance(getattr(config, "evaluation", None), EvaluationConfig):
+        raise ConfigError(f"evaluation={getattr(config, 'evaluation', None)!r}: expected an EvaluationConfig")
+
+
+def run_settings(evaluation: EvaluationConfig, **changes: Any) -> dict[str, Any]:
+    """The ``EvaluationConfig`` keywords of one run: ``evaluation`` with ``changes``
+    (validated: an unknown field or a bad value raises ConfigError)."""
+    names = {f.name for f in dataclasses.fields(EvaluationConfig)}
+    bad = sorted(set(changes) - names)
+    if bad:
+        raise ConfigError(f"unknown evaluation setting(s) {', '.join(bad)}: accepted are {', '.join(sorted(names))}")
+    cfg = dataclasses.replace(evaluation, **changes)
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+
+
+def with_evaluation(config_cls: type, settings: Mapping[str, Any]) -> Any:
+    """``config_cls(**settings)`` where keys naming :class:`EvaluationConfig` fields (and
+    not the experiment's own) override the class's default ``evaluation``, and an
+    ``evaluation`` mapping does the same: presets stay flat data."""
+    own = {f.name for f in dataclasses.fields(config_cls)}
+    if "evaluation" not in own:
+        return config_cls(**settings)
+    ev_names = {f.name for f in dataclasses.fields(EvaluationConfig)}
+    settings = dict(settings)
+    ev = settings.pop("evaluation", None)
+    overrides: dict[str, Any] = dict(ev) if isinstance(ev, Mapping) else {}
+    for k in list(settings):
+        if k not in own and k in ev_names:
+            overrides[k] = settings.pop(k)
+    default_ev = ev if isinstance(ev, EvaluationConfig) else next(
+        f.default for f in dataclasses.fields(config_cls) if f.name == "evaluation")
+    if overrides:
+        settings["evaluation"] = EvaluationConfig(**{**dataclasses.asdict(default_ev), **overrides})
+    elif isinstance(ev, EvaluationConfig):
+        settings["evaluation"] = ev
+    return config_cls(**settings)
+
+
 # ---------------------------------------------------------------- closed-loop runs
 
 
@@ -303,13 +422,15 @@ class EvaluationCache:
 
 
 def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
-             on_block: Any = None) -> dict[str, dict[str, Any]]:
+             on_block: Any = None, require: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
     """Run ``run_evaluation`` with ``EvaluationConfig(**settings)``; summarised per method.
 
     Results are cached as JSON under ``cache.folder`` keyed by the settings and the
     fingerprint of the checkpoints read, so experiments sharing a run (e.g. the
     kappa/SNR sweeps) and reruns after an interruption do not recompute it.
     ``on_block`` (a recorder) disables the cache: the recording needs the run.
+    ``require``: metric keys the caller reads; a cached run stored before the loop
+    computed one of them is recomputed rather than read as missing.
     """
     cfg = EvaluationConfig(**settings)
     folder = resolve_checkpoints(cfg, cfg.plant)
@@ -320,7 +441,9 @@ def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool
     usable = not cache.refresh or key in cache.fresh
     if path is not None and on_block is None and usable and path.is_file():
         try:
-            return json.loads(path.read_text())["methods"]
+            stored = json.loads(path.read_text())["methods"]
+            if all(k in stored[m]["metrics"] for m in cfg.methods for k in require):
+                return stored
         except (OSError, json.JSONDecodeError, KeyError):
             pass
     result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
@@ -334,13 +457,21 @@ def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool
     return out
 
 
-def mechanism_columns(metrics: Mapping[str, float]) -> dict[str, float]:
-    """The CSV columns saying whether the paper's mechanisms acted in a run:
-    ``error_bound_share`` (share of steps where E_hat > delta forced a transmission) and
-    ``nonaffine_share`` (share of applied controls outside h's affine range), see
-    :mod:`wncs_mj.loop.metrics`."""
-    return {"error_bound_share": float(metrics.get("error_bound_share", math.nan)),
-            "nonaffine_share": float(metrics.get("nonaffine_share", math.nan))}
+def mechanism_columns(out: Mapping[str, Any]) -> dict[str, float]:
+    """The CSV columns saying whether the paper's mechanisms acted in a run (``out``:
+    one method's :func:`evaluate` entry): ``error_bound_share`` (share of steps where
+    E_hat > delta forced a transmission), ``nonaffine_share`` (share of applied controls
+    outside h's affine range), see :mod:`wncs_mj.loop.metrics`, and the measured link
+    outages: ``sc_outage_rate`` = 1 - delivered / scheduled state packets and
+    ``ca_outage_rate`` = lost command packets (fading or forced) per step run, both
+    pooled over the simulations (equal to the loop's metrics of the same names)."""
+    met = out["metrics"]
+    sched, deliv = float(met["sc_scheduled"]), float(met["sc_delivered"])
+    run = float(np.sum(out["steps_run_per_sim"]))
+    return {"error_bound_share": float(met.get("error_bound_share", math.nan)),
+            "nonaffine_share": float(met.get("nonaffine_share", math.nan)),
+            "sc_outage_rate": 1.0 - deliv / sched if sched > 0 else math.nan,
+            "ca_outage_rate": float(met["ca_failures"]) * int(out["sims"]) / run if run > 0 else math.nan}
 
 
 DELTA_RULE = ("delta on the model's scale: E_hat(m, beta = V/2) of the evaluated method's own "
@@ -405,6 +536,35 @@ def fmt(x: Any, digits: int = 4) -> str:
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
     return f"{v:.{digits}g}"
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval (low, high) of a binomial share k / n; (nan, nan) for n = 0."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def share_text(fraction: float, n: int) -> str:
+    """``k/n [low, high]``: a share of n simulations with its 95% Wilson interval."""
+    if not math.isfinite(fraction):
+        return "nan"
+    k = int(round(fraction * n))
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} [{lo:.2f}, {hi:.2f}]"
+
+
+def mean_se(values: Sequence[float]) -> tuple[float, float]:
+    """(mean, standard error of the mean) over the finite values; nan where none."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
 
 
 check_positive_int = check_int

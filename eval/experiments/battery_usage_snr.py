@@ -12,6 +12,7 @@ transmission"; we plot the battery energy spent on SC transmissions per simulati
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +47,24 @@ class Config(power_sweep.SweepConfig):
 checkpoints_read = power_sweep.checkpoints_read
 
 
+def _side_by_side(rows: list[base.Row], deltas: tuple[float, ...]) -> list[base.Row]:
+    """One row per SNR threshold: SC energy per simulation (J), transmissions,
+    ``error_bound_share`` and ``nonaffine_share`` at each delta (the paper's and the
+    model-scale ones), side by side (columns ``<quantity>@delta=<value>``)."""
+    out: list[base.Row] = []
+    for snr in sorted({r["snr_db"] for r in rows}):
+        row: base.Row = {"snr_db": snr}
+        for d in deltas:
+            r = next(x for x in rows if x["snr_db"] == snr and x["delta"] == d)
+            tag = f"@delta={d:.3g}"
+            row[f"sc_energy_j{tag}"] = r["sc_energy_j"]
+            row[f"sc_tx{tag}"] = r["sc_transmissions"]
+            row[f"error_bound{tag}"] = r["error_bound_share"]
+            row[f"nonaffine{tag}"] = r["nonaffine_share"]
+        out.append(row)
+    return out
+
+
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep SNR x delta; write the CSV and the figure."""
@@ -63,7 +82,25 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                          + ", ".join(base.fmt(d, 3) for d in model) + " (in the CSV and the verdicts; the "
                          "figure keeps the paper's deltas).")
     rows = power_sweep.sweep(config, "delta", deltas, out_dir, progress, NAME, cache)
-    res.tables = {NAME: rows}
+    res.tables = {NAME: rows, "delta_side_by_side": _side_by_side(rows, deltas)}
+    if config.delta_multiples:
+        for d in model:
+            sub = sorted((r for r in rows if r["delta"] == d), key=lambda r: r["snr_db"])
+            binds = [r for r in sub if r["error_bound_share"] > 0]
+            ref = {r["snr_db"]: r for r in rows if r["delta"] == max(config.deltas)}
+            more = [r for r in sub if r["snr_db"] in ref and r["sc_transmissions"] - ref[r["snr_db"]]["sc_transmissions"]
+                    > 2 * math.hypot(r["sc_transmissions_se"], ref[r["snr_db"]]["sc_transmissions_se"])]
+            res.verdicts.append(
+                f"{'holds' if len(binds) == len(sub) else 'does not hold'}: at the model-scale delta "
+                f"{base.fmt(d, 3)} the error constraint binds at {len(binds)} of {len(sub)} SNR values (share of "
+                "steps it forced a transmission: " + ", ".join(
+                    f"{r['snr_db']:g} dB: {base.fmt(100 * r['error_bound_share'], 3)}%" for r in sub)
+                + f"), and it sends more than at the paper's delta {max(config.deltas):g} beyond 2 standard errors "
+                f"at {len(more)} of {len(sub)} SNR values (transmissions per simulation at "
+                f"{sub[0]['snr_db']:g} dB: {base.fmt(sub[0]['sc_transmissions'])} +- "
+                f"{base.fmt(sub[0]['sc_transmissions_se'], 2)} against "
+                f"{base.fmt(ref[sub[0]['snr_db']]['sc_transmissions'])} +- "
+                f"{base.fmt(ref[sub[0]['snr_db']]['sc_transmissions_se'], 2)}).")
     f = base.fmt
     s = res.summary
     for r in rows:

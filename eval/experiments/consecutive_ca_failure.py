@@ -18,6 +18,7 @@ import numpy as np
 
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS
+from wncs_mj.loop import EvaluationConfig
 
 NAME = "consecutive_ca_failure"
 TITLE = "Control cost vs consecutive CA failures: B1, B2, proposed cache"
@@ -26,38 +27,31 @@ POLICIES = (("b1", "B1 (no control)"), ("b2", "B2 (hold last)"), ("cache", "prop
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(base.EvaluationView):
     """Attributes:
+        evaluation: every run's loop settings (:class:`EvaluationConfig`; paper:
+            N_c = 25, 100 x 200, failures from step ``ca_failure_start`` = 50), read as
+            ``config.nc`` etc.; plant, methods, checkpoints, actuator and
+            force_ca_failures (swept) are set per run.
         plant: the system (the paper does not name it; cubic double pendulum here).
         method: controller used by all three actuator policies.
-        failures: the K values (consecutive CA failures) on the x-axis.
-        nc: planned actions per packet N_c (paper: 25; K <= nc is where the cache can cover).
-        sims, steps: paper: 100 x 200.
-        ca_failure_start: first forced-failure step.
-        seed: root seed.
+        failures: the K values (consecutive CA failures) on the x-axis (K <= nc is where
+            the cache can cover).
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
     """
 
+    evaluation: EvaluationConfig = EvaluationConfig(nc=25, steps=200, ca_failure_start=50)
     plant: str = "double_pendulum_cubic"
     method: str = "proposed"
     failures: tuple[int, ...] = (0, 5, 10, 15, 20, 25)
-    nc: int = 25
-    sims: int = 100
-    steps: int = 200
-    ca_failure_start: int = 50
-    seed: int = 0
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
+        base.check_evaluation(self)
         base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple("failures", self.failures)
         for k in self.failures:
             base.check_positive_int("failures entry", k, 0)
-        base.check_positive_int("nc", self.nc)
-        base.check_positive_int("sims", self.sims)
-        base.check_positive_int("steps", self.steps)
-        base.check_positive_int("ca_failure_start", self.ca_failure_start, 0)
-        base.check_positive_int("seed", self.seed, 0)
         if self.ca_failure_start + max(self.failures) > self.steps:
             raise base.ConfigError(
                 f"failures up to {max(self.failures)} from step {self.ca_failure_start} do not fit "
@@ -79,12 +73,11 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     rows: list[base.Row] = []
     jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
     for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
-        out = base.evaluate(dict(
-            plant=config.plant, methods=(config.method,), actuator=pol, nc=config.nc,
-            sims=config.sims, steps=config.steps, seed=config.seed, force_ca_failures=k,
-            ca_failure_start=config.ca_failure_start,
+        out = base.evaluate(base.run_settings(
+            config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
+            force_ca_failures=int(k),
             checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
-            cache, progress)[config.method]
+            cache, progress, require=("ca_failures_covered",))[config.method]
         per_sim = np.asarray(out["control_cost_per_sim"], float)
         rows.append({"policy": pol, "failures": int(k),
                      "control_cost_mean": float(np.nanmean(per_sim)),
@@ -93,13 +86,15 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "ca_failures": out["metrics"]["ca_failures"],
                      "stabilised_fraction": out["metrics"]["stabilised_fraction"],
                      "diverged_fraction": out["metrics"]["diverged"] / out["sims"],
-                     **base.mechanism_columns(out["metrics"])})
+                     **base.mechanism_columns(out),
+                     "ca_failures_covered": out["metrics"]["ca_failures_covered"]})
     res.tables = {NAME: rows}
     s = res.summary
     for r in rows:
         s[f"{r['policy']}/K={r['failures']}/control_cost_mean"] = r["control_cost_mean"]
         s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
     _assess(res, rows, config)
+    _assess_cache_use(res, rows, config)
     res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
                      f"{config.sims} sims x {config.steps} steps, failures forced from step "
                      f"{config.ca_failure_start}.")
@@ -140,6 +135,29 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
                         f"B1 {f(st['b1'], 3)}, B2 {f(st['b2'], 3)}.")
     if any(k > config.nc for k in ks):
         res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
+
+
+def _assess_cache_use(res: base.ExperimentResult, rows: list[base.Row], config: Config) -> None:
+    """Did the cache act? Per policy, the share of CA-failure steps on which the actuator
+    applied a non-zero action (ca_failures_covered / ca_failures), per K."""
+    f = base.fmt
+    parts = []
+    for pol, _ in POLICIES:
+        cells = []
+        for r in sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"]):
+            if r["ca_failures"] > 0:
+                share = r["ca_failures_covered"] / r["ca_failures"]
+                res.summary[f"{pol}/K={r['failures']}/cache_use_share"] = share
+                cells.append(f"K={r['failures']}: {f(100 * share, 3)}% of {f(r['ca_failures'], 3)}")
+        if cells:
+            parts.append(f"{pol}: " + ", ".join(cells))
+    covered = [r for r in rows if r["policy"] == "cache" and 0 < r["failures"] <= config.nc
+               and r["ca_failures"] > 0]
+    ok = bool(covered) and all(r["ca_failures_covered"] >= r["failures"] for r in covered)
+    res.verdicts.append(
+        f"the planned cache {'acts' if ok else 'does not act on every forced failure'}: share of CA-failure "
+        "steps per simulation on which the actuator applied a non-zero action (of the mean number of "
+        f"CA failures per simulation; K <= N_c = {config.nc} can be covered): " + "; ".join(parts) + ".")
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":

@@ -25,22 +25,22 @@ import numpy as np
 
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS
+from wncs_mj.loop import EvaluationConfig
 
 
 @dataclass(frozen=True)
-class SweepConfig:
+class SweepConfig(base.EvaluationView):
     """Settings shared by the three power experiments; each subclass adds the swept
     tuple named by ``SWEEP`` (``deltas`` or ``kappas``).
 
     Attributes:
+        evaluation: every run's loop settings (:class:`EvaluationConfig`; paper:
+            outage 1e-3, kappa 10 where not swept, delta 0.3 where not swept, V = 10,
+            battery 1 J, path loss 0 dB (the presets set one), 100 x 1000), read as
+            ``config.outage`` etc.; plant, methods, checkpoints, snr_db and the swept
+            parameter are set per run.
         plant, method: paper: cubic double pendulum, proposed.
         snr_dbs: SNR thresholds gamma0 (dB).
-        outage: outage threshold (paper: 1e-3).
-        kappa: Rician factor (paper default 10; unused where kappa is swept).
-        delta: prediction-error threshold (paper default 0.3; unused where delta is swept).
-        path_loss_db: extra path loss (dB) the powers must overcome.
-        V: drift-plus-penalty weight; battery_j: p_b,0 (J).
-        sims, steps, seed: sizes and root seed.
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
     """
 
@@ -48,21 +48,14 @@ class SweepConfig:
     SWEEP_LOW_OPEN: ClassVar[bool] = False
     """Whether the swept values must be strictly positive (deltas) or only >= 0 (kappas)."""
 
+    evaluation: EvaluationConfig = EvaluationConfig()
     plant: str = "double_pendulum_cubic"
     method: str = "proposed"
     snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-    outage: float = 1e-3
-    kappa: float = 10.0
-    delta: float = 0.3
-    path_loss_db: float = 0.0
-    V: float = 10.0
-    battery_j: float = 1.0
-    sims: int = 100
-    steps: int = 1000
-    seed: int = 0
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
+        base.check_evaluation(self)
         values = getattr(self, self.SWEEP)
         base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple(self.SWEEP, values)
@@ -71,15 +64,6 @@ class SweepConfig:
         base.check_nonempty_tuple("snr_dbs", self.snr_dbs)
         for v in self.snr_dbs:
             base.check_finite("snr_dbs entry", v)
-        base.check_finite("outage", self.outage, 0.0, 0.999999, low_open=True)
-        base.check_finite("kappa", self.kappa, 0.0)
-        base.check_finite("delta", self.delta, 0.0, low_open=True)
-        base.check_finite("path_loss_db", self.path_loss_db, 0.0)
-        base.check_finite("V", self.V, 0.0)
-        base.check_finite("battery_j", self.battery_j, 0.0, low_open=True)
-        base.check_positive_int("sims", self.sims)
-        base.check_positive_int("steps", self.steps)
-        base.check_positive_int("seed", self.seed, 0)
 
 
 def checkpoints_read(config: SweepConfig) -> tuple[list[str], list[str], Path | None]:
@@ -98,10 +82,9 @@ def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: floa
 
 def settings(config: Any, snr: float, kappa: float, delta: float) -> dict[str, Any]:
     """The EvaluationConfig keywords of one power-sweep run."""
-    return dict(
-        plant=config.plant, methods=(config.method,), snr_db=float(snr), kappa=float(kappa),
-        delta=float(delta), outage=config.outage, path_loss_db=config.path_loss_db, V=config.V,
-        battery_j=config.battery_j, sims=config.sims, steps=config.steps, seed=config.seed,
+    return base.run_settings(
+        config.evaluation, plant=config.plant, methods=(config.method,), snr_db=float(snr),
+        kappa=float(kappa), delta=float(delta),
         checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
 
 
@@ -128,6 +111,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "sc_energy_j": float(energy.mean()),
             "sc_energy_j_std": float(energy.std()),
             "sc_transmissions": met["sc_scheduled"],
+            "sc_transmissions_se": base.mean_se(out["sc_count_per_sim"])[1],
             "battery_empty_fraction": out["battery_empty_fraction"],
             "battery_min_j": met["battery_min"],
             "total_cost": met["total_cost"],
@@ -135,7 +119,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "true_cost": met["true_cost"],
             "stabilised_fraction": met["stabilised_fraction"],
             "diverged_fraction": met["diverged"] / out["sims"],
-            **base.mechanism_columns(met),
+            **base.mechanism_columns(out),
         })
     return rows
 

@@ -15,6 +15,7 @@ peak statistics.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS
-from wncs_mj.loop import CA_FEEDBACK_MODES
+from wncs_mj.loop import CA_FEEDBACK_MODES, EvaluationConfig
 
 NAME = "stat_no_of_a"
 TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
@@ -31,55 +32,44 @@ FIGURE_A_VS_TIME = "a_vs_time"
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(base.EvaluationView):
     """Attributes:
+        evaluation: every run's loop settings (:class:`EvaluationConfig`; paper:
+            V = 20, SNR threshold 20 dB, delta = 0.3, 100 x 1000), read as
+            ``config.V`` etc.; plant, methods, checkpoints, outage (swept), delta (the
+            model-scale sweep) and ca_feedback (the feedback table) are set per run.
         plant: paper: tanh double pendulum.
         method: controller (paper: proposed).
         outages: outage-probability thresholds.
         first_steps: steps shown in Fig. a_vs_time (paper: 30).
-        V: drift-plus-penalty weight (paper: 20).
-        snr_db: SNR threshold (paper: 20 dB).
-        delta: the paper's prediction-error threshold (0.3), the main table's.
         delta_multiples: multiples of the model-scale delta
             (:func:`base.model_scale_deltas`) also swept over every outage (table
             ``deltas``); empty: none.
         feedback_outage: outage at which every CA-feedback mode is run (table
             ``ca_feedback``; None: skip).
-        sims, steps: paper: 100 x 1000.
-        seed: root seed.
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
     """
 
+    evaluation: EvaluationConfig = EvaluationConfig(V=20.0, snr_db=20.0, delta=0.3)
     plant: str = "double_pendulum_tanh"
     method: str = "proposed"
     outages: tuple[float, ...] = (1e-4, 1e-3, 1e-2, 1e-1)
     first_steps: int = 30
-    V: float = 20.0
-    snr_db: float = 20.0
-    delta: float = 0.3
     delta_multiples: tuple[float, ...] = (1.0, 4.0)
     feedback_outage: float | None = 0.1
-    sims: int = 100
-    steps: int = 1000
-    seed: int = 0
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
+        base.check_evaluation(self)
         base.check_choice("method", self.method, METHODS)
         base.check_nonempty_tuple("outages", self.outages)
         for o in self.outages:
             base.check_finite("outages entry", o, 0.0, 0.999999, low_open=True)
         base.check_positive_int("first_steps", self.first_steps)
-        base.check_finite("V", self.V, 0.0)
-        base.check_finite("snr_db", self.snr_db)
-        base.check_finite("delta", self.delta, 0.0, low_open=True)
         for k in self.delta_multiples:
             base.check_finite("delta_multiples entry", k, 0.0, low_open=True)
         if self.feedback_outage is not None:
             base.check_finite("feedback_outage", self.feedback_outage, 0.0, 0.999999, low_open=True)
-        base.check_positive_int("sims", self.sims)
-        base.check_positive_int("steps", self.steps)
-        base.check_positive_int("seed", self.seed, 0)
 
 
 def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
@@ -109,12 +99,13 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                       "peak_aoi_var": met["peak_aoi_var"], "aoi_time_mean": met["aoi_mean"],
                       "aoi_time_var": met["aoi_var"], "sc_transmissions": sc,
                       "sc_per_1000_steps": rate,
+                      "sc_per_1000_steps_se": 1000.0 * base.mean_se(out["sc_rate_per_sim"])[1],
                       "sc_delivered": met["sc_delivered"],
                       "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
                       "diverged_fraction": met["diverged"] / out["sims"],
                       "stabilised_fraction": met["stabilised_fraction"],
                       "total_cost": met["total_cost"], "delta": config.delta,
-                      **base.mechanism_columns(met)})
+                      **base.mechanism_columns(out)})
         first = out["scheduled_first"][: config.first_steps]
         cum = np.cumsum(first)
         for t, (a, c) in enumerate(zip(first, cum)):
@@ -128,6 +119,11 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         res.summary[f"{k}/sc_transmissions"] = sc
     res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
     _assess(res, table)
+    res.verdicts.append("measured SC outage per threshold (scheduled packets that faded; the link is "
+                        "powered to meet the threshold): "
+                        + ", ".join(f"{r['outage']:g}: {base.fmt(r['sc_outage_rate'], 3)}" for r in table)
+                        + "; CA outage " + ", ".join(f"{r['outage']:g}: {base.fmt(r['ca_outage_rate'], 3)}"
+                                                     for r in table) + ".")
     if config.delta_multiples:
         ref_outage = 1e-3 if 1e-3 in config.outages else float(config.outages[0])
         deltas, e, xm = base.model_scale_deltas(_settings(config, ref_outage, config.delta),
@@ -147,6 +143,16 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         for k, d in zip(config.delta_multiples, deltas):
             sub = [r for r in rows_d if r["delta_multiple"] == k]
             _assess(res, sub, f"delta = {base.fmt(d, 3)} ({k:g} x the model-scale value): ")
+            binds = [r for r in sub if r["error_bound_share"] > 0]
+            res.verdicts.append(
+                f"{'holds' if len(binds) == len(sub) else 'does not hold'}: at delta = {base.fmt(d, 3)} the "
+                f"error constraint E_hat <= delta binds at {len(binds)} of {len(sub)} outage thresholds "
+                "(share of steps it forced a transmission: "
+                + ", ".join(f"{r['outage']:g}: {base.fmt(100 * r['error_bound_share'], 3)}%" for r in sub)
+                + f"; at the paper's delta {config.delta:g}: "
+                + ", ".join(f"{r['outage']:g}: {base.fmt(100 * r['error_bound_share'], 3)}%" for r in table)
+                + ").")
+        res.tables["delta_side_by_side"] = _side_by_side(table, rows_d, config.delta)
     if config.feedback_outage is not None:
         rows_f: list[base.Row] = []
         for mode in CA_FEEDBACK_MODES:
@@ -154,12 +160,24 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                                 cache, progress)[config.method]
             rows_f.append({"ca_feedback": mode, **_row(config.feedback_outage, config.delta, 1.0, out)})
         res.tables["ca_feedback"] = rows_f
+        n = config.sims
+        for r in rows_f:
+            res.summary[f"ca_feedback={r['ca_feedback']}/diverged_fraction"] = r["diverged_fraction"]
         res.verdicts.append(
             f"CA feedback at outage {config.feedback_outage:g}, V = {config.V}, delta {config.delta:g}: diverged "
-            + ", ".join(f"{r['ca_feedback']} {int(round(r['diverged_fraction'] * config.sims))}/{config.sims}"
-                        for r in rows_f)
-            + " (the default is ack: a lost command advanced as if applied diverges the plant; piggyback equals "
-              "none with zero delay).")
+            "simulations (95% Wilson interval) "
+            + ", ".join(f"{r['ca_feedback']} {base.share_text(r['diverged_fraction'], n)}" for r in rows_f)
+            + "; measured CA outage " + ", ".join(f"{r['ca_feedback']} {base.fmt(r['ca_outage_rate'], 3)}"
+                                                  for r in rows_f)
+            + " (piggyback equals none with zero delay: the delivered x_t already contains the applied "
+              "actions).")
+        ack = next((r for r in rows_f if r["ca_feedback"] == "ack"), None)
+        if ack is not None:
+            lo, hi = base.wilson_interval(int(round(ack["diverged_fraction"] * n)), n)
+            word = "holds" if hi <= 0.1 else "not shown" if ack["diverged_fraction"] <= 0.1 else "does not hold"
+            res.verdicts.append(f"{word}: with the default ack at most 10% of simulations diverge at outage "
+                                f"{config.feedback_outage:g} ({base.share_text(ack['diverged_fraction'], n)}; "
+                                "'holds' needs the interval's upper end <= 0.1).")
     res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
@@ -170,11 +188,31 @@ def run(config: Config, out_dir: Path, progress: bool = True,
 
 def _settings(config: Config, outage: float, delta: float, **extra: object) -> dict[str, object]:
     """The EvaluationConfig keywords of one run."""
-    return dict(plant=config.plant, methods=(config.method,), outage=float(outage), V=config.V,
-                snr_db=config.snr_db, sims=config.sims, steps=config.steps, seed=config.seed,
-                delta=float(delta),
-                checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant),
-                **extra)
+    return base.run_settings(
+        config.evaluation, plant=config.plant, methods=(config.method,), outage=float(outage),
+        delta=float(delta),
+        checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant),
+        **extra)
+
+
+def _side_by_side(table: list[base.Row], rows_d: list[base.Row], paper_delta: float) -> list[base.Row]:
+    """One row per outage threshold: transmissions per 1000 steps (with their standard
+    error), ``error_bound_share``, ``nonaffine_share`` and the diverged fraction at the
+    paper's delta and at each model-scale delta, side by side (columns
+    ``<quantity>@delta=<value>``)."""
+    out: list[base.Row] = []
+    for r0 in sorted(table, key=lambda r: r["outage"]):
+        row: base.Row = {"outage": r0["outage"]}
+        runs = [(paper_delta, r0)] + [(r["delta"], r) for r in rows_d if r["outage"] == r0["outage"]]
+        for d, r in runs:
+            tag = f"@delta={d:.3g}"
+            row[f"sc_per_1000{tag}"] = r["sc_per_1000_steps"]
+            row[f"sc_per_1000_se{tag}"] = r["sc_per_1000_steps_se"]
+            row[f"error_bound{tag}"] = r["error_bound_share"]
+            row[f"nonaffine{tag}"] = r["nonaffine_share"]
+            row[f"diverged{tag}"] = r["diverged_fraction"]
+        out.append(row)
+    return out
 
 
 def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
@@ -183,10 +221,11 @@ def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
             "peak_aoi_mean": met["peak_aoi_mean"], "peak_aoi_var": met["peak_aoi_var"],
             "sc_transmissions": met["sc_scheduled"],
             "sc_per_1000_steps": 1000.0 * float(np.mean(out["sc_rate_per_sim"])),
+            "sc_per_1000_steps_se": 1000.0 * base.mean_se(out["sc_rate_per_sim"])[1],
             "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
             "diverged_fraction": met["diverged"] / out["sims"],
             "stabilised_fraction": met["stabilised_fraction"], "total_cost": met["total_cost"],
-            **base.mechanism_columns(met)}
+            **base.mechanism_columns(out)}
 
 
 def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
@@ -195,10 +234,15 @@ def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "")
     sc = [r["sc_per_1000_steps"] for r in rows]
     aoi = [r["peak_aoi_mean"] for r in rows]
     lo, hi = rows[0], rows[-1]
-    ok = base.monotone(sc) and sc[-1] > sc[0]
-    res.verdicts.append(f"{prefix}{'holds' if ok else 'does not hold'}: SC transmissions per 1000 steps "
-                        f"{'grow' if ok else 'do not grow monotonically'} with the outage threshold ("
-                        + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])}" for r in rows)
+    se = [r["sc_per_1000_steps_se"] for r in rows]
+    gap, noise = sc[-1] - sc[0], 2.0 * math.hypot(se[0], se[-1])
+    grows = base.monotone(sc) and sc[-1] > sc[0]
+    word = "holds" if grows and gap > noise else "not shown" if grows else "does not hold"
+    res.verdicts.append(f"{prefix}{word}: SC transmissions per 1000 steps "
+                        f"{'grow' if grows else 'do not grow monotonically'} with the outage threshold ("
+                        + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])} +- {f(e, 2)}"
+                                    for r, e in zip(rows, se))
+                        + f"; rise {f(gap, 3)} against 2 standard errors {f(noise, 2)}"
                         + "; paper: " + ", ".join(f"{r['outage']:g}: {f(_paper(r['outage']))}" for r in rows)
                         + "; E_hat > delta forced "
                         + ", ".join(f"{f(100 * r['error_bound_share'], 3)}%" for r in rows)

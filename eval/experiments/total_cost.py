@@ -22,7 +22,7 @@ import numpy as np
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
-from wncs_mj.loop import CLIP_MODES
+from wncs_mj.loop import CLIP_MODES, EvaluationConfig
 
 NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
@@ -33,18 +33,17 @@ STABLE_FRACTION = 0.9
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(base.EvaluationView):
     """Attributes:
+        evaluation: every run's loop settings (sizes, seed, V, clip of the main runs,
+            links; :class:`EvaluationConfig`, paper: 100 x 1000, V = 10, the
+            admissible-range clip), read as ``config.sims`` etc.; plant, methods and
+            checkpoints are set per run.
         plants: systems, in the figure's order.
         methods: compared controllers (paper: dkac, dkuc, proposed).
         perfect_comms_method: method rerun with perfect communication (None: skip).
         include_oracle: also run the oracle controller.
-        sims, steps: simulations and steps per simulation (paper: 100 x 1000).
-        V: drift-plus-penalty weight (paper: 10).
-        seed: root seed (same initial states and channel draws for every method).
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
-        clip: the controllers' clip of the main runs (EvaluationConfig ``clip``,
-            default ``range``: the admissible range only).
         variant_plants: plants also run under every variant below (paper-free
             settings, rows labelled ``<method>@<variant>``).
         variant_clips: the other clip modes run there (``monotone``: h's monotone
@@ -53,22 +52,18 @@ class Config:
             ``initial_box_scale``; None: skip), under every clip mode.
     """
 
+    evaluation: EvaluationConfig = EvaluationConfig()
     plants: tuple[str, ...] = PLANTS
     methods: tuple[str, ...] = ("dkac", "dkuc", "proposed")
     perfect_comms_method: str | None = "proposed"
     include_oracle: bool = True
-    sims: int = 100
-    steps: int = 1000
-    V: float = 10.0
-    seed: int = 0
     checkpoints_root: str | None = None
-    clip: str = "range"
     variant_plants: tuple[str, ...] = ("double_pendulum_cubic",)
     variant_clips: tuple[str, ...] = ("monotone",)
     box_scale: float | None = 2.0
 
     def __post_init__(self) -> None:
-        base.check_choice("clip", self.clip, CLIP_MODES)
+        base.check_evaluation(self)
         for c in self.variant_clips:
             base.check_choice("variant_clips entry", c, CLIP_MODES)
         if self.box_scale is not None:
@@ -80,10 +75,6 @@ class Config:
         if self.perfect_comms_method is not None:
             base.check_choice("perfect_comms_method", self.perfect_comms_method,
                               METHODS)
-        base.check_positive_int("sims", self.sims)
-        base.check_positive_int("steps", self.steps)
-        base.check_positive_int("seed", self.seed, 0)
-        base.check_finite("V", self.V, 0.0)
 
 
 def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
@@ -98,10 +89,10 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
                   perfect: bool = False, clip: str | None = None,
                   box_scale: float = 1.0) -> dict[str, Any]:
     """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
-    return dict(plant=plant, methods=methods, sims=config.sims, steps=config.steps,
-                seed=config.seed, V=config.V, perfect_comms=perfect,
-                clip=config.clip if clip is None else clip, initial_box_scale=float(box_scale),
-                checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
+    return base.run_settings(
+        config.evaluation, plant=plant, methods=methods, perfect_comms=perfect,
+        clip=config.clip if clip is None else clip, initial_box_scale=float(box_scale),
+        checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
 
 
 def variants(config: Config) -> list[tuple[str, str, float]]:
@@ -166,11 +157,15 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "diverged_fraction": met["diverged"] / out[m]["sims"],
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
                 "clip": clip, "initial_box_scale": box,
-                **base.mechanism_columns(met),
+                **base.mechanism_columns(out[m]),
             })
     if not rows:
         raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
     res.tables = {NAME: rows}
+    for plant in config.variant_plants:
+        side = side_by_side(rows, plant)
+        if side:
+            res.tables[f"settings_{plant}"] = side
     s = res.summary
     for r in rows:
         for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction",
@@ -190,6 +185,32 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     return base.finish(res, out_dir, {NAME: _figure(rows, config)})
 
 
+def setting_tag(clip: str, box: float) -> str:
+    """A run's setting as a column tag: ``<clip>_x<box scale>``."""
+    return f"{clip}_x{box:g}"
+
+
+def side_by_side(rows: list[base.Row], plant: str) -> list[base.Row]:
+    """One row per method on ``plant``: per setting (clip mode x initial box) the
+    stabilised fraction, the diverged fraction, ``nonaffine_share`` and
+    ``error_bound_share``, side by side (columns ``<quantity>@<clip>_x<box>``)."""
+    sub = [r for r in rows if r["plant"] == plant]
+    tags = list(dict.fromkeys(setting_tag(r["clip"], r["initial_box_scale"]) for r in sub))
+    if len(tags) < 2:
+        return []
+    out: list[base.Row] = []
+    for m in dict.fromkeys(r["method"].split("@")[0] for r in sub):
+        row: base.Row = {"method": m}
+        for tag in tags:
+            hit = [r for r in sub if r["method"].split("@")[0] == m
+                   and setting_tag(r["clip"], r["initial_box_scale"]) == tag]
+            for q, col in (("stabilised", "stabilised_fraction"), ("diverged", "diverged_fraction"),
+                           ("nonaffine", "nonaffine_share"), ("error_bound", "error_bound_share")):
+                row[f"{q}@{tag}"] = hit[0][col] if hit else math.nan
+        out.append(row)
+    return out
+
+
 def _get(s: dict[str, Any], plant: str, method: str, key: str) -> float:
     return float(s.get(f"{plant}/{method}/{key}", math.nan))
 
@@ -204,7 +225,8 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
         res.verdicts.append(
             f"{'holds' if ok else 'does not hold'}: on the tanh pendulum "
             + ("all three methods stabilise" if ok else "not all three methods stabilise")
-            + " (stabilised fraction " + ", ".join(f"{m} {f(v)}" for m, v in fr.items())
+            + " (stabilised simulations, 95% Wilson interval: "
+            + ", ".join(f"{m} {base.share_text(v, config.sims)}" for m, v in fr.items())
             + "; total cost " + ", ".join(f"{m} {f(_get(s, p, m, 'total_cost'))}" for m in trio)
             + f"; threshold {STABLE_FRACTION}).")
     p = "cartpole"
@@ -239,7 +261,7 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
             f"{'holds' if ok else 'does not hold'} on the true state: on the cubic pendulum the proposed "
             f"model {'has' if ok else 'does not have'} both the lowest true-state cost and the largest "
             "stabilised fraction (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
-            + "; stabilised " + ", ".join(f"{m} {f(v, 3)}" for m, v in st.items()) + ").")
+            + "; stabilised " + ", ".join(f"{m} {base.share_text(v, config.sims)}" for m, v in st.items()) + ").")
         sc = {m: _get(s, p, m, "sc_per_step") for m in trio}
         res.verdicts.append(
             "SC transmissions per step on the cubic pendulum: "
@@ -269,8 +291,9 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
 
 
 def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
-    """Say, per variant plant, what the clip mode and the larger box change."""
-    s, f = res.summary, base.fmt
+    """Say, per variant plant, what the clip mode and the larger box change, with the
+    95% Wilson interval of every stabilised share (n = sims)."""
+    s, f, n = res.summary, base.fmt, config.sims
     for p in config.variant_plants:
         labels = [("", config.clip, 1.0)] + variants(config)
         parts = []
@@ -279,16 +302,37 @@ def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
             for m in ("oracle", "proposed", "dkac", "dkuc", "proposed_perfect_comms"):
                 key = f"{p}/{m}{suffix}/stabilised_fraction"
                 if key in s:
-                    cells.append(f"{m} {f(s[key], 3)} (nonaffine {f(s[f'{p}/{m}{suffix}/nonaffine_share'], 2)})")
+                    cells.append(f"{m} {base.share_text(s[key], n)} (nonaffine "
+                                 f"{f(s[f'{p}/{m}{suffix}/nonaffine_share'], 2)})")
             if cells:
                 parts.append(f"clip {clip}, box x{box:g}: " + ", ".join(cells))
         if parts:
-            res.verdicts.append(f"stabilised fraction on {p} per setting: " + "; ".join(parts) + ".")
+            res.verdicts.append(f"stabilised simulations on {p} per setting (95% Wilson interval): "
+                                + "; ".join(parts) + ".")
+        mono = next((c for c in config.variant_clips if c == "monotone" and c != config.clip), None)
+        if mono is not None:
+            for m in ("proposed_perfect_comms", "proposed", "oracle"):
+                a = s.get(f"{p}/{m}/stabilised_fraction")
+                b = s.get(f"{p}/{m}@{mono}/stabilised_fraction")
+                if a is None or b is None:
+                    continue
+                lo_b, _ = base.wilson_interval(int(round(b * n)), n)
+                _, hi_a = base.wilson_interval(int(round(a * n)), n)
+                word = "holds" if lo_b > hi_a else "not shown" if b > a else "does not hold"
+                res.verdicts.append(
+                    f"{word}: on {p}, knowing h's monotone branch (clip {mono}) stabilises more of "
+                    f"{m}'s simulations than the admissible-range clip ({base.share_text(b, n)} against "
+                    f"{base.share_text(a, n)}; 'holds' needs disjoint intervals). None of the paper's "
+                    "methods is given this knowledge.")
         ora = s.get(f"{p}/oracle@box{config.box_scale:g}-monotone/stabilised_fraction") if config.box_scale else None
         if ora is not None:
+            lo, _ = base.wilson_interval(int(round(ora * n)), n)
             res.verdicts.append(
                 f"the box x{config.box_scale:g} {'is' if ora >= 0.95 else 'is not'} one where the oracle "
-                f"(monotone clip) still catches >= 95% ({f(ora, 3)}).")
+                f"(monotone clip) still catches >= 95% ({base.share_text(ora, n)}; interval low end "
+                f"{f(lo, 3)}); there the applied controls leave h's affine range in "
+                f"{f(100 * s.get(f'{p}/oracle@box{config.box_scale:g}-monotone/nonaffine_share', math.nan), 3)}% "
+                "of entries.")
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":

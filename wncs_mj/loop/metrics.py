@@ -39,6 +39,14 @@ Keys (units):
     x_norm_median: median of ||x_t - x0|| over every step run of every simulation
         (state units; NaN unless the target x0 is given): the closed loop's typical
         state size, the scale on which the error model's E_hat is read.
+    sc_outage_rate: share of scheduled state packets (a_t = 1, steps run) that faded
+        out (NaN if none was scheduled): the SC link's measured outage.
+    ca_outage_rate: share of steps run whose command packet was lost (fading or
+        forced failures): the CA link's measured outage.
+    ca_failures_covered: number of CA-failure steps per simulation on which the
+        actuator applied a non-zero action (the planned cache within N_c, or B2's held
+        action; B1 and an exhausted cache give zero): ca_failures_covered / ca_failures
+        is the cache's use share.
 """
 
 from __future__ import annotations
@@ -54,7 +62,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "total_cost", "control_cost", "true_cost", "sc_scheduled", "sc_delivered",
     "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
     "stabilised_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
-    "nonaffine_share", "x_norm_median",
+    "nonaffine_share", "x_norm_median", "sc_outage_rate", "ca_outage_rate", "ca_failures_covered",
 )
 
 DIVERGENCE_COST_MODES: tuple[str, ...] = ("hold", "steps_run")
@@ -181,6 +189,10 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         "nonaffine_share": (float((trace.nonaffine & ran[:, :, None]).sum())
                             / (run_total * trace.nonaffine.shape[2]) if run_total else float("nan")),
         "x_norm_median": x_med,
+        "sc_outage_rate": (float((sched & ~trace.sc_delivered).sum()) / float(sched.sum())
+                           if sched.any() else float("nan")),
+        "ca_outage_rate": float(ca_fail.sum()) / run_total if run_total else float("nan"),
+        "ca_failures_covered": float((ca_fail & np.any(trace.u_applied != 0, axis=2)).sum(1).mean()),
     }
 
 
