@@ -150,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_evaluation(setup, on_block=recorder.on_block if recorder else None,
                                 progress=not args.no_progress)
+        if recorder is not None:
+            recorder.finish()  # the completion marker, written last
     finally:
         if recorder is not None:
             recorder.close()

@@ -1,9 +1,11 @@
 """``wncs replay FILE.rrd``: check a recording, describe it, and open it in the rerun viewer.
 
-Where a display exists the rerun viewer (the ``rerun`` executable that rerun-sdk
-installs) is started on the file, detached from this process. On a headless machine (no
-``DISPLAY``/``WAYLAND_DISPLAY`` on Linux), or with ``--no-viewer``, it prints what the
-file holds and how to open it elsewhere. A missing, non-``.rrd`` or unreadable file is a
+It first says what the file holds: complete (the run wrote its completion marker) or
+incomplete (interrupted or killed), and only the methods that have per-step data. Where
+a display exists the rerun viewer (the ``rerun`` executable that rerun-sdk installs) is
+started on the file, detached from this process. On a headless machine (no
+``DISPLAY``/``WAYLAND_DISPLAY`` on Linux) it prints how to serve the file to a browser
+(``rerun --web-viewer --bind 127.0.0.1``); with ``--no-viewer`` it prints how to open it. A missing, non-``.rrd`` or unreadable file is a
 :class:`wncs_mj.recording.RecordingError` (one line, exit 2).
 """
 
@@ -17,8 +19,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-from wncs_mj.recording import RecordingError
-from wncs_mj.recording.rerun_log import summarize_recording
+from wncs_mj.recording import RecordingError, summarize_recording
 
 #: starts a process from an argv list (replaced in tests)
 Launcher = Callable[[Sequence[str]], object]
@@ -54,12 +55,23 @@ def viewer_command(path: Path) -> list[str]:
     return [exe, str(path)]
 
 
-def how_to_open(path: Path) -> str:
-    """The instruction printed where no viewer can be started."""
+def web_viewer_command(path: Path) -> str:
+    """The command that serves ``path`` to a browser from this machine, bound to 127.0.0.1."""
+    return f"rerun --web-viewer --bind 127.0.0.1 {path}"
+
+
+def how_to_open(path: Path, headless: bool) -> str:
+    """How to open ``path`` where no viewer is started here (headless, or ``--no-viewer``)."""
+    lead = ("no display here: serve the recording to a browser with" if headless
+            else "viewer not started (--no-viewer); open the recording with\n"
+                 f"  rerun {path}\nor serve it to a browser with")
     return (
-        f"no display here: open the recording on a machine with a display with\n"
-        f"  rerun {path}\n"
-        f"(rerun-sdk 0.41: pip install 'rerun-sdk==0.41.*'), or copy it and drag it into the viewer"
+        f"{lead}\n"
+        f"  {web_viewer_command(path)}\n"
+        "and open the http://127.0.0.1:9090 url it prints (from another machine: "
+        "ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 THIS_HOST first)"
+        + (f", or copy the file to a machine with a display and run `rerun {path}`" if headless else "")
+        + " (rerun-sdk 0.41: pip install 'rerun-sdk==0.41.*')"
     )
 
 
@@ -76,7 +88,7 @@ def replay(path: Path, *, no_viewer: bool = False, environ: Mapping[str, str] | 
     summary = summarize_recording(path)
     print("\n".join(summary.lines()))
     if no_viewer or not display_available(environ):
-        print(how_to_open(path))
+        print(how_to_open(path, headless=not no_viewer))
         return 0
     argv = viewer_command(path)
     print(f"opening the rerun viewer: {' '.join(argv)}")

@@ -114,7 +114,7 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
     recorder = RunRecorder(tmp, setup, range(cfg.sims))
     try:
         run_evaluation(setup, on_block=recorder.on_block, progress=progress)
-        recorder.close()
+        recorder.finish()
         os.replace(tmp, final)
     except BaseException:
         try:

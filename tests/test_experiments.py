@@ -242,7 +242,7 @@ def test_csv_write_is_all_or_nothing(tmp_path: Path) -> None:
 def test_headline_recording_is_complete(tiny_run) -> None:
     from eval.presets import recording_settings
     from eval.reproduce import RECORDING_NAME
-    from wncs_mj.recording.rerun_log import summarize_recording
+    from wncs_mj.recording import summarize_recording
 
     out, inputs = tiny_run
     assert inputs.recording == RECORDING_NAME

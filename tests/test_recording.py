@@ -23,7 +23,8 @@ from rerun.chunk import RrdReader
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.plants import load_plant
-from wncs_mj.recording import SERIES, RecordingHeader, RunRecorder
+from wncs_mj.recording import SERIES, RecordingHeader, RunRecorder, summarize_recording
+from wncs_mj.recording.schema import SERIES_BY_KEY, default_blueprint, series_styles
 
 METHODS = ("proposed", "dkuc")
 
@@ -300,11 +301,10 @@ def test_static_metadata_and_blueprint(recorded, plant):
     for m in METHODS:
         for k in SIM_IDS:
             assert ("3D", f"/{m}/sim_{k}/plant") in views
-            assert ("TimeSeries", f"/{m}/sim_{k}/state") in views
-            assert ("TimeSeries", f"/{m}/sim_{k}/action") in views
     for doc in ("/meta/plant", "/meta/config", "/meta/checkpoints"):  # one view per document
         assert ("TextDocument", doc) in views
     assert ("TextDocument", "/meta") not in views
+    assert RrdReader(path).store() is not None
 
 
 def test_divergence_event_at_its_step(recorded):
@@ -318,7 +318,7 @@ def test_divergence_event_at_its_step(recorded):
 def test_series_styles_name_each_series(recorded):
     _, ents = recorded
     st = ents["/proposed/sim_0/state/dtheta2/controller"]["static"]
-    assert st["SeriesLines:names"] == ["controller dtheta2"]
+    assert st["SeriesLines:names"] == ["dtheta2 controller"]
     assert "SeriesPoints:names" in ents["/dkuc/sim_2/comms/scheduled"]["static"]
 
 
@@ -400,18 +400,24 @@ WRITER = textwrap.dedent(
     from test_recording import synthetic_trace, block_slice
     plant = load_plant("double_pendulum_cubic")
     trace = synthetic_trace(plant, np.random.default_rng(7), 2, 200)
-    rec = RunRecorder({path!r}, RecordingHeader(plant, {{"delta": 0.3}}, ["proposed"], delta=0.3), [1])
-    for start in range(0, 150, 50):
-        rec.on_block("proposed", start, start + 50, block_slice(trace, start, start + 50))
-    print("blocks written", flush=True)
-    time.sleep(120)
+    rec = RunRecorder({path!r}, RecordingHeader(plant, {{"delta": 0.3}}, ["proposed", "dkuc"], delta=0.3),
+                      [1], chunk_steps={chunk_steps})
+    try:
+        for start in range(0, 150, 50):
+            rec.on_block("proposed", start, start + 50, block_slice(trace, start, start + 50))
+        print("blocks written", flush=True)
+        time.sleep(120)  # the run goes on (and is interrupted here)
+        rec.on_block("dkuc", 0, 50, block_slice(trace, 0, 50))
+        rec.finish()
+    finally:
+        rec.close()  # what `wncs evaluate --record` does on Ctrl-C
     """
 )
 
 
 def test_killed_writer_leaves_a_readable_prefix(tmp_path, plant):
     path = tmp_path / "killed.rrd"
-    script = WRITER.format(tests=str(Path(__file__).parent), path=str(path))
+    script = WRITER.format(tests=str(Path(__file__).parent), path=str(path), chunk_steps=50)
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
@@ -430,6 +436,44 @@ def test_killed_writer_leaves_a_readable_prefix(tmp_path, plant):
         np.testing.assert_array_equal(scalars(ent), trace[key][1, :150])
     assert len(ents["/proposed/sim_1/plant/bodies/pendulum1"]["steps"]) == 150
     assert "/meta/config" in ents
+    summary = summarize_recording(path)
+    assert not summary.complete and not summary.footer
+    assert summary.methods == {"proposed": (1,)} and summary.planned == ("dkuc", "proposed")
+
+
+def test_interrupted_run_is_incomplete_and_lists_only_methods_with_data(tmp_path, plant):
+    """Ctrl-C mid-run: the writer closes the file (footer, buffered steps sent) but never
+    writes the completion marker, so the file reads as incomplete with one method."""
+    path = tmp_path / "interrupted.rrd"
+    script = WRITER.format(tests=str(Path(__file__).parent), path=str(path), chunk_steps=1000)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip() == "blocks written", line
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "KeyboardInterrupt" in err
+    summary = summarize_recording(path)
+    assert summary.footer and not summary.complete
+    assert summary.methods == {"proposed": (1,)} and summary.method_steps == {"proposed": (0, 149)}
+    lines = "\n".join(summary.lines())
+    assert "incomplete" in lines and "method proposed" in lines and "method dkuc" not in lines
+    assert "no data for: dkuc" in lines
+
+
+def test_close_without_finish_is_incomplete_and_finish_marks_complete(tmp_path, plant, traces):
+    for finish in (False, True):
+        path = tmp_path / f"run_{finish}.rrd"
+        rec = RunRecorder(path, header(plant, CONFIG, METHODS), SIM_IDS)
+        rec.on_block("proposed", 0, 25, block_slice(traces["proposed"], 0, 25))
+        rec.finish() if finish else rec.close()
+        s = summarize_recording(path)
+        assert s.footer and s.complete is finish
+        assert list(s.methods) == ["proposed"] and s.steps == (0, 24)
 
 
 # ------------------------------------------------------------------------- live viewer
@@ -490,3 +534,103 @@ def test_connect_streams_to_a_viewer_and_the_file_survives_its_loss(tmp_path, pl
     np.testing.assert_array_equal(scalars(viewer_side), tr["cost"][0, :30])
     file_side = read_rrd(tmp_path / "run.rrd")["/proposed/sim_0/cost/J"]
     np.testing.assert_array_equal(scalars(file_side), tr["cost"][0, :T])
+
+
+# ------------------------------------------------------------------------- chunks, layout, styles
+
+
+def test_one_chunk_per_entity_and_sim_however_many_blocks(recorded):
+    """3 blocks per method arrive; each series entity of each sim gets one temporal chunk."""
+    path, _ = recorded
+    temporal: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if not chunk.is_static and not chunk.entity_path.startswith("/__"):
+            temporal[chunk.entity_path] = temporal.get(chunk.entity_path, 0) + 1
+    assert temporal and max(temporal.values()) == 1
+    per_sim = len([e for e in temporal if e.startswith("/proposed/sim_0/")])
+    assert len(temporal) <= per_sim * len(METHODS) * len(SIM_IDS) + 2  # + divergence events
+
+
+def _views(container) -> list:
+    out = []
+    for c in container.contents:
+        out += _views(c) if hasattr(c, "contents") and not hasattr(c, "origin") else [c]
+    return out
+
+
+def _selected(view, entities) -> list[str]:
+    """The series entities a view's contents select (exact paths and ``prefix/**``)."""
+    sel = []
+    for e in entities:
+        for pattern in view.contents:
+            if e == pattern or (pattern.endswith("/**") and e.startswith(pattern[:-3] + "/")):
+                sel.append(e)
+                break
+    return sel
+
+
+def _unit_of(plant, entity: str) -> str:
+    """The unit of a series entity below a sim root."""
+    parts = entity.split("/")
+    if parts[0] == "state":
+        return plant.state_units()[plant.state_names.index(parts[1])]
+    if entity == "error/delta":
+        return SERIES_BY_KEY["error_true"].unit
+    if parts[0] == "action":
+        return SERIES_BY_KEY["u_applied"].unit
+    spec = next(s for s in SERIES if s.entity == entity)
+    return spec.unit
+
+
+@pytest.mark.parametrize("plant_name", ["double_pendulum_cubic", "cartpole"])
+def test_no_view_mixes_units_and_legends_hide_on_single_series(plant_name):
+    plant = load_plant(plant_name)
+    methods, sims = ("proposed", "oracle"), (0, 1)
+    bp = default_blueprint(plant, methods, sims)
+    styles = {(m, k): series_styles(plant, m, i, True) for i, m in enumerate(methods) for k in sims}
+    all_entities = {f"/{m}/sim_{k}/{s.entity}": s for (m, k), st in styles.items() for s in st}
+    checked = 0
+    for view in _views(bp.root_container):
+        if view.class_identifier != "TimeSeries":
+            continue
+        sel = _selected(view, all_entities)
+        assert sel, view.name
+        units = {_unit_of(plant, e.split("/", 3)[3]) for e in sel}
+        assert len(units) == 1, (view.name, units)
+        legend = view.properties["PlotLegend"]
+        assert (legend.visible.as_arrow_array().to_pylist() == [False]) == (len(sel) == 1), view.name
+        checked += 1
+    assert checked >= 10
+    state_views = [v.name for v in _views(bp.root_container) if str(v.name).startswith("state")]
+    assert len(state_views) == len(set(plant.state_units())) * len(methods) * len(sims)
+
+
+def test_each_method_has_its_own_colour_and_label_in_comparison_views(recorded, plant):
+    _, ents = recorded
+    bp = default_blueprint(plant, METHODS, SIM_IDS)
+    compare = bp.root_container.contents[0]
+    views = [v for v in _views(compare) if v.class_identifier == "TimeSeries"]
+    assert len(views) == 3
+    for view in views:
+        sel = [p for p in ents if _selected(view, [p]) and "Scalars:scalars" in ents[p]]
+        assert len(sel) == len(METHODS), view.name
+        colors = [tuple(ents[p]["static"]["SeriesLines:colors"]) for p in sel]
+        names = [ents[p]["static"]["SeriesLines:names"][0] for p in sel]
+        assert len(set(colors)) == len(METHODS), (view.name, colors)
+        assert sorted(n.split()[0] for n in names) == sorted(METHODS)
+
+
+def test_state_and_control_components_have_distinct_colours(recorded, plant):
+    _, ents = recorded
+    root = "/proposed/sim_0"
+    for kind, names, subs in (("state", plant.state_names, ("true", "controller")),
+                              ("action", plant.control_names, ("applied", "planned"))):
+        for sub in subs:
+            colors = [tuple(ents[f"{root}/{kind}/{n}/{sub}"]["static"]["SeriesLines:colors"]) for n in names]
+            assert len(set(colors)) == len(names), (kind, sub, colors)
+        true_c = ents[f"{root}/{kind}/{names[0]}/{subs[0]}"]["static"]["SeriesLines:colors"]
+        other_c = ents[f"{root}/{kind}/{names[0]}/{subs[1]}"]["static"]["SeriesLines:colors"]
+        assert true_c != other_c  # belief / plan in a tint of the component's colour
+    markers = {ents[f"{root}/comms/{e}"]["static"]["SeriesPoints:markers"][0]
+               for e in ("scheduled", "sc_delivered", "ca_delivered")}
+    assert len(markers) == 3

@@ -1,9 +1,8 @@
 """Geometry for recordings on a model with every drawable geom kind, several joint types and a
-pulley tendon: shapes, state -> qpos layout, body poses and tendon paths against MuJoCo."""
+pulley tendon: shapes, the plant's state units, body poses and tendon paths against MuJoCo."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -11,12 +10,10 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from wncs_mj.errors import PlantError
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RecordingHeader, RunRecorder
 from wncs_mj.recording.geometry import (
     INFINITE_PLANE_HALF_M,
-    StateLayout,
     body_poses_and_tendons,
     geom_shapes,
     quat_to_mat,
@@ -133,24 +130,14 @@ def test_mesh_vertices_in_body_frame_match_mujoco_world_vertices(zoo):
     assert tet.faces.shape == (model.mesh_facenum[mid], 3)
 
 
-def test_state_layout_by_name_equals_the_plants_own_map(zoo):
-    x = random_states(zoo, np.random.default_rng(1), 5)
-    layout = StateLayout.from_names(zoo.model, zoo.state_names)
-    np.testing.assert_array_equal(layout.qpos(x), zoo.qpos_qvel_from_state(x)[0])
-
-
-def test_state_layout_positional_fallback_and_errors(zoo):
-    model = zoo.model
-    anonymous = [f"s{i}" for i in range(zoo.state_dim)]
-    x = random_states(zoo, np.random.default_rng(2), 3)
-    np.testing.assert_array_equal(StateLayout.from_names(model, anonymous).qpos(x),
-                                  zoo.qpos_qvel_from_state(x)[0])  # plant order is model order
-    with pytest.raises(PlantError, match="need 24"):
-        StateLayout.from_names(model, zoo.state_names[:-1])
-    partial = list(anonymous)
-    partial[0] = "x"
-    with pytest.raises(PlantError, match="name some joints"):
-        StateLayout.from_names(model, partial)
+def test_state_units_per_joint_type(zoo):
+    """The plant's state map gives each entry's unit (the recording's views group by it)."""
+    units = dict(zip(zoo.state_names, zoo.state_units(), strict=True))
+    assert units["x"] == "m" and units["dx"] == "m/s" and units["th"] == "rad" and units["dth"] == "rad/s"
+    assert [units[f"b[{i}]"] for i in range(4)] == ["1"] * 4
+    assert [units[f"db[{i}]"] for i in range(3)] == ["rad/s"] * 3
+    assert [units[f"f[{i}]"] for i in range(7)] == ["m"] * 3 + ["1"] * 4
+    assert [units[f"df[{i}]"] for i in range(6)] == ["m/s"] * 3 + ["rad/s"] * 3
 
 
 def test_body_poses_and_pulley_tendon_against_mujoco(zoo):
@@ -180,25 +167,10 @@ def test_body_poses_and_pulley_tendon_against_mujoco(zoo):
         assert lengths[0] + lengths[1] / 2 == pytest.approx(ref.ten_length[rope], rel=1e-12)
 
 
-@dataclass
-class DuckPlant:
-    """A plant-like object without the plant layer's state map (exercises StateLayout)."""
-
-    name: str
-    xml_path: Path
-    file_sha256: str
-    model: mujoco.MjModel
-    state_names: tuple[str, ...]
-    control_names: tuple[str, ...]
-    control_period_s: float
-
-
 def test_recorder_draws_every_kind_and_poses_free_body(tmp_path, zoo):
-    duck = DuckPlant(zoo.name, zoo.xml_path, zoo.file_sha256, zoo.model, zoo.state_names,
-                     zoo.control_names, 0.01)
     x = random_states(zoo, np.random.default_rng(4), 2 * 11).reshape(2, 11, zoo.state_dim)
     path = tmp_path / "zoo.rrd"
-    with RunRecorder(path, RecordingHeader(duck, {"delta": 0.1}, ["m"], {}, 0.1), [1]) as rec:
+    with RunRecorder(path, RecordingHeader(zoo, {"delta": 0.1}, ["m"], {}, 0.1), [1]) as rec:
         rec.on_block("m", 0, 10, {"x_true": x[:, :11]})  # (N, n+1, D) accepted, last row ignored
     archetypes: dict[str, set[str]] = {}
     free: list = []

@@ -13,7 +13,7 @@ from wncs_mj.cli import main
 from wncs_mj.errors import WncsError
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RecordingError, RecordingHeader, RunRecorder
-from wncs_mj.recording.rerun_log import summarize_recording
+from wncs_mj.recording import summarize_recording
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def small_recording(tmp_path_factory) -> Path:
 def test_summary_names_methods_sims_steps_and_plant(small_recording):
     s = summarize_recording(small_recording)
     plant = load_plant("cartpole")
-    assert s.complete and s.has_blueprint
+    assert s.complete and s.footer and s.has_blueprint
     assert s.methods == {"oracle": (1, 3), "proposed": (1, 3)}
     assert s.steps == (0, 29)
     assert s.plant == "cartpole" and s.plant_sha256 == plant.file_sha256
@@ -48,8 +48,9 @@ def test_headless_prints_how_to_open_and_starts_nothing(small_recording, capsys,
     monkeypatch.setattr(replay_cmd, "_detached_launch", launched.append)
     assert main(["replay", str(small_recording)]) == 0
     out = capsys.readouterr().out
-    assert f"rerun {small_recording}" in out
-    assert "no display" in out and "method proposed: simulations 1, 3" in out
+    assert f"rerun --web-viewer --bind 127.0.0.1 {small_recording}" in out
+    assert "no display" in out and "method proposed: simulations 1, 3, steps 0..29" in out
+    assert "localhost" not in out and "0.0.0.0" not in out
     assert launched == []
 
 
@@ -67,7 +68,10 @@ def test_no_viewer_flag_wins_over_a_display(small_recording, capsys):
     launched: list = []
     assert replay_cmd.replay(small_recording, no_viewer=True, environ={"DISPLAY": ":0"},
                              launcher=launched.append) == 0
-    assert launched == [] and "rerun " in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert launched == [] and f"rerun {small_recording}" in out
+    assert "no display" not in out and "--no-viewer" in out
+    assert f"rerun --web-viewer --bind 127.0.0.1 {small_recording}" in out
 
 
 @pytest.mark.parametrize("env, platform, want", [
@@ -103,8 +107,23 @@ def test_footerless_file_is_reported_incomplete_but_readable(tmp_path):
     stream.flush()
     stream.disconnect()
     s = summarize_recording(path)
-    assert not s.complete and s.steps == (0, 2) and s.methods == {"proposed": (0,)}
+    assert not s.complete and not s.footer and s.steps == (0, 2) and s.methods == {"proposed": (0,)}
     assert any("incomplete" in line for line in s.lines())
+
+
+def test_closed_without_completion_marker_is_incomplete(tmp_path, capsys):
+    """A writer that closed its file (footer) without ``finish`` was interrupted."""
+    plant = load_plant("cartpole")
+    path = tmp_path / "interrupted.rrd"
+    rec = RunRecorder(path, RecordingHeader(plant, {}, ("proposed", "dkuc", "dkac", "oracle")), (0,))
+    x = np.zeros((1, 11, plant.state_dim))
+    rec.on_block("proposed", 0, 10, {"x_true": x, "cost": np.ones((1, 10))})
+    rec.close()
+    assert main(["replay", "--no-viewer", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "incomplete" in out and "  complete" not in out
+    assert "method proposed" in out and "method dkuc" not in out and "method oracle" not in out
+    assert "no data for: dkac, dkuc, oracle" in out
 
 
 def test_a_viewer_that_cannot_start_is_a_recording_error(small_recording):

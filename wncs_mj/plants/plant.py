@@ -332,6 +332,25 @@ class Plant:
         data.qpos[:] = qpos
         data.qvel[:] = qvel
 
+    def state_units(self) -> tuple[str, ...]:
+        """Unit of each state entry (D,): hinge rad and rad/s, slide m and m/s, a free
+        joint's position m, its linear velocity m/s, its angular velocity rad/s, and
+        quaternion entries "1" (ball and free joints)."""
+        m = self.model
+        hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+        free = int(mujoco.mjtJoint.mjJNT_FREE)
+        units: list[str] = []
+        for s in self._src:
+            if s < m.nq:
+                j = int(np.searchsorted(m.jnt_qposadr, s, side="right")) - 1
+                t, k = int(m.jnt_type[j]), int(s - m.jnt_qposadr[j])
+                units.append("rad" if t == hinge else "m" if t == slide or (t == free and k < 3) else "1")
+            else:
+                j = int(m.dof_jntid[s - m.nq])
+                t, k = int(m.jnt_type[j]), int(s - m.nq - m.jnt_dofadr[j])
+                units.append("m/s" if t == slide or (t == free and k < 3) else "rad/s")
+        return tuple(units)
+
     # ------------------------------------------------------------------ holding control
     def _solve_holding_control(self) -> np.ndarray:
         """u with h(u) holding x0 (qacc = 0 at the target state), from mj_inverse."""

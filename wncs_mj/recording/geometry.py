@@ -5,9 +5,8 @@ Everything here is pure MuJoCo/numpy (no rerun), so it can be checked on its own
 - :func:`geom_shapes` reads every geom of a model into a :class:`GeomShape` (its body,
   its pose in the body frame, its sizes and colour), skipping only geom types that have
   no simple rerun counterpart (height fields, SDFs).
-- :class:`StateLayout` maps a plant state vector x (per joint its qpos then its qvel, as
-  the plant layer defines it) onto ``MjData.qpos``, joint by joint, by joint name.
-- :func:`body_poses_and_tendons` sets qpos from a batch of states, runs
+- :func:`body_poses_and_tendons` sets qpos from a batch of configurations (the plant's
+  state map, ``Plant.qpos_qvel_from_state``, gives them), runs
   ``mj_kinematics`` (and ``mj_comPos`` + ``mj_tendon`` when the model has spatial
   tendons) per state and returns the world poses of the bodies and the tendon paths.
 
@@ -23,21 +22,6 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from wncs_mj.errors import PlantError
-
-# qpos / qvel widths per joint type.
-_JOINT_NQ = {
-    int(mujoco.mjtJoint.mjJNT_FREE): 7,
-    int(mujoco.mjtJoint.mjJNT_BALL): 4,
-    int(mujoco.mjtJoint.mjJNT_SLIDE): 1,
-    int(mujoco.mjtJoint.mjJNT_HINGE): 1,
-}
-_JOINT_NV = {
-    int(mujoco.mjtJoint.mjJNT_FREE): 6,
-    int(mujoco.mjtJoint.mjJNT_BALL): 3,
-    int(mujoco.mjtJoint.mjJNT_SLIDE): 1,
-    int(mujoco.mjtJoint.mjJNT_HINGE): 1,
-}
 
 #: Geom kinds this module draws, by MuJoCo geom type.
 GEOM_KINDS: dict[int, str] = {
@@ -152,69 +136,6 @@ def geom_shapes(model: mujoco.MjModel) -> tuple[list[GeomShape], list[str]]:
             )
         )
     return shapes, skipped
-
-
-@dataclass(frozen=True)
-class StateLayout:
-    """Where each qpos entry of a model comes from in a plant state vector.
-
-    ``qpos_from_state`` (nq,) int: ``qpos[i] = x[qpos_from_state[i]]``. Built by
-    :meth:`from_names`: a joint whose name is a state name takes its nq consecutive
-    qpos entries from that position of the state (its qvel follows them, as the plant
-    layer defines the state; a joint with several qpos entries is named ``name[0]``,
-    ``name[1]``, ...); when the state names do not name the joints, the joints are laid
-    out in model order (per joint its qpos, then its qvel). Unnamed joints are
-    ``joint<j>``, as in ``wncs_mj.plants``.
-    """
-
-    qpos_from_state: np.ndarray
-    qpos0: np.ndarray
-
-    @classmethod
-    def from_names(cls, model: mujoco.MjModel, state_names: Sequence[str]) -> StateLayout:
-        """Layout of ``state_names`` (length D) over ``model``'s joints.
-
-        Raises PlantError when the state length does not equal nq + nv of the model's
-        joints, or when the names name only some of the joints.
-        """
-        names = list(state_names)
-        expected = sum(_JOINT_NQ[int(t)] + _JOINT_NV[int(t)] for t in model.jnt_type)
-        if len(names) != expected:
-            raise PlantError(
-                f"state has {len(names)} entries {tuple(names)}, but the model's joints "
-                f"need {expected} (per joint its qpos then its qvel)"
-            )
-        index = np.full(model.nq, -1, dtype=np.int64)
-        firsts = []
-        for j in range(model.njnt):
-            jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
-            firsts.append(jname if _JOINT_NQ[int(model.jnt_type[j])] == 1 else f"{jname}[0]")
-        named = [n in names for n in firsts]
-        if all(named):
-            for j, first in enumerate(firsts):
-                start = names.index(first)
-                nq = _JOINT_NQ[int(model.jnt_type[j])]
-                adr = int(model.jnt_qposadr[j])
-                index[adr : adr + nq] = np.arange(start, start + nq)
-        elif any(named):
-            missing = [n for n, ok in zip(firsts, named, strict=True) if not ok]
-            raise PlantError(
-                f"state names {tuple(names)} name some joints but not {tuple(missing)}; "
-                "name every joint or none"
-            )
-        else:
-            cursor = 0
-            for j in range(model.njnt):
-                nq = _JOINT_NQ[int(model.jnt_type[j])]
-                adr = int(model.jnt_qposadr[j])
-                index[adr : adr + nq] = np.arange(cursor, cursor + nq)
-                cursor += nq + _JOINT_NV[int(model.jnt_type[j])]
-        return cls(qpos_from_state=index, qpos0=np.array(model.qpos0, dtype=np.float64))
-
-    def qpos(self, states: np.ndarray) -> np.ndarray:
-        """qpos (..., nq) of states (..., D)."""
-        states = np.asarray(states, dtype=np.float64)
-        return states[..., self.qpos_from_state]
 
 
 @dataclass(frozen=True)
