@@ -31,7 +31,10 @@ from wncs_mj.atomic import atomic_write_text
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import (ACTUATOR_POLICIES, METHODS, METRIC_KEYS, EvaluationConfig,
                           prepare_evaluation, run_evaluation)
+from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
+from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
+                                evaluation_bytes)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register ``wncs evaluate``'s options on ``parser``."""
@@ -132,17 +135,21 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if isinstance(args.record_sims, bool) or args.record_sims < 1:
         raise ConfigError(f"--record-sims {args.record_sims}: expected an integer >= 1")
-    if args.json is not None and not Path(args.json).parent.resolve().is_dir():
-        raise ConfigError(f"--json {args.json}: folder {Path(args.json).parent} does not exist")
+    if args.json is not None:
+        check_output_path("--json", args.json, create_parents=False)
     if args.record is not None:
-        if Path(args.record).suffix != ".rrd":
-            raise ConfigError(f"--record {args.record}: expected a path ending in .rrd")
-        if not Path(args.record).parent.resolve().is_dir():
-            raise ConfigError(f"--record {args.record}: folder {Path(args.record).parent} does not exist")
+        check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
     if args.connect and args.record is None:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
+    check_plant_spec("--plant", config.plant)
+    plant = load_plant(config.plant)
+    check_fits_in_memory(
+        f"--sims {config.sims} x --steps {config.steps} x {len(config.methods)} method(s) "
+        f"(closed-loop traces and randomness)",
+        evaluation_bytes(config.sims, config.steps, plant.state_dim, plant.control_dim,
+                         len(config.methods)))
 
-    setup = prepare_evaluation(config)
+    setup = prepare_evaluation(config, plant=plant)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),

@@ -16,7 +16,7 @@ from eval.experiments import EXPERIMENT_FIGURES, EXPERIMENT_NAMES
 from eval.experiments.base import ExperimentResult, atomic_write_text, fmt
 from eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
-                                paper_numbers_for)
+                                match_verdicts, paper_citation, paper_numbers_for)
 
 MAX_TABLE_ROWS = 40
 """Tables with more rows are linked (CSV) rather than printed."""
@@ -74,8 +74,55 @@ def _comparison(result: ExperimentResult) -> list[str]:
             continue
         ratio = ours / p.value if p.value else math.nan
         rows.append([p.label, p.value, ours, ratio, p.where])
-    return (["**Ours beside the paper's printed numbers** (ratio = ours / paper):", ""]
-            + _md_table(["quantity", "paper", "ours", "ratio", "paper source"], rows) + [""])
+    return (["**Ours beside the paper's printed numbers** (ratio = ours / paper; each row names "
+             "the exact statistic we computed):", ""]
+            + _md_table(["statistic", "paper", "ours", "ratio", "paper source"], rows) + [""])
+
+
+def _claims_and_verdicts(result: ExperimentResult) -> list[str]:
+    """Each claim of the paper this experiment tests, quoted with its section, followed by
+    our verdicts on it; verdicts that test no single sentence of the paper come last."""
+    paired, rest = match_verdicts(result.name, result.verdicts)
+    out: list[str] = []
+    for claim, verdicts in paired:
+        out += [f"> **The paper ({claim.section}):** \"{claim.quote}\"", ""]
+        if verdicts:
+            out += ["**Ours:**", ""] + [f"- {v}" for v in verdicts] + [""]
+        else:
+            out += ["**Ours:** no verdict of this run tests it.", ""]
+    if rest:
+        out += ["**Further checks** (beyond a single sentence of the paper):", ""]
+        out += [f"- {v}" for v in rest] + [""]
+    return out
+
+
+def _computed_at(out_dir: Path, name: str) -> str:
+    """When a reused result was computed (its result file's modification time, UTC)."""
+    from eval.experiments.base import result_path
+
+    try:
+        t = result_path(out_dir, name).stat().st_mtime
+    except OSError:
+        return "at an unknown time"
+    return "at " + _dt.datetime.fromtimestamp(t, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def time_line(inputs: ReportInputs) -> str:
+    """The header's time line: what this invocation computed and how long it took, and
+    which results it reused from an earlier run (and when those were computed)."""
+    ran = [n for n in inputs.requested if n in inputs.results and not inputs.results[n].skipped]
+    reused = [n for n in inputs.requested if n in inputs.results and inputs.results[n].skipped]
+    parts = []
+    if ran:
+        parts.append(f"Computed now: {', '.join(ran)} in {fmt(inputs.wall_s, 3)} s of wall time "
+                     f"on {platform.machine()} (closed-loop runs cached by an earlier run are reused)")
+    else:
+        parts.append(f"Computed now: nothing ({fmt(inputs.wall_s, 3)} s to load and write)")
+    if reused:
+        parts.append("reused from an earlier run: " + ", ".join(
+            f"{n} (computed {_computed_at(inputs.out_dir, n)}, "
+            f"{fmt(inputs.results[n].elapsed_s, 3)} s then)" for n in reused))
+    return "; ".join(parts) + "."
 
 
 def _tables(result: ExperimentResult) -> list[str]:
@@ -94,7 +141,7 @@ def _tables(result: ExperimentResult) -> list[str]:
 
 
 def transmit_power_finding() -> list[str]:
-    """DESIGN.md's finding, recomputed from the wireless layer's formula."""
+    """The transmit-power finding, recomputed from the wireless layer's formula."""
     from eval.experiments.power_sweep import least_power_w
 
     p0 = least_power_w(PAPER_SNR_DB, PAPER_KAPPA, PAPER_OUTAGE, 0.0)
@@ -118,10 +165,10 @@ def render(inputs: ReportInputs) -> str:
     lines = [
         "# wncs-mj: the paper's experiments, reproduced",
         "",
-        f"Preset `{inputs.preset}`, written {now}, {fmt(inputs.wall_s, 3)} s of wall time for this "
-        f"invocation on {platform.machine()} (loaded results count 0 s). Paper: "
-        "*Stability-aware WNCS* (`paper/stability_aware_wncs.tex`), Section V. "
-        "Every verdict below is computed from the measured numbers.",
+        f"Paper: {paper_citation()}, Section V (Results). Every verdict below first quotes the "
+        "paper's claim it tests, then gives ours, computed from the measured numbers.",
+        "",
+        f"Preset `{inputs.preset}`, written {now}. {time_line(inputs)}",
         "",
     ]
     rows = []
@@ -129,12 +176,13 @@ def render(inputs: ReportInputs) -> str:
         if name in inputs.results:
             r = inputs.results[name]
             held, judged = _verdict_counts(r.verdicts)
-            status = "loaded (unchanged config)" if r.skipped else "ran"
+            status = (f"reused (unchanged config; computed {_computed_at(inputs.out_dir, name)})"
+                      if r.skipped else "computed now")
             rows.append([f"[{name}](#{name})", status, f"{held} of {judged}", fmt(r.elapsed_s, 3)])
         elif name in inputs.failures:
             rows.append([f"[{name}](#{name})", "failed", "-", "-"])
     lines += _md_table(["experiment", "status", "claims holding",
-                        "time (s; cached closed-loop runs reused)"], rows) + [""]
+                        "compute time when computed (s; cached closed-loop runs reused)"], rows) + [""]
 
     for name in inputs.requested:
         lines += [f"## {name}", ""]
@@ -154,7 +202,7 @@ def render(inputs: ReportInputs) -> str:
         lines += _comparison(r)
         if r.verdicts:
             lines += ["**Does the paper's claim hold here?**", ""]
-            lines += [f"- {v}" for v in r.verdicts] + [""]
+            lines += _claims_and_verdicts(r)
         if r.notes:
             lines += ["Settings: " + " ".join(r.notes), ""]
         if name in POWER_EXPERIMENTS:
@@ -162,7 +210,7 @@ def render(inputs: ReportInputs) -> str:
             lines += [f"Path loss used: **{fmt(pl)} dB**.", ""]
         lines += _tables(r)
 
-    lines += ["## Transmit power (DESIGN.md finding)", ""] + transmit_power_finding() + [""]
+    lines += ["## Transmit power from the paper's stated parameters", ""] + transmit_power_finding() + [""]
     used = [f"{n}: {fmt(inputs.results[n].config.get('path_loss_db'))} dB"
             for n in POWER_EXPERIMENTS if n in inputs.results]
     if used:

@@ -10,7 +10,8 @@ SC-transmissions figure) and ``<name>.result.json`` (config hash + result: finis
 work whose configuration and checkpoints are unchanged is loaded, not recomputed,
 unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
 ``total_cost_double_pendulum_cubic.rrd`` (rerun recording of the headline comparison,
-a couple of simulations per method); and ``report.md``.
+a couple of simulations per method); and ``report.md``. While it runs, the folder holds
+``.reproduce.lock``: a second run into the same folder refuses in one line (exit 2).
 """
 
 from __future__ import annotations
@@ -32,10 +33,15 @@ from eval.report import ReportInputs, write_report
 from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
+from wncs_mj.atomic import exclusive_lock
+from wncs_mj.progress import progress as progress_bar
 from wncs_mj.recording import RunRecorder
+from wncs_mj.validation import check_output_path
 
 RECORDING_PLANT = "double_pendulum_cubic"
 RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
+LOCK_FILE = ".reproduce.lock"
+"""Held (fcntl.flock) in the output folder while a run writes there; removed on exit."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,15 +137,22 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
               only: Sequence[str] | None = None, force: bool = False, recording: bool = True,
               checkpoints: Path | None = None, progress: bool = True) -> ReportInputs:
     """Run (or load) the experiments and write the report; returns what the report shows."""
-    from tqdm.auto import tqdm
-
     names = tuple(only) if only is not None else EXPERIMENT_NAMES
     configs = build_configs(preset_name, names, checkpoints)
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"reproduce-{preset_name}"
+    check_output_path("--out", out, directory=True)
     out.mkdir(parents=True, exist_ok=True)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}: another wncs reproduce is writing there"):
+        return _reproduce_locked(preset_name, names, configs, out, force, recording, checkpoints,
+                                 progress)
+
+
+def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
+                      force: bool, recording: bool, checkpoints: Path | None,
+                      progress: bool) -> ReportInputs:
     t0 = time.perf_counter()
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
-    bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
+    bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
     _run_all(bar, configs, out, inputs, progress, force, base.EvaluationCache.under(out, refresh=force))
     if recording and "total_cost" in names:
         try:

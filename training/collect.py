@@ -52,7 +52,8 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.atomic import atomic_write_bytes
-from wncs_mj.validation import check_int
+from wncs_mj.validation import (check_fits_in_memory, check_int, check_output_path,
+                                check_plant_spec, dataset_bytes)
 from wncs_mj.errors import ConfigError, DatasetError
 from wncs_mj.plants import Plant, load_plant
 
@@ -175,7 +176,7 @@ def collect_with_config(plant: Plant, config: CollectConfig,
     Raises:
         DatasetError: no rollout survived (the message says how to get some).
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     rng = np.random.default_rng(config.seed)
     bound = plant.divergence_bound * config.divergence_factor
@@ -184,7 +185,7 @@ def collect_with_config(plant: Plant, config: CollectConfig,
     kept_u: list[np.ndarray] = []
     kept = attempted = nonfinite = beyond = 0
     bar = tqdm(total=want, desc=f"collect {plant.name}", unit="traj", disable=not progress,
-               file=sys.stderr)
+               fine=True)
     try:
         while kept < want and attempted < cap:
             # Draw what is still needed, scaled up by the survival rate seen so far.
@@ -272,18 +273,17 @@ def collect(plant: Plant, n_trajectories: int, n_steps: int, seed: int,
 
 
 def _check_out_path(path: Path) -> None:
-    if path.suffix != ".npz":
-        raise ConfigError(f"--out {str(path)!r} is not accepted: accepted a file name ending "
-                          f"in .npz")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"--out {str(path)!r}: folder {str(parent)!r} does not exist: "
-                          f"accepted a path in an existing, writable folder")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"--out {str(path)!r}: folder {str(parent)!r} is not writable: "
-                          f"accepted a path in an existing, writable folder")
-    if path.is_dir():
-        raise ConfigError(f"--out {str(path)!r} is a folder: accepted a file name ending in .npz")
+    check_output_path("--out", path, suffix=".npz", create_parents=False)
+
+
+def collect_bytes(config: CollectConfig, plant: Plant) -> int:
+    """Peak bytes of a collection: the kept trajectories, their concatenation and the
+    .npz buffer written from it (3 copies of the dataset) plus one batch's rollout and
+    action-drawing arrays."""
+    d, du = plant.state_dim, plant.control_dim
+    batch = min(config.batch_size, config.n_trajectories)
+    return (3 * dataset_bytes(config.n_trajectories, config.n_steps, d, du)
+            + 8 * batch * ((config.n_steps + 1) * d + 6 * config.n_steps * du))
 
 
 def save_dataset(path: str | os.PathLike[str], dataset: Dataset) -> None:
@@ -369,7 +369,10 @@ def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
         check_int("--threads", args.threads, 1)
     _check_out_path(out)
+    check_plant_spec("--plant", args.plant)
     plant = load_plant(args.plant, nthread=args.threads)
+    check_fits_in_memory(f"--trajectories {config.n_trajectories} x --steps {config.n_steps} "
+                         f"(the dataset while collecting and saving)", collect_bytes(config, plant))
     dataset = collect_with_config(plant, config, progress=not args.no_progress)
     save_dataset(out, dataset)
     m = dataset.meta

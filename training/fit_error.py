@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
 from wncs_mj.koopman.error_model import PredictionErrorModel, fit_error_model
 
@@ -66,7 +67,7 @@ def sample_prediction_errors(
         ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true state
         are dropped.
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ConfigError(f"n={n!r}: the number of samples must be a positive integer")
@@ -80,7 +81,7 @@ def sample_prediction_errors(
     x_last = plant.sample_initial_states(rng, n_traj)
     D = plant.state_dim
     err = np.empty((n_traj, steps))
-    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
+    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress, fine=True) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
             m = xs.shape[0]
@@ -100,6 +101,15 @@ def sample_prediction_errors(
     err = err.reshape(-1)
     keep = np.isfinite(err) & np.isfinite(x_norm)
     return x_norm[keep], beta[keep], err[keep]
+
+
+def sample_bytes(n: int, max_beta: int, state_dim: int = 8, chunk: int = 5000) -> int:
+    """Peak bytes of :func:`sample_prediction_errors`: about eight float64 arrays of the
+    M = ceil(n / (max_beta - 1)) (max_beta - 1) samples (errors, norms, AoI, the finite
+    mask and the filtered copies) plus the initial states and one chunk's beliefs."""
+    steps = max(int(max_beta) - 1, 1)
+    n_traj = -(-int(n) // steps)
+    return 8 * (8 * n_traj * steps + n_traj * state_dim + 2 * min(chunk, n_traj) * steps * state_dim)
 
 
 def plot_error_fit(
@@ -191,6 +201,12 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{name.replace('_', '-')}={v}: must be a positive integer")
     if args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    if Path(args.checkpoint).exists():  # a missing one is read_meta's "no checkpoint" below
+        check_output_path("--checkpoint", Path(args.checkpoint) / ERROR_MODEL_FILE, create_parents=False)
+    if args.plant:
+        check_plant_spec("--plant", args.plant)
+    check_fits_in_memory(f"--samples {args.samples} with --max-beta {args.max_beta} (the sample arrays)",
+                         sample_bytes(args.samples, args.max_beta))
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
     if args.plant:

@@ -57,6 +57,7 @@ from wncs_mj.koopman.checkpoint import (
 )
 from wncs_mj.koopman.models import MODEL_KINDS, KoopmanConfig, KoopmanModel
 from training.presets import PRESETS, TrainConfig, preset
+from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec, dataset_bytes
 
 FIGURE_FILE = "training.png"
 
@@ -199,7 +200,7 @@ def train(
     from ``resume.pt`` (CheckpointError if absent or made for other data/settings; the
     epoch budget may differ).
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     if kind not in MODEL_KINDS:
         raise ConfigError(f"model kind {kind!r} is not one of {', '.join(MODEL_KINDS)}")
@@ -383,7 +384,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=None, help="maximum epochs")
     parser.add_argument("--seed", type=int, default=None, help="seed (init, split, shuffling)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT/<model>/")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default 1, reproducible run to run; the quick preset "
+                             "takes about 6 minutes per model on one thread, so pass the cores you "
+                             "have to go faster)")
     parser.add_argument("--save-data", default=None, help="also write the collected dataset to this .npz")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -401,8 +405,21 @@ def run(args: argparse.Namespace) -> int:
     _positive("--threads", args.threads)
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    check_output_path("--out", Path(args.out) / args.model, directory=True)
+    if args.save_data:
+        check_output_path("--save-data", args.save_data, suffix=".npz", create_parents=False)
+    check_plant_spec("--plant", args.plant)
     plant = load_plant(args.plant)
     config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
+    if args.data is None:
+        from training.collect import CollectConfig, collect_bytes
+
+        cc = CollectConfig(n_trajectories=config.n_trajectories, n_steps=config.n_steps)
+        check_fits_in_memory(
+            f"preset {args.preset}: {config.n_trajectories} trajectories x {config.n_steps} steps "
+            f"(collected, plus float32 training copies)",
+            collect_bytes(cc, plant) + dataset_bytes(config.n_trajectories, config.n_steps,
+                                                     plant.state_dim, plant.control_dim) // 2)
     torch.set_num_threads(args.threads)
     if args.data is not None:
         from training.collect import load_dataset

@@ -26,11 +26,31 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+DESCRIPTION = ("wncs-mj: wireless networked control with deep-Koopman controllers on MuJoCo "
+               "plants. One sub-command per step: collect data, train, fit the error model, "
+               "evaluate, replay, reproduce the paper's experiments.")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default, except where its help already states one or the
+    default is empty (None, False: a switch that is off, an option that is unset)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "%(default)" in text or "default" in text.lower():
+            return text
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return text
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="wncs", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="wncs", description=DESCRIPTION,
+                                     formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
-        cmd = sub.add_parser(name, help=help_text, description=help_text)
+        cmd = sub.add_parser(name, help=help_text, description=help_text,
+                             formatter_class=HelpFormatter)
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:

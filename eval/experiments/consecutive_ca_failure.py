@@ -72,7 +72,7 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep K for each actuator policy, write the CSV and the figure."""
-    from tqdm.auto import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)

@@ -100,7 +100,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
           desc: str, cache: base.EvaluationCache | None = None) -> list[base.Row]:
     """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
     path_loss_db, kappa, delta, V, battery_j, sims, steps, seed, checkpoints_root."""
-    from tqdm.auto import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []

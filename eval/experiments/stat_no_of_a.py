@@ -79,7 +79,7 @@ def _key(outage: float) -> str:
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep the outage threshold; write the table CSV, the per-step CSV and both figures."""
-    from tqdm.auto import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)

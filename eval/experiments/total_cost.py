@@ -87,7 +87,7 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Evaluate every plant, write the CSV and the bar chart (see module docstring)."""
-    from tqdm.auto import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)

@@ -59,7 +59,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
-from tqdm.auto import tqdm
+from wncs_mj.progress import progress as tqdm
 
 from wncs_mj.control import Controller, build_controller
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
@@ -383,7 +383,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     nan = np.nan
 
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
-               leave=False, dynamic_ncols=True)
+               leave=False, dynamic_ncols=True, fine=True)
     block_start = 0
     try:
         for t in range(T):
