@@ -38,7 +38,7 @@ def test_verdicts_follow_the_claim_they_test(tmp_path: Path) -> None:
                                results={"total_cost": _result("total_cost", verdicts, False)},
                                requested=("total_cost",), wall_s=7.0))
     tanh_quote = text.index("0.1116, 0.1040 and 0.1052")
-    assert tanh_quote < text.index(verdicts[1]) < text.index("higher cost of 194.8") < text.index(verdicts[0])
+    assert tanh_quote < text.index(verdicts[1]) < text.index("for the cartpole system, only") < text.index(verdicts[0])
     assert text.index("Further checks") < text.index(verdicts[2])
     assert "Section V-B-2, Stability comparison" in text
 
