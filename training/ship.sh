@@ -7,7 +7,12 @@
 # Two jobs at a time, one torch thread each. Measured on the shared 2-core machine: all nine
 # trained in 19 min, the nine fit-error runs in 2.5 min (21.5 min wall in all).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
-# (optimiser, RNG) is deleted: it is not shipped.
+# (optimiser, RNG) is deleted: it is not shipped. fit-error's defaults are the shipped rule:
+# x_last half in the initial-state box, half out to the divergence bound with a log-uniform
+# scale in [1e-4, 1] (--box-share 0.5 --scale-min 1e-4), relative weighting, degree 1-3
+# fitted monotone in ||x|| and beta by constrained least squares (cvxpy, Clarabel).
+# The monotone refit of the nine (step 2 alone, same command) took about 10 min on the
+# shared 2-core machine, two jobs at a time.
 #
 # Usage: training/ship.sh            (from anywhere, venv active; logs in ${LOG_DIR:-/tmp/wncs_ship_logs};
 #        OUT_ROOT=DIR training/ship.sh writes DIR/<plant>/<model>/ instead of checkpoints/)
@@ -24,16 +29,16 @@ MODELS="proposed dkac dkuc"
 
 jobs_list() { for p in $PLANTS; do for m in $MODELS; do echo "$p $m"; done; done; }
 
-# 1. train (each: wncs train --plant P --model M --preset quick --seed 0 --out checkpoints/P)
+# 1. train (each: wncs train --plant P --model M --preset quick --seed 0 --out checkpoints/P
+#    --device cpu --threads 1; one process per pair, JOBS at a time: training/train_all.py).
 # A run that was interrupted (its resume.pt exists) continues where it stopped (--resume
-# gives exactly the uninterrupted result).
-jobs_list | xargs -P "$JOBS" -L 1 sh -c '
-  RESUME=""; [ -f "$OUT_ROOT/$0/$1/resume.pt" ] && RESUME="--resume"
-  wncs train --plant "$0" --model "$1" --preset quick --seed 0 --out "$OUT_ROOT/$0" $RESUME \
-    --threads 1 --no-progress > "$LOG_DIR/train_$0_$1.log" 2>&1 \
-  && echo "trained $0/$1" || { echo "FAILED train $0/$1 (see $LOG_DIR/train_$0_$1.log)"; exit 255; }'
+# gives exactly the uninterrupted result). --threads 1 --device cpu: the CPU result bits
+# depend on the thread count, and these are the settings the shipped checkpoints used.
+python -m training.train_all --preset quick --seed 0 --out "$OUT_ROOT" --jobs "$JOBS" \
+  --device cpu --threads 1 --plants "${PLANTS// /,}" --models "${MODELS// /,}" --log-dir "$LOG_DIR"
 
-# 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0)
+# 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0;
+#    the defaults --box-share 0.5 --scale-min 1e-4 --weighting relative are the shipped sampling and fit)
 jobs_list | xargs -P "$JOBS" -L 1 sh -c '
   wncs fit-error --checkpoint "$OUT_ROOT/$0/$1" --samples 100000 --max-beta 30 --seed 0 \
     --threads 1 --no-progress > "$LOG_DIR/fit_error_$0_$1.log" 2>&1 \
