@@ -529,7 +529,7 @@ def sample_prediction_errors(
         and ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true
         state are dropped.
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     check_int("samples n", n, low=1)
     check_int("max_beta", max_beta, low=2)
@@ -542,7 +542,7 @@ def sample_prediction_errors(
     x_last = sample_x_last(plant, rng, n_traj, sampling)
     D = plant.state_dim
     err = np.empty((n_traj, steps))
-    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
+    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress, fine=True) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
             m = xs.shape[0]
