@@ -27,46 +27,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from typing import Callable
-
 import control
 import numpy as np
 import torch
-import torch.nn.functional as F
-from torch import nn
 
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.models import KoopmanModel
 
 FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
-
-
-def _functional_mlp(net: nn.Module | None) -> Callable[[torch.Tensor], torch.Tensor] | None:
-    """``net(x)`` without the nn.Module call machinery, for an nn.Sequential of Linear/ReLU.
-
-    Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls: the same kernel,
-    the same bits) and each ReLU after a Linear runs in place on that Linear's fresh output
-    (elementwise max(0, x): the same values). Saves ~25 us of a ~100 us evaluation at
-    N = 100 here. Any other structure gets ``net`` itself back. The weights are captured
-    when the LQR is built, as its gain is: rebuild the LQR after changing the model.
-    """
-    if net is None or not isinstance(net, nn.Sequential):
-        return net
-    ops: list[tuple[torch.Tensor, torch.Tensor | None] | None] = []
-    for layer in net:
-        if type(layer) is nn.Linear:
-            ops.append((layer.weight, layer.bias))
-        elif type(layer) is nn.ReLU and ops and ops[-1] is not None:
-            ops.append(None)
-        else:
-            return net
-
-    def forward(x: torch.Tensor) -> torch.Tensor:
-        for op in ops:
-            x = x.relu_() if op is None else F.linear(x, op[0], op[1])
-        return x
-
-    return forward
 
 
 @dataclass(frozen=True)
@@ -203,12 +171,8 @@ class LatentLQR:
         self._w_eq = torch.as_tensor(self.w_eq, dtype=torch.float32)
         self._low = torch.as_tensor(np.asarray(control_low, dtype=np.float64), dtype=torch.float32)
         self._high = torch.as_tensor(np.asarray(control_high, dtype=np.float64), dtype=torch.float32)
-        # Fast, bit-identical forms of the model maps used per planning step (_functional_mlp).
-        self._Kx_w = model.K_x.weight
-        self._Ku_w = model.K_u.weight
-        self._enc = _functional_mlp(model.control_encoder)
-        self._dec = _functional_mlp(model.control_decoder)
-        self._gain_net = _functional_mlp(model.gain_net)
+        # The model's fast maps read its control MLPs as captured now, as the gain is.
+        model.capture_fast_path()
 
     @torch.no_grad()
     def latent_action(self, z: torch.Tensor) -> torch.Tensor:
@@ -218,55 +182,25 @@ class LatentLQR:
     @torch.no_grad()
     def action(self, z: torch.Tensor) -> torch.Tensor:
         """Decoded, clipped control u (N, D') for latent states z (N, q)."""
-        w = self.latent_action(z)
-        x = self.model.decode_state(z) if self.model.kind == "dkac" else None
-        u = self.model.decode_control(w, x)
+        u = self.model.decode_control_at(self.latent_action(z), z)
         return torch.clamp(u, self._low, self._high)
-
-    def _latent_step(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """model.latent_step, z' = K_x z + K_u w, on the captured weights (same bits)."""
-        return F.linear(z, self._Kx_w) + F.linear(w, self._Ku_w)
-
-    def _gain(self, z: torch.Tensor) -> torch.Tensor:
-        """DKAC's g(x) at x = decode_state(z): model.gain's operations, functional MLP."""
-        m = self.model
-        g = self._gain_net(m.normalise(m.decode_state(z)))
-        sign = torch.where(g >= 0, torch.ones_like(g), -torch.ones_like(g))
-        return sign * torch.clamp(g.abs(), min=m.config.gain_floor)
-
-    def _encode_control(self, u: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """model.encode_control(u, decode_state(z)) (same bits)."""
-        kind = self.model.kind
-        if kind == "proposed":
-            return self._enc(u)
-        if kind == "dkuc":
-            return u
-        return self._gain(z) * u
 
     @torch.no_grad()
     def step_belief(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Roll the latent belief one step under sent controls: z (N, q), u (N, D') -> z'."""
-        return self._latent_step(z, self._encode_control(u, z))
+        return self.model.belief_step(z, u)
 
     @torch.no_grad()
     def act_step(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One step of the closed latent loop: z (N, q) -> (u (N, D'), z' (N, q)).
 
-        Exactly ``u = action(z)`` then ``z' = step_belief(z, u)`` (same operations, same
-        bits), with what the two share computed once: DKAC's x = decode_state(z) and its
-        input gain g(x) (one gain-net evaluation instead of two). The decoded action is
-        clipped *before* it is re-encoded, so the latent loop is not linear in general
-        (and for the proposed model g_mu(g_rho(w)) != w): every step needs its decode and
-        re-encode, and the N_c decodes cannot be batched into one call.
+        Exactly ``u = action(z)`` then ``z' = step_belief(z, u)`` (the model's
+        :meth:`~wncs_mj.koopman.models.KoopmanModel.control_step`: same operations, same
+        bits, DKAC's gain evaluated once). The decoded action is clipped *before* it is
+        re-encoded, so every step needs its decode and re-encode and the N_c decodes
+        cannot be batched into one call.
         """
-        kind = self.model.kind
-        w = self.latent_action(z)
-        if kind == "dkac":
-            g = self._gain(z)
-            u = torch.clamp(w / g, self._low, self._high)
-            return u, self._latent_step(z, g * u)
-        u = torch.clamp(self._dec(w) if kind == "proposed" else w, self._low, self._high)
-        return u, self._latent_step(z, self._encode_control(u, z))
+        return self.model.control_step(z, self.latent_action(z), self._low, self._high)
 
     @torch.no_grad()
     def rollout(self, z: torch.Tensor, horizon: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from wncs_mj.errors import ConfigError
@@ -148,8 +149,49 @@ def mlp(n_in: int, hidden: tuple[int, ...], n_out: int, generator: torch.Generat
     return nn.Sequential(*layers)
 
 
+MlpOps = tuple[tuple[torch.Tensor, torch.Tensor | None] | None, ...]
+"""An nn.Sequential of Linear/ReLU as data: (weight, bias) per Linear, None per ReLU."""
+
+
+def mlp_ops(net: nn.Module | None) -> MlpOps | None:
+    """``net``'s layers as :data:`MlpOps` (the Parameters themselves, not copies), or None
+    when ``net`` is not an nn.Sequential of Linear layers each optionally followed by a ReLU."""
+    if net is None or not isinstance(net, nn.Sequential):
+        return None
+    ops: list[tuple[torch.Tensor, torch.Tensor | None] | None] = []
+    for layer in net:
+        if type(layer) is nn.Linear:
+            ops.append((layer.weight, layer.bias))
+        elif type(layer) is nn.ReLU and ops and ops[-1] is not None:
+            ops.append(None)
+        else:
+            return None
+    return tuple(ops)
+
+
+def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)`` from ``mlp_ops(net)`` without the nn.Module call machinery (no grad only).
+
+    Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls: the same kernel,
+    the same bits) and each ReLU runs in place on the preceding Linear's fresh output
+    (elementwise max(0, x): the same values). Saves ~25 us of a ~100 us latent-LQR step at
+    N = 100 here.
+    """
+    for op in ops:
+        x = x.relu_() if op is None else F.linear(x, op[0], op[1])
+    return x
+
+
 class KoopmanModel(nn.Module):
     """One deep Koopman model (kind in ``MODEL_KINDS``); see the module docstring.
+
+    ``KoopmanModel(config, ...)`` builds the subclass of ``config.kind``
+    (:class:`ProposedModel`, :class:`DKUCModel`, :class:`DKACModel`). The kinds differ
+    only in their control maps, each written once per kind: ``_encode(u, x, fast)`` and
+    ``_decode(w, x, fast)`` (``fast`` evaluates the MLPs with :func:`run_mlp_ops`, the
+    same bits), ``control_state(z)`` (the raw state the maps need: None except DKAC) and,
+    for training, ``_control_loss(u)``. The public maps (``encode_control``, ...) and the
+    latent LQR's closed-loop step (``control_step``, ``belief_step``) are built on them.
 
     Args:
         config: architecture.
@@ -158,6 +200,19 @@ class KoopmanModel(nn.Module):
         seed: seeds the explicit torch.Generator used for initialisation (same seed,
             same initial weights).
     """
+
+    def __new__(cls, config: KoopmanConfig | None = None, *args: Any, **kwargs: Any) -> "KoopmanModel":
+        # config None: copy/pickle re-creating an instance of a concrete subclass.
+        if config is None:
+            return super().__new__(cls)
+        if cls is KoopmanModel:
+            cls = MODEL_CLASSES[config.kind]
+        elif config.kind != cls.model_kind:
+            raise ConfigError(f"{cls.__name__} builds {cls.model_kind!r} models, config has kind {config.kind!r}")
+        return super().__new__(cls)
+
+    model_kind: str = ""
+    """The ``config.kind`` this class implements (set by each subclass)."""
 
     def __init__(
         self,
@@ -168,7 +223,7 @@ class KoopmanModel(nn.Module):
     ) -> None:
         super().__init__()
         self.config = config
-        D, Dp, q, qp = config.state_dim, config.control_dim, config.q, config.q_control
+        D, q, qp = config.state_dim, config.q, config.q_control
         mean = np.zeros(D) if state_mean is None else np.asarray(state_mean, dtype=np.float64)
         std = np.ones(D) if state_std is None else np.asarray(state_std, dtype=np.float64)
         if mean.shape != (D,) or std.shape != (D,):
@@ -192,15 +247,12 @@ class KoopmanModel(nn.Module):
         self.control_encoder: nn.Module | None = None
         self.control_decoder: nn.Module | None = None
         self.gain_net: nn.Module | None = None
-        if config.kind == "proposed":
-            self.control_encoder = mlp(Dp, config.hidden, qp, gen)
-            self.control_decoder = mlp(qp, config.hidden, Dp, gen)
-        elif config.kind == "dkac":
-            self.gain_net = mlp(D, config.hidden, Dp, gen)
-            with torch.no_grad():  # start at g(x) ~ 1 so u and v agree initially
-                last = self.gain_net[-1]
-                last.weight.mul_(0.1)
-                last.bias.fill_(1.0)
+        self._init_control(gen)  # after the shared parts: the generator's draws keep their order
+        self._fast: dict[str, MlpOps | None] = {}
+        self.capture_fast_path()
+
+    def _init_control(self, generator: torch.Generator) -> None:
+        """Build the kind's control networks (none for DKUC)."""
 
     # ------------------------------------------------------------------ properties
     @property
@@ -233,6 +285,37 @@ class KoopmanModel(nn.Module):
         """(..., D) normalised state -> (..., D) SI state."""
         return x_n * self.state_std + self.state_mean
 
+    # ------------------------------------------------------------------ the kind's control maps
+    def capture_fast_path(self) -> None:
+        """Capture the control MLPs as :data:`MlpOps` for the ``fast`` maps.
+
+        The ops hold the Parameters themselves, so in-place updates (training,
+        ``load_state_dict``) reach them; call this again after replacing a network.
+        """
+        self._fast = {name: mlp_ops(getattr(self, name))
+                      for name in ("control_encoder", "control_decoder", "gain_net")}
+
+    def _net(self, name: str, x: torch.Tensor, fast: bool) -> torch.Tensor:
+        """The control network ``name`` at x: module call, or its captured ops when ``fast``."""
+        ops = self._fast.get(name) if fast else None
+        return getattr(self, name)(x) if ops is None else run_mlp_ops(ops, x)
+
+    def control_state(self, z: torch.Tensor) -> torch.Tensor | None:
+        """The raw state (..., D) the control maps need at latent z (..., q); None if none."""
+        return None
+
+    def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        """(..., D') control -> (..., q') latent control at raw state x."""
+        raise NotImplementedError
+
+    def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        """(..., q') latent control -> (..., D') control at raw state x."""
+        raise NotImplementedError
+
+    def _control_loss(self, u: torch.Tensor) -> torch.Tensor | None:
+        """The kind's extra training term on controls u (B, Np, D'), or None."""
+        return None
+
     # ------------------------------------------------------------------ maps
     def encode_state(self, x: torch.Tensor) -> torch.Tensor:
         """g_x: (..., D) raw state -> (..., q) latent state [x_n, g_phi(x_n)]."""
@@ -247,41 +330,48 @@ class KoopmanModel(nn.Module):
 
     def gain(self, x: torch.Tensor) -> torch.Tensor:
         """DKAC's input gain g(x): (..., D) raw state -> (..., D'), |g| >= gain_floor."""
-        if self.gain_net is None:
-            raise ConfigError(f"gain(x) exists only for dkac models, not {self.kind!r}")
-        g = self.gain_net(self.normalise(x))
-        floor = self.config.gain_floor
-        sign = torch.where(g >= 0, torch.ones_like(g), -torch.ones_like(g))
-        return sign * torch.clamp(g.abs(), min=floor)
+        raise ConfigError(f"gain(x) exists only for dkac models, not {self.kind!r}")
 
     def encode_control(self, u: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
         """(..., D') control (before h) -> (..., q') latent control.
 
         ``x`` (..., D) is the raw state at which u is applied; only DKAC uses it.
         """
-        if self.kind == "proposed":
-            assert self.control_encoder is not None
-            return self.control_encoder(u)
-        if self.kind == "dkuc":
-            return u
-        if x is None:
-            raise ConfigError("dkac encode_control needs the state x")
-        return self.gain(x) * u
+        return self._encode(u, x, False)
 
     def decode_control(self, w: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
         """(..., q') latent control -> (..., D') control (before h); x as in encode_control."""
-        if self.kind == "proposed":
-            assert self.control_decoder is not None
-            return self.control_decoder(w)
-        if self.kind == "dkuc":
-            return w
-        if x is None:
-            raise ConfigError("dkac decode_control needs the state x")
-        return w / self.gain(x)
+        return self._decode(w, x, False)
 
     def latent_step(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         """z' = K_x z + K_u w; z (..., q), w (..., q') -> (..., q)."""
         return self.K_x(z) + self.K_u(w)
+
+    # ------------------------------------------------------------------ the latent LQR's loop
+    # The fast maps, for the latent LQR under torch.no_grad() (it decorates its callers
+    # once per step rather than each of these).
+    def _latent_step_fast(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """:meth:`latent_step` as ``F.linear`` on the weights (the same kernel, the same bits)."""
+        return F.linear(z, self.K_x.weight) + F.linear(w, self.K_u.weight)
+
+    def decode_control_at(self, w: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """decode_control(w, x(z)): w (N, q'), z (N, q) -> u (N, D'), before any clipping."""
+        return self._decode(w, self.control_state(z), True)
+
+    def belief_step(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """z' = latent_step(z, encode_control(u, x(z))): z (N, q), u (N, D') -> (N, q)."""
+        return self._latent_step_fast(z, self._encode(u, self.control_state(z), True))
+
+    def control_step(self, z: torch.Tensor, w: torch.Tensor, low: torch.Tensor,
+                     high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Decode, clip, re-encode: (u (N, D'), z' (N, q)) from z (N, q), w (N, q').
+
+        u = clip(decode_control(w, x(z)), low, high) and z' = belief_step(z, u): the
+        clipped action is re-encoded, so the latent loop is not linear in general (and
+        for the proposed model g_mu(g_rho(w)) != w).
+        """
+        u = torch.clamp(self.decode_control_at(w, z), low, high)
+        return u, self.belief_step(z, u)
 
     # ------------------------------------------------------------------ rollouts
     def rollout_latent(self, x0: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -293,8 +383,7 @@ class KoopmanModel(nn.Module):
         z = self.encode_state(x0)
         zs = [z]
         for k in range(u.shape[1]):
-            x_k = self.decode_state(z) if self.kind == "dkac" else None
-            z = self.latent_step(z, self.encode_control(u[:, k], x_k))
+            z = self.latent_step(z, self.encode_control(u[:, k], self.control_state(z)))
             zs.append(z)
         return torch.stack(zs, dim=1)
 
@@ -338,13 +427,93 @@ class KoopmanModel(nn.Module):
         state = ((z_hat[..., : self.state_dim] - xn_true) ** 2).mean(dim=(0, 2)).sum()
         total = latent_weight * latent + state_weight * state
         parts = {"latent": float(latent.detach()), "state": float(state.detach())}
-        if self.kind == "proposed":
-            u_rec = self.decode_control(self.encode_control(u))
-            control = ((u_rec - u) ** 2).mean()
+        control = self._control_loss(u)
+        if control is not None:
             total = total + control_weight * control
             parts["control"] = float(control.detach())
         parts["total"] = float(total.detach())
         return total, parts
+
+
+class ProposedModel(KoopmanModel):
+    """The paper's model: w = g_mu(u), u = g_rho(w) (two MLPs), trained to invert each other."""
+
+    model_kind = "proposed"
+
+    def _init_control(self, generator: torch.Generator) -> None:
+        c = self.config
+        self.control_encoder = mlp(c.control_dim, c.hidden, c.q_control, generator)
+        self.control_decoder = mlp(c.q_control, c.hidden, c.control_dim, generator)
+
+    def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        return self._net("control_encoder", u, fast)
+
+    def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        return self._net("control_decoder", w, fast)
+
+    def _control_loss(self, u: torch.Tensor) -> torch.Tensor:
+        """MSE(u, g_rho(g_mu(u))) over all window steps."""
+        return ((self.decode_control(self.encode_control(u)) - u) ** 2).mean()
+
+
+class DKUCModel(KoopmanModel):
+    """DKUC: the latent control is the raw control (w = u)."""
+
+    model_kind = "dkuc"
+
+    def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        return u
+
+    def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        return w
+
+
+class DKACModel(KoopmanModel):
+    """DKAC: w = g(x) * u with an MLP gain g(x), |g| floored at ``gain_floor``; u = w / g(x)."""
+
+    model_kind = "dkac"
+
+    def _init_control(self, generator: torch.Generator) -> None:
+        c = self.config
+        self.gain_net = mlp(c.state_dim, c.hidden, c.control_dim, generator)
+        with torch.no_grad():  # start at g(x) ~ 1 so u and v agree initially
+            last = self.gain_net[-1]
+            last.weight.mul_(0.1)
+            last.bias.fill_(1.0)
+
+    def control_state(self, z: torch.Tensor) -> torch.Tensor:
+        return self.decode_state(z)
+
+    def _gain(self, x: torch.Tensor, fast: bool) -> torch.Tensor:
+        g = self._net("gain_net", self.normalise(x), fast)
+        sign = torch.where(g >= 0, torch.ones_like(g), -torch.ones_like(g))
+        return sign * torch.clamp(g.abs(), min=self.config.gain_floor)
+
+    def gain(self, x: torch.Tensor) -> torch.Tensor:
+        return self._gain(x, False)
+
+    def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        if x is None:
+            raise ConfigError("dkac encode_control needs the state x")
+        return self._gain(x, fast) * u
+
+    def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
+        if x is None:
+            raise ConfigError("dkac decode_control needs the state x")
+        return w / self._gain(x, fast)
+
+    def control_step(self, z: torch.Tensor, w: torch.Tensor, low: torch.Tensor,
+                     high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """As the base's, with x(z) and g(x) computed once for the decode and the re-encode."""
+        g = self._gain(self.decode_state(z), True)
+        u = torch.clamp(w / g, low, high)
+        return u, self._latent_step_fast(z, g * u)
+
+
+MODEL_CLASSES: dict[str, type[KoopmanModel]] = {
+    cls.model_kind: cls for cls in (ProposedModel, DKUCModel, DKACModel)
+}
+"""The model class of each kind in ``MODEL_KINDS``."""
 
 
 def build_model(
