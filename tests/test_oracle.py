@@ -15,8 +15,8 @@ from wncs_mj.control.oracle import (
     OracleController,
     closed_loop_spectral_radius,
     linearise,
-    monotone_control_limits,
 )
+from wncs_mj.control.bounds import monotone_control_limits
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.plants import load_plant, registered_plants
 

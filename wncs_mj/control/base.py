@@ -13,9 +13,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from wncs_mj.control.bounds import monotone_control_limits
 from wncs_mj.control.oracle import OracleController
 from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_learned, plant_checkpoints
 from wncs_mj.errors import CheckpointError, ConfigError
+from wncs_mj.plants import Plant
 
 CONTROLLER_METHODS: tuple[str, ...] = METHODS
 """Names :func:`build_controller` accepts (:data:`wncs_mj.control.registry.METHODS`)."""
@@ -56,7 +58,7 @@ class Controller(Protocol):
         ...
 
 
-def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None,
+def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
                      nc: int, rng: np.random.Generator) -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
@@ -70,6 +72,9 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         rng: generator for anything random at construction (the oracle's error-model
             samples).
 
+    Every controller clips its actions to the bounds chosen here
+    (:func:`wncs_mj.control.bounds.monotone_control_limits`).
+
     Raises:
         ConfigError: unknown method or bad nc.
         CheckpointError: a learned method's checkpoint is missing, corrupt, or belongs
@@ -80,8 +85,10 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
+    # The one place an evaluation's clip bounds are chosen (every controller clips to them).
+    clip_bounds = monotone_control_limits(plant)
     if not is_learned(method):
-        return OracleController.build(plant, rng=rng)
+        return OracleController.build(plant, rng=rng, clip_bounds=clip_bounds)
 
     root = Path(checkpoints_dir) if checkpoints_dir is not None else plant_checkpoints(None, plant.name)
     ckpt = checkpoint_dir(root, method)
@@ -94,4 +101,4 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds)

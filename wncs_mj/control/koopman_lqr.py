@@ -6,10 +6,10 @@ The belief lives in the latent space, one row per simulation:
 * ``observe(x, delivered)``: z := g_x(x) where a state was delivered, otherwise z is kept;
   returns x_tilde = decode_state(z) (the x part of z, de-normalised);
 * ``plan(h)``: h actions from the latent LQR, rolling the closed latent loop from z
-  (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the plant's monotone control
-  limits (``plant.monotone_control_low/high``: the control limits, narrowed to where h
-  is monotone -- [-1, 1] for the cubic transmission, beyond which more u gives less
-  torque), as the oracle controller clips;
+  (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the constructor's
+  ``clip_bounds`` (:mod:`wncs_mj.control.bounds`; by default the plant's monotone control
+  limits -- [-1, 1] for the cubic transmission, beyond which more u gives less torque),
+  as the oracle controller clips;
 * ``advance(u_sent)``: z := K_x z + K_u w(u_sent), the latent model under the action the
   controller sent (it cannot know which action the actuator really applied).
 
@@ -30,16 +30,17 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
-
 import numpy as np
 import torch
 
+from wncs_mj.control.base import Controller
+from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, load_checkpoint
 from wncs_mj.koopman.error_model import PredictionErrorModel
 from wncs_mj.koopman.lqr import LatentLQR, LQRConfig
 from wncs_mj.koopman.models import KoopmanModel
+from wncs_mj.plants import Plant
 
 
 def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
@@ -68,17 +69,20 @@ class KoopmanLQRController:
         eps: weight of the learned latent coordinates in Q_hat.
         checkpoint_sha256: sha256 of the checkpoint's ``model.pt`` the model was loaded
             from (set by :meth:`from_checkpoint`; None for a model built in memory).
+        clip_bounds: (low (D',), high (D',)) the decoded actions are clipped to
+            (:mod:`wncs_mj.control.bounds`; None: the plant's monotone control limits).
     """
 
     def __init__(
         self,
         model: KoopmanModel,
-        plant: Any,
+        plant: Plant,
         error_model: PredictionErrorModel | None,
         nc: int = 10,
         feedforward: str = "equilibrium",
         eps: float = 1e-3,
         checkpoint_sha256: str | None = None,
+        clip_bounds: ClipBounds | None = None,
     ) -> None:
         if not isinstance(nc, (int, np.integer)) or nc < 1:
             raise ConfigError(f"nc={nc!r}: must be a positive integer")
@@ -91,13 +95,14 @@ class KoopmanLQRController:
         self.plant = plant
         self.nc = int(nc)
         self._error_model = error_model
+        low, high = check_clip_bounds(clip_bounds, plant)
         self.lqr = LatentLQR(
             model,
             plant.target_state,
             plant.state_weights,
             plant.control_weights,
-            plant.monotone_control_low,
-            plant.monotone_control_high,
+            low,
+            high,
             LQRConfig(eps=eps, feedforward=feedforward),
         )
         self.name: str = model.kind
@@ -111,10 +116,11 @@ class KoopmanLQRController:
     def from_checkpoint(
         cls,
         directory: str | os.PathLike[str],
-        plant: Any,
+        plant: Plant,
         nc: int = 10,
         feedforward: str = "equilibrium",
         require_error_model: bool = True,
+        clip_bounds: ClipBounds | None = None,
     ) -> "KoopmanLQRController":
         """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
         model, meta = load_checkpoint(directory, plant)
@@ -123,7 +129,7 @@ class KoopmanLQRController:
             error_model = load_error_model(directory)
         # load_checkpoint verified meta's model_sha256 against model.pt's bytes.
         return cls(model, plant, error_model, nc=nc, feedforward=feedforward,
-                   checkpoint_sha256=str(meta["model_sha256"]))
+                   checkpoint_sha256=str(meta["model_sha256"]), clip_bounds=clip_bounds)
 
     @property
     def error_model(self) -> PredictionErrorModel:
@@ -203,7 +209,7 @@ class KoopmanLQRController:
 
 
 def perfect_communication_rollout(
-    controller: Any, plant: Any, x_initial: np.ndarray, steps: int
+    controller: Controller, plant: Plant, x_initial: np.ndarray, steps: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closed loop with perfect links: the true state every step, first planned action applied.
 

@@ -17,8 +17,9 @@ the whole control period through :meth:`Plant.rollout` (sub-steps and h included
 tests check that both routes agree on an Euler copy of the plant.
 
 Control: K from python-control ``dlqr(A, B_u, Q, R)`` with the plant's Q and R;
-u = clip(u_hold - K (x - x0)) to the control limits, narrowed to where h is increasing
-(:func:`monotone_control_limits`: |u| <= 1 for the cubic, whose force folds back beyond).
+u = clip(u_hold - K (x - x0)) to the constructor's ``clip_bounds``
+(:mod:`wncs_mj.control.bounds`; by default the control limits narrowed to where h is
+increasing: |u| <= 1 for the cubic, whose force folds back beyond).
 Prediction (``advance``) and planning use the same linearised physics with the
 transmission kept exact (the oracle knows h): x' = x0 + A (x - x0) + B (h(u) - h(u_hold)),
 B with respect to the force command; the plan rolls that closed loop. (A model linear
@@ -33,7 +34,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
 from wncs_mj.errors import ConfigError, NotStabilisableError, PlantError
+from wncs_mj.plants import Plant
 
 DEFAULT_ERROR_SAMPLES: int = 4000
 """Prediction-error samples drawn to fit the oracle's error model at construction.
@@ -69,56 +72,7 @@ class Linearisation:
     B_force: np.ndarray | None = None
 
 
-def _velocity_aliases(joint: str) -> tuple[str, ...]:
-    return (f"d{joint}", f"{joint}_dot", f"{joint}_vel", f"{joint}dot", f"v{joint}",
-            f"d_{joint}", f"{joint}_velocity", f"dot_{joint}")
-
-
-def tangent_indices(plant: Any) -> np.ndarray:
-    """Index of each plant state entry in MuJoCo's tangent vector (dq (nv), dqvel (nv)).
-
-    Found by name: a state called like a joint is that joint's position, one called
-    like its velocity (``d<joint>``, ``<joint>_dot``, ``<joint>_vel``...) its velocity.
-    Only 1-dof (hinge, slide) joints can be states.
-
-    Returns:
-        (D,) int array into the length-2 nv tangent vector.
-
-    Raises:
-        PlantError: a state name matches no joint, or a joint has several dofs.
-    """
-    m = plant.model
-    pos_of: dict[str, int] = {}
-    vel_of: dict[str, int] = {}
-    for j in range(m.njnt):
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if not name:
-            continue
-        jtype = int(m.jnt_type[j])
-        if jtype not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            continue
-        dof = int(m.jnt_dofadr[j])
-        pos_of[name] = dof
-        for alias in _velocity_aliases(name):
-            vel_of.setdefault(alias, m.nv + dof)
-    idx = []
-    for s in plant.state_names:
-        if s in pos_of:
-            idx.append(pos_of[s])
-        elif s in vel_of:
-            idx.append(vel_of[s])
-        else:
-            raise PlantError(
-                f"state {s!r} of plant {plant.name!r} names no hinge/slide joint or its "
-                f"velocity (joints: {', '.join(pos_of)})"
-            )
-    out = np.asarray(idx, dtype=np.int64)
-    if len(set(out.tolist())) != len(out):
-        raise PlantError(f"plant {plant.name!r}: two states map to the same joint coordinate")
-    return out
-
-
-def actuator_indices(plant: Any) -> np.ndarray:
+def actuator_indices(plant: Plant) -> np.ndarray:
     """(D',) index of each plant control in MuJoCo's ctrl vector, by actuator name."""
     m = plant.model
     out = []
@@ -136,7 +90,7 @@ _FD_INTEGRATORS = (int(mujoco.mjtIntegrator.mjINT_EULER),
 """Integrators ``mjd_transitionFD`` supports (MuJoCo refuses RK4)."""
 
 
-def linearise(plant: Any, eps: float = 1e-6, method: str = "auto") -> Linearisation:
+def linearise(plant: Plant, eps: float = 1e-6, method: str = "auto") -> Linearisation:
     """Finite-difference linearisation of one control period at (x0, u_hold).
 
     Two equivalent routes, both centred differences of MuJoCo's own step:
@@ -181,7 +135,7 @@ def linearise(plant: Any, eps: float = 1e-6, method: str = "auto") -> Linearisat
                              B_force=B / dh[None, :])
 
     d = mujoco.MjData(m)
-    tidx = tangent_indices(plant)
+    tidx = plant.tangent_indices()
     aidx = actuator_indices(plant)
     mujoco.mj_resetData(m, d)
     plant.write_state(d, x0)
@@ -206,7 +160,7 @@ def linearise(plant: Any, eps: float = 1e-6, method: str = "auto") -> Linearisat
                          substeps=substeps, B_force=B_force)
 
 
-def _linearise_rollout(plant: Any, x0: np.ndarray, u_hold: np.ndarray,
+def _linearise_rollout(plant: Plant, x0: np.ndarray, u_hold: np.ndarray,
                        eps: float) -> tuple[np.ndarray, np.ndarray]:
     """Centred differences of one control period, all perturbations in one rollout."""
     D, Du = plant.state_dim, plant.control_dim
@@ -242,43 +196,6 @@ def lqr_gain(lin: Linearisation, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     return K
 
 
-def monotone_control_limits(plant: Any, grid: int = 4001) -> tuple[np.ndarray, np.ndarray]:
-    """The widest box inside the control limits around u_hold where h is increasing.
-
-    For ``identity`` and ``tanh`` this is the control limits; for the ``cubic``
-    (h' = 1 - u^2) it is [-1, 1]: beyond it the force folds back and a linear
-    feedback would push the wrong way (with the shipped [-2, 2] limits, clipping at
-    +-2 gives h = -+2/3, the opposite of what was asked).
-
-    Uses the plant's own ``monotone_control_low/high`` when it declares them, else
-    scans h' on a grid.
-
-    Returns:
-        (low (D',), high (D',)) in u units.
-    """
-    if hasattr(plant, "monotone_control_low") and hasattr(plant, "monotone_control_high"):
-        return (np.asarray(plant.monotone_control_low, dtype=np.float64).copy(),
-                np.asarray(plant.monotone_control_high, dtype=np.float64).copy())
-    lo = np.asarray(plant.control_low, dtype=np.float64)
-    hi = np.asarray(plant.control_high, dtype=np.float64)
-    u_hold = np.asarray(plant.holding_control, dtype=np.float64)
-    out_lo, out_hi = lo.copy(), hi.copy()
-    for j in range(lo.size):
-        g = np.linspace(lo[j], hi[j], grid)
-        up = np.asarray(plant.transmission.derivative(g)) > 0
-        k = int(np.clip(np.searchsorted(g, u_hold[j]), 0, grid - 1))
-        if not up[k]:
-            continue  # h not increasing at u_hold: keep the plain limits
-        a = k
-        while a > 0 and up[a - 1]:
-            a -= 1
-        b = k
-        while b < grid - 1 and up[b + 1]:
-            b += 1
-        out_lo[j], out_hi[j] = g[a], g[b]
-    return out_lo, out_hi
-
-
 class OracleController:
     """Batched LQR on the true linearisation (see module docstring).
 
@@ -287,18 +204,21 @@ class OracleController:
         error_model: the scheduler's E_hat (an object with ``predict(x_norm, beta)``);
             ``None`` leaves it unset (use :meth:`build` to fit one).
         lin: a precomputed :class:`Linearisation` (default: :func:`linearise`).
+        clip_bounds: (low (D',), high (D',)) the policy clips u to
+            (:mod:`wncs_mj.control.bounds`; None: the plant's monotone control limits).
     """
 
     name = "oracle"
     checkpoint_sha256: str | None = None
     """The oracle reads no checkpoint."""
 
-    def __init__(self, plant: Any, error_model: Any = None, lin: Linearisation | None = None) -> None:
+    def __init__(self, plant: Plant, error_model: Any = None, lin: Linearisation | None = None,
+                 clip_bounds: ClipBounds | None = None) -> None:
         self.plant = plant
         self.lin = lin if lin is not None else linearise(plant)
         self.K = lqr_gain(self.lin, np.asarray(plant.state_weights), np.asarray(plant.control_weights))
         self.error_model = error_model
-        self._low, self._high = monotone_control_limits(plant)
+        self._low, self._high = check_clip_bounds(clip_bounds, plant)
         if self.lin.B_force is not None:
             self._B_force = self.lin.B_force
         else:
@@ -308,8 +228,8 @@ class OracleController:
         self._belief: np.ndarray | None = None
 
     @classmethod
-    def build(cls, plant: Any, rng: np.random.Generator, n_samples: int = DEFAULT_ERROR_SAMPLES,
-              max_beta: int = DEFAULT_MAX_BETA) -> "OracleController":
+    def build(cls, plant: Plant, rng: np.random.Generator, n_samples: int = DEFAULT_ERROR_SAMPLES,
+              max_beta: int = DEFAULT_MAX_BETA, clip_bounds: ClipBounds | None = None) -> "OracleController":
         """Linearise, design the LQR, and fit its prediction-error model.
 
         The error model is fitted exactly as the Koopman models' (the training layer's
@@ -320,7 +240,7 @@ class OracleController:
         from training.fit_error import sample_prediction_errors
         from wncs_mj.koopman.error_model import fit_error_model
 
-        ctrl = cls(plant)
+        ctrl = cls(plant, clip_bounds=clip_bounds)
         x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
         ctrl.error_model = fit_error_model(x_norm, beta, error, rng=rng)
         return ctrl
@@ -341,8 +261,7 @@ class OracleController:
     def policy(self, x: np.ndarray) -> np.ndarray:
         """u = clip(u_hold - K (x - x0)) for states (..., D) -> (..., D').
 
-        Clipped to :func:`monotone_control_limits` (the control limits where h is
-        increasing)."""
+        Clipped to the constructor's ``clip_bounds``."""
         u = self.lin.u_hold - (np.asarray(x) - self.lin.x0) @ self.K.T
         return np.clip(u, self._low, self._high)
 
@@ -393,6 +312,5 @@ def closed_loop_spectral_radius(ctrl: OracleController) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(ctrl.lin.A - ctrl.lin.B @ ctrl.K))))
 
 
-__all__ = ["Linearisation", "OracleController", "linearise", "lqr_gain", "tangent_indices",
-           "actuator_indices", "closed_loop_spectral_radius", "monotone_control_limits", "DEFAULT_ERROR_SAMPLES",
-           "DEFAULT_MAX_BETA"]
+__all__ = ["Linearisation", "OracleController", "linearise", "lqr_gain", "actuator_indices",
+           "closed_loop_spectral_radius", "DEFAULT_ERROR_SAMPLES", "DEFAULT_MAX_BETA"]

@@ -322,6 +322,18 @@ class Plant:
         qvel[..., self._qvel_of_slot] = x[..., self._qvel_slots]
         return qpos, qvel
 
+    def tangent_indices(self) -> np.ndarray:
+        """(D,) index of each state entry in MuJoCo's tangent vector (dq (nv), dqvel (nv)),
+        the order of ``mjd_transitionFD``'s matrices.
+
+        Raises:
+            PlantError: a joint's qpos is not its dofs (ball or free joints: nq != nv).
+        """
+        if self.model.nq != self.model.nv:
+            raise PlantError(f"{self._where}: nq = {self.model.nq} != nv = {self.model.nv} (ball or free "
+                             f"joints); accepted only hinge and slide joints here")
+        return self._src.astype(np.int64)  # nq == nv: qpos index i is dof i
+
     def read_state(self, data: mujoco.MjData) -> np.ndarray:
         """x (D,) of an MjData of this plant's model."""
         return self.state_from_qpos_qvel(data.qpos, data.qvel)
