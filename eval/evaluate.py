@@ -28,42 +28,24 @@ from pathlib import Path
 from typing import Any
 
 from wncs_mj.atomic import atomic_write_text
+from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop import (ACTUATOR_POLICIES, METHODS, METRIC_KEYS, EvaluationConfig,
-                          prepare_evaluation, run_evaluation)
+from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
 from wncs_mj.recording import RunRecorder
 
+EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
+"""Flags that are not ``--<field-with-dashes>`` (``lambda`` is a Python keyword)."""
+
+EVALUATION_METAVARS: dict[str, str] = {"checkpoints": "DIR", "recharge_steps": "T'",
+                                       "force_ca_failures": "K"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Register ``wncs evaluate``'s options on ``parser``."""
-    d = EvaluationConfig()
-    parser.add_argument("--plant", required=True, help="registered plant name or MJCF path")
-    parser.add_argument("--methods", default=",".join(METHODS),
-                        help=f"comma-separated methods among {','.join(METHODS)} (default: all)")
-    parser.add_argument("--actuator", default=d.actuator, help=f"CA-failure policy: {'|'.join(ACTUATOR_POLICIES)}")
-    parser.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
-                        help="folder holding <method>/ checkpoints (default checkpoints/<plant>/)")
-    parser.add_argument("--sims", type=int, default=d.sims, help="simulations N (default %(default)s)")
-    parser.add_argument("--steps", type=int, default=d.steps, help="control steps T (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="root seed (default %(default)s)")
-    parser.add_argument("--outage", type=float, default=d.outage, help="outage threshold in (0,1) (default %(default)s)")
-    parser.add_argument("--snr-db", type=float, default=d.snr_db, help="SNR threshold gamma0, dB (default %(default)s)")
-    parser.add_argument("--kappa", type=float, default=d.kappa, help="Rician K-factor (default %(default)s)")
-    parser.add_argument("--V", type=float, default=d.V, dest="V", help="drift-plus-penalty weight V (default %(default)s)")
-    parser.add_argument("--lambda", type=float, default=d.lam, dest="lam",
-                        help="weight of transmissions in the total cost (default %(default)s)")
-    parser.add_argument("--delta", type=float, default=d.delta, help="prediction-error threshold (default %(default)s)")
-    parser.add_argument("--nc", type=int, default=d.nc, help="planned actions per command packet N_c (default %(default)s)")
-    parser.add_argument("--path-loss-db", type=float, default=d.path_loss_db, help="path loss, dB (default %(default)s)")
-    parser.add_argument("--battery-j", type=float, default=d.battery_j, help="initial battery, J (default %(default)s)")
-    parser.add_argument("--sensing-j", type=float, default=d.sensing_j, help="sensing energy per step, J (default %(default)s)")
-    parser.add_argument("--recharge-steps", type=int, default=None, metavar="T'", help="recharge period in steps (default: never)")
-    parser.add_argument("--perfect-comms", action="store_true", help="deliver every state and command")
-    parser.add_argument("--force-ca-failures", type=int, default=0, metavar="K",
-                        help="K consecutive CA failures from --ca-failure-start (default 0)")
-    parser.add_argument("--ca-failure-start", type=int, default=d.ca_failure_start,
-                        help="first step of the forced CA failures (default %(default)s)")
-    parser.add_argument("--noise-std", type=float, default=d.noise_std,
-                        help="plant-noise std per state entry (default %(default)s)")
+    """Register ``wncs evaluate``'s options on ``parser``: one per
+    :class:`EvaluationConfig` field (:func:`wncs_mj.config_args.add_dataclass_arguments`,
+    help from the field's docstring entry), then the output options."""
+    add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, required=("plant",),
+                            metavars=EVALUATION_METAVARS)
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
@@ -74,15 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
-    methods = tuple(m.strip() for m in str(args.methods).split(",") if m.strip())
-    return EvaluationConfig(
-        plant=args.plant, methods=methods, actuator=args.actuator, checkpoints=args.checkpoints,
-        sims=args.sims, steps=args.steps, seed=args.seed, outage=args.outage, snr_db=args.snr_db,
-        kappa=args.kappa, V=args.V, lam=args.lam, delta=args.delta, nc=args.nc,
-        path_loss_db=args.path_loss_db, battery_j=args.battery_j, sensing_j=args.sensing_j,
-        recharge_steps=args.recharge_steps, perfect_comms=bool(args.perfect_comms),
-        force_ca_failures=args.force_ca_failures, ca_failure_start=args.ca_failure_start,
-        noise_std=args.noise_std)
+    return dataclass_from_args(EvaluationConfig, args)
 
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:
