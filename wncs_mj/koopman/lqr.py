@@ -33,6 +33,7 @@ import torch
 
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.models import KoopmanModel
+from wncs_mj.validation import check_choice, check_finite
 
 FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
 
@@ -52,12 +53,9 @@ class LQRConfig:
     control_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.eps) and self.eps > 0):
-            raise ConfigError(f"eps={self.eps!r}: must be a positive finite number")
-        if self.feedforward not in FEEDFORWARDS:
-            raise ConfigError(f"feedforward={self.feedforward!r}: accepted {', '.join(FEEDFORWARDS)}")
-        if not (np.isfinite(self.control_scale) and self.control_scale > 0):
-            raise ConfigError(f"control_scale={self.control_scale!r}: must be a positive finite number")
+        check_finite("eps", self.eps, low=0.0, low_open=True)
+        check_choice("feedforward", self.feedforward, FEEDFORWARDS)
+        check_finite("control_scale", self.control_scale, low=0.0, low_open=True)
 
 
 def check_stabilisable(A: np.ndarray, B: np.ndarray, rtol: float = 1e-7) -> None:

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_choice, check_finite, check_int
 
 MODEL_KINDS: tuple[str, ...] = ("proposed", "dkuc", "dkac")
 
@@ -80,28 +81,17 @@ class KoopmanConfig:
     latent_decay_init: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.kind not in MODEL_KINDS:
-            raise ConfigError(f"model kind {self.kind!r} is not one of {', '.join(MODEL_KINDS)}")
-        for name in ("state_dim", "control_dim"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"{name}={value!r}: must be a positive integer")
-        if not isinstance(self.latent_dim, (int, np.integer)) or self.latent_dim < 0:
-            raise ConfigError(f"latent_dim={self.latent_dim!r}: must be an integer >= 0")
+        check_choice("kind", self.kind, MODEL_KINDS)
+        check_int("state_dim", self.state_dim, 1)
+        check_int("control_dim", self.control_dim, 1)
+        check_int("latent_dim", self.latent_dim, 0)
         hidden = tuple(self.hidden)
-        if not hidden or any(not isinstance(h, (int, np.integer)) or h < 1 for h in hidden):
-            raise ConfigError(f"hidden={self.hidden!r}: must be a non-empty tuple of positive integers")
+        if not hidden or any(isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1 for h in hidden):
+            raise ConfigError(f"hidden={self.hidden!r}: accepted a non-empty tuple of integers >= 1")
         object.__setattr__(self, "hidden", tuple(int(h) for h in hidden))
-        if self.control_latent_dim is not None and (
-            not isinstance(self.control_latent_dim, (int, np.integer)) or self.control_latent_dim < 1
-        ):
-            raise ConfigError(
-                f"control_latent_dim={self.control_latent_dim!r}: must be a positive integer or None"
-            )
-        if not (np.isfinite(self.gain_floor) and self.gain_floor > 0):
-            raise ConfigError(f"gain_floor={self.gain_floor!r}: must be a positive finite number")
-        if not (np.isfinite(self.latent_decay_init) and 0.0 <= self.latent_decay_init <= 1.0):
-            raise ConfigError(f"latent_decay_init={self.latent_decay_init!r}: must be in [0, 1]")
+        check_int("control_latent_dim", self.control_latent_dim, 1, optional=True)
+        check_finite("gain_floor", self.gain_floor, low=0.0, low_open=True)
+        check_finite("latent_decay_init", self.latent_decay_init, low=0.0, high=1.0)
 
     @property
     def q(self) -> int:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_choice, check_int
 
 __all__ = ["ACTUATOR_POLICIES", "ActuatorCache"]
 
@@ -34,11 +35,9 @@ class ActuatorCache:
     """
 
     def __init__(self, policy: str, n_sims: int, horizon_nc: int, control_dim: int) -> None:
-        if policy not in ACTUATOR_POLICIES:
-            raise ConfigError(f"actuator policy {policy!r} is unknown; accepted: {', '.join(ACTUATOR_POLICIES)}")
+        check_choice("policy", policy, ACTUATOR_POLICIES)
         for name, v in (("n_sims", n_sims), ("horizon_nc", horizon_nc), ("control_dim", control_dim)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ConfigError(f"{name}={v!r}; accepted: an int >= 1")
+            check_int(name, v, 1)
         self.policy = policy
         self.n_sims = int(n_sims)
         self.horizon_nc = int(horizon_nc)

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.special import chndtr, chndtrix
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_finite
 
 __all__ = [
     "RicianChannel",
@@ -58,15 +59,6 @@ def dbm_per_hz_to_w_per_hz(value_dbm_per_hz: float) -> float:
     return 1e-3 * 10.0 ** (float(value_dbm_per_hz) / 10.0)
 
 
-def _finite(name: str, value: float, accepted: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{name}={value!r} is not a number; accepted: {accepted}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{name}={value!r} is not finite; accepted: {accepted}")
-    return v
-
-
 @dataclass(frozen=True)
 class RicianChannelConfig:
     """One wireless link (SC or CA).
@@ -90,23 +82,13 @@ class RicianChannelConfig:
     outage_threshold: float = 1e-3
 
     def __post_init__(self) -> None:
-        k = _finite("kappa", self.kappa, "a finite number >= 0")
-        if k < 0:
-            raise ConfigError(f"kappa={self.kappa!r} is negative; accepted: a finite number >= 0")
-        _finite("los_phase_rad", self.los_phase_rad, "a finite angle in rad")
-        _finite("snr_threshold_db", self.snr_threshold_db, "a finite SNR in dB")
-        _finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz, "a finite PSD in dBm/Hz")
-        w = _finite("bandwidth_hz", self.bandwidth_hz, "a finite bandwidth > 0 Hz")
-        if w <= 0:
-            raise ConfigError(f"bandwidth_hz={self.bandwidth_hz!r} is not > 0; accepted: a finite bandwidth > 0 Hz")
-        pl = _finite("path_loss_db", self.path_loss_db, "a finite loss >= 0 dB")
-        if pl < 0:
-            raise ConfigError(f"path_loss_db={self.path_loss_db!r} is negative; accepted: a finite loss >= 0 dB")
-        o = _finite("outage_threshold", self.outage_threshold, "a probability in (0, 1)")
-        if not 0.0 < o < 1.0:
-            raise ConfigError(
-                f"outage_threshold={self.outage_threshold!r} is outside (0, 1); accepted: a probability in (0, 1)"
-            )
+        check_finite("kappa", self.kappa, low=0.0)
+        check_finite("los_phase_rad", self.los_phase_rad)
+        check_finite("snr_threshold_db", self.snr_threshold_db)
+        check_finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz)
+        check_finite("bandwidth_hz", self.bandwidth_hz, low=0.0, low_open=True)
+        check_finite("path_loss_db", self.path_loss_db, low=0.0)
+        check_finite("outage_threshold", self.outage_threshold, low=0.0, high=1.0, low_open=True, high_open=True)
 
 
 class RicianChannel:
@@ -152,9 +134,7 @@ class RicianChannel:
     def least_power_w(self, outage_threshold: float | None = None) -> float:
         """The least power (W) with O(p) <= outage_threshold (default: the config's)."""
         o = self.config.outage_threshold if outage_threshold is None else outage_threshold
-        o = _finite("outage_threshold", o, "a probability in (0, 1)")
-        if not 0.0 < o < 1.0:
-            raise ConfigError(f"outage_threshold={o!r} is outside (0, 1); accepted: a probability in (0, 1)")
+        o = check_finite("outage_threshold", o, low=0.0, high=1.0, low_open=True, high_open=True)
         return float(self.reference_power_w / float(self.gain_quantile(o)))
 
     # -- sampling -----------------------------------------------------------------

@@ -52,13 +52,13 @@ end point (rounding rule: round to the feasible binary vertex; none -> fallback)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_finite
 
 if TYPE_CHECKING:  # pragma: no cover
     from wncs_mj.koopman.error_model import PredictionErrorModel
@@ -81,10 +81,8 @@ class SchedulerConfig:
     delta: float = 0.3
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.V, (int, float)) and math.isfinite(self.V) and self.V >= 0):
-            raise ConfigError(f"V={self.V!r}; accepted: a finite number >= 0")
-        if not (isinstance(self.delta, (int, float)) and math.isfinite(self.delta) and self.delta > 0):
-            raise ConfigError(f"delta={self.delta!r}; accepted: a finite number > 0")
+        check_finite("V", self.V, low=0.0)
+        check_finite("delta", self.delta, low=0.0, low_open=True)
 
 
 class ScheduleDecision(NamedTuple):

@@ -18,12 +18,12 @@ Battery values are energies per step in J (the paper's "W" per unit time).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_finite, check_int
 
 __all__ = ["Sensor", "SensorConfig"]
 
@@ -43,14 +43,9 @@ class SensorConfig:
     recharge_steps: int | None = None
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.battery_j, (int, float)) and math.isfinite(self.battery_j) and self.battery_j > 0):
-            raise ConfigError(f"battery_j={self.battery_j!r}; accepted: a finite energy > 0 J")
-        if not (isinstance(self.sensing_j, (int, float)) and math.isfinite(self.sensing_j) and self.sensing_j >= 0):
-            raise ConfigError(f"sensing_j={self.sensing_j!r}; accepted: a finite energy >= 0 J")
-        if self.recharge_steps is not None and (
-            isinstance(self.recharge_steps, bool) or not isinstance(self.recharge_steps, int) or self.recharge_steps < 1
-        ):
-            raise ConfigError(f"recharge_steps={self.recharge_steps!r}; accepted: None (never) or an int >= 1")
+        check_finite("battery_j", self.battery_j, low=0.0, low_open=True)
+        check_finite("sensing_j", self.sensing_j, low=0.0)
+        check_int("recharge_steps", self.recharge_steps, 1, optional=True)
 
 
 def _bool_vec(name: str, value: np.ndarray, n: int) -> np.ndarray:
