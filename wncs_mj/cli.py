@@ -31,13 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         cmd = sub.add_parser(name, help=help_text, description=help_text)
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            cmd.set_defaults(_module=None)
-            continue
+        module = importlib.import_module(module_name)
         module.add_arguments(cmd)
         cmd.set_defaults(_module=module)
     return parser
@@ -47,9 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     from wncs_mj.errors import WncsError
 
     args = build_parser().parse_args(argv)
-    if args._module is None:
-        print(f"wncs {args.command}: not available in this build", file=sys.stderr)
-        return 2
     try:
         return int(args._module.run(args) or 0)
     except WncsError as exc:
