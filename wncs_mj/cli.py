@@ -33,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
         cmd = sub.add_parser(name, help=help_text, description=help_text)
         module = importlib.import_module(module_name)
         module.add_arguments(cmd)
+        options = {o for a in cmd._actions for o in a.option_strings}
+        if "--plant" in options and "--plant-spec" not in options:
+            cmd.add_argument("--plant-spec", default=None, metavar="SPEC.json",
+                             help="side-car spec for --plant (default: FILE.wncs.json beside it)")
         cmd.set_defaults(_module=module)
     return parser
 
@@ -42,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "plant", None) is not None:
+            from wncs_mj.plants import use_spec
+
+            use_spec(args.plant, getattr(args, "plant_spec", None))
         return int(args._module.run(args) or 0)
     except WncsError as exc:
         print(f"wncs {args.command}: error: {exc}", file=sys.stderr)
