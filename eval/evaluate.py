@@ -28,60 +28,27 @@ from pathlib import Path
 from typing import Any
 
 from wncs_mj.atomic import atomic_write_text
+from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop import (ACTUATOR_POLICIES, METHODS, METRIC_KEYS, EvaluationConfig,
-                          prepare_evaluation, run_evaluation)
+from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
+from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
+from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
+                                evaluation_bytes)
+
+EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
+"""Flags that are not ``--<field-with-dashes>`` (``lambda`` is a Python keyword)."""
+
+EVALUATION_METAVARS: dict[str, str] = {"checkpoints": "DIR", "recharge_steps": "T'",
+                                       "force_ca_failures": "K"}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Register ``wncs evaluate``'s options on ``parser``."""
-    d = EvaluationConfig()
-    parser.add_argument("--plant", required=True, help="registered plant name or MJCF path")
-    parser.add_argument("--methods", default=",".join(METHODS),
-                        help=f"comma-separated methods among {','.join(METHODS)} (default: all)")
-    parser.add_argument("--actuator", default=d.actuator, help=f"CA-failure policy: {'|'.join(ACTUATOR_POLICIES)}")
-    parser.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
-                        help="folder holding <method>/ checkpoints (default checkpoints/<plant>/)")
-    parser.add_argument("--sims", type=int, default=d.sims, help="simulations N (default %(default)s)")
-    parser.add_argument("--steps", type=int, default=d.steps, help="control steps T (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="root seed (default %(default)s)")
-    parser.add_argument("--outage", type=float, default=d.outage, help="outage threshold in (0,1) (default %(default)s)")
-    parser.add_argument("--snr-db", type=float, default=d.snr_db, help="SNR threshold gamma0, dB (default %(default)s)")
-    parser.add_argument("--kappa", type=float, default=d.kappa, help="Rician K-factor (default %(default)s)")
-    parser.add_argument("--V", type=float, default=d.V, dest="V", help="drift-plus-penalty weight V (default %(default)s)")
-    parser.add_argument("--lambda", type=float, default=d.lam, dest="lam",
-                        help="weight of transmissions in the total cost (default %(default)s)")
-    parser.add_argument("--delta", type=float, default=d.delta, help="prediction-error threshold (default %(default)s)")
-    parser.add_argument("--nc", type=int, default=d.nc, help="planned actions per command packet N_c (default %(default)s)")
-    parser.add_argument("--path-loss-db", type=float, default=d.path_loss_db, help="path loss, dB (default %(default)s)")
-    parser.add_argument("--battery-j", type=float, default=d.battery_j, help="initial battery, J (default %(default)s)")
-    parser.add_argument("--sensing-j", type=float, default=d.sensing_j, help="sensing energy per step, J (default %(default)s)")
-    parser.add_argument("--recharge-steps", type=int, default=None, metavar="T'", help="recharge period in steps (default: never)")
-    parser.add_argument("--perfect-comms", action="store_true", help="deliver every state and command")
-    parser.add_argument("--force-ca-failures", type=int, default=0, metavar="K",
-                        help="K consecutive CA failures from --ca-failure-start (default 0)")
-    parser.add_argument("--ca-failure-start", type=int, default=d.ca_failure_start,
-                        help="first step of the forced CA failures (default %(default)s)")
-    parser.add_argument("--noise-std", type=float, default=d.noise_std,
-                        help="plant-noise std per state entry (default %(default)s)")
-    # -- issue 8's options (EvaluationConfig clip, ca_feedback, divergence_cost). One
-    # block, so that a generator of flags from dataclasses.fields(EvaluationConfig)
-    # can replace it whole.
-    parser.add_argument("--clip", default=d.clip,
-                        help="what controllers clip u to: range = the admissible control range "
-                             "(MJCF ctrlrange), monotone = h's monotone branch, prior knowledge "
-                             "(default %(default)s)")
-    parser.add_argument("--ca-feedback", default=d.ca_feedback,
-                        help="what the controller learns of applied actions: none, piggyback "
-                             "(= none with zero delay), ack (per-step, same fading block) "
-                             "(default %(default)s)")
-    parser.add_argument("--divergence-cost", default=d.divergence_cost,
-                        help="diverged sims: hold = last finite state's stage cost for the "
-                             "remaining steps, averages over T; steps_run = old averaging "
-                             "(default %(default)s)")
-    parser.add_argument("--initial-box-scale", type=float, default=d.initial_box_scale,
-                        help="scale of the plant's initial-state box about x0 (default %(default)s)")
-    # -- end of issue 8's options
+    """Register ``wncs evaluate``'s options on ``parser``: one per
+    :class:`EvaluationConfig` field (:func:`wncs_mj.config_args.add_dataclass_arguments`,
+    help from the field's docstring entry), then the output options."""
+    add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, required=("plant",),
+                            metavars=EVALUATION_METAVARS)
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
@@ -92,16 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
-    methods = tuple(m.strip() for m in str(args.methods).split(",") if m.strip())
-    return EvaluationConfig(
-        plant=args.plant, methods=methods, actuator=args.actuator, checkpoints=args.checkpoints,
-        sims=args.sims, steps=args.steps, seed=args.seed, outage=args.outage, snr_db=args.snr_db,
-        kappa=args.kappa, V=args.V, lam=args.lam, delta=args.delta, nc=args.nc,
-        path_loss_db=args.path_loss_db, battery_j=args.battery_j, sensing_j=args.sensing_j,
-        recharge_steps=args.recharge_steps, perfect_comms=bool(args.perfect_comms),
-        force_ca_failures=args.force_ca_failures, ca_failure_start=args.ca_failure_start,
-        noise_std=args.noise_std, clip=args.clip, ca_feedback=args.ca_feedback,
-        divergence_cost=args.divergence_cost, initial_box_scale=args.initial_box_scale)
+    return dataclass_from_args(EvaluationConfig, args)
 
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:
@@ -151,17 +109,21 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if isinstance(args.record_sims, bool) or args.record_sims < 1:
         raise ConfigError(f"--record-sims {args.record_sims}: expected an integer >= 1")
-    if args.json is not None and not Path(args.json).parent.resolve().is_dir():
-        raise ConfigError(f"--json {args.json}: folder {Path(args.json).parent} does not exist")
+    if args.json is not None:
+        check_output_path("--json", args.json, create_parents=False)
     if args.record is not None:
-        if Path(args.record).suffix != ".rrd":
-            raise ConfigError(f"--record {args.record}: expected a path ending in .rrd")
-        if not Path(args.record).parent.resolve().is_dir():
-            raise ConfigError(f"--record {args.record}: folder {Path(args.record).parent} does not exist")
+        check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
     if args.connect and args.record is None:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
+    check_plant_spec("--plant", config.plant)
+    plant = load_plant(config.plant)
+    check_fits_in_memory(
+        f"--sims {config.sims} x --steps {config.steps} x {len(config.methods)} method(s) "
+        f"(closed-loop traces and randomness)",
+        evaluation_bytes(config.sims, config.steps, plant.state_dim, plant.control_dim,
+                         len(config.methods)))
 
-    setup = prepare_evaluation(config)
+    setup = prepare_evaluation(config, plant=plant)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
@@ -169,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_evaluation(setup, on_block=recorder.on_block if recorder else None,
                                 progress=not args.no_progress)
+        if recorder is not None:
+            recorder.finish()  # the completion marker, written last
     finally:
         if recorder is not None:
             recorder.close()

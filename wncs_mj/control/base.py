@@ -13,9 +13,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from wncs_mj.control.bounds import ClipBounds, control_range, monotone_control_limits
 from wncs_mj.control.oracle import OracleController
 from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_learned, plant_checkpoints
 from wncs_mj.errors import CheckpointError, ConfigError
+from wncs_mj.plants import Plant
 
 CONTROLLER_METHODS: tuple[str, ...] = METHODS
 """Names :func:`build_controller` accepts (:data:`wncs_mj.control.registry.METHODS`)."""
@@ -60,23 +62,20 @@ CLIP_CHOICES: tuple[str, ...] = ("range", "monotone")
 """``clip`` values :func:`build_controller` accepts (EvaluationConfig ``clip``)."""
 
 
-def clip_limits(plant: Any, clip: str) -> tuple[np.ndarray, np.ndarray]:
+def clip_limits(plant: Plant, clip: str) -> ClipBounds:
     """The (low, high) bounds, each (D',), a controller clips its u to under ``clip``.
 
-    ``range``: the admissible control range (``plant.control_low/high``, MJCF
-    ctrlrange). ``monotone``: the transmission's monotone branch inside it
-    (``plant.monotone_control_low/high``), knowledge of h none of the paper's methods has.
+    ``range``: the admissible control range (:func:`wncs_mj.control.bounds.control_range`,
+    MJCF ctrlrange). ``monotone``: the transmission's monotone branch inside it
+    (:func:`wncs_mj.control.bounds.monotone_control_limits`), knowledge of h none of the
+    paper's methods has.
     """
     if clip not in CLIP_CHOICES:
         raise ConfigError(f"clip={clip!r}: accepted are {', '.join(CLIP_CHOICES)}")
-    if clip == "range":
-        return (np.asarray(plant.control_low, dtype=np.float64).copy(),
-                np.asarray(plant.control_high, dtype=np.float64).copy())
-    return (np.asarray(plant.monotone_control_low, dtype=np.float64).copy(),
-            np.asarray(plant.monotone_control_high, dtype=np.float64).copy())
+    return control_range(plant) if clip == "range" else monotone_control_limits(plant)
 
 
-def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None,
+def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
                      nc: int, rng: np.random.Generator, clip: str = "range") -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
@@ -92,6 +91,8 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         clip: what the controller clips its u to (:func:`clip_limits`): ``range``
             (default, the admissible range) or ``monotone`` (h's monotone branch).
 
+    Every controller clips its actions to the bounds chosen here (:func:`clip_limits`).
+
     Raises:
         ConfigError: unknown method or bad nc.
         CheckpointError: a learned method's checkpoint is missing, corrupt, or belongs
@@ -102,9 +103,10 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
         raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
-    limits = clip_limits(plant, clip)
+    # The one place an evaluation's clip bounds are chosen (every controller clips to them).
+    clip_bounds = clip_limits(plant, clip)
     if not is_learned(method):
-        return OracleController.build(plant, rng=rng, control_limits=limits)
+        return OracleController.build(plant, rng=rng, clip_bounds=clip_bounds)
 
     root = Path(checkpoints_dir) if checkpoints_dir is not None else plant_checkpoints(None, plant.name)
     ckpt = checkpoint_dir(root, method)
@@ -117,4 +119,4 @@ def build_controller(method: str, plant: Any, checkpoints_dir: str | Path | None
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, control_limits=limits)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds)

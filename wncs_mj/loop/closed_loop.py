@@ -94,7 +94,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
-from tqdm.auto import tqdm
+from wncs_mj.progress import progress as tqdm
 
 from wncs_mj.control import Controller, build_controller
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
@@ -432,7 +432,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     u_low, u_high = np.asarray(plant.control_low, float), np.asarray(plant.control_high, float)
 
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
-               leave=False, dynamic_ncols=True)
+               leave=False, dynamic_ncols=True, fine=True)
     block_start = 0
     try:
         for t in range(T):

@@ -409,6 +409,18 @@ class Plant:
         qvel[..., self._qvel_of_slot] = x[..., self._qvel_slots]
         return qpos, qvel
 
+    def tangent_indices(self) -> np.ndarray:
+        """(D,) index of each state entry in MuJoCo's tangent vector (dq (nv), dqvel (nv)),
+        the order of ``mjd_transitionFD``'s matrices.
+
+        Raises:
+            PlantError: a joint's qpos is not its dofs (ball or free joints: nq != nv).
+        """
+        if self.model.nq != self.model.nv:
+            raise PlantError(f"{self._where}: nq = {self.model.nq} != nv = {self.model.nv} (ball or free "
+                             f"joints); accepted only hinge and slide joints here")
+        return self._src.astype(np.int64)  # nq == nv: qpos index i is dof i
+
     def read_state(self, data: mujoco.MjData) -> np.ndarray:
         """x (D,) of an MjData of this plant's model."""
         return self.state_from_qpos_qvel(data.qpos, data.qvel)
@@ -418,6 +430,25 @@ class Plant:
         qpos, qvel = self.qpos_qvel_from_state(np.asarray(x).reshape(self.state_dim))
         data.qpos[:] = qpos
         data.qvel[:] = qvel
+
+    def state_units(self) -> tuple[str, ...]:
+        """Unit of each state entry (D,): hinge rad and rad/s, slide m and m/s, a free
+        joint's position m, its linear velocity m/s, its angular velocity rad/s, and
+        quaternion entries "1" (ball and free joints)."""
+        m = self.model
+        hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+        free = int(mujoco.mjtJoint.mjJNT_FREE)
+        units: list[str] = []
+        for s in self._src:
+            if s < m.nq:
+                j = int(np.searchsorted(m.jnt_qposadr, s, side="right")) - 1
+                t, k = int(m.jnt_type[j]), int(s - m.jnt_qposadr[j])
+                units.append("rad" if t == hinge else "m" if t == slide or (t == free and k < 3) else "1")
+            else:
+                j = int(m.dof_jntid[s - m.nq])
+                t, k = int(m.jnt_type[j]), int(s - m.nq - m.jnt_dofadr[j])
+                units.append("m/s" if t == slide or (t == free and k < 3) else "rad/s")
+        return tuple(units)
 
     # ------------------------------------------------------------------ holding control
     def _solve_holding_control(self) -> np.ndarray:
