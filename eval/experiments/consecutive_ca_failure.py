@@ -33,7 +33,10 @@ class Config(base.EvaluationView):
             N_c = 25, 100 x 200, failures from step ``ca_failure_start`` = 50), read as
             ``config.nc`` etc.; plant, methods, checkpoints, actuator and
             force_ca_failures (swept) are set per run.
-        plant: the system (the paper does not name it; cubic double pendulum here).
+        plant: the system (the paper does not name it; the tanh double pendulum here:
+            on the cubic one the proposed model with the admissible-range clip diverges
+            in every simulation before the failures start (quick preset, 50/50 at
+            K = 0), so no policy could be judged there).
         method: controller used by all three actuator policies.
         failures: the K values (consecutive CA failures) on the x-axis (K <= nc is where
             the cache can cover).
@@ -41,7 +44,7 @@ class Config(base.EvaluationView):
     """
 
     evaluation: EvaluationConfig = EvaluationConfig(nc=25, steps=200, ca_failure_start=50)
-    plant: str = "double_pendulum_cubic"
+    plant: str = "double_pendulum_tanh"
     method: str = "proposed"
     failures: tuple[int, ...] = (0, 5, 10, 15, 20, 25)
     checkpoints_root: str | None = None
@@ -95,6 +98,13 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
     _assess(res, rows, config)
     _assess_cache_use(res, rows, config)
+    base_rows = [r for r in rows if r["failures"] == min(config.failures)]
+    worst = min(base_rows, key=lambda r: r["stabilised_fraction"])
+    if worst["stabilised_fraction"] < 0.9:
+        res.verdicts.insert(0, f"cannot be judged here: at K = {worst['failures']} only "
+                               f"{base.share_text(worst['stabilised_fraction'], config.sims)} simulations "
+                               f"are stabilised ({worst['policy']}), so the plant falls whatever the "
+                               "actuator does on a CA failure.")
     res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
                      f"{config.sims} sims x {config.steps} steps, failures forced from step "
                      f"{config.ca_failure_start}.")
@@ -151,13 +161,16 @@ def _assess_cache_use(res: base.ExperimentResult, rows: list[base.Row], config: 
                 cells.append(f"K={r['failures']}: {f(100 * share, 3)}% of {f(r['ca_failures'], 3)}")
         if cells:
             parts.append(f"{pol}: " + ", ".join(cells))
-    covered = [r for r in rows if r["policy"] == "cache" and 0 < r["failures"] <= config.nc
+    # The last delivered packet (step ca_failure_start - 1) plans steps t' .. t' + N_c - 1,
+    # so K forced failures are covered iff K <= N_c - 1.
+    covered = [r for r in rows if r["policy"] == "cache" and 0 < r["failures"] < config.nc
                and r["ca_failures"] > 0]
     ok = bool(covered) and all(r["ca_failures_covered"] >= r["failures"] for r in covered)
     res.verdicts.append(
-        f"the planned cache {'acts' if ok else 'does not act on every forced failure'}: share of CA-failure "
-        "steps per simulation on which the actuator applied a non-zero action (of the mean number of "
-        f"CA failures per simulation; K <= N_c = {config.nc} can be covered): " + "; ".join(parts) + ".")
+        f"the planned cache {'acts on every forced failure it can cover' if ok else 'does not act on every forced failure it could cover'}"
+        ": share of CA-failure steps per simulation on which the actuator applied a non-zero action (of "
+        f"the mean number of CA failures per simulation; the last packet before the failures covers "
+        f"K <= N_c - 1 = {config.nc - 1}): " + "; ".join(parts) + ".")
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
