@@ -172,11 +172,11 @@ def test_a_vs_time_is_cumulative(tiny_run) -> None:
         assert np.all((frac >= 0) & (frac <= 1))
         assert np.allclose(np.cumsum(frac), [s["cumulative_transmissions"] for s in sub])
     for row in r.tables["stat_no_of_a"]:
-        nominal = 1000 * row["sc_transmissions"] / r.config["steps"]
+        nominal = 1000 * row["sc_transmissions"] / r.config["evaluation"]["steps"]
         # the rate is over the steps each simulation ran (fewer if it diverged)
         assert row["sc_per_1000_steps"] >= nominal - 1e-9
         if row["diverged_fraction"] == 0:
-            assert row["steps_run_mean"] == r.config["steps"]
+            assert row["steps_run_mean"] == r.config["evaluation"]["steps"]
             assert row["sc_per_1000_steps"] == pytest.approx(nominal)
 
 

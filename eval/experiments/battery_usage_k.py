@@ -74,6 +74,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         f"of the {config.path_loss_db:g} dB path loss we chose; with the paper's stated parameters "
         f"it is {f(power_sweep.least_power_w(snr_hi, lo_k, config.outage, 0.0))} W at {snr_hi:g} dB, "
         f"kappa {lo_k:g}, so the paper's absolute powers cannot come from its stated parameters.")
+    caveat = power_sweep.stability_caveat(rows, config)
+    if caveat:
+        res.verdicts.append(caveat)
     res.notes.append(power_sweep.path_loss_note(config))
     res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, delta {config.delta:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "

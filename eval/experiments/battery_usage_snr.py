@@ -153,6 +153,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                             f"(delta {first['delta']:g}), capping the energy spent; stabilised fraction "
                             f"there {f(first['stabilised_fraction'], 3)}, true-state cost "
                             f"{f(first['true_cost'])}.")
+    caveat = power_sweep.stability_caveat(rows, config)
+    if caveat:
+        res.verdicts.append(caveat)
     res.notes.append(power_sweep.path_loss_note(config))
     res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, kappa {config.kappa:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "

@@ -124,6 +124,23 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
     return rows
 
 
+def stability_caveat(rows: list[base.Row], config: Any) -> str | None:
+    """A verdict sentence when the plant is not stabilised across the sweep (below 90% of
+    simulations somewhere): the transmissions, energies and the model-scale delta then
+    describe a falling plant, not the scheduler's steady state. None when it is."""
+    worst = min(rows, key=lambda r: r["stabilised_fraction"])
+    if worst["stabilised_fraction"] >= 0.9:
+        return None
+    best = max(r["stabilised_fraction"] for r in rows)
+    div = [r["diverged_fraction"] for r in rows]
+    return (f"caution, the plant falls in this sweep: stabilised {base.fmt(worst['stabilised_fraction'], 3)} to "
+            f"{base.fmt(best, 3)} of {config.sims} simulations, diverged {base.fmt(min(div), 3)} to "
+            f"{base.fmt(max(div), 3)} (clip {config.clip}, nonaffine_share up to "
+            f"{base.fmt(max(r['nonaffine_share'] for r in rows), 3)}); the SNR shape of the per-packet power "
+            "is the channel formula's, but transmission counts, energies and the model-scale delta come "
+            "from diverging runs.")
+
+
 def series(rows: list[base.Row], param: str, value: float, key: str) -> tuple[list[float], list[float]]:
     """(snr_dbs, values of ``key``) for one parameter value, sorted by SNR."""
     sub = sorted((r for r in rows if r[param] == value), key=lambda r: r["snr_db"])

@@ -35,7 +35,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res = base.new_result(NAME, TITLE, config)
     rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
     rows = [{k: r[k] for k in ("kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
-                               "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
+                               "stabilised_fraction", "diverged_fraction", "nonaffine_share",
+                               "sc_transmissions", "battery_empty_fraction",
                                "battery_min_j", "least_power_w")} for r in rows]
     res.tables = {NAME: rows}
     f = base.fmt
@@ -87,6 +88,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         flat.append(max(v) <= RISE_FACTOR * min(v))
     res.verdicts.append(f"{'holds' if all(flat) else 'does not hold'}: at SNR <= 25 dB the cost is flat "
                         f"(max <= {RISE_FACTOR}x min) for {sum(flat)} of {len(flat)} kappa values.")
+    caveat = power_sweep.stability_caveat(rows, config)
+    if caveat:
+        res.verdicts.append(caveat)
     res.notes.append(power_sweep.path_loss_note(config)
                      + " This loss was chosen so that the per-packet power at the lowest kappa and "
                        "highest SNR equals the battery, so the paper's battery mechanism can show.")
