@@ -236,10 +236,13 @@ def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "")
     lo, hi = rows[0], rows[-1]
     se = [r["sc_per_1000_steps_se"] for r in rows]
     gap, noise = sc[-1] - sc[0], 2.0 * math.hypot(se[0], se[-1])
-    grows = base.monotone(sc) and sc[-1] > sc[0]
+    # grows: no step down beyond 2 standard errors of the two points, and a rise overall
+    grows = all(b - a >= -2.0 * math.hypot(ea, eb) for a, b, ea, eb in zip(sc, sc[1:], se, se[1:])) \
+        and sc[-1] > sc[0]
     word = "holds" if grows and gap > noise else "not shown" if grows else "does not hold"
     res.verdicts.append(f"{prefix}{word}: SC transmissions per 1000 steps "
-                        f"{'grow' if grows else 'do not grow monotonically'} with the outage threshold ("
+                        f"{'grow' if grows else 'do not grow'} with the outage threshold (no step down beyond 2 "
+                        "standard errors; "
                         + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])} +- {f(e, 2)}"
                                     for r, e in zip(rows, se))
                         + f"; rise {f(gap, 3)} against 2 standard errors {f(noise, 2)}"
