@@ -290,11 +290,17 @@ class EvaluationCache:
         refresh: recompute every cached run once (``--force``): a stored run is used
             only if this cache computed it.
         fresh: keys computed by this cache (filled by :func:`evaluate`).
+        executor: where closed-loop runs execute (:mod:`eval.executor`; None: in this
+            process, today's single call per evaluation).
+        block_sims: simulations per block (None: one block per method; part of the
+            cache key when set, see :mod:`eval.executor`).
     """
 
     folder: Path | None
     refresh: bool = False
     fresh: set[str] = field(default_factory=set)
+    executor: Any = None
+    block_sims: int | None = None
 
     @classmethod
     def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":
@@ -311,26 +317,107 @@ def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool
     kappa/SNR sweeps) and reruns after an interruption do not recompute it.
     ``on_block`` (a recorder) disables the cache: the recording needs the run.
     """
+    if on_block is None and (cache.executor is not None or cache.block_sims is not None):
+        return evaluate_many([settings], cache, progress)[0]
     cfg = EvaluationConfig(**settings)
+    path, key = _cache_entry(cfg, cache)
+    if on_block is None:
+        hit = _cached(path, key, cache)
+        if hit is not None:
+            return hit
+    result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
+    out = {m: _summarise(result, m, cfg.lam) for m in cfg.methods}
+    _store(path, key, cfg, out, cache)
+    return out
+
+
+def _summarise(result: Any, method: str, lam: float) -> dict[str, Any]:
+    """The cached summary of one method: metrics and :func:`per_simulation`."""
+    return {"metrics": {k: float(v) for k, v in result.metrics[method].items()},
+            **per_simulation(result.traces[method], lam)}
+
+
+def _cache_entry(cfg: EvaluationConfig, cache: EvaluationCache) -> tuple[Path | None, str]:
+    """(cache file or None, key) of an evaluation: the settings, the checkpoints read
+    and, when set, the block size."""
     folder = resolve_checkpoints(cfg, cfg.plant)
-    key = stable_hash({"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
-                       "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
-                                       for m in learned(cfg.methods)}})
-    path = Path(cache.folder) / f"{key}.json" if cache.folder is not None else None
+    ident: dict[str, Any] = {"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
+                             "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
+                                             for m in learned(cfg.methods)}}
+    if cache.block_sims is not None and cache.block_sims < cfg.sims:
+        ident["block_sims"] = int(cache.block_sims)
+    key = stable_hash(ident)
+    return (Path(cache.folder) / f"{key}.json" if cache.folder is not None else None), key
+
+
+def _cached(path: Path | None, key: str, cache: EvaluationCache) -> dict[str, dict[str, Any]] | None:
     usable = not cache.refresh or key in cache.fresh
-    if path is not None and on_block is None and usable and path.is_file():
+    if path is not None and usable and path.is_file():
         try:
             return json.loads(path.read_text())["methods"]
         except (OSError, json.JSONDecodeError, KeyError):
             pass
-    result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
-    out = {m: {"metrics": {k: float(v) for k, v in result.metrics[m].items()},
-               **per_simulation(result.traces[m], cfg.lam)} for m in cfg.methods}
+    return None
+
+
+def _store(path: Path | None, key: str, cfg: EvaluationConfig, out: Mapping[str, Any],
+           cache: EvaluationCache) -> None:
+    """Write a cache entry atomically (only the driver calls this: one owner per key)."""
     if path is not None:
         atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
                                            allow_nan=True))
         cache.fresh.add(key)
-    return out
+
+
+def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationCache,
+                  progress: bool) -> list[dict[str, dict[str, Any]]]:
+    """:func:`evaluate` of several points at once: the uncached ones are split into
+    blocks (point x method x simulations, :func:`eval.executor.split_blocks`) and handed
+    to ``cache.executor`` together (None: the local executor), then merged and cached
+    by this process. One progress bar counts finished simulations across workers.
+    Equal settings are run once. Returns one summary per entry, in order.
+    """
+    from tqdm.auto import tqdm
+
+    from eval.executor import LocalExecutor, split_blocks
+    from wncs_mj.loop import merge_results
+
+    cfgs = [EvaluationConfig(**s) for s in settings_list]
+    entries = [_cache_entry(c, cache) for c in cfgs]
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    todo: dict[str, EvaluationConfig] = {}
+    for cfg, (path, key) in zip(cfgs, entries):
+        if key in results or key in todo:
+            continue
+        hit = _cached(path, key, cache)
+        if hit is not None:
+            results[key] = hit
+        else:
+            todo[key] = cfg
+    if todo:
+        for cfg in todo.values():  # a missing checkpoint fails before anything runs
+            missing = registry_missing(resolve_checkpoints(cfg, cfg.plant), cfg.methods)
+            if missing:
+                prepare_evaluation(dataclasses.replace(cfg, sims=1, steps=1))
+        blocks = [(key, b) for key, cfg in todo.items() for b in split_blocks(cfg, cache.block_sims)]
+        executor = cache.executor if cache.executor is not None else LocalExecutor()
+        bar = tqdm(total=sum(b.sims * b.config.steps for _, b in blocks), unit="sim-step",
+                   desc=f"closed loop ({executor.name}, {len(blocks)} blocks)", disable=not progress,
+                   leave=False, dynamic_ncols=True)
+        try:
+            done = executor.run([b for _, b in blocks],
+                                on_done=lambda i, b: bar.update(b.sims * b.config.steps))
+        finally:
+            bar.close()
+        for key, cfg in todo.items():
+            out = {}
+            for m in cfg.methods:
+                parts = [r for (k, b), r in zip(blocks, done) if k == key and b.method == m]
+                out[m] = _summarise(merge_results(parts), m, cfg.lam)
+            results[key] = out
+            path = next(p for p, k in entries if k == key)
+            _store(path, key, cfg, out, cache)
+    return [results[key] for _, key in entries]
 
 
 def cache_dir_for(out_dir: Path) -> Path:

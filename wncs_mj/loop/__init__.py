@@ -15,6 +15,7 @@ from wncs_mj.loop.closed_loop import (
     settings_dict,
     draw_randomness,
     link_setup,
+    merge_results,
     resolve_checkpoints,
     run_evaluation,
 )
@@ -25,5 +26,5 @@ from wncs_mj.loop.trace import TRACE_FIELDS, Trace
 __all__ = [
     "ACTUATOR_POLICIES", "EvaluationConfig", "EvaluationResult", "EvaluationSetup", "LEARNED_METHODS", "LinkSetup",
     "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "Randomness", "checkpoint_label", "prepare_evaluation", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
-    "link_setup", "resolve_checkpoints", "run_evaluation",
+    "link_setup", "merge_results", "resolve_checkpoints", "run_evaluation",
 ]

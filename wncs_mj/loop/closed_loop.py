@@ -30,7 +30,10 @@ Randomness (common random numbers): simulation i draws everything it needs from
 ``SeedSequence(seed).spawn(sims)[i]``, split into four child streams (initial state,
 SC fading, CA fading, plant noise), each drawn in one call for all T steps at the
 start. So the same seed gives the same run, simulation i's randomness does not depend
-on N, and every method sees the same initial states, fading and noise. Anything
+on N, and every method sees the same initial states, fading and noise. A block of
+simulations [a, b) (``prepare_evaluation(config, sim_range=(a, b))``) draws exactly
+those streams, ``spawn(sims)[a:b]``; :func:`merge_results` joins block results into the
+result of the whole run, bit for bit (executors split runs this way). Anything
 random in building a controller (the oracle's error-model samples) uses
 ``SeedSequence(seed, spawn_key=(CONTROLLER_KEY, method index))``.
 
@@ -51,6 +54,7 @@ the run never crashes on it.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from collections.abc import Iterator
@@ -140,6 +144,13 @@ class EvaluationSetup:
     randomness: Randomness
     checkpoint_hashes: Mapping[str, str]
     settings: Mapping[str, Any]
+    sim_start: int = 0
+    """Index of the first simulation drawn (0 unless a block of :func:`prepare_evaluation`)."""
+
+    @property
+    def sims(self) -> int:
+        """Simulations run by this setup (``config.sims``, or the block's size)."""
+        return int(self.randomness.x_init.shape[0])
 
     @property
     def methods(self) -> tuple[str, ...]:
@@ -166,6 +177,9 @@ class EvaluationResult:
         wall_s: method -> wall-clock seconds of its closed loop (not of building it).
         checkpoint_hashes: method -> checkpoint identity, for records.
         settings: the JSON ``config`` block (:func:`settings_dict`).
+        sim_start: index of the first simulation (0 unless a block's result).
+        true_cost: method -> (N, T) stage cost on the true state (NaN where not run).
+        stabilised: method -> (N,) bool ``plant.is_stabilised`` of each simulation.
     """
 
     config: EvaluationConfig
@@ -178,6 +192,9 @@ class EvaluationResult:
     traces: dict[str, Trace] = field(default_factory=dict)
     wall_s: dict[str, float] = field(default_factory=dict)
     checkpoint_hashes: dict[str, str] = field(default_factory=dict)
+    sim_start: int = 0
+    true_cost: dict[str, np.ndarray] = field(default_factory=dict)
+    stabilised: dict[str, np.ndarray] = field(default_factory=dict)
 
     def config_dict(self) -> dict[str, Any]:
         """Every setting used: the config plus dt, plant identity and link constants."""
@@ -229,14 +246,32 @@ def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, RicianChannel]:
                      los_phase_rad=c.los_phase_rad), ch
 
 
-def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel) -> Randomness:
-    """Draw every simulation's randomness from its own stream (see module docstring)."""
-    n, t, d = config.sims, config.steps, plant.state_dim
+def check_sim_range(config: EvaluationConfig, sim_range: tuple[int, int] | None) -> tuple[int, int]:
+    """``sim_range`` as (a, b) with 0 <= a < b <= config.sims; None -> (0, config.sims)."""
+    if sim_range is None:
+        return 0, config.sims
+    ok = (isinstance(sim_range, (tuple, list)) and len(sim_range) == 2
+          and all(isinstance(v, int) and not isinstance(v, bool) for v in sim_range)
+          and 0 <= sim_range[0] < sim_range[1] <= config.sims)
+    if not ok:
+        raise ConfigError(f"sim_range={sim_range!r}: expected (a, b) with 0 <= a < b <= sims = {config.sims}")
+    return int(sim_range[0]), int(sim_range[1])
+
+
+def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel,
+                    sim_range: tuple[int, int] | None = None) -> Randomness:
+    """Draw every simulation's randomness from its own stream (see module docstring).
+
+    ``sim_range`` (a, b): only simulations a..b-1, from ``spawn(config.sims)[a:b]``
+    (the same numbers the whole run draws for them); arrays have b - a rows.
+    """
+    a, b = check_sim_range(config, sim_range)
+    n, t, d = b - a, config.steps, plant.state_dim
     x_init = np.empty((n, d))
     sc = np.empty((n, t))
     ca = np.empty((n, t))
     noise = np.empty((n, t, d))
-    for i, ss in enumerate(np.random.SeedSequence(config.seed).spawn(n)):
+    for i, ss in enumerate(np.random.SeedSequence(config.seed).spawn(config.sims)[a:b]):
         s_init, s_sc, s_ca, s_noise = ss.spawn(4)
         x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
         sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
@@ -259,7 +294,8 @@ def checkpoint_label(method: str, controller: Controller) -> str:
 
 
 def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Controller] | None = None,
-                       plant: Plant | None = None) -> EvaluationSetup:
+                       plant: Plant | None = None,
+                       sim_range: tuple[int, int] | None = None) -> EvaluationSetup:
     """Build everything ``config`` evaluates: plant, controllers, links, randomness.
 
     Args:
@@ -268,6 +304,8 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
             (tests, benches); the others are built with
             :func:`wncs_mj.control.build_controller`.
         plant: a loaded plant to use instead of ``load_plant(config.plant)``.
+        sim_range: (a, b): prepare only simulations a..b-1 of the ``config.sims`` (a
+            block; see :func:`merge_results`). Default: all.
 
     Raises:
         ConfigError: bad arguments, or a controller without an error model.
@@ -276,6 +314,7 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     """
     if not isinstance(config, EvaluationConfig):
         raise ConfigError(f"config={config!r}: expected an EvaluationConfig")
+    start, _ = check_sim_range(config, sim_range)
     if plant is None:
         plant = load_plant(config.plant)
     links, channel = link_setup(config)
@@ -289,9 +328,10 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
             raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
     return EvaluationSetup(
         config=config, plant=plant, controllers=built, links=links,
-        randomness=draw_randomness(config, plant, channel),
+        randomness=draw_randomness(config, plant, channel, sim_range),
         checkpoint_hashes={m: checkpoint_label(m, c) for m, c in built.items()},
-        settings=settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links))
+        settings=settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links),
+        sim_start=start)
 
 
 def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
@@ -319,7 +359,8 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
     plant, config = setup.plant, setup.config
     result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
                               plant_sha256=plant.file_sha256, links=setup.links,
-                              settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes))
+                              settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
+                              sim_start=setup.sim_start)
     for m in setup.controllers:
         t0 = time.perf_counter()
         with single_thread_torch():
@@ -328,9 +369,54 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         result.traces[m] = trace
         with np.errstate(invalid="ignore", over="ignore"):
             true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
-        result.metrics[m] = compute_metrics(trace, config.lam, true_cost,
-                                            plant.is_stabilised(trace.x_true))
+        result.true_cost[m] = true_cost
+        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true), bool)
+        result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m])
     return result
+
+
+def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
+    """Join results of simulation blocks (:func:`prepare_evaluation` ``sim_range``) into
+    the result of the whole run.
+
+    Per-simulation arrays (traces, true cost, stabilised) are concatenated in simulation
+    order and every population metric is recomputed from them with
+    :func:`compute_metrics`, so the merge equals the single-block run bit for bit.
+    ``wall_s`` sums the blocks' times. Methods: those of the first block, which every
+    block must have.
+
+    Raises:
+        ConfigError: no blocks, blocks of different runs, or blocks that do not tile
+            [0, config.sims) exactly.
+    """
+    if not blocks:
+        raise ConfigError("merge_results: no blocks to merge")
+    blocks = sorted(blocks, key=lambda r: r.sim_start)
+    first = blocks[0]
+    config = first.config
+    at = 0
+    for r in blocks:
+        if r.config != config:
+            raise ConfigError("merge_results: blocks come from different evaluation configs")
+        if r.sim_start != at:
+            raise ConfigError(f"merge_results: blocks do not tile [0, {config.sims}): a block starts "
+                              f"at {r.sim_start}, expected {at}")
+        at += next(iter(r.traces.values())).sims
+    if at != config.sims:
+        raise ConfigError(f"merge_results: blocks cover {at} simulations, expected {config.sims}")
+    out = EvaluationResult(config=config, dt_s=first.dt_s, plant_name=first.plant_name,
+                           plant_sha256=first.plant_sha256, links=first.links,
+                           settings=first.settings, checkpoint_hashes=dict(first.checkpoint_hashes))
+    for m in first.traces:
+        parts = [r.traces[m] for r in blocks]
+        trace = Trace(**{f.name: np.concatenate([getattr(t, f.name) for t in parts], axis=0)
+                         for f in dataclasses.fields(Trace)})
+        out.traces[m] = trace
+        out.true_cost[m] = np.concatenate([r.true_cost[m] for r in blocks], axis=0)
+        out.stabilised[m] = np.concatenate([r.stabilised[m] for r in blocks], axis=0)
+        out.wall_s[m] = float(sum(r.wall_s[m] for r in blocks))
+        out.metrics[m] = compute_metrics(trace, config.lam, out.true_cost[m], out.stabilised[m])
+    return out
 
 
 @contextlib.contextmanager
@@ -359,7 +445,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     """One method's closed loop over all N simulations (see module docstring)."""
     config, plant, ctrl = setup.config, setup.plant, setup.controllers[method]
     links, rnd = setup.links, setup.randomness
-    n, T, D, Du = config.sims, config.steps, plant.state_dim, plant.control_dim
+    n, T, D, Du = setup.sims, config.steps, plant.state_dim, plant.control_dim
     x0 = np.asarray(plant.target_state, dtype=np.float64)
     tr = Trace.empty(n, T, D, Du)
     sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
