@@ -47,6 +47,8 @@ class ReportInputs:
     wall_s: float = 0.0
     recording: str | None = None
     recording_note: str = ""
+    seed_results: dict[str, list[ExperimentResult]] = field(default_factory=dict)
+    """name -> its result at every seed (``--seeds R`` > 1; empty otherwise)."""
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
@@ -162,6 +164,7 @@ def render(inputs: ReportInputs) -> str:
             lines += [f"Path loss used: **{fmt(pl)} dB**.", ""]
         lines += _tables(r)
 
+    lines += seed_section(inputs.seed_results)
     lines += ["## Transmit power (DESIGN.md finding)", ""] + transmit_power_finding() + [""]
     used = [f"{n}: {fmt(inputs.results[n].config.get('path_loss_db'))} dB"
             for n in POWER_EXPERIMENTS if n in inputs.results]
@@ -198,4 +201,79 @@ def load_results(out_dir: Path, names: Sequence[str] = EXPERIMENT_NAMES) -> dict
     return out
 
 
-__all__ = ["ReportInputs", "render", "write_report", "load_results", "transmit_power_finding"]
+def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): Student-t interval of the mean over R >= 2 finite values
+    (mean +- t_{(1+level)/2, R-1} s / sqrt(R), s the sample standard deviation);
+    NaN bounds for fewer than 2 finite values."""
+    from scipy import stats
+
+    v = [float(x) for x in values if isinstance(x, (int, float)) and math.isfinite(float(x))]
+    if not v:
+        return math.nan, math.nan, math.nan
+    mean = math.fsum(v) / len(v)
+    if len(v) < 2:
+        return mean, math.nan, math.nan
+    sd = math.sqrt(math.fsum((x - mean) ** 2 for x in v) / (len(v) - 1))
+    half = float(stats.t.ppf(0.5 + level / 2, len(v) - 1)) * sd / math.sqrt(len(v))
+    return mean, mean - half, mean + half
+
+
+def _method_groups(keys: Sequence[str]) -> dict[tuple[str, str], list[str]]:
+    """Summary keys ``<prefix>/<method>/<metric>`` grouped by (prefix, metric): the
+    method comparisons a seed interval can decide."""
+    from wncs_mj.control.registry import METHODS
+
+    groups: dict[tuple[str, str], list[str]] = {}
+    for k in keys:
+        parts = k.split("/")
+        if len(parts) >= 3 and parts[-2].split("_perfect_comms")[0] in METHODS:
+            groups.setdefault(("/".join(parts[:-2]), parts[-1]), []).append(parts[-2])
+    return {g: ms for g, ms in groups.items() if len(ms) >= 2}
+
+
+LOWER_IS_BETTER = ("total_cost", "control_cost", "true_cost")
+
+
+def seed_section(seed_results: dict[str, list[ExperimentResult]]) -> list[str]:
+    """The report's "Across seeds" section (empty list when no experiment has >= 2 seeds).
+
+    Per experiment: every numeric summary value as mean and 95% Student-t interval over
+    the R seeds, and, for costs compared between methods (summary keys
+    ``<plant>/<method>/<cost>``), a verdict from the intervals: the lowest-mean method
+    is "ahead" only where its interval lies entirely below every other method's.
+    """
+    multi = {n: rs for n, rs in seed_results.items() if len(rs) >= 2}
+    if not multi:
+        return []
+    lines = ["## Across seeds", "",
+             "Mean and 95% confidence interval over the seeds (Student t with R - 1 degrees of "
+             "freedom on the per-seed values); each seed is a full rerun of the experiment "
+             "with new initial states, fading and noise.", ""]
+    for name, rs in multi.items():
+        seeds = [r.config.get("seed") for r in rs]
+        lines += [f"### {name} ({len(rs)} seeds: {', '.join(map(str, seeds))})", ""]
+        keys = [k for k, v in rs[0].summary.items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        ci = {k: t_interval([r.summary.get(k, math.nan) for r in rs]) for k in keys}
+        verdicts = []
+        for (prefix, metric), methods in _method_groups(keys).items():
+            if metric not in LOWER_IS_BETTER:
+                continue
+            ks = {m: f"{prefix}/{m}/{metric}" for m in methods}
+            best = min(methods, key=lambda m: ci[ks[m]][0] if math.isfinite(ci[ks[m]][0]) else math.inf)
+            others = [m for m in methods if m != best]
+            sep = all(ci[ks[best]][2] < ci[ks[m]][1] for m in others)
+            verdicts.append(
+                f"{prefix}, {metric}: {best} has the lowest mean; "
+                + ("its interval lies below every other method's, so it is ahead across seeds"
+                   if sep else "its interval overlaps another method's, so the seeds do not separate them")
+                + " (" + "; ".join(f"{m} {fmt(ci[ks[m]][0])} [{fmt(ci[ks[m]][1])}, {fmt(ci[ks[m]][2])}]"
+                                    for m in methods) + ").")
+        if verdicts:
+            lines += ["**Method comparisons from the intervals:**", ""] + [f"- {v}" for v in verdicts] + [""]
+        rows = [[k, ci[k][0], ci[k][1], ci[k][2]] for k in keys]
+        lines += _md_table(["summary value", "mean", "95% CI low", "95% CI high"], rows) + [""]
+    return lines
+
+
+__all__ = ["seed_section", "t_interval", "ReportInputs", "render", "write_report", "load_results", "transmit_power_finding"]

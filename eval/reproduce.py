@@ -2,7 +2,8 @@
 ``report.md``.
 
     wncs reproduce [--preset quick|paper] [--out DIR] [--only NAME,...] [--force]
-                   [--no-recording] [--checkpoints DIR]
+                   [--no-recording] [--checkpoints DIR] [--executor local|ray]
+                   [--address ADDR] [--seeds R]
 
 Writes under DIR (default ``runs/reproduce-<preset>/``): per experiment
 ``<name>.csv`` (+ ``<name>_<table>.csv``), ``<name>.png`` (``a_vs_time.png`` for the
@@ -11,11 +12,18 @@ work whose configuration and checkpoints are unchanged is loaded, not recomputed
 unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
 ``total_cost_double_pendulum_cubic.rrd`` (rerun recording of the headline comparison,
 a couple of simulations per method); and ``report.md``.
+
+``--executor ray`` runs the closed-loop runs as Ray tasks (:mod:`eval.executor`; same
+numbers as ``local``). ``--seeds R`` runs every experiment at seeds s, s+1, ..., s+R-1
+(s the preset's seed): the first in DIR itself, as with R = 1, the others in
+``DIR/seeds/seed-<k>/`` (sharing ``_evaluations/``); the report adds mean and 95%
+t-intervals across seeds (:func:`eval.report.seed_section`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -33,6 +41,7 @@ from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
 from wncs_mj.recording import RunRecorder
+from wncs_mj.validation import check_int
 
 RECORDING_PLANT = "double_pendulum_cubic"
 RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
@@ -54,6 +63,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                         help="folder holding <plant>/<model>/ checkpoints (default: the shipped checkpoints/)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    parser.add_argument("--seeds", type=int, default=1, metavar="R",
+                        help="run every experiment at R consecutive seeds; the report gives mean and "
+                             "95%% t-intervals across them (default 1)")
+    from eval.executor import add_executor_arguments
+
+    add_executor_arguments(parser)
 
 
 def parse_only(text: str | None) -> tuple[str, ...]:
@@ -71,12 +86,21 @@ def parse_only(text: str | None) -> tuple[str, ...]:
 
 
 def build_configs(preset_name: str, names: Sequence[str],
-                  checkpoints: Path | None) -> dict[str, Any]:
-    """Every requested experiment's Config, validated before anything runs."""
+                  checkpoints: Path | None, seed_offset: int = 0) -> dict[str, Any]:
+    """Every requested experiment's Config, validated before anything runs
+    (``seed_offset`` > 0: the config's seed plus it)."""
     if preset_name not in PRESET_NAMES:
         raise ConfigError(f"--preset {preset_name!r}: valid presets are {', '.join(PRESET_NAMES)}")
     extra = {"checkpoints_root": str(checkpoints)} if checkpoints is not None else {}
-    return {n: experiment_config(preset_name, n, **extra) for n in names}
+    configs = {n: experiment_config(preset_name, n, **extra) for n in names}
+    if seed_offset:
+        configs = {n: dataclasses.replace(c, seed=c.seed + seed_offset) for n, c in configs.items()}
+    return configs
+
+
+def seed_dir(out: Path, config: Any) -> Path:
+    """Where an extra seed's results go: ``<out>/seeds/seed-<seed>/``."""
+    return Path(out) / "seeds" / f"seed-{config.seed}"
 
 
 def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
@@ -129,18 +153,40 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
 
 def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
               only: Sequence[str] | None = None, force: bool = False, recording: bool = True,
-              checkpoints: Path | None = None, progress: bool = True) -> ReportInputs:
-    """Run (or load) the experiments and write the report; returns what the report shows."""
+              checkpoints: Path | None = None, progress: bool = True,
+              executor: Any = None, seeds: int = 1, block_sims: int | None = None) -> ReportInputs:
+    """Run (or load) the experiments and write the report; returns what the report shows.
+
+    ``executor`` (:mod:`eval.executor`; None: in this process) runs the closed-loop
+    runs; ``seeds`` R >= 1 runs each experiment at R consecutive seeds (module docstring).
+    """
     from tqdm.auto import tqdm
 
+    check_int("--seeds", seeds, 1)
     names = tuple(only) if only is not None else EXPERIMENT_NAMES
     configs = build_configs(preset_name, names, checkpoints)
+    extra = [build_configs(preset_name, names, checkpoints, k) for k in range(1, seeds)]
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"reproduce-{preset_name}"
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
+    cache = base.EvaluationCache.under(out, refresh=force)
+    cache.executor, cache.block_sims = executor, block_sims
     bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
-    _run_all(bar, configs, out, inputs, progress, force, base.EvaluationCache.under(out, refresh=force))
+    _run_all(bar, configs, out, inputs, progress, force, cache)
+    if seeds > 1:
+        inputs.seed_results = {n: [inputs.results[n]] for n in names if n in inputs.results}
+        for cfgs in extra:
+            first = next(iter(cfgs.values()))
+            sub = ReportInputs(preset=preset_name, out_dir=seed_dir(out, first), results={})
+            seed_dir(out, first).mkdir(parents=True, exist_ok=True)
+            bar = tqdm(names, desc=f"reproduce {preset_name} seed {first.seed}", disable=not progress)
+            _run_all(bar, cfgs, seed_dir(out, first), sub, progress, force, cache)
+            for n, r in sub.results.items():
+                if n in inputs.seed_results:
+                    inputs.seed_results[n].append(r)
+            for n, why in sub.failures.items():
+                inputs.failures.setdefault(n, f"seed {cfgs[n].seed}: {why}")
     if recording and "total_cost" in names:
         try:
             inputs.recording, inputs.recording_note = record_headline(
@@ -185,9 +231,20 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``wncs reproduce``; 0 if every experiment ran, 1 if some failed."""
     names = parse_only(args.only)
-    inputs = reproduce(args.preset, args.out, names, force=args.force,
-                       recording=not args.no_recording, checkpoints=args.checkpoints,
-                       progress=not args.no_progress)
+    from eval.executor import make_executor
+
+    check_int("--seeds", args.seeds, 1)
+    executor = make_executor(args.executor, args.address, args.workers) if args.executor != "local" else None
+    if args.executor == "local" and args.address is not None:
+        make_executor("local", args.address)  # refuses --address without ray
+    try:
+        inputs = reproduce(args.preset, args.out, names, force=args.force,
+                           recording=not args.no_recording, checkpoints=args.checkpoints,
+                           progress=not args.no_progress, executor=executor, seeds=args.seeds,
+                           block_sims=args.block_sims)
+    finally:
+        if executor is not None:
+            executor.close()
     out = inputs.out_dir
     for name in names:
         if name in inputs.failures:

@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("eval.evaluate", "run the batched closed-loop evaluation"),
     "replay": ("eval.replay", "open a .rrd recording"),
     "reproduce": ("eval.reproduce", "run the paper's experiments and write the report"),
+    "sweep": ("eval.sweep", "run a grid of evaluate settings (x seeds) into one CSV, on an executor"),
 }
 
 
