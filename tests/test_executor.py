@@ -1,0 +1,160 @@
+"""Executors, simulation blocks, ``wncs sweep`` and seed intervals (issue 12)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eval.executor import LocalExecutor, make_executor, split_blocks
+from eval.experiments import base
+from eval.report import seed_section, t_interval
+from eval.sweep import expand_grid, read_grid, sweep
+from wncs_mj.cli import main
+from wncs_mj.errors import ConfigError
+from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, run_evaluation
+from wncs_mj.loop.metrics import per_simulation
+
+TINY = dict(plant="double_pendulum_cubic", methods=("oracle",), sims=7, steps=25, seed=4)
+"""The oracle's controller is numpy-only: its per-row results do not depend on the batch."""
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal as canonical JSON (NaN equal to NaN): every bit of every float."""
+    return json.dumps(a, sort_keys=True, allow_nan=True) == json.dumps(b, sort_keys=True, allow_nan=True)
+
+
+def test_block_split_is_bit_identical_for_every_metric() -> None:
+    cfg = EvaluationConfig(**TINY)
+    full = run_evaluation(prepare_evaluation(cfg), progress=False)
+    ranges = [(0, 3), (3, 5), (5, 7)]
+    setups = [prepare_evaluation(cfg, sim_range=r) for r in ranges]
+    for r, s in zip(ranges, setups):  # a block draws exactly the whole run's streams for its sims
+        np.testing.assert_array_equal(s.randomness.noise, full_setup_noise(cfg)[r[0]:r[1]])
+    merged = merge_results([run_evaluation(s, progress=False) for s in reversed(setups)])
+    for m in cfg.methods:
+        assert _same(full.metrics[m], merged.metrics[m])
+        assert _same(per_simulation(full.traces[m], cfg.lam), per_simulation(merged.traces[m], cfg.lam))
+        for name in ("x_true", "cost", "aoi", "diverged_at"):
+            np.testing.assert_array_equal(getattr(full.traces[m], name), getattr(merged.traces[m], name))
+
+
+def full_setup_noise(cfg: EvaluationConfig) -> np.ndarray:
+    return prepare_evaluation(cfg).randomness.noise
+
+
+def test_merge_refuses_blocks_that_do_not_tile() -> None:
+    cfg = EvaluationConfig(**TINY)
+    a = run_evaluation(prepare_evaluation(cfg, sim_range=(0, 3)), progress=False)
+    with pytest.raises(ConfigError, match="cover 3 simulations, expected 7"):
+        merge_results([a])
+    with pytest.raises(ConfigError, match="sim_range"):
+        prepare_evaluation(cfg, sim_range=(3, 99))
+
+
+def test_split_blocks_depends_on_block_size_only() -> None:
+    cfg = EvaluationConfig(**{**TINY, "methods": ("oracle", "proposed")})
+    blocks = split_blocks(cfg, 3)
+    assert [(b.method, b.start, b.stop) for b in blocks] == [
+        ("oracle", 0, 3), ("oracle", 3, 6), ("oracle", 6, 7),
+        ("proposed", 0, 3), ("proposed", 3, 6), ("proposed", 6, 7)]
+    assert [(b.start, b.stop) for b in split_blocks(cfg)] == [(0, 7), (0, 7)]
+
+
+def test_local_executor_gives_todays_numbers(tmp_path: Path) -> None:
+    s = {**TINY, "methods": ("oracle", "proposed")}
+    today = base.evaluate(s, base.EvaluationCache(None), False)
+    local = base.evaluate_many([s], base.EvaluationCache(tmp_path, executor=LocalExecutor()), False)[0]
+    assert _same(today, local)
+    assert len(list(tmp_path.glob("*.json"))) == 1  # the driver wrote the one cache file
+
+
+def test_ray_missing_is_a_one_line_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ConfigError, match=r"pip install -e '\.\[ray\]'") as e:
+        make_executor("ray")
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="local, ray"):
+        make_executor("dask")
+
+
+def test_local_and_ray_give_identical_metrics_for_a_tiny_grid(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    from eval.executor import RayExecutor
+
+    grid = {"plant": "double_pendulum_cubic", "methods": ["oracle", "proposed"], "snr_db": [10.0, 30.0],
+            "sims": 5, "steps": 20}
+    local_rows, _ = sweep(grid, tmp_path / "local", seeds=2, block_sims=2, progress=False)
+    ex = RayExecutor(workers=2)
+    try:
+        where = ray.get(ray.remote(lambda: __import__("wncs_mj").__file__).remote())
+        ray_rows, _ = sweep(grid, tmp_path / "ray", seeds=2, executor=ex, block_sims=2, progress=False)
+    finally:
+        ex.close()
+    assert Path(where).resolve().parent == Path(base.__file__).resolve().parents[2] / "wncs_mj"
+    assert _same(local_rows, ray_rows)
+    assert (tmp_path / "local" / "results.csv").read_bytes() == (tmp_path / "ray" / "results.csv").read_bytes()
+
+
+def test_sweep_grid_validation_refuses_before_running(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(ConfigError, match="unknown key 'snrdb'; accepted keys are"):
+        expand_grid({"plant": "cartpole", "snrdb": [1.0]})
+    with pytest.raises(ConfigError, match="grid point .*sims=0"):
+        expand_grid({"plant": "cartpole", "methods": ["oracle"], "sims": [3, 0]})
+    with pytest.raises(ConfigError, match="empty list"):
+        expand_grid({"plant": "cartpole", "kappa": []})
+    bad = tmp_path / "g.toml"
+    bad.write_text('plant = "cartpole"\nmethods = ["oracle"]\noutage = [0.1, 2.0]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "outage" in err
+    assert not out.exists()
+    assert read_grid(bad)["outage"] == [0.1, 2.0]
+
+
+def test_sweep_rerun_skips_finished_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    grid = {"plant": "cartpole", "methods": ["oracle"], "kappa": [3.0, 10.0], "sims": 2, "steps": 10}
+    rows, loaded = sweep(grid, tmp_path, seeds=2, progress=False)
+    assert loaded == 0 and len(rows) == 4
+    assert sorted({(r["kappa"], r["seed"]) for r in rows}) == [(3.0, 0), (3.0, 1), (10.0, 0), (10.0, 1)]
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert set(manifest) >= {"grid", "points", "plants", "checkpoints", "code"}
+    before = (tmp_path / "results.csv").read_bytes()
+
+    def boom(*a: object, **k: object) -> None:
+        raise AssertionError("a finished point ran again")
+
+    monkeypatch.setattr("eval.executor.run_block", boom)
+    rows2, loaded2 = sweep({**grid, "kappa": [3.0, 10.0]}, tmp_path, seeds=2, progress=False)
+    assert loaded2 == 4 and (tmp_path / "results.csv").read_bytes() == before
+
+
+def test_t_interval_of_a_known_distribution() -> None:
+    rng = np.random.default_rng(0)
+    covered = 0
+    trials = 2000
+    for _ in range(trials):
+        _, lo, hi = t_interval(rng.normal(3.0, 2.0, 5).tolist())
+        covered += lo <= 3.0 <= hi
+    assert abs(covered / trials - 0.95) < 0.015  # binomial sd 0.005
+    mean, lo, hi = t_interval([1.0, 2.0, 3.0])  # t_{0.975,2} = 4.303, s = 1
+    assert mean == 2.0 and math.isclose(hi - mean, 4.302652729911275 / math.sqrt(3), rel_tol=1e-9)
+    assert math.isnan(t_interval([1.0])[1])
+
+
+def test_seed_section_verdicts_use_the_intervals() -> None:
+    def res(seed: int, a: float, b: float) -> base.ExperimentResult:
+        r = base.ExperimentResult("total_cost", "t", {"seed": seed}, "")
+        r.summary = {"p/proposed/total_cost": a, "p/dkac/total_cost": b}
+        return r
+
+    apart = "\n".join(seed_section({"total_cost": [res(0, 1.0, 5.0), res(1, 1.1, 5.2), res(2, 0.9, 4.9)]}))
+    assert "proposed has the lowest mean; its interval lies below" in apart
+    close = "\n".join(seed_section({"total_cost": [res(0, 1.0, 1.05), res(1, 1.3, 0.95), res(2, 0.9, 1.2)]}))
+    assert "do not separate them" in close
+    assert seed_section({"total_cost": [res(0, 1.0, 2.0)]}) == []
