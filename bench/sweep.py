@@ -7,7 +7,8 @@
 Runs ``eval.sweep.sweep`` on the grid (cubic pendulum, methods x SNR points, fresh output
 folders so nothing is cached) once with ``local`` (in this process, one block after the
 other) and once with ``ray`` started here with ``--workers`` CPUs, checks the two
-``results.csv`` are byte-identical, and prints wall time, Ray's start-up time (separate),
+``results.csv`` are byte-identical, and prints wall time, Ray's start-up time (separate:
+``ray.init`` plus a warm-up sweep in which every worker imports torch and MuJoCo once),
 us per simulation-step and the ratio local / ray (target >= 1.6 with 2 workers).
 
 The projection: the paper preset's closed-loop work (every evaluation the experiments
@@ -99,6 +100,11 @@ def main() -> None:
         ex = RayExecutor(workers=args.workers)
         start_s = time.perf_counter() - t0
         try:
+            # warm-up (counted with the start-up): every worker imports torch/MuJoCo and
+            # loads the plant once, as a long-lived cluster's workers have done already
+            sweep(dict(g, sims=1, steps=2, snr_db=[0.5 + i for i in range(2 * args.workers)]),
+                  Path(tmp) / "warm", executor=ex, progress=False)
+            start_s = time.perf_counter() - t0
             t0 = time.perf_counter()
             sweep(g, Path(tmp) / "ray", executor=ex, block_sims=args.block_sims, progress=False)
             ray_s = time.perf_counter() - t0
