@@ -11,7 +11,8 @@ SC-transmissions figure) and ``<name>.result.json`` (config hash + result: finis
 work whose configuration and checkpoints are unchanged is loaded, not recomputed,
 unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
 ``total_cost_double_pendulum_cubic.rrd`` (rerun recording of the headline comparison,
-a couple of simulations per method); and ``report.md``.
+a couple of simulations per method); and ``report.md``. While it runs, the folder holds
+``.reproduce.lock``: a second run into the same folder refuses in one line (exit 2).
 
 ``--executor ray`` runs the closed-loop runs as Ray tasks (:mod:`eval.executor`; same
 numbers as ``local``). ``--seeds R`` runs every experiment at seeds s, s+1, ..., s+R-1
@@ -40,11 +41,15 @@ from eval.report import ReportInputs, write_report
 from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
+from wncs_mj.atomic import exclusive_lock
+from wncs_mj.progress import progress as progress_bar
 from wncs_mj.recording import RunRecorder
-from wncs_mj.validation import check_int
+from wncs_mj.validation import check_int, check_output_path
 
 RECORDING_PLANT = "double_pendulum_cubic"
 RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
+LOCK_FILE = ".reproduce.lock"
+"""Held (fcntl.flock) in the output folder while a run writes there; removed on exit."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -160,27 +165,36 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
     ``executor`` (:mod:`eval.executor`; None: in this process) runs the closed-loop
     runs; ``seeds`` R >= 1 runs each experiment at R consecutive seeds (module docstring).
     """
-    from tqdm.auto import tqdm
-
     check_int("--seeds", seeds, 1)
     names = tuple(only) if only is not None else EXPERIMENT_NAMES
     configs = build_configs(preset_name, names, checkpoints)
     extra = [build_configs(preset_name, names, checkpoints, k) for k in range(1, seeds)]
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"reproduce-{preset_name}"
+    check_output_path("--out", out, directory=True)
     out.mkdir(parents=True, exist_ok=True)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}: another wncs reproduce is writing there"):
+        return _reproduce_locked(preset_name, names, configs, out, force, recording, checkpoints,
+                                 progress, executor, extra, block_sims)
+
+
+def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
+                      force: bool, recording: bool, checkpoints: Path | None,
+                      progress: bool, executor: Any = None, extra: Sequence[dict[str, Any]] = (),
+                      block_sims: int | None = None) -> ReportInputs:
     t0 = time.perf_counter()
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
-    bar = tqdm(names, desc=f"reproduce {preset_name}", disable=not progress)
+    bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
     _run_all(bar, configs, out, inputs, progress, force, cache)
-    if seeds > 1:
+    if extra:
         inputs.seed_results = {n: [inputs.results[n]] for n in names if n in inputs.results}
         for cfgs in extra:
             first = next(iter(cfgs.values()))
             sub = ReportInputs(preset=preset_name, out_dir=seed_dir(out, first), results={})
             seed_dir(out, first).mkdir(parents=True, exist_ok=True)
-            bar = tqdm(names, desc=f"reproduce {preset_name} seed {first.seed}", disable=not progress)
+            bar = progress_bar(names, desc=f"reproduce {preset_name} seed {first.seed}",
+                               unit="experiment", disable=not progress)
             _run_all(bar, cfgs, seed_dir(out, first), sub, progress, force, cache)
             for n, r in sub.results.items():
                 if n in inputs.seed_results:
