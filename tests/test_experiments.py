@@ -111,7 +111,7 @@ def test_rerun_skips_finished_and_changed_config_reruns(tiny_run) -> None:
     r = base.run_experiment(module, changed, out, progress=False)
     assert not r.skipped
     stored = json.loads(base.result_path(out, "stat_no_of_a").read_text())
-    assert stored["config"]["steps"] == 31
+    assert stored["config"]["evaluation"]["steps"] == 31
     assert base.load_finished(module, experiment_config("tiny", "stat_no_of_a"), out) is None
 
 
