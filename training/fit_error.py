@@ -47,7 +47,8 @@ def sample_prediction_errors(
     rng: np.random.Generator,
     chunk: int = 5000,
     progress: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with_saturation: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Draw ``n`` prediction-error samples for ``controller`` on ``plant``.
 
     Args:
@@ -56,6 +57,9 @@ def sample_prediction_errors(
         n: number of samples (>= 1); max_beta: largest AoI (>= 2; max_beta - 1 prediction steps).
         rng: the generator of the initial states; same seed -> same samples.
         chunk: simulations per batch.
+        with_saturation: also return ``saturated`` (M,) bool: every planned action
+            component sat at ``plant.control_low/high`` over all beta - 1 prediction
+            steps (the whole window driven by the same bang input).
 
     From ceil(n / (max_beta - 1)) states x_last, each trajectory gives one sample per
     AoI beta = 2..max_beta (after beta - 1 prediction steps), so M >= n before dropping.
@@ -64,7 +68,7 @@ def sample_prediction_errors(
         (x_norm (M,), beta (M,), error (M,)): ||x_last - x0|| (x0 = 0 for the shipped
         plants, so this is the paper's ||x_last||), the AoI beta in 2..max_beta, and
         ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true state
-        are dropped.
+        are dropped; with ``with_saturation`` a fourth array ``saturated`` (M,) bool.
     """
     from tqdm import tqdm
 
@@ -80,6 +84,10 @@ def sample_prediction_errors(
     x_last = plant.sample_initial_states(rng, n_traj)
     D = plant.state_dim
     err = np.empty((n_traj, steps))
+    sat = np.zeros((n_traj, steps), dtype=bool)
+    lo = np.asarray(plant.control_low, float)
+    hi = np.asarray(plant.control_high, float)
+    tol = 1e-9 * np.maximum(hi - lo, 1.0)
     with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
@@ -92,6 +100,8 @@ def sample_prediction_errors(
                 controller.advance(u[:, k])
                 x_hat[:, k] = controller.observe(xs, none)
             x_true = plant.rollout(xs, u)[:, 1:]
+            at_limit = np.all((u <= lo + tol) | (u >= hi - tol), axis=2)  # (m, steps)
+            sat[s : s + m] = np.logical_and.accumulate(at_limit, axis=1)
             with np.errstate(invalid="ignore", over="ignore"):
                 err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)
             bar.update(m)
@@ -99,6 +109,8 @@ def sample_prediction_errors(
     beta = np.tile(np.arange(2, max_beta + 1, dtype=np.float64), n_traj)
     err = err.reshape(-1)
     keep = np.isfinite(err) & np.isfinite(x_norm)
+    if with_saturation:
+        return x_norm[keep], beta[keep], err[keep], sat.reshape(-1)[keep]
     return x_norm[keep], beta[keep], err[keep]
 
 

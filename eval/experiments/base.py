@@ -35,7 +35,7 @@ from wncs_mj.validation import check_choice, check_finite, check_int, check_none
 from wncs_mj.errors import ConfigError  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
-RESULT_FORMAT = 2
+RESULT_FORMAT = 3
 """Bump when the stored result's layout changes (forces recomputation)."""
 
 Row = dict[str, Any]
@@ -208,7 +208,8 @@ def code_hash() -> str:
     """sha256 of the experiment modules' source: changed analysis code reruns the
     experiments (cheaply: their closed-loop runs stay cached under ``_evaluations/``)."""
     h = hashlib.sha256()
-    for p in sorted(Path(__file__).parent.glob("*.py")):
+    # the shared figure helpers (eval/figures.py) draw every PNG: changing them redraws
+    for p in [*sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parent.parent / "figures.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()
@@ -279,7 +280,7 @@ def new_result(module_name: str, title: str, config: Any) -> ExperimentResult:
 
 
 def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
-                    first_steps: int = 30) -> dict[str, Any]:
+                    first_steps: int = 30, window_steps: int = 300) -> dict[str, Any]:
     """Per-method numbers the experiments need from one evaluation.
 
     Args:
@@ -297,8 +298,11 @@ def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
         (sum of a_t p_SC: battery energy spent on SC transmissions, J),
         ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
         ``battery_empty_fraction`` (sims whose battery fell below one packet's
-        energy), and ``scheduled_first`` (fraction of sims with a_t = 1 for
-        t < first_steps).
+        energy), ``scheduled_first`` (fraction of sims with a_t = 1 for
+        t < first_steps), and simulation 0's first ``window_steps`` steps for the
+        a_vs_time figure: ``window_scheduled`` (a_t, 0/1), ``window_delivered``
+        (SC packet delivered, 0/1), ``window_aoi`` (beta_t, steps) and
+        ``window_diverged_at`` (its divergence step, -1 if none).
     """
     cost = np.asarray(trace.cost, float)
     sched = np.asarray(trace.scheduled, bool)
@@ -332,6 +336,10 @@ def summarise_trace(metrics: Mapping[str, float], trace: Any, lam: float,
         "scheduled_first": sched[:, :k].mean(axis=0).tolist(),
         "aoi_all_mean": float(np.nanmean(np.where(ran, trace.aoi, np.nan))),
         "aoi_all_var": float(np.nanvar(np.where(ran, trace.aoi, np.nan))),
+        "window_scheduled": sched[0, :window_steps].astype(int).tolist(),
+        "window_delivered": np.asarray(trace.sc_delivered, bool)[0, :window_steps].astype(int).tolist(),
+        "window_aoi": np.asarray(trace.aoi, float)[0, :window_steps].tolist(),
+        "window_diverged_at": int(np.asarray(trace.diverged_at)[0]),
     }
 
 

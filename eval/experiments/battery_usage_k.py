@@ -78,21 +78,9 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
-    for k in config.kappas:
-        snr, p = power_sweep.series(rows, "kappa", k, "least_power_w")
-        line, = ax1.semilogy(snr, p, marker="o", label=f"kappa = {k:g}")
-        snr, pm = power_sweep.series(rows, "kappa", k, "sc_packet_power_w")
-        ax1.semilogy(snr, pm, ls="none", marker="x", color=line.get_color())
-        snr, e = power_sweep.series(rows, "kappa", k, "sc_energy_j")
-        ax2.plot(snr, e, marker="o", label=f"kappa = {k:g}")
-    ax1.axhline(config.battery_j, color="k", lw=0.6, label="battery p_b,0")
-    ax1.set_xlabel("SNR threshold (dB)")
-    ax1.set_ylabel("per-packet SC power (W)")
-    ax1.set_title(f"p_SC (line: formula, x: loop), path loss {config.path_loss_db:g} dB", fontsize=9)
-    ax1.legend(fontsize=7)
-    ax2.set_xlabel("SNR threshold (dB)")
-    ax2.set_ylabel("SC transmission energy per sim (J)")
-    ax2.set_title("battery energy spent on SC transmissions", fontsize=9)
-    ax2.legend(fontsize=7)
-    return base.finish(res, out_dir, {NAME: fig})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: power_sweep.power_figure(tables[NAME], config, "kappa", tuple(config.kappas), r"$\kappa$")}

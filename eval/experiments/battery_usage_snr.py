@@ -97,21 +97,9 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
-    for d in config.deltas:
-        snr, e = power_sweep.series(rows, "delta", d, "sc_energy_j")
-        ax1.plot(snr, e, marker="o", label=f"delta = {d:g}")
-    ax1.set_xlabel("SNR threshold (dB)")
-    ax1.set_ylabel("SC transmission energy per sim (J)")
-    ax1.legend(fontsize=8)
-    ax1.set_title("battery energy spent on SC transmissions")
-    snr, p = power_sweep.series(rows, "delta", config.deltas[0], "least_power_w")
-    ax2.semilogy(snr, p, marker="o", label=f"p_SC, path loss {config.path_loss_db:g} dB")
-    snr, p0 = power_sweep.series(rows, "delta", config.deltas[0], "least_power_w_no_path_loss")
-    ax2.semilogy(snr, p0, ls="--", label="p_SC, paper parameters (0 dB)")
-    ax2.axhline(config.battery_j, color="k", lw=0.6, label="battery p_b,0")
-    ax2.set_xlabel("SNR threshold (dB)")
-    ax2.set_ylabel("per-packet SC power (W)")
-    ax2.legend(fontsize=7)
-    ax2.set_title(f"outage {config.outage:g}, kappa {config.kappa:g}")
-    return base.finish(res, out_dir, {NAME: fig})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: power_sweep.power_figure(tables[NAME], config, "delta", tuple(config.deltas), r"$\delta$")}

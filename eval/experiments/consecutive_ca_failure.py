@@ -16,6 +16,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from eval import figures
 from eval.experiments import base
 
 NAME = "consecutive_ca_failure"
@@ -89,7 +90,9 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      "control_cost_std": float(np.nanstd(per_sim)),
                      "true_cost": out["metrics"]["true_cost"],
                      "ca_failures": out["metrics"]["ca_failures"],
-                     "stabilised_fraction": out["metrics"]["stabilised_fraction"]})
+                     "stabilised_fraction": out["metrics"]["stabilised_fraction"],
+                     **figures.percentile_columns("control_cost", per_sim),
+                     "diverged_fraction": out["metrics"]["diverged"] / out["sims"]})
     res.tables = {NAME: rows}
     s = res.summary
     for r in rows:
@@ -99,7 +102,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
                      f"{config.sims} sims x {config.steps} steps, failures forced from step "
                      f"{config.ca_failure_start}.")
-    return base.finish(res, out_dir, {NAME: _figure(rows, config)})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
 def _series(rows: list[base.Row], pol: str, key: str) -> list[float]:
@@ -138,19 +141,49 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
         res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
 
 
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: _figure(tables[NAME], config)}
+
+
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
-    fig, ax = plt.subplots(layout="constrained", figsize=(5.5, 3.6))
-    for pol, label in POLICIES:
+    """(a) the paper's control cost (J on the controller's belief) against K: mean and
+    10th-90th percentile band over simulations; (b) the cost on the true state (mean);
+    (c) the stabilised fraction, as steps. The dotted line marks K = N_c."""
+    from eval import figures as F
+
+    fig, axes = F.figure(3, width=4.0, height=3.4)
+    stab: dict[str, list[float]] = {}
+    div: dict[str, list[float]] = {}
+    ks: list[int] = []
+    offs = F.offsets(len(POLICIES), 0.5)
+    for j, (pol, name) in enumerate(POLICIES):
         sub = sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"])
-        k = np.array([r["failures"] for r in sub])
-        m = np.array([r["control_cost_mean"] for r in sub])
-        sd = np.array([r["control_cost_std"] for r in sub])
-        ax.plot(k, m, marker="o", label=label)
-        ax.fill_between(k, np.maximum(m - sd, 0.1 * m), m + sd, alpha=0.2)
-    ax.set_yscale("log")
-    ax.set_xlabel("consecutive CA failures K")
-    ax.set_ylabel("control cost (1/T) sum J_t")
-    ax.set_title(f"{config.plant}, N_c = {config.nc}, T = {config.steps}\n"
-                 "band: mean +- 1 std over sims (lower edge clipped at mean/10)", fontsize=9)
-    ax.legend(fontsize=8)
+        if not sub:
+            continue
+        k = np.array([r["failures"] for r in sub], float)
+        ks = sorted(set(ks) | set(int(v) for v in k))
+        mean = np.array([r["control_cost_mean"] for r in sub], float)
+        lo_k, _, hi_k = F.pcols("control_cost")
+        lo = [r[lo_k] for r in sub] if lo_k in sub[0] else None
+        hi = [r[hi_k] for r in sub] if hi_k in sub[0] else None
+        F.band(axes[0], k, mean, lo, hi, label=name, marker=F.MARKERS[j], dx=offs[j], color=f"C{j}")
+        F.band(axes[1], k, [r["true_cost"] for r in sub], label=name, marker=F.MARKERS[j], dx=offs[j],
+               color=f"C{j}")
+        stab[name] = [r["stabilised_fraction"] for r in sub]
+        if "diverged_fraction" in sub[0]:
+            div[name] = [r["diverged_fraction"] for r in sub]
+    for ax in axes[:2]:
+        ax.set_yscale("log")
+        ax.axvline(config.nc, color="k", ls=":", lw=0.8)
+    F.label(axes[0], "consecutive CA failures K (steps)", "control cost (1/T) sum J_t (-, log)",
+            "(a) paper's J, on the controller's belief\nline: mean; band: 10th-90th percentile")
+    axes[0].legend(fontsize=7, loc="upper left")
+    F.label(axes[1], "consecutive CA failures K (steps)", "cost on the true state (-, log)",
+            "(b) (1/T) sum J_t on the true state x_t, mean")
+    F.note(axes[1], f"dotted: K = N_c = {config.nc}", "lower right")
+    F.stabilised_panel(axes[2], ks, stab, "consecutive CA failures K (steps)", diverged=div or None)
+    axes[2].legend(fontsize=6.5, loc="best")
+    fig.suptitle(f"{config.plant}, N_c = {config.nc}, T = {config.steps}, {config.sims} sims, "
+                 f"failures from step {config.ca_failure_start}", fontsize=9)
     return fig

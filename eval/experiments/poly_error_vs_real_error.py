@@ -11,6 +11,7 @@ shipped error model's E_hat beside the measured E at the chosen AoI values.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from eval import figures
 from eval.experiments import base
 
 NAME = "poly_error_vs_real_error"
@@ -98,18 +100,36 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                                   base.plant_checkpoints(config.checkpoints_root, config.plant),
                                   config.nc, rng)
     shipped = controller.error_model
-    x_norm, beta, error = _as_arrays(
-        sample_prediction_errors(controller, plant, config.samples, config.max_beta, rng,
-                                 progress=progress))
+    samples = sample_prediction_errors(controller, plant, config.samples, config.max_beta, rng,
+                                       progress=progress, with_saturation=True)
+    x_norm, beta, error = _as_arrays(samples)
+    saturated = (np.asarray(samples[3], bool) if isinstance(samples, tuple) and len(samples) > 3
+                 else np.zeros(x_norm.shape, bool))
     ok = np.isfinite(x_norm) & np.isfinite(beta) & np.isfinite(error)
-    x_norm, beta, error = x_norm[ok], beta[ok], error[ok]
+    x_norm, beta, error, saturated = x_norm[ok], beta[ok], error[ok], saturated[ok]
     refit = fit_error_model(x_norm, beta, error, degrees=config.degrees,
                             rng=np.random.default_rng(config.seed + 1),
                             holdout_fraction=config.holdout_fraction)
+    # The verdict rests on one split; the spread of the RMSE gap over SPLITS other random
+    # splits shows whether a gap of a few percent is more than the split's luck.
+    gaps: dict[int, list[float]] = {int(d): [] for d in refit.holdout_rmse}
+    for i in range(SPLITS):
+        other = fit_error_model(x_norm, beta, error, degrees=config.degrees,
+                                rng=np.random.default_rng(config.seed + 100 + i),
+                                holdout_fraction=config.holdout_fraction)
+        best_i = min(other.holdout_rmse.values())
+        for d, v in other.holdout_rmse.items():
+            gaps[int(d)].append(100.0 * (v / best_i - 1.0))
+    tolerance = inspect.signature(fit_error_model).parameters["rmse_tolerance"].default
 
     res = base.new_result(NAME, TITLE, config)
+    best_rmse = min(refit.holdout_rmse.values())
     deg_rows = [{"degree": int(d), "holdout_rmse": float(refit.holdout_rmse[d]),
-                 "holdout_r2": float(refit.holdout_r2[d])} for d in sorted(refit.holdout_rmse)]
+                 "holdout_r2": float(refit.holdout_r2[d]),
+                 "gap_to_best_pct": 100.0 * (float(refit.holdout_rmse[d]) / best_rmse - 1.0),
+                 **figures.percentile_columns("gap_to_best_pct_splits", gaps[int(d)]),
+                 "selection_tolerance_pct": 100.0 * float(tolerance)}
+                for d in sorted(refit.holdout_rmse)]
     approx_all = np.asarray(shipped.predict(x_norm, beta), float)
     rows: list[base.Row] = []
     per_beta: dict[int, dict[str, float]] = {}
@@ -118,11 +138,12 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         if not sel.any():
             continue
         approx = approx_all[sel]
-        for xn, real, ap in zip(x_norm[sel], error[sel], approx):
+        for xn, real, ap, st in zip(x_norm[sel], error[sel], approx, saturated[sel]):
             rows.append({"beta": int(b), "x_norm": float(xn), "real_error": float(real),
-                         "approx_error": float(ap)})
+                         "approx_error": float(ap), "plan_saturated": int(st)})
         per_beta[b] = {"real_mean": float(error[sel].mean()), "approx_mean": float(approx.mean()),
-                       "abs_diff_mean": float(np.abs(error[sel] - approx).mean()), "n": int(sel.sum())}
+                       "abs_diff_mean": float(np.abs(error[sel] - approx).mean()), "n": int(sel.sum()),
+                       "plan_saturated_share": float(saturated[sel].mean())}
     if not rows:
         raise base.ConfigError(f"betas={config.betas}: no samples drawn at these AoI values; "
                                f"increase samples={config.samples}")
@@ -170,21 +191,69 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     res.notes.append(f"{x_norm.size} fresh samples, AoI 1..{config.max_beta}, {config.method} controller on "
                      f"{config.plant}; E_hat is the shipped error model (degree {s['shipped_degree']}).")
 
-    n_panels = len(per_beta) + 1
-    fig, axes = plt.subplots(1, n_panels, layout="constrained", figsize=(3.2 * n_panels, 3.2))
+    res.notes.append("The horizontal bands of real errors are samples whose planned actions sit at the "
+                     "control limit for the whole prediction window (column plan_saturated): the same "
+                     "bang input for every such x_last, so the error is the model's open-loop error "
+                     "under that input and barely depends on ||x_last||; one band per sign pattern "
+                     "of the inputs (share at each AoI: " + ", ".join(
+                         f"beta={b}: {base.fmt(100 * v['plan_saturated_share'], 3)}%"
+                         for b, v in sorted(per_beta.items())) + ").")
+    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+
+SPLITS = 20
+"""Extra random fit/held-out splits whose RMSE gaps give the degree comparison's spread."""
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no sampling runs)."""
+    return {NAME: _figure(tables[NAME], tables["degrees"], config)}
+
+
+def _figure(rows: list[base.Row], deg_rows: list[base.Row], config: Config) -> "plt.Figure":
+    """(a) held-out RMSE of each degree above the best one (%), with its spread over
+    random splits and the selection tolerance; then, per AoI, the real error E against
+    ||x_last|| (saturated plans in their own colour) and the shipped model's E_hat."""
+    from eval import figures as F
+
+    betas = sorted({int(r["beta"]) for r in rows})
+    fig, axes = F.figure(len(betas) + 1, width=3.3, height=3.3)
     ax0 = axes[0]
-    ax0.bar([str(r["degree"]) for r in deg_rows], [r["holdout_rmse"] for r in deg_rows], color="C0")
-    ax0.set_xlabel("polynomial degree")
-    ax0.set_ylabel("held-out RMSE of E_hat")
-    ax0.set_title("degree selection")
-    for ax, b in zip(axes[1:], sorted(per_beta)):
-        sel = np.rint(beta) == b
-        order = np.argsort(x_norm[sel])
-        ax.scatter(x_norm[sel], error[sel], s=4, alpha=0.5, label="real E")
-        ax.plot(x_norm[sel][order], approx_all[sel][order], color="C3", label="approx. E_hat")
-        ax.set_title(f"AoI beta = {b}")
-        ax.set_xlabel("||x_last||")
-    axes[1].set_ylabel("prediction error ||x_hat - x||")
-    axes[1].legend(fontsize=7)
-    fig.suptitle(f"{config.plant}, {config.method}")
-    return base.finish(res, out_dir, {NAME: fig})
+    deg = [int(r["degree"]) for r in deg_rows]
+    rmse = np.array([float(r["holdout_rmse"]) for r in deg_rows])
+    gap = np.array([float(r.get("gap_to_best_pct", 100 * (v / rmse.min() - 1))) for r, v in zip(deg_rows, rmse)])
+    lo_k, _, hi_k = F.pcols("gap_to_best_pct_splits")
+    if deg_rows and lo_k in deg_rows[0]:
+        F.whiskers(ax0, deg, gap, [float(r[lo_k]) for r in deg_rows], [float(r[hi_k]) for r in deg_rows],
+                   marker="o", color="C0", label=f"this split; bar: 10-90th pct over {SPLITS} splits")
+    else:
+        ax0.plot(deg, gap, ls="none", marker="o", color="C0", label="this split")
+    tol = float(deg_rows[0].get("selection_tolerance_pct", np.nan)) if deg_rows else np.nan
+    if np.isfinite(tol):
+        ax0.axhline(tol, color="k", ls="--", lw=0.8, label=f"selection tolerance {tol:g}%")
+    for d, g, v in zip(deg, gap, rmse):
+        ax0.annotate(f"{g:.1f}%\nRMSE {v:.3g}", (d, g), textcoords="offset points", xytext=(8, 0),
+                     fontsize=6.5, va="center")
+    ax0.set_xticks(deg)
+    ax0.set_xlim(min(deg) - 0.5, max(deg) + 0.9)
+    F.label(ax0, "polynomial degree", "held-out RMSE above the best degree (%)",
+            "(a) degree selection")
+    ax0.legend(fontsize=6, loc="upper right")
+    for ax, b in zip(axes[1:], betas):
+        sub = [r for r in rows if int(r["beta"]) == b]
+        xn = np.array([float(r["x_norm"]) for r in sub])
+        real = np.array([float(r["real_error"]) for r in sub])
+        ap = np.array([float(r["approx_error"]) for r in sub])
+        sat = np.array([bool(int(r.get("plan_saturated", 0))) for r in sub])
+        ax.scatter(xn[~sat], real[~sat], s=3, alpha=0.35, color="C0", label="real E")
+        if sat.any():
+            ax.scatter(xn[sat], real[sat], s=3, alpha=0.5, color="C1",
+                       label=f"real E, plan at the control limit ({100 * sat.mean():.0f}%)")
+        order = np.argsort(xn)
+        ax.plot(xn[order], ap[order], color="C3", lw=1.8, label="approx. E_hat (shipped)")
+        F.label(ax, r"$\|x_{last}\|$ (state units)", r"prediction error $\|\hat{x} - x\|$ (state units)",
+                rf"AoI $\beta$ = {b} steps")
+        ax.legend(fontsize=6, loc="upper left", markerscale=3)
+    fig.suptitle(f"{config.plant}, {config.method} controller: prediction error after beta - 1 "
+                 "open-loop steps", fontsize=9)
+    return fig

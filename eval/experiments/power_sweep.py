@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from eval import figures
 from eval.experiments import base
 
 
@@ -130,6 +131,8 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "true_cost": met["true_cost"],
             "stabilised_fraction": met["stabilised_fraction"],
             "diverged_fraction": met["diverged"] / out["sims"],
+            **figures.percentile_columns("sc_energy_j", energy),
+            **figures.percentile_columns("total_cost", out["total_cost_per_sim"]),
         })
     return rows
 
@@ -149,3 +152,81 @@ def path_loss_note(config: Any) -> str:
             f"N0 = -168 dBm/Hz, W = 2.4 GHz, 20 dB, kappa = 10, outage 1e-3, the least power is "
             f"{p0:.3g} W, far below its figures' ~1 W; with this loss the largest per-packet power in "
             f"this sweep is {pmax:.3g} W against a {config.battery_j:g} J battery).")
+
+
+def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[float, ...],
+                 symbol: str) -> "Any":
+    """The figure of battery_usage_snr (param delta) and battery_usage_k (param kappa).
+
+    (a) per-packet SC power p_SC (W, log): the channel formula (line), the loop's
+    measurement (x) and, dashed, the paper's own parameters (0 dB path loss);
+    (b) battery energy spent on SC transmissions per simulation (J, log): mean and
+    10th-90th percentile band, the battery capacity p_b,0 (J), and the SNR from which
+    some battery ran empty; (c) the stabilised, diverged and battery-empty fractions.
+    Series that coincide get offset markers and a note saying by how much they differ.
+
+    Args:
+        rows: the sweep's rows (:func:`sweep`); param: ``"delta"`` or ``"kappa"``;
+        values: the swept values in legend order; symbol: mathtext of the parameter.
+    """
+    from eval import figures as F
+
+    fig, axes = F.figure(3, width=4.2, height=3.5)
+    ax1, ax2, ax3 = axes
+    snr_all = sorted({r["snr_db"] for r in rows})
+    step = float(np.min(np.diff(snr_all))) if len(snr_all) > 1 else 1.0
+    offs = F.offsets(len(values), 0.35 * step)
+    energies, powers = [], []
+    for j, v in enumerate(values):
+        c, mk, name = f"C{j}", F.MARKERS[j % len(F.MARKERS)], rf"{symbol} = {v:g}"
+        snr, p = series(rows, param, v, "least_power_w")
+        _, pm = series(rows, param, v, "sc_packet_power_w")
+        _, p0 = series(rows, param, v, "least_power_w_no_path_loss")
+        powers.append(p)
+        x = np.asarray(snr) + offs[j]
+        ax1.plot(x, p, color=c, marker=mk, ms=4, label=name + " (formula)")
+        ax1.plot(x, pm, color=c, ls="none", marker="x", ms=6)
+        ax1.plot(x, p0, color=c, ls="--", lw=0.9)
+        _, e = series(rows, param, v, "sc_energy_j")
+        lo_k, _, hi_k = F.pcols("sc_energy_j")
+        lo = series(rows, param, v, lo_k)[1] if lo_k in rows[0] else None
+        hi = series(rows, param, v, hi_k)[1] if hi_k in rows[0] else None
+        energies.append(e)
+        F.band(ax2, snr, e, lo, hi, label=name, color=c, marker=mk, dx=offs[j])
+        _, st = series(rows, param, v, "stabilised_fraction")
+        _, dv = series(rows, param, v, "diverged_fraction")
+        _, em = series(rows, param, v, "battery_empty_fraction")
+        F.band(ax3, snr, st, label=name + ": stabilised", color=c, marker=mk, dx=offs[j], step=True)
+        ax3.plot(x, em, color=c, ls=":", marker="v", ms=4, drawstyle="steps-mid",
+                 label=name + ": battery empty")
+        if any(d > 0 for d in dv):
+            ax3.plot(x, dv, color=c, ls="--", marker="x", ms=5, drawstyle="steps-mid",
+                     label=name + ": diverged")
+    ax1.plot([], [], color="k", ls="none", marker="x", label="measured in the loop")
+    ax1.plot([], [], color="k", ls="--", lw=0.9, label="paper's parameters, 0 dB")
+    ax1.set_yscale("log")
+    F.label(ax1, "SNR threshold $\\gamma_0$ (dB)", "per-packet SC power $p_{SC}$ (W, log)",
+            f"(a) SC transmit power, path loss {config.path_loss_db:g} dB")
+    ax1.legend(fontsize=6, loc="lower right")
+    ax2.axhline(config.battery_j, color="k", lw=0.9, label=f"battery capacity $p_{{b,0}}$ = {config.battery_j:g} J")
+    empty = [r["snr_db"] for r in rows if r["battery_empty_fraction"] > 0]
+    if empty:
+        ax2.axvspan(min(empty) - step / 2, max(snr_all) + step / 2, color="0.85", zorder=0,
+                    label=f"some battery empty from {min(empty):g} dB")
+    ax2.set_yscale("log")
+    F.label(ax2, "SNR threshold $\\gamma_0$ (dB)", "SC energy per simulation $\\sum_t a_t p_{SC}$ (J, log)",
+            "(b) battery energy spent on SC\nline: mean; band: 10th-90th percentile")
+    ax2.legend(fontsize=6, loc="upper left")
+    for ax, ser, what in ((ax2, energies, "energies"), (ax1, powers, "powers")):
+        spread = F.coincidence(ser)
+        if np.isfinite(spread) and spread < F.COINCIDE_REL:
+            F.note(ax, f"the {len(ser)} curves' {what} coincide (within {100 * spread:.2g}%);\n"
+                       f"markers offset by up to {0.35 * step / 2:.2g} dB to show each", "lower right")
+    ax3.set_ylim(-0.04, 1.04)
+    F.label(ax3, "SNR threshold $\\gamma_0$ (dB)", "share of simulations (-)",
+            "(c) " + F.STABILISED_TITLE + ",\nbattery empty (dotted), diverged (dashed)")
+    ax3.legend(fontsize=5.5, loc="center left")
+    fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, {config.sims} sims x "
+                 f"{config.steps} steps, no recharge; one packet draws $p_{{SC}}$ x 1 step from the battery",
+                 fontsize=9)
+    return fig

@@ -26,6 +26,8 @@ from eval.experiments import base
 NAME = "stat_no_of_a"
 TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
 FIGURE_A_VS_TIME = "a_vs_time"
+WINDOW = "window"
+"""Table of simulation 0's first steps per outage (a_t, delivered, beta_t) for Fig. a_vs_time."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     cache = base.cache_dir_for(out_dir)
     table: list[base.Row] = []
     per_step: list[base.Row] = []
+    window: list[base.Row] = []
     for o in tqdm(config.outages, desc=NAME, disable=not progress, leave=False):
         out = base.evaluate(dict(
             plant=config.plant, methods=(config.method,), outage=float(o), V=config.V,
@@ -106,6 +109,11 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         for t, (a, c) in enumerate(zip(first, cum)):
             per_step.append({"outage": float(o), "step": t, "scheduled_fraction": float(a),
                              "cumulative_transmissions": float(c)})
+        win_s = out.get("window_scheduled", [])
+        for t, (a, d, b) in enumerate(zip(win_s, out.get("window_delivered", []),
+                                          out.get("window_aoi", []))):
+            window.append({"outage": float(o), "step": t, "scheduled": int(a), "delivered": int(d),
+                           "aoi": float(b), "diverged_at": int(out.get("window_diverged_at", -1))})
         k = _key(float(o))
         res.summary[f"{k}/aoi_mean"] = met["peak_aoi_mean"]
         res.summary[f"{k}/aoi_var"] = met["peak_aoi_var"]
@@ -113,13 +121,14 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
         res.summary[f"{k}/sc_per_1000_steps"] = rate
         res.summary[f"{k}/sc_transmissions"] = sc
     res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
+    if window:
+        res.tables[WINDOW] = window
     _assess(res, table)
     res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
                      "SC transmissions: scheduled a_t = 1 per simulation, and the rate per 1000 steps run.")
-    return base.finish(res, out_dir, {NAME: _table_figure(table, config),
-                                      FIGURE_A_VS_TIME: _time_figure(per_step, config)})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
 def _assess(res: base.ExperimentResult, table: list[base.Row]) -> None:
@@ -160,29 +169,88 @@ def _paper(outage: float, what: str = "sc_per_1000_steps") -> float:
     return float("nan")
 
 
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: _table_figure(tables[NAME], config),
+            FIGURE_A_VS_TIME: _time_figure(tables.get(WINDOW) or [], tables[FIGURE_A_VS_TIME], config)}
+
+
 def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
+    """The table as four panels against the outage threshold (log axis): peak AoI mean
+    (steps) and variance (steps^2), SC transmissions per 1000 steps, and the diverged and
+    stabilised fractions; the paper's printed values as hollow markers."""
+    from eval import figures as F
+
     rows = sorted(table, key=lambda r: r["outage"])
-    fig, ax = plt.subplots(layout="constrained", figsize=(6.4, 1.0 + 0.35 * len(rows)))
-    ax.axis("off")
-    cells = [[f"{r['outage']:g}", base.fmt(r["peak_aoi_mean"]), base.fmt(r["peak_aoi_var"]),
-              base.fmt(r["sc_transmissions"]), base.fmt(r["sc_per_1000_steps"])] for r in rows]
-    t = ax.table(cellText=cells, colLabels=["outage", "mean AoI", "var AoI", "SC tx / sim",
-                                            "SC tx / 1000 steps"], loc="center")
-    t.scale(1, 1.3)
-    ax.set_title(f"{config.plant}, V = {config.V}, {config.sims} x {config.steps} steps", fontsize=9)
+    o = np.array([r["outage"] for r in rows], float)
+    fig, axes = F.figure(4, width=3.4, height=3.2)
+    xl = r"outage threshold $\tilde{O}$ (-, log)"
+    panels = (("peak_aoi_mean", "aoi_mean", "peak AoI, mean (steps)", "(a) peak AoI: beta just before a delivery"),
+              ("peak_aoi_var", "aoi_var", r"peak AoI, variance (steps$^2$)", "(b) peak AoI variance"),
+              ("sc_per_1000_steps", "sc_per_1000_steps", "SC transmissions per 1000 steps (-, log)",
+               "(c) SC transmissions (a_t = 1)"))
+    for ax, (key, paper_key, yl, title) in zip(axes, panels):
+        ax.plot(o, [r[key] for r in rows], marker="o", color="C0", label="ours")
+        paper = [_paper(v, paper_key) for v in o]
+        if any(np.isfinite(paper)):
+            ax.plot(o, paper, marker="s", mfc="none", ls="--", color="k", label="paper (its table)")
+        ax.set_xscale("log")
+        if key == "sc_per_1000_steps":
+            ax.set_yscale("log")
+        F.label(ax, xl, yl, title)
+        ax.legend(fontsize=7, loc="best")
+    F.stabilised_panel(axes[3], o, {config.method: [r["stabilised_fraction"] for r in rows]}, xl,
+                       diverged={config.method: [r["diverged_fraction"] for r in rows]})
+    axes[3].set_xscale("log")
+    axes[3].set_title("(d) " + F.STABILISED_TITLE + "\ndashed: diverged fraction", fontsize=9)
+    axes[3].legend(fontsize=7, loc="center left")
+    fig.suptitle(f"{config.plant}, {config.method}, V = {config.V:g}, SNR threshold {config.snr_db:g} dB, "
+                 f"{config.sims} sims x {config.steps} steps", fontsize=9)
     return fig
 
 
-def _time_figure(per_step: list[base.Row], config: Config) -> "plt.Figure":
-    outs = sorted({r["outage"] for r in per_step})
-    fig, axes = plt.subplots(len(outs), 1, layout="constrained", figsize=(6.0, 1.2 + 1.0 * len(outs)),
-                             sharex=True)
-    axes = np.atleast_1d(axes)
+def _time_figure(window: list[base.Row], per_step: list[base.Row], config: Config) -> "plt.Figure":
+    """One panel per outage threshold: simulation 0's AoI beta_t (steps) over a window of
+    about six peak-AoI periods, its transmissions marked on the curve (filled: delivered,
+    cross: lost in a fade) and its divergence step. Without the window table (an older
+    result) it falls back to the share of simulations transmitting per step."""
+    from eval import figures as F
+
+    src = window or per_step
+    outs = sorted({r["outage"] for r in src})
+    fig, axes = F.figure(1, len(outs), width=8.0, height=1.7, sharex=True)
+    if window:
+        peak = max((max((r["aoi"] for r in window if r["outage"] == o), default=1.0) for o in outs),
+                   default=1.0)
+        length = max(r["step"] for r in window) + 1
+        span = int(min(length, max(60, 6 * peak)))
+        divs = [r["diverged_at"] for r in window if 0 <= r["diverged_at"] < length]
+        if divs:  # show where the plant diverges too (the story at a loose threshold)
+            span = int(min(length, max(span, max(divs) + 0.15 * span)))
     for ax, o in zip(axes, outs):
-        sub = [r for r in per_step if r["outage"] == o]
-        ax.bar([r["step"] for r in sub], [r["scheduled_fraction"] for r in sub], color="C0")
-        ax.set_ylim(0, 1)
-        ax.set_ylabel(f"O~={o:g}", fontsize=8)
-    axes[-1].set_xlabel("time step")
-    axes[0].set_title(f"share of simulations transmitting (a_t = 1), first {config.first_steps} steps")
+        otxt = rf"$\tilde{{O}}$ = {o:g}"
+        if not window:
+            sub = [r for r in per_step if r["outage"] == o]
+            ax.step([r["step"] for r in sub], [r["scheduled_fraction"] for r in sub], where="mid")
+            ax.set_ylim(-0.05, 1.05)
+            F.label(ax, "time step t (steps)", "share with a_t = 1 (-)", otxt)
+            continue
+        sub = sorted((r for r in window if r["outage"] == o and r["step"] < span), key=lambda r: r["step"])
+        t = np.array([r["step"] for r in sub])
+        b = np.array([r["aoi"] for r in sub], float)
+        a = np.array([r["scheduled"] for r in sub], bool)
+        d = np.array([r["delivered"] for r in sub], bool)
+        ax.step(t, b, where="post", color="C0", lw=1.0, label=r"AoI $\beta_t$")
+        ax.plot(t[a & d], b[a & d], ls="none", marker="v", color="C2", ms=5,
+                label=f"a_t = 1, delivered ({int((a & d).sum())})")
+        ax.plot(t[a & ~d], b[a & ~d], ls="none", marker="x", color="C3", ms=6,
+                label=f"a_t = 1, lost ({int((a & ~d).sum())})")
+        div = sub[0]["diverged_at"] if sub else -1
+        if 0 <= div < span:
+            ax.axvline(div, color="k", ls="--", lw=1.0, label=f"diverged at t = {div}")
+        ax.set_ylim(0, max(b.max() if b.size else 1.0, 1.0) * 1.15)
+        F.label(ax, "time step t (steps)", r"AoI $\beta_t$ (steps)", otxt, fontsize=8)
+        ax.legend(fontsize=6.5, loc="upper left", ncols=4)
+    fig.suptitle(f"SC transmissions and AoI of simulation 0, {config.plant}, V = {config.V:g}, "
+                 f"SNR threshold {config.snr_db:g} dB", fontsize=9)
     return fig

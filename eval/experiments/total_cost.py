@@ -19,6 +19,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from eval import figures
 from eval.experiments import base
 from wncs_mj.errors import CheckpointError
 
@@ -131,6 +132,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                 "stabilised_fraction": met["stabilised_fraction"],
                 "diverged_fraction": met["diverged"] / out[m]["sims"],
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
+                **figures.percentile_columns("total_cost", out[m]["total_cost_per_sim"]),
+                **figures.percentile_columns("control_cost", out[m]["control_cost_per_sim"]),
             })
     if not rows:
         raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
@@ -143,7 +146,7 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     _assess(res, config)
     res.notes.append(f"{config.sims} simulations x {config.steps} steps per method, V = {config.V}, "
                      "other settings the paper's table (EvaluationConfig defaults). log = log10.")
-    return base.finish(res, out_dir, {NAME: _figure(rows, config)})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
 def _get(s: dict[str, Any], plant: str, method: str, key: str) -> float:
@@ -224,35 +227,76 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
                             f"every method stabilised >= {STABLE_FRACTION} of its simulations.")
 
 
+REFERENCES = ("oracle", "proposed_perfect_comms")
+"""Our reference methods: drawn in their own panel (perfect comms sends every step, so its
+total cost ~ lambda = 1 would squash the compared methods onto one line)."""
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: _figure(tables[NAME], config)}
+
+
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
-    """Two panels of markers (a bar of log 0 would be invisible): the paper's total cost
-    and the cost on the true state, log10, per plant and method."""
+    """Four panels per plant group: (a) the paper's total cost of the compared methods,
+    (b) the same for our references, (c) the time-averaged cost on the true state and
+    (d) the stabilised fraction. Markers: mean over simulations; bars: 10th-90th
+    percentile of the per-simulation value (where the CSV carries it)."""
+    from eval import figures as F
+
     plants = [p for p in config.plants if any(r["plant"] == p for r in rows)]
     methods: list[str] = []
     for r in rows:
         if r["method"] not in methods:
             methods.append(r["method"])
-    width = 0.8 / max(len(methods), 1)
-    fig, axes = plt.subplots(1, 2, layout="constrained", figsize=(3.0 + 3.0 * len(plants), 3.8))
-    panels = (("log10_total_cost", "log10 total cost (paper, J on belief + lambda a)"),
-              ("true_cost", "log10 time-averaged cost on the true state"))
-    for ax, (key, label) in zip(axes, panels):
-        for j, m in enumerate(methods):
-            xs, ys = [], []
-            for i, p in enumerate(plants):
-                for r in rows:
-                    if r["plant"] == p and r["method"] == m:
-                        xs.append(i + (j - (len(methods) - 1) / 2) * width)
-                        v = r[key]
-                        ys.append(v if key.startswith("log10") else base.safe_log10(v))
-            ref = m.endswith("_perfect_comms") or m == "oracle"
-            ax.plot(xs, ys, ls="none", marker="s" if ref else "o", ms=7,
-                    mfc="none" if ref else None, label=m)
-        ax.set_xticks(range(len(plants)))
-        ax.set_xticklabels(plants, fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"{config.sims} sims x {config.steps} steps, V = {config.V} "
-                 "(hollow squares: our references)", fontsize=9)
+    compared = [m for m in methods if m not in REFERENCES]
+    refs = [m for m in methods if m in REFERENCES]
+    colour = {m: f"C{j}" for j, m in enumerate(methods)}
+    mark = {m: F.MARKERS[j % len(F.MARKERS)] for j, m in enumerate(methods)}
+    fig, axes = F.figure(2, 2, width=5.6, height=3.5)
+    xs = np.arange(len(plants), dtype=float)
+
+    def draw(ax: Any, group: list[str], key: str, spread: str | None, hollow: bool = False) -> None:
+        offs = F.offsets(len(group), 0.6 if len(group) > 1 else 0.0)
+        for j, m in enumerate(group):
+            pts = [(i, r) for i, p in enumerate(plants) for r in rows
+                   if r["plant"] == p and r["method"] == m]
+            if not pts:
+                continue
+            x = np.array([i for i, _ in pts], float) + offs[j]
+            y = np.array([float(r[key]) for _, r in pts])
+            lo_k, _, hi_k = F.pcols(spread) if spread else ("", "", "")
+            if spread and lo_k in pts[0][1]:
+                lo = np.array([float(r[lo_k]) for _, r in pts])
+                hi = np.array([float(r[hi_k]) for _, r in pts])
+                F.whiskers(ax, x, y, lo, hi, marker=mark[m], color=colour[m], label=m)
+            else:
+                ax.plot(x, y, ls="none", marker=mark[m], ms=5 if hollow else 6, color=colour[m],
+                        mfc="none" if hollow else colour[m], label=None if hollow else m)
+        ax.set_yscale("log")
+        ax.set_xticks(xs)
+        ax.set_xticklabels(plants, fontsize=7.5)
+        ax.set_xlim(-0.6, len(plants) - 0.4)
+
+    lam_txt = "(1/T)(sum J_t + lambda sum a_t), J on the belief"
+    draw(axes[0], compared, "total_cost", "total_cost")
+    F.label(axes[0], "plant", "total cost (-, log)", f"(a) paper's total cost: {', '.join(compared) or 'none'}")
+    axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
+    draw(axes[1], refs, "total_cost", "total_cost")
+    F.label(axes[1], "plant", "total cost (-, log)",
+            "(b) our references, own axis\n(perfect comms sends every step: lambda sum a_t / T = lambda)")
+    if refs:
+        axes[1].legend(fontsize=7, loc="best")
+    draw(axes[2], methods, "true_cost", None)
+    draw(axes[2], methods, "control_cost", None, hollow=True)
+    F.label(axes[2], "plant", "time-averaged control cost (-, log)",
+            "(c) (1/T) sum J_t: filled on the true state x_t,\nhollow on the belief (the paper's J); mean")
+    axes[2].legend(fontsize=6.5, ncols=2, loc="best")
+    F.stabilised_panel(axes[3], xs, {m: [next((float(r["stabilised_fraction"]) for r in rows
+                                               if r["plant"] == p and r["method"] == m), np.nan)
+                                         for p in plants] for m in methods},
+                       "plant", categorical=plants)
+    axes[3].set_title("(d) " + F.STABILISED_TITLE + ", colours as in (c)", fontsize=9)
+    fig.suptitle(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V:g}; "
+                 f"{F.SPREAD_NOTE}", fontsize=9)
     return fig

@@ -15,6 +15,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from eval import figures
 from eval.experiments import base, battery_usage_k, power_sweep
 
 NAME = "totalcost_k"
@@ -35,7 +36,8 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
     rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME)
     rows = [{k: r[k] for k in ("kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
                                "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
-                               "battery_min_j", "least_power_w")} for r in rows]
+                               "battery_min_j", "least_power_w", "diverged_fraction",
+                               *figures.pcols("total_cost"))} for r in rows]
     res.tables = {NAME: rows}
     f = base.fmt
     s = res.summary
@@ -90,18 +92,57 @@ def run(config: Config, out_dir: Path, progress: bool = True) -> base.Experiment
                      + " This loss was chosen so that the per-packet power at the lowest kappa and "
                        "highest SNR equals the battery, so the paper's battery mechanism can show.")
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, layout="constrained", figsize=(10, 3.6))
-    for k in config.kappas:
-        snr, lc = power_sweep.series(rows, "kappa", k, "log10_total_cost")
-        ax1.plot(snr, lc, marker="o", label=f"kappa = {k:g}")
-        snr, em = power_sweep.series(rows, "kappa", k, "battery_empty_fraction")
-        ax2.plot(snr, em, marker="o", label=f"kappa = {k:g}")
-    ax1.set_xlabel("SNR threshold (dB)")
-    ax1.set_ylabel("log10 total cost")
-    ax1.legend(fontsize=8)
-    ax1.set_title(f"outage {config.outage:g}, path loss {config.path_loss_db:g} dB", fontsize=9)
-    ax2.set_xlabel("SNR threshold (dB)")
-    ax2.set_ylabel("share of sims with an empty battery")
-    ax2.set_ylim(-0.02, 1.02)
-    ax2.legend(fontsize=8)
-    return base.finish(res, out_dir, {NAME: fig})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: _figure(tables[NAME], config)}
+
+
+def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
+    """(a) the paper's total cost (J on the belief + lambda a_t; log): mean and 10th-90th
+    percentile band; (b) the cost on the true state (mean, log); (c) the stabilised,
+    battery-empty and diverged fractions as steps, per Rician factor."""
+    from eval import figures as F
+
+    fig, axes = F.figure(3, width=4.2, height=3.5)
+    snr_all = sorted({r["snr_db"] for r in rows})
+    step = float(np.min(np.diff(snr_all))) if len(snr_all) > 1 else 1.0
+    ks = tuple(config.kappas)
+    offs = F.offsets(len(ks), 0.35 * step)
+    lo_k, _, hi_k = F.pcols("total_cost")
+    for j, k in enumerate(ks):
+        c, mk, name = f"C{j}", F.MARKERS[j % len(F.MARKERS)], rf"$\kappa$ = {k:g}"
+        snr, tc = power_sweep.series(rows, "kappa", k, "total_cost")
+        lo = power_sweep.series(rows, "kappa", k, lo_k)[1] if lo_k in rows[0] else None
+        hi = power_sweep.series(rows, "kappa", k, hi_k)[1] if hi_k in rows[0] else None
+        F.band(axes[0], snr, tc, lo, hi, label=name, color=c, marker=mk, dx=offs[j])
+        F.band(axes[1], snr, power_sweep.series(rows, "kappa", k, "true_cost")[1], label=name, color=c,
+               marker=mk, dx=offs[j])
+        x = np.asarray(snr) + offs[j]
+        F.band(axes[2], snr, power_sweep.series(rows, "kappa", k, "stabilised_fraction")[1],
+               label=name + ": stabilised", color=c, marker=mk, dx=offs[j], step=True)
+        axes[2].plot(x, power_sweep.series(rows, "kappa", k, "battery_empty_fraction")[1], color=c,
+                     ls=":", marker="v", ms=4, drawstyle="steps-mid", label=name + ": battery empty")
+        if "diverged_fraction" in rows[0]:
+            dv = power_sweep.series(rows, "kappa", k, "diverged_fraction")[1]
+            if any(d > 0 for d in dv):
+                axes[2].plot(x, dv, color=c, ls="--", marker="x", ms=5, drawstyle="steps-mid",
+                             label=name + ": diverged")
+    xl = "SNR threshold $\\gamma_0$ (dB)"
+    for ax in axes[:2]:
+        ax.set_yscale("log")
+    F.label(axes[0], xl, "total cost (-, log)",
+            "(a) paper's total cost, J on the belief + lambda a_t\nline: mean; band: 10th-90th percentile")
+    axes[0].legend(fontsize=7, loc="best")
+    F.label(axes[1], xl, "cost on the true state (-, log)", "(b) (1/T) sum J_t on the true state x_t, mean")
+    axes[1].legend(fontsize=7, loc="best")
+    axes[2].set_ylim(-0.04, 1.04)
+    F.label(axes[2], xl, "share of simulations (-)",
+            "(c) " + F.STABILISED_TITLE + ",\nbattery empty (dotted), diverged (dashed)")
+    axes[2].legend(fontsize=5.5, loc="center left")
+    fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, path loss "
+                 f"{config.path_loss_db:g} dB, battery {config.battery_j:g} J, {config.sims} sims x "
+                 f"{config.steps} steps", fontsize=9)
+    return fig
