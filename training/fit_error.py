@@ -58,7 +58,8 @@ def sample_prediction_errors(
         rng: the generator of the initial states; same seed -> same samples.
         chunk: simulations per batch.
         with_saturation: also return ``saturated`` (M,) bool: every planned action
-            component sat at ``plant.control_low/high`` over all beta - 1 prediction
+            component sat at ``plant.control_low/high`` or at the monotone branch's
+            limits ``plant.monotone_control_low/high`` over all beta - 1 prediction
             steps (the whole window driven by the same bang input).
 
     From ceil(n / (max_beta - 1)) states x_last, each trajectory gives one sample per
@@ -85,9 +86,10 @@ def sample_prediction_errors(
     D = plant.state_dim
     err = np.empty((n_traj, steps))
     sat = np.zeros((n_traj, steps), dtype=bool)
-    lo = np.asarray(plant.control_low, float)
-    hi = np.asarray(plant.control_high, float)
-    tol = 1e-9 * np.maximum(hi - lo, 1.0)
+    # the limits a plan can sit at: the admissible range, and the monotone branch of h
+    # (where a controller clips to it)
+    limits = [(np.asarray(getattr(plant, f"{k}_low"), float), np.asarray(getattr(plant, f"{k}_high"), float))
+              for k in ("control", "monotone_control") if hasattr(plant, f"{k}_low")]
     with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
@@ -100,7 +102,9 @@ def sample_prediction_errors(
                 controller.advance(u[:, k])
                 x_hat[:, k] = controller.observe(xs, none)
             x_true = plant.rollout(xs, u)[:, 1:]
-            at_limit = np.all((u <= lo + tol) | (u >= hi - tol), axis=2)  # (m, steps)
+            at_limit = np.all(np.any([(np.abs(u - lo) <= 1e-9 * np.maximum(hi - lo, 1.0))
+                                      | (np.abs(u - hi) <= 1e-9 * np.maximum(hi - lo, 1.0))
+                                      for lo, hi in limits], axis=0), axis=2)  # (m, steps)
             sat[s : s + m] = np.logical_and.accumulate(at_limit, axis=1)
             with np.errstate(invalid="ignore", over="ignore"):
                 err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)

@@ -207,7 +207,7 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
     ax1.set_yscale("log")
     F.label(ax1, "SNR threshold $\\gamma_0$ (dB)", "per-packet SC power $p_{SC}$ (W, log)",
             f"(a) SC transmit power, path loss {config.path_loss_db:g} dB")
-    ax1.legend(fontsize=6, loc="lower right")
+    ax1.legend(fontsize=6, loc="upper left")
     ax2.axhline(config.battery_j, color="k", lw=0.9, label=f"battery capacity $p_{{b,0}}$ = {config.battery_j:g} J")
     empty = [r["snr_db"] for r in rows if r["battery_empty_fraction"] > 0]
     if empty:
