@@ -21,6 +21,7 @@ import numpy as np
 
 from eval import figures
 from eval.experiments import base
+from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 
 NAME = "total_cost"
@@ -58,10 +59,10 @@ class Config:
         base.check_nonempty_tuple("plants", self.plants)
         base.check_nonempty_tuple("methods", self.methods)
         for m in self.methods:
-            base.check_choice("methods entry", m, ("proposed", "dkac", "dkuc", "oracle"))
+            base.check_choice("methods entry", m, METHODS)
         if self.perfect_comms_method is not None:
             base.check_choice("perfect_comms_method", self.perfect_comms_method,
-                              ("proposed", "dkac", "dkuc", "oracle"))
+                              METHODS)
         base.check_positive_int("sims", self.sims)
         base.check_positive_int("steps", self.steps)
         base.check_positive_int("seed", self.seed, 0)
@@ -81,20 +82,21 @@ def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
     """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
     return dict(plant=plant, methods=methods, sims=config.sims, steps=config.steps,
                 seed=config.seed, V=config.V, perfect_comms=perfect,
-                checkpoints=base.plant_checkpoints(config.checkpoints_root, plant))
+                checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
 
 
-def run(config: Config, out_dir: Path, progress: bool = True) -> base.ExperimentResult:
+def run(config: Config, out_dir: Path, progress: bool = True,
+        cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Evaluate every plant, write the CSV and the bar chart (see module docstring)."""
     from tqdm.auto import tqdm
 
     res = base.new_result(NAME, TITLE, config)
-    cache = base.cache_dir_for(out_dir)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs: list[tuple[str, tuple[str, ...], bool]] = []
     for plant in config.plants:
-        methods = tuple(config.methods) + (("oracle",) if config.include_oracle
-                                           and "oracle" not in config.methods else ())
+        methods = tuple(config.methods) + (tuple(m for m in REFERENCE_METHODS if m not in config.methods)
+                                           if config.include_oracle else ())
         missing = base.missing_checkpoints(plant, methods, config.checkpoints_root)
         if missing:
             res.notes.append(f"{plant}: no checkpoint for {', '.join(missing)}; left out.")
@@ -213,7 +215,7 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     # The belief-cost caveat: where J on x_tilde hides a true plant that is not stabilised.
     hidden = []
     for p in config.plants:
-        for m in list(trio) + ["proposed_perfect_comms", "oracle"]:
+        for m in list(trio) + ["proposed_perfect_comms", *REFERENCE_METHODS]:
             tc, tr = _get(s, p, m, "control_cost"), _get(s, p, m, "true_cost")
             fr = _get(s, p, m, "stabilised_fraction")
             if math.isfinite(tc) and (fr < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):
@@ -227,9 +229,11 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
                             f"every method stabilised >= {STABLE_FRACTION} of its simulations.")
 
 
-REFERENCES = ("oracle", "proposed_perfect_comms")
-"""Our reference methods: drawn in their own panel (perfect comms sends every step, so its
-total cost ~ lambda = 1 would squash the compared methods onto one line)."""
+def _is_reference(method: str) -> bool:
+    """Our references (the registry's reference methods and any perfect-comms rerun): drawn
+    in their own panel, since perfect comms sends every step and its total cost ~ lambda
+    would squash the compared methods onto one line."""
+    return method.endswith("_perfect_comms") or method in REFERENCE_METHODS
 
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
@@ -249,8 +253,8 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     for r in rows:
         if r["method"] not in methods:
             methods.append(r["method"])
-    compared = [m for m in methods if m not in REFERENCES]
-    refs = [m for m in methods if m in REFERENCES]
+    compared = [m for m in methods if not _is_reference(m)]
+    refs = [m for m in methods if _is_reference(m)]
     colour = {m: f"C{j}" for j, m in enumerate(methods)}
     mark = {m: F.MARKERS[j % len(F.MARKERS)] for j, m in enumerate(methods)}
     fig, axes = F.figure(2, 2, width=5.6, height=3.5)
@@ -281,7 +285,8 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     lam_txt = "(1/T)(sum J_t + lambda sum a_t), J on the belief"
     draw(axes[0], compared, "total_cost", "total_cost")
     F.label(axes[0], "plant", "total cost (-, log)", f"(a) paper's total cost: {', '.join(compared) or 'none'}")
-    axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
+    if compared:
+        axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
     draw(axes[1], refs, "total_cost", "total_cost")
     F.label(axes[1], "plant", "total cost (-, log)",
             "(b) our references, own axis\n(perfect comms sends every step: lambda sum a_t / T = lambda)")
