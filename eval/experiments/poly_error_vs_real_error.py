@@ -203,8 +203,10 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
-SPLITS = 20
+SPLITS = 5
 """Extra random fit/held-out splits whose RMSE gaps give the degree comparison's spread."""
+LOG_SPAN = 30.0
+"""An axis whose positive values span more than this ratio is drawn logarithmic."""
 
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
@@ -255,6 +257,10 @@ def _figure(rows: list[base.Row], deg_rows: list[base.Row], config: Config) -> "
         ax.plot(xn[order], ap[order], color="C3", lw=1.8, label="approx. E_hat (shipped)")
         F.label(ax, r"$\|x_{last}\|$ (state units)", r"prediction error $\|\hat{x} - x\|$ (state units)",
                 rf"AoI $\beta$ = {b} steps")
+        for v, setter in ((xn, ax.set_xscale), (np.concatenate([real, ap]), ax.set_yscale)):
+            pos = v[np.isfinite(v) & (v > 0)]
+            if pos.size and pos.max() > LOG_SPAN * pos.min():  # spans decades: a log quantity
+                setter("log")
         ax.legend(fontsize=6, loc="upper left", markerscale=3)
     fig.suptitle(f"{config.plant}, {config.method} controller: prediction error after beta - 1 "
                  "open-loop steps", fontsize=9)
