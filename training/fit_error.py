@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
 from wncs_mj.koopman.error_model import (
     WEIGHTINGS,
@@ -41,6 +42,15 @@ from wncs_mj.koopman.error_model import (
 
 FIGURE_FILE = "error_fit.png"
 FIGURE_BETAS: tuple[int, ...] = (5, 10, 15, 20)
+
+
+def sample_bytes(n: int, max_beta: int, state_dim: int = 8, chunk: int = 5000) -> int:
+    """Peak bytes of :func:`wncs_mj.koopman.error_model.sample_prediction_errors`: about eight float64 arrays of the
+    M = ceil(n / (max_beta - 1)) (max_beta - 1) samples (errors, norms, AoI, the finite
+    mask and the filtered copies) plus the initial states and one chunk's beliefs."""
+    steps = max(int(max_beta) - 1, 1)
+    n_traj = -(-int(n) // steps)
+    return 8 * (8 * n_traj * steps + n_traj * state_dim + 2 * min(chunk, n_traj) * steps * state_dim)
 
 
 def plot_error_fit(
@@ -155,6 +165,12 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{name.replace('_', '-')}={v}: must be a positive integer")
     if args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    if Path(args.checkpoint).exists():  # a missing one is read_meta's "no checkpoint" below
+        check_output_path("--checkpoint", Path(args.checkpoint) / ERROR_MODEL_FILE, create_parents=False)
+    if args.plant:
+        check_plant_spec("--plant", args.plant)
+    check_fits_in_memory(f"--samples {args.samples} with --max-beta {args.max_beta} (the sample arrays)",
+                         sample_bytes(args.samples, args.max_beta))
     sampling = ErrorSamplingConfig(box_share=args.box_share, scale_min=args.scale_min)
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)

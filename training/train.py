@@ -59,6 +59,7 @@ from wncs_mj.koopman.checkpoint import (
 )
 from wncs_mj.koopman.models import MODEL_KINDS, KoopmanConfig, KoopmanModel
 from training.presets import PRESETS, TrainConfig, preset
+from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec, dataset_bytes
 
 FIGURE_FILE = "training.png"
 
@@ -390,7 +391,7 @@ def run_epochs(
     After each epoch: the held-out error, ``on_epoch(epoch, model, val_err)``, the curves,
     the best checkpoint (when it improved, ``finished=False``) and ``resume.pt``.
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     mcfg = state.model.config
     stopped = state.epoch >= config.epochs or (state.bad_epochs >= config.patience and state.epoch > 0)
@@ -568,9 +569,22 @@ def run(args: argparse.Namespace) -> int:
     _positive("--threads", args.threads)
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
+    check_output_path("--out", Path(args.out) / args.model, directory=True)
+    if args.save_data:
+        check_output_path("--save-data", args.save_data, suffix=".npz", create_parents=False)
+    check_plant_spec("--plant", args.plant)
     device = resolve_device(args.device)
     plant = load_plant(args.plant)
     config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
+    if args.data is None:
+        from training.collect import CollectConfig, collect_bytes
+
+        cc = CollectConfig(n_trajectories=config.n_trajectories, n_steps=config.n_steps)
+        check_fits_in_memory(
+            f"preset {args.preset}: {config.n_trajectories} trajectories x {config.n_steps} steps "
+            f"(collected, plus float32 training copies)",
+            collect_bytes(cc, plant) + dataset_bytes(config.n_trajectories, config.n_steps,
+                                                     plant.state_dim, plant.control_dim) // 2)
     torch.set_num_threads(args.threads if args.threads is not None else available_cores())
     if args.data is not None:
         from training.collect import load_dataset

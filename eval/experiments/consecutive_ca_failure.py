@@ -73,7 +73,7 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sweep K for each actuator policy, write the CSV and the figure."""
-    from tqdm.auto import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
@@ -94,7 +94,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "ca_failures": out["metrics"]["ca_failures"],
                      "stabilised_fraction": out["metrics"]["stabilised_fraction"],
                      **figures.percentile_columns("control_cost", per_sim),
-                     "diverged_fraction": out["metrics"]["diverged"] / out["sims"]})
+                     "diverged_fraction": out["metrics"]["diverged"] / out["sims"],
+                     **base.mechanism_columns(out["metrics"])})
     res.tables = {NAME: rows}
     s = res.summary
     for r in rows:

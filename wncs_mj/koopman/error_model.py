@@ -534,7 +534,7 @@ def sample_prediction_errors(
         and ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true
         state are dropped; with ``with_saturation`` a fourth array ``saturated`` (M,) bool.
     """
-    from tqdm import tqdm
+    from wncs_mj.progress import progress as tqdm
 
     check_int("samples n", n, low=1)
     check_int("max_beta", max_beta, low=2)
@@ -552,7 +552,7 @@ def sample_prediction_errors(
     # (where a controller clips to it)
     limits = [(np.asarray(getattr(plant, f"{k}_low"), float), np.asarray(getattr(plant, f"{k}_high"), float))
               for k in ("control", "monotone_control") if hasattr(plant, f"{k}_low")]
-    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress) as bar:
+    with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress, fine=True) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
             m = xs.shape[0]
