@@ -51,13 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module_name, help_text) in COMMANDS.items():
         cmd = sub.add_parser(name, help=help_text, description=help_text,
                              formatter_class=HelpFormatter)
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            cmd.set_defaults(_module=None)
-            continue
+        module = importlib.import_module(module_name)
         module.add_arguments(cmd)
         options = {o for a in cmd._actions for o in a.option_strings}
         if "--plant" in options and "--plant-spec" not in options:
@@ -71,9 +65,6 @@ def main(argv: list[str] | None = None) -> int:
     from wncs_mj.errors import WncsError
 
     args = build_parser().parse_args(argv)
-    if args._module is None:
-        print(f"wncs {args.command}: not available in this build", file=sys.stderr)
-        return 2
     try:
         if getattr(args, "plant", None) is not None:
             from wncs_mj.plants import use_spec
