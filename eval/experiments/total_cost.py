@@ -314,23 +314,32 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     percentile of the per-simulation value (where the CSV carries it)."""
     from eval import figures as F
 
-    plants = [p for p in config.plants if any(r["plant"] == p for r in rows)]
+    # x categories: (plant, setting); a row's method label is "<method>[@<setting>]"
+    def split(r: base.Row) -> tuple[tuple[str, str], str]:
+        m, _, var = str(r["method"]).partition("@")
+        return (str(r["plant"]), var), m
+
+    cats: list[tuple[str, str]] = []
     methods: list[str] = []
-    for r in rows:
-        if r["method"] not in methods:
-            methods.append(r["method"])
+    for p in config.plants:
+        for r in rows:
+            c, m = split(r)
+            if c[0] == p and c not in cats:
+                cats.append(c)
+            if c[0] == p and m not in methods:
+                methods.append(m)
+    ticks = [p + (f"\n@{v}" if v else "") for p, v in cats]
     compared = [m for m in methods if not _is_reference(m)]
     refs = [m for m in methods if _is_reference(m)]
     colour = {m: f"C{j}" for j, m in enumerate(methods)}
     mark = {m: F.MARKERS[j % len(F.MARKERS)] for j, m in enumerate(methods)}
-    fig, axes = F.figure(2, 2, width=5.6, height=3.5)
-    xs = np.arange(len(plants), dtype=float)
+    fig, axes = F.figure(2, 2, width=max(5.6, 1.5 * len(cats)), height=3.6)
+    xs = np.arange(len(cats), dtype=float)
 
     def draw(ax: Any, group: list[str], key: str, spread: str | None, hollow: bool = False) -> None:
         offs = F.offsets(len(group), 0.6 if len(group) > 1 else 0.0)
         for j, m in enumerate(group):
-            pts = [(i, r) for i, p in enumerate(plants) for r in rows
-                   if r["plant"] == p and r["method"] == m]
+            pts = [(i, r) for i, c in enumerate(cats) for r in rows if split(r) == (c, m)]
             if not pts:
                 continue
             x = np.array([i for i, _ in pts], float) + offs[j]
@@ -345,28 +354,28 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
                         mfc="none" if hollow else colour[m], label=None if hollow else m)
         ax.set_yscale("log")
         ax.set_xticks(xs)
-        ax.set_xticklabels(plants, fontsize=7.5)
-        ax.set_xlim(-0.6, len(plants) - 0.4)
+        ax.set_xticklabels(ticks, fontsize=7)
+        ax.set_xlim(-0.6, len(cats) - 0.4)
 
     lam_txt = "(1/T)(sum J_t + lambda sum a_t), J on the belief"
     draw(axes[0], compared, "total_cost", "total_cost")
-    F.label(axes[0], "plant", "total cost (-, log)", f"(a) paper's total cost: {', '.join(compared) or 'none'}")
+    F.label(axes[0], "plant @ setting", "total cost (-, log)", "(a) paper's total cost, compared methods")
     if compared:
         axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
     draw(axes[1], refs, "total_cost", "total_cost")
-    F.label(axes[1], "plant", "total cost (-, log)",
+    F.label(axes[1], "plant @ setting", "total cost (-, log)",
             "(b) our references, own axis\n(perfect comms sends every step: lambda sum a_t / T = lambda)")
     if refs:
         axes[1].legend(fontsize=7, loc="best")
     draw(axes[2], methods, "true_cost", None)
     draw(axes[2], methods, "control_cost", None, hollow=True)
-    F.label(axes[2], "plant", "time-averaged control cost (-, log)",
+    F.label(axes[2], "plant @ setting", "time-averaged control cost (-, log)",
             "(c) (1/T) sum J_t: filled on the true state x_t,\nhollow on the belief (the paper's J); mean")
     axes[2].legend(fontsize=6.5, ncols=2, loc="best")
     F.stabilised_panel(axes[3], xs, {m: [next((float(r["stabilised_fraction"]) for r in rows
-                                               if r["plant"] == p and r["method"] == m), np.nan)
-                                         for p in plants] for m in methods},
-                       "plant", categorical=plants)
+                                               if split(r) == (c, m)), np.nan)
+                                         for c in cats] for m in methods},
+                       "plant @ setting", categorical=ticks)
     axes[3].set_title("(d) " + F.STABILISED_TITLE + ", colours as in (c)", fontsize=9)
     fig.suptitle(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V:g}; "
                  f"{F.SPREAD_NOTE}", fontsize=9)
