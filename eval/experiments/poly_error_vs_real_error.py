@@ -242,7 +242,7 @@ def _figure(rows: list[base.Row], deg_rows: list[base.Row], config: Config) -> "
     ax0.set_xlim(min(deg) - 0.5, max(deg) + 0.9)
     F.label(ax0, "polynomial degree", "held-out RMSE above the best degree (%)",
             "(a) degree selection")
-    ax0.legend(fontsize=6, loc="center right")
+    ax0.legend(fontsize=6, loc="lower left")
     for ax, b in zip(axes[1:], betas):
         sub = [r for r in rows if int(r["beta"]) == b]
         xn = np.array([float(r["x_norm"]) for r in sub])
