@@ -36,7 +36,7 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
     "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
                                     "battery_empty_fraction"}},
 }
-TEXT_COLUMNS = {"plant", "method", "policy"}
+TEXT_COLUMNS = {"plant", "method", "policy", "clip"}
 
 
 @pytest.fixture(scope="module")

@@ -38,7 +38,7 @@ from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoin
 from wncs_mj.loop.metrics import per_simulation  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
-RESULT_FORMAT = 2
+RESULT_FORMAT = 3
 """Bump when the stored result's layout changes (forces recomputation)."""
 
 Row = dict[str, Any]
@@ -207,7 +207,8 @@ def code_hash() -> str:
     """sha256 of the experiment modules' source: changed analysis code reruns the
     experiments (cheaply: their closed-loop runs stay cached under ``_evaluations/``)."""
     h = hashlib.sha256()
-    for p in sorted(Path(__file__).parent.glob("*.py")):
+    # the shared figure helpers (eval/figures.py) draw every PNG: changing them redraws
+    for p in [*sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parent.parent / "figures.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()

@@ -19,6 +19,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from eval import figures
 from eval.experiments import base
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
@@ -167,6 +168,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
                 "clip": clip, "initial_box_scale": box,
                 **base.mechanism_columns(met),
+                **figures.percentile_columns("total_cost", out[m]["total_cost_per_sim"]),
+                **figures.percentile_columns("control_cost", out[m]["control_cost_per_sim"]),
             })
     if not rows:
         raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
@@ -187,7 +190,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "plant's box scaled by s about the target (controls leave h's affine range: see "
                      "nonaffine_share). A diverged simulation costs, for each remaining step, the stage "
                      "cost of its last finite state (averages over T).")
-    return base.finish(res, out_dir, {NAME: _figure(rows, config)})
+    return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
 def _get(s: dict[str, Any], plant: str, method: str, key: str) -> float:
@@ -291,35 +294,89 @@ def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
                 f"(monotone clip) still catches >= 95% ({f(ora, 3)}).")
 
 
+def _is_reference(method: str) -> bool:
+    """Our references (the registry's reference methods and any perfect-comms rerun): drawn
+    in their own panel, since perfect comms sends every step and its total cost ~ lambda
+    would squash the compared methods onto one line."""
+    name = method.split("@", 1)[0]  # variant rows: "<method>@<clip/box>"
+    return name.endswith("_perfect_comms") or name in REFERENCE_METHODS
+
+
+def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
+    """Every figure of this experiment from its stored tables (no closed loop runs)."""
+    return {NAME: _figure(tables[NAME], config)}
+
+
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
-    """Two panels of markers (a bar of log 0 would be invisible): the paper's total cost
-    and the cost on the true state, log10, per plant and method."""
-    plants = [p for p in config.plants if any(r["plant"] == p for r in rows)]
+    """Four panels per plant group: (a) the paper's total cost of the compared methods,
+    (b) the same for our references, (c) the time-averaged cost on the true state and
+    (d) the stabilised fraction. Markers: mean over simulations; bars: 10th-90th
+    percentile of the per-simulation value (where the CSV carries it)."""
+    from eval import figures as F
+
+    # x categories: (plant, setting); a row's method label is "<method>[@<setting>]"
+    def split(r: base.Row) -> tuple[tuple[str, str], str]:
+        m, _, var = str(r["method"]).partition("@")
+        return (str(r["plant"]), var), m
+
+    cats: list[tuple[str, str]] = []
     methods: list[str] = []
-    for r in rows:
-        if r["method"] not in methods:
-            methods.append(r["method"])
-    width = 0.8 / max(len(methods), 1)
-    fig, axes = plt.subplots(1, 2, layout="constrained", figsize=(3.0 + 3.0 * len(plants), 3.8))
-    panels = (("log10_total_cost", "log10 total cost (paper, J on belief + lambda a)"),
-              ("true_cost", "log10 time-averaged cost on the true state"))
-    for ax, (key, label) in zip(axes, panels):
-        for j, m in enumerate(methods):
-            xs, ys = [], []
-            for i, p in enumerate(plants):
-                for r in rows:
-                    if r["plant"] == p and r["method"] == m:
-                        xs.append(i + (j - (len(methods) - 1) / 2) * width)
-                        v = r[key]
-                        ys.append(v if key.startswith("log10") else base.safe_log10(v))
-            ref = m.endswith("_perfect_comms") or m in REFERENCE_METHODS
-            ax.plot(xs, ys, ls="none", marker="s" if ref else "o", ms=7,
-                    mfc="none" if ref else None, label=m)
-        ax.set_xticks(range(len(plants)))
-        ax.set_xticklabels(plants, fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"{config.sims} sims x {config.steps} steps, V = {config.V} "
-                 "(hollow squares: our references)", fontsize=9)
+    for p in config.plants:
+        for r in rows:
+            c, m = split(r)
+            if c[0] == p and c not in cats:
+                cats.append(c)
+            if c[0] == p and m not in methods:
+                methods.append(m)
+    ticks = [p + (f"\n@{v}" if v else "") for p, v in cats]
+    compared = [m for m in methods if not _is_reference(m)]
+    refs = [m for m in methods if _is_reference(m)]
+    colour = {m: f"C{j}" for j, m in enumerate(methods)}
+    mark = {m: F.MARKERS[j % len(F.MARKERS)] for j, m in enumerate(methods)}
+    fig, axes = F.figure(2, 2, width=max(5.6, 1.5 * len(cats)), height=3.6)
+    xs = np.arange(len(cats), dtype=float)
+
+    def draw(ax: Any, group: list[str], key: str, spread: str | None, hollow: bool = False) -> None:
+        offs = F.offsets(len(group), 0.6 if len(group) > 1 else 0.0)
+        for j, m in enumerate(group):
+            pts = [(i, r) for i, c in enumerate(cats) for r in rows if split(r) == (c, m)]
+            if not pts:
+                continue
+            x = np.array([i for i, _ in pts], float) + offs[j]
+            y = np.array([float(r[key]) for _, r in pts])
+            lo_k, _, hi_k = F.pcols(spread) if spread else ("", "", "")
+            if spread and lo_k in pts[0][1]:
+                lo = np.array([float(r[lo_k]) for _, r in pts])
+                hi = np.array([float(r[hi_k]) for _, r in pts])
+                F.whiskers(ax, x, y, lo, hi, marker=mark[m], color=colour[m], label=m)
+            else:
+                ax.plot(x, y, ls="none", marker=mark[m], ms=5 if hollow else 6, color=colour[m],
+                        mfc="none" if hollow else colour[m], label=None if hollow else m)
+        ax.set_yscale("log")
+        ax.set_xticks(xs)
+        ax.set_xticklabels(ticks, fontsize=7)
+        ax.set_xlim(-0.6, len(cats) - 0.4)
+
+    lam_txt = "(1/T)(sum J_t + lambda sum a_t), J on the belief"
+    draw(axes[0], compared, "total_cost", "total_cost")
+    F.label(axes[0], "plant @ setting", "total cost (-, log)", "(a) paper's total cost, compared methods")
+    if compared:
+        axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
+    draw(axes[1], refs, "total_cost", "total_cost")
+    F.label(axes[1], "plant @ setting", "total cost (-, log)",
+            "(b) our references, own axis\n(perfect comms sends every step: lambda sum a_t / T = lambda)")
+    if refs:
+        axes[1].legend(fontsize=7, loc="best")
+    draw(axes[2], methods, "true_cost", None)
+    draw(axes[2], methods, "control_cost", None, hollow=True)
+    F.label(axes[2], "plant @ setting", "time-averaged control cost (-, log)",
+            "(c) (1/T) sum J_t: filled on the true state x_t,\nhollow on the belief (the paper's J); mean")
+    axes[2].legend(fontsize=6.5, ncols=2, loc="best")
+    F.stabilised_panel(axes[3], xs, {m: [next((float(r["stabilised_fraction"]) for r in rows
+                                               if split(r) == (c, m)), np.nan)
+                                         for c in cats] for m in methods},
+                       "plant @ setting", categorical=ticks)
+    axes[3].set_title("(d) " + F.STABILISED_TITLE + ", colours as in (c)", fontsize=9)
+    fig.suptitle(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V:g}; "
+                 f"{F.SPREAD_NOTE}", fontsize=9)
     return fig
