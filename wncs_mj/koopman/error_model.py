@@ -507,7 +507,8 @@ def sample_prediction_errors(
     chunk: int = 5000,
     progress: bool = False,
     sampling: ErrorSamplingConfig = ErrorSamplingConfig(),
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with_saturation: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Draw ``n`` prediction-error samples for ``controller`` on ``plant``.
 
     Args:
@@ -517,6 +518,10 @@ def sample_prediction_errors(
         rng: the generator of the states x_last; same seed -> same samples.
         chunk: simulations per batch.
         sampling: how x_last is drawn (:class:`ErrorSamplingConfig`).
+        with_saturation: also return ``saturated`` (M,) bool: every planned action
+            component sat at ``plant.control_low/high`` or at the monotone branch's
+            limits ``plant.monotone_control_low/high`` over all beta - 1 prediction
+            steps (the whole window driven by the same bang input).
 
     From ceil(n / (max_beta - 1)) states x_last (:func:`sample_x_last`) the controller plans
     max_beta - 1 actions (reset at x_last, then ``plan``); its own open-loop belief under
@@ -527,7 +532,7 @@ def sample_prediction_errors(
     Returns:
         (x_norm (M,), beta (M,), error (M,)): ||x_last - x0||, the AoI beta in 2..max_beta,
         and ||x_hat - x|| after beta - 1 prediction steps; samples with a non-finite true
-        state are dropped.
+        state are dropped; with ``with_saturation`` a fourth array ``saturated`` (M,) bool.
     """
     from wncs_mj.progress import progress as tqdm
 
@@ -542,6 +547,11 @@ def sample_prediction_errors(
     x_last = sample_x_last(plant, rng, n_traj, sampling)
     D = plant.state_dim
     err = np.empty((n_traj, steps))
+    sat = np.zeros((n_traj, steps), dtype=bool)
+    # the limits a plan can sit at: the admissible range, and the monotone branch of h
+    # (where a controller clips to it)
+    limits = [(np.asarray(getattr(plant, f"{k}_low"), float), np.asarray(getattr(plant, f"{k}_high"), float))
+              for k in ("control", "monotone_control") if hasattr(plant, f"{k}_low")]
     with tqdm(total=n_traj, desc="prediction errors", unit="traj", disable=not progress, fine=True) as bar:
         for s in range(0, n_traj, chunk):
             xs = x_last[s : s + chunk]
@@ -554,6 +564,11 @@ def sample_prediction_errors(
                 controller.advance(u[:, k])
                 x_hat[:, k] = controller.observe(xs, none)
             x_true = plant.rollout(xs, u)[:, 1:]
+            if limits:
+                at_limit = np.all(np.any([(np.abs(u - lo) <= 1e-9 * np.maximum(hi - lo, 1.0))
+                                          | (np.abs(u - hi) <= 1e-9 * np.maximum(hi - lo, 1.0))
+                                          for lo, hi in limits], axis=0), axis=2)  # (m, steps)
+                sat[s : s + m] = np.logical_and.accumulate(at_limit, axis=1)
             with np.errstate(invalid="ignore", over="ignore"):
                 err[s : s + m] = np.linalg.norm(x_hat - x_true, axis=2)
             bar.update(m)
@@ -561,4 +576,6 @@ def sample_prediction_errors(
     beta = np.tile(np.arange(2, max_beta + 1, dtype=np.float64), n_traj)
     err = err.reshape(-1)
     keep = np.isfinite(err) & np.isfinite(x_norm)
+    if with_saturation:
+        return x_norm[keep], beta[keep], err[keep], sat.reshape(-1)[keep]
     return x_norm[keep], beta[keep], err[keep]

@@ -197,7 +197,7 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
 
 
 def per_simulation(trace: Trace, lam: float, first_steps: int = 30,
-                   divergence_cost: str = "hold") -> dict[str, Any]:
+                   divergence_cost: str = "hold", window_steps: int = 300) -> dict[str, Any]:
     """Per-simulation numbers of one method's trace (the experiments' input).
 
     Args:
@@ -218,7 +218,11 @@ def per_simulation(trace: Trace, lam: float, first_steps: int = 30,
         ``sc_packet_power_w`` (mean per-packet transmit power, W, NaN if none sent),
         ``battery_empty_fraction`` (sims whose battery fell below one packet's
         energy), and ``scheduled_first`` (fraction of sims with a_t = 1 for
-        t < first_steps), ``aoi_all_mean``/``aoi_all_var`` (AoI over every step run).
+        t < first_steps), ``aoi_all_mean``/``aoi_all_var`` (AoI over every step run),
+        and simulation 0's first ``window_steps`` steps for the a_vs_time figure:
+        ``window_scheduled`` (a_t, 0/1), ``window_delivered`` (SC packet delivered,
+        0/1), ``window_aoi`` (beta_t, steps) and ``window_diverged_at`` (its
+        divergence step, -1 if none).
     """
     cost = np.asarray(trace.cost, float)
     sched = np.asarray(trace.scheduled, bool)
@@ -256,4 +260,8 @@ def per_simulation(trace: Trace, lam: float, first_steps: int = 30,
         "error_bound_share_per_sim": forced_share.tolist(),
         "nonaffine_share_per_sim": nonaff_share.tolist(),
         "diverged_per_sim": (np.asarray(trace.diverged_at) >= 0).tolist(),
+        "window_scheduled": sched[0, :window_steps].astype(int).tolist(),
+        "window_delivered": np.asarray(trace.sc_delivered, bool)[0, :window_steps].astype(int).tolist(),
+        "window_aoi": np.asarray(trace.aoi, float)[0, :window_steps].tolist(),
+        "window_diverged_at": int(np.asarray(trace.diverged_at)[0]),
     }
