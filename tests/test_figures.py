@@ -21,6 +21,13 @@ from eval.experiments import (battery_usage_k, battery_usage_snr, consecutive_ca
                               poly_error_vs_real_error, stat_no_of_a, total_cost, totalcost_k)
 
 
+
+def _cfg(cls: type, **settings: object) -> object:
+    """An experiment Config from flat settings (loop settings go into its evaluation)."""
+    from eval.experiments.base import with_evaluation
+
+    return with_evaluation(cls, settings)
+
 def _pct(prefix: str, v: float) -> dict[str, float]:
     lo, mid, hi = F.pcols(prefix)
     return {lo: 0.8 * v, mid: v, hi: 1.3 * v}
@@ -52,7 +59,7 @@ def test_percentiles_and_coincidence() -> None:
 
 
 def test_total_cost_figure() -> None:
-    cfg = total_cost.Config(sims=3, steps=10)
+    cfg = _cfg(total_cost.Config, sims=3, steps=10)
     rows = []
     for p in cfg.plants:
         for m, tc in (("dkac", 0.2), ("dkuc", 0.1), ("proposed", 0.1), ("oracle", 0.1),
@@ -74,7 +81,7 @@ def test_total_cost_figure() -> None:
 
 
 def test_poly_error_figure_labels_every_aoi_panel_and_colours_saturated_plans() -> None:
-    cfg = poly_error_vs_real_error.Config(samples=100, betas=(5, 10))
+    cfg = _cfg(poly_error_vs_real_error.Config, samples=100, betas=(5, 10))
     rng = np.random.default_rng(0)
     rows = [{"beta": b, "x_norm": float(x), "real_error": float(x * b), "approx_error": float(x * b),
              "plan_saturated": int(i % 3 == 0)} for b in (5, 10) for i, x in enumerate(rng.random(30))]
@@ -93,7 +100,7 @@ def test_poly_error_figure_labels_every_aoi_panel_and_colours_saturated_plans() 
 
 
 def test_consecutive_ca_failure_figure() -> None:
-    cfg = consecutive_ca_failure.Config(sims=3)
+    cfg = _cfg(consecutive_ca_failure.Config, sims=3)
     rows = [{"policy": p, "failures": k, "control_cost_mean": 1e-3 * (1 + k), "control_cost_std": 0.0,
              "true_cost": 1e-3 * (1 + k), "ca_failures": k, "stabilised_fraction": 1.0 - k / 50,
              "diverged_fraction": 0.0, **_pct("control_cost", 1e-3 * (1 + k))}
@@ -122,7 +129,7 @@ def _stat_tables(cfg: stat_no_of_a.Config) -> dict[str, list[dict]]:
 
 
 def test_stat_no_of_a_is_a_plot_with_the_papers_values() -> None:
-    cfg = stat_no_of_a.Config(sims=3)
+    cfg = _cfg(stat_no_of_a.Config, sims=3)
     figs = stat_no_of_a.figures_for(_stat_tables(cfg), cfg)
     fig = figs["stat_no_of_a"]
     _check_labels(fig)
@@ -136,7 +143,7 @@ def test_stat_no_of_a_is_a_plot_with_the_papers_values() -> None:
 
 
 def test_a_vs_time_shows_a_window_per_outage_with_mathtext() -> None:
-    cfg = stat_no_of_a.Config(sims=3)
+    cfg = _cfg(stat_no_of_a.Config, sims=3)
     fig = stat_no_of_a.figures_for(_stat_tables(cfg), cfg)["a_vs_time"]
     _check_labels(fig)
     assert len(fig.axes) == len(cfg.outages)
@@ -166,7 +173,7 @@ def _sweep_rows(param: str, values: tuple[float, ...], snrs: tuple[float, ...]) 
                                                (battery_usage_k, "kappa", "kappas")])
 def test_battery_figures_energy_in_joules_and_coinciding_curves(module, param: str, attr: str) -> None:
     snrs = (20.0, 30.0, 40.0)
-    cfg = module.Config(snr_dbs=snrs, sims=2)
+    cfg = _cfg(module.Config, snr_dbs=snrs, sims=2)
     values = getattr(cfg, attr)
     fig = module.figures_for({module.NAME: _sweep_rows(param, values, snrs)}, cfg)[module.NAME]
     _check_labels(fig)
@@ -190,7 +197,7 @@ def test_battery_figures_energy_in_joules_and_coinciding_curves(module, param: s
 
 def test_totalcost_k_true_cost_beside_belief_cost_and_steps() -> None:
     snrs = (20.0, 30.0, 40.0)
-    cfg = totalcost_k.Config(snr_dbs=snrs, sims=2)
+    cfg = _cfg(totalcost_k.Config, snr_dbs=snrs, sims=2)
     rows = _sweep_rows("kappa", cfg.kappas, snrs)
     fig = totalcost_k.figures_for({"totalcost_k": rows}, cfg)["totalcost_k"]
     _check_labels(fig)
@@ -207,7 +214,7 @@ def test_redraw_from_stored_results(tmp_path) -> None:
     """Figures are rebuilt from ``<name>.result.json`` alone, with no closed loop."""
     import json
 
-    cfg = totalcost_k.Config(snr_dbs=(20.0, 40.0), sims=2)
+    cfg = _cfg(totalcost_k.Config, snr_dbs=(20.0, 40.0), sims=2)
     rows = _sweep_rows("kappa", cfg.kappas, cfg.snr_dbs)
     from eval.experiments import base
 
