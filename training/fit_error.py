@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.plants import Plant, load_plant, registered_plants
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
 from wncs_mj.koopman.error_model import (
@@ -153,11 +154,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def plant_of_checkpoint(meta: dict) -> Plant:
+    """The plant a checkpoint was trained on: the MJCF file it was trained from where that
+    file is here and still has the recorded identity, else the registered plant of that
+    name (shipped checkpoints record another machine's path). A user's file may share a
+    registered plant's name (dm_control's ``cartpole.xml``): the identity decides.
+    """
+    xml = meta.get("plant_xml")
+    if xml and Path(xml).is_file():
+        plant = load_plant(xml)
+        if plant.file_sha256 == meta.get("plant_sha256"):
+            return plant
+    if meta["plant"] in registered_plants():
+        return load_plant(meta["plant"])
+    return load_plant(xml or meta["plant"])
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
-    from wncs_mj.plants import load_plant, registered_plants
 
     for name in ("samples", "max_beta", "nc", "threads"):
         v = getattr(args, name)
@@ -174,13 +190,7 @@ def run(args: argparse.Namespace) -> int:
     sampling = ErrorSamplingConfig(box_share=args.box_share, scale_min=args.scale_min)
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
-    if args.plant:
-        spec = args.plant
-    elif meta["plant"] in registered_plants():
-        spec = meta["plant"]
-    else:  # a user's own MJCF: the path it was trained from
-        spec = meta.get("plant_xml") or meta["plant"]
-    plant = load_plant(spec)
+    plant = load_plant(args.plant) if args.plant else plant_of_checkpoint(meta)
     controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
                           progress=not args.no_progress, sampling=sampling, weighting=args.weighting)
