@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,3 +97,20 @@ def test_fit_and_store_writes_a_loadable_error_model(plant, tmp_path) -> None:
     np.testing.assert_allclose(loaded.predict(r, b), em.predict(r, b))
     ctrl2 = KoopmanLQRController.from_checkpoint(tmp_path, plant, nc=5)
     assert ctrl2.error_model.degree == em.degree
+
+
+def test_a_checkpoint_finds_its_own_file_before_a_registered_plant_of_the_same_name() -> None:
+    """dm_control's ``cartpole.xml`` shares the shipped cartpole's name: the identity decides."""
+    import dm_control
+
+    from training.fit_error import plant_of_checkpoint
+
+    xml = Path(dm_control.__file__).parent / "suite" / "cartpole.xml"
+    outside = load_plant(str(xml))
+    assert outside.name == "cartpole"
+    meta = {"plant": "cartpole", "plant_xml": str(xml), "plant_sha256": outside.file_sha256}
+    assert plant_of_checkpoint(meta).file_sha256 == outside.file_sha256
+    shipped = load_plant("cartpole")
+    moved = {"plant": "cartpole", "plant_xml": "/elsewhere/models/cartpole.xml",
+             "plant_sha256": shipped.file_sha256}  # a shipped checkpoint from another machine
+    assert plant_of_checkpoint(moved).file_sha256 == shipped.file_sha256
