@@ -25,7 +25,7 @@ import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 
-from training.collect import CollectConfig, collect_with_config  # noqa: E402
+from wncs_apps.training.collect import CollectConfig, collect_with_config  # noqa: E402
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 from wncs_mj.tasks import load_from_path  # noqa: E402
 

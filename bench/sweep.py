@@ -4,7 +4,7 @@
         [--snr-dbs 10,20,30,40] [--methods proposed,dkac] [--block-sims B]
         [--cores 16,64,256] [--no-project]
 
-Runs ``eval.sweep.sweep`` on the grid (cubic pendulum, methods x SNR points, fresh output
+Runs ``wncs_apps.eval.sweep.sweep`` on the grid (cubic pendulum, methods x SNR points, fresh output
 folders so nothing is cached) once with ``local`` (in this process, one block after the
 other) and once with ``ray`` started here with ``--workers`` CPUs, checks the two
 ``results.csv`` are byte-identical, and prints wall time, Ray's start-up time (separate:
@@ -41,8 +41,8 @@ import torch  # noqa: E402
 
 torch.set_num_threads(1)
 
-from eval.executor import RayExecutor  # noqa: E402
-from eval.sweep import sweep  # noqa: E402
+from wncs_apps.eval.executor import RayExecutor  # noqa: E402
+from wncs_apps.eval.sweep import sweep  # noqa: E402
 
 
 def grid(args: argparse.Namespace) -> dict:
@@ -52,8 +52,8 @@ def grid(args: argparse.Namespace) -> dict:
 
 def paper_sim_steps() -> tuple[int, int]:
     """(simulation-steps, evaluations) of the paper preset's closed-loop runs, one seed."""
-    from eval.experiments import EXPERIMENT_NAMES, base, experiment_module
-    from eval.presets import experiment_config
+    from wncs_apps.eval.experiments import EXPERIMENT_NAMES, base, experiment_module
+    from wncs_apps.eval.presets import experiment_config
 
     seen: dict[str, int] = {}
     real = base.evaluate

@@ -123,7 +123,7 @@ def device_label(device: torch.device) -> str:
 
 
 def main() -> None:
-    from training.train import available_cores, resolve_device
+    from wncs_apps.training.train import available_cores, resolve_device
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=available_cores())

@@ -231,7 +231,7 @@ def redraw(out_dir: Path, names: Iterable[str] | None = None) -> list[Path]:
     Each experiment module's ``figures_for(tables, config)`` builds its figures from the
     stored tables alone, so no closed loop runs. Returns the PNG paths written.
     """
-    from eval.experiments import EXPERIMENT_NAMES, base, experiment_module
+    from wncs_apps.eval.experiments import EXPERIMENT_NAMES, base, experiment_module
 
     out_dir = Path(out_dir)
     written: list[Path] = []

@@ -5,7 +5,7 @@ Each preset maps an experiment name to the keyword arguments of that experiment'
 ``Config`` (anything left out keeps the Config default, which is the paper's value),
 plus a ``_recording`` entry for the headline rerun recording. Keys naming an
 ``EvaluationConfig`` field (``sims``, ``steps``, ``nc``, ``path_loss_db``, ...) override
-the experiment's ``evaluation`` (validated there, :func:`eval.experiments.base.with_evaluation`);
+the experiment's ``evaluation`` (validated there, :func:`wncs_apps.eval.experiments.base.with_evaluation`);
 the others are the experiment's own (sweeps, subject). Presets are data: the
 experiments run the same code at every size.
 
@@ -99,8 +99,8 @@ def preset(name: str) -> Mapping[str, dict[str, Any]]:
 
 def experiment_config(preset_name: str, experiment: str, **overrides: Any) -> Any:
     """The experiment's ``Config`` at a preset's sizes (plus ``overrides``)."""
-    from eval.experiments import experiment_module
-    from eval.experiments.base import with_evaluation
+    from wncs_apps.eval.experiments import experiment_module
+    from wncs_apps.eval.experiments.base import with_evaluation
 
     module = experiment_module(experiment)
     settings = dict(preset(preset_name).get(experiment, {}))

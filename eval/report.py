@@ -1,5 +1,5 @@
 """Write ``report.md``: per experiment, under a heading naming the paper's label, the
-figure, our numbers beside the paper's (``eval.paper_numbers``), and plain sentences on
+figure, our numbers beside the paper's (``wncs_apps.eval.paper_numbers``), and plain sentences on
 whether the paper's claim holds here, all computed from the measured values.
 """
 
@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-from eval.experiments import EXPERIMENT_FIGURES, EXPERIMENT_NAMES
-from eval.experiments.base import ExperimentResult, atomic_write_text, fmt
-from eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
+from wncs_apps.eval.experiments import EXPERIMENT_FIGURES, EXPERIMENT_NAMES
+from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text, fmt
+from wncs_apps.eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
                                 match_verdicts, paper_citation, paper_numbers_for)
 
@@ -106,7 +106,7 @@ def _claims_and_verdicts(result: ExperimentResult) -> list[str]:
 
 def _computed_at(out_dir: Path, name: str) -> str:
     """When a reused result was computed (its result file's modification time, UTC)."""
-    from eval.experiments.base import result_path
+    from wncs_apps.eval.experiments.base import result_path
 
     try:
         t = result_path(out_dir, name).stat().st_mtime
@@ -150,7 +150,7 @@ def _tables(result: ExperimentResult) -> list[str]:
 
 def transmit_power_finding() -> list[str]:
     """The transmit-power finding, recomputed from the wireless layer's formula."""
-    from eval.experiments.power_sweep import least_power_w
+    from wncs_apps.eval.experiments.power_sweep import least_power_w
 
     p0 = least_power_w(PAPER_SNR_DB, PAPER_KAPPA, PAPER_OUTAGE, 0.0)
     p40 = least_power_w(40.0, 3.0, PAPER_OUTAGE, 0.0)
@@ -245,7 +245,7 @@ def load_results(out_dir: Path, names: Sequence[str] = EXPERIMENT_NAMES) -> dict
     """Stored results under ``out_dir`` (no config check), for re-rendering a report."""
     import json
 
-    from eval.experiments.base import result_path
+    from wncs_apps.eval.experiments.base import result_path
 
     out: dict[str, ExperimentResult] = {}
     for n in names:

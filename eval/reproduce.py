@@ -14,11 +14,11 @@ unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
 a couple of simulations per method); and ``report.md``. While it runs, the folder holds
 ``.reproduce.lock``: a second run into the same folder refuses in one line (exit 2).
 
-``--executor ray`` runs the closed-loop runs as Ray tasks (:mod:`eval.executor`; same
+``--executor ray`` runs the closed-loop runs as Ray tasks (:mod:`wncs_apps.eval.executor`; same
 numbers as ``local``). ``--seeds R`` runs every experiment at seeds s, s+1, ..., s+R-1
 (s the preset's seed): the first in DIR itself, as with R = 1, the others in
 ``DIR/seeds/seed-<k>/`` (sharing ``_evaluations/``); the report adds mean and 95%
-t-intervals across seeds (:func:`eval.report.seed_section`).
+t-intervals across seeds (:func:`wncs_apps.eval.report.seed_section`).
 """
 
 from __future__ import annotations
@@ -32,11 +32,11 @@ import traceback
 from pathlib import Path
 from typing import Any, Sequence
 
-from eval.experiments import EXPERIMENT_NAMES, experiment_module
-from eval.experiments import base
-from eval.presets import PRESET_NAMES, experiment_config, recording_settings
-from eval.experiments.total_cost import eval_settings
-from eval.report import ReportInputs, write_report
+from wncs_apps.eval.experiments import EXPERIMENT_NAMES, experiment_module
+from wncs_apps.eval.experiments import base
+from wncs_apps.eval.presets import PRESET_NAMES, experiment_config, recording_settings
+from wncs_apps.eval.experiments.total_cost import eval_settings
+from wncs_apps.eval.report import ReportInputs, write_report
 from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=1, metavar="R",
                         help="run every experiment at R consecutive seeds; the report gives mean and "
                              "95%% t-intervals across them (default 1)")
-    from eval.executor import add_executor_arguments
+    from wncs_apps.eval.executor import add_executor_arguments
 
     add_executor_arguments(parser)
 
@@ -161,7 +161,7 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
               executor: Any = None, seeds: int = 1, block_sims: int | None = None) -> ReportInputs:
     """Run (or load) the experiments and write the report; returns what the report shows.
 
-    ``executor`` (:mod:`eval.executor`; None: in this process) runs the closed-loop
+    ``executor`` (:mod:`wncs_apps.eval.executor`; None: in this process) runs the closed-loop
     runs; ``seeds`` R >= 1 runs each experiment at R consecutive seeds (module docstring).
     """
     check_int("--seeds", seeds, 1)
@@ -244,7 +244,7 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``wncs reproduce``; 0 if every experiment ran, 1 if some failed."""
     names = parse_only(args.only)
-    from eval.executor import make_executor
+    from wncs_apps.eval.executor import make_executor
 
     check_int("--seeds", args.seeds, 1)
     executor = make_executor(args.executor, args.address, args.workers) if args.executor != "local" else None

@@ -33,8 +33,8 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from eval.executor import add_executor_arguments, make_executor
-from eval.experiments import base
+from wncs_apps.eval.executor import add_executor_arguments, make_executor
+from wncs_apps.eval.experiments import base
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, resolve_checkpoints
 from wncs_mj.validation import check_int

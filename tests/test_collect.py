@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from training.collect import (PRESETS, CollectConfig, collect, load_dataset, preset,
+from wncs_apps.training.collect import (PRESETS, CollectConfig, collect, load_dataset, preset,
                               random_actions, save_dataset)
 from wncs_mj.errors import ConfigError, DatasetError
 from wncs_mj.plants import load_plant

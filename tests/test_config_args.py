@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from eval.evaluate import add_arguments, config_from_args
+from wncs_apps.eval.evaluate import add_arguments, config_from_args
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args, field_docs
 from wncs_mj.loop import EvaluationConfig
 

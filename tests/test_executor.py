@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eval.executor import LocalExecutor, make_executor, split_blocks
-from eval.experiments import base
-from eval.report import seed_section, t_interval
-from eval.sweep import expand_grid, read_grid, sweep
+from wncs_apps.eval.executor import LocalExecutor, make_executor, split_blocks
+from wncs_apps.eval.experiments import base
+from wncs_apps.eval.report import seed_section, t_interval
+from wncs_apps.eval.sweep import expand_grid, read_grid, sweep
 from wncs_mj.cli import main
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, run_evaluation
@@ -84,7 +84,7 @@ def test_ray_missing_is_a_one_line_error(monkeypatch: pytest.MonkeyPatch) -> Non
 
 def test_local_and_ray_give_identical_metrics_for_a_tiny_grid(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
-    from eval.executor import RayExecutor
+    from wncs_apps.eval.executor import RayExecutor
 
     grid = {"plant": "double_pendulum_cubic", "methods": ["oracle", "proposed"], "snr_db": [10.0, 30.0],
             "sims": 5, "steps": 20}
@@ -129,7 +129,7 @@ def test_sweep_rerun_skips_finished_points(tmp_path: Path, monkeypatch: pytest.M
     def boom(*a: object, **k: object) -> None:
         raise AssertionError("a finished point ran again")
 
-    monkeypatch.setattr("eval.executor.run_block", boom)
+    monkeypatch.setattr("wncs_apps.eval.executor.run_block", boom)
     rows2, loaded2 = sweep({**grid, "kappa": [3.0, 10.0]}, tmp_path, seeds=2, progress=False)
     assert loaded2 == 4 and (tmp_path / "results.csv").read_bytes() == before
 

@@ -15,8 +15,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from eval.experiments import EXPERIMENT_NAMES, base, experiment_module  # noqa: E402
-from eval.presets import POWER_PATH_LOSS_DB, experiment_config  # noqa: E402
+from wncs_apps.eval.experiments import EXPERIMENT_NAMES, base, experiment_module  # noqa: E402
+from wncs_apps.eval.presets import POWER_PATH_LOSS_DB, experiment_config  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 
 EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
@@ -42,7 +42,7 @@ TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting"}
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory):
-    from eval.reproduce import reproduce
+    from wncs_apps.eval.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("reproduce-tiny")
     inputs = reproduce("tiny", out, progress=False)
@@ -96,7 +96,7 @@ def test_report_lists_every_experiment_under_its_label(tiny_run) -> None:
 
 
 def test_rerun_skips_finished_and_changed_config_reruns(tiny_run) -> None:
-    from eval.reproduce import reproduce
+    from wncs_apps.eval.reproduce import reproduce
 
     out, first = tiny_run
     mtimes = {p: p.stat().st_mtime_ns for p in out.glob("*.csv")}
@@ -116,7 +116,7 @@ def test_rerun_skips_finished_and_changed_config_reruns(tiny_run) -> None:
 
 
 def test_power_sweep_matches_channel_formula(tiny_run) -> None:
-    from eval.experiments.power_sweep import least_power_w
+    from wncs_apps.eval.experiments.power_sweep import least_power_w
 
     out, inputs = tiny_run
     rows = inputs.results["battery_usage_k"].tables["battery_usage_k"]
@@ -241,8 +241,8 @@ def test_csv_write_is_all_or_nothing(tmp_path: Path) -> None:
 
 
 def test_headline_recording_is_complete(tiny_run) -> None:
-    from eval.presets import recording_settings
-    from eval.reproduce import RECORDING_NAME
+    from wncs_apps.eval.presets import recording_settings
+    from wncs_apps.eval.reproduce import RECORDING_NAME
     from wncs_mj.recording import summarize_recording
 
     out, inputs = tiny_run

@@ -16,15 +16,15 @@ import pytest  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from eval import figures as F  # noqa: E402
-from eval.experiments import (battery_usage_k, battery_usage_snr, consecutive_ca_failure,  # noqa: E402
+from wncs_apps.eval import figures as F  # noqa: E402
+from wncs_apps.eval.experiments import (battery_usage_k, battery_usage_snr, consecutive_ca_failure,  # noqa: E402
                               poly_error_vs_real_error, stat_no_of_a, total_cost, totalcost_k)
 
 
 
 def _cfg(cls: type, **settings: object) -> object:
     """An experiment Config from flat settings (loop settings go into its evaluation)."""
-    from eval.experiments.base import with_evaluation
+    from wncs_apps.eval.experiments.base import with_evaluation
 
     return with_evaluation(cls, settings)
 
@@ -216,7 +216,7 @@ def test_redraw_from_stored_results(tmp_path) -> None:
 
     cfg = _cfg(totalcost_k.Config, snr_dbs=(20.0, 40.0), sims=2)
     rows = _sweep_rows("kappa", cfg.kappas, cfg.snr_dbs)
-    from eval.experiments import base
+    from wncs_apps.eval.experiments import base
 
     (tmp_path / "totalcost_k.result.json").write_text(json.dumps(
         {"config": base.config_dict(cfg), "tables": {"totalcost_k": rows}}))

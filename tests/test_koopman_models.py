@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from training.presets import TrainConfig
-from training.train import train
+from wncs_apps.training.presets import TrainConfig
+from wncs_apps.training.train import train
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.koopman.checkpoint import load_checkpoint, save_checkpoint
 from wncs_mj.koopman.models import MODEL_KINDS, KoopmanConfig, KoopmanModel

@@ -19,7 +19,7 @@ from wncs_mj.errors import CheckpointError, DatasetError, PlantError
 from wncs_mj.plants import load_plant, registered_plants
 from wncs_mj.plants.equilibrium import EQUILIBRIUM_SEARCH_RADIUS
 from wncs_mj.plants.spec import SPEC_KEYS
-from training.collect import collect, load_dataset, save_dataset
+from wncs_apps.training.collect import collect, load_dataset, save_dataset
 
 SUITE = Path(dm_control.__file__).resolve().parent / "suite"
 DM_PLANTS = [SUITE / "cartpole.xml", SUITE / "pendulum.xml", SUITE / "acrobot.xml"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from eval import replay as replay_cmd
+from wncs_apps.eval import replay as replay_cmd
 from wncs_mj.cli import main
 from wncs_mj.errors import WncsError
 from wncs_mj.plants import load_plant

@@ -6,10 +6,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from eval.experiments import EXPERIMENT_NAMES
-from eval.experiments.base import ExperimentResult, result_path
-from eval.paper_numbers import PAPER_CLAIMS, PAPER_NUMBERS, match_verdicts
-from eval.report import ReportInputs, render
+from wncs_apps.eval.experiments import EXPERIMENT_NAMES
+from wncs_apps.eval.experiments.base import ExperimentResult, result_path
+from wncs_apps.eval.paper_numbers import PAPER_CLAIMS, PAPER_NUMBERS, match_verdicts
+from wncs_apps.eval.report import ReportInputs, render
 
 
 def _result(name: str, verdicts: list[str], skipped: bool) -> ExperimentResult:

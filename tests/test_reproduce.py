@@ -9,8 +9,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from eval.experiments import EXPERIMENT_NAMES  # noqa: E402
-from eval.reproduce import parse_only  # noqa: E402
+from wncs_apps.eval.experiments import EXPERIMENT_NAMES  # noqa: E402
+from wncs_apps.eval.reproduce import parse_only  # noqa: E402
 from wncs_mj.cli import main  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 
@@ -56,7 +56,7 @@ def test_only_runs_the_named_experiment(tmp_path: Path, capsys) -> None:
 
 
 def test_only_keeps_other_finished_results_in_the_report(tmp_path: Path) -> None:
-    from eval.reproduce import reproduce
+    from wncs_apps.eval.reproduce import reproduce
 
     out = tmp_path / "run"
     reproduce("tiny", out, only=("battery_usage_k",), progress=False, recording=False)
@@ -82,8 +82,8 @@ def test_headline_recording_holds_every_learned_methods_real_checkpoint_hash(
     controller was loaded from (meta.json's model_sha256), never ``unknown``."""
     import json
 
-    import eval.reproduce as reproduce_mod
-    from eval.presets import experiment_config
+    import wncs_apps.eval.reproduce as reproduce_mod
+    from wncs_apps.eval.presets import experiment_config
     from test_recording import read_rrd
     from wncs_mj import CHECKPOINTS_DIR
     from wncs_mj.control.registry import LEARNED_METHODS

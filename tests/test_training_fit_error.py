@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from training.fit_error import fit_and_store
+from wncs_apps.training.fit_error import fit_and_store
 from wncs_mj.koopman.error_model import sample_prediction_errors, sample_x_last
 from wncs_mj.control.koopman_lqr import KoopmanLQRController, load_error_model
 from wncs_mj.errors import ConfigError
@@ -103,7 +103,7 @@ def test_a_checkpoint_finds_its_own_file_before_a_registered_plant_of_the_same_n
     """dm_control's ``cartpole.xml`` shares the shipped cartpole's name: the identity decides."""
     import dm_control
 
-    from training.fit_error import plant_of_checkpoint
+    from wncs_apps.training.fit_error import plant_of_checkpoint
 
     xml = Path(dm_control.__file__).parent / "suite" / "cartpole.xml"
     outside = load_plant(str(xml))

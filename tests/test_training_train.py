@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from training.presets import TrainConfig, preset
-from training.train import train, window_index
+from wncs_apps.training.presets import TrainConfig, preset
+from wncs_apps.training.train import train, window_index
 from wncs_mj.cli import main
 from wncs_mj.errors import CheckpointError, ConfigError, DatasetError
 
@@ -106,7 +106,7 @@ def test_cli_non_positive_horizon_or_epochs(tmp_path, capsys, flag) -> None:
 
 
 def test_cli_data_from_another_plant_is_refused(tmp_path, capsys) -> None:
-    from training.collect import collect, save_dataset
+    from wncs_apps.training.collect import collect, save_dataset
     from wncs_mj.plants import load_plant
 
     ds = collect(load_plant("cartpole"), 20, 12, seed=0, progress=False)
@@ -134,7 +134,7 @@ def _state_dict(directory) -> dict[str, torch.Tensor]:
 
 
 def test_device_cpu_and_auto_without_cuda(tmp_path, monkeypatch) -> None:
-    from training.train import resolve_device
+    from wncs_apps.training.train import resolve_device
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert resolve_device("cpu") == torch.device("cpu")
@@ -164,8 +164,8 @@ def test_cli_cuda_absent_is_one_line(tmp_path, capsys, monkeypatch) -> None:
 
 
 def test_cli_threads_default_to_the_available_cores(tmp_path) -> None:
-    from training.collect import collect, save_dataset
-    from training.train import available_cores
+    from wncs_apps.training.collect import collect, save_dataset
+    from wncs_apps.training.train import available_cores
     from wncs_mj.plants import load_plant
 
     ds = collect(load_plant("cartpole"), 20, 12, seed=0, progress=False)
@@ -231,7 +231,7 @@ def test_cuda_training_is_deterministic_and_loads_on_cpu(tmp_path) -> None:
 
 
 def test_train_all_runs_one_process_per_pair(tmp_path, capsys) -> None:
-    from training.train_all import main as train_all_main
+    from wncs_apps.training.train_all import main as train_all_main
 
     rc = train_all_main(["--preset", "quick", "--out", str(tmp_path / "ck"), "--jobs", "2", "--threads", "1",
                          "--device", "cpu", "--plants", "cartpole", "--models", "dkuc,dkac", "--epochs", "1",
@@ -247,7 +247,7 @@ def test_train_all_runs_one_process_per_pair(tmp_path, capsys) -> None:
 
 
 def test_train_all_resumes_and_refuses_bad_settings(tmp_path, capsys, monkeypatch) -> None:
-    from training.train_all import TrainAllConfig, main as train_all_main, train_command
+    from wncs_apps.training.train_all import TrainAllConfig, main as train_all_main, train_command
 
     cfg = TrainAllConfig(("cartpole",), ("dkuc",), "quick", tmp_path, 1, 1, "cpu", 0, tmp_path / "logs")
     assert "--resume" not in train_command(cfg, "cartpole", "dkuc")

@@ -34,7 +34,7 @@ jobs_list() { for p in $PLANTS; do for m in $MODELS; do echo "$p $m"; done; done
 # A run that was interrupted (its resume.pt exists) continues where it stopped (--resume
 # gives exactly the uninterrupted result). --threads 1 --device cpu: the CPU result bits
 # depend on the thread count, and these are the settings the shipped checkpoints used.
-python -m training.train_all --preset quick --seed 0 --out "$OUT_ROOT" --jobs "$JOBS" \
+python -m wncs_apps.training.train_all --preset quick --seed 0 --out "$OUT_ROOT" --jobs "$JOBS" \
   --device cpu --threads 1 --plants "${PLANTS// /,}" --models "${MODELS// /,}" --log-dir "$LOG_DIR"
 
 # 2. prediction-error model (each: wncs fit-error --checkpoint checkpoints/P/M --samples 100000 --max-beta 30 --seed 0;

@@ -5,7 +5,7 @@
 
 Data. ``--data`` loads a dataset (training.collect format; refused if it was collected on
 another plant). Without it the preset's ``n_trajectories x n_steps`` are collected with
-``training.collect.collect``. Training windows are all (trajectory, start) pairs whose
+``wncs_apps.training.collect.collect``. Training windows are all (trajectory, start) pairs whose
 N_p + 1 states are finite; a share ``val_fraction`` of the trajectories is held out.
 
 Loss (per window of N_p steps, open-loop from the window's first state):
@@ -58,7 +58,7 @@ from wncs_mj.koopman.checkpoint import (
     sha256_file,
 )
 from wncs_mj.koopman.models import MODEL_KINDS, KoopmanConfig, KoopmanModel
-from training.presets import PRESETS, TrainConfig, preset
+from wncs_apps.training.presets import PRESETS, TrainConfig, preset
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec, dataset_bytes
 
 FIGURE_FILE = "training.png"
@@ -577,7 +577,7 @@ def run(args: argparse.Namespace) -> int:
     plant = load_plant(args.plant)
     config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
     if args.data is None:
-        from training.collect import CollectConfig, collect_bytes
+        from wncs_apps.training.collect import CollectConfig, collect_bytes
 
         cc = CollectConfig(n_trajectories=config.n_trajectories, n_steps=config.n_steps)
         check_fits_in_memory(
@@ -587,17 +587,17 @@ def run(args: argparse.Namespace) -> int:
                                                      plant.state_dim, plant.control_dim) // 2)
     torch.set_num_threads(args.threads if args.threads is not None else available_cores())
     if args.data is not None:
-        from training.collect import load_dataset
+        from wncs_apps.training.collect import load_dataset
 
         ds = load_dataset(args.data, plant=plant)
         data_sha = sha256_file(args.data)
     else:
-        from training.collect import collect
+        from wncs_apps.training.collect import collect
 
         ds = collect(plant, config.n_trajectories, config.n_steps, config.collect_seed, progress=not args.no_progress)
         data_sha = dataset_sha256(ds.states, ds.actions)
         if args.save_data:
-            from training.collect import save_dataset
+            from wncs_apps.training.collect import save_dataset
 
             save_dataset(args.save_data, ds)
     meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)

@@ -1,6 +1,6 @@
 """Train several (plant, model) pairs as parallel tasks: one ``wncs train`` process each.
 
-    python -m training.train_all --preset paper --out checkpoints_paper [--jobs N] [--device auto]
+    python -m wncs_apps.training.train_all --preset paper --out checkpoints_paper [--jobs N] [--device auto]
         [--threads T] [--plants P1,P2] [--models proposed,dkac,dkuc] [--seed 0] [--epochs E] [--log-dir DIR]
 
 At most ``--jobs`` processes run at once (``concurrent.futures`` over subprocesses; no
@@ -23,8 +23,8 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from training.presets import PRESETS
-from training.train import DEVICES, available_cores, resolve_device
+from wncs_apps.training.presets import PRESETS
+from wncs_apps.training.train import DEVICES, available_cores, resolve_device
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.koopman.checkpoint import RESUME_FILE
 from wncs_mj.koopman.models import MODEL_KINDS
@@ -119,7 +119,7 @@ def train_all(cfg: TrainAllConfig) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m training.train_all", description=__doc__.splitlines()[0],
+    ap = argparse.ArgumentParser(prog="python -m wncs_apps.training.train_all", description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--preset", default="quick", help=f"training preset ({', '.join(sorted(PRESETS))})")
     ap.add_argument("--out", required=True, help="output root: OUT/<plant>/<model>/")

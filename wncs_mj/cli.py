@@ -16,14 +16,14 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "plants": ("training.plants_cmd", "list the registered plants"),
-    "collect": ("training.collect", "collect random-action rollouts into a dataset"),
-    "train": ("training.train", "train a deep-Koopman model"),
-    "fit-error": ("training.fit_error", "fit the polynomial prediction-error model"),
-    "evaluate": ("eval.evaluate", "run the batched closed-loop evaluation"),
-    "replay": ("eval.replay", "open a .rrd recording"),
-    "reproduce": ("eval.reproduce", "run the paper's experiments and write the report"),
-    "sweep": ("eval.sweep", "run a grid of evaluate settings (x seeds) into one CSV, on an executor"),
+    "plants": ("wncs_apps.training.plants_cmd", "list the registered plants"),
+    "collect": ("wncs_apps.training.collect", "collect random-action rollouts into a dataset"),
+    "train": ("wncs_apps.training.train", "train a deep-Koopman model"),
+    "fit-error": ("wncs_apps.training.fit_error", "fit the polynomial prediction-error model"),
+    "evaluate": ("wncs_apps.eval.evaluate", "run the batched closed-loop evaluation"),
+    "replay": ("wncs_apps.eval.replay", "open a .rrd recording"),
+    "reproduce": ("wncs_apps.eval.reproduce", "run the paper's experiments and write the report"),
+    "sweep": ("wncs_apps.eval.sweep", "run a grid of evaluate settings (x seeds) into one CSV, on an executor"),
 }
 
 

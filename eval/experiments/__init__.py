@@ -4,7 +4,7 @@ Each module defines ``NAME`` (the paper's figure/table label), ``TITLE``, a froz
 ``Config`` dataclass, ``checkpoints_read(config)`` and
 ``run(config, out_dir, progress) -> ExperimentResult`` writing a CSV and a PNG.
 Sizes for the presets (``tiny`` for tests, ``quick``, ``paper``) are data in
-:mod:`eval.presets`.
+:mod:`wncs_apps.eval.presets`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def experiment_module(name: str) -> ModuleType:
     """The module of a registered experiment; ConfigError naming the valid ones."""
     if name not in EXPERIMENT_NAMES:
         raise ConfigError(f"unknown experiment {name!r}: valid names are {', '.join(EXPERIMENT_NAMES)}")
-    return importlib.import_module(f"eval.experiments.{name}")
+    return importlib.import_module(f"wncs_apps.eval.experiments.{name}")
 
 
 def registry() -> dict[str, ModuleType]:

@@ -57,7 +57,7 @@ class ExperimentResult:
         files: file role -> file name relative to the output folder ("csv:<table>",
             "png:<figure>").
         summary: flat key -> number/string: the values the report quotes (keys match
-            :mod:`eval.paper_numbers` where the paper prints the same quantity).
+            :mod:`wncs_apps.eval.paper_numbers` where the paper prints the same quantity).
         verdicts: plain sentences: does the paper's claim hold here, and why not.
         notes: settings the reader needs (path loss used, sizes, substitutions).
         elapsed_s: wall time of the computation in s.
@@ -418,10 +418,10 @@ class EvaluationCache:
         refresh: recompute every cached run once (``--force``): a stored run is used
             only if this cache computed it.
         fresh: keys computed by this cache (filled by :func:`evaluate`).
-        executor: where closed-loop runs execute (:mod:`eval.executor`; None: in this
+        executor: where closed-loop runs execute (:mod:`wncs_apps.eval.executor`; None: in this
             process, today's single call per evaluation).
         block_sims: simulations per block (None: one block per method; part of the
-            cache key when set, see :mod:`eval.executor`).
+            cache key when set, see :mod:`wncs_apps.eval.executor`).
     """
 
     folder: Path | None
@@ -507,7 +507,7 @@ def _store(path: Path | None, key: str, cfg: EvaluationConfig, out: Mapping[str,
 def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationCache,
                   progress: bool, require: Sequence[str] = ()) -> list[dict[str, dict[str, Any]]]:
     """:func:`evaluate` of several points at once: the uncached ones are split into
-    blocks (point x method x simulations, :func:`eval.executor.split_blocks`) and handed
+    blocks (point x method x simulations, :func:`wncs_apps.eval.executor.split_blocks`) and handed
     to ``cache.executor`` together (None: the local executor), then merged and cached
     by this process. One progress bar counts finished simulations across workers.
     Equal settings are run once. Returns one summary per entry, in order. ``require``:
@@ -515,7 +515,7 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
     """
     from tqdm.auto import tqdm
 
-    from eval.executor import LocalExecutor, split_blocks
+    from wncs_apps.eval.executor import LocalExecutor, split_blocks
     from wncs_mj.loop import merge_results
 
     cfgs = [EvaluationConfig(**s) for s in settings_list]

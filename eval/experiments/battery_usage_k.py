@@ -5,7 +5,7 @@ Paper Sec. V-B-6: cubic double pendulum, outage threshold 1e-3; "lower Rician fa
 such as kappa = 3 require significantly more transmission power than ... kappa = 10
 in each SNR", reaching "up to 1 W". Quantities as in battery_usage_snr: per-packet
 power p_SC (W) and battery energy on SC transmissions per simulation (J); see
-:mod:`eval.experiments.power_sweep`.
+:mod:`wncs_apps.eval.experiments.power_sweep`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from eval.experiments import base, power_sweep
+from wncs_apps.eval.experiments import base, power_sweep
 
 NAME = "battery_usage_k"
 TITLE = "SC per-packet power and transmission energy vs SNR threshold, per Rician factor"

@@ -7,7 +7,7 @@ nearly constant ... up to around 20 dB ... beyond 25 dB the power consumption be
 to increase". Which quantity: the figure's y-axis is "battery power usage for SC
 transmission"; we plot the battery energy spent on SC transmissions per simulation
 (sum_t a_t p_SC, J) and, beside it, the per-packet power p_SC (W). See
-:mod:`eval.experiments.power_sweep` for definitions and the path loss.
+:mod:`wncs_apps.eval.experiments.power_sweep` for definitions and the path loss.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from eval.experiments import base, power_sweep
+from wncs_apps.eval.experiments import base, power_sweep
 
 NAME = "battery_usage_snr"
 TITLE = "SC transmission energy and per-packet power vs SNR threshold, per delta"

@@ -16,8 +16,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval import figures
-from eval.experiments import base
+from wncs_apps.eval import figures
+from wncs_apps.eval.experiments import base
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import EvaluationConfig
 
@@ -184,7 +184,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     """(a) the paper's control cost (J on the controller's belief) against K: mean and
     10th-90th percentile band over simulations; (b) the cost on the true state (mean);
     (c) the stabilised fraction, as steps. The dotted line marks K = N_c."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     fig, axes = F.figure(3, width=4.0, height=3.4)
     stab: dict[str, list[float]] = {}

@@ -3,7 +3,7 @@ and the real against the approximated prediction error for AoI beta = 5, 10, 15,
 
 Paper Sec. V-B-1: degrees 1, 2, 3 are compared by E - E_hat over AoI 1..30 on the
 double pendulum; degree 2 is "the most accurate" and is used. Here: fresh samples from
-``training.fit_error.sample_prediction_errors`` with the shipped checkpoint's
+``wncs_apps.training.fit_error.sample_prediction_errors`` with the shipped checkpoint's
 controller (open-loop prediction under the planned actions against MuJoCo), the
 held-out RMSE of each degree (``fit_error_model`` on the fresh samples), and the
 shipped error model's E_hat beside the measured E at the chosen AoI values.
@@ -19,8 +19,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval import figures
-from eval.experiments import base
+from wncs_apps.eval import figures
+from wncs_apps.eval.experiments import base
 from wncs_mj.control.registry import METHODS
 
 NAME = "poly_error_vs_real_error"
@@ -91,7 +91,7 @@ def _as_arrays(samples: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sample, compare degrees, write the CSVs and the figure (see module docstring)."""
-    from training.fit_error import sample_prediction_errors
+    from wncs_apps.training.fit_error import sample_prediction_errors
     from wncs_mj.control.base import build_controller
     from wncs_mj.koopman.error_model import fit_error_model
     from wncs_mj.plants import load_plant
@@ -218,7 +218,7 @@ def _figure(rows: list[base.Row], deg_rows: list[base.Row], config: Config) -> "
     """(a) held-out RMSE of each degree above the best one (%), with its spread over
     random splits and the selection tolerance; then, per AoI, the real error E against
     ||x_last|| (saturated plans in their own colour) and the shipped model's E_hat."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     betas = sorted({int(r["beta"]) for r in rows})
     fig, axes = F.figure(len(betas) + 1, width=3.3, height=3.3)

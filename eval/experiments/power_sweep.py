@@ -23,8 +23,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from eval import figures
-from eval.experiments import base
+from wncs_apps.eval import figures
+from wncs_apps.eval.experiments import base
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import EvaluationConfig
 
@@ -176,7 +176,7 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
         rows: the sweep's rows (:func:`sweep`); param: ``"delta"`` or ``"kappa"``;
         values: the swept values in legend order; symbol: mathtext of the parameter.
     """
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     fig, axes = F.figure(3, width=4.2, height=3.5)
     ax1, ax2, ax3 = axes

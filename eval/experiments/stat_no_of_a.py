@@ -22,7 +22,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval.experiments import base
+from wncs_apps.eval.experiments import base
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import CA_FEEDBACK_MODES, EvaluationConfig
 
@@ -279,7 +279,7 @@ def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "")
 
 def _paper(outage: float, what: str = "sc_per_1000_steps") -> float:
     """The paper's printed value for this outage threshold (NaN where it prints none)."""
-    from eval.paper_numbers import paper_numbers_for
+    from wncs_apps.eval.paper_numbers import paper_numbers_for
 
     for p in paper_numbers_for(NAME):
         if p.key == f"{_key(outage)}/{what}":
@@ -297,7 +297,7 @@ def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
     """The table as four panels against the outage threshold (log axis): peak AoI mean
     (steps) and variance (steps^2), SC transmissions per 1000 steps, and the diverged and
     stabilised fractions; the paper's printed values as hollow markers."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     rows = sorted(table, key=lambda r: r["outage"])
     o = np.array([r["outage"] for r in rows], float)
@@ -332,7 +332,7 @@ def _time_figure(window: list[base.Row], per_step: list[base.Row], config: Confi
     about six peak-AoI periods, its transmissions marked on the curve (filled: delivered,
     cross: lost in a fade) and its divergence step. Without the window table (an older
     result) it falls back to the share of simulations transmitting per step."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     src = window or per_step
     outs = sorted({r["outage"] for r in src})

@@ -19,8 +19,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval import figures
-from eval.experiments import base
+from wncs_apps.eval import figures
+from wncs_apps.eval.experiments import base
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 from wncs_mj.loop import CLIP_MODES, EvaluationConfig
@@ -356,7 +356,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     (b) the same for our references, (c) the time-averaged cost on the true state and
     (d) the stabilised fraction. Markers: mean over simulations; bars: 10th-90th
     percentile of the per-simulation value (where the CSV carries it)."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     # x categories: (plant, setting); a row's method label is "<method>[@<setting>]"
     def split(r: base.Row) -> tuple[tuple[str, str], str]:

@@ -15,8 +15,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eval import figures
-from eval.experiments import base, battery_usage_k, power_sweep
+from wncs_apps.eval import figures
+from wncs_apps.eval.experiments import base, battery_usage_k, power_sweep
 
 NAME = "totalcost_k"
 TITLE = "Log total cost vs SNR threshold, per Rician factor"
@@ -108,7 +108,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     """(a) the paper's total cost (J on the belief + lambda a_t; log): mean and 10th-90th
     percentile band; (b) the cost on the true state (mean, log); (c) the stabilised,
     battery-empty and diverged fractions as steps, per Rician factor."""
-    from eval import figures as F
+    from wncs_apps.eval import figures as F
 
     fig, axes = F.figure(3, width=4.2, height=3.5)
     snr_all = sorted({r["snr_db"] for r in rows})

@@ -10,7 +10,7 @@ Per control step t and for every simulation (vectorised):
    beta - 1 prediction steps), x_last the last state the controller received (at t = 0
    the initial state). The norm is taken of the deviation from the
    target because that is what the error models are fitted on
-   (``training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
+   (``wncs_apps.training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
    where it equals the paper's ||x_{t - beta_t}||.
 2. SC link: delivered_t = a_t and p_SC |h_SC,t|^2 >= gamma0 N0 W L (fresh fading).
 3. Sensor update (battery, AoI, queue; :class:`wncs_mj.wireless.Sensor`).
