@@ -58,11 +58,11 @@ def paper_sim_steps() -> tuple[int, int]:
     seen: dict[str, int] = {}
     real = base.evaluate
 
-    def counting(settings, cache, progress, on_block=None):  # type: ignore[no-untyped-def]
+    def counting(settings, cache, progress, on_block=None, **kwargs):  # type: ignore[no-untyped-def]
         cfg = base.EvaluationConfig(**settings)
         seen[base.stable_hash(cfg.to_dict())] = cfg.sims * cfg.steps * len(cfg.methods)
         small = dict(settings, sims=1, steps=min(cfg.steps, 100))
-        return real(small, cache, False, on_block)
+        return real(small, cache, False, on_block, **kwargs)
 
     base.evaluate = counting  # type: ignore[assignment]
     try:
