@@ -61,6 +61,11 @@ from wncs_mj.loop import EvaluationConfig, link_setup, prepare_evaluation, run_e
 from wncs_mj.loop.closed_loop import controller_rng, single_thread_torch  # noqa: E402
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
+BENCH_CLIP = "monotone"
+"""The bench times a loop that holds its plants: under the default ``clip="range"`` the cubic
+pendulum's simulations diverge within steps and are frozen, and a frozen simulation costs
+no physics, which would flatter every ratio."""
+
 TARGET_VS_RAW = 3.0
 TARGET_SCHEDULER = 1000.0
 TARGET_VS_ROLLOUT_1000 = 2.0
@@ -227,9 +232,10 @@ class LoopTiming:
 
 def timed_loop(plant, method: str, sims: int, steps: int, seed: int, progress: bool) -> LoopTiming:
     """Run one method's closed loop with timed controller and plant (module docstring)."""
-    ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=sims, steps=steps, seed=seed)
+    ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=sims, steps=steps, seed=seed,
+                          clip=BENCH_CLIP)
     ctrl = _Timed(build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
-                                   controller_rng(ev.seed, method)), ("reset", "observe", "plan", "advance"))
+                                   controller_rng(ev.seed, method), clip=ev.clip), ("reset", "observe", "plan", "advance"))
     timed_plant = _Timed(plant, ("step",))
     res = run_evaluation(prepare_evaluation(ev, plant=timed_plant, controllers={method: ctrl}), progress=progress)
     tr = res.traces[method]
@@ -302,7 +308,8 @@ def main() -> None:
         print(f"note: no {method} checkpoint at {checkpoint_dir(plant_checkpoints(None, plant.name), method)}; "
               f"benchmarking the {REFERENCE_METHODS[0]} controller instead")
         method = REFERENCE_METHODS[0]
-    ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed)
+    ev = EvaluationConfig(plant=cfg.plant, methods=(method,), sims=cfg.sims, steps=cfg.steps, seed=cfg.seed,
+                          clip=BENCH_CLIP)
     run_evaluation(prepare_evaluation(EvaluationConfig(plant=cfg.plant, methods=(method,), sims=2, steps=5),
                                       plant=plant), progress=False)  # warm-up (imports, thread pool)
     if do_scaling:
