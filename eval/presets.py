@@ -14,8 +14,8 @@ totalcost_k) is POWER_PATH_LOSS_DB: the loss at which the least per-packet SC po
 kappa = 3 at 40 dB and outage 1e-3 (the paper's most demanding point) equals the 1 J
 battery, i.e. 10 log10(1 W / 7.724e-5 W) = 41.12 dB with the paper's N0 = -168 dBm/Hz
 and W = 2.4 GHz. With the paper's own parameters (0 dB) the powers are 3.4e-8 W at
-20 dB and kappa 10, far below the paper's up-to-1 W figures (DESIGN.md, "Wireless
-layer"), and the 1 J battery could never run out.
+20 dB and kappa 10, far below the paper's up-to-1 W figures (README, "Reproducing the paper"; the
+report's transmit-power finding), and the 1 J battery could never run out.
 """
 
 from __future__ import annotations
