@@ -579,6 +579,15 @@ DELTA_RULE = ("delta on the model's scale: E_hat(m, beta = V/2) of the evaluated
 """The rule :func:`model_scale_deltas` applies, for notes."""
 
 
+def delta_columns(run: Mapping[str, Any], delta: float, names: Mapping[str, str]) -> dict[str, Any]:
+    """One run's quantities as side-by-side columns ``<column>@delta=<delta:.3g>``.
+
+    ``names`` maps each column name to the key it is read from in ``run``.
+    """
+    tag = f"@delta={delta:.3g}"
+    return {f"{column}{tag}": run[key] for column, key in names.items()}
+
+
 def model_scale_deltas(settings: Mapping[str, Any], method: str, multiples: Sequence[float],
                        cache: EvaluationCache, progress: bool) -> tuple[list[float], float, float]:
     """delta values on the error model's own scale (:data:`DELTA_RULE`).

@@ -56,11 +56,9 @@ def _side_by_side(rows: list[base.Row], deltas: tuple[float, ...]) -> list[base.
         row: base.Row = {"snr_db": snr}
         for d in deltas:
             r = next(x for x in rows if x["snr_db"] == snr and x["delta"] == d)
-            tag = f"@delta={d:.3g}"
-            row[f"sc_energy_j{tag}"] = r["sc_energy_j"]
-            row[f"sc_tx{tag}"] = r["sc_transmissions"]
-            row[f"error_bound{tag}"] = r["error_bound_share"]
-            row[f"nonaffine{tag}"] = r["nonaffine_share"]
+            row.update(base.delta_columns(r, d, {"sc_energy_j": "sc_energy_j", "sc_tx": "sc_transmissions",
+                                                 "error_bound": "error_bound_share",
+                                                 "nonaffine": "nonaffine_share"}))
         out.append(row)
     return out
 

@@ -214,12 +214,11 @@ def _side_by_side(table: list[base.Row], rows_d: list[base.Row], paper_delta: fl
         row: base.Row = {"outage": r0["outage"]}
         runs = [(paper_delta, r0)] + [(r["delta"], r) for r in rows_d if r["outage"] == r0["outage"]]
         for d, r in runs:
-            tag = f"@delta={d:.3g}"
-            row[f"sc_per_1000{tag}"] = r["sc_per_1000_steps"]
-            row[f"sc_per_1000_se{tag}"] = r["sc_per_1000_steps_se"]
-            row[f"error_bound{tag}"] = r["error_bound_share"]
-            row[f"nonaffine{tag}"] = r["nonaffine_share"]
-            row[f"diverged{tag}"] = r["diverged_fraction"]
+            row.update(base.delta_columns(r, d, {"sc_per_1000": "sc_per_1000_steps",
+                                                 "sc_per_1000_se": "sc_per_1000_steps_se",
+                                                 "error_bound": "error_bound_share",
+                                                 "nonaffine": "nonaffine_share",
+                                                 "diverged": "diverged_fraction"}))
         out.append(row)
     return out
 
