@@ -1,5 +1,9 @@
 """The batched closed-loop evaluation: N simulations in lockstep, one method at a time.
 
+The step itself is :class:`wncs_mj.loop.stepper.LoopStepper` (the scheduler sits between
+its two calls, so that :mod:`wncs_mj.loop.multi_loop` can put one joint scheduler over
+several loops there); this module builds the setup, runs it and merges blocks.
+
 Per control step t and for every simulation (vectorised):
 
 1. Scheduler (exact drift-plus-penalty, :class:`wncs_mj.wireless.LyapunovScheduler`)
@@ -108,8 +112,8 @@ from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import compute_metrics
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
-from wncs_mj.wireless import (ActuatorCache, LyapunovScheduler, RicianChannel, RicianChannelConfig,
-                              SchedulerConfig, Sensor, SensorConfig)
+from wncs_mj.loop.stepper import LoopStepper, nonaffine_controls, tail_costs  # noqa: F401 (re-exported)
+from wncs_mj.wireless import LyapunovScheduler, RicianChannel, RicianChannelConfig, SchedulerConfig
 
 OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
 """``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
@@ -493,158 +497,34 @@ def single_thread_torch() -> Iterator[None]:
 
 def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
               progress: bool) -> Trace:
-    """One method's closed loop over all N simulations (see module docstring)."""
-    config, plant, ctrl = setup.config, setup.plant, setup.controllers[method]
+    """One method's closed loop over all N simulations (see module docstring): a
+    :class:`LoopStepper` with the per-loop Lyapunov scheduler between its two calls."""
+    config, plant = setup.config, setup.plant
     links, rnd = setup.links, setup.randomness
-    n, T, D, Du = setup.sims, config.steps, plant.state_dim, plant.control_dim
-    x0 = np.asarray(plant.target_state, dtype=np.float64)
-    tr = Trace.empty(n, T, D, Du)
-    sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
-                                 recharge_steps=config.recharge_steps), n)
+    stepper = LoopStepper(config, plant, setup.controllers[method], links.sc_power_w,
+                          links.ca_power_w, links.reference_power_w, rnd.x_init, rnd.sc_gain,
+                          rnd.ca_gain, rnd.noise, label=method)
     scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
-    actuator = ActuatorCache(config.actuator, n, config.nc, Du)
-    p_sc, p_ca, ref = links.sc_power_w, links.ca_power_w, links.reference_power_w
-    forced = np.zeros(T, dtype=bool)
-    if config.force_ca_failures > 0:
-        forced[config.ca_failure_start:config.ca_failure_start + config.force_ca_failures] = True
-
-    x = rnd.x_init.copy()
-    ctrl.reset(x.copy())
-    x_last = x.copy()
-    tr.x_true[:, 0] = x
-    tr.battery_j[:, 0] = sensor.battery_j
-    tr.queue[:, 0] = sensor.queue
-    active = ~plant.is_diverged(x)
-    tr.diverged_at[~active] = 0
-    ones = np.ones(n, dtype=bool)
-    zero_err = np.zeros(n)
-    nan = np.nan
-    ack = config.ca_feedback == "ack"
-    h, h0 = plant.transmission.apply, np.asarray(plant.transmission.derivative(np.zeros(Du)), float)
-    u_low, u_high = np.asarray(plant.control_low, float), np.asarray(plant.control_high, float)
-
+    zero_err = np.zeros(setup.sims)
+    T = config.steps
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
                leave=False, dynamic_ncols=True, fine=True)
     block_start = 0
     try:
         for t in range(T):
-            ran = active.copy()
-            beta_prev = sensor.aoi.copy()
-            with np.errstate(over="ignore", invalid="ignore"):
-                x_norm = np.linalg.norm(x_last - x0, axis=1)
-            err_skip = np.asarray(ctrl.error_model.predict(x_norm, beta_prev + 1.0), dtype=np.float64)
-            err_skip = np.where(np.isnan(err_skip), np.inf, err_skip)
+            inp = stepper.begin_step()
             if config.perfect_comms:
-                a = ones.copy()
-                gamma = np.ones(n)
-                delivered = ones.copy()
-                sc_cost = np.minimum(p_sc, sensor.battery_j)
-                forced_tx = np.zeros(n, dtype=bool)
+                stepper.end_step(None, None, None)
             else:
-                dec = scheduler.schedule(sensor.queue, sensor.battery_j, beta_prev, p_sc,
-                                         config.sensing_j, err_skip)
-                free = scheduler.schedule(sensor.queue, sensor.battery_j, beta_prev, p_sc,
+                dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
+                                         config.sensing_j, inp.error_if_skip)
+                free = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
                                           config.sensing_j, zero_err).a
-                forced_tx = dec.a & ~free & ran
-                a = dec.a & ran
-                gamma = np.where(ran, dec.gamma, 0.0)
-                delivered = a & (p_sc * rnd.sc_gain[:, t] >= ref)
-                sc_cost = np.full(n, p_sc)
-            sensor.step(a, delivered, gamma, sc_cost)
-
-            # Frozen simulations: hand the controller the target as a delivered state so
-            # its belief stays finite; none of their values below is recorded.
-            frozen = ~ran
-            x_obs = np.where(frozen[:, None], x0, x)
-            x_tilde = ctrl.observe(x_obs, delivered | frozen)
-            x_last = np.where(delivered[:, None], x, x_last)
-            plan = np.asarray(ctrl.plan(config.nc), dtype=np.float64)
-            if plan.shape != (n, config.nc, Du):
-                raise ConfigError(f"controller {method!r} planned shape {plan.shape}: expected "
-                                  f"({n}, {config.nc}, {Du})")
-            if config.perfect_comms:
-                ca_ok = ~np.full(n, forced[t])
-            else:
-                ca_ok = (p_ca * rnd.ca_gain[:, t] >= ref) & ~forced[t]
-            u_app = actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
-            with np.errstate(over="ignore", invalid="ignore"):
-                cost = plant.stage_cost(x_tilde, u_app)
-
-            x_new = x.copy()
-            if ran.any():
-                step_ok = ran & np.all(np.isfinite(u_app), axis=1)
-                if step_ok.any():
-                    x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + rnd.noise[step_ok, t]
-                bad_u = ran & ~step_ok  # a controller produced non-finite actions
-                x_new[bad_u] = np.nan
-            u_belief = u_app if ack else plan[:, 0]
-            ctrl.advance(np.where(np.isfinite(u_belief), u_belief, 0.0))
-            newly = ran & plant.is_diverged(x_new)
-            tr.diverged_at[newly] = t + 1
-            active = ran & ~newly
-
-            # record step t
-            r2 = ran[:, None]
-            tr.x_true[:, t + 1] = x_new
-            tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
-            tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
-            tr.u_applied[:, t] = np.where(r2, u_app, nan)
-            tr.scheduled[:, t] = a & ran
-            tr.sc_delivered[:, t] = delivered & ran
-            tr.ca_delivered[:, t] = ca_ok & ran
-            tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
-            tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
-            tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
-            tr.gamma[:, t] = np.where(ran, gamma, nan)
-            tr.sc_power_w[:, t] = np.where(ran, np.where(a, sc_cost, 0.0), nan)
-            tr.cost[:, t] = np.where(ran, cost, nan)
-            tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
-            tr.error_forced[:, t] = forced_tx
-            tr.nonaffine[:, t] = ran[:, None] & nonaffine_controls(u_app, h, h0, u_low, u_high)
-            with np.errstate(over="ignore", invalid="ignore"):
-                tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
-
-            x = x_new
+                stepper.end_step(dec.a, dec.gamma, dec.a & ~free)
             bar.update(1)
             if on_block is not None and (t + 1 - block_start >= block_steps or t + 1 == T):
-                on_block(method, block_start, t + 1, tr.slice_steps(block_start, t + 1))
+                on_block(method, block_start, t + 1, stepper.trace.slice_steps(block_start, t + 1))
                 block_start = t + 1
     finally:
         bar.close()
-    tr.tail_cost[:] = tail_costs(plant, tr)
-    return tr
-
-
-NONAFFINE_TOLERANCE: float = 0.05
-"""``nonaffine``: |h(u) - h'(0) u| > this share of |h'(0) u|."""
-
-
-def nonaffine_controls(u: np.ndarray, h: Callable[[np.ndarray], np.ndarray], h0: np.ndarray,
-                       low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """(N, D') bool: |h(u_c) - h'(0) u_c| > 5% of |h'(0) u_c|, u_c = clip(u, low, high).
-
-    Args:
-        u: (N, D') applied controls (before h; non-finite entries give False).
-        h: the transmission; h0: (D',) its slope at 0; low, high: (D',) admissible range.
-    """
-    with np.errstate(invalid="ignore", over="ignore"):
-        uc = np.clip(np.where(np.isfinite(u), u, 0.0), low, high)
-        lin = h0 * uc
-        return np.abs(np.asarray(h(uc)) - lin) > NONAFFINE_TOLERANCE * np.abs(lin)
-
-
-def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
-    """(N,) the stage cost of each diverged simulation's last finite true state with
-    u = 0 (the cost charged per step after divergence); 0 where it never diverged."""
-    out = np.zeros(trace.sims)
-    du = trace.u_applied.shape[2]
-    for i in np.flatnonzero(trace.diverged_at >= 0):
-        xs = trace.x_true[i, :int(trace.diverged_at[i]) + 1]
-        finite = np.flatnonzero(np.all(np.isfinite(xs), axis=1))
-        if finite.size:
-            with np.errstate(over="ignore", invalid="ignore"):
-                c = float(np.asarray(plant.stage_cost(xs[finite[-1]][None], np.zeros((1, du))))[0])
-            out[i] = c if np.isfinite(c) else np.inf
-        else:
-            out[i] = np.inf
-    return out
+    return stepper.finish()

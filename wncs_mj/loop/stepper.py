@@ -1,0 +1,251 @@
+"""One control loop stepped from outside: the body of the batched closed loop.
+
+A :class:`LoopStepper` holds one method's loop over n simulations (plant, controller,
+sensor, actuator, the pre-drawn randomness, the trace being filled). Each control step
+is two calls, so that whoever decides the SC transmissions can sit between them:
+
+1. :meth:`LoopStepper.begin_step` returns the scheduler's inputs for step t
+   (:class:`ScheduleInputs`: queue, battery, AoI, the skip error, which simulations run);
+2. :meth:`LoopStepper.end_step` takes the decisions (a_t, Gamma_t, which transmissions the
+   error bound forced) and runs the rest of step t: SC link, sensor, controller, CA link,
+   actuator, cost, physics, the trace.
+
+The single-loop evaluation (:func:`wncs_mj.loop.closed_loop.run_evaluation`) puts the
+per-loop :class:`wncs_mj.wireless.LyapunovScheduler` between the two calls; the
+multi-loop evaluation (:mod:`wncs_mj.loop.multi_loop`) puts one joint scheduler over
+every loop's inputs there. The step's order, conventions and randomness are documented
+in :mod:`wncs_mj.loop.closed_loop`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from wncs_mj.control import Controller
+from wncs_mj.errors import ConfigError
+from wncs_mj.loop.config import EvaluationConfig
+from wncs_mj.loop.trace import Trace
+from wncs_mj.plants import Plant
+from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
+
+__all__ = ["LoopStepper", "ScheduleInputs", "NONAFFINE_TOLERANCE", "nonaffine_controls", "tail_costs"]
+
+
+@dataclass(frozen=True)
+class ScheduleInputs:
+    """What the scheduler needs for step t, each (n,).
+
+    Attributes:
+        queue: Q_t. battery_j: p_b,t (J). aoi_prev: beta_{t-1} (steps).
+        error_if_skip: E_hat(||x_last - x0||, beta_{t-1} + 1) (state units; +inf where
+            the error model gave NaN, which forces a transmission).
+        active: the simulation is still running (not diverged and frozen).
+    """
+
+    queue: np.ndarray
+    battery_j: np.ndarray
+    aoi_prev: np.ndarray
+    error_if_skip: np.ndarray
+    active: np.ndarray
+
+
+class LoopStepper:
+    """One method's closed loop over n simulations, stepped by :meth:`begin_step` /
+    :meth:`end_step` (module docstring).
+
+    Args:
+        config: the evaluation's settings (steps, sensor, actuator, links' options).
+        plant: the plant.
+        controller: a ready controller for ``plant`` (reset here to the initial states).
+        sc_power_w, ca_power_w: transmit powers (W); ``sc_power_w`` is also the battery
+            energy of one SC transmission (J).
+        reference_power_w: gamma0 N0 W L (W): a link succeeds iff p |h|^2 >= this.
+        x_init: (n, D) initial states. sc_gain, ca_gain: (n, T) fading power gains.
+        noise: (n, T, D) plant noise (state units).
+        label: the method's name, used in error messages.
+    """
+
+    def __init__(self, config: EvaluationConfig, plant: Plant, controller: Controller,
+                 sc_power_w: float, ca_power_w: float, reference_power_w: float,
+                 x_init: np.ndarray, sc_gain: np.ndarray, ca_gain: np.ndarray,
+                 noise: np.ndarray, label: str) -> None:
+        self.config, self.plant, self.ctrl, self.label = config, plant, controller, label
+        self.sc_gain, self.ca_gain, self.noise = sc_gain, ca_gain, noise
+        self.p_sc, self.p_ca, self.ref = float(sc_power_w), float(ca_power_w), float(reference_power_w)
+        n, T, D, Du = int(x_init.shape[0]), config.steps, plant.state_dim, plant.control_dim
+        self.n, self.T, self.Du = n, T, Du
+        self.x0 = np.asarray(plant.target_state, dtype=np.float64)
+        self.trace = Trace.empty(n, T, D, Du)
+        self.sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
+                                          recharge_steps=config.recharge_steps), n)
+        self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)
+        self.forced_ca = np.zeros(T, dtype=bool)
+        if config.force_ca_failures > 0:
+            self.forced_ca[config.ca_failure_start:config.ca_failure_start + config.force_ca_failures] = True
+        self.x = np.array(x_init, dtype=np.float64, copy=True)
+        self.ctrl.reset(self.x.copy())
+        self.x_last = self.x.copy()
+        tr = self.trace
+        tr.x_true[:, 0] = self.x
+        tr.battery_j[:, 0] = self.sensor.battery_j
+        tr.queue[:, 0] = self.sensor.queue
+        self.active = ~plant.is_diverged(self.x)
+        tr.diverged_at[~self.active] = 0
+        self.ack = config.ca_feedback == "ack"
+        self.h = plant.transmission.apply
+        self.h0 = np.asarray(plant.transmission.derivative(np.zeros(Du)), float)
+        self.u_low = np.asarray(plant.control_low, float)
+        self.u_high = np.asarray(plant.control_high, float)
+        self.t = 0
+        self._ran: np.ndarray | None = None
+        self._err_skip: np.ndarray | None = None
+
+    def begin_step(self) -> ScheduleInputs:
+        """The scheduler's inputs for the current step t (call :meth:`end_step` next)."""
+        if self._ran is not None:
+            raise ConfigError(f"{self.label}: begin_step called twice without end_step")
+        if self.t >= self.T:
+            raise ConfigError(f"{self.label}: all {self.T} steps already run")
+        self._ran = self.active.copy()
+        with np.errstate(over="ignore", invalid="ignore"):
+            x_norm = np.linalg.norm(self.x_last - self.x0, axis=1)
+        err = np.asarray(self.ctrl.error_model.predict(x_norm, self.sensor.aoi + 1.0), dtype=np.float64)
+        self._err_skip = np.where(np.isnan(err), np.inf, err)
+        return ScheduleInputs(queue=self.sensor.queue, battery_j=self.sensor.battery_j,
+                              aoi_prev=self.sensor.aoi.copy(), error_if_skip=self._err_skip,
+                              active=self._ran)
+
+    def end_step(self, a: np.ndarray | None, gamma: np.ndarray | None,
+                 error_forced: np.ndarray | None) -> None:
+        """Run the rest of step t with the scheduler's decisions, each (n,).
+
+        Args:
+            a: bool, SC transmission scheduled; gamma: Gamma_t in [a, 1];
+                error_forced: bool, the error bound forced the transmission. Entries of
+                simulations that no longer run are ignored. All three ``None`` under
+                ``perfect_comms`` (every state and command delivered, a = Gamma = 1).
+        """
+        ran, err_skip = self._ran, self._err_skip
+        if ran is None or err_skip is None:
+            raise ConfigError(f"{self.label}: end_step called before begin_step")
+        config, plant, ctrl, sensor, tr, t = self.config, self.plant, self.ctrl, self.sensor, self.trace, self.t
+        n, x, x0 = self.n, self.x, self.x0
+        nan = np.nan
+        p_sc = self.p_sc
+        if config.perfect_comms:
+            a = np.ones(n, dtype=bool)
+            gamma = np.ones(n)
+            delivered = a.copy()
+            sc_cost = np.minimum(p_sc, sensor.battery_j)
+            forced_tx = np.zeros(n, dtype=bool)
+        else:
+            if a is None or gamma is None or error_forced is None:
+                raise ConfigError(f"{self.label}: end_step needs a, gamma and error_forced "
+                                  "unless perfect_comms")
+            forced_tx = error_forced & ran
+            a = a & ran
+            gamma = np.where(ran, gamma, 0.0)
+            delivered = a & (p_sc * self.sc_gain[:, t] >= self.ref)
+            sc_cost = np.full(n, p_sc)
+        sensor.step(a, delivered, gamma, sc_cost)
+
+        # Frozen simulations: hand the controller the target as a delivered state so
+        # its belief stays finite; none of their values below is recorded.
+        frozen = ~ran
+        x_obs = np.where(frozen[:, None], x0, x)
+        x_tilde = ctrl.observe(x_obs, delivered | frozen)
+        self.x_last = np.where(delivered[:, None], x, self.x_last)
+        plan = np.asarray(ctrl.plan(config.nc), dtype=np.float64)
+        if plan.shape != (n, config.nc, self.Du):
+            raise ConfigError(f"controller {self.label!r} planned shape {plan.shape}: expected "
+                              f"({n}, {config.nc}, {self.Du})")
+        if config.perfect_comms:
+            ca_ok = ~np.full(n, self.forced_ca[t])
+        else:
+            ca_ok = (self.p_ca * self.ca_gain[:, t] >= self.ref) & ~self.forced_ca[t]
+        u_app = self.actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
+        with np.errstate(over="ignore", invalid="ignore"):
+            cost = plant.stage_cost(x_tilde, u_app)
+
+        x_new = x.copy()
+        if ran.any():
+            step_ok = ran & np.all(np.isfinite(u_app), axis=1)
+            if step_ok.any():
+                x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + self.noise[step_ok, t]
+            bad_u = ran & ~step_ok  # a controller produced non-finite actions
+            x_new[bad_u] = np.nan
+        u_belief = u_app if self.ack else plan[:, 0]
+        ctrl.advance(np.where(np.isfinite(u_belief), u_belief, 0.0))
+        newly = ran & plant.is_diverged(x_new)
+        tr.diverged_at[newly] = t + 1
+        self.active = ran & ~newly
+
+        # record step t
+        r2 = ran[:, None]
+        tr.x_true[:, t + 1] = x_new
+        tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
+        tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
+        tr.u_applied[:, t] = np.where(r2, u_app, nan)
+        tr.scheduled[:, t] = a & ran
+        tr.sc_delivered[:, t] = delivered & ran
+        tr.ca_delivered[:, t] = ca_ok & ran
+        tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
+        tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
+        tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
+        tr.gamma[:, t] = np.where(ran, gamma, nan)
+        tr.sc_power_w[:, t] = np.where(ran, np.where(a, sc_cost, 0.0), nan)
+        tr.cost[:, t] = np.where(ran, cost, nan)
+        tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
+        tr.error_forced[:, t] = forced_tx
+        tr.nonaffine[:, t] = ran[:, None] & nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high)
+        with np.errstate(over="ignore", invalid="ignore"):
+            tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
+
+        self.x = x_new
+        self.t = t + 1
+        self._ran = self._err_skip = None
+
+    def finish(self) -> Trace:
+        """The filled trace (with the diverged simulations' tail costs), after all T steps."""
+        if self.t != self.T:
+            raise ConfigError(f"{self.label}: finish after {self.t} of {self.T} steps")
+        self.trace.tail_cost[:] = tail_costs(self.plant, self.trace)
+        return self.trace
+
+
+NONAFFINE_TOLERANCE: float = 0.05
+"""``nonaffine``: |h(u) - h'(0) u| > this share of |h'(0) u|."""
+
+
+def nonaffine_controls(u: np.ndarray, h: Callable[[np.ndarray], np.ndarray], h0: np.ndarray,
+                       low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """(N, D') bool: |h(u_c) - h'(0) u_c| > 5% of |h'(0) u_c|, u_c = clip(u, low, high).
+
+    Args:
+        u: (N, D') applied controls (before h; non-finite entries give False).
+        h: the transmission; h0: (D',) its slope at 0; low, high: (D',) admissible range.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        uc = np.clip(np.where(np.isfinite(u), u, 0.0), low, high)
+        lin = h0 * uc
+        return np.abs(np.asarray(h(uc)) - lin) > NONAFFINE_TOLERANCE * np.abs(lin)
+
+
+def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
+    """(N,) the stage cost of each diverged simulation's last finite true state with
+    u = 0 (the cost charged per step after divergence); 0 where it never diverged."""
+    out = np.zeros(trace.sims)
+    du = trace.u_applied.shape[2]
+    for i in np.flatnonzero(trace.diverged_at >= 0):
+        xs = trace.x_true[i, :int(trace.diverged_at[i]) + 1]
+        finite = np.flatnonzero(np.all(np.isfinite(xs), axis=1))
+        if finite.size:
+            with np.errstate(over="ignore", invalid="ignore"):
+                c = float(np.asarray(plant.stage_cost(xs[finite[-1]][None], np.zeros((1, du))))[0])
+            out[i] = c if np.isfinite(c) else np.inf
+        else:
+            out[i] = np.inf
+    return out
