@@ -121,6 +121,9 @@ OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
 CONTROLLER_KEY: int = 2**31 - 1
 """Spawn-key prefix of the controllers' construction streams (away from sim indices)."""
 
+LOOP_KEY: int = 2**31 - 2
+"""Spawn-key prefix of the simulation streams of loops k >= 1 (:func:`simulation_streams`)."""
+
 
 @dataclass(frozen=True)
 class LinkSetup:
@@ -299,13 +302,24 @@ def check_sim_range(config: EvaluationConfig, sim_range: tuple[int, int] | None)
     return int(sim_range[0]), int(sim_range[1])
 
 
+def simulation_streams(seed: int, sims: int, loop_index: int = 0) -> list[np.random.SeedSequence]:
+    """The per-simulation streams of one loop: ``SeedSequence(seed).spawn(sims)`` for loop 0
+    (the single-loop evaluation's), ``SeedSequence(seed, spawn_key=(LOOP_KEY, k)).spawn(sims)``
+    for loop k >= 1 of a multi-loop scenario, so that adding a loop changes no other loop's
+    draws and loop 0 of a scenario draws what a single-loop run draws."""
+    if loop_index == 0:
+        return np.random.SeedSequence(seed).spawn(sims)
+    return np.random.SeedSequence(seed, spawn_key=(LOOP_KEY, int(loop_index))).spawn(sims)
+
+
 def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel,
-                    sim_range: tuple[int, int] | None = None) -> Randomness:
+                    sim_range: tuple[int, int] | None = None, loop_index: int = 0) -> Randomness:
     """Draw every simulation's randomness from its own stream (see module docstring);
     initial states from the plant's box scaled by ``config.initial_box_scale`` about x0.
 
     ``sim_range`` (a, b): only simulations a..b-1, from ``spawn(config.sims)[a:b]``
     (the same numbers the whole run draws for them); arrays have b - a rows.
+    ``loop_index``: which loop of a multi-loop scenario (:func:`simulation_streams`).
     """
     a, b = check_sim_range(config, sim_range)
     n, t, d = b - a, config.steps, plant.state_dim
@@ -317,7 +331,7 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
     x0 = np.asarray(plant.target_state, dtype=np.float64)
     lo = x0 + scale * (np.asarray(plant.initial_state_low, dtype=np.float64) - x0)
     hi = x0 + scale * (np.asarray(plant.initial_state_high, dtype=np.float64) - x0)
-    for i, ss in enumerate(np.random.SeedSequence(config.seed).spawn(config.sims)[a:b]):
+    for i, ss in enumerate(simulation_streams(config.seed, config.sims, loop_index)[a:b]):
         s_init, s_sc, s_ca, s_noise = ss.spawn(4)
         if scale == 1.0:  # the plant's own sampler (bit-identical to earlier runs)
             x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
