@@ -20,9 +20,10 @@ from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
+from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DIVERGENCE_COSTS",
-           "EvaluationConfig", "LEARNED_METHODS", "METHODS"]
+           "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
 ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
 """Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
@@ -97,6 +98,13 @@ class EvaluationConfig:
             :data:`DIVERGENCE_COSTS`: ``hold`` (default) each remaining step costs
             the stage cost of its last finite true state (u = 0) and every time
             average is over T; ``steps_run`` the old averaging over the steps run.
+        sc_delay_steps: delay of each SC (sensor -> controller) packet in control
+            steps: ``0`` (default, none), ``d`` (fixed), ``geometric(p)`` (P(k) =
+            (1 - p)^k p, k = 0, 1, ...) or ``uniform(a, b)`` (inclusive); stored in
+            canonical form. A state sent at step s arrives at s + d_s (rules in
+            :mod:`wncs_mj.loop.closed_loop`, "Packet delays").
+        ca_delay_steps: delay of each CA (controller -> actuator) command packet, same
+            forms; a packet delayed N_c steps or more is dropped.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -125,8 +133,12 @@ class EvaluationConfig:
     ca_feedback: str = "ack"
     divergence_cost: str = "hold"
     initial_box_scale: float = 1.0
+    sc_delay_steps: str = "0"
+    ca_delay_steps: str = "0"
 
     def __post_init__(self) -> None:
+        for name in ("sc_delay_steps", "ca_delay_steps"):
+            object.__setattr__(self, name, canonical_delay(name, getattr(self, name)))
         if not isinstance(self.plant, str) or not self.plant:
             raise ConfigError(f"plant={self.plant!r}: expected a plant name or MJCF path")
         methods = tuple(self.methods)
@@ -174,6 +186,16 @@ class EvaluationConfig:
                 f"steps={self.steps}; accepted is ca_failure_start + K <= steps"
             )
 
+    @property
+    def sc_delay(self) -> DelaySpec:
+        """The SC link's delay distribution (``sc_delay_steps`` parsed)."""
+        return parse_delay(self.sc_delay_steps)
+
+    @property
+    def ca_delay(self) -> DelaySpec:
+        """The CA link's delay distribution (``ca_delay_steps`` parsed)."""
+        return parse_delay(self.ca_delay_steps)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready settings (paths as strings, tuples as lists)."""
         out: dict[str, Any] = {}
@@ -187,3 +209,16 @@ class EvaluationConfig:
         return out
 
 
+
+
+def canonical_delay(name: str, value: str) -> str:
+    """``str(parse_delay(value))``: the canonical spelling of a delay setting.
+
+    Raises:
+        ConfigError: ``value`` is no delay spec (the message names ``name``, the value
+            and the accepted forms).
+    """
+    try:
+        return str(parse_delay(value))
+    except ValueError as exc:
+        raise ConfigError(f"{name}: {exc}") from None
