@@ -16,6 +16,7 @@ Examples::
 
     wncs evaluate --plant double_pendulum_cubic
     wncs evaluate --plant cartpole --methods oracle --sims 8 --steps 200 --json out.json
+    wncs evaluate --plant double_pendulum_tanh --methods proposed --delay-steps 'geometric(0.5)'
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from wncs_mj.atomic import atomic_write_text
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
+from wncs_mj.loop.config import canonical_delay
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
@@ -40,7 +42,11 @@ EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
 """Flags that are not ``--<field-with-dashes>`` (``lambda`` is a Python keyword)."""
 
 EVALUATION_METAVARS: dict[str, str] = {"checkpoints": "DIR", "recharge_steps": "T'",
-                                       "force_ca_failures": "K"}
+                                       "force_ca_failures": "K", "sc_delay_steps": "DIST",
+                                       "ca_delay_steps": "DIST"}
+
+DELAY_FIELDS: tuple[str, ...] = ("sc_delay_steps", "ca_delay_steps")
+"""The per-link delay settings ``--delay-steps`` sets together."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,7 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     :class:`EvaluationConfig` field (:func:`wncs_mj.config_args.add_dataclass_arguments`,
     help from the field's docstring entry), then the output options."""
     add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, required=("plant",),
-                            metavars=EVALUATION_METAVARS)
+                            metavars=EVALUATION_METAVARS, tell_given=DELAY_FIELDS)
+    parser.add_argument("--delay-steps", default=None, metavar="DIST",
+                        help="the packet delay of both links (sets --sc-delay-steps and "
+                             "--ca-delay-steps; refused if either is given with another value)")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
@@ -58,7 +67,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
-    """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
+    """The :class:`EvaluationConfig` the parsed arguments describe (validated).
+
+    Raises:
+        ConfigError: ``--delay-steps`` disagrees with a per-link delay flag given too.
+    """
+    both = getattr(args, "delay_steps", None)
+    if both is not None:
+        args = argparse.Namespace(**vars(args))
+        spec = canonical_delay("--delay-steps", both)
+        for name in DELAY_FIELDS:
+            flag = "--" + name.replace("_", "-")
+            if hasattr(args, name) and canonical_delay(flag, getattr(args, name)) != spec:
+                raise ConfigError(f"--delay-steps {both} disagrees with {flag} {getattr(args, name)}: "
+                                  f"give one of them, or the same delay")
+            setattr(args, name, spec)
     return dataclass_from_args(EvaluationConfig, args)
 
 
@@ -121,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
         f"--sims {config.sims} x --steps {config.steps} x {len(config.methods)} method(s) "
         f"(closed-loop traces and randomness)",
         evaluation_bytes(config.sims, config.steps, plant.state_dim, plant.control_dim,
-                         len(config.methods)))
+                         len(config.methods),
+                         delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
 
     setup = prepare_evaluation(config, plant=plant)
     recorder = None

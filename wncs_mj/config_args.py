@@ -95,13 +95,17 @@ def _scalar(tp: Any, where: str) -> Callable[[str], Any]:
 def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
                             flags: Mapping[str, str] | None = None,
                             required: tuple[str, ...] = (),
-                            metavars: Mapping[str, str] | None = None) -> None:
+                            metavars: Mapping[str, str] | None = None,
+                            tell_given: tuple[str, ...] = ()) -> None:
     """Register one flag per field of the dataclass ``cls`` on ``parser`` (dest = field name).
 
     Args:
         flags: field name -> flag, where ``--name-with-dashes`` does not fit.
         required: fields the command line must give (their default is not used).
         metavars: field name -> metavar shown in the usage.
+        tell_given: fields whose flag, when not given, leaves no attribute in the
+            namespace (``argparse.SUPPRESS``), so that a caller can tell a given flag
+            from the default; :func:`dataclass_from_args` uses the field's default.
     """
     flags, metavars = dict(flags or {}), dict(metavars or {})
     docs = field_docs(cls)
@@ -139,6 +143,8 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
             kwargs["type"] = _scalar(tp, where)
         if f.name in required:
             kwargs.update(required=True, help=help_text)
+        elif f.name in tell_given:
+            kwargs.update(default=argparse.SUPPRESS, help=help_text + f" (default {default})")
         else:
             kwargs.update(default=default, help=help_text + " (default %(default)s)")
         if f.name in metavars:
@@ -148,5 +154,6 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
 
 def dataclass_from_args(cls: type, args: argparse.Namespace) -> Any:
     """``cls(**{field: args.<field>})``: the config the parsed flags describe (its
-    ``__post_init__`` validates it)."""
-    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+    ``__post_init__`` validates it); a field absent from ``args`` (``tell_given`` of
+    :func:`add_dataclass_arguments`, flag not given) keeps the class default."""
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if hasattr(args, f.name)})

@@ -182,10 +182,11 @@ def check_fits_in_memory(what: str, n_bytes: float, available: int | None = None
 
 
 def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
-                     n_methods: int) -> int:
+                     n_methods: int, delayed_links: int = 0) -> int:
     """Bytes of the arrays one evaluation allocates: a :class:`wncs_mj.loop.Trace` per
     method (kept to the end) plus the drawn randomness (initial states, two links'
-    channel gains, plant noise), all linear in N and T."""
+    channel gains, plant noise, the delays of ``delayed_links`` links with non-zero
+    delay), all linear in N and T."""
     from wncs_mj.loop.trace import Trace
 
     def trace_bytes(t: int) -> int:
@@ -194,7 +195,7 @@ def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
 
     per_sim_step = trace_bytes(2) - trace_bytes(1)
     per_sim_fixed = trace_bytes(1) - per_sim_step
-    randomness = 8 * (state_dim + steps * (2 + state_dim))
+    randomness = 8 * (state_dim + steps * (2 + state_dim + int(delayed_links)))
     return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + randomness)
 
 

@@ -1,7 +1,8 @@
 """One interface for every controller, and the factory the evaluation uses.
 
 A controller is batched over N simulations, numpy in and out (docs/interfaces.md,
-"Controllers"). The loop calls, each step: ``observe`` (belief := delivered states),
+"Controllers"). The loop calls, each step: ``observe`` (belief := delivered states; with
+SC delays ``observe_delayed``: delivered states re-predicted to now),
 ``plan`` (N_c actions from the belief), ``advance`` (roll the belief one step under the
 action it sent). ``error_model`` gives the scheduler E_hat(||x_last||, beta).
 """
@@ -47,6 +48,14 @@ class Controller(Protocol):
 
     def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
         """Belief := x (N, D) where delivered (N,) bool; return the belief (N, D)."""
+        ...
+
+    def observe_delayed(self, x: np.ndarray, delivered: np.ndarray, lags: np.ndarray,
+                        actions: np.ndarray) -> np.ndarray:
+        """Belief := x (N, D) re-predicted lags[i] steps under actions[i, :lags[i]] where
+        delivered (N,) bool; lags (N,) int >= 0, actions (N, L, D') with L >= max lag
+        (a state sampled lags[i] steps ago and the actions the belief advanced with
+        since). Lag 0 is :meth:`observe` exactly. Returns the belief (N, D)."""
         ...
 
     def plan(self, horizon: int) -> np.ndarray:

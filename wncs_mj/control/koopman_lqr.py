@@ -5,6 +5,8 @@ The belief lives in the latent space, one row per simulation:
 * ``reset(x)``: z := g_x(x);
 * ``observe(x, delivered)``: z := g_x(x) where a state was delivered, otherwise z is kept;
   returns x_tilde = decode_state(z) (the x part of z, de-normalised);
+* ``observe_delayed(x, delivered, lags, actions)`` (SC delays): z := g_x(x) rolled lags
+  latent steps under the given actions where delivered (lag 0: ``observe``);
 * ``plan(h)``: h actions from the latent LQR, rolling the closed latent loop from z
   (see :mod:`wncs_mj.koopman.lqr`), decoded and clipped to the constructor's
   ``clip_bounds`` (:mod:`wncs_mj.control.bounds`; by default the plant's monotone control
@@ -35,6 +37,7 @@ import torch
 
 from wncs_mj.control.base import Controller
 from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
+from wncs_mj.control.delayed import check_delayed
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, load_checkpoint
 from wncs_mj.koopman.error_model import PredictionErrorModel
@@ -175,6 +178,25 @@ class KoopmanLQRController:
             z = z.clone()
             z[idx] = self.model.encode_state(xt[idx])
             self._z = z
+        return self.model.decode_state(z).double().numpy()
+
+    @torch.no_grad()
+    def observe_delayed(self, x: np.ndarray, delivered: np.ndarray, lags: np.ndarray,
+                        actions: np.ndarray) -> np.ndarray:
+        """Belief := g_x(x) rolled lags[i] latent steps (``step_belief``) under
+        actions[i, :lags[i]] (N, L, D') where delivered (N,) bool; lag 0 is :meth:`observe`.
+        Returns x_tilde (N, D) float64."""
+        x_tilde = self.observe(x, delivered)
+        z = self._require()
+        d, lag, u, steps = check_delayed(z.shape[0], self.model.control_dim, delivered, lags, actions)
+        if steps == 0:
+            return x_tilde
+        z = z.clone()
+        for j in range(steps):  # over lag steps, each vectorised over simulations
+            rows = np.flatnonzero(d & (lag > j))
+            idx = torch.as_tensor(rows)
+            z[idx] = self.lqr.step_belief(z[idx], torch.as_tensor(u[rows, j], dtype=torch.float32))
+        self._z = z
         return self.model.decode_state(z).double().numpy()
 
     @torch.no_grad()

@@ -20,6 +20,7 @@ Control: K from python-control ``dlqr(A, B_u, Q, R)`` with the plant's Q and R;
 u = clip(u_hold - K (x - x0)) to the constructor's ``clip_bounds``
 (:mod:`wncs_mj.control.bounds`; by default the control limits narrowed to where h is
 increasing: |u| <= 1 for the cubic, whose force folds back beyond).
+A delayed state (``observe_delayed``, SC delays) is stepped forward with the same model.
 Prediction (``advance``) and planning use the same linearised physics with the
 transmission kept exact (the oracle knows h): x' = x0 + A (x - x0) + B (h(u) - h(u_hold)),
 B with respect to the force command; the plan rolls that closed loop. (A model linear
@@ -35,6 +36,7 @@ import mujoco
 import numpy as np
 
 from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
+from wncs_mj.control.delayed import check_delayed
 from wncs_mj.errors import ConfigError, NotStabilisableError, PlantError
 from wncs_mj.plants import Plant
 
@@ -255,6 +257,19 @@ class OracleController:
         b = self._require()
         delivered = np.asarray(delivered, dtype=bool)
         b[delivered] = np.asarray(x, dtype=np.float64)[delivered]
+        return b.copy()
+
+    def observe_delayed(self, x: np.ndarray, delivered: np.ndarray, lags: np.ndarray,
+                        actions: np.ndarray) -> np.ndarray:
+        """Belief := x (N, D) stepped lags[i] times with :meth:`predict_step` under
+        actions[i, :lags[i]] (N, L, D') where delivered (N,); lag 0 is :meth:`observe`."""
+        b = self.observe(x, delivered)
+        d, lag, u, steps = check_delayed(b.shape[0], self.plant.control_dim, delivered, lags, actions)
+        for j in range(steps):  # over lag steps, each vectorised over simulations
+            m = d & (lag > j)
+            with np.errstate(over="ignore", invalid="ignore"):
+                b[m] = self.predict_step(b[m], u[m, j])
+        self._belief = b
         return b.copy()
 
     def policy(self, x: np.ndarray) -> np.ndarray:

@@ -16,11 +16,15 @@ Per control step t and for every simulation (vectorised):
    target because that is what the error models are fitted on
    (``wncs_apps.training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
    where it equals the paper's ||x_{t - beta_t}||.
-2. SC link: delivered_t = a_t and p_SC |h_SC,t|^2 >= gamma0 N0 W L (fresh fading).
+2. SC link: delivered_t = a_t and p_SC |h_SC,t|^2 >= gamma0 N0 W L (fresh fading)
+   (with SC delay: that packet leaves, and delivered_t is whether one arrives now;
+   "Packet delays" below).
 3. Sensor update (battery, AoI, queue; :class:`wncs_mj.wireless.Sensor`).
-4. x_tilde_t = controller.observe(x_t, delivered_t); plan N_c actions from it.
+4. x_tilde_t = controller.observe(x_t, delivered_t) (with SC delay
+   ``observe_delayed`` of the sample that arrived); plan N_c actions from it.
 5. CA link: ca_t = p_CA |h_CA,t|^2 >= gamma0 N0 W L (fresh fading), False during the
-   forced-failure window; the actuator (cache | b1 | b2) gives u_applied.
+   forced-failure window; the actuator (cache | b1 | b2) gives u_applied (with CA
+   delay: from the packets arriving now).
 6. J_t = stage_cost(x_tilde_t, u_applied_t) (paper eq. our_stabilitycost).
 7. x_{t+1} = plant.step(x_t, u_applied_t) + n_t, n_t ~ N(0, noise_std^2 I) (the
    transmission h is applied only inside the plant).
@@ -28,7 +32,8 @@ Per control step t and for every simulation (vectorised):
    piggyback), or u = u_applied (``ack``).
 
 CA feedback (``EvaluationConfig.ca_feedback``; the paper does not say how the
-controller learns what was applied). Within step t everything happens with zero delay:
+controller learns what was applied). Without packet delays everything within step t
+happens at once:
 the SC packet (x_t) arrives before the controller plans, the command packet after, and
 the belief for step t + 1 is the one-step prediction from the belief of step t under
 some action u. Which u the controller can use is the question:
@@ -43,7 +48,10 @@ some action u. Which u the controller can use is the question:
   Koopman models) and re-predicting from x_last under the applied actions would only
   give a worse estimate of the same x_t; between deliveries the controller still knows
   nothing new. It is offered so that the equivalence is shown, not assumed (a test
-  checks the traces are bit-identical to ``none``); it would matter with SC delay.
+  checks the traces are bit-identical to ``none``). With SC delay it adds nothing
+  either (see "Packet delays"): a packet sampled at s can only carry actions applied
+  before s, which x_s already reflects; the re-prediction from s to now needs the
+  actions after s, which no packet sampled at s can carry.
 - ``ack`` (default): the actuator acknowledges every command packet on the reverse CA
   link within the same step. Decided: the ack is subject to fading, but to the *same*
   fading block as the command (fresh h each step, reciprocal channel, same power and
@@ -52,6 +60,44 @@ some action u. Which u the controller can use is the question:
   packets it sent, knows the applied action. It advances its belief with u_applied.
   (An ack on an independently fading link would leave lost acks ambiguous; not
   modelled.)
+
+Packet delays (``EvaluationConfig.sc_delay_steps`` / ``ca_delay_steps``, distributions
+of :mod:`wncs_mj.wireless.delay`; default 0 on both). Each link's delay d_t of the
+packet it would send at step t is pre-drawn (see Randomness); a link with zero delay
+runs exactly the zero-delay step above (bit for bit), whatever the other link does.
+
+- SC: a state sampled and sent at step s (a_s = 1, fading ok; the battery pays at send
+  time, and ``perfect_comms`` only removes the fading) arrives at step s + d_s, if that
+  step is run. At an arrival step tau the controller takes the packet's timestamp: its
+  belief is x_s re-predicted tau - s steps under the actions it advanced its own belief
+  with over steps s .. tau - 1 (``Controller.observe_delayed``: the oracle steps its
+  linear model, the Koopman controllers their latent model; lag 0 is ``observe``).
+  Several arrivals in one step: the newest sample wins. A packet whose sample is not
+  newer than the newest one already received is stale: discarded and counted
+  (``Trace.sc_stale``, with the ones that lost to a newer arrival in the same step).
+  The reset state counts as a sample of step -1, so the packet of step 0 is fresh.
+  ``Trace.sc_delivered`` is "a fresh sample arrived at the controller at step tau"
+  (not "the packet sent at tau arrived"); the AoI counts from the sample time:
+  beta_tau = tau - s + 1 on an arrival, beta_{tau-1} + 1 otherwise; and the scheduler's
+  x_last is the newest sample received. The scheduler sees the controller's AoI and
+  x_last as it does without delay (it is told of each arrival at once), not the packets
+  in flight: while one is in flight the AoI keeps growing, so it may send again.
+- CA: each command packet carries its creation step t' and arrives at t' + d if it
+  survives fading (drawn at t') and was not sent in the ``force_ca_failures`` window; a
+  packet with d >= N_c could not be used (every entry it holds is past) and is dropped.
+  The actuator keeps the newest plan by creation time (a packet older than the plan it
+  holds is ignored) and at step tau applies, under ``cache``, plan[tau - t'] of that plan
+  while tau - t' < N_c, else zero; ``b1`` the arriving packet's entry for now,
+  plan[tau - t'], if one was taken this step, else zero; ``b2`` that entry too, and on
+  steps without one the last action it applied from a received packet.
+  ``Trace.ca_delivered`` is "a packet was taken at step tau".
+- CA feedback under delay: ``ack`` means the actuator reports the action it applied each
+  step on a zero-delay feedback, so the controller advances (and re-predicts late
+  states) with u_applied; ``none`` and ``piggyback`` advance with the sent action
+  plan[:, 0] (piggyback adds nothing, above).
+- Vectorised: in-flight packets sit in ring buffers with one slot per arrival step,
+  sized by the largest pre-drawn delay (CA: capped at N_c - 1), and the belief's recent
+  actions in a ring of that SC size; no Python loop over simulations per step.
 
 Error-forced transmissions: ``Trace.error_forced`` marks steps where the scheduler sent
 (a_t = 1) but, solved again with the error constraint removed (E_hat := 0), would not
@@ -66,9 +112,11 @@ threshold (:meth:`RicianChannel.least_power_w`); one SC transmission costs p_SC 
 battery (power x one step, the paper's convention).
 
 Randomness (common random numbers): simulation i draws everything it needs from
-``SeedSequence(seed).spawn(sims)[i]``, split into four child streams (initial state,
-SC fading, CA fading, plant noise), each drawn in one call for all T steps at the
-start. So the same seed gives the same run, simulation i's randomness does not depend
+``SeedSequence(seed).spawn(sims)[i]``, split into child streams (initial state,
+SC fading, CA fading, plant noise, SC delays, CA delays: ``spawn(6)``, whose first four
+are ``spawn(4)``'s, so the delay streams change no earlier draw), each drawn in one call
+for all T steps at the start; a link's delays are drawn only when its delay is non-zero
+(``Randomness.sc_delay``/``ca_delay`` are None otherwise). So the same seed gives the same run, simulation i's randomness does not depend
 on N, and every method sees the same initial states, fading and noise. A block of
 simulations [a, b) (``prepare_evaluation(config, sim_range=(a, b))``) draws exactly
 those streams, ``spawn(sims)[a:b]``; :func:`merge_results` joins block results into the
@@ -153,12 +201,16 @@ class Randomness:
         x_init: (N, D) initial states.
         sc_gain, ca_gain: (N, T) fading power gains |h|^2 of the SC and CA links.
         noise: (N, T, D) plant noise, already scaled by ``noise_std`` (state units).
+        sc_delay, ca_delay: (N, T) int64 delays (steps) of the packet each link would
+            send at step t; None where the link's delay is zero (nothing drawn).
     """
 
     x_init: np.ndarray
     sc_gain: np.ndarray
     ca_gain: np.ndarray
     noise: np.ndarray
+    sc_delay: np.ndarray | None = None
+    ca_delay: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -327,12 +379,16 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
     sc = np.empty((n, t))
     ca = np.empty((n, t))
     noise = np.empty((n, t, d))
+    sc_spec, ca_spec = config.sc_delay, config.ca_delay
+    sc_delay = None if sc_spec.is_zero else np.empty((n, t), dtype=np.int64)
+    ca_delay = None if ca_spec.is_zero else np.empty((n, t), dtype=np.int64)
     scale = float(config.initial_box_scale)
     x0 = np.asarray(plant.target_state, dtype=np.float64)
     lo = x0 + scale * (np.asarray(plant.initial_state_low, dtype=np.float64) - x0)
     hi = x0 + scale * (np.asarray(plant.initial_state_high, dtype=np.float64) - x0)
     for i, ss in enumerate(simulation_streams(config.seed, config.sims, loop_index)[a:b]):
-        s_init, s_sc, s_ca, s_noise = ss.spawn(4)
+        # spawn(6)[:4] == spawn(4): the delay streams leave the first four unchanged
+        s_init, s_sc, s_ca, s_noise, s_sc_delay, s_ca_delay = ss.spawn(6)
         if scale == 1.0:  # the plant's own sampler (bit-identical to earlier runs)
             x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
         else:
@@ -340,7 +396,11 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
         sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
         ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
         noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
-    return Randomness(x_init, sc, ca, noise)
+        if sc_delay is not None:
+            sc_delay[i] = sc_spec.sample(np.random.default_rng(s_sc_delay), t)
+        if ca_delay is not None:
+            ca_delay[i] = ca_spec.sample(np.random.default_rng(s_ca_delay), t)
+    return Randomness(x_init, sc, ca, noise, sc_delay, ca_delay)
 
 
 def controller_rng(seed: int, method: str) -> np.random.Generator:
@@ -517,7 +577,8 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     links, rnd = setup.links, setup.randomness
     stepper = LoopStepper(config, plant, setup.controllers[method], links.sc_power_w,
                           links.ca_power_w, links.reference_power_w, rnd.x_init, rnd.sc_gain,
-                          rnd.ca_gain, rnd.noise, label=method)
+                          rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
+                          ca_delay=rnd.ca_delay)
     scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
     zero_err = np.zeros(setup.sims)
     T = config.steps

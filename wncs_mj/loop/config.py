@@ -85,11 +85,12 @@ class EvaluationConfig:
         ca_feedback: what the controller learns of the applied actions, one of
             :data:`CA_FEEDBACK_MODES`: ``none`` it advances its belief with the
             action it sent; ``piggyback`` each SC packet carries the actions applied
-            since the last delivery (with zero delay identical to ``none``: the
-            delivered x_t already contains them); ``ack`` a per-step acknowledgement
-            on the reverse CA link in the same fading block (reciprocal channel: it
-            arrives iff the command did), so the controller advances its belief with
-            the action the actuator applied (default).
+            since the last delivery (identical to ``none``: the delivered x_t
+            already contains them, with or without SC delay); ``ack`` a per-step
+            acknowledgement on the reverse CA link in the same fading block
+            (reciprocal channel: it arrives iff the command did; with CA delay a
+            zero-delay report of the applied action), so the controller advances its
+            belief with the action the actuator applied (default).
         initial_box_scale: the initial states are drawn uniformly from the plant's
             initial-state box scaled about the target x0 by this factor (> 0; default
             1, the MJCF box): x0 + s (box - x0). Larger boxes take the controls out of

@@ -40,13 +40,35 @@ Keys (units):
         (state units; NaN unless the target x0 is given): the closed loop's typical
         state size, the scale on which the error model's E_hat is read.
     sc_outage_rate: share of scheduled state packets (a_t = 1, steps run) that faded
-        out (NaN if none was scheduled): the SC link's measured outage.
-    ca_outage_rate: share of steps run whose command packet was lost (fading or
-        forced failures): the CA link's measured outage.
+        out (NaN if none was scheduled): the SC link's measured outage
+        (``trace.sc_delay`` < 0 at a scheduled step; a late packet is not lost).
+    ca_outage_rate: share of steps run whose command packet was lost (fading, forced
+        failures, or with CA delay N_c or more steps late: ``trace.ca_delay`` < 0):
+        the CA link's measured outage.
     ca_failures_covered: number of CA-failure steps per simulation on which the
         actuator applied a non-zero action (the planned cache within N_c, or B2's held
         action; B1 and an exhausted cache give zero): ca_failures_covered / ca_failures
         is the cache's use share.
+    sc_late_share: share of the state packets that reached the controller (fresh or
+        stale, pooled over simulations) that came one step late or more (NaN if none
+        arrived; 0 without SC delay).
+    sc_stale_share: share of the state packets that reached the controller that were
+        discarded as stale (``trace.sc_stale``: older than a sample already received
+        or arriving with a newer one).
+    sc_delay_mean: mean delay (steps) of the state packets that reached the
+        controller, pooled (NaN if none).
+    ca_delay_mean: mean delay (steps) of the command packets that reached the
+        actuator (within N_c steps), pooled (NaN if none).
+
+With packet delays (:mod:`wncs_mj.loop.closed_loop`, "Packet delays") the per-step
+receive flags change meaning as follows (without delay they are what they were):
+``sc_delivered`` counts the fresh state packets the controller used, at the step they
+arrived (not the step they were sent), and the AoI resets to the packet's age + 1 there,
+so ``aoi_mean`` and ``peak_aoi_*`` measure the age of the belief's sample; ``ca_failures``
+and ``ca_failures_covered`` count the steps on which no fresh command packet arrived (the
+actuator fell back on its policy), which with CA delay includes the first delay steps
+and reordered packets, while ``ca_outage_rate`` and ``sc_outage_rate`` count packets
+lost at send time.
 """
 
 from __future__ import annotations
@@ -63,6 +85,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
     "stabilised_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
     "nonaffine_share", "x_norm_median", "sc_outage_rate", "ca_outage_rate", "ca_failures_covered",
+    "sc_late_share", "sc_stale_share", "sc_delay_mean", "ca_delay_mean",
 )
 
 DIVERGENCE_COST_MODES: tuple[str, ...] = ("hold", "steps_run")
@@ -108,6 +131,17 @@ def shares(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
         forced = (trace.error_forced & ran).sum(axis=1) / n_run
         nonaff = (trace.nonaffine & ran[:, :, None]).sum(axis=(1, 2)) / (n_run * du)
     return np.where(n_run > 0, forced, np.nan), np.where(n_run > 0, nonaff, np.nan)
+
+
+def arrived_packets(delay: np.ndarray, steps_run: np.ndarray) -> np.ndarray:
+    """(N, T) bool: the packet sent at step t (``delay`` (N, T) >= 0, -1 none sent)
+    arrived at step t + delay while its simulation still ran (``steps_run`` (N,))."""
+    t = np.arange(delay.shape[1])[None, :]
+    return (delay >= 0) & (t + delay < np.asarray(steps_run)[:, None])
+
+
+def _share(part: float, whole: float) -> float:
+    return float(part) / float(whole) if whole else float("nan")
 
 
 def _nanmean(a: np.ndarray) -> float:
@@ -168,6 +202,9 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
             norms = np.linalg.norm(trace.x_true[:, :-1][ran] - np.asarray(target, float), axis=1)
         x_med = float(np.median(norms))
     battery_min = np.nanmin(trace.battery_j, axis=1)
+    sc_in = arrived_packets(trace.sc_delay, n_run)
+    ca_in = arrived_packets(trace.ca_delay, n_run)
+    n_sc_in = float(sc_in.sum())
 
     return {
         "total_cost": _nanmean(total[counts]),
@@ -189,10 +226,13 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         "nonaffine_share": (float((trace.nonaffine & ran[:, :, None]).sum())
                             / (run_total * trace.nonaffine.shape[2]) if run_total else float("nan")),
         "x_norm_median": x_med,
-        "sc_outage_rate": (float((sched & ~trace.sc_delivered).sum()) / float(sched.sum())
-                           if sched.any() else float("nan")),
-        "ca_outage_rate": float(ca_fail.sum()) / run_total if run_total else float("nan"),
+        "sc_outage_rate": _share((sched & (trace.sc_delay < 0)).sum(), sched.sum()),
+        "ca_outage_rate": _share((ran & (trace.ca_delay < 0)).sum(), run_total),
         "ca_failures_covered": float((ca_fail & np.any(trace.u_applied != 0, axis=2)).sum(1).mean()),
+        "sc_late_share": _share((sc_in & (trace.sc_delay >= 1)).sum(), n_sc_in),
+        "sc_stale_share": _share(np.where(ran, trace.sc_stale, 0).sum(), n_sc_in),
+        "sc_delay_mean": float(trace.sc_delay[sc_in].mean()) if sc_in.any() else float("nan"),
+        "ca_delay_mean": float(trace.ca_delay[ca_in].mean()) if ca_in.any() else float("nan"),
     }
 
 

@@ -66,12 +66,16 @@ class LoopStepper:
         x_init: (n, D) initial states. sc_gain, ca_gain: (n, T) fading power gains.
         noise: (n, T, D) plant noise (state units).
         label: the method's name, used in error messages.
+        sc_delay, ca_delay: (n, T) int >= 0, the delay (steps) of the packet each link
+            would send at step t (:class:`wncs_mj.loop.closed_loop.Randomness`); None:
+            no delay on that link, today's zero-delay step exactly.
     """
 
     def __init__(self, config: EvaluationConfig, plant: Plant, controller: Controller,
                  sc_power_w: float, ca_power_w: float, reference_power_w: float,
                  x_init: np.ndarray, sc_gain: np.ndarray, ca_gain: np.ndarray,
-                 noise: np.ndarray, label: str) -> None:
+                 noise: np.ndarray, label: str, *, sc_delay: np.ndarray | None = None,
+                 ca_delay: np.ndarray | None = None) -> None:
         self.config, self.plant, self.ctrl, self.label = config, plant, controller, label
         self.sc_gain, self.ca_gain, self.noise = sc_gain, ca_gain, noise
         self.p_sc, self.p_ca, self.ref = float(sc_power_w), float(ca_power_w), float(reference_power_w)
@@ -102,6 +106,16 @@ class LoopStepper:
         self.t = 0
         self._ran: np.ndarray | None = None
         self._err_skip: np.ndarray | None = None
+        self.sc_delay = _check_delays("sc_delay", sc_delay, n, T)
+        self.ca_delay = _check_delays("ca_delay", ca_delay, n, T)
+        if self.sc_delay is not None:
+            self._sc_ring = _Ring(n, int(self.sc_delay.max(initial=0)) + 1, (D,))
+            self._sc_superseded = np.zeros((n, self._sc_ring.slots), dtype=np.int64)
+            self._sc_newest = np.full(n, -1, dtype=np.int64)  # the reset state: sample of step -1
+            self._u_hist = np.zeros((n, max(self._sc_ring.slots - 1, 1), Du))
+        if self.ca_delay is not None:
+            lag = min(int(self.ca_delay.max(initial=0)), config.nc - 1)
+            self._ca_ring = _Ring(n, lag + 1, (config.nc, Du))
 
     def begin_step(self) -> ScheduleInputs:
         """The scheduler's inputs for the current step t (call :meth:`end_step` next)."""
@@ -150,14 +164,24 @@ class LoopStepper:
             gamma = np.where(ran, gamma, 0.0)
             delivered = a & (p_sc * self.sc_gain[:, t] >= self.ref)
             sc_cost = np.full(n, p_sc)
-        sensor.step(a, delivered, gamma, sc_cost)
-
         # Frozen simulations: hand the controller the target as a delivered state so
         # its belief stays finite; none of their values below is recorded.
         frozen = ~ran
-        x_obs = np.where(frozen[:, None], x0, x)
-        x_tilde = ctrl.observe(x_obs, delivered | frozen)
-        self.x_last = np.where(delivered[:, None], x, self.x_last)
+        if self.sc_delay is None:
+            sc_sent = np.where(delivered & ran, 0, -1)
+            sensor.step(a, delivered, gamma, sc_cost)
+            x_obs = np.where(frozen[:, None], x0, x)
+            x_tilde = ctrl.observe(x_obs, delivered | frozen)
+            self.x_last = np.where(delivered[:, None], x, self.x_last)
+        else:
+            sc_sent = np.where(delivered & ran, self.sc_delay[:, t], -1)
+            delivered, age, x_sample, sc_stale = self._sc_arrivals(delivered & ran, t)
+            delivered &= ran
+            sensor.step(a, delivered, gamma, sc_cost, age=age)
+            lags = np.where(frozen, 0, age)
+            x_obs = np.where(frozen[:, None], x0, x_sample)
+            x_tilde = ctrl.observe_delayed(x_obs, delivered | frozen, lags, self._actions_since(t, lags))
+            self.x_last = np.where(delivered[:, None], x_sample, self.x_last)
         plan = np.asarray(ctrl.plan(config.nc), dtype=np.float64)
         if plan.shape != (n, config.nc, self.Du):
             raise ConfigError(f"controller {self.label!r} planned shape {plan.shape}: expected "
@@ -166,7 +190,16 @@ class LoopStepper:
             ca_ok = ~np.full(n, self.forced_ca[t])
         else:
             ca_ok = (self.p_ca * self.ca_gain[:, t] >= self.ref) & ~self.forced_ca[t]
-        u_app = self.actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
+        if self.ca_delay is None:
+            ca_sent = np.where(ca_ok & ran, 0, -1)
+            u_app = self.actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
+        else:
+            d_ca = self.ca_delay[:, t]
+            ca_ok = ca_ok & (d_ca < config.nc)  # a packet N_c or more steps late is useless
+            ca_sent = np.where(ca_ok & ran, d_ca, -1)
+            self._ca_ring.put(ca_ok, (t + d_ca) % self._ca_ring.slots, plan, t)
+            created, plan_in = self._ca_ring.take(t % self._ca_ring.slots)
+            u_app, ca_ok = self.actuator.apply_delayed(plan_in, created >= 0, created)
         with np.errstate(over="ignore", invalid="ignore"):
             cost = plant.stage_cost(x_tilde, u_app)
 
@@ -178,7 +211,10 @@ class LoopStepper:
             bad_u = ran & ~step_ok  # a controller produced non-finite actions
             x_new[bad_u] = np.nan
         u_belief = u_app if self.ack else plan[:, 0]
-        ctrl.advance(np.where(np.isfinite(u_belief), u_belief, 0.0))
+        u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
+        ctrl.advance(u_belief)
+        if self.sc_delay is not None:  # the actions a late state is re-predicted under
+            self._u_hist[:, t % self._u_hist.shape[1]] = u_belief
         newly = ran & plant.is_diverged(x_new)
         tr.diverged_at[newly] = t + 1
         self.active = ran & ~newly
@@ -203,10 +239,43 @@ class LoopStepper:
         tr.nonaffine[:, t] = ran[:, None] & nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high)
         with np.errstate(over="ignore", invalid="ignore"):
             tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
+        tr.sc_delay[:, t] = sc_sent
+        tr.ca_delay[:, t] = ca_sent
+        if self.sc_delay is not None:
+            tr.sc_stale[:, t] = np.where(ran, sc_stale, 0)
 
         self.x = x_new
         self.t = t + 1
         self._ran = self._err_skip = None
+
+    def _sc_arrivals(self, sent: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """SC delays: send x_t where ``sent`` (n,) bool (arriving at t + d_t), then
+        receive step t's arrivals.
+
+        Returns (n,) each: a fresh sample arrived (newer than every sample received
+        before), its age t - s (0 where none), (n, D) the sample x_s (rows where fresh),
+        and how many arrivals were discarded as stale.
+        """
+        ring, now = self._sc_ring, t % self._sc_ring.slots
+        slot = (t + self.sc_delay[:, t]) % ring.slots
+        # a packet already in the slot arrives with this newer one and loses to it
+        rows = np.flatnonzero(sent)
+        self._sc_superseded[rows, slot[rows]] += ring.time[rows, slot[rows]] >= 0
+        ring.put(sent, slot, self.x, t)
+        s_time, x_sample = ring.take(now)
+        fresh = (s_time >= 0) & (s_time > self._sc_newest)
+        stale = self._sc_superseded[:, now] + ((s_time >= 0) & ~fresh)
+        self._sc_superseded[:, now] = 0
+        self._sc_newest = np.where(fresh, s_time, self._sc_newest)
+        return fresh, np.where(fresh, t - s_time, 0), x_sample, stale
+
+    def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
+        """(n, max lag, D'): row i holds the belief's actions of steps t - lags[i] ..
+        t - 1 first (what ``observe_delayed`` re-predicts under; the rest is unused)."""
+        hist = self._u_hist
+        j = np.arange(int(lags.max(initial=0)))
+        idx = (t - lags[:, None] + j[None, :]) % hist.shape[1]
+        return hist[np.arange(self.n)[:, None], idx]
 
     def finish(self) -> Trace:
         """The filled trace (with the diverged simulations' tail costs), after all T steps."""
@@ -214,6 +283,41 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: finish after {self.t} of {self.T} steps")
         self.trace.tail_cost[:] = tail_costs(self.plant, self.trace)
         return self.trace
+
+
+class _Ring:
+    """In-flight packets of one link, n simulations x ``slots`` arrival slots: the packet
+    arriving at step tau sits in slot tau % slots (slots = the largest delay + 1, so the
+    pending arrivals t .. t + slots - 1 never share one); a later packet for the same
+    slot replaces the earlier (it is newer)."""
+
+    def __init__(self, n: int, slots: int, shape: tuple[int, ...]) -> None:
+        self.slots = slots
+        self.time = np.full((n, slots), -1, dtype=np.int64)  # the packet's send step; -1 empty
+        self.data = np.zeros((n, slots) + shape)
+
+    def put(self, send: np.ndarray, slot: np.ndarray, data: np.ndarray, t: int) -> None:
+        """Rows where ``send`` (n,) bool put ``data`` (n, ...) sent at t into ``slot`` (n,)."""
+        rows = np.flatnonzero(send)
+        self.time[rows, slot[rows]] = t
+        self.data[rows, slot[rows]] = data[rows]
+
+    def take(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """Empty ``slot``: ((n,) send steps, -1 where nothing arrives; (n, ...) the data)."""
+        time, data = self.time[:, slot].copy(), self.data[:, slot].copy()
+        self.time[:, slot] = -1
+        return time, data
+
+
+def _check_delays(name: str, delays: np.ndarray | None, n: int, steps: int) -> np.ndarray | None:
+    """``delays`` as an (n, T) int64 array of values >= 0 (None stays None)."""
+    if delays is None:
+        return None
+    arr = np.asarray(delays)
+    if arr.shape != (n, steps) or not np.issubdtype(arr.dtype, np.integer) or np.any(arr < 0):
+        raise ConfigError(f"{name} has shape {arr.shape} dtype {arr.dtype}; accepted: ({n}, {steps}) "
+                          "integers >= 0 (steps), or None for no delay")
+    return arr.astype(np.int64)
 
 
 NONAFFINE_TOLERANCE: float = 0.05

@@ -21,6 +21,7 @@ TRACE_FIELDS: tuple[str, ...] = (
     "x_true", "x_tilde", "u_planned", "u_applied", "scheduled", "sc_delivered",
     "ca_delivered", "aoi", "battery_j", "queue", "gamma", "sc_power_w", "cost",
     "error_estimate", "error_true", "error_forced", "nonaffine", "diverged_at", "tail_cost",
+    "sc_delay", "sc_stale", "ca_delay",
 )
 
 
@@ -34,8 +35,13 @@ class Trace:
         u_planned: (N, T, D') the action the controller sent for step t (plan[:, 0]).
         u_applied: (N, T, D') the action the actuator applied (before h).
         scheduled: (N, T) bool a_t, the scheduler's decision.
-        sc_delivered: (N, T) bool, state packet received by the controller.
-        ca_delivered: (N, T) bool, command packet received by the actuator.
+        sc_delivered: (N, T) bool, a state packet arrived at the controller at step t
+            and was used: a sample newer than every one received before (with SC
+            delays not necessarily the one sent at t; stale arrivals are in
+            ``sc_stale``). Without SC delay: the packet sent at t was received.
+        ca_delivered: (N, T) bool, a command packet arrived at the actuator at step t
+            and was taken: newer (by creation step) than the plan it held (with CA
+            delays not necessarily the one sent at t).
         aoi: (N, T) float AoI beta_t after step t's delivery (1 right after one).
         battery_j: (N, T+1) battery energy p_b in J.
         queue: (N, T+1) virtual queue Q_a.
@@ -54,6 +60,15 @@ class Trace:
         diverged_at: (N,) int, first diverged index into x_true, -1 if never.
         tail_cost: (N,) the stage cost charged per step after divergence: the stage
             cost of the last finite true state with u = 0 (0 if never diverged).
+        sc_delay: (N, T) int, the delay (steps) of the state packet sent at step t
+            that survived fading: it arrives at step t + sc_delay (if that step is
+            run); -1 where no packet left the sensor (not scheduled, faded, not run).
+        sc_stale: (N, T) int, state packets that arrived at step t and were
+            discarded: older than the newest sample already received, or than another
+            packet arriving in the same step (the newest wins).
+        ca_delay: (N, T) int, the delay (steps) of the command packet sent at step t
+            that survived fading and the forced-failure window and was not dropped
+            (delay >= N_c); -1 otherwise.
     """
 
     x_true: np.ndarray
@@ -75,6 +90,9 @@ class Trace:
     nonaffine: np.ndarray
     diverged_at: np.ndarray
     tail_cost: np.ndarray
+    sc_delay: np.ndarray
+    sc_stale: np.ndarray
+    ca_delay: np.ndarray
 
     @classmethod
     def empty(cls, n: int, t: int, d: int, d_u: int) -> "Trace":
@@ -100,6 +118,9 @@ class Trace:
             nonaffine=np.zeros((n, t, d_u), bool),
             diverged_at=np.full(n, -1, dtype=np.int64),
             tail_cost=np.zeros(n),
+            sc_delay=np.full((n, t), -1, dtype=np.int64),
+            sc_stale=np.zeros((n, t), dtype=np.int64),
+            ca_delay=np.full((n, t), -1, dtype=np.int64),
         )
 
     @property

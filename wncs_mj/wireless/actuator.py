@@ -10,6 +10,11 @@ Policies, vectorised over N simulations:
 - ``"b2"``: repeat the last received action on a failure.
 
 Before the first delivery the cache is empty: a failure applies zero in every policy.
+
+Late packets (CA delays, :meth:`ActuatorCache.apply_delayed`): each packet carries its
+creation step t'; the actuator keeps the newest plan by creation time (an older packet
+arriving later is ignored) and indexes it by tau - t' (b1, b2: the taken packet's entry
+for now, plan[tau - t']).
 """
 
 from __future__ import annotations
@@ -61,29 +66,56 @@ class ActuatorCache:
         Returns:
             (N, D') applied actions u_tilde_t (u before the transmission h).
         """
+        now = np.full(self.n_sims, self.step_index, dtype=np.int64)
+        return self.apply_delayed(planned, delivered, now)[0]
+
+    def apply_delayed(self, planned: np.ndarray, arrived: np.ndarray,
+                      created: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The action applied at the current step tau when command packets arrive late;
+        advances the clock by one.
+
+        A packet created at t' (its [:, 0] planned for step t') is taken iff it is newer
+        than the plan the actuator holds and tau - t' < N_c; then ``cache`` applies
+        plan[tau - t'] of the newest plan held (zero once tau - t' >= N_c), ``b1`` the
+        taken packet's plan[tau - t'] (zero if none was taken), ``b2`` that entry, held
+        until the next one. With created = tau this is :meth:`apply`.
+
+        Args:
+            planned: (N, N_c, D') the newest packet arriving this step (rows where arrived).
+            arrived: (N,) bool, a command packet arrived.
+            created: (N,) int, the step t' <= tau the arriving packet was planned at.
+        Returns:
+            ((N, D') applied actions before h, (N,) bool the arriving packet was taken).
+        """
         planned = np.asarray(planned, dtype=float)
         shape = (self.n_sims, self.horizon_nc, self.control_dim)
         if planned.shape != shape:
             raise ConfigError(f"planned has shape {planned.shape}; accepted: {shape} (N, N_c, D')")
-        delivered = np.asarray(delivered)
-        if delivered.shape != (self.n_sims,) or delivered.dtype != np.bool_:
-            raise ConfigError(f"delivered has shape {delivered.shape} dtype {delivered.dtype}; accepted: bool ({self.n_sims},)")
+        arrived = np.asarray(arrived)
+        if arrived.shape != (self.n_sims,) or arrived.dtype != np.bool_:
+            raise ConfigError(f"delivered has shape {arrived.shape} dtype {arrived.dtype}; accepted: bool ({self.n_sims},)")
         t = self.step_index
-        d = delivered
+        created = np.asarray(created, dtype=np.int64)
+        if created.shape != (self.n_sims,) or np.any(arrived & (created > t)):
+            raise ConfigError(f"created has shape {created.shape} or lies after step {t}; "
+                              f"accepted: ({self.n_sims},) steps <= {t}")
+        age_new = t - created
+        d = arrived & (created > self.last_delivery_step) & (age_new < self.horizon_nc)
+        rows = np.arange(self.n_sims)
+        self.last_delivery_step[d] = created[d]
         if self.policy == "cache":
             self._cache[d] = planned[d]
-            self.last_delivery_step[d] = t
             age = t - self.last_delivery_step  # 0 where delivered now
             valid = (self.last_delivery_step >= 0) & (age < self.horizon_nc)
             idx = np.clip(age, 0, self.horizon_nc - 1)
-            from_cache = self._cache[np.arange(self.n_sims), idx]
+            from_cache = self._cache[rows, idx]
             u = np.where(valid[:, None], from_cache, 0.0)
         else:
-            self.last_delivery_step[d] = t
-            self._last_received[d] = planned[d, 0]
+            now = planned[rows, np.clip(age_new, 0, self.horizon_nc - 1)]
+            self._last_received[d] = now[d]
             if self.policy == "b1":
-                u = np.where(d[:, None], planned[:, 0], 0.0)
+                u = np.where(d[:, None], now, 0.0)
             else:  # b2
                 u = self._last_received.copy()
         self.step_index = t + 1
-        return u
+        return u, d

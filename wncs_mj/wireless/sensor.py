@@ -9,6 +9,9 @@ closes control step t:
               (a scheduled packet that fades out costs energy, does not reset AoI)
     queue:    Q_t+1 = max(Q_t - Gamma_t, 0) + a_t,  Q_0 = 0
 
+With SC delays a packet sampled at s and delivered at t has AoI t - s + 1 on arrival
+(``Sensor.step(..., age=t - s)``); the battery pays at send time.
+
 Initial AoI beta_0 = 1: the controller starts from the true initial state
 (``controller.reset``), as if it had just been delivered. So ``aoi`` before step t is
 beta_{t-1}, the scheduler evaluates the skip error at beta_{t-1} + 1, and after a
@@ -99,6 +102,8 @@ class Sensor:
         delivered: np.ndarray,
         gamma: np.ndarray,
         sc_power_w: np.ndarray | float,
+        *,
+        age: np.ndarray | None = None,
     ) -> None:
         """Close one step.
 
@@ -107,6 +112,10 @@ class Sensor:
             delivered: (N,) bool, the SC packet arrived (implies ``a``).
             gamma: (N,) auxiliary Gamma_t with a <= Gamma <= 1.
             sc_power_w: scalar or (N,) energy of one SC transmission this step (J).
+            age: SC delays only: (N,) int >= 0, steps since the delivered packet's
+                sample (t - s); then beta_t = age + 1 where delivered, and ``delivered``
+                implies ``a`` only where age is 0 (an older packet was sent earlier).
+                None: every delivered packet was sampled now (age 0).
         Raises:
             ConfigError: on bad shapes, delivered without a, Gamma out of [a, 1], or a
                 transmission the battery cannot pay for (nothing is changed then).
@@ -118,8 +127,13 @@ class Sensor:
         p_sc = _float_vec("sc_power_w", sc_power_w, n)
         if np.any(p_sc < 0):
             raise ConfigError("sc_power_w has negative entries; accepted: energies >= 0 J")
-        if np.any(delivered & ~a):
-            idx = np.flatnonzero(delivered & ~a)[:5].tolist()
+        if age is not None:
+            age = np.asarray(age)
+            if age.shape != (n,) or not np.issubdtype(age.dtype, np.integer) or np.any(age < 0):
+                raise ConfigError(f"age has shape {age.shape} dtype {age.dtype}; accepted: ({n},) integers >= 0")
+        now = delivered if age is None else delivered & (age == 0)
+        if np.any(now & ~a):
+            idx = np.flatnonzero(now & ~a)[:5].tolist()
             raise ConfigError(f"delivered without a scheduled transmission in sims {idx}")
         if np.any(g > 1.0) or np.any(g < a.astype(float)):
             idx = np.flatnonzero((g > 1.0) | (g < a))[:5].tolist()
@@ -135,6 +149,6 @@ class Sensor:
         if self.config.recharge_steps is not None and t_next % self.config.recharge_steps == 0:
             battery = np.full(n, float(self.config.battery_j))
         self.battery_j = battery
-        self.aoi = np.where(delivered, 1.0, self.aoi + 1.0)
+        self.aoi = np.where(delivered, 1.0 if age is None else age + 1.0, self.aoi + 1.0)
         self.queue = np.maximum(self.queue - g, 0.0) + a.astype(float)
         self.step_index = t_next
