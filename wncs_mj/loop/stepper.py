@@ -14,7 +14,8 @@ The single-loop evaluation (:func:`wncs_mj.loop.closed_loop.run_evaluation`) put
 per-loop :class:`wncs_mj.wireless.LyapunovScheduler` between the two calls; the
 multi-loop evaluation (:mod:`wncs_mj.loop.multi_loop`) puts one joint scheduler over
 every loop's inputs there. The step's order, conventions and randomness are documented
-in :mod:`wncs_mj.loop.closed_loop`.
+in :mod:`wncs_mj.loop.closed_loop`, the packet delays too (the keyword-only ``sc_delay``
+/ ``ca_delay`` arrays; a link without them runs the zero-delay step unchanged).
 """
 
 from __future__ import annotations
