@@ -12,10 +12,18 @@ p_b,0 = 1) and the shipped checkpoints ``checkpoints/<plant>/<method>/``. Prints
 streams the first ``--record-sims`` simulations of every method into a rerun recording
 (``--connect`` also to a running viewer).
 
+``--loops PLANT:METHOD,PLANT:METHOD,...`` runs K loops that share one channel of
+``--channels C`` SC packets per step under ``--scheduler`` (:mod:`wncs_mj.loop.multi_loop`);
+``--plant`` and ``--methods`` are then not used, and ``--json`` writes
+
+    {"config": {...}, "loops": [{"plant": ..., "method": ..., "metrics": {...}}, ...],
+     "aggregate": {...}}
+
 Examples::
 
     wncs evaluate --plant double_pendulum_cubic
     wncs evaluate --plant cartpole --methods oracle --sims 8 --steps 200 --json out.json
+    wncs evaluate --loops cartpole:oracle*2,double_pendulum_tanh:proposed --channels 1
 """
 
 from __future__ import annotations
@@ -31,6 +39,9 @@ from wncs_mj.atomic import atomic_write_text
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
+from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, prepare_multi_loop,
+                                     run_multi_loop)
+from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
@@ -47,8 +58,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register ``wncs evaluate``'s options on ``parser``: one per
     :class:`EvaluationConfig` field (:func:`wncs_mj.config_args.add_dataclass_arguments`,
     help from the field's docstring entry), then the output options."""
-    add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, required=("plant",),
-                            metavars=EVALUATION_METAVARS)
+    add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, metavars=EVALUATION_METAVARS)
+    # --plant and --methods: None = not given (--plant is required unless --loops is given).
+    parser.set_defaults(plant=None, methods=None)
+    for action in parser._actions:
+        if action.dest == "plant":
+            action.help = action.help.replace(" (default %(default)s)", " (required unless --loops)")
+        elif action.dest == "methods":
+            action.help = action.help.replace("%(default)s", ",".join(EvaluationConfig().methods))
+    parser.add_argument("--loops", default=None, metavar=LOOPS_FORMS.split(",")[0] + ",...",
+                        help="run several loops sharing one channel: comma-separated PLANT:METHOD "
+                             "entries (PLANT a registered name or MJCF path; *COUNT repeats one); "
+                             "replaces --plant and --methods")
+    parser.add_argument("--channels", type=int, default=None, metavar="C",
+                        help="with --loops: SC packets the shared channel carries per step (>= 1, default 1)")
+    parser.add_argument("--scheduler", default=None, metavar="|".join(SCHEDULERS),
+                        help="with --loops: the joint SC scheduler (default lyapunov, the joint "
+                             "drift-plus-penalty; round-robin, random and greedy-aoi are baselines)")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
@@ -58,8 +84,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
-    """The :class:`EvaluationConfig` the parsed arguments describe (validated)."""
-    return dataclass_from_args(EvaluationConfig, args)
+    """The :class:`EvaluationConfig` the parsed arguments describe (validated).
+
+    Under ``--loops`` the plant and methods are loop 0's (:class:`MultiLoopConfig`)."""
+    values = vars(args).copy()
+    loops = getattr(args, "loops", None)
+    if loops is None:
+        if values.get("plant") is None:
+            raise ConfigError("--plant is required (or --loops PLANT:METHOD,... for several loops)")
+        if values.get("methods") is None:
+            values["methods"] = EvaluationConfig().methods
+    else:
+        given = [flag for flag, key in (("--plant", "plant"), ("--methods", "methods")) if values.get(key) is not None]
+        if given:
+            raise ConfigError(f"{' and '.join(given)} with --loops: each loop names its plant and method "
+                              f"({LOOPS_FORMS}); drop {' and '.join(given)}")
+        first = parse_loops(loops)[0]
+        values["plant"], values["methods"] = first.plant, (first.method,)
+    return dataclass_from_args(EvaluationConfig, argparse.Namespace(**values))
+
+
+def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | None:
+    """The :class:`MultiLoopConfig` of ``--loops`` (None without it; ``--channels`` and
+    ``--scheduler`` are refused without it)."""
+    loops = getattr(args, "loops", None)
+    if loops is None:
+        extra = [f for f, v in (("--channels", args.channels), ("--scheduler", args.scheduler)) if v is not None]
+        if extra:
+            raise ConfigError(f"{' and '.join(extra)} only apply to a shared channel: give --loops "
+                              f"{LOOPS_FORMS} too")
+        return None
+    return MultiLoopConfig(loops=parse_loops(loops), evaluation=config_from_args(args),
+                           channels=1 if args.channels is None else args.channels,
+                           scheduler="lyapunov" if args.scheduler is None else args.scheduler)
+
+
+def format_multi_loop_table(loops: list[dict[str, Any]], aggregate: dict[str, float]) -> str:
+    """Per-loop metrics (one column per loop, headed ``k plant:method``), then the aggregate."""
+    table = format_table({f"{k} {d['plant']}:{d['method']}": d["metrics"] for k, d in enumerate(loops)})
+    w = max(len(k) for k in aggregate)
+    agg = [f"{k.ljust(w)}  {_fmt(v)}" for k, v in aggregate.items() if not k.startswith("mean_")]
+    return table + "\naggregate over loops:\n" + "\n".join(agg)
 
 
 def format_table(metrics: dict[str, dict[str, float]]) -> str:
@@ -115,6 +180,9 @@ def run(args: argparse.Namespace) -> int:
         check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
     if args.connect and args.record is None:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
+    multi = multi_loop_config_from_args(args)
+    if multi is not None:
+        return run_multi(args, multi)
     check_plant_spec("--plant", config.plant)
     plant = load_plant(config.plant)
     check_fits_in_memory(
@@ -151,4 +219,30 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.json}")
     if args.record is not None:
         print(f"wrote {args.record}")
+    return 0
+
+
+def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
+    """``--loops``: run the scenario, print per-loop and aggregate metrics, write --json."""
+    if args.record is not None:
+        raise ConfigError("--record with --loops: multi-loop recordings are written by "
+                          "`wncs reproduce` (shared_channel); drop --record")
+    ev = config.evaluation
+    dims = []
+    for spec in dict.fromkeys(s.plant for s in config.loops):
+        check_plant_spec("--loops", spec)
+        plant = load_plant(spec)
+        dims.append((sum(1 for s in config.loops if s.plant == spec), plant.state_dim, plant.control_dim))
+    check_fits_in_memory(
+        f"--sims {ev.sims} x --steps {ev.steps} x {config.n_loops} loop(s) (closed-loop traces and randomness)",
+        sum(evaluation_bytes(ev.sims, ev.steps, d, du, k) for k, d, du in dims))
+    result = run_multi_loop(prepare_multi_loop(config), progress=not args.no_progress)
+    if args.json is not None:
+        write_json_atomic(args.json, result.to_json_dict())
+    print(f"{config.n_loops} loops sharing {config.channels} channel(s), scheduler {config.scheduler}: "
+          f"{ev.sims} sims x {ev.steps} steps, SC/CA power {result.settings['sc_power_w']:.3g} W")
+    print(format_multi_loop_table(result.loops, result.aggregate))
+    print(f"wall time: {result.wall_s:.1f} s", file=sys.stderr)
+    if args.json is not None:
+        print(f"wrote {args.json}")
     return 0
