@@ -1,0 +1,100 @@
+"""Shared-channel cost: K loops in one scenario against K separate single-loop runs.
+
+    python bench/shared_channel.py [--loops SPEC] [--sims 100] [--steps 1000]
+        [--channels 2] [--repeats 1]
+
+Runs the scenario of ``--loops`` (default 16 loops, a mix of the three shipped plants
+under the proposed controller, ``--clip monotone`` so the cubic pendulum does not diverge
+and freeze: frozen simulations cost no physics and would flatter either side) with the
+joint Lyapunov scheduler and C = ``--channels``, then each of its K loops alone (a
+one-loop scenario on the same plant, method and the same pre-drawn randomness as that
+loop in the shared run, so the same initial states, fading and noise), interleaved,
+best of ``--repeats``. Prints wall time and us per loop-step (one loop, one simulation,
+one step) of each, and the ratio shared / sum of separate (target <= 1.2). Only the
+closed loop is timed (not building controllers or drawing randomness).
+
+The shared run batches loops of one plant and method into one stepper
+(:mod:`wncs_mj.loop.multi_loop`), so the coupling adds one vectorised joint-scheduler call
+per step and no per-loop Python work; the separate runs pay the per-step overhead once
+per loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from wncs_mj.loop import EvaluationConfig  # noqa: E402
+from wncs_mj.loop.multi_loop import (LoopGroup, MultiLoopConfig, MultiLoopSetup, parse_loops,  # noqa: E402
+                                     prepare_multi_loop, run_multi_loop)
+from wncs_mj.loop.closed_loop import Randomness  # noqa: E402
+
+DEFAULT_LOOPS = "double_pendulum_tanh:proposed*6,double_pendulum_cubic:proposed*5,cartpole:proposed*5"
+
+
+def separate_setups(shared: MultiLoopSetup) -> list[MultiLoopSetup]:
+    """One one-loop setup per loop of ``shared``, each with that loop's randomness rows."""
+    n = shared.sims
+    out: list[MultiLoopSetup] = []
+    for g in shared.groups:
+        for j, k in enumerate(g.loop_indices):
+            rows = slice(j * n, (j + 1) * n)
+            rnd = Randomness(*(getattr(g.randomness, f.name)[rows] for f in dataclasses.fields(Randomness)))
+            cfg = MultiLoopConfig(loops=(shared.config.loops[k],), evaluation=shared.config.evaluation,
+                                  channels=1, scheduler="lyapunov")
+            group = LoopGroup(plant=g.plant, method=g.method, controller=g.controller, loop_indices=(0,),
+                              randomness=rnd, checkpoint_hash=g.checkpoint_hash)
+            out.append(MultiLoopSetup(config=cfg, groups=(group,), links=shared.links,
+                                      priority=shared.priority[:, :, k:k + 1], settings=shared.settings))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--loops", default=DEFAULT_LOOPS)
+    ap.add_argument("--sims", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--channels", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=1)
+    args = ap.parse_args(argv)
+    ev = EvaluationConfig(sims=args.sims, steps=args.steps, clip="monotone", outage=0.05)
+    cfg = MultiLoopConfig(loops=parse_loops(args.loops), evaluation=ev, channels=args.channels)
+    shared = prepare_multi_loop(cfg)
+    alone = separate_setups(shared)
+    K = cfg.n_loops
+    loop_steps = K * args.sims * args.steps
+    best_shared, best_sep = float("inf"), float("inf")
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        result = run_multi_loop(shared, progress=False)
+        best_shared = min(best_shared, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for s in alone:
+            run_multi_loop(s, progress=False)
+        best_sep = min(best_sep, time.perf_counter() - t0)
+    load = os.getloadavg()[0]
+    groups = len(shared.groups)
+    print(f"{K} loops ({groups} plant/method groups) x {args.sims} sims x {args.steps} steps = "
+          f"{loop_steps:,} loop-steps, C = {args.channels}, best of {args.repeats}, load average {load:.2f}")
+    print(f"shared run: stabilised share {result.aggregate['stabilised_share']:.3f}, channel utilisation "
+          f"{result.aggregate['channel_utilisation']:.3f}")
+    print()
+    print("| run | wall s | us / loop-step | ratio |")
+    print("|---|---|---|---|")
+    print(f"| {K} separate single-loop runs (sum) | {best_sep:.2f} | {1e6 * best_sep / loop_steps:.2f} | 1.00x |")
+    print(f"| one shared run, joint scheduler | {best_shared:.2f} | {1e6 * best_shared / loop_steps:.2f} | "
+          f"**{best_shared / best_sep:.2f}x** (target <= 1.2x) |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
