@@ -10,7 +10,8 @@ with beta_t = 1 + (1 - a) beta_{t-1}; so the error constraint only binds a = 0, 
 it reads E_hat(||x_last||, beta_{t-1} + 1) <= delta (the caller passes that value as
 ``error_if_skip``). lambda is a cost weight of the evaluation, not part of this.
 
-Exact solver (:meth:`LyapunovScheduler.schedule`, vectorised): f is linear in G, so
+Exact solver (:meth:`LyapunovScheduler.schedule`, vectorised; its terms come from
+:func:`decision_terms`, which the multi-loop scheduler shares): f is linear in G, so
 for each a the best G in [a, 1] is an end point:
 
     a = 0:  G = 0 if V - Q >= 0 else 1;   f0 = min(0, V - Q) + beta_{t-1} - p_b p_s
@@ -73,7 +74,15 @@ from wncs_mj.validation import check_finite
 if TYPE_CHECKING:  # pragma: no cover
     from wncs_mj.koopman.error_model import PredictionErrorModel
 
-__all__ = ["LyapunovScheduler", "RelaxedDecision", "ScheduleDecision", "SchedulerConfig", "error_constraint_coefficients"]
+__all__ = [
+    "DecisionTerms",
+    "LyapunovScheduler",
+    "RelaxedDecision",
+    "ScheduleDecision",
+    "SchedulerConfig",
+    "decision_terms",
+    "error_constraint_coefficients",
+]
 
 
 @dataclass(frozen=True)
@@ -145,6 +154,50 @@ def error_constraint_coefficients(
     return 0.0, g1c - g0, g0
 
 
+class DecisionTerms(NamedTuple):
+    """Both candidate points of eq. final_problem, elementwise (any common shape).
+
+    gamma0: the best Gamma at a = 0 (0 if V >= Q, else 1). f0, f1: f at (0, gamma0) and
+    at (1, 1). gain: f0 - f1 written so that the common terms cancel before rounding
+    (module doc); a = 1 is strictly better iff gain > 0. ok0: a = 0 meets the error
+    bound (error_if_skip <= delta). ok1: a = 1 is affordable (p_SC <= p_b).
+    """
+
+    gamma0: np.ndarray
+    f0: np.ndarray
+    f1: np.ndarray
+    gain: np.ndarray
+    ok0: np.ndarray
+    ok1: np.ndarray
+
+    def decision(self, a: np.ndarray) -> ScheduleDecision:
+        """The decision that sends where ``a`` (bool, same shape): Gamma = 1 and f1 there,
+        gamma0 and f0 elsewhere; ``infeasible`` where neither a meets both constraints."""
+        return ScheduleDecision(a=a, gamma=np.where(a, 1.0, self.gamma0), objective=np.where(a, self.f1, self.f0),
+                                infeasible=~self.ok0 & ~self.ok1)
+
+
+def decision_terms(
+    queue: np.ndarray,
+    battery_j: np.ndarray,
+    aoi_prev: np.ndarray,
+    sc_power_w: np.ndarray,
+    sensing_j: np.ndarray,
+    error_if_skip: np.ndarray,
+    config: SchedulerConfig,
+) -> DecisionTerms:
+    """:class:`DecisionTerms` of already validated float arrays of one broadcast shape
+    (units and meanings as in :meth:`LyapunovScheduler.schedule`)."""
+    q, pb, beta, p_sc, p_s = queue, battery_j, aoi_prev, sc_power_w, sensing_j
+    V = float(config.V)
+    slope = V - q  # coefficient of Gamma
+    gamma0 = np.where(slope >= 0, 0.0, 1.0)
+    f0 = np.minimum(slope, 0.0) + beta - pb * p_s
+    f1 = V - pb * (p_sc + p_s)
+    gain = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc  # f0 - f1, exactly (module doc)
+    return DecisionTerms(gamma0=gamma0, f0=f0, f1=f1, gain=gain, ok0=error_if_skip <= config.delta, ok1=p_sc <= pb)
+
+
 class LyapunovScheduler:
     """Exact vectorised drift-plus-penalty scheduler, with a cvxpy reference."""
 
@@ -188,18 +241,9 @@ class LyapunovScheduler:
             raise ConfigError(f"error_if_skip has shape {err.shape}; accepted: ({n},)")
         if np.any(np.isnan(err)):
             raise ConfigError("error_if_skip has NaN entries; accepted: numbers or +inf")
-        V = float(self.config.V)
-        slope = V - q  # coefficient of Gamma
-        gamma0 = np.where(slope >= 0, 0.0, 1.0)
-        f0 = np.minimum(slope, 0.0) + beta - pb * p_s
-        f1 = V - pb * (p_sc + p_s)
-        ok0 = err <= self.config.delta
-        ok1 = p_sc <= pb
-        prefer1 = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc > 0.0  # f0 - f1 > 0, exactly (module doc)
-        a = ok1 & (~ok0 | prefer1)
-        gamma = np.where(a, 1.0, gamma0)
-        objective = np.where(a, f1, f0)
-        return ScheduleDecision(a=a, gamma=gamma, objective=objective, infeasible=~ok0 & ~ok1)
+        t = decision_terms(q, pb, beta, p_sc, p_s, err, self.config)
+        a = t.ok1 & (~t.ok0 | (t.gain > 0.0))  # f0 - f1 > 0, exactly (module doc)
+        return t.decision(a)
 
     # -- cvxpy reference ---------------------------------------------------------
     def _build_cvxpy(self) -> dict[str, object]:
