@@ -201,3 +201,59 @@ def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
 def dataset_bytes(trajectories: int, steps: int, state_dim: int, control_dim: int) -> int:
     """Bytes of a collected dataset: float64 states (N, T+1, D) and actions (N, T, D')."""
     return 8 * int(trajectories) * ((int(steps) + 1) * state_dim + int(steps) * control_dim)
+
+
+# ------------------------------------------------------------------ arrays
+# Per-simulation inputs of the vectorised wireless layer: one check of shape and values
+# each, naming the first bad entry.
+
+
+def _describe_bounds(low: float | None, high: float | None, high_open: bool, finite: bool) -> str:
+    what = "finite numbers" if finite else "numbers or +-inf (not NaN)"
+    if low is not None:
+        what += f" >= {low}"
+    if high is not None:
+        what += f"{' and' if low is not None else ''} {'<' if high_open else '<='} {high}"
+    return what
+
+
+def check_float_array(name: str, value: Any, shape: tuple[int, ...], *, broadcast: bool = False,
+                      low: float | None = None, high: float | None = None, high_open: bool = False,
+                      finite: bool = True, allow_nan: bool = False) -> np.ndarray:
+    """``value`` as a float array of ``shape`` (a read-only broadcast view with
+    ``broadcast``, which also accepts a scalar or any broadcastable shape); its entries
+    finite (with ``finite=False``: also +-inf; with ``allow_nan`` NaN passes too, for the
+    caller to judge), >= ``low`` and <= ``high`` (< with ``high_open``). The message
+    names the first bad entry and its index."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}={value!r}: accepted an array of numbers of shape {shape}") from None
+    if broadcast:
+        try:
+            arr = np.broadcast_to(arr, shape)
+        except ValueError:
+            raise ConfigError(f"{name} has shape {arr.shape}; accepted: a scalar or an array "
+                              f"broadcastable to {shape}") from None
+    elif arr.shape != shape:
+        raise ConfigError(f"{name} has shape {arr.shape}; accepted: {shape}")
+    bad = np.zeros(arr.shape, dtype=bool) if allow_nan else np.isnan(arr)
+    if finite:
+        bad |= np.isinf(arr)
+    if low is not None:
+        bad |= arr < low
+    if high is not None:
+        bad |= (arr >= high) if high_open else (arr > high)
+    if np.any(bad):
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ConfigError(f"{name}[{', '.join(map(str, idx))}]={float(arr[idx])!r}: accepted "
+                          f"{_describe_bounds(low, high, high_open, finite)}")
+    return arr
+
+
+def check_bool_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` must be a bool array of ``shape`` (no casting: 0/1 integers are refused)."""
+    arr = np.asarray(value)
+    if arr.shape != shape or arr.dtype != np.bool_:
+        raise ConfigError(f"{name} has shape {arr.shape} dtype {arr.dtype}; accepted: a bool array of shape {shape}")
+    return arr

@@ -1,4 +1,5 @@
-"""Wireless layer: Rician links, Lyapunov SC scheduler, sensor battery/AoI/queue, actuator cache.
+"""Wireless layer: Rician links, Lyapunov SC scheduler (one loop, or K loops sharing C
+channels), sensor battery/AoI/queue, actuator cache.
 
 Pure numpy/scipy (cvxpy only for the scheduler's reference), vectorised over N
 simulations, independent of the plants.
@@ -12,11 +13,24 @@ from wncs_mj.wireless.channel import (
     dbm_per_hz_to_w_per_hz,
     linear_to_db,
 )
+from wncs_mj.wireless.joint_scheduler import (
+    SCHEDULERS,
+    GreedyAoIScheduler,
+    JointDecision,
+    JointScheduler,
+    JointSchedulerConfig,
+    LyapunovJointScheduler,
+    RandomScheduler,
+    RoundRobinScheduler,
+    build_joint_scheduler,
+)
 from wncs_mj.wireless.scheduler import (
+    DecisionTerms,
     LyapunovScheduler,
     RelaxedDecision,
     ScheduleDecision,
     SchedulerConfig,
+    decision_terms,
     error_constraint_coefficients,
 )
 from wncs_mj.wireless.sensor import Sensor, SensorConfig
@@ -24,16 +38,27 @@ from wncs_mj.wireless.sensor import Sensor, SensorConfig
 __all__ = [
     "ACTUATOR_POLICIES",
     "ActuatorCache",
+    "DecisionTerms",
+    "GreedyAoIScheduler",
+    "JointDecision",
+    "JointScheduler",
+    "JointSchedulerConfig",
+    "LyapunovJointScheduler",
     "LyapunovScheduler",
+    "RandomScheduler",
     "RelaxedDecision",
     "RicianChannel",
     "RicianChannelConfig",
+    "RoundRobinScheduler",
+    "SCHEDULERS",
     "ScheduleDecision",
     "SchedulerConfig",
     "Sensor",
     "SensorConfig",
+    "build_joint_scheduler",
     "db_to_linear",
     "dbm_per_hz_to_w_per_hz",
+    "decision_terms",
     "error_constraint_coefficients",
     "linear_to_db",
 ]
