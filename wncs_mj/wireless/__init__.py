@@ -1,5 +1,5 @@
 """Wireless layer: Rician links, Lyapunov SC scheduler (one loop, or K loops sharing C
-channels), sensor battery/AoI/queue, actuator cache.
+channels), packet delays, sensor battery/AoI/queue, actuator cache.
 
 Pure numpy/scipy (cvxpy only for the scheduler's reference), vectorised over N
 simulations, independent of the plants.
@@ -13,6 +13,7 @@ from wncs_mj.wireless.channel import (
     dbm_per_hz_to_w_per_hz,
     linear_to_db,
 )
+from wncs_mj.wireless.delay import DELAY_FORMS, DELAY_KINDS, DelaySpec, parse_delay
 from wncs_mj.wireless.joint_scheduler import (
     SCHEDULERS,
     GreedyAoIScheduler,
@@ -38,7 +39,10 @@ from wncs_mj.wireless.sensor import Sensor, SensorConfig
 __all__ = [
     "ACTUATOR_POLICIES",
     "ActuatorCache",
+    "DELAY_FORMS",
+    "DELAY_KINDS",
     "DecisionTerms",
+    "DelaySpec",
     "GreedyAoIScheduler",
     "JointDecision",
     "JointScheduler",
@@ -61,4 +65,5 @@ __all__ = [
     "decision_terms",
     "error_constraint_coefficients",
     "linear_to_db",
+    "parse_delay",
 ]
