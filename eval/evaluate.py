@@ -44,6 +44,7 @@ from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, 
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
+from wncs_mj.recording.multi_loop import record_multi_loop
 from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
                                 evaluation_bytes)
 
@@ -224,9 +225,9 @@ def run(args: argparse.Namespace) -> int:
 
 def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
     """``--loops``: run the scenario, print per-loop and aggregate metrics, write --json."""
-    if args.record is not None:
-        raise ConfigError("--record with --loops: multi-loop recordings are written by "
-                          "`wncs reproduce` (shared_channel); drop --record")
+    if args.connect:
+        raise ConfigError("--connect with --loops: a scenario is recorded after its run; open the "
+                          "--record file in the viewer instead")
     ev = config.evaluation
     dims = []
     for spec in dict.fromkeys(s.plant for s in config.loops):
@@ -236,13 +237,18 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
     check_fits_in_memory(
         f"--sims {ev.sims} x --steps {ev.steps} x {config.n_loops} loop(s) (closed-loop traces and randomness)",
         sum(evaluation_bytes(ev.sims, ev.steps, d, du, k) for k, d, du in dims))
-    result = run_multi_loop(prepare_multi_loop(config), progress=not args.no_progress)
+    setup = prepare_multi_loop(config)
+    result = run_multi_loop(setup, progress=not args.no_progress)
     if args.json is not None:
         write_json_atomic(args.json, result.to_json_dict())
+    if args.record is not None:
+        record_multi_loop(args.record, setup, result, range(min(args.record_sims, ev.sims)))
     print(f"{config.n_loops} loops sharing {config.channels} channel(s), scheduler {config.scheduler}: "
           f"{ev.sims} sims x {ev.steps} steps, SC/CA power {result.settings['sc_power_w']:.3g} W")
     print(format_multi_loop_table(result.loops, result.aggregate))
     print(f"wall time: {result.wall_s:.1f} s", file=sys.stderr)
     if args.json is not None:
         print(f"wrote {args.json}")
+    if args.record is not None:
+        print(f"wrote {args.record}")
     return 0

@@ -67,16 +67,46 @@ def split_blocks(config: EvaluationConfig, block_sims: int | None = None) -> lis
             for m in config.methods for a in range(0, config.sims, size)]
 
 
+@dataclass(frozen=True)
+class ScenarioBlock:
+    """One shared-channel scenario (:class:`wncs_mj.loop.multi_loop.MultiLoopConfig`), run
+    whole: its loops are coupled at every step, so it is not split by simulations.
+    Its result is :meth:`wncs_mj.loop.multi_loop.MultiLoopResult.summary` (plain data)."""
+
+    config: Any
+
+    @property
+    def sims(self) -> int:
+        """Loop-simulations in the scenario (K N), for progress counts."""
+        return int(self.config.evaluation.sims * self.config.n_loops)
+
+    @property
+    def steps(self) -> int:
+        """Control steps T."""
+        return int(self.config.evaluation.steps)
+
+
 _PLANTS: dict[str, Any] = {}
 """Plants loaded by this process's blocks (a worker runs many blocks of few plants)."""
 
+_CONTROLLERS: dict[Any, Any] = {}
+"""Controllers built by this process's scenario blocks
+(:func:`wncs_mj.loop.multi_loop.controller_key`)."""
 
-def run_block(block: Block) -> EvaluationResult:
+
+def run_block(block: Block | ScenarioBlock) -> Any:
     """Run one block here (a worker's task; also the local executor's).
 
-    Returns the block's :class:`EvaluationResult` (one method, ``block.sims`` rows).
+    Returns the block's :class:`EvaluationResult` (one method, ``block.sims`` rows), or
+    for a :class:`ScenarioBlock` the scenario's summary dict.
     """
     from wncs_mj.plants import load_plant
+
+    if isinstance(block, ScenarioBlock):
+        from wncs_mj.loop.multi_loop import prepare_multi_loop, run_multi_loop
+
+        setup = prepare_multi_loop(block.config, plants=_PLANTS, controllers=_CONTROLLERS)
+        return run_multi_loop(setup, progress=False).summary()
 
     cfg = dataclasses.replace(block.config, methods=(block.method,))
     plant = _PLANTS.get(cfg.plant)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-from wncs_apps.eval.experiments import EXPERIMENT_FIGURES, EXPERIMENT_NAMES
+from wncs_apps.eval.experiments import BEYOND_PAPER, EXPERIMENT_FIGURES, EXPERIMENT_NAMES
 from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text, fmt
 from wncs_apps.eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
@@ -208,7 +208,10 @@ def render(inputs: ReportInputs) -> str:
             if png:
                 lines += [f"![{label}]({png})", ""]
         lines += _comparison(r)
-        if r.verdicts:
+        if r.verdicts and name in BEYOND_PAPER:
+            lines += ["**What the numbers say** (the paper has no such experiment):", ""]
+            lines += [f"- {v}" for v in r.verdicts] + [""]
+        elif r.verdicts:
             lines += ["**Does the paper's claim hold here?**", ""]
             lines += _claims_and_verdicts(r)
         if r.notes:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wncs_apps.eval.executor import LocalExecutor, make_executor, split_blocks
+from wncs_apps.eval.executor import LocalExecutor, ScenarioBlock, make_executor, split_blocks
 from wncs_apps.eval.experiments import base
 from wncs_apps.eval.report import seed_section, t_interval
 from wncs_apps.eval.sweep import expand_grid, read_grid, sweep
@@ -18,6 +18,7 @@ from wncs_mj.cli import main
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, run_evaluation
 from wncs_mj.loop.metrics import per_simulation
+from wncs_mj.loop.multi_loop import MultiLoopConfig, parse_loops
 
 TINY = dict(plant="double_pendulum_cubic", methods=("oracle",), sims=7, steps=25, seed=4)
 """The oracle's controller is numpy-only: its per-row results do not depend on the batch."""
@@ -93,8 +94,14 @@ def test_local_and_ray_give_identical_metrics_for_a_tiny_grid(tmp_path: Path) ->
     try:
         where = ray.get(ray.remote(lambda: __import__("wncs_mj").__file__).remote())
         ray_rows, _ = sweep(grid, tmp_path / "ray", seeds=2, executor=ex, block_sims=2, progress=False)
+        # a shared-channel scenario runs whole on a worker and gives the same summary
+        scenario = ScenarioBlock(MultiLoopConfig(loops=parse_loops("cartpole:oracle*2,double_pendulum_tanh:proposed"),
+                                                 evaluation=EvaluationConfig(sims=3, steps=15, outage=0.1)))
+        ray_scenario = ex.run([scenario])[0]
     finally:
         ex.close()
+    assert _same(ray_scenario, LocalExecutor().run([scenario])[0])
+    assert len(ray_scenario["loops"]) == 3
     assert Path(where).resolve().parent == Path(base.__file__).resolve().parents[2] / "wncs_mj"
     assert _same(local_rows, ray_rows)
     assert (tmp_path / "local" / "results.csv").read_bytes() == (tmp_path / "ray" / "results.csv").read_bytes()

@@ -36,8 +36,12 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                             "least_power_w"}},
     "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
                                     "battery_empty_fraction"}},
+    "shared_channel": {"shared_channel": {"loops", "channels", "scheduler", "stabilised_share",
+                                          "stabilised_share_ci_low", "total_cost", "true_cost", "aoi_mean",
+                                          "worst_aoi_mean", "aoi_fairness_jain", "channel_utilisation",
+                                          "unserved_share", "energy_j_per_loop_step"}},
 }
-TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting"}
+TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler"}
 
 
 @pytest.fixture(scope="module")
@@ -293,3 +297,20 @@ def test_wilson_interval() -> None:
     lo, hi = base.wilson_interval(15, 20)
     assert lo == pytest.approx(0.5313, abs=1e-4) and hi == pytest.approx(0.8881, abs=1e-4)
     assert base.share_text(0.75, 20) == "15/20 [0.53, 0.89]"
+
+
+def test_shared_channel_compares_every_scheduler_within_capacity(tiny_run) -> None:
+    from wncs_mj.wireless.joint_scheduler import SCHEDULERS
+
+    out, inputs = tiny_run
+    r = inputs.results["shared_channel"]
+    rows = _csv(out, r, "shared_channel")
+    points = {(row["loops"], row["channels"]) for row in rows}
+    for point in points:
+        assert sorted(row["scheduler"] for row in rows if (row["loops"], row["channels"]) == point) == sorted(SCHEDULERS)
+    for row in rows:
+        assert 0.0 <= float(row["channel_utilisation"]) <= 1.0
+        assert 0.0 <= float(row["stabilised_share_ci_low"]) <= float(row["stabilised_share"])
+    assert any(v.startswith(f"K = {k} loops, C = {c}:") for v in r.verdicts for k, c in points)
+    text = (out / "report.md").read_text()
+    assert "**What the numbers say** (the paper has no such experiment):" in text

@@ -22,8 +22,12 @@ EXPERIMENT_NAMES: tuple[str, ...] = (
     "battery_usage_snr",
     "battery_usage_k",
     "totalcost_k",
+    "shared_channel",
 )
-"""Registered experiments in the paper's order (Section V)."""
+"""Registered experiments in the paper's order (Section V), then those beyond the paper."""
+
+BEYOND_PAPER: tuple[str, ...] = ("shared_channel",)
+"""Experiments the paper does not have (no claim of its own to test)."""
 
 EXPERIMENT_FIGURES: dict[str, tuple[str, ...]] = {
     "stat_no_of_a": ("stat_no_of_a", "a_vs_time"),
@@ -43,4 +47,4 @@ def registry() -> dict[str, ModuleType]:
     return {name: experiment_module(name) for name in EXPERIMENT_NAMES}
 
 
-__all__ = ["EXPERIMENT_NAMES", "EXPERIMENT_FIGURES", "experiment_module", "registry"]
+__all__ = ["BEYOND_PAPER", "EXPERIMENT_NAMES", "EXPERIMENT_FIGURES", "experiment_module", "registry"]

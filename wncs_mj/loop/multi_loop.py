@@ -53,7 +53,7 @@ from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, checkpoint_label, c
                                       draw_randomness, link_setup, resolve_checkpoints,
                                       settings_dict, single_thread_torch)
 from wncs_mj.loop.config import EvaluationConfig
-from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics
+from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics, per_simulation, time_averages
 from wncs_mj.loop.stepper import LoopStepper
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
@@ -243,6 +243,26 @@ class MultiLoopResult:
     aggregate: dict[str, float]
     wall_s: float
 
+    def summary(self) -> dict[str, Any]:
+        """:meth:`to_json_dict` plus, per loop, per-simulation lists (what experiments
+        and executors pass around instead of the traces): ``stabilised`` (bool, and not
+        diverged), ``true_cost`` (time mean of the true-state stage cost), ``total_cost``, ``sc_energy_j`` and ``diverged`` from
+        :func:`wncs_mj.loop.metrics.per_simulation`, and ``aoi_mean`` (time mean of
+        beta_t over the steps run)."""
+        out = self.to_json_dict()
+        ev = self.config.evaluation
+        for d, tr, stab, tc in zip(out["loops"], self.traces, self.stabilised, self.true_cost):
+            per = per_simulation(tr, ev.lam, divergence_cost=ev.divergence_cost)
+            true_cost, _ = time_averages(tr, tc, ev.divergence_cost)
+            with np.errstate(invalid="ignore"):
+                aoi = np.nanmean(np.where(tr.ran_mask(), tr.aoi, np.nan), axis=1)
+            diverged = np.asarray(per["diverged_per_sim"], bool)
+            d["per_sim"] = {"stabilised": (np.asarray(stab, bool) & ~diverged).tolist(),
+                            "total_cost": per["total_cost_per_sim"], "true_cost": true_cost.tolist(),
+                            "sc_energy_j": per["sc_energy_j_per_sim"],
+                            "diverged": diverged.tolist(), "aoi_mean": aoi.tolist()}
+        return out
+
     def to_json_dict(self) -> dict[str, Any]:
         """``{"config": ..., "loops": [{"plant", "method", "metrics"}], "aggregate": {...}}``."""
         return {"config": dict(self.settings),
@@ -251,14 +271,31 @@ class MultiLoopResult:
                 "aggregate": dict(self.aggregate)}
 
 
-def prepare_multi_loop(config: MultiLoopConfig) -> MultiLoopSetup:
+def controller_key(config: MultiLoopConfig, spec: LoopSpec) -> tuple[Any, ...]:
+    """What a loop's controller depends on: (plant, method, checkpoints, N_c, seed, clip);
+    a controller built for one key serves every scenario with that key (it is reset at the
+    start of each run)."""
+    ev = config.evaluation
+    return (spec.plant, spec.method, None if ev.checkpoints is None else str(ev.checkpoints), ev.nc,
+            ev.seed, ev.clip)
+
+
+def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None = None,
+                       controllers: dict[tuple[Any, ...], Controller] | None = None) -> MultiLoopSetup:
     """Load every plant once, build one controller per (plant, method), draw every loop's
-    randomness. Raises before any simulation runs on a missing checkpoint."""
+    randomness. Raises before any simulation runs on a missing checkpoint.
+
+    Args:
+        config: the scenario.
+        plants: plant spec -> loaded plant, used and filled (a cache shared by scenarios).
+        controllers: :func:`controller_key` -> controller, used and filled (likewise).
+    """
     if not isinstance(config, MultiLoopConfig):
         raise ConfigError(f"config={config!r}: expected a MultiLoopConfig")
     ev = config.evaluation
     links, channel = link_setup(ev)
-    plants: dict[str, Plant] = {}
+    plants = {} if plants is None else plants
+    controllers = {} if controllers is None else controllers
     for spec in config.loops:
         if spec.plant not in plants:
             plants[spec.plant] = load_plant(spec.plant)
@@ -268,8 +305,11 @@ def prepare_multi_loop(config: MultiLoopConfig) -> MultiLoopSetup:
     groups: list[LoopGroup] = []
     for (plant_key, method), ks in members.items():
         plant = plants[plant_key]
-        ctrl = build_controller(method, plant, resolve_checkpoints(ev, plant.name), ev.nc,
-                                controller_rng(ev.seed, method), clip=ev.clip)
+        ckey = controller_key(config, LoopSpec(plant_key, method))
+        if ckey not in controllers:
+            controllers[ckey] = build_controller(method, plant, resolve_checkpoints(ev, plant.name), ev.nc,
+                                                 controller_rng(ev.seed, method), clip=ev.clip)
+        ctrl = controllers[ckey]
         if ctrl.error_model is None:
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
                               "the scheduler needs one")
