@@ -143,21 +143,26 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
                 pass
         todo.setdefault(key, cfg)
     if todo:
-        blocks = [ScenarioBlock(cfg) for cfg in todo.values()]
+        blocks = [(key, ScenarioBlock(cfg)) for key, cfg in todo.items()]
         executor = cache.executor if cache.executor is not None else LocalExecutor()
-        bar = tqdm(total=sum(b.sims * b.steps for b in blocks), unit="loop-step",
+        # Handed over in rounds of twice the workers, each round cached when it ends, so
+        # an interrupted run keeps what finished and every worker still has work queued.
+        per_round = max(1, 2 * int(getattr(executor, "workers", 1)))
+        bar = tqdm(total=sum(b.sims * b.steps for _, b in blocks), unit="loop-step",
                    desc=f"{NAME} ({executor.name}, {len(blocks)} scenarios)", disable=not progress,
                    leave=False, dynamic_ncols=True)
         try:
-            done = executor.run(blocks, on_done=lambda i, b: bar.update(b.sims * b.steps))
+            for at in range(0, len(blocks), per_round):
+                chunk = blocks[at:at + per_round]
+                done = executor.run([b for _, b in chunk], on_done=lambda i, b: bar.update(b.sims * b.steps))
+                for (key, _), summary in zip(chunk, done):
+                    out[key] = summary
+                    path = paths[keys.index(key)]
+                    if path is not None:  # the driver writes every cache file: one owner per key
+                        base.atomic_write_text(path, json.dumps(summary, allow_nan=True))
+                        cache.fresh.add(key)
         finally:
             bar.close()
-        for key, summary in zip(todo, done):
-            out[key] = summary
-            path = paths[keys.index(key)]
-            if path is not None:  # the driver writes every cache file: one owner per key
-                base.atomic_write_text(path, json.dumps(summary, allow_nan=True))
-                cache.fresh.add(key)
     return [out[k] for k in keys]
 
 
@@ -189,6 +194,7 @@ def _row(k: int, c: int, scheduler: str, summary: Mapping[str, Any], ev: Evaluat
         "peak_aoi_mean": agg["mean_peak_aoi_mean"],
         "energy_j_per_loop_step": float(energy.sum(axis=0).mean()) / (k * ev.steps),
         "aoi_fairness_jain": agg["aoi_fairness_jain"], "channel_utilisation": agg["channel_utilisation"],
+        "capacity_bound_share": agg["capacity_bound_share"],
         "unserved_share": agg["unserved_forced_share"], "error_bound_share": agg["mean_error_bound_share"],
         "sc_outage_rate": agg["mean_sc_outage_rate"], "diverged_share":
             float(np.mean([np.mean(d["per_sim"]["diverged"]) for d in loops])),
@@ -268,16 +274,23 @@ def verdicts(rows: Sequence[base.Row], config: Config) -> list[str]:
             parts.append(f"{'highest' if higher else 'lowest'} {metric}: {best}"
                          + (" (interval separated from every other scheduler)" if sep
                             else " (intervals overlap: not separated)") + f" — {text}")
-        bind = max(rs, key=lambda r: r["unserved_share"])
-        parts.append(f"capacity binding on the error bound: up to {base.fmt(100 * bind['unserved_share'], 3)}% "
-                     f"of loop-steps ({bind['scheduler']}), error bound forcing "
-                     + ", ".join(f"{r['scheduler']} {base.fmt(100 * r['error_bound_share'], 3)}%" for r in rs))
+        ly = [r for r in rs if r["scheduler"] == "lyapunov"]
+        if ly:
+            parts.append(f"the capacity cut what lyapunov would have sent at {base.fmt(100 * ly[0]['capacity_bound_share'], 3)}% "
+                         f"of (simulation, step) pairs, and the error bound forced {base.fmt(100 * ly[0]['error_bound_share'], 3)}% "
+                         "of its loop-steps")
+        parts.append("error-forced packets left unserved: "
+                     + ", ".join(f"{r['scheduler']} {base.fmt(100 * r['unserved_share'], 3)}%" for r in rs)
+                     + " of loop-steps")
         out.append(f"K = {k} loops, C = {c}: " + "; ".join(parts) + ".")
     for metric in reversed(list(wins)):
-        tally = ", ".join(f"{s} {n}" for s, n in sorted(wins[metric].items(), key=lambda x: -x[1]))
-        sep_tally = ", ".join(f"{s} {n}" for s, n in sorted(sep_wins[metric].items(), key=lambda x: -x[1])) or "none"
-        out.insert(0, f"Over the {len(points)} (K, C) points, best mean {metric}: {tally}; "
-                      f"separated by the intervals: {sep_tally}.")
+        unique = {s: n for s, n in wins[metric].items() if not s.startswith("tie")}
+        ties = sum(n for s, n in wins[metric].items() if s.startswith("tie"))
+        tally = ", ".join(f"{s} at {n}" for s, n in sorted(unique.items(), key=lambda x: -x[1])) or "none alone"
+        sep_tally = ", ".join(f"{s} at {n}" for s, n in sorted(sep_wins[metric].items(), key=lambda x: -x[1])) or "none"
+        out.insert(0, f"Over the {len(points)} (K, C) points, the best mean {metric}: {tally}"
+                      + (f" (tied at {ties})" if ties else "") + f"; ahead with intervals separated from every "
+                      f"other scheduler's: {sep_tally}.")
     return out
 
 

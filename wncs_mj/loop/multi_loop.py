@@ -358,6 +358,9 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     scheduler = build_joint_scheduler(JointSchedulerConfig(
         name=config.scheduler, channels=config.channels, V=ev.V, delta=ev.delta))
     free_scheduler = scheduler if config.scheduler == "lyapunov" else None
+    # What lyapunov would send without the capacity (to count the steps where C binds).
+    uncapped = (build_joint_scheduler(JointSchedulerConfig(name="lyapunov", channels=K, V=ev.V, delta=ev.delta))
+                if config.scheduler == "lyapunov" and K > config.channels else None)
     steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
                             links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
                             g.randomness.ca_gain, g.randomness.noise,
@@ -368,6 +371,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     zero_err = np.zeros((n, K))
     grants = np.zeros((n, T, K), dtype=bool)
     unserved = np.zeros((n, T, K), dtype=bool)
+    capacity_bound: np.ndarray | None = np.zeros((n, T), dtype=bool) if config.scheduler == "lyapunov" else None
 
     def to_cols(values: np.ndarray, c: np.ndarray) -> np.ndarray:
         return values.reshape(len(c), n).T  # rows j N + i -> [i, j]
@@ -398,6 +402,10 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                     forced = np.zeros((n, K), dtype=bool)
                 grants[:, t] = dec.a & active
                 unserved[:, t] = dec.unserved & active
+                if uncapped is not None and capacity_bound is not None:
+                    wanted = uncapped.schedule(queue, battery, aoi, links.sc_power_w, ev.sensing_j, err,
+                                               active, t, setup.priority[:, t]).a
+                    capacity_bound[:, t] = (wanted & active).sum(axis=1) > config.channels
                 for st, c in zip(steppers, cols):
                     st.end_step(to_rows(dec.a, c), to_rows(dec.gamma, c), to_rows(forced, c))
                 bar.update(1)
@@ -422,7 +430,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                                          target=np.asarray(g.plant.target_state, dtype=np.float64))
     loops = [{"plant": spec.plant, "method": spec.method, "metrics": metrics[k]}
              for k, spec in enumerate(config.loops)]
-    agg = aggregate_metrics([m for m in metrics if m is not None], grants, unserved, config.channels)
+    agg = aggregate_metrics([m for m in metrics if m is not None], grants, unserved, config.channels,
+                            capacity_bound)
     return MultiLoopResult(config=config, settings=setup.settings, loops=loops,
                            traces=[t for t in traces if t is not None],
                            true_cost=[c for c in true_costs if c is not None],
@@ -431,7 +440,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
 
 
 AGGREGATE_KEYS: tuple[str, ...] = (
-    "stabilised_share", "aoi_fairness_jain", "channel_utilisation", "unserved_forced",
+    "stabilised_share", "aoi_fairness_jain", "channel_utilisation", "capacity_bound_share", "unserved_forced",
     "unserved_forced_share", "worst_total_cost", "worst_true_cost", "worst_aoi_mean",
     "worst_stabilised_fraction",
 ) + tuple(f"mean_{k}" for k in METRIC_KEYS)
@@ -449,13 +458,15 @@ def jain_index(values: np.ndarray) -> float:
 
 
 def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, unserved: np.ndarray,
-                      channels: int) -> dict[str, float]:
+                      channels: int, capacity_bound: np.ndarray | None = None) -> dict[str, float]:
     """Scenario-level numbers (:data:`AGGREGATE_KEYS`).
 
     Args:
         per_loop: K metric dicts (:func:`compute_metrics`).
         grants, unserved: (N, T, K) bool.
         channels: C.
+        capacity_bound: (N, T) bool, the joint drift-plus-penalty wanted more than C
+            packets (``lyapunov`` only; None: NaN).
 
     Keys: ``stabilised_share`` (mean over loops of ``stabilised_fraction``, i.e. the share
     of all K N loop-simulations stabilised), ``aoi_fairness_jain`` (Jain's index of the
@@ -473,6 +484,7 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
         "stabilised_share": float(np.mean(col("stabilised_fraction"))),
         "aoi_fairness_jain": jain_index(col("aoi_mean")),
         "channel_utilisation": float(grants.sum()) / float(channels * n * T),
+        "capacity_bound_share": float(np.mean(capacity_bound)) if capacity_bound is not None else float("nan"),
         "unserved_forced": float(unserved.sum()),
         "unserved_forced_share": float(unserved.sum()) / float(n * T * K),
         "worst_total_cost": float(np.max(col("total_cost"))),
