@@ -65,7 +65,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
-        "shared_channel": {"sims": 20, "steps": 500},
+        "shared_channel": {"sims": 20, "steps": 300},
         "_recording": {"sims": 2, "steps": 500},
     },
     # Tests only: the oracle controller (no checkpoint needed), minimal grids.
