@@ -322,3 +322,16 @@ def test_cli_delay_steps_sets_both_links(tmp_path: Path) -> None:
                  "--sc-delay-steps", "uniform(0, 2)"]) == 0
     cfg = json.loads(out.read_text())["config"]
     assert cfg["sc_delay_steps"] == cfg["ca_delay_steps"] == "uniform(0, 2)"
+
+
+def test_one_delayed_loop_of_a_scenario_is_the_single_loop_run() -> None:
+    from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, prepare_multi_loop, run_multi_loop
+
+    ev = EvaluationConfig(plant="cartpole", methods=("oracle",), sims=4, steps=80, seed=5, outage=0.05,
+                          sc_delay_steps="geometric(0.5)", ca_delay_steps="uniform(0, 2)")
+    single = run_evaluation(prepare_evaluation(ev), progress=False).traces["oracle"]
+    multi = run_multi_loop(prepare_multi_loop(MultiLoopConfig(loops=(LoopSpec("cartpole", "oracle"),),
+                                                              evaluation=ev)), progress=False).traces[0]
+    assert (single.sc_delay >= 1).any() and (single.ca_delay >= 1).any()
+    for k, v in single.as_dict().items():
+        np.testing.assert_array_equal(v, multi.as_dict()[k], err_msg=k)

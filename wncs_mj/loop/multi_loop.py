@@ -18,7 +18,9 @@ with the number of distinct (plant, method) pairs, not with K, and the joint sch
 one vectorised call over (N, K) arrays. Row j N + i of a group is simulation i of the
 group's j-th loop.
 
-Randomness: loop k of simulation i draws its initial state, fading and noise from
+Randomness: loop k of simulation i draws its initial state, fading, noise and packet
+delays (``sc_delay_steps`` / ``ca_delay_steps`` apply to every loop; the joint scheduler
+grants a packet at its send step) from
 :func:`wncs_mj.loop.closed_loop.simulation_streams` (loop 0: the single-loop run's
 ``SeedSequence(seed).spawn(N)[i]``; loop k >= 1: its own spawn key), so adding a loop
 changes no other loop's draws, and a scenario of one loop with C >= 1 and the
@@ -314,7 +316,8 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
                               "the scheduler needs one")
         parts = [draw_randomness(ev, plant, channel, loop_index=k) for k in ks]
-        rnd = Randomness(*(np.concatenate([getattr(p, f.name) for p in parts], axis=0)
+        rnd = Randomness(*(None if getattr(parts[0], f.name) is None  # a link without delay
+                           else np.concatenate([getattr(p, f.name) for p in parts], axis=0)
                            for f in dataclasses.fields(Randomness)))
         groups.append(LoopGroup(plant=plant, method=method, controller=ctrl, loop_indices=tuple(ks),
                                 randomness=rnd, checkpoint_hash=checkpoint_label(method, ctrl)))
@@ -364,7 +367,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
                             links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
                             g.randomness.ca_gain, g.randomness.noise,
-                            label=f"{g.plant.name}/{g.method}") for g in setup.groups]
+                            label=f"{g.plant.name}/{g.method}", sc_delay=g.randomness.sc_delay,
+                            ca_delay=g.randomness.ca_delay) for g in setup.groups]
     cols = [np.asarray(g.loop_indices) for g in setup.groups]
     queue, battery, aoi, err = (np.empty((n, K)) for _ in range(4))
     active = np.empty((n, K), dtype=bool)
