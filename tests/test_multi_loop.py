@@ -52,10 +52,8 @@ def test_the_channel_never_carries_more_than_c_packets(scheduler: str, channels:
         assert np.array_equal(tr.scheduled, r.grants[:, :, k])
     assert r.aggregate["channel_utilisation"] == pytest.approx(per_step.sum() / (channels * ev.sims * ev.steps))
     assert list(r.aggregate) == list(AGGREGATE_KEYS)
-    if scheduler == "lyapunov":  # four loops at delta = 0.02 want more than C packets at times
-        assert 0.0 < r.aggregate["capacity_bound_share"] < 1.0
-    else:
-        assert np.isnan(r.aggregate["capacity_bound_share"])
+    # four loops at delta = 0.02 want more than C packets at times (the baselines: all four always)
+    assert 0.0 < r.aggregate["capacity_bound_share"] <= 1.0
 
 
 def test_adding_a_loop_changes_no_other_loop_s_draws() -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from wncs_apps.eval.experiments import EXPERIMENT_NAMES
+from wncs_apps.eval.experiments import BEYOND_PAPER, EXPERIMENT_NAMES
 from wncs_apps.eval.experiments.base import ExperimentResult, result_path
 from wncs_apps.eval.paper_numbers import PAPER_CLAIMS, PAPER_NUMBERS, match_verdicts
 from wncs_apps.eval.report import ReportInputs, render
@@ -19,6 +19,9 @@ def _result(name: str, verdicts: list[str], skipped: bool) -> ExperimentResult:
 
 def test_every_experiment_has_quoted_claims_with_a_section() -> None:
     for name in EXPERIMENT_NAMES:
+        if name in BEYOND_PAPER:  # no claim of the paper to quote
+            assert not [c for c in PAPER_CLAIMS if c.experiment == name]
+            continue
         claims = [c for c in PAPER_CLAIMS if c.experiment == name]
         assert claims, name
         for c in claims:

@@ -375,7 +375,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     zero_err = np.zeros((n, K))
     grants = np.zeros((n, T, K), dtype=bool)
     unserved = np.zeros((n, T, K), dtype=bool)
-    capacity_bound: np.ndarray | None = np.zeros((n, T), dtype=bool) if config.scheduler == "lyapunov" else None
+    capacity_bound = np.zeros((n, T), dtype=bool)
 
     def to_cols(values: np.ndarray, c: np.ndarray) -> np.ndarray:
         return values.reshape(len(c), n).T  # rows j N + i -> [i, j]
@@ -406,10 +406,14 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                     forced = np.zeros((n, K), dtype=bool)
                 grants[:, t] = dec.a & active
                 unserved[:, t] = dec.unserved & active
-                if uncapped is not None and capacity_bound is not None:
+                if uncapped is not None:
                     wanted = uncapped.schedule(queue, battery, aoi, links.sc_power_w, ev.sensing_j, err,
                                                active, t, setup.priority[:, t]).a
-                    capacity_bound[:, t] = (wanted & active).sum(axis=1) > config.channels
+                elif config.scheduler == "lyapunov":  # K <= C: the capacity cannot bind
+                    wanted = np.zeros((n, K), dtype=bool)
+                else:  # a baseline would send every loop it may: active and affordable
+                    wanted = battery >= links.sc_power_w
+                capacity_bound[:, t] = (wanted & active).sum(axis=1) > config.channels
                 for st, c in zip(steppers, cols):
                     st.end_step(to_rows(dec.a, c), to_rows(dec.gamma, c), to_rows(forced, c))
                 bar.update(1)
@@ -469,8 +473,9 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
         per_loop: K metric dicts (:func:`compute_metrics`).
         grants, unserved: (N, T, K) bool.
         channels: C.
-        capacity_bound: (N, T) bool, the joint drift-plus-penalty wanted more than C
-            packets (``lyapunov`` only; None: NaN).
+        capacity_bound: (N, T) bool, the scheduler's demand exceeded C: for ``lyapunov``
+            its decisions without the capacity, for a baseline (which would send every
+            loop it may) the active loops whose battery can pay (None: NaN).
 
     Keys: ``stabilised_share`` (mean over loops of ``stabilised_fraction``, i.e. the share
     of all K N loop-simulations stabilised), ``aoi_fairness_jain`` (Jain's index of the
