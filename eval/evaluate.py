@@ -239,11 +239,15 @@ def run(args: argparse.Namespace) -> int:
           + (", perfect comms" if config.perfect_comms else ""))
     print(format_table(result.metrics))
     walls = ", ".join(f"{m} {s:.1f} s" for m, s in result.wall_s.items())
+    return _finish(args, walls)
+
+
+def _finish(args: argparse.Namespace, walls: str) -> int:
+    """The closing lines of a run: wall time (stderr), the files written; exit code 0."""
     print(f"wall time: {walls}", file=sys.stderr)
-    if args.json is not None:
-        print(f"wrote {args.json}")
-    if args.record is not None:
-        print(f"wrote {args.record}")
+    for path in (args.json, args.record):
+        if path is not None:
+            print(f"wrote {path}")
     return 0
 
 
@@ -260,7 +264,9 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
         dims.append((sum(1 for s in config.loops if s.plant == spec), plant.state_dim, plant.control_dim))
     check_fits_in_memory(
         f"--sims {ev.sims} x --steps {ev.steps} x {config.n_loops} loop(s) (closed-loop traces and randomness)",
-        sum(evaluation_bytes(ev.sims, ev.steps, d, du, k) for k, d, du in dims))
+        sum(evaluation_bytes(ev.sims, ev.steps, d, du, k,
+                             delayed_links=sum(not s.is_zero for s in (ev.sc_delay, ev.ca_delay)))
+            for k, d, du in dims))
     setup = prepare_multi_loop(config)
     result = run_multi_loop(setup, progress=not args.no_progress)
     if args.json is not None:
@@ -270,9 +276,4 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
     print(f"{config.n_loops} loops sharing {config.channels} channel(s), scheduler {config.scheduler}: "
           f"{ev.sims} sims x {ev.steps} steps, SC/CA power {result.settings['sc_power_w']:.3g} W")
     print(format_multi_loop_table(result.loops, result.aggregate))
-    print(f"wall time: {result.wall_s:.1f} s", file=sys.stderr)
-    if args.json is not None:
-        print(f"wrote {args.json}")
-    if args.record is not None:
-        print(f"wrote {args.record}")
-    return 0
+    return _finish(args, f"{result.wall_s:.1f} s")
