@@ -22,7 +22,6 @@ per loop.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time
@@ -36,7 +35,6 @@ import numpy as np  # noqa: E402
 from wncs_mj.loop import EvaluationConfig  # noqa: E402
 from wncs_mj.loop.multi_loop import (LoopGroup, MultiLoopConfig, MultiLoopSetup, parse_loops,  # noqa: E402
                                      prepare_multi_loop, run_multi_loop)
-from wncs_mj.loop.closed_loop import Randomness  # noqa: E402
 
 DEFAULT_LOOPS = "double_pendulum_tanh:proposed*6,double_pendulum_cubic:proposed*5,cartpole:proposed*5"
 
@@ -48,7 +46,7 @@ def separate_setups(shared: MultiLoopSetup) -> list[MultiLoopSetup]:
     for g in shared.groups:
         for j, k in enumerate(g.loop_indices):
             rows = slice(j * n, (j + 1) * n)
-            rnd = Randomness(*(getattr(g.randomness, f.name)[rows] for f in dataclasses.fields(Randomness)))
+            rnd = g.randomness.rows(rows)
             cfg = MultiLoopConfig(loops=(shared.config.loops[k],), evaluation=shared.config.evaluation,
                                   channels=1, scheduler="lyapunov")
             group = LoopGroup(plant=g.plant, method=g.method, controller=g.controller, loop_indices=(0,),

@@ -212,6 +212,18 @@ class Randomness:
     sc_delay: np.ndarray | None = None
     ca_delay: np.ndarray | None = None
 
+    def rows(self, index: slice | np.ndarray) -> "Randomness":
+        """The simulations ``index`` selects (a link without delay stays None)."""
+        return Randomness(*(None if v is None else v[index]
+                            for v in (getattr(self, f.name) for f in dataclasses.fields(self))))
+
+    @staticmethod
+    def concatenate(parts: "list[Randomness]") -> "Randomness":
+        """The simulations of ``parts`` one after the other (links without delay stay None)."""
+        return Randomness(*(None if getattr(parts[0], f.name) is None
+                            else np.concatenate([getattr(p, f.name) for p in parts], axis=0)
+                            for f in dataclasses.fields(Randomness)))
+
 
 @dataclass(frozen=True)
 class EvaluationSetup:

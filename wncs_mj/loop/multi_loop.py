@@ -316,9 +316,7 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
                               "the scheduler needs one")
         parts = [draw_randomness(ev, plant, channel, loop_index=k) for k in ks]
-        rnd = Randomness(*(None if getattr(parts[0], f.name) is None  # a link without delay
-                           else np.concatenate([getattr(p, f.name) for p in parts], axis=0)
-                           for f in dataclasses.fields(Randomness)))
+        rnd = Randomness.concatenate(parts)
         groups.append(LoopGroup(plant=plant, method=method, controller=ctrl, loop_indices=tuple(ks),
                                 randomness=rnd, checkpoint_hash=checkpoint_label(method, ctrl)))
     n, T, K = ev.sims, ev.steps, config.n_loops
