@@ -52,6 +52,7 @@ plain least squares. The degree is selected by the held-out RMSE under the same 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol, Sequence
@@ -78,8 +79,9 @@ _GRID_R = 48  # monotonicity grid: log-spaced and evenly spaced r points each
 _GRID_BETA_PER_STEP = 4  # monotonicity grid: beta points per unit of AoI
 
 
+@functools.lru_cache(maxsize=None)
 def polynomial_exponents(degree: int) -> tuple[tuple[int, int], ...]:
-    """The (power of r, power of beta) pairs of the features, in feature order."""
+    """The (power of r, power of beta) pairs of the features, in feature order (cached)."""
     check_choice("degree", degree, _SUPPORTED_DEGREES)
     out: list[tuple[int, int]] = []
     for k in range(1, degree + 1):
@@ -104,6 +106,25 @@ def polynomial_features(x_norm: np.ndarray, beta: np.ndarray, degree: int) -> np
     exps = polynomial_exponents(degree)
     with np.errstate(over="ignore", invalid="ignore"):
         return np.stack([r**i * b**j for i, j in exps], axis=1)
+
+
+def _feature_matrix(r: np.ndarray, b: np.ndarray, exps: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """:func:`polynomial_features` on 1-D float arrays of equal length, the same bits: every
+    column is ``r**i * b**j`` as there, each distinct power computed once (the same
+    operation on the same input gives the same value), filled into a C-ordered (N, F)
+    array as ``np.stack(..., axis=1)`` builds it. No checks (the caller's)."""
+    out = np.empty((r.shape[0], len(exps)))
+    pr: dict[int, np.ndarray] = {}
+    pb: dict[int, np.ndarray] = {}
+    for k, (i, j) in enumerate(exps):
+        ri = pr.get(i)
+        if ri is None:
+            ri = pr[i] = r**i
+        bj = pb.get(j)
+        if bj is None:
+            bj = pb[j] = b**j
+        np.multiply(ri, bj, out=out[:, k])
+    return out
 
 
 def _derivative_features(x_norm: np.ndarray, beta: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
@@ -199,14 +220,25 @@ class PredictionErrorModel:
         r = np.asarray(x_norm, dtype=float)
         b = np.asarray(beta, dtype=float)
         scalar = r.ndim == 0 and b.ndim == 0
-        r, b = np.broadcast_arrays(np.atleast_1d(r), np.atleast_1d(b))
+        if r.ndim != 1 or b.shape != r.shape:
+            r, b = np.broadcast_arrays(np.atleast_1d(r), np.atleast_1d(b))
         bad = ~(np.isfinite(r) & np.isfinite(b))
-        r_c, b_c = self.clamp(np.where(bad, 0.0, r), np.where(bad, 1.0, b))
-        feats = self.features(r_c, b_c)
+        if bad.any():
+            r, b = np.where(bad, 0.0, r), np.where(bad, 1.0, b)
+        r_c, b_c = self.clamp(r, b)
         with np.errstate(over="ignore", invalid="ignore"):
-            out = feats @ np.asarray(self.coefficients)
+            out = _feature_matrix(r_c, b_c, self.exponents) @ self._coefficient_array
         out = np.where(np.isnan(out) | bad, np.inf, np.maximum(out, 0.0))
         return out[0] if scalar else out
+
+    @property
+    def _coefficient_array(self) -> np.ndarray:
+        """``coefficients`` as a float64 array, built once (the dataclass is frozen)."""
+        arr = self.__dict__.get("_coef_arr")
+        if arr is None:
+            arr = np.asarray(self.coefficients)
+            object.__setattr__(self, "_coef_arr", arr)
+        return arr
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable form (keys of the per-degree maps become strings)."""

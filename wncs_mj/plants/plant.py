@@ -495,9 +495,12 @@ class Plant:
     def is_diverged(self, states: np.ndarray) -> np.ndarray:
         """(...,) bool: any entry non-finite or |x - x0| > divergence_bound, for x (..., D)."""
         states = np.asarray(states, dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            beyond = np.abs(states - self.target_state) > self.divergence_bound
-        return np.any(beyond | ~np.isfinite(states), axis=-1)
+        # "within" is False for a NaN entry and for an infinite one (|inf - x0| = inf > any
+        # finite bound), so ~all(within) is any(beyond | non-finite) without the isfinite
+        # pass (the closed loop calls this every step).
+        with np.errstate(invalid="ignore", over="ignore"):
+            within = np.abs(states - self.target_state) <= self.divergence_bound
+        return ~np.all(within, axis=-1)
 
     def is_stabilised(self, states: np.ndarray) -> np.ndarray:
         """The project's one "stabilised" criterion, for trajectories (N, T+1, D) -> (N,) bool.

@@ -62,6 +62,7 @@ end point (rounding rule: round to the feasible binary vertex; none -> fallback)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -194,7 +195,7 @@ class LyapunovScheduler:
         f0 = np.minimum(slope, 0.0) + beta - pb * p_s
         f1 = V - pb * (p_sc + p_s)
         ok0 = err <= self.config.delta
-        ok1 = p_sc <= pb
+        ok1 = np.less_equal(p_sc, pb)  # an array (or np.bool_) even if both are scalars
         prefer1 = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc > 0.0  # f0 - f1 > 0, exactly (module doc)
         a = ok1 & (~ok0 | prefer1)
         gamma = np.where(a, 1.0, gamma0)
@@ -272,12 +273,23 @@ class LyapunovScheduler:
         return RelaxedDecision(float(form["a"].value), float(form["gamma"].value), float(prob.value), str(prob.status))
 
 
-def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray | float:
+    """``value`` checked finite and >= 0: an (N,) float array, or a Python float for a
+    scalar (it broadcasts in the arithmetic to the same values a broadcast array gives;
+    the loop passes the link energies as scalars, and ``np.broadcast_to`` plus array
+    checks cost more than the decision itself at N = 100)."""
+    if isinstance(value, (float, int)) and not isinstance(value, bool):
+        v = float(value)
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{name} has negative or non-finite entries; accepted: finite numbers >= 0")
+        return v
     arr = np.asarray(value, dtype=float)
-    try:
-        arr = np.broadcast_to(arr, (n,))
-    except ValueError:
-        raise ConfigError(f"{name} has shape {arr.shape}; accepted: a scalar or ({n},)") from None
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+    if arr.shape != (n,):
+        try:
+            arr = np.broadcast_to(arr, (n,))
+        except ValueError:
+            raise ConfigError(f"{name} has shape {arr.shape}; accepted: a scalar or ({n},)") from None
+    # min() is NaN if any entry is NaN; finite and >= 0 iff 0 <= min and max < inf.
+    if n and not (arr.min() >= 0 and arr.max() < np.inf):
         raise ConfigError(f"{name} has negative or non-finite entries; accepted: finite numbers >= 0")
     return arr

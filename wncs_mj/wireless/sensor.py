@@ -18,6 +18,7 @@ Battery values are energies per step in J (the paper's "W" per unit time).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,8 +57,12 @@ def _bool_vec(name: str, value: np.ndarray, n: int) -> np.ndarray:
 
 
 def _float_vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
-    if not np.all(np.isfinite(arr)):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        arr = np.broadcast_to(arr, (n,))
+    # max (min) is NaN if any entry is NaN, +inf (-inf) if any entry is: two reductions
+    # instead of an (N,) isfinite array.
+    if n and not (math.isfinite(arr.max()) and math.isfinite(arr.min())):
         raise ConfigError(f"{name} has non-finite entries; accepted: finite numbers")
     return arr
 
@@ -121,7 +126,7 @@ class Sensor:
         if np.any(delivered & ~a):
             idx = np.flatnonzero(delivered & ~a)[:5].tolist()
             raise ConfigError(f"delivered without a scheduled transmission in sims {idx}")
-        if np.any(g > 1.0) or np.any(g < a.astype(float)):
+        if np.any((g > 1.0) | (g < a)):
             idx = np.flatnonzero((g > 1.0) | (g < a))[:5].tolist()
             raise ConfigError(f"gamma outside [a, 1] in sims {idx}; accepted: a <= gamma <= 1")
         broke = a & (p_sc > self.battery_j)
