@@ -76,12 +76,14 @@ _CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 # Plant.step batches with fewer physics steps (N x n_substeps) than this always run in the
 # calling thread: waking the pool cannot pay for such tiny jobs.
 _INLINE_STEP_MAX = 32
-# Larger batches run inline or on the pool, whichever measured faster (_PathChooser): on an
-# idle 2-core machine the pool halves 100 x 1 RK4 steps of the cubic pendulum, on a busy one
-# it was slower than inline (0.69 ms inline against 0.84-0.97 ms on the pool, measured
-# here); which one wins depends on the load at the time, so it is measured, not assumed.
-_PROBES = 5
-"""Timed calls of each path per probe round (median kept)."""
+# Larger batches run inline or on the pool, whichever measured faster (_PathChooser). With
+# both cores free two threads can halve the physics (one long mujoco.rollout: 2.97 against
+# 6.51 us per step for one thread, README); on the shared machine the pool was slower than
+# inline for 100 x 1 RK4 steps (0.69 ms against 0.84-0.97 ms) or equal (load 3: 9-12 us per
+# simulation either way). Which one wins depends on the load at run time, so it is timed.
+_PROBES = 3
+"""Timed calls of each path per probe round (median kept; an inline probe of a batch the pool
+would halve costs one extra physics pass, so few)."""
 _REPROBE_CALLS = 250
 """Calls between probe rounds (the load changes)."""
 
