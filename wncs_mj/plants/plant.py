@@ -81,11 +81,15 @@ _INLINE_STEP_MAX = 32
 # 6.51 us per step for one thread, README); on the shared machine the pool was slower than
 # inline for 100 x 1 RK4 steps (0.69 ms against 0.84-0.97 ms) or equal (load 3: 9-12 us per
 # simulation either way). Which one wins depends on the load at run time, so it is timed.
-_PROBES = 3
-"""Timed calls of each path per probe round (median kept; an inline probe of a batch the pool
-would halve costs one extra physics pass, so few)."""
+_MIN_PROBES, _MAX_PROBES = 3, 15
+"""Timed calls of each path per probe round (median kept): as many as fit in
+``_PROBE_WORK`` physics steps, within these bounds. On a shared machine single calls vary by
+2x, so small batches, whose slower-path probes cost next to nothing, take many; an inline
+probe of a large batch the pool would halve costs an extra physics pass, so those take few."""
+_PROBE_WORK = 30_000
 _REPROBE_CALLS = 250
-"""Calls between probe rounds (the load changes)."""
+"""Calls between probe rounds (the load changes). The first call of a round is not timed
+(the first call at a batch size runs on cold caches)."""
 
 
 class _PathChooser:
@@ -95,24 +99,29 @@ class _PathChooser:
     (warm-start zeroed), so the choice changes only the time, never a bit of the result.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, work: int) -> None:
+        self.probes = max(_MIN_PROBES, min(_MAX_PROBES, _PROBE_WORK // max(1, work)))
         self.calls = 0
         self.use_pool = True
         self._times: tuple[list[float], list[float]] = ([], [])  # (inline, pool)
 
+    def _probe_index(self) -> int:
+        """1 .. 2 * probes during a probe round, else 0 or beyond."""
+        return self.calls % _REPROBE_CALLS
+
     def probing(self) -> bool:
-        return self.calls % _REPROBE_CALLS < 2 * _PROBES
+        return 1 <= self._probe_index() <= 2 * self.probes
 
     def pick(self) -> bool:
         """True: run this call on the pool."""
         if self.probing():
-            return self.calls % 2 == 1
+            return self._probe_index() % 2 == 0
         return self.use_pool
 
     def record(self, pool: bool, seconds: float) -> None:
         if self.probing():
             self._times[int(pool)].append(seconds)
-            if self.calls % _REPROBE_CALLS == 2 * _PROBES - 1:
+            if self._probe_index() == 2 * self.probes:
                 inline, pooled = (float(np.median(t)) for t in self._times)
                 self.use_pool = pooled < inline
                 self._times = ([], [])
@@ -156,7 +165,7 @@ class _StepBuffers:
         self.state = np.empty((n, k, plant._template.size))
         self.sensordata = np.empty((n, k, m.nsensordata))
         self.models = [m] * n
-        self.chooser = _PathChooser()
+        self.chooser = _PathChooser(n * k)
 
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
