@@ -195,7 +195,7 @@ class LyapunovScheduler:
         f0 = np.minimum(slope, 0.0) + beta - pb * p_s
         f1 = V - pb * (p_sc + p_s)
         ok0 = err <= self.config.delta
-        ok1 = np.less_equal(p_sc, pb)  # an array (or np.bool_) even if both are scalars
+        ok1 = p_sc <= pb
         prefer1 = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc > 0.0  # f0 - f1 > 0, exactly (module doc)
         a = ok1 & (~ok0 | prefer1)
         gamma = np.where(a, 1.0, gamma0)
@@ -273,16 +273,17 @@ class LyapunovScheduler:
         return RelaxedDecision(float(form["a"].value), float(form["gamma"].value), float(prob.value), str(prob.status))
 
 
-def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray | float:
-    """``value`` checked finite and >= 0: an (N,) float array, or a Python float for a
-    scalar (it broadcasts in the arithmetic to the same values a broadcast array gives;
-    the loop passes the link energies as scalars, and ``np.broadcast_to`` plus array
-    checks cost more than the decision itself at N = 100)."""
+def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray | np.float64:
+    """``value`` checked finite and >= 0: an (N,) float array, or a numpy float64 scalar for
+    a Python number (it broadcasts in the arithmetic to the same values a broadcast array
+    gives, and its comparisons give numpy bools; the loop passes the link energies as
+    scalars, and ``np.broadcast_to`` plus array checks cost more than the decision itself
+    at N = 100)."""
     if isinstance(value, (float, int)) and not isinstance(value, bool):
         v = float(value)
         if not (math.isfinite(v) and v >= 0):
             raise ConfigError(f"{name} has negative or non-finite entries; accepted: finite numbers >= 0")
-        return v
+        return np.float64(v)
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         try:
