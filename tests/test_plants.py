@@ -371,28 +371,6 @@ def test_step_fast_path_matches_rollout_across_batch_sizes(plants, tmp_path: Pat
         p.step(np.full((1, p.state_dim), np.nan), np.zeros((1, p.control_dim)))
 
 
-def test_step_inline_and_pool_paths_give_the_same_bits(plants):
-    """Plant.step times both paths on its first calls at a batch size and keeps the faster:
-    every call of the probe round (inline and pool alternating) and after it is
-    bit-identical to rollout (the probe round runs each path ``chooser.probes`` times)."""
-    import wncs_mj.plants.plant as plant_mod
-
-    p = load_plant("double_pendulum_cubic", nthread=2)  # a pool even on a 1-core runner
-    rng = np.random.default_rng(11)
-    n = 57
-    x = p.sample_initial_states(rng, n)
-    u = rng.uniform(p.control_low, p.control_high, (n, p.control_dim))
-    ref = p.rollout(x, u[:, None, :])[:, 1]
-    np.testing.assert_array_equal(p.step(x, u), ref)
-    chooser = p._step_buffers[n].chooser
-    assert plant_mod._MIN_PROBES <= chooser.probes <= plant_mod._MAX_PROBES
-    calls = 2 * chooser.probes + 3  # the untimed first call, the round, then the choice
-    for _ in range(calls - 1):
-        np.testing.assert_array_equal(p.step(x, u), ref)
-    assert chooser.calls == calls
-    assert isinstance(chooser.use_pool, bool)
-
-
 # ---------------------------------------------------------------------- user MJCF defaults
 USER_MJCF = """
 <mujoco model="user_arm">

@@ -45,7 +45,6 @@ from __future__ import annotations
 import hashlib
 import os
 import threading
-import time
 import weakref
 from pathlib import Path
 from typing import Any
@@ -73,59 +72,11 @@ _MAX_ROLLOUT_FLOATS = 20_000_000
 
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
-# Plant.step batches with fewer physics steps (N x n_substeps) than this always run in the
-# calling thread: waking the pool cannot pay for such tiny jobs.
-_INLINE_STEP_MAX = 32
-# Larger batches run inline or on the pool, whichever measured faster (_PathChooser). With
-# both cores free two threads can halve the physics (one long mujoco.rollout: 2.97 against
-# 6.51 us per step for one thread, README); on the shared machine the pool was slower than
-# inline for 100 x 1 RK4 steps (0.69 ms against 0.84-0.97 ms) or equal (load 3: 9-12 us per
-# simulation either way). Which one wins depends on the load at run time, so it is timed.
-_MIN_PROBES, _MAX_PROBES = 3, 15
-"""Timed calls of each path per probe round (median kept): as many as fit in
-``_PROBE_WORK`` physics steps, within these bounds. On a shared machine single calls vary by
-2x, so small batches, whose slower-path probes cost next to nothing, take many; an inline
-probe of a large batch the pool would halve costs an extra physics pass, so those take few."""
-_PROBE_WORK = 30_000
-_REPROBE_CALLS = 250
-"""Calls between probe rounds (the load changes). The first call of a round is not timed
-(the first call at a batch size runs on cold caches)."""
-
-
-class _PathChooser:
-    """Chooses inline or pool for one batch size by timing both, again every so often.
-
-    Both paths run the same ``_unsafe_rollout`` per trajectory from a full-physics state
-    (warm-start zeroed), so the choice changes only the time, never a bit of the result.
-    """
-
-    def __init__(self, work: int) -> None:
-        self.probes = max(_MIN_PROBES, min(_MAX_PROBES, _PROBE_WORK // max(1, work)))
-        self.calls = 0
-        self.use_pool = True
-        self._times: tuple[list[float], list[float]] = ([], [])  # (inline, pool)
-
-    def _probe_index(self) -> int:
-        """1 .. 2 * probes during a probe round, else 0 or beyond."""
-        return self.calls % _REPROBE_CALLS
-
-    def probing(self) -> bool:
-        return 1 <= self._probe_index() <= 2 * self.probes
-
-    def pick(self) -> bool:
-        """True: run this call on the pool."""
-        if self.probing():
-            return self._probe_index() % 2 == 0
-        return self.use_pool
-
-    def record(self, pool: bool, seconds: float) -> None:
-        if self.probing():
-            self._times[int(pool)].append(seconds)
-            if self._probe_index() == 2 * self.probes:
-                inline, pooled = (float(np.median(t)) for t in self._times)
-                self.use_pool = pooled < inline
-                self._times = ([], [])
-        self.calls += 1
+# Plant.step batches with fewer physics steps (N x n_substeps) than this run in the calling
+# thread: waking the pool costs more than it saves for such tiny jobs (measured here in the
+# closed loop, 100 x 1 RK4 steps on the cubic pendulum, 2 shared cores: 0.69 ms inline
+# against 0.84-0.97 ms on the 2-thread pool).
+_INLINE_STEP_MAX = 1000
 
 
 def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
@@ -165,7 +116,6 @@ class _StepBuffers:
         self.state = np.empty((n, k, plant._template.size))
         self.sensordata = np.empty((n, k, m.nsensordata))
         self.models = [m] * n
-        self.chooser = _PathChooser(n * k)
 
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
@@ -672,9 +622,7 @@ class Plant:
         (100, 4) on the cubic pendulum: 1.0 ms -> about the physics alone (the checked
         ``mujoco.rollout`` wrapper, ``np.tile``/``concatenate`` and output allocation
         were the overhead). Batches under ``_INLINE_STEP_MAX`` physics steps run in the
-        calling thread (``mujoco.rollout`` with nthread=0); larger ones in the calling thread
-        or on the pool, whichever a few timed calls of each found faster (re-timed every
-        ``_REPROBE_CALLS`` calls: the answer depends on the machine's load; the bits do not).
+        calling thread (``mujoco.rollout`` with nthread=0), larger ones on the pool.
         """
         x = np.asarray(states, dtype=np.float64)
         u = np.asarray(controls, dtype=np.float64)
@@ -689,25 +637,20 @@ class Plant:
         ctrl = force_command(self, u)
         k = self.n_substeps
         with self._lock:
+            if N * k < _INLINE_STEP_MAX or self.nthread == 1:
+                pool, datas, chunk = self._ensure_inline(), self._inline_datas, N
+            else:
+                pool, datas = self._ensure_pool(), self._datas
+                chunk = max(1, -(-N // self.nthread))  # one chunk per thread
             buf = self._step_buffers.get(N)
             if buf is None:
                 buf = _StepBuffers(self, N)
                 self._step_buffers = {N: buf}  # keep one size (the loop's batch)
-            choose = N * k >= _INLINE_STEP_MAX and self.nthread > 1
-            on_pool = choose and buf.chooser.pick()
-            if on_pool:
-                pool, datas = self._ensure_pool(), self._datas
-                chunk = max(1, -(-N // self.nthread))  # one chunk per thread
-            else:
-                pool, datas, chunk = self._ensure_inline(), self._inline_datas, N
             buf.init[:, self._state_cols] = x
             buf.control[:] = ctrl[:, None, :]
-            t0 = time.perf_counter()
             pool.rollout(buf.models, datas, buf.init, buf.control,
                          control_spec=_CTRL_SPEC, skip_checks=True, nstep=k,
                          state=buf.state, sensordata=buf.sensordata, chunk_size=chunk)
-            if choose:
-                buf.chooser.record(on_pool, time.perf_counter() - t0)
             return buf.state[:, k - 1, self._state_cols]
 
     def __getstate__(self) -> dict:
