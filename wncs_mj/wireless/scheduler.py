@@ -63,6 +63,7 @@ end point (rounding rule: round to the feasible binary vertex; none -> fallback)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -316,12 +317,24 @@ class LyapunovScheduler:
         return RelaxedDecision(float(form["a"].value), float(form["gamma"].value), float(prob.value), str(prob.status))
 
 
-def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+def _vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray | np.float64:
+    """``value`` checked finite and >= 0: an (N,) float array, or a numpy float64 scalar for
+    a Python number (it broadcasts in the arithmetic to the same values a broadcast array
+    gives, and its comparisons give numpy bools; the loop passes the link energies as
+    scalars, and ``np.broadcast_to`` plus array checks cost more than the decision itself
+    at N = 100)."""
+    if isinstance(value, (float, int)) and not isinstance(value, bool):
+        v = float(value)
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{name} has negative or non-finite entries; accepted: finite numbers >= 0")
+        return np.float64(v)
     arr = np.asarray(value, dtype=float)
-    try:
-        arr = np.broadcast_to(arr, (n,))
-    except ValueError:
-        raise ConfigError(f"{name} has shape {arr.shape}; accepted: a scalar or ({n},)") from None
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+    if arr.shape != (n,):
+        try:
+            arr = np.broadcast_to(arr, (n,))
+        except ValueError:
+            raise ConfigError(f"{name} has shape {arr.shape}; accepted: a scalar or ({n},)") from None
+    # min() is NaN if any entry is NaN; finite and >= 0 iff 0 <= min and max < inf.
+    if n and not (arr.min() >= 0 and arr.max() < np.inf):
         raise ConfigError(f"{name} has negative or non-finite entries; accepted: finite numbers >= 0")
     return arr
