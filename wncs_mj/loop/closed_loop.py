@@ -592,7 +592,6 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                           rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
                           ca_delay=rnd.ca_delay)
     scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
-    zero_err = np.zeros(setup.sims)
     T = config.steps
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
                leave=False, dynamic_ncols=True, fine=True)
@@ -605,9 +604,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
             else:
                 dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
                                          config.sensing_j, inp.error_if_skip)
-                free = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
-                                          config.sensing_j, zero_err).a
-                stepper.end_step(dec.a, dec.gamma, dec.a & ~free)
+                stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
             bar.update(1)
             if on_block is not None and (t + 1 - block_start >= block_steps or t + 1 == T):
                 on_block(method, block_start, t + 1, stepper.trace.slice_steps(block_start, t + 1))

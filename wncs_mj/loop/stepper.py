@@ -204,13 +204,14 @@ class LoopStepper:
         with np.errstate(over="ignore", invalid="ignore"):
             cost = plant.stage_cost(x_tilde, u_app)
 
-        x_new = x.copy()
-        if ran.any():
-            step_ok = ran & np.all(np.isfinite(u_app), axis=1)
+        step_ok = ran & np.all(np.isfinite(u_app), axis=1)
+        if step_ok.all():  # the common case: every simulation steps, no masked copies
+            x_new = plant.step(x, u_app) + self.noise[:, t]
+        else:
+            x_new = x.copy()
             if step_ok.any():
                 x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + self.noise[step_ok, t]
-            bad_u = ran & ~step_ok  # a controller produced non-finite actions
-            x_new[bad_u] = np.nan
+            x_new[ran & ~step_ok] = np.nan  # a controller produced non-finite actions
         u_belief = u_app if self.ack else plan[:, 0]
         u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
         ctrl.advance(u_belief)
@@ -220,26 +221,46 @@ class LoopStepper:
         tr.diverged_at[newly] = t + 1
         self.active = ran & ~newly
 
-        # record step t
-        r2 = ran[:, None]
+        # record step t (where nothing is frozen the masks select every value: plain copies)
         tr.x_true[:, t + 1] = x_new
-        tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
-        tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
-        tr.u_applied[:, t] = np.where(r2, u_app, nan)
-        tr.scheduled[:, t] = a & ran
-        tr.sc_delivered[:, t] = delivered & ran
-        tr.ca_delivered[:, t] = ca_ok & ran
-        tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
-        tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
-        tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
-        tr.gamma[:, t] = np.where(ran, gamma, nan)
-        tr.sc_power_w[:, t] = np.where(ran, np.where(a, sc_cost, 0.0), nan)
-        tr.cost[:, t] = np.where(ran, cost, nan)
-        tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
         tr.error_forced[:, t] = forced_tx
-        tr.nonaffine[:, t] = ran[:, None] & nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high)
+        nonaffine = nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high)
         with np.errstate(over="ignore", invalid="ignore"):
-            tr.error_true[:, t] = np.where(ran, np.linalg.norm(x_tilde - x, axis=1), nan)
+            err_true = np.linalg.norm(x_tilde - x, axis=1)
+        power = np.where(a, sc_cost, 0.0)
+        if ran.all():
+            tr.x_tilde[:, t] = x_tilde
+            tr.u_planned[:, t] = plan[:, 0]
+            tr.u_applied[:, t] = u_app
+            tr.scheduled[:, t] = a
+            tr.sc_delivered[:, t] = delivered
+            tr.ca_delivered[:, t] = ca_ok
+            tr.aoi[:, t] = sensor.aoi
+            tr.battery_j[:, t + 1] = sensor.battery_j
+            tr.queue[:, t + 1] = sensor.queue
+            tr.gamma[:, t] = gamma
+            tr.sc_power_w[:, t] = power
+            tr.cost[:, t] = cost
+            tr.error_estimate[:, t] = err_skip
+            tr.nonaffine[:, t] = nonaffine
+            tr.error_true[:, t] = err_true
+        else:
+            r2 = ran[:, None]
+            tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
+            tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
+            tr.u_applied[:, t] = np.where(r2, u_app, nan)
+            tr.scheduled[:, t] = a & ran
+            tr.sc_delivered[:, t] = delivered & ran
+            tr.ca_delivered[:, t] = ca_ok & ran
+            tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
+            tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
+            tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
+            tr.gamma[:, t] = np.where(ran, gamma, nan)
+            tr.sc_power_w[:, t] = np.where(ran, power, nan)
+            tr.cost[:, t] = np.where(ran, cost, nan)
+            tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
+            tr.nonaffine[:, t] = r2 & nonaffine
+            tr.error_true[:, t] = np.where(ran, err_true, nan)
         tr.sc_delay[:, t] = sc_sent
         tr.ca_delay[:, t] = ca_sent
         if self.sc_delay is not None:

@@ -108,13 +108,16 @@ class ScheduleDecision(NamedTuple):
 
     a: bool, schedule the SC transmission. gamma: Gamma_t in [a, 1].
     objective: f(a, Gamma) of the chosen point. infeasible: no a met both constraints
-    (the fallback a = 0 was taken).
+    (the fallback a = 0 was taken). unbounded_a: the a the scheduler would choose with
+    the error constraint removed (E_hat := 0), so ``a & ~unbounded_a`` are the
+    transmissions the error bound forced (None where not computed).
     """
 
     a: np.ndarray
     gamma: np.ndarray
     objective: np.ndarray
     infeasible: np.ndarray
+    unbounded_a: np.ndarray | None = None
 
 
 class RelaxedDecision(NamedTuple):
@@ -243,8 +246,10 @@ class LyapunovScheduler:
         if np.any(np.isnan(err)):
             raise ConfigError("error_if_skip has NaN entries; accepted: numbers or +inf")
         t = decision_terms(q, pb, beta, p_sc, p_s, err, self.config)
-        a = t.ok1 & (~t.ok0 | (t.gain > 0.0))  # f0 - f1 > 0, exactly (module doc)
-        return t.decision(a)
+        prefer1 = t.gain > 0.0  # f0 - f1 > 0, exactly (module doc)
+        a = t.ok1 & (~t.ok0 | prefer1)
+        # without the error constraint a = 0 is always allowed (delta > 0 = E_hat)
+        return t.decision(a)._replace(unbounded_a=t.ok1 & prefer1)
 
     # -- cvxpy reference ---------------------------------------------------------
     def _build_cvxpy(self) -> dict[str, object]:
