@@ -130,3 +130,16 @@ def test_config_refuses_a_checkpoint_folder_for_several_plants() -> None:
     with pytest.raises(ConfigError, match="different plants"):
         MultiLoopConfig(loops=parse_loops("cartpole:oracle,double_pendulum_tanh:oracle"),
                         evaluation=EvaluationConfig(checkpoints=Path("/tmp/ck")))
+
+
+def test_plants_of_different_control_periods_are_refused(tmp_path: Path) -> None:
+    from wncs_mj import MODELS_DIR
+
+    text = (Path(MODELS_DIR) / "cartpole.xml").read_text()
+    fast = tmp_path / "cartpole_fast.xml"
+    fast.write_text(text.replace('timestep="0.02"', 'timestep="0.01"')
+                    .replace('<numeric name="control_period_s" data="0.02"/>',
+                             '<numeric name="control_period_s" data="0.01"/>'))
+    with pytest.raises(ConfigError, match="control periods differ"):
+        prepare_multi_loop(MultiLoopConfig(loops=parse_loops(f"cartpole:oracle,{fast}:oracle"),
+                                           evaluation=EvaluationConfig(sims=1, steps=2)))

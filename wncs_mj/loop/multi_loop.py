@@ -301,6 +301,10 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
     for spec in config.loops:
         if spec.plant not in plants:
             plants[spec.plant] = load_plant(spec.plant)
+    dts = {plants[spec.plant].control_period_s for spec in config.loops}  # this scenario's plants only
+    if len(dts) != 1:
+        raise ConfigError(f"loops run in lockstep but their plants' control periods differ: "
+                          f"{sorted(dts)} s; accepted: plants with one control period")
     members: dict[tuple[str, str], list[int]] = {}
     for k, spec in enumerate(config.loops):
         members.setdefault((spec.plant, spec.method), []).append(k)
@@ -328,10 +332,6 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
                 priority[i, :, k] = np.random.default_rng(ss).random(T)
     settings: dict[str, Any] = {"dt": None}
     settings.update(config.to_dict())
-    dts = {p.control_period_s for p in plants.values()}
-    if len(dts) != 1:
-        raise ConfigError(f"loops run in lockstep but their plants' control periods differ: "
-                          f"{sorted(dts)} s; accepted: plants with one control period")
     settings["dt"] = float(dts.pop())
     settings["plants"] = {spec.plant: {"plant_name": plants[spec.plant].name,
                                        "plant_sha256": plants[spec.plant].file_sha256}
