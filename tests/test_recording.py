@@ -441,12 +441,19 @@ def test_killed_writer_leaves_a_readable_prefix(tmp_path, plant):
     assert summary.methods == {"proposed": (1,)} and summary.planned == ("dkuc", "proposed")
 
 
+def _default_sigint() -> None:
+    """In the child: the default SIGINT action. A test run started in the background
+    (``cmd &`` in a non-interactive shell) ignores SIGINT, and children inherit that, so
+    the Ctrl-C these tests send would never arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_interrupted_run_is_incomplete_and_lists_only_methods_with_data(tmp_path, plant):
     """Ctrl-C mid-run: the writer closes the file (footer, buffered steps sent) but never
     writes the completion marker, so the file reads as incomplete with one method."""
     path = tmp_path / "interrupted.rrd"
     script = WRITER.format(tests=str(Path(__file__).parent), path=str(path), chunk_steps=1000)
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, preexec_fn=_default_sigint,
                             stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
@@ -504,7 +511,7 @@ def test_connect_streams_to_a_viewer_and_the_file_survives_its_loss(tmp_path, pl
     port = free_port()
     received = tmp_path / "viewer.rrd"
     exe = Path(sys.executable).with_name("rerun")
-    server = subprocess.Popen([str(exe), "--port", str(port), "--save", str(received)],
+    server = subprocess.Popen([str(exe), "--port", str(port), "--save", str(received)], preexec_fn=_default_sigint,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         for _ in range(200):
