@@ -174,7 +174,8 @@ def render(inputs: ReportInputs) -> str:
         "# wncs-mj: the paper's experiments, reproduced",
         "",
         f"Paper: {paper_citation()}, Section V (Results). Every verdict below first quotes the "
-        "paper's claim it tests, then gives ours, computed from the measured numbers.",
+        "paper's claim it tests, then gives ours, computed from the measured numbers; the "
+        "experiments beyond the paper, last, say what their numbers show.",
         "",
         f"Preset `{inputs.preset}`, written {now}. {time_line(inputs)}",
         "",
@@ -186,7 +187,8 @@ def render(inputs: ReportInputs) -> str:
             held, judged = _verdict_counts(r.verdicts)
             status = (f"reused (unchanged config; computed {_computed_at(inputs.out_dir, name)})"
                       if r.skipped else "computed now")
-            rows.append([f"[{name}](#{name})", status, f"{held} of {judged}", fmt(r.elapsed_s, 3)])
+            claims = "beyond the paper (no claim)" if name in BEYOND_PAPER else f"{held} of {judged}"
+            rows.append([f"[{name}](#{name})", status, claims, fmt(r.elapsed_s, 3)])
         elif name in inputs.failures:
             rows.append([f"[{name}](#{name})", "failed", "-", "-"])
     lines += _md_table(["experiment", "status", "claims holding",
