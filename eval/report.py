@@ -47,6 +47,8 @@ class ReportInputs:
     wall_s: float = 0.0
     recording: str | None = None
     recording_note: str = ""
+    more_recordings: list[tuple[str | None, str]] = field(default_factory=list)
+    """(file name or None, a sentence for the report) of each further recording."""
     seed_results: dict[str, list[ExperimentResult]] = field(default_factory=dict)
     """name -> its result at every seed (``--seeds R`` > 1; empty otherwise)."""
 
@@ -236,6 +238,8 @@ def render(inputs: ReportInputs) -> str:
                   f"`rerun {inputs.recording}` (or `wncs replay {inputs.recording}`).", ""]
     if inputs.recording_note:
         lines += [inputs.recording_note, ""]
+    for _, note in inputs.more_recordings:
+        lines += [note, ""]
     return "\n".join(lines)
 
 

@@ -24,6 +24,7 @@ t-intervals across seeds (:func:`wncs_apps.eval.report.seed_section`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -47,6 +48,9 @@ from wncs_mj.validation import check_int, check_output_path
 
 RECORDING_PLANT = "double_pendulum_cubic"
 RECORDING_NAME = f"total_cost_{RECORDING_PLANT}.rrd"
+SHARED_RECORDING_NAME = "shared_channel.rrd"
+SHARED_RECORDING_SIMS = 2
+"""Simulations of the shared-channel recording (of its largest K, smallest C, lyapunov)."""
 LOCK_FILE = ".reproduce.lock"
 """Held (fcntl.flock) in the output folder while a run writes there; removed on exit."""
 
@@ -155,6 +159,49 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
     return final.name, "Recorded: " + note
 
 
+def record_shared_channel(config: Any, out_dir: Path, progress: bool,
+                          force: bool = False) -> tuple[str | None, str]:
+    """Record one shared_channel scenario (the largest K, the smallest C, lyapunov; the
+    first :data:`SHARED_RECORDING_SIMS` simulations) with every loop's plant side by side.
+
+    Returns (file name or None, a note for the report). Written to a temporary ``.rrd``
+    and renamed when complete; an identical earlier one is kept.
+    """
+    from wncs_apps.eval.experiments import shared_channel
+    from wncs_mj.loop.multi_loop import prepare_multi_loop, run_multi_loop
+    from wncs_mj.recording.multi_loop import record_multi_loop
+
+    k, c = max(config.loop_counts), min(config.channels)
+    scenario = shared_channel.scenario(config, k, c, "lyapunov")
+    ev = scenario.evaluation
+    sims = min(SHARED_RECORDING_SIMS, ev.sims)
+    scenario = dataclasses.replace(scenario, evaluation=dataclasses.replace(ev, sims=sims))
+    final = Path(out_dir) / SHARED_RECORDING_NAME
+    stamp = Path(out_dir) / f".{SHARED_RECORDING_NAME}.json"
+    key = base.stable_hash({"scenario": scenario.to_dict(), "checkpoints": base.checkpoint_fingerprint(
+        [s.plant for s in scenario.loops], [s.method for s in scenario.loops])})
+    note = (f"The shared_channel scenario K = {k}, C = {c}, lyapunov ({sims} simulation(s) x "
+            f"{ev.steps} steps) is recorded in [{final.name}]({final.name}): every loop's plant side by "
+            "side, the channel's grants as one timeline.")
+    if final.is_file() and stamp.is_file() and not force:
+        try:
+            if json.loads(stamp.read_text()).get("key") == key:
+                return final.name, note
+        except (OSError, json.JSONDecodeError):
+            pass
+    setup = prepare_multi_loop(scenario)
+    result = run_multi_loop(setup, progress=progress)
+    tmp = Path(out_dir) / f".partial-{os.getpid()}-{SHARED_RECORDING_NAME}"
+    try:
+        record_multi_loop(tmp, setup, result, range(sims))
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    base.atomic_write_text(stamp, json.dumps({"key": key}))
+    return final.name, note
+
+
 def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
               only: Sequence[str] | None = None, force: bool = False, recording: bool = True,
               checkpoints: Path | None = None, progress: bool = True,
@@ -208,6 +255,12 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
             inputs.recording_note = f"Recording failed: {exc}"
     elif not recording:
         inputs.recording_note = "Recording skipped (--no-recording)."
+    if recording and "shared_channel" in names and "shared_channel" in inputs.results:
+        try:
+            name, note = record_shared_channel(configs["shared_channel"], out, progress, force)
+            inputs.more_recordings.append((name, note))
+        except WncsError as exc:
+            inputs.more_recordings.append((None, f"Shared-channel recording failed: {exc}"))
     _add_finished_others(preset_name, names, checkpoints, out, inputs)
     inputs.wall_s = time.perf_counter() - t0
     write_report(inputs)
@@ -268,5 +321,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name}: {state}: " + ", ".join(str(out / f) for f in r.files.values()))
     if inputs.recording:
         print(f"recording: {out / inputs.recording}  (open: rerun {out / inputs.recording})")
+    for name, _ in inputs.more_recordings:
+        if name:
+            print(f"recording: {out / name}  (open: rerun {out / name})")
     print(f"report: {out / 'report.md'}")
     return 1 if inputs.failures else 0

@@ -260,6 +260,20 @@ def test_headline_recording_is_complete(tiny_run) -> None:
     assert not list(out.glob(".partial-*"))
 
 
+def test_shared_channel_recording_is_complete_and_in_the_report(tiny_run) -> None:
+    from wncs_apps.eval.reproduce import SHARED_RECORDING_NAME
+    from wncs_mj.recording import summarize_recording
+
+    out, inputs = tiny_run
+    assert [name for name, _ in inputs.more_recordings] == [SHARED_RECORDING_NAME]
+    summary = summarize_recording(out / SHARED_RECORDING_NAME)
+    k = max(experiment_config("tiny", "shared_channel").loop_counts)
+    assert summary.complete
+    assert set(summary.methods) == {f"loop{i}" for i in range(k)} | {"channel"}
+    assert f"]({SHARED_RECORDING_NAME})" in (out / "report.md").read_text()
+    assert not list(out.glob(".partial-*"))
+
+
 def test_changed_experiment_code_invalidates_stored_results(tiny_run, monkeypatch) -> None:
     out, inputs = tiny_run
     module = experiment_module("battery_usage_k")

@@ -1,9 +1,9 @@
 """A rerun recording of a shared-channel scenario (:mod:`wncs_mj.loop.multi_loop`).
 
 Per recorded simulation i, one tab: every loop's plant in one 3D view, side by side
-along x (loop k under ``/loop<k>/sim_<i>``, the single-loop recording's layout with the
+in a grid (loop k under ``/loop<k>/sim_<i>``, the single-loop recording's layout with the
 loop in place of the method, moved by a static translation so that the drawings do not
-overlap), and beside it the channel's per-step grants as one timeline (each loop's
+overlap, :func:`grid_offsets_m`), and beside it the channel's per-step grants as one timeline (each loop's
 ``channel/granted``: loop k's lane at height k, k + 0.8 where it was granted the
 channel), the number of packets sent against the capacity C (``/channel/sim_<i>``),
 each loop's AoI, battery and true-state cost, one colour per loop everywhere. Static metadata as in the
@@ -73,6 +73,25 @@ def plant_width_m(plant: "Plant") -> float:
     return max(2.0 * half, 0.5)
 
 
+ROW_DEPTH_M = 2.5
+"""Distance between two rows of loops along y (m)."""
+
+
+def grid_offsets_m(widths_m: Sequence[float]) -> np.ndarray:
+    """(K, 3) translations placing K drawings of x-extents ``widths_m`` (m) in a grid of
+    ceil(sqrt(K)) columns (cells as wide as the widest drawing plus :data:`GAP_M`, rows
+    :data:`ROW_DEPTH_M` apart along y), centred on the origin; loop k in row k // columns."""
+    k = len(widths_m)
+    cols = int(np.ceil(np.sqrt(k)))
+    rows = -(-k // cols)
+    cell = max(widths_m) + GAP_M
+    out = np.zeros((k, 3))
+    for i in range(k):
+        out[i, 0] = (i % cols - (cols - 1) / 2) * cell
+        out[i, 1] = ((rows - 1) / 2 - i // cols) * ROW_DEPTH_M
+    return out
+
+
 def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiLoopResult",
                       sim_ids: Sequence[int] = (0,)) -> Path:
     """Write the scenario's recording (module docstring) to ``path`` (``.rrd``).
@@ -104,12 +123,10 @@ def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiL
             plants[k] = g.plant
     labels = [loop_label(k, plants[k].name, config.loops[k].method) for k in range(K)]
     colors = [component_color(k) for k in range(K)]
-    widths = [plant_width_m(p) for p in plants]
-    offsets = np.concatenate([[0.0], np.cumsum([w + GAP_M for w in widths[:-1]])])
-    offsets = offsets + 0.5 * np.asarray(widths) - 0.5 * (offsets[-1] + widths[-1])  # centre the row
+    offsets = grid_offsets_m([plant_width_m(p) for p in plants])
 
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
-    rec.save(path, default_blueprint=_blueprint(ids, labels))
+    rec.save(path, default_blueprint=_blueprint(ids, labels, config.channels))
     rec.send_recording_name(f"{K} loops, C = {config.channels}, {config.scheduler}")
     _log_metadata(rec, setup, labels, plants, ids)
     dt = float(setup.settings["dt"])
@@ -125,7 +142,7 @@ def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiL
                 models[plant.name] = (geom_shapes(plant.model)[0], spatial_tendons(plant.model), body_ids,
                                       body_names, mujoco.MjData(plant.model))
             geoms, tendons, body_ids, body_names, data = models[plant.name]
-            rec.log(lroot, rr.Transform3D(translation=[float(offsets[k]), 0.0, 0.0]), static=True)
+            rec.log(lroot, rr.Transform3D(translation=[float(v) for v in offsets[k]]), static=True)
             log_plant_geometry(rec, lroot, geoms, tendons)
             tr = result.traces[k]
             qpos = plant.qpos_qvel_from_state(tr.x_true[i, :T])[0]
@@ -180,7 +197,7 @@ def _series(name: str, contents: list[str], axis: rrb.ScalarAxis | None = None,
                               plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.LeftTop, visible=legend))
 
 
-def _blueprint(sim_ids: Sequence[int], labels: Sequence[str]) -> rrb.Blueprint:
+def _blueprint(sim_ids: Sequence[int], labels: Sequence[str], channels: int) -> rrb.Blueprint:
     K = len(labels)
     tabs = []
     for i in sim_ids:
@@ -195,7 +212,7 @@ def _blueprint(sim_ids: Sequence[int], labels: Sequence[str]) -> rrb.Blueprint:
                         [f"{r}/channel/granted" for r in loops],
                         rrb.ScalarAxis(range=(-0.3, K + 1.6), zoom_lock=False), legend=True),
                 _series("packets sent per step vs capacity C", [f"{channel}/used", f"{channel}/capacity"],
-                        rrb.ScalarAxis(range=(-0.1, max(K, 1) + 0.5), zoom_lock=False), legend=True),
+                        rrb.ScalarAxis(range=(-0.1, channels + 0.8), zoom_lock=False), legend=True),
                 _series("AoI (steps) per loop (colours as in the grants)", [f"{r}/sensor/aoi" for r in loops]),
                 _series("battery (J) per loop", [f"{r}/sensor/battery_j" for r in loops]),
                 _series("true-state cost per loop", [f"{r}/cost/true" for r in loops]),
