@@ -221,46 +221,34 @@ class LoopStepper:
         tr.diverged_at[newly] = t + 1
         self.active = ran & ~newly
 
-        # record step t (where nothing is frozen the masks select every value: plain copies)
-        tr.x_true[:, t + 1] = x_new
-        tr.error_forced[:, t] = forced_tx
-        nonaffine = nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high)
+        # record step t: values of simulations that no longer run are masked out (fill);
+        # where every simulation runs the mask selects everything, so no copy is made
+        everyone = bool(ran.all())
+
+        def ran_only(values: np.ndarray, fill: float | bool | np.ndarray = nan) -> np.ndarray:
+            if everyone:
+                return values
+            return np.where(ran.reshape(ran.shape + (1,) * (np.ndim(values) - 1)), values, fill)
+
         with np.errstate(over="ignore", invalid="ignore"):
             err_true = np.linalg.norm(x_tilde - x, axis=1)
-        power = np.where(a, sc_cost, 0.0)
-        if ran.all():
-            tr.x_tilde[:, t] = x_tilde
-            tr.u_planned[:, t] = plan[:, 0]
-            tr.u_applied[:, t] = u_app
-            tr.scheduled[:, t] = a
-            tr.sc_delivered[:, t] = delivered
-            tr.ca_delivered[:, t] = ca_ok
-            tr.aoi[:, t] = sensor.aoi
-            tr.battery_j[:, t + 1] = sensor.battery_j
-            tr.queue[:, t + 1] = sensor.queue
-            tr.gamma[:, t] = gamma
-            tr.sc_power_w[:, t] = power
-            tr.cost[:, t] = cost
-            tr.error_estimate[:, t] = err_skip
-            tr.nonaffine[:, t] = nonaffine
-            tr.error_true[:, t] = err_true
-        else:
-            r2 = ran[:, None]
-            tr.x_tilde[:, t] = np.where(r2, x_tilde, nan)
-            tr.u_planned[:, t] = np.where(r2, plan[:, 0], nan)
-            tr.u_applied[:, t] = np.where(r2, u_app, nan)
-            tr.scheduled[:, t] = a & ran
-            tr.sc_delivered[:, t] = delivered & ran
-            tr.ca_delivered[:, t] = ca_ok & ran
-            tr.aoi[:, t] = np.where(ran, sensor.aoi, nan)
-            tr.battery_j[:, t + 1] = np.where(ran, sensor.battery_j, tr.battery_j[:, t])
-            tr.queue[:, t + 1] = np.where(ran, sensor.queue, tr.queue[:, t])
-            tr.gamma[:, t] = np.where(ran, gamma, nan)
-            tr.sc_power_w[:, t] = np.where(ran, power, nan)
-            tr.cost[:, t] = np.where(ran, cost, nan)
-            tr.error_estimate[:, t] = np.where(ran, err_skip, nan)
-            tr.nonaffine[:, t] = r2 & nonaffine
-            tr.error_true[:, t] = np.where(ran, err_true, nan)
+        tr.x_true[:, t + 1] = x_new
+        tr.x_tilde[:, t] = ran_only(x_tilde)
+        tr.u_planned[:, t] = ran_only(plan[:, 0])
+        tr.u_applied[:, t] = ran_only(u_app)
+        tr.scheduled[:, t] = ran_only(a, False)
+        tr.sc_delivered[:, t] = ran_only(delivered, False)
+        tr.ca_delivered[:, t] = ran_only(ca_ok, False)
+        tr.aoi[:, t] = ran_only(sensor.aoi)
+        tr.battery_j[:, t + 1] = ran_only(sensor.battery_j, tr.battery_j[:, t])
+        tr.queue[:, t + 1] = ran_only(sensor.queue, tr.queue[:, t])
+        tr.gamma[:, t] = ran_only(gamma)
+        tr.sc_power_w[:, t] = ran_only(np.where(a, sc_cost, 0.0))
+        tr.cost[:, t] = ran_only(cost)
+        tr.error_estimate[:, t] = ran_only(err_skip)
+        tr.error_forced[:, t] = forced_tx
+        tr.nonaffine[:, t] = ran_only(nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high), False)
+        tr.error_true[:, t] = ran_only(err_true)
         tr.sc_delay[:, t] = sc_sent
         tr.ca_delay[:, t] = ca_sent
         if self.sc_delay is not None:
