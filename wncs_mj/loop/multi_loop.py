@@ -359,9 +359,6 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     scheduler = build_joint_scheduler(JointSchedulerConfig(
         name=config.scheduler, channels=config.channels, V=ev.V, delta=ev.delta))
     free_scheduler = scheduler if config.scheduler == "lyapunov" else None
-    # What lyapunov would send without the capacity (to count the steps where C binds).
-    uncapped = (build_joint_scheduler(JointSchedulerConfig(name="lyapunov", channels=K, V=ev.V, delta=ev.delta))
-                if config.scheduler == "lyapunov" and K > config.channels else None)
     steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
                             links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
                             g.randomness.ca_gain, g.randomness.noise,
@@ -404,14 +401,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                     forced = np.zeros((n, K), dtype=bool)
                 grants[:, t] = dec.a & active
                 unserved[:, t] = dec.unserved & active
-                if uncapped is not None:
-                    wanted = uncapped.schedule(queue, battery, aoi, links.sc_power_w, ev.sensing_j, err,
-                                               active, t, setup.priority[:, t]).a
-                elif config.scheduler == "lyapunov":  # K <= C: the capacity cannot bind
-                    wanted = np.zeros((n, K), dtype=bool)
-                else:  # a baseline would send every loop it may: active and affordable
-                    wanted = battery >= links.sc_power_w
-                capacity_bound[:, t] = (wanted & active).sum(axis=1) > config.channels
+                capacity_bound[:, t] = dec.demand.sum(axis=1) > config.channels
                 for st, c in zip(steppers, cols):
                     st.end_step(to_rows(dec.a, c), to_rows(dec.gamma, c), to_rows(forced, c))
                 bar.update(1)

@@ -135,6 +135,9 @@ class JointDecision(NamedTuple):
         p_SC > p_b); a = 0 was taken.
     unserved: bool, the error bound demanded a transmission the battery could pay, and
         none was made (for the Lyapunov scheduler: the capacity C could not grant it).
+    demand: bool, the loops the scheduler would send without the capacity C (active and
+        affordable; for lyapunov those forced by the error bound or with a positive gain,
+        for a baseline every one): ``demand.sum(axis=1) > C`` where the capacity binds.
     """
 
     a: np.ndarray
@@ -142,6 +145,7 @@ class JointDecision(NamedTuple):
     objective: np.ndarray
     infeasible: np.ndarray
     unserved: np.ndarray
+    demand: np.ndarray
 
 
 class _Inputs(NamedTuple):
@@ -230,7 +234,8 @@ class JointScheduler:
         x = self._validate(queue, battery_j, aoi_prev, sc_power_w, sensing_j, error_if_skip, active, step, priority)
         err = np.where(x.active, x.error_if_skip, 0.0)  # inactive entries may be anything
         terms = decision_terms(x.queue, x.battery_j, x.aoi_prev, x.sc_power_w, x.sensing_j, err, self._terms_config)
-        a = self._choose(x, terms) & x.active & terms.ok1
+        demand = self._demand(x, terms) & x.active & terms.ok1
+        a = self._choose(x, terms, demand) & demand
         d = terms.decision(a)
         return JointDecision(
             a=a,
@@ -238,10 +243,17 @@ class JointScheduler:
             objective=np.where(x.active, d.objective, x.aoi_prev - x.battery_j * x.sensing_j),
             infeasible=d.infeasible & x.active,
             unserved=x.active & ~terms.ok0 & terms.ok1 & ~a,
+            demand=demand,
         )
 
-    def _choose(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
-        """(N, K) bool, at most C per row; inactive or unaffordable picks are dropped after."""
+    def _demand(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
+        """(N, K) bool, the loops this scheduler would send without the capacity (the
+        baselines: every loop; inactive or unaffordable ones are dropped after)."""
+        return np.ones(x.queue.shape, dtype=bool)
+
+    def _choose(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> np.ndarray:
+        """(N, K) bool, at most C per row, among ``demand`` (picks outside it are dropped
+        after: a slot given to an inactive or unaffordable loop stays unused)."""
         raise NotImplementedError  # pragma: no cover
 
     def _validate(self, queue: Any, battery_j: Any, aoi_prev: Any, sc_power_w: Any, sensing_j: Any,
@@ -283,11 +295,12 @@ class LyapunovJointScheduler(JointScheduler):
 
     name = "lyapunov"
 
-    def _choose(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
-        can = x.active & terms.ok1
-        forced = can & ~terms.ok0
-        free = can & terms.ok0 & (terms.gain > 0.0)  # the single-loop prefer1, exactly
-        return _top(self.channels, forced | free, forced, np.where(forced, x.error_if_skip, terms.gain))
+    def _demand(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
+        return ~terms.ok0 | (terms.gain > 0.0)  # forced, or the single-loop prefer1, exactly
+
+    def _choose(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> np.ndarray:
+        forced = demand & ~terms.ok0
+        return _top(self.channels, demand, forced, np.where(forced, x.error_if_skip, terms.gain))
 
 
 class RoundRobinScheduler(JointScheduler):
@@ -296,7 +309,7 @@ class RoundRobinScheduler(JointScheduler):
 
     name = "round-robin"
 
-    def _choose(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
+    def _choose(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> np.ndarray:
         k = x.queue.shape[1]
         picked = np.zeros(k, dtype=bool)
         picked[(x.step * self.channels + np.arange(min(self.channels, k))) % k] = True
@@ -310,7 +323,7 @@ class RandomScheduler(JointScheduler):
     name = "random"
     needs_priority = True
 
-    def _choose(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
+    def _choose(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> np.ndarray:
         assert x.priority is not None  # _validate refuses None for this scheduler
         return _top(self.channels, x.active, x.priority)
 
@@ -321,7 +334,7 @@ class GreedyAoIScheduler(JointScheduler):
 
     name = "greedy-aoi"
 
-    def _choose(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
+    def _choose(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> np.ndarray:
         return _top(self.channels, x.active, x.aoi_prev)
 
 
