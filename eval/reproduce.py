@@ -31,7 +31,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from wncs_apps.eval.experiments import EXPERIMENT_NAMES, experiment_module
 from wncs_apps.eval.experiments import base
@@ -129,34 +129,48 @@ def record_headline(preset_name: str, total_cost_config: Any, out_dir: Path,
     cfg = EvaluationConfig(**settings)
     root = resolve_checkpoints(cfg, RECORDING_PLANT)
     final = Path(out_dir) / RECORDING_NAME
-    stamp = Path(out_dir) / f".{RECORDING_NAME}.json"
     key = base.stable_hash({"config": cfg.to_dict(),
                             "checkpoints": {m: base.folder_hash(checkpoint_dir(root, m))
                                             for m in learned(methods)}})
     note = (f"{cfg.sims} simulation(s) x {cfg.steps} steps per method ({', '.join(methods)})"
             + (f"; no checkpoint for {', '.join(missing)}" if missing else "") + ".")
+
+    def write(tmp: Path) -> None:
+        setup = prepare_evaluation(cfg)
+        recorder = RunRecorder(tmp, setup, range(cfg.sims))
+        try:
+            run_evaluation(setup, on_block=recorder.on_block, progress=progress)
+            recorder.finish()
+        except BaseException:
+            recorder.close()
+            raise
+
+    if _record_once(final, key, force, write):
+        return final.name, "Recorded: " + note
+    return final.name, "Recording unchanged since the last run: " + note
+
+
+def _record_once(final: Path, key: str, force: bool, write: Callable[[Path], None]) -> bool:
+    """Write the recording ``final`` with ``write(tmp)`` unless the one there was made
+    for ``key`` (its stamp ``.<name>.json``) and not ``force``. ``write`` fills a
+    temporary ``.partial-<pid>-<name>`` in the same folder, renamed over ``final`` when it
+    returns (removed if it raises). Returns True when it wrote."""
+    stamp = final.parent / f".{final.name}.json"
     if final.is_file() and stamp.is_file() and not force:
         try:
             if json.loads(stamp.read_text()).get("key") == key:
-                return final.name, "Recording unchanged since the last run: " + note
+                return False
         except (OSError, json.JSONDecodeError):
             pass
-    setup = prepare_evaluation(cfg)
-    tmp = Path(out_dir) / f".partial-{os.getpid()}-{RECORDING_NAME}"
-    recorder = RunRecorder(tmp, setup, range(cfg.sims))
+    tmp = final.parent / f".partial-{os.getpid()}-{final.name}"
     try:
-        run_evaluation(setup, on_block=recorder.on_block, progress=progress)
-        recorder.finish()
+        write(tmp)
         os.replace(tmp, final)
-    except BaseException:
-        try:
-            recorder.close()
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        raise
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     base.atomic_write_text(stamp, json.dumps({"key": key}))
-    return final.name, "Recorded: " + note
+    return True
 
 
 def record_shared_channel(config: Any, out_dir: Path, progress: bool,
@@ -177,28 +191,17 @@ def record_shared_channel(config: Any, out_dir: Path, progress: bool,
     sims = min(SHARED_RECORDING_SIMS, ev.sims)
     scenario = dataclasses.replace(scenario, evaluation=dataclasses.replace(ev, sims=sims))
     final = Path(out_dir) / SHARED_RECORDING_NAME
-    stamp = Path(out_dir) / f".{SHARED_RECORDING_NAME}.json"
     key = base.stable_hash({"scenario": scenario.to_dict(), "checkpoints": base.checkpoint_fingerprint(
         [s.plant for s in scenario.loops], [s.method for s in scenario.loops])})
     note = (f"The shared_channel scenario K = {k}, C = {c}, lyapunov ({sims} simulation(s) x "
             f"{ev.steps} steps) is recorded in [{final.name}]({final.name}): every loop's plant side by "
             "side, the channel's grants as one timeline.")
-    if final.is_file() and stamp.is_file() and not force:
-        try:
-            if json.loads(stamp.read_text()).get("key") == key:
-                return final.name, note
-        except (OSError, json.JSONDecodeError):
-            pass
-    setup = prepare_multi_loop(scenario)
-    result = run_multi_loop(setup, progress=progress)
-    tmp = Path(out_dir) / f".partial-{os.getpid()}-{SHARED_RECORDING_NAME}"
-    try:
-        record_multi_loop(tmp, setup, result, range(sims))
-        os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    base.atomic_write_text(stamp, json.dumps({"key": key}))
+
+    def write(tmp: Path) -> None:
+        setup = prepare_multi_loop(scenario)
+        record_multi_loop(tmp, setup, run_multi_loop(setup, progress=progress), range(sims))
+
+    _record_once(final, key, force, write)
     return final.name, note
 
 
