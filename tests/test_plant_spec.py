@@ -271,3 +271,52 @@ def test_dm_control_cartpole_whole_pipeline_quick(tmp_path: Path) -> None:
                  "--no-progress"]) == 0
     frac = json.loads(report.read_text())["methods"]["proposed"]["stabilised_fraction"]
     assert frac >= 0.9
+
+
+def two_pole_cartpole(tmp_path: Path) -> Path:
+    """dm_control's suite cart-pole with two poles (its own generator), written with the
+    suite's common assets beside it; nothing declared."""
+    from dm_control.suite import cartpole
+
+    xml, assets = cartpole.get_model_and_assets(num_poles=2)
+    for name, data in assets.items():
+        out = tmp_path / name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_bytes(data if isinstance(data, bytes) else data.encode())
+    path = tmp_path / "cartpole_two_poles.xml"
+    path.write_bytes(xml if isinstance(xml, bytes) else xml.encode())
+    return path
+
+
+def test_default_settle_tolerance_clears_the_noise_floor(tmp_path: Path) -> None:
+    """On a two-pole cart-pole the 0.4 x box rule (0.02) sits under the spread the default
+    plant noise keeps up even with the oracle holding the plant: the noise-derived default
+    counts it settled (measured: 2/10 settled under the old rule over the link), and a
+    declared tolerance is kept exactly as declared."""
+    from wncs_mj.loop.closed_loop import prepare_evaluation, run_evaluation
+    from wncs_mj.loop.config import EvaluationConfig
+    from wncs_mj.plants.plant import SETTLE_NOISE_SIGMAS, SETTLE_TOLERANCE_OF_HALF_WIDTH
+
+    path = two_pole_cartpole(tmp_path)
+    plant = load_plant(str(path))
+    box_rule = SETTLE_TOLERANCE_OF_HALF_WIDTH * 0.5 * (plant.initial_state_high - plant.initial_state_low)
+    floor = plant.settle_noise_floor(1e-4)
+    tol = plant.settle_tolerance_at(1e-4)
+    np.testing.assert_allclose(tol, np.maximum(box_rule, SETTLE_NOISE_SIGMAS * floor))
+    assert np.any(tol > box_rule)                          # the noise floor is what binds here
+    np.testing.assert_array_equal(plant.settle_tolerance_at(0.0), box_rule)
+    np.testing.assert_allclose(plant.settle_noise_floor(2e-4), 2 * floor)  # linear in the std
+    for perfect in (False, True):
+        cfg = EvaluationConfig(plant=str(path), methods=("oracle",), sims=10, steps=1000,
+                               perfect_comms=perfect)
+        res = run_evaluation(prepare_evaluation(cfg, plant=plant), progress=False)
+        met, x = res.metrics["oracle"], res.traces["oracle"].x_true
+        assert met["bounded_fraction"] == 1.0
+        assert met["stabilised_fraction"] >= 0.8, (perfect, met["stabilised_fraction"])
+        if not perfect:
+            assert plant.is_stabilised(x).mean() <= 0.5      # the old rule called it unsettled
+    declared = load_plant("double_pendulum_cubic")
+    assert declared.provenance["settle_tolerance"] == "declared"
+    np.testing.assert_array_equal(declared.settle_tolerance_at(1e-4), declared.settle_tolerance)
+    with pytest.raises(Exception, match="noise_std"):
+        plant.settle_tolerance_at(-1.0)

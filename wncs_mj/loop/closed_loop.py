@@ -506,7 +506,7 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         with np.errstate(invalid="ignore", over="ignore"):
             true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
         result.true_cost[m] = true_cost
-        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true), bool)
+        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std), bool)
         result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
                                             divergence_cost=config.divergence_cost,
                                             target=result.target_state)

@@ -26,7 +26,11 @@ Keys (units):
         the quantity the paper's AoI table reports (its mean ~ T / deliveries).
     ca_failures: number of command packets lost per simulation.
     stabilised_fraction: fraction of simulations with ``plant.is_stabilised`` and not
-        diverged.
+        diverged: the settle test (the last 10% of the states within the settle
+        tolerance), stricter than the paper's "stable".
+    bounded_fraction: fraction of simulations that never left the divergence bound over
+        the T steps (not diverged): the paper's "stable" (bounded state and cost), the
+        share every "stabilises / stays stable" verdict is judged on.
     diverged: number of diverged simulations (not averaged).
     battery_min: the lowest battery level (J) over the run.
     sc_per_step: transmissions a_t = 1 per step run, averaged over simulations.
@@ -83,7 +87,7 @@ from wncs_mj.loop.trace import Trace
 METRIC_KEYS: tuple[str, ...] = (
     "total_cost", "control_cost", "true_cost", "sc_scheduled", "sc_delivered",
     "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
-    "stabilised_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
+    "stabilised_fraction", "bounded_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
     "nonaffine_share", "x_norm_median", "sc_outage_rate", "ca_outage_rate", "ca_failures_covered",
     "sc_late_share", "sc_stale_share", "sc_delay_mean", "ca_delay_mean",
 )
@@ -160,7 +164,7 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         lam: lambda, the weight of the transmission count in the total cost.
         stage_cost_true: (N, T) stage cost on (x_true[:, :T], u_applied), NaN where
             not run.
-        stabilised: (N,) bool ``plant.is_stabilised(trace.x_true)``.
+        stabilised: (N,) bool ``plant.is_stabilised(trace.x_true, noise_std)``.
         divergence_cost: ``hold`` (default) or ``steps_run`` (module docstring).
         target: (D,) the target state x0 for ``x_norm_median`` (None: NaN).
 
@@ -218,6 +222,7 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         "peak_aoi_var": _nanmean(np.asarray(peak_vars)),
         "ca_failures": float(ca_fail.sum(1).mean()),
         "stabilised_fraction": float(np.mean(np.asarray(stabilised, bool) & ~diverged)),
+        "bounded_fraction": float(np.mean(~diverged)),
         "diverged": float(diverged.sum()),
         "battery_min": _nanmean(battery_min),
         "sc_per_step": _nanmean((sched.sum(1) / denom)[has]),

@@ -420,7 +420,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
             tr = Trace(**{f.name: getattr(whole, f.name)[rows] for f in dataclasses.fields(Trace)})
             with np.errstate(invalid="ignore", over="ignore"):
                 tc = g.plant.stage_cost(tr.x_true[:, :-1], tr.u_applied)
-            stab = np.asarray(g.plant.is_stabilised(tr.x_true), bool)
+            stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std), bool)
             traces[k], true_costs[k], stabilised[k] = tr, tc, stab
             metrics[k] = compute_metrics(tr, ev.lam, tc, stab, divergence_cost=ev.divergence_cost,
                                          target=np.asarray(g.plant.target_state, dtype=np.float64))
@@ -436,7 +436,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
 
 
 AGGREGATE_KEYS: tuple[str, ...] = (
-    "stabilised_share", "aoi_fairness_jain", "channel_utilisation", "capacity_bound_share", "unserved_forced",
+    "stabilised_share", "bounded_share", "aoi_fairness_jain", "channel_utilisation", "capacity_bound_share", "unserved_forced",
     "unserved_forced_share", "worst_total_cost", "worst_true_cost", "worst_aoi_mean",
     "worst_stabilised_fraction",
 ) + tuple(f"mean_{k}" for k in METRIC_KEYS)
@@ -466,7 +466,9 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
             loop it may) the active loops whose battery can pay (None: NaN).
 
     Keys: ``stabilised_share`` (mean over loops of ``stabilised_fraction``, i.e. the share
-    of all K N loop-simulations stabilised), ``aoi_fairness_jain`` (Jain's index of the
+    of all K N loop-simulations stabilised), ``bounded_share`` (the same of
+    ``bounded_fraction``: the share that never left the divergence bound, the paper's
+    "stable"), ``aoi_fairness_jain`` (Jain's index of the
     loops' ``aoi_mean``), ``channel_utilisation`` (granted packets / (C N T)),
     ``unserved_forced`` (loop-steps where the error bound demanded a transmission the
     capacity did not grant, summed over simulations) and its share of all loop-steps,
@@ -479,6 +481,7 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
     n, T, K = grants.shape
     out: dict[str, float] = {
         "stabilised_share": float(np.mean(col("stabilised_fraction"))),
+        "bounded_share": float(np.mean(col("bounded_fraction"))),
         "aoi_fairness_jain": jain_index(col("aoi_mean")),
         "channel_utilisation": float(grants.sum()) / float(channels * n * T),
         "capacity_bound_share": float(np.mean(capacity_bound)) if capacity_bound is not None else float("nan"),

@@ -24,7 +24,9 @@ name                      kind / length   meaning (default when undeclared)
 ``divergence_bound``      numeric, D      |x - x0| > bound in any entry => diverged
                                           (default: per joint type)
 ``settle_tolerance``      numeric, D      used by :meth:`Plant.is_stabilised` (default 0.4 x
-                                          the half-widths of the initial-state box)
+                                          the half-widths of the initial-state box, raised
+                                          to the plant noise's floor:
+                                          :meth:`Plant.settle_tolerance_at`)
 ========================  ==============  =====================================================
 
 Per-joint-type defaults (hinge in rad, slide in m, kept inside the joint ranges; free and
@@ -53,19 +55,24 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from wncs_mj.errors import ConfigError, PlantError
+from wncs_mj.errors import ConfigError, NotStabilisableError, PlantError
 from wncs_mj.plants.equilibrium import default_scales, find_equilibrium, force_balance
 from wncs_mj.plants.spec import SPEC_KEYS, custom_numeric, custom_text, load_side_car
 from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission
 
 __all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "SETTLE_TOLERANCE_OF_HALF_WIDTH",
-           "SETTLE_FRACTION"]
+           "SETTLE_FRACTION", "SETTLE_NOISE_SIGMAS"]
 
 DEFAULT_CONTROL_PERIOD_S = 0.02
 SETTLE_TOLERANCE_OF_HALF_WIDTH = 0.4
 """Default settle tolerance as a fraction of the initial-state box half-widths."""
 SETTLE_FRACTION = 0.1
 """Fraction of the final steps over which :meth:`Plant.is_stabilised` checks settling."""
+SETTLE_NOISE_SIGMAS = 5.0
+"""An undeclared settle tolerance is at least this many stationary standard deviations of
+the oracle's linearised closed loop under the plant noise (:meth:`Plant.settle_tolerance_at`):
+the settle window's maximum over ~100 steps x D entries of a stationary Gaussian stays
+inside 5 sigma with probability > 0.999 (per-sample exceedance 5.7e-7)."""
 
 # Cap on (batch x physics steps x state size) floats held by one mujoco.rollout call.
 _MAX_ROLLOUT_FLOATS = 20_000_000
@@ -247,6 +254,7 @@ class Plant:
         if np.any(self.settle_tolerance < 0):
             raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
                              f"is negative: declare tolerances >= 0")
+        self._settle_at: dict[float, np.ndarray] = {}
 
         # Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1.
         self.state_weights: np.ndarray = self._weights(
@@ -502,13 +510,57 @@ class Plant:
             within = np.abs(states - self.target_state) <= self.divergence_bound
         return ~np.all(within, axis=-1)
 
-    def is_stabilised(self, states: np.ndarray) -> np.ndarray:
+    def settle_noise_floor(self, noise_std: float) -> np.ndarray:
+        """(D,) stationary std of each state entry of the oracle's linearised closed loop
+        x' = (A - B K) x + n, n ~ N(0, noise_std^2 I), K the LQR gain on the plant's Q, R
+        (:func:`wncs_mj.control.oracle.linearise`, ``lqr_gain``); state units. It is the
+        spread the plant's own noise keeps up even under the best linear controller with
+        every state delivered. Zeros for ``noise_std`` 0, or where the linearisation admits
+        no stabilising gain (then nothing holds the plant and there is no floor to clear).
+        """
+        d = self.state_dim
+        if noise_std == 0.0:
+            return np.zeros(d)
+        import scipy.linalg
+
+        from wncs_mj.control.oracle import linearise, lqr_gain  # control imports plants
+        try:
+            lin = linearise(self)
+            k = lqr_gain(lin, self.state_weights, self.control_weights)
+        except (NotStabilisableError, PlantError, ConfigError):
+            return np.zeros(d)
+        a_cl = lin.A - lin.B @ k
+        cov = scipy.linalg.solve_discrete_lyapunov(a_cl, float(noise_std) ** 2 * np.eye(d))
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+    def settle_tolerance_at(self, noise_std: float) -> np.ndarray:
+        """(D,) the settle tolerance :meth:`is_stabilised` uses under plant noise ``noise_std``.
+
+        A declared ``settle_tolerance`` (MJCF or side-car) is used as declared. The default
+        is ``max(0.4 x initial-box half-width, SETTLE_NOISE_SIGMAS x`` :meth:`settle_noise_floor`
+        ``)`` per entry: a settle test below the noise's own floor would call a plant the
+        oracle holds "not settled" (measured on dm_control's two-pole cart-pole: default
+        tolerance 0.02, the oracle's last-10% deviation reaches 0.038 on the slider
+        velocity, LQR stationary std 0.009 there). Cached per noise level.
+        """
+        noise_std = float(noise_std)
+        if not np.isfinite(noise_std) or noise_std < 0:
+            raise ConfigError(f"noise_std {noise_std} is not accepted: accepted a finite number >= 0")
+        if self.provenance.get("settle_tolerance") != "default" or noise_std == 0.0:
+            return self.settle_tolerance
+        if noise_std not in self._settle_at:
+            self._settle_at[noise_std] = np.maximum(
+                self.settle_tolerance, SETTLE_NOISE_SIGMAS * self.settle_noise_floor(noise_std))
+        return self._settle_at[noise_std]
+
+    def is_stabilised(self, states: np.ndarray, noise_std: float = 0.0) -> np.ndarray:
         """The project's one "stabilised" criterion, for trajectories (N, T+1, D) -> (N,) bool.
 
         A trajectory is stabilised iff it never diverged (:meth:`is_diverged` false at every
         step, so all values finite and within ``divergence_bound`` of x0) and, over its last
         ``ceil(0.1 * (T+1))`` states (at least one), every entry satisfies
-        ``|x - x0| <= settle_tolerance``.
+        ``|x - x0| <= settle_tolerance_at(noise_std)`` (the declared tolerance, or the
+        default raised to the floor of the plant noise of std ``noise_std``).
         """
         states = np.asarray(states, dtype=np.float64)
         if states.ndim != 3 or states.shape[-1] != self.state_dim:
@@ -518,7 +570,7 @@ class Plant:
         never = ~np.any(self.is_diverged(states), axis=1)
         with np.errstate(invalid="ignore"):
             settled = np.all(np.abs(states[:, -n_last:] - self.target_state)
-                             <= self.settle_tolerance, axis=(1, 2))
+                             <= self.settle_tolerance_at(noise_std), axis=(1, 2))
         return never & settled
 
     def stage_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
