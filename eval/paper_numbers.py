@@ -19,6 +19,7 @@ Notes on transcription (the paper's Section V, Results; see ``PAPER_TITLE``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -255,3 +256,107 @@ def match_verdicts(experiment: str, verdicts: "list[str] | tuple[str, ...]"
         else:
             rest.append(v)
     return paired, rest
+
+
+# --------------------------------------------------------------------------- verdict rules
+# A verdict is a sentence that starts with its word: "holds", "does not hold" (or "not
+# shown": the right direction, not beyond the noise; counted as failing), or "not testable
+# here". Sentences starting otherwise are statements (measurements, cautions), not verdicts.
+HOLDS: str = "holds"
+FAILS: str = "fails"
+NOT_TESTABLE: str = "not testable here"
+CLAIM_STATUSES: tuple[str, ...] = (HOLDS, FAILS, NOT_TESTABLE)
+"""What the report's summary counts per paper claim."""
+
+EVERY_RUN_DIVERGED: str = "not testable here: every run diverged"
+"""The verdict word of a check whose closed-loop runs all left the divergence bound."""
+
+TREND_SIZE_TOLERANCE: float = 2.0
+"""A trend claim with the paper's numbers at both ends holds only when ours moves the same
+way and by a comparable amount: our log change log(end / start) lies within a factor
+``TREND_SIZE_TOLERANCE`` of the paper's (between half and twice it), i.e. our end/start
+ratio lies between the square root and the square of the paper's. 50 -> 54.7 per 1000 steps
+(ratio 1.09) against the paper's 50.07 -> 454.38 (ratio 9.07; accepted 3.0 .. 82) fails."""
+
+COST_TOLERANCE: float = 2.0
+"""A cost "as low as the paper's" holds within this factor of the paper's printed value."""
+
+
+def verdict_status(verdict: str) -> str | None:
+    """``holds``, ``fails`` or ``not testable here`` from a verdict's leading word; None for
+    a statement that is no verdict."""
+    low = verdict.lower().lstrip()
+    if low.startswith("not testable"):
+        return NOT_TESTABLE
+    if low.startswith("holds"):
+        return HOLDS
+    if low.startswith(("does not hold", "not shown")):
+        return FAILS
+    return None
+
+
+def claim_status(verdicts: "list[str] | tuple[str, ...]") -> str:
+    """One paper claim's status from the verdicts testing it: ``fails`` if any fails;
+    ``holds`` only if every verdict on it holds; otherwise (none, or some not testable)
+    ``not testable here``."""
+    st = [s for s in (verdict_status(v) for v in verdicts) if s is not None]
+    if FAILS in st:
+        return FAILS
+    if st and all(s == HOLDS for s in st):
+        return HOLDS
+    return NOT_TESTABLE
+
+
+def unless_every_run_diverged(verdict: str, bounded_fractions: "list[float] | tuple[float, ...]") -> str:
+    """``verdict`` unchanged, unless it is a holds/fails verdict and every run it rests on
+    diverged (each ``bounded_fraction`` 0): then ``not testable here: every run diverged``,
+    followed by what the numbers would have said (kept, so the claim it tests still matches)."""
+    b = [float(x) for x in bounded_fractions]
+    if not b or any(x > 0 or x != x for x in b) or verdict_status(verdict) not in (HOLDS, FAILS):
+        return verdict
+    return (f"{EVERY_RUN_DIVERGED} (bounded share 0 in all {len(b)} runs it rests on), so no "
+            f"stability-dependent claim can be judged; as measured: {verdict}")
+
+
+def guard_every_run_diverged(verdicts: list[str], bounded_fractions: "list[float] | tuple[float, ...]") -> None:
+    """Apply :func:`unless_every_run_diverged` to every verdict of a list, in place."""
+    verdicts[:] = [unless_every_run_diverged(v, bounded_fractions) for v in verdicts]
+
+
+def trend_matches(ours: tuple[float, float], paper: tuple[float, float],
+                  tolerance: float = TREND_SIZE_TOLERANCE) -> tuple[bool, str]:
+    """Sign and size of a trend against the paper's printed ends (positive quantities).
+
+    Args:
+        ours: (start, end) of our series.
+        paper: (start, end) as the paper prints them.
+        tolerance: :data:`TREND_SIZE_TOLERANCE`.
+
+    Returns:
+        (holds, a clause stating both ratios and the accepted range).
+    """
+    o0, o1 = float(ours[0]), float(ours[1])
+    p0, p1 = float(paper[0]), float(paper[1])
+    if not (o0 > 0 and o1 > 0 and p0 > 0 and p1 > 0) or p0 == p1:
+        return False, (f"ours {o0:.4g} -> {o1:.4g}, paper {p0:.4g} -> {p1:.4g}: no size rule "
+                       "applies (a non-positive or flat end)")
+    lp, lo = math.log(p1 / p0), math.log(o1 / o0)
+    r = lo / lp
+    ok = 1.0 / tolerance <= r <= tolerance
+    lo_acc, hi_acc = sorted(((p1 / p0) ** (1 / tolerance), (p1 / p0) ** tolerance))
+    return ok, (f"ratio end/start ours {o1 / o0:.3g} ({o0:.4g} -> {o1:.4g}), paper {p1 / p0:.3g} "
+                f"({p0:.4g} -> {p1:.4g}); accepted {lo_acc:.3g} .. {hi_acc:.3g} (log change within "
+                f"{tolerance:g}x of the paper's)")
+
+
+def cost_matches(ours: float, paper: float, tolerance: float = COST_TOLERANCE) -> bool:
+    """Ours within a factor ``tolerance`` of the paper's printed cost (both > 0)."""
+    return ours > 0 and paper > 0 and 1.0 / tolerance <= ours / paper <= tolerance
+
+
+def paper_value(experiment: str, key: str) -> float:
+    """The printed value with this experiment and summary key (NaN where none)."""
+    for p in paper_numbers_for(experiment):
+        if p.key == key:
+            return p.value
+    return float("nan")

@@ -14,9 +14,11 @@ from typing import Any, Sequence
 
 from wncs_apps.eval.experiments import BEYOND_PAPER, EXPERIMENT_FIGURES, EXPERIMENT_NAMES
 from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text, fmt
-from wncs_apps.eval.paper_numbers import (PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
+from wncs_apps.eval.paper_numbers import (CLAIM_STATUSES, COST_TOLERANCE, FAILS, HOLDS, NOT_TESTABLE,
+                                PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
-                                match_verdicts, paper_citation, paper_numbers_for)
+                                TREND_SIZE_TOLERANCE, claim_status, match_verdicts,
+                                paper_citation, paper_numbers_for, verdict_status)
 
 MAX_TABLE_ROWS = 40
 """Tables with more rows are linked (CSV) rather than printed."""
@@ -66,10 +68,38 @@ def _setting(result: ExperimentResult, name: str) -> Any:
     return ev.get(name) if isinstance(ev, dict) and name in ev else result.config.get(name)
 
 
-def _verdict_counts(verdicts: Sequence[str]) -> tuple[int, int]:
-    held = sum(v.startswith("holds") for v in verdicts)
-    judged = sum(v.startswith(("holds", "does not hold", "not shown")) for v in verdicts)
-    return held, judged
+def claim_counts(name: str, verdicts: Sequence[str]) -> dict[str, int]:
+    """The paper's claims an experiment tests, counted by status (``holds``, ``fails``,
+    ``not testable here``: :func:`~wncs_apps.eval.paper_numbers.claim_status`), plus
+    ``beyond`` / ``beyond_holds``: the verdicts that test no claim of the paper (every
+    verdict of an experiment beyond the paper) and how many of those hold. A claim no
+    verdict of the run tests counts as not testable here."""
+    out = {k: 0 for k in CLAIM_STATUSES}
+    if name in BEYOND_PAPER:
+        rest = list(verdicts)
+    else:
+        paired, rest = match_verdicts(name, list(verdicts))
+        for _, vs in paired:
+            out[claim_status(vs)] += 1
+    judged = [verdict_status(v) for v in rest]
+    out["beyond"] = sum(st is not None for st in judged)
+    out["beyond_holds"] = sum(st == HOLDS for st in judged)
+    return out
+
+
+SUMMARY_RULES = (
+    "Each of the paper's claims counts once: **holds** only if every verdict on it holds, "
+    "**fails** if any verdict on it does not hold (\"not shown\", the right direction within "
+    "the noise, counts as failing), **not testable here** if no verdict of this run tests it or "
+    "one says it cannot be tested (a verdict whose closed-loop runs all left the divergence "
+    "bound is \"not testable here: every run diverged\", never \"holds\"). \"Stabilises\" is "
+    "judged on the paper's terms: the bounded share (never left the divergence bound over T) "
+    f"and the cost beside the paper's number (within {COST_TOLERANCE:g}x); the settle test "
+    "(stabilised share) is reported beside it. A trend the paper prints at both ends holds "
+    "only if ours moves the same way by a comparable amount: our log change end/start within "
+    f"{TREND_SIZE_TOLERANCE:g}x of the paper's. Checks beyond the paper's sentences are counted "
+    "in their own column and never in the claims."
+)
 
 
 def _comparison(result: ExperimentResult) -> list[str]:
@@ -95,7 +125,8 @@ def _claims_and_verdicts(result: ExperimentResult) -> list[str]:
     paired, rest = match_verdicts(result.name, result.verdicts)
     out: list[str] = []
     for claim, verdicts in paired:
-        out += [f"> **The paper ({claim.section}):** \"{claim.quote}\"", ""]
+        out += [f"> **The paper ({claim.section}):** \"{claim.quote}\"", "",
+                f"**Status here: {claim_status(verdicts)}.**", ""]
         if verdicts:
             out += ["**Ours:**", ""] + [f"- {v}" for v in verdicts] + [""]
         else:
@@ -183,18 +214,28 @@ def render(inputs: ReportInputs) -> str:
         "",
     ]
     rows = []
+    totals = {k: 0 for k in (*CLAIM_STATUSES, "beyond", "beyond_holds")}
     for name in inputs.requested:
         if name in inputs.results:
             r = inputs.results[name]
-            held, judged = _verdict_counts(r.verdicts)
+            c = claim_counts(name, r.verdicts)
+            for k in totals:
+                totals[k] += c[k]
             status = (f"reused (unchanged config; computed {_computed_at(inputs.out_dir, name)})"
                       if r.skipped else "computed now")
-            claims = "beyond the paper (no claim)" if name in BEYOND_PAPER else f"{held} of {judged}"
-            rows.append([f"[{name}](#{name})", status, claims, fmt(r.elapsed_s, 3)])
+            paper = (["-", "-", "-"] if name in BEYOND_PAPER
+                     else [str(c[HOLDS]), str(c[FAILS]), str(c[NOT_TESTABLE])])
+            rows.append([f"[{name}](#{name})", status, *paper,
+                         f"{c['beyond_holds']} of {c['beyond']} hold", fmt(r.elapsed_s, 3)])
         elif name in inputs.failures:
-            rows.append([f"[{name}](#{name})", "failed", "-", "-"])
-    lines += _md_table(["experiment", "status", "claims holding",
+            rows.append([f"[{name}](#{name})", "failed", "-", "-", "-", "-", "-"])
+    if rows:
+        rows.append(["**all**", "", str(totals[HOLDS]), str(totals[FAILS]), str(totals[NOT_TESTABLE]),
+                     f"{totals['beyond_holds']} of {totals['beyond']} hold", ""])
+    lines += _md_table(["experiment", "status", "paper's claims: holds", "fails", "not testable here",
+                        "checks beyond the paper",
                         "compute time when computed (s; cached closed-loop runs reused)"], rows) + [""]
+    lines += [SUMMARY_RULES, ""]
 
     for name in inputs.requested:
         lines += [f"## {name}", ""]
@@ -339,4 +380,4 @@ def seed_section(seed_results: dict[str, list[ExperimentResult]]) -> list[str]:
     return lines
 
 
-__all__ = ["seed_section", "t_interval", "ReportInputs", "render", "write_report", "load_results", "transmit_power_finding"]
+__all__ = ["claim_counts", "SUMMARY_RULES", "seed_section", "t_interval", "ReportInputs", "render", "write_report", "load_results", "transmit_power_finding"]

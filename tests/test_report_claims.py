@@ -73,3 +73,66 @@ def test_paper_number_labels_name_the_statistic() -> None:
     for p in PAPER_NUMBERS:
         if p.experiment in ("total_cost", "stat_no_of_a") and "reduction" not in p.key:
             assert p.label.startswith("mean over simulations of"), p.label
+
+
+def test_summary_counts_only_the_papers_claims(tmp_path: Path) -> None:
+    """total_cost tests four paper claims; a beyond-paper check that holds must not raise
+    the claims' count (the old summary showed "3 of 7" with none of the four holding)."""
+    from wncs_apps.eval.report import claim_counts
+
+    verdicts = ["does not hold: on the tanh pendulum not all three methods stay bounded",
+                "does not hold: on the cartpole DKUC's total cost (3) is not more than 10x",
+                "holds: the lambda sum a_t term is at least 5% of every learned method's cost",
+                "holds: some further check"]
+    c = claim_counts("total_cost", verdicts)
+    assert (c["holds"], c["fails"], c["not testable here"]) == (0, 2, 2)   # cubic, sc/step: untested
+    assert (c["beyond"], c["beyond_holds"]) == (2, 2)
+    text = render(ReportInputs(preset="tiny", out_dir=tmp_path,
+                               results={"total_cost": _result("total_cost", verdicts, False)},
+                               requested=("total_cost",)))
+    row = next(line for line in text.splitlines() if line.startswith("| [total_cost]"))
+    assert "| 0 | 2 | 2 | 2 of 2 hold |" in row
+    beyond = claim_counts("shared_channel", ["holds: x", "a statement"])
+    assert (beyond["holds"], beyond["beyond"], beyond["beyond_holds"]) == (0, 1, 1)
+
+
+def test_claim_status_rules() -> None:
+    from wncs_apps.eval.paper_numbers import claim_status
+
+    assert claim_status(["holds: a", "holds on the true state: b"]) == "holds"
+    assert claim_status(["holds: a", "not shown: b"]) == "fails"
+    assert claim_status(["holds: a", "does not hold: b"]) == "fails"
+    assert claim_status(["holds: a", "not testable here: every run diverged (...)"]) == "not testable here"
+    assert claim_status([]) == "not testable here"
+    assert claim_status(["caution, a statement"]) == "not testable here"
+
+
+def test_a_verdict_on_all_diverged_runs_is_not_testable() -> None:
+    from wncs_apps.eval.paper_numbers import (EVERY_RUN_DIVERGED, claim_status, guard_every_run_diverged,
+                                              unless_every_run_diverged)
+
+    v = "holds: the SC energy per simulation grows with the SNR threshold"
+    out = unless_every_run_diverged(v, [0.0] * 20)
+    assert out.startswith(EVERY_RUN_DIVERGED) and "grows with the snr" in out.lower()
+    assert claim_status([out]) == "not testable here"
+    assert unless_every_run_diverged(v, [0.0] * 19 + [0.05]) == v       # one run held: judged
+    assert unless_every_run_diverged("caution, x", [0.0]) == "caution, x"  # statements stay
+    vs = [v, "does not hold: y"]
+    guard_every_run_diverged(vs, [0.0, 0.0])
+    assert all(x.startswith(EVERY_RUN_DIVERGED) for x in vs)
+    paired, _ = match_verdicts("battery_usage_snr", [out])
+    assert paired[0][1] == [out]                               # still filed under its claim
+
+
+def test_trend_claims_are_judged_on_size_as_well_as_sign() -> None:
+    from wncs_apps.eval.paper_numbers import TREND_SIZE_TOLERANCE, trend_matches
+
+    ok, why = trend_matches((50.0, 54.7), (50.07, 454.38))     # the issue's case: right sign, 1/20 the size
+    assert not ok and "accepted" in why
+    assert trend_matches((48.0, 400.0), (50.07, 454.38))[0]
+    assert not trend_matches((400.0, 48.0), (50.07, 454.38))[0]   # wrong sign
+    assert trend_matches((19.0, 2.5), (19.89, 2.19))[0]           # a fall, comparable
+    assert not trend_matches((19.0, 17.0), (19.89, 2.19))[0]
+    r = 454.38 / 50.07
+    assert trend_matches((1.0, r ** TREND_SIZE_TOLERANCE * 0.999), (1.0, r))[0]
+    assert not trend_matches((1.0, r ** TREND_SIZE_TOLERANCE * 1.01), (1.0, r))[0]
