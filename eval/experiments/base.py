@@ -485,6 +485,8 @@ def _cached(path: Path | None, key: str, cache: EvaluationCache, cfg: Evaluation
     """The stored summary of ``key`` if usable and it carries every ``require`` metric
     for each of ``cfg.methods`` (else None: recompute)."""
     usable = not cache.refresh or key in cache.fresh
+    # bounded_fraction came with the noise-derived settle tolerance: older entries rerun
+    require = (*require, "bounded_fraction")
     if path is not None and usable and path.is_file():
         try:
             stored = json.loads(path.read_text())["methods"]

@@ -16,6 +16,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from wncs_apps.eval.experiments import base, power_sweep
+from wncs_apps.eval.paper_numbers import guard_every_run_diverged
 
 NAME = "battery_usage_k"
 TITLE = "SC per-packet power and transmission energy vs SNR threshold, per Rician factor"
@@ -77,6 +78,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     caveat = power_sweep.stability_caveat(rows, config)
     if caveat:
         res.verdicts.append(caveat)
+    guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     res.notes.append(power_sweep.path_loss_note(config))
     res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, delta {config.delta:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "

@@ -19,6 +19,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from wncs_apps.eval.experiments import base, power_sweep
+from wncs_apps.eval.paper_numbers import guard_every_run_diverged
 
 NAME = "battery_usage_snr"
 TITLE = "SC transmission energy and per-packet power vs SNR threshold, per delta"
@@ -154,6 +155,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     caveat = power_sweep.stability_caveat(rows, config)
     if caveat:
         res.verdicts.append(caveat)
+    guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     res.notes.append(power_sweep.path_loss_note(config))
     res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, kappa {config.kappa:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "

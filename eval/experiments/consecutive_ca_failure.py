@@ -18,6 +18,7 @@ import numpy as np
 
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base
+from wncs_apps.eval.paper_numbers import guard_every_run_diverged
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import EvaluationConfig
 
@@ -88,6 +89,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "control_cost_std": float(np.nanstd(per_sim)),
                      "true_cost": out["metrics"]["true_cost"],
                      "ca_failures": out["metrics"]["ca_failures"],
+                     "bounded_fraction": out["metrics"]["bounded_fraction"],
                      "stabilised_fraction": out["metrics"]["stabilised_fraction"],
                      **figures.percentile_columns("control_cost", per_sim),
                      "diverged_fraction": out["metrics"]["diverged"] / out["sims"],
@@ -100,13 +102,15 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
     _assess(res, rows, config)
     _assess_cache_use(res, rows, config)
+    guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     base_rows = [r for r in rows if r["failures"] == min(config.failures)]
-    worst = min(base_rows, key=lambda r: r["stabilised_fraction"])
-    if worst["stabilised_fraction"] < 0.9:
-        res.verdicts.insert(0, f"cannot be judged here: at K = {worst['failures']} only "
-                               f"{base.share_text(worst['stabilised_fraction'], config.sims)} simulations "
-                               f"are stabilised ({worst['policy']}), so the plant falls whatever the "
-                               "actuator does on a CA failure.")
+    worst = min(base_rows, key=lambda r: r["bounded_fraction"])
+    if worst["bounded_fraction"] < 0.9:
+        res.verdicts.insert(0, f"caution: at K = {worst['failures']} only "
+                               f"{base.share_text(worst['bounded_fraction'], config.sims)} simulations "
+                               f"stay bounded ({worst['policy']}; settled "
+                               f"{base.share_text(worst['stabilised_fraction'], config.sims)}), so the "
+                               "plant falls whatever the actuator does on a CA failure.")
     res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
                      f"{config.sims} sims x {config.steps} steps, failures forced from step "
                      f"{config.ca_failure_start}.")

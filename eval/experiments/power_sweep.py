@@ -118,6 +118,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             "total_cost": met["total_cost"],
             "log10_total_cost": base.safe_log10(met["total_cost"]),
             "true_cost": met["true_cost"],
+            "bounded_fraction": met["bounded_fraction"],
             "stabilised_fraction": met["stabilised_fraction"],
             "diverged_fraction": met["diverged"] / out["sims"],
             **base.mechanism_columns(out),

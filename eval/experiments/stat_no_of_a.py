@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from wncs_apps.eval.experiments import base
+from wncs_apps.eval.paper_numbers import guard_every_run_diverged, trend_matches
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import CA_FEEDBACK_MODES, EvaluationConfig
 
@@ -106,6 +107,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                       "sc_delivered": met["sc_delivered"],
                       "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
                       "diverged_fraction": met["diverged"] / out["sims"],
+                      "bounded_fraction": met["bounded_fraction"],
                       "stabilised_fraction": met["stabilised_fraction"],
                       "total_cost": met["total_cost"], "delta": config.delta,
                       **base.mechanism_columns(out)})
@@ -232,11 +234,20 @@ def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
             "sc_per_1000_steps_se": 1000.0 * base.mean_se(out["sc_rate_per_sim"])[1],
             "steps_run_mean": float(np.mean(out["steps_run_per_sim"])),
             "diverged_fraction": met["diverged"] / out["sims"],
+            "bounded_fraction": met["bounded_fraction"],
             "stabilised_fraction": met["stabilised_fraction"], "total_cost": met["total_cost"],
             **base.mechanism_columns(out)}
 
 
 def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
+    first = len(res.verdicts)
+    _judge(res, table, prefix)
+    tail = res.verdicts[first:]
+    guard_every_run_diverged(tail, [r.get("bounded_fraction", 1.0) for r in table])
+    res.verdicts[first:] = tail
+
+
+def _judge(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
     f = base.fmt
     rows = sorted(table, key=lambda r: r["outage"])
     sc = [r["sc_per_1000_steps"] for r in rows]
@@ -247,10 +258,14 @@ def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "")
     # grows: no step down beyond 2 standard errors of the two points, and a rise overall
     grows = all(b - a >= -2.0 * math.hypot(ea, eb) for a, b, ea, eb in zip(sc, sc[1:], se, se[1:])) \
         and sc[-1] > sc[0]
-    word = "holds" if grows and gap > noise else "not shown" if grows else "does not hold"
+    # size as well as sign, against the paper's printed ends (paper_numbers.trend_matches)
+    sized, size_text = trend_matches((sc[0], sc[-1]), (_paper(lo["outage"]), _paper(hi["outage"])))
+    word = ("holds" if grows and gap > noise and sized else
+            "not shown" if grows and gap <= noise else "does not hold")
     res.verdicts.append(f"{prefix}{word}: SC transmissions per 1000 steps "
-                        f"{'grow' if grows else 'do not grow'} with the outage threshold (no step down beyond 2 "
-                        "standard errors; "
+                        f"{'grow' if grows else 'do not grow'} with the outage threshold"
+                        f"{'' if sized else ', not by the paper size'} (size: {size_text}; "
+                        "no step down beyond 2 standard errors; "
                         + ", ".join(f"{r['outage']:g}: {f(r['sc_per_1000_steps'])} +- {f(e, 2)}"
                                     for r, e in zip(rows, se))
                         + f"; rise {f(gap, 3)} against 2 standard errors {f(noise, 2)}"
@@ -258,10 +273,15 @@ def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "")
                         + "; E_hat > delta forced "
                         + ", ".join(f"{f(100 * r['error_bound_share'], 3)}%" for r in rows)
                         + " of steps).")
-    ok = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
+    falls = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
+    sized, size_text = trend_matches((aoi[0], aoi[-1]), (_paper(lo["outage"], "aoi_mean"),
+                                                          _paper(hi["outage"], "aoi_mean")))
+    ok = falls and sized
     res.verdicts.append(f"{prefix}{'holds' if ok else 'does not hold'}: the mean AoI "
-                        f"{'falls' if ok else 'does not fall monotonically'} as the threshold grows ("
-                        + ", ".join(f"{r['outage']:g}: {f(r['peak_aoi_mean'])}" for r in rows) + ").")
+                        f"{'falls' if falls else 'does not fall monotonically'} as the threshold grows"
+                        f"{'' if sized else ', not by the paper size'} ("
+                        + ", ".join(f"{r['outage']:g}: {f(r['peak_aoi_mean'])}" for r in rows)
+                        + f"; size: {size_text}).")
     div = [r for r in rows if r["diverged_fraction"] > 0]
     if div:
         res.verdicts.append(

@@ -21,6 +21,7 @@ import numpy as np
 
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base
+from wncs_apps.eval.paper_numbers import COST_TOLERANCE, cost_matches, paper_value, unless_every_run_diverged
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 from wncs_mj.loop import CLIP_MODES, EvaluationConfig
@@ -30,7 +31,9 @@ TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracl
 
 PLANTS = ("double_pendulum_tanh", "cartpole", "double_pendulum_cubic")
 STABLE_FRACTION = 0.9
-"""A method 'achieves stability' here when at least this share of simulations is stabilised."""
+"""A method 'achieves stability' (the paper's term: bounded state and cost) here when at
+least this share of its simulations stays bounded (``bounded_fraction``: never left the
+divergence bound over T); the settle test (``stabilised_fraction``) is reported beside it."""
 
 
 @dataclass(frozen=True)
@@ -154,6 +157,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "control_cost": met["control_cost"],
                 "true_cost": met["true_cost"],
                 "sc_per_step": float(np.mean(out[m]["sc_rate_per_sim"])),
+                "bounded_fraction": met["bounded_fraction"],
                 "stabilised_fraction": met["stabilised_fraction"],
                 "diverged_fraction": met["diverged"] / out[m]["sims"],
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
@@ -172,7 +176,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     s = res.summary
     for r in rows:
         for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction",
-                  "total_cost_std", "diverged_fraction", "error_bound_share", "nonaffine_share"):
+                  "bounded_fraction", "total_cost_std", "diverged_fraction", "error_bound_share", "nonaffine_share"):
             s[f"{r['plant']}/{r['method']}/{k}"] = r[k]
     _assess(res, config)
     _assess_variants(res, config)
@@ -218,28 +222,56 @@ def _get(s: dict[str, Any], plant: str, method: str, key: str) -> float:
     return float(s.get(f"{plant}/{method}/{key}", math.nan))
 
 
+def _shares(s: dict[str, Any], p: str, ms: list[str], n: int) -> str:
+    """'<m> bounded k/n [interval], settled k/n' per method: the paper's term first."""
+    return ", ".join(f"{m} bounded {base.share_text(_get(s, p, m, 'bounded_fraction'), n)}, settled "
+                     f"{base.share_text(_get(s, p, m, 'stabilised_fraction'), n)}" for m in ms)
+
+
 def _assess(res: base.ExperimentResult, config: Config) -> None:
-    s, f = res.summary, base.fmt
+    """The paper's Sec. V-B-2 claims, on its own terms: "achieves stability" = the bounded
+    share (>= STABLE_FRACTION), a "low cost" = within COST_TOLERANCE of the paper's printed
+    value; the settle test beside it. A plant whose compared runs all diverged gives "not
+    testable here: every run diverged" (paper_numbers.unless_every_run_diverged)."""
+    s, f, n = res.summary, base.fmt, config.sims
     trio = [m for m in ("dkac", "dkuc", "proposed") if m in config.methods]
+
+    def guard(p: str, last: int) -> None:  # the last verdicts, which rest on plant p's runs
+        bounded = [_get(s, p, m, "bounded_fraction") for m in trio]
+        res.verdicts[-last:] = [unless_every_run_diverged(v, bounded) for v in res.verdicts[-last:]]
+
     p = "double_pendulum_tanh"
     if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
-        fr = {m: _get(s, p, m, "stabilised_fraction") for m in trio}
-        ok = all(v >= STABLE_FRACTION for v in fr.values())
+        bd = {m: _get(s, p, m, "bounded_fraction") for m in trio}
+        tc = {m: _get(s, p, m, "total_cost") for m in trio}
+        paper = {m: paper_value(NAME, f"{p}/{m}/total_cost") for m in trio}
+        stable = all(v >= STABLE_FRACTION for v in bd.values())
+        low = all(cost_matches(tc[m], paper[m]) for m in trio)
         res.verdicts.append(
-            f"{'holds' if ok else 'does not hold'}: on the tanh pendulum "
-            + ("all three methods stabilise" if ok else "not all three methods stabilise")
-            + " (stabilised simulations, 95% Wilson interval: "
-            + ", ".join(f"{m} {base.share_text(v, config.sims)}" for m, v in fr.items())
-            + "; total cost " + ", ".join(f"{m} {f(_get(s, p, m, 'total_cost'))}" for m in trio)
-            + f"; threshold {STABLE_FRACTION}).")
+            f"{'holds' if stable and low else 'does not hold'}: on the tanh pendulum "
+            + ("all three methods stay bounded" if stable else "not all three methods stay bounded")
+            + (" with costs as low as the paper's" if low else ", costs not within "
+               f"{COST_TOLERANCE:g}x of the paper's" if stable else "")
+            + " (" + _shares(s, p, trio, n) + "; total cost "
+            + ", ".join(f"{m} {f(tc[m])} (paper {f(paper[m])})" for m in trio)
+            + f"; thresholds: bounded >= {STABLE_FRACTION}, cost within {COST_TOLERANCE:g}x).")
+        guard(p, 1)
     p = "cartpole"
     if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
         tc = {m: _get(s, p, m, "total_cost") for m in trio}
-        ok = tc["dkuc"] > 10 * max(tc["dkac"], tc["proposed"])
+        paper = {m: paper_value(NAME, f"{p}/{m}/total_cost") for m in trio}
+        apart = tc["dkuc"] > 10 * max(tc["dkac"], tc["proposed"])
+        low = all(cost_matches(tc[m], paper[m]) for m in ("dkac", "proposed"))
+        stable = all(_get(s, p, m, "bounded_fraction") >= STABLE_FRACTION for m in ("dkac", "proposed"))
+        ok = apart and low and stable
         res.verdicts.append(
             f"{'holds' if ok else 'does not hold'}: on the cartpole DKUC's total cost "
-            f"({f(tc['dkuc'])}) is {'more' if ok else 'not more'} than 10x that of DKAC "
-            f"({f(tc['dkac'])}) and the proposed model ({f(tc['proposed'])}).")
+            f"({f(tc['dkuc'])}, paper {f(paper['dkuc'])}) is {'more' if apart else 'not more'} than 10x that of "
+            f"DKAC ({f(tc['dkac'])}, paper {f(paper['dkac'])}) and the proposed model ({f(tc['proposed'])}, "
+            f"paper {f(paper['proposed'])}); DKAC's and the proposed model's costs are "
+            f"{'' if low else 'not '}within {COST_TOLERANCE:g}x of the paper's and they "
+            f"{'' if stable else 'do not both '}stay bounded (" + _shares(s, p, trio, n) + ").")
+        guard(p, 1)
     p = "double_pendulum_cubic"
     if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
         tc = {m: _get(s, p, m, "total_cost") for m in trio}
@@ -250,25 +282,33 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
         se = math.hypot(_get(s, p, "proposed", "total_cost_std"), _get(s, p, base_m, "total_cost_std"))
         se /= math.sqrt(config.sims)
         gap = best_base - tc["proposed"]
-        word = ("holds" if gap > 2 * se else
-                "not shown" if gap > 0 else "does not hold")
+        paper_p = paper_value(NAME, f"{p}/proposed/total_cost")
+        low = cost_matches(tc["proposed"], paper_p)
+        stable = _get(s, p, "proposed", "bounded_fraction") >= STABLE_FRACTION
+        word = ("holds" if gap > 2 * se and low and stable else
+                "not shown" if gap > 0 and low and stable else "does not hold")
         res.verdicts.append(
             f"{word}: on the cubic pendulum the proposed model "
-            f"{'has' if gap > 0 else 'does not have'} the lowest total cost ({f(tc['proposed'])} against "
-            f"DKAC {f(tc['dkac'])}, DKUC {f(tc['dkuc'])}; gap to {base_m} {f(gap)} against 2 standard "
-            f"errors {f(2 * se)}; reduction vs the better baseline {f(red, 3)}%, paper 99.9%).")
+            f"{'has' if gap > 0 else 'does not have'} the lowest total cost ({f(tc['proposed'])}, paper "
+            f"{f(paper_p)}, {'' if low else 'not '}within {COST_TOLERANCE:g}x; DKAC {f(tc['dkac'])}, DKUC "
+            f"{f(tc['dkuc'])}; gap to {base_m} {f(gap)} against 2 standard errors {f(2 * se)}; reduction vs "
+            f"the better baseline {f(red, 3)}%, paper 99.9%; " + _shares(s, p, trio, n) + ").")
         tr = {m: _get(s, p, m, "true_cost") for m in trio}
-        st = {m: _get(s, p, m, "stabilised_fraction") for m in trio}
-        ok = tr["proposed"] < min(tr["dkac"], tr["dkuc"]) and st["proposed"] >= max(st["dkac"], st["dkuc"])
+        bd = {m: _get(s, p, m, "bounded_fraction") for m in trio}
+        ok = tr["proposed"] < min(tr["dkac"], tr["dkuc"]) and bd["proposed"] >= max(bd["dkac"], bd["dkuc"])
         res.verdicts.append(
             f"{'holds' if ok else 'does not hold'} on the true state: on the cubic pendulum the proposed "
             f"model {'has' if ok else 'does not have'} both the lowest true-state cost and the largest "
-            "stabilised fraction (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
-            + "; stabilised " + ", ".join(f"{m} {base.share_text(v, config.sims)}" for m, v in st.items()) + ").")
+            "bounded share (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
+            + "; " + _shares(s, p, trio, n) + ").")
         sc = {m: _get(s, p, m, "sc_per_step") for m in trio}
+        paper_sc = paper_value(NAME, f"{p}/proposed/sc_per_step")
+        ok = all(cost_matches(v, paper_sc) for v in sc.values())
         res.verdicts.append(
-            "SC transmissions per step on the cubic pendulum: "
-            + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + " (paper: 0.104 for all three).")
+            f"{'holds' if ok else 'does not hold'}: SC transmissions per step on the cubic pendulum "
+            f"{'are' if ok else 'are not all'} within {COST_TOLERANCE:g}x of the paper's: "
+            + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + f" (paper: {f(paper_sc, 3)} for all three).")
+        guard(p, 3)
     shares = [(r_p, r_m, 1.0 - _get(s, r_p, r_m, "control_cost") / _get(s, r_p, r_m, "total_cost"))
               for r_p in config.plants for r_m in trio if f"{r_p}/{r_m}/total_cost" in s]
     if shares:
@@ -281,16 +321,16 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     for p in config.plants:
         for m in list(trio) + ["proposed_perfect_comms", *REFERENCE_METHODS]:
             tc, tr = _get(s, p, m, "control_cost"), _get(s, p, m, "true_cost")
-            fr = _get(s, p, m, "stabilised_fraction")
-            if math.isfinite(tc) and (fr < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):
+            bd = _get(s, p, m, "bounded_fraction")
+            if math.isfinite(tc) and (bd < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):
                 hidden.append(f"{m} on {p} (J on belief {f(tc)}, on true state {f(tr)}, "
-                              f"stabilised {f(fr, 3)})")
+                              f"bounded {f(bd, 3)}, settled {f(_get(s, p, m, 'stabilised_fraction'), 3)})")
     if hidden:
-        res.verdicts.append("caution, the belief cost J flatters or the plant is not stabilised: "
+        res.verdicts.append("caution, the belief cost J flatters or the plant is not held: "
                             + "; ".join(hidden) + ".")
     else:
         res.verdicts.append("the cost on the true state agrees with J on the belief within 2x, and "
-                            f"every method stabilised >= {STABLE_FRACTION} of its simulations.")
+                            f"every method stayed bounded in >= {STABLE_FRACTION} of its simulations.")
 
 
 def _assess_variants(res: base.ExperimentResult, config: Config) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base, battery_usage_k, power_sweep
+from wncs_apps.eval.paper_numbers import guard_every_run_diverged
 
 NAME = "totalcost_k"
 TITLE = "Log total cost vs SNR threshold, per Rician factor"
@@ -36,7 +37,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res = base.new_result(NAME, TITLE, config)
     rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
     rows = [{k: r[k] for k in ("kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
-                               "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
+                               "bounded_fraction", "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
                                "battery_min_j", "least_power_w", "diverged_fraction", "nonaffine_share",
                                *figures.pcols("total_cost"))} for r in rows]
     res.tables = {NAME: rows}
@@ -92,6 +93,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     caveat = power_sweep.stability_caveat(rows, config)
     if caveat:
         res.verdicts.append(caveat)
+    guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     res.notes.append(power_sweep.path_loss_note(config)
                      + " This loss was chosen so that the per-packet power at the lowest kappa and "
                        "highest SNR equals the battery, so the paper's battery mechanism can show.")
