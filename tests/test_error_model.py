@@ -186,3 +186,37 @@ def test_shipped_error_models_are_monotone(directory: Path) -> None:
 
 def test_nine_error_models_are_shipped() -> None:
     assert len(SHIPPED) == 9
+
+
+def test_r2_score_is_against_the_best_constant_under_the_weights() -> None:
+    from wncs_mj.koopman.error_model import r2_score
+
+    rng = np.random.default_rng(3)
+    y, w = rng.uniform(0, 1, 200), rng.uniform(0.1, 5, 200)
+    best_const = np.sum(w * y) / np.sum(w)
+    assert r2_score(np.full(200, best_const) - y, y, w) == pytest.approx(0.0, abs=1e-12)
+    assert r2_score(np.full(200, best_const + 0.1) - y, y, w) < 0.0
+    assert r2_score(np.zeros(200), y, w) == 1.0
+    assert r2_score(np.full(200, y.mean()) - y, y) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("plant_name", ["double_pendulum_cubic", "cartpole"])
+def test_chosen_fit_beats_the_best_constant_under_its_own_weighting(plant_name: str) -> None:
+    """Real prediction-error samples of the shipped proposed checkpoint (saturated plans
+    included): the chosen degree's held-out R^2 under the weights it was fitted with is
+    >= 0 (no worse than the best weighted constant), under both weightings. The plain-SSE
+    R^2 of the relative fit may be negative: a different objective (module docstring)."""
+    from wncs_mj.control.base import build_controller
+    from wncs_mj.koopman.error_model import sample_prediction_errors
+
+    plant = load_plant(plant_name)
+    rng = np.random.default_rng(0)
+    ctrl = build_controller("proposed", plant, None, 10, rng)
+    r, b, e = sample_prediction_errors(ctrl, plant, 4000, 30, rng)
+    for weighting in ("relative", "absolute"):
+        fit = fit_error_model(r, b, e, rng=np.random.default_rng(1), weighting=weighting)
+        assert fit.holdout_r2_weighted[fit.degree] >= 0.0, (weighting, fit.holdout_r2_weighted)
+        if weighting == "absolute":
+            assert fit.holdout_r2_weighted == fit.holdout_r2
+        back = PredictionErrorModel.from_dict(json.loads(json.dumps(fit.to_dict())))
+        assert back.holdout_r2_weighted == fit.holdout_r2_weighted

@@ -195,7 +195,10 @@ def run(args: argparse.Namespace) -> int:
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
                           progress=not args.no_progress, sampling=sampling, weighting=args.weighting)
     rmse = ", ".join(f"deg {d}: {v:.3g}" for d, v in sorted(model.holdout_rmse.items()))
-    print(f"{plant.name}/{controller.name}: chose degree {model.degree} (held-out RMSE {rmse}) -> "
+    r2 = ", ".join(f"deg {d}: {model.holdout_r2_weighted[d]:.3g} ({model.weighting}) / "
+                   f"{model.holdout_r2[d]:.3g} (plain)" for d in sorted(model.holdout_r2))
+    print(f"{plant.name}/{controller.name}: chose degree {model.degree} (held-out RMSE {rmse}; "
+          f"held-out R^2 under the fit's weighting / plain squared error {r2}) -> "
           f"{Path(args.checkpoint) / ERROR_MODEL_FILE}")
     return 0
 
