@@ -102,6 +102,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                                   base.plant_checkpoints_or_default(config.checkpoints_root, config.plant),
                                   config.nc, rng)
     shipped = controller.error_model
+    shipped_error_mean = _fit_time_error_mean(
+        base.plant_checkpoints(base.root_path(config.checkpoints_root), config.plant), config.method)
     samples = sample_prediction_errors(controller, plant, config.samples, config.max_beta, rng,
                                        progress=progress, with_saturation=True)
     x_norm, beta, error = _as_arrays(samples)
@@ -128,6 +130,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     best_rmse = min(refit.holdout_rmse.values())
     deg_rows = [{"degree": int(d), "holdout_rmse": float(refit.holdout_rmse[d]),
                  "holdout_r2": float(refit.holdout_r2[d]),
+                 "holdout_r2_weighted": float(refit.holdout_r2_weighted.get(d, float("nan"))),
+                 "holdout_score": float(refit.holdout_score.get(d, float("nan"))),
+                 "weighting": refit.weighting,
                  "gap_to_best_pct": 100.0 * (float(refit.holdout_rmse[d]) / best_rmse - 1.0),
                  **figures.percentile_columns("gap_to_best_pct_splits", gaps[int(d)]),
                  "selection_tolerance_pct": 100.0 * float(tolerance)}
@@ -149,7 +154,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     if not rows:
         raise base.ConfigError(f"betas={config.betas}: no samples drawn at these AoI values; "
                                f"increase samples={config.samples}")
-    res.tables = {NAME: rows, "degrees": deg_rows}
+    beta_rows = group_rows(beta, error, approx_all, saturated, sorted(per_beta),
+                           np.asarray(refit.predict(x_norm, beta), float))
+    res.tables = {NAME: rows, "degrees": deg_rows, "per_beta": beta_rows}
 
     best = min(refit.holdout_rmse, key=refit.holdout_rmse.get)
     s = res.summary
@@ -158,25 +165,35 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     s["shipped_degree"] = int(getattr(shipped, "degree", -1))
     for d, v in refit.holdout_rmse.items():
         s[f"degree={d}/holdout_rmse"] = float(v)
+        s[f"degree={d}/holdout_r2"] = float(refit.holdout_r2[d])
+        s[f"degree={d}/holdout_r2_weighted"] = float(refit.holdout_r2_weighted.get(d, float("nan")))
     for b, v in per_beta.items():
         for k, val in v.items():
             s[f"beta={b}/{k}"] = val
+    for r in beta_rows:
+        if r["group"] != "all":
+            for k in ("n", "real_mean", "approx_mean", "abs_diff_mean"):
+                s[f"beta={r['beta']}/{r['group']}/{k}"] = r[k]
     s["samples"] = int(x_norm.size)
     overall = float(np.mean(np.abs(error - approx_all)))
     s["mean_abs_diff"] = overall
     s["mean_real_error"] = float(error.mean())
 
+    r2_text = ("held-out R^2 under the fit's " + refit.weighting + " weighting / plain squared error: "
+               + ", ".join(f"degree {d}: {base.fmt(refit.holdout_r2_weighted.get(d, float('nan')), 3)} / "
+                           f"{base.fmt(refit.holdout_r2[d], 3)}" for d in sorted(refit.holdout_r2)))
     rmse = refit.holdout_rmse
     if 2 in rmse:
         rel = (rmse[2] - min(rmse.values())) / max(min(rmse.values()), 1e-300)
         if best == 2:
             res.verdicts.append(f"holds: degree 2 has the lowest held-out RMSE ({base.fmt(rmse[2])}; "
-                                + ", ".join(f"degree {d}: {base.fmt(v)}" for d, v in sorted(rmse.items())) + ").")
+                                + ", ".join(f"degree {d}: {base.fmt(v)}" for d, v in sorted(rmse.items()))
+                                + f"; {r2_text}).")
         else:
             res.verdicts.append(
                 f"does not hold: degree {best} has the lowest held-out RMSE ({base.fmt(rmse[best])}), "
                 f"degree 2 is {100 * rel:.1f}% worse ({base.fmt(rmse[2])}); fit_error_model keeps the "
-                f"lowest degree within 1% of the best, here degree {refit.degree}.")
+                f"lowest degree within 1% of the best, here degree {refit.degree} ({r2_text}).")
     real_means = [per_beta[b]["real_mean"] for b in sorted(per_beta)]
     if base.monotone(real_means):
         res.verdicts.append("holds: the mean real prediction error grows with AoI ("
@@ -186,10 +203,37 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                             "with AoI (" + ", ".join(f"beta={b}: {base.fmt(per_beta[b]['real_mean'])}"
                                                      for b in sorted(per_beta)) + ").")
     ratio = overall / max(float(error.mean()), 1e-300)
-    word = "holds" if ratio < 0.25 else "does not hold"
-    res.verdicts.append(f"{word}: the shipped model's mean |E - E_hat| is {base.fmt(overall)}, "
-                        f"{100 * ratio:.0f}% of the mean error {base.fmt(float(error.mean()))} "
-                        "(we call 'significantly low' below 25%).")
+    # The paper's figure: per AoI, the real error beside E_hat; judged on their means there.
+    gaps = {b: abs(v["real_mean"] - v["approx_mean"]) / max(v["real_mean"], 1e-300)
+            for b, v in sorted(per_beta.items())}
+    worst = max(gaps.values())
+    word = "holds" if worst < LOW_DIFFERENCE else "does not hold"
+    res.verdicts.append(
+        f"{word}: per AoI the shipped model's mean E_hat is within {100 * worst:.0f}% of the mean real "
+        f"error |E - E_hat| (the paper's figure; we call 'significantly low' below "
+        f"{100 * LOW_DIFFERENCE:.0f}%): " + ", ".join(
+            f"beta={b}: E {base.fmt(v['real_mean'])}, E_hat {base.fmt(v['approx_mean'])}"
+            for b, v in sorted(per_beta.items())) + ".")
+    res.verdicts.append(
+        f"per sample (beside it): the shipped model's mean |E - E_hat| is {base.fmt(overall)}, "
+        f"{100 * ratio:.0f}% of the mean error {base.fmt(float(error.mean()))}; the scatter about "
+        "E_hat is wide even where the means agree; the model refitted on these samples (degree "
+        f"{refit.degree}, {refit.weighting} weighting) has mean E_hat " + ", ".join(
+            f"beta={r['beta']}: {base.fmt(r['refit_mean'])}" for r in beta_rows if r["group"] == "all")
+        + f" (a shipped model far below both was fitted on another controller's errors: its "
+          f"recorded fit-time mean error is {base.fmt(shipped_error_mean)}, these samples' "
+          f"{base.fmt(float(error.mean()))}).")
+    sat_rows = [r for r in beta_rows if r["group"] == "saturated" and r["n"] > 0]
+    uns_rows = {r["beta"]: r for r in beta_rows if r["group"] == "unsaturated"}
+    if sat_rows:
+        res.verdicts.append(
+            "saturated plans (every planned input at a control limit for the whole window; the "
+            "paper's plants have no such saturation) as their own group, per AoI share, mean E and "
+            "mean E_hat, beside the unsaturated ones: " + "; ".join(
+                f"beta={r['beta']}: {base.fmt(100 * r['share'], 3)}%, E {base.fmt(r['real_mean'])} "
+                f"(E_hat {base.fmt(r['approx_mean'])}) against unsaturated E "
+                f"{base.fmt(uns_rows[r['beta']]['real_mean'])} (E_hat "
+                f"{base.fmt(uns_rows[r['beta']]['approx_mean'])})" for r in sat_rows) + ".")
     res.notes.append(f"{x_norm.size} fresh samples, AoI 1..{config.max_beta}, {config.method} controller on "
                      f"{config.plant}; E_hat is the shipped error model (degree {s['shipped_degree']}).")
 
@@ -201,6 +245,44 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                          f"beta={b}: {base.fmt(100 * v['plan_saturated_share'], 3)}%"
                          for b, v in sorted(per_beta.items())) + ").")
     return base.finish(res, out_dir, figures_for(res.tables, config))
+
+
+def _fit_time_error_mean(plant_folder: Path, method: str) -> float:
+    """The mean error the shipped error model was fitted on (``error_mean`` of its
+    ``error_model.json``; NaN where there is none, e.g. the oracle's)."""
+    import json
+
+    try:
+        path = base.checkpoint_dir(plant_folder, method) / "error_model.json"
+        return float(json.loads(path.read_text()).get("error_mean", float("nan")))
+    except (OSError, ValueError, TypeError, AttributeError, base.ConfigError):
+        return float("nan")
+
+
+LOW_DIFFERENCE = 0.25
+"""'Significantly low': the mean E_hat within this share of the mean real error per AoI."""
+
+
+def group_rows(beta: np.ndarray, error: np.ndarray, approx: np.ndarray, saturated: np.ndarray,
+               betas: list[int], refit: np.ndarray) -> list[base.Row]:
+    """Per AoI in ``betas`` and group (``all``, ``unsaturated``, ``saturated``): sample count
+    ``n``, ``share`` of the AoI's samples, ``real_mean`` (mean E), ``approx_mean`` (mean
+    E_hat of the shipped model), ``mean_gap_rel`` (|mean E - mean E_hat| / mean E: the
+    paper's figure), ``abs_diff_mean`` (mean |E - E_hat| per sample) and ``refit_mean``
+    (mean E_hat of the model refitted on these samples). (N,) arrays; NaN for an empty group."""
+    out: list[base.Row] = []
+    for b in betas:
+        at = np.rint(beta) == b
+        for group, sel in (("all", at), ("unsaturated", at & ~saturated), ("saturated", at & saturated)):
+            n = int(sel.sum())
+            real = float(error[sel].mean()) if n else float("nan")
+            ap = float(approx[sel].mean()) if n else float("nan")
+            out.append({"beta": int(b), "group": group, "n": n,
+                        "share": n / max(int(at.sum()), 1), "real_mean": real, "approx_mean": ap,
+                        "mean_gap_rel": abs(real - ap) / real if n and real > 0 else float("nan"),
+                        "abs_diff_mean": float(np.abs(error[sel] - approx[sel]).mean()) if n else float("nan"),
+                        "refit_mean": float(refit[sel].mean()) if n else float("nan")})
+    return out
 
 
 SPLITS = 5
