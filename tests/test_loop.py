@@ -233,4 +233,7 @@ def test_metrics_by_hand() -> None:
     assert m["peak_aoi_mean"] == 1.0  # deliveries at t = 0 (after beta_{-1} = 1) and t = 1
     assert m["peak_aoi_var"] == 0.0
     assert m["stabilised_fraction"] == 0.5 and m["diverged"] == 1.0
+    assert m["bounded_fraction"] == 0.5                       # the diverged one left the bound
+    unsettled = compute_metrics(tr, lam=2.0, stage_cost_true=true, stabilised=np.array([False, False]))
+    assert unsettled["stabilised_fraction"] == 0.0 and unsettled["bounded_fraction"] == 0.5
     assert m["battery_min"] == pytest.approx((0.8 + 0.2) / 2)

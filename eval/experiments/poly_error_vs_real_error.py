@@ -132,7 +132,6 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                  "holdout_r2": float(refit.holdout_r2[d]),
                  "holdout_r2_weighted": float(refit.holdout_r2_weighted.get(d, float("nan"))),
                  "holdout_score": float(refit.holdout_score.get(d, float("nan"))),
-                 "weighting": refit.weighting,
                  "gap_to_best_pct": 100.0 * (float(refit.holdout_rmse[d]) / best_rmse - 1.0),
                  **figures.percentile_columns("gap_to_best_pct_splits", gaps[int(d)]),
                  "selection_tolerance_pct": 100.0 * float(tolerance)}
@@ -235,7 +234,10 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 f"{base.fmt(uns_rows[r['beta']]['real_mean'])} (E_hat "
                 f"{base.fmt(uns_rows[r['beta']]['approx_mean'])})" for r in sat_rows) + ".")
     res.notes.append(f"{x_norm.size} fresh samples, AoI 1..{config.max_beta}, {config.method} controller on "
-                     f"{config.plant}; E_hat is the shipped error model (degree {s['shipped_degree']}).")
+                     f"{config.plant}; E_hat is the shipped error model (degree {s['shipped_degree']}). "
+                     f"The degree comparison refits on these samples with {refit.weighting} weighting "
+                     "(holdout_score: held-out RMSE under it; holdout_r2_weighted / holdout_r2: held-out "
+                     "R^2 under it / under plain squared error, each against the best constant).")
 
     res.notes.append("The horizontal bands of real errors are samples whose planned actions sit at the "
                      "control limit for the whole prediction window (column plan_saturated): the same "

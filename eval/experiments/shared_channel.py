@@ -199,6 +199,8 @@ def _row(k: int, c: int, scheduler: str, summary: Mapping[str, Any], ev: Evaluat
         "sc_outage_rate": agg["mean_sc_outage_rate"], "diverged_share":
             float(np.mean([np.mean(d["per_sim"]["diverged"]) for d in loops])),
     }
+    # the paper's "stable": the share of loop-simulations that never left the bound
+    row["bounded_share"] = 1.0 - row["diverged_share"]
     for plant in dict.fromkeys(d["plant"] for d in loops):
         vals = [np.mean(d["per_sim"]["stabilised"]) for d in loops if d["plant"] == plant]
         row[f"stabilised@{plant}"] = float(np.mean(vals))
