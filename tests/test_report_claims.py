@@ -136,3 +136,31 @@ def test_trend_claims_are_judged_on_size_as_well_as_sign() -> None:
     r = 454.38 / 50.07
     assert trend_matches((1.0, r ** TREND_SIZE_TOLERANCE * 0.999), (1.0, r))[0]
     assert not trend_matches((1.0, r ** TREND_SIZE_TOLERANCE * 1.01), (1.0, r))[0]
+
+
+def _stat_rows(sc: list[float], aoi: list[float], bounded: float = 1.0) -> list[dict]:
+    outages = [1e-4, 1e-3, 1e-2, 1e-1]
+    return [{"outage": o, "sc_per_1000_steps": s, "sc_per_1000_steps_se": 0.5, "peak_aoi_mean": a,
+             "error_bound_share": 0.0, "diverged_fraction": 1.0 - bounded, "bounded_fraction": bounded,
+             "steps_run_mean": 1000.0} for o, s, a in zip(outages, sc, aoi)]
+
+
+def test_stat_no_of_a_judges_the_trend_on_size() -> None:
+    from wncs_apps.eval.experiments import stat_no_of_a
+    from wncs_apps.eval.paper_numbers import claim_status
+
+    def verdicts(rows: list[dict]) -> list[str]:
+        res = ExperimentResult(name="stat_no_of_a", title="t", config={}, config_hash="h")
+        stat_no_of_a._assess(res, rows)
+        return res.verdicts
+
+    small = verdicts(_stat_rows([50.0, 51.0, 53.0, 54.7], [19.0, 18.0, 17.0, 16.0]))
+    paired, _ = match_verdicts("stat_no_of_a", small)
+    assert [claim_status(vs) for _, vs in paired] == ["fails", "fails"]
+    assert "not by the paper size" in small[0]
+    like = verdicts(_stat_rows([50.0, 53.0, 103.0, 450.0], [19.9, 18.5, 9.6, 2.2]))
+    paired, _ = match_verdicts("stat_no_of_a", like)
+    assert [claim_status(vs) for _, vs in paired] == ["holds", "holds"]
+    fallen = verdicts(_stat_rows([50.0, 53.0, 103.0, 450.0], [19.9, 18.5, 9.6, 2.2], bounded=0.0))
+    paired, _ = match_verdicts("stat_no_of_a", fallen)
+    assert [claim_status(vs) for _, vs in paired] == ["not testable here", "not testable here"]
