@@ -93,6 +93,9 @@ def test_json_schema_and_per_loop_metrics(tmp_path: Path, capsys) -> None:
     assert [(x["plant"], x["method"]) for x in d["loops"]] == [("cartpole", "oracle"),
                                                                 ("double_pendulum_tanh", "oracle")]
     assert set(d["loops"][0]["metrics"]) == set(METRIC_KEYS)
+    assert d["aggregate"]["bounded_share"] == pytest.approx(
+        sum(x["metrics"]["bounded_fraction"] for x in d["loops"]) / 2)
+    assert d["aggregate"]["bounded_share"] >= d["aggregate"]["stabilised_share"]
     assert d["config"]["loops"] == ["cartpole:oracle", "double_pendulum_tanh:oracle"]
     assert d["config"]["channels"] == 1 and d["config"]["scheduler"] == "lyapunov"
     assert "plant" not in d["config"] and "methods" not in d["config"]
