@@ -117,6 +117,9 @@ def run_block(block: Block | ScenarioBlock) -> Any:
 
 
 OnDone = Callable[[int, Block], None]
+OnResult = Callable[[int, Block, Any], None]
+"""``on_result(i, block, result)``: called with each block's result as it lands (the
+driver stores it there, so an interrupted run keeps its finished blocks)."""
 
 
 class LocalExecutor:
@@ -125,11 +128,15 @@ class LocalExecutor:
     name = "local"
     workers = 1
 
-    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None) -> list[EvaluationResult]:
-        """Results of ``blocks``, in order; ``on_done(i, block)`` after each."""
+    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
+            on_result: OnResult | None = None) -> list[EvaluationResult]:
+        """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
+        ``on_done(i, block)`` after each."""
         out = []
         for i, b in enumerate(blocks):
             out.append(run_block(b))
+            if on_result is not None:
+                on_result(i, b, out[-1])
             if on_done is not None:
                 on_done(i, b)
         return out
@@ -176,8 +183,10 @@ class RayExecutor:
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         self._task = ray.remote(num_cpus=1)(run_block)
 
-    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None) -> list[EvaluationResult]:
-        """Results of ``blocks``, in order; ``on_done(i, block)`` as each finishes."""
+    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
+            on_result: OnResult | None = None) -> list[EvaluationResult]:
+        """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
+        ``on_done(i, block)`` as each finishes."""
         ray = self._ray
         refs = [self._task.remote(b) for b in blocks]
         index = {r: i for i, r in enumerate(refs)}
@@ -185,7 +194,9 @@ class RayExecutor:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for r in done:
-                ray.get(r)  # raise a worker's error here
+                got = ray.get(r)  # raise a worker's error here
+                if on_result is not None:
+                    on_result(index[r], blocks[index[r]], got)
                 if on_done is not None:
                     on_done(index[r], blocks[index[r]])
         return list(ray.get(refs))

@@ -18,7 +18,9 @@ Writes under DIR: ``results.csv`` (one row per point x seed x method: ``point``,
 swept settings, ``seed``, ``method`` and every metric of ``wncs evaluate --json``),
 ``manifest.json`` (the grid, every point's config, plant and checkpoint hashes, code
 version) and ``_evaluations/`` (one cached run per point x seed, written by the driver
-only). A rerun loads finished points from ``_evaluations/`` instead of running them.
+only; each block is written as it finishes). A rerun loads finished points, and the
+finished blocks of an interrupted sweep, from ``_evaluations/`` instead of running them.
+``DIR/.sweep.lock`` keeps a second sweep from writing the folder at the same time.
 """
 
 from __future__ import annotations
@@ -35,11 +37,13 @@ from typing import Any, Mapping, Sequence
 
 from wncs_apps.eval.executor import add_executor_arguments, make_executor
 from wncs_apps.eval.experiments import base
+from wncs_mj.atomic import exclusive_lock
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, resolve_checkpoints
 from wncs_mj.validation import check_int
 
 CSV_NAME = "results.csv"
+LOCK_FILE = ".sweep.lock"
 MANIFEST_NAME = "manifest.json"
 NOT_SWEPT = ("methods",)
 """Grid keys whose list value is one setting, not a list of points."""
@@ -190,23 +194,31 @@ def table_rows(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], see
 
 
 def sweep(grid: Mapping[str, Any], out_dir: Path, seeds: int = 1, executor: Any = None,
-          block_sims: int | None = None, progress: bool = True) -> tuple[list[base.Row], int]:
+          block_sims: int | None = None, progress: bool = True,
+          cache: base.EvaluationCache | None = None) -> tuple[list[base.Row], int]:
     """Run (or load) every point x seed of ``grid``; write the CSV and manifest.
+
+    Holds ``DIR/.sweep.lock`` while it writes (a second sweep into the folder is refused
+    in one line). Finished blocks of an interrupted sweep are loaded from
+    ``_evaluations/`` (``cache.blocks_loaded`` counts them, ``cache.blocks_run`` the
+    blocks computed here; ``cache``: default a fresh one under ``DIR``).
 
     Returns (rows, number of point x seed runs loaded from a previous run).
     """
     configs = expand_grid(grid, seeds)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cache = base.EvaluationCache.under(out)
-    cache.executor, cache.block_sims = executor, block_sims
-    settings = [dataclasses.asdict(c) for c in configs]
-    finished = sum(base._cached(*base._cache_entry(c, cache), cache, c) is not None for c in configs)
-    summaries = base.evaluate_many(settings, cache, progress)
-    rows = table_rows(grid, configs, seeds, summaries)
-    base.write_csv(out / CSV_NAME, rows)
-    base.atomic_write_text(out / MANIFEST_NAME,
-                           json.dumps(manifest(grid, configs, seeds, block_sims), indent=1, allow_nan=True))
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}: another wncs sweep is writing there"):
+        if cache is None:
+            cache = base.EvaluationCache.under(out)
+        cache.executor, cache.block_sims = executor, block_sims
+        settings = [dataclasses.asdict(c) for c in configs]
+        finished = sum(base._cached(*base._cache_entry(c, cache), cache, c) is not None for c in configs)
+        summaries = base.evaluate_many(settings, cache, progress)
+        rows = table_rows(grid, configs, seeds, summaries)
+        base.write_csv(out / CSV_NAME, rows)
+        base.atomic_write_text(out / MANIFEST_NAME,
+                               json.dumps(manifest(grid, configs, seeds, block_sims), indent=1, allow_nan=True))
     return rows, finished
 
 
@@ -218,12 +230,16 @@ def run(args: argparse.Namespace) -> int:
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)
     executor = make_executor(args.executor, args.address, args.workers) if args.executor != "local" else None
+    cache = base.EvaluationCache.under(args.out)
     try:
         rows, finished = sweep(grid, args.out, args.seeds, executor, args.block_sims,
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, cache=cache)
     finally:
         if executor is not None:
             executor.close()
-    print(f"{len(configs)} point x seed runs ({finished} loaded from a previous run), {len(rows)} rows: "
-          f"{Path(args.out) / CSV_NAME}; manifest {Path(args.out) / MANIFEST_NAME}", file=sys.stdout)
+    resumed = (f"; {cache.blocks_loaded} finished blocks of an interrupted run loaded, "
+               f"{cache.blocks_run} computed" if cache.blocks_loaded else "")
+    print(f"{len(configs)} point x seed runs ({finished} loaded from a previous run{resumed}), "
+          f"{len(rows)} rows: {Path(args.out) / CSV_NAME}; manifest {Path(args.out) / MANIFEST_NAME}",
+          file=sys.stdout)
     return 0

@@ -165,3 +165,82 @@ def test_seed_section_verdicts_use_the_intervals() -> None:
     close = "\n".join(seed_section({"total_cost": [res(0, 1.0, 1.05), res(1, 1.3, 0.95), res(2, 0.9, 1.2)]}))
     assert "do not separate them" in close
     assert seed_section({"total_cost": [res(0, 1.0, 2.0)]}) == []
+
+
+# ------------------------------------------------- interrupted sweeps resume per block (issue 18)
+
+RESUME_GRID = {"plant": "cartpole", "methods": ["oracle"], "kappa": [3.0, 10.0], "sims": 4, "steps": 10}
+RESUME_BLOCKS = 8
+"""2 points x 1 method x 4 simulations in blocks of 1."""
+
+_SLOW_CHILD = """
+import sys, time
+import wncs_apps.eval.executor as ex
+run = ex.run_block
+def slow(block):
+    time.sleep(0.4)
+    return run(block)
+ex.run_block = slow
+from wncs_mj.cli import main
+sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--block-sims", "1", "--no-progress"]))
+"""
+
+
+def _block_files(out: Path) -> list[Path]:
+    return sorted((out / "_evaluations").glob("*.blocks/*.pkl"))
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGKILL"])
+def test_interrupted_sweep_keeps_finished_blocks_and_resumes(tmp_path: Path, signum: str) -> None:
+    import signal
+    import subprocess
+    import time
+
+    grid_file = tmp_path / "grid.json"
+    grid_file.write_text(json.dumps(RESUME_GRID))
+    ref_rows, _ = sweep(RESUME_GRID, tmp_path / "ref", block_sims=1, progress=False)
+    out = tmp_path / "run"
+    child = subprocess.Popen([sys.executable, "-c", _SLOW_CHILD, str(grid_file), str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while len(_block_files(out)) < 2:
+            assert child.poll() is None, f"the sweep ended before it was interrupted: {child.communicate()}"
+            assert time.monotonic() < deadline, "no block landed in time"
+            time.sleep(0.02)
+        child.send_signal(getattr(signal, signum))
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    if signum == "SIGINT":
+        assert child.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    else:
+        assert child.returncode == -signal.SIGKILL
+    kept = len(_block_files(out))
+    assert 2 <= kept < RESUME_BLOCKS, kept
+    assert not (out / "results.csv").exists()
+    cache = base.EvaluationCache.under(out)
+    rows, loaded = sweep(RESUME_GRID, out, block_sims=1, progress=False, cache=cache)
+    assert loaded == 0
+    assert (cache.blocks_loaded, cache.blocks_run) == (kept, RESUME_BLOCKS - kept)
+    assert (out / "results.csv").read_bytes() == (tmp_path / "ref" / "results.csv").read_bytes()
+    assert _block_files(out) == [] and not list((out / "_evaluations").glob("*.blocks"))
+
+
+def test_second_sweep_into_one_folder_refuses_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from wncs_mj.atomic import exclusive_lock
+    import os
+
+    grid_file = tmp_path / "grid.json"
+    grid_file.write_text(json.dumps({**RESUME_GRID, "sims": 1}))
+    out = tmp_path / "run"
+    out.mkdir()
+    with exclusive_lock(out / ".sweep.lock", "first sweep"):
+        rc = main(["sweep", str(grid_file), "--out", str(out), "--no-progress"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert "another wncs sweep is writing there" in err and f"pid {os.getpid()}" in err
+        assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]
+    assert not (out / ".sweep.lock").exists()

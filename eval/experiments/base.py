@@ -422,6 +422,8 @@ class EvaluationCache:
             process, today's single call per evaluation).
         block_sims: simulations per block (None: one block per method; part of the
             cache key when set, see :mod:`wncs_apps.eval.executor`).
+        blocks_run, blocks_loaded: blocks :func:`evaluate_many` computed here, and
+            finished blocks of an interrupted run it loaded instead.
     """
 
     folder: Path | None
@@ -429,6 +431,8 @@ class EvaluationCache:
     fresh: set[str] = field(default_factory=set)
     executor: Any = None
     block_sims: int | None = None
+    blocks_run: int = 0
+    blocks_loaded: int = 0
 
     @classmethod
     def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":
@@ -504,12 +508,61 @@ def _store(path: Path | None, key: str, cfg: EvaluationConfig, out: Mapping[str,
         cache.fresh.add(key)
 
 
+BLOCK_FORMAT = 1
+"""Bump when a stored block's layout changes (its blocks are then recomputed)."""
+
+
+def _block_path(path: Path | None, block: Any) -> Path | None:
+    """Where a finished block of the cache entry ``path`` is kept until its whole
+    entry is stored: ``<key>.blocks/<method>.<start>-<stop>.pkl`` (None: no cache)."""
+    if path is None:
+        return None
+    return path.with_suffix(".blocks") / f"{block.method}.{block.start}-{block.stop}.pkl"
+
+
+def _store_block(path: Path | None, result: Any) -> None:
+    """Write one finished block's result atomically (the driver only, as it lands)."""
+    if path is not None:
+        import pickle
+
+        atomic_write_bytes(path, pickle.dumps({"format": BLOCK_FORMAT, "result": result},
+                                              protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _load_block(path: Path | None) -> Any:
+    """A block stored by :func:`_store_block` (None when absent or unreadable: rerun it).
+    The file is this cache's own, written by this driver (its key names the settings and
+    checkpoints), so it is trusted like the JSON entries beside it."""
+    if path is None or not path.is_file():
+        return None
+    import pickle
+
+    try:
+        stored = pickle.loads(path.read_bytes())
+    except Exception:  # noqa: BLE001  (a truncated or foreign file: recompute the block)
+        return None
+    if not isinstance(stored, dict) or stored.get("format") != BLOCK_FORMAT:
+        return None
+    return stored.get("result")
+
+
+def _drop_blocks(path: Path | None) -> None:
+    """Remove an entry's block files once its summary is stored."""
+    if path is not None:
+        import shutil
+
+        shutil.rmtree(path.with_suffix(".blocks"), ignore_errors=True)
+
+
 def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationCache,
                   progress: bool, require: Sequence[str] = ()) -> list[dict[str, dict[str, Any]]]:
     """:func:`evaluate` of several points at once: the uncached ones are split into
     blocks (point x method x simulations, :func:`wncs_apps.eval.executor.split_blocks`) and handed
     to ``cache.executor`` together (None: the local executor), then merged and cached
-    by this process. One progress bar counts finished simulations across workers.
+    by this process. Each block is written atomically under ``<key>.blocks/`` as it
+    lands, so an interrupted run keeps its finished blocks and a rerun computes only the
+    missing ones (the block files go once the entry is stored). One progress bar counts
+    finished simulations across workers.
     Equal settings are run once. Returns one summary per entry, in order. ``require``:
     as :func:`evaluate`.
     """
@@ -535,24 +588,41 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
             missing = registry_missing(resolve_checkpoints(cfg, cfg.plant), cfg.methods)
             if missing:
                 prepare_evaluation(dataclasses.replace(cfg, sims=1, steps=1))
+        paths = {k: p for p, k in entries}
         blocks = [(key, b) for key, cfg in todo.items() for b in split_blocks(cfg, cache.block_sims)]
+        parts: dict[int, Any] = {}
+        if not cache.refresh:  # blocks an interrupted run finished
+            for i, (key, b) in enumerate(blocks):
+                got = _load_block(_block_path(paths[key], b))
+                if got is not None:
+                    parts[i] = got
+        missing_idx = [i for i in range(len(blocks)) if i not in parts]
+        cache.blocks_loaded += len(parts)
         executor = cache.executor if cache.executor is not None else LocalExecutor()
-        bar = tqdm(total=sum(b.sims * b.config.steps for _, b in blocks), unit="sim-step",
-                   desc=f"closed loop ({executor.name}, {len(blocks)} blocks)", disable=not progress,
-                   leave=False, dynamic_ncols=True)
+        bar = tqdm(total=sum(blocks[i][1].sims * blocks[i][1].config.steps for i in missing_idx),
+                   unit="sim-step", desc=f"closed loop ({executor.name}, {len(missing_idx)} blocks)",
+                   disable=not progress, leave=False, dynamic_ncols=True)
+
+        def landed(j: int, b: Any, result: Any) -> None:
+            i = missing_idx[j]
+            _store_block(_block_path(paths[blocks[i][0]], b), result)
+            parts[i] = result
+            cache.blocks_run += 1
+
         try:
-            done = executor.run([b for _, b in blocks],
-                                on_done=lambda i, b: bar.update(b.sims * b.config.steps))
+            if missing_idx:
+                executor.run([blocks[i][1] for i in missing_idx], on_result=landed,
+                             on_done=lambda j, b: bar.update(b.sims * b.config.steps))
         finally:
             bar.close()
         for key, cfg in todo.items():
             out = {}
             for m in cfg.methods:
-                parts = [r for (k, b), r in zip(blocks, done) if k == key and b.method == m]
-                out[m] = _summarise(merge_results(parts), m, cfg)
+                got = [parts[i] for i, (k, b) in enumerate(blocks) if k == key and b.method == m]
+                out[m] = _summarise(merge_results(got), m, cfg)
             results[key] = out
-            path = next(p for p, k in entries if k == key)
-            _store(path, key, cfg, out, cache)
+            _store(paths[key], key, cfg, out, cache)
+            _drop_blocks(paths[key])
     return [results[key] for _, key in entries]
 
 
