@@ -217,6 +217,11 @@ def run(args: argparse.Namespace) -> int:
                          delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
 
     setup = prepare_evaluation(config, plant=plant)
+    unfinished = unfinished_checkpoints(config, plant.name)
+    for m, info in unfinished.items():
+        print(f"{m}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
+              f"{info['epochs_run']}, best epoch {info['best_epoch']}): evaluated as it stands",
+              file=sys.stderr)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
@@ -232,6 +237,8 @@ def run(args: argparse.Namespace) -> int:
     plant = setup.plant
 
     payload = result.to_json_dict()
+    if unfinished:
+        payload["unfinished_checkpoints"] = unfinished
     if args.json is not None:
         write_json_atomic(args.json, payload)
     print(f"{plant.name}: {config.sims} sims x {config.steps} steps, dt {plant.control_period_s} s, "
@@ -240,6 +247,23 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(result.metrics))
     walls = ", ".join(f"{m} {s:.1f} s" for m, s in result.wall_s.items())
     return _finish(args, walls)
+
+
+def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[str, dict[str, Any]]:
+    """Learned methods of ``config`` whose checkpoint records ``finished: false`` (an
+    interrupted ``wncs train``): method -> {checkpoint, epochs_run, best_epoch}."""
+    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.koopman.checkpoint import read_meta
+    from wncs_mj.loop import resolve_checkpoints
+
+    out: dict[str, dict[str, Any]] = {}
+    for m in learned(config.methods):
+        ckpt = checkpoint_dir(resolve_checkpoints(config, plant_name), m)
+        meta = read_meta(ckpt)
+        if meta.get("finished") is False:
+            out[m] = {"checkpoint": str(ckpt), "epochs_run": meta.get("epochs_run"),
+                      "best_epoch": meta.get("best_epoch")}
+    return out
 
 
 def _finish(args: argparse.Namespace, walls: str) -> int:

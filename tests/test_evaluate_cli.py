@@ -114,3 +114,38 @@ def test_record_writes_a_rerun_file(tmp_path: Path) -> None:
 def test_record_path_must_be_rrd(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--record", str(tmp_path / "x.txt")])
     assert rc == 2 and ".rrd" in capsys.readouterr().err
+
+
+def test_checkpoint_of_another_kind_is_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "CK"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkuc", ck / "proposed")
+    out = tmp_path / "run.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "proposed", "--checkpoints", str(ck),
+               "--sims", "2", "--steps", "5", "--no-progress", "--json", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "holds a 'dkuc' model, not 'proposed'" in err and not out.exists()
+
+
+def test_unfinished_checkpoint_is_said_and_recorded(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "CK"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "proposed", ck / "proposed")
+    meta = json.loads((ck / "proposed" / "meta.json").read_text())
+    meta["finished"] = False
+    (ck / "proposed" / "meta.json").write_text(json.dumps(meta))
+    out = tmp_path / "run.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "proposed", "--checkpoints", str(ck),
+               "--sims", "2", "--steps", "5", "--no-progress", "--json", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert "proposed: checkpoint" in err and "is unfinished (finished: false" in err
+    doc = json.loads(out.read_text())
+    assert doc["unfinished_checkpoints"]["proposed"]["checkpoint"] == str(ck / "proposed")

@@ -263,3 +263,38 @@ def test_train_all_resumes_and_refuses_bad_settings(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert "--device cuda" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_dropped_windows_are_counted_and_strict_refuses_them(tmp_path, capsys) -> None:
+    from wncs_apps.training.collect import collect, save_dataset
+    from wncs_apps.training.train import dropped_windows
+    from wncs_mj.plants import load_plant
+
+    x, u = data(n=2, t=10)
+    x[0, 6] = np.nan
+    assert dropped_windows(x, u, 3) == (4, 16)  # trajectory 0 keeps starts {0, 1, 2, 7} of 8
+    ds = collect(load_plant("cartpole"), 20, 12, seed=0, progress=False)
+    ds.states[3, 5] = np.inf
+    save_dataset(tmp_path / "bad.npz", ds)
+    rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "o"),
+               "--data", str(tmp_path / "bad.npz"), "--horizon", "4", "--strict", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "--strict" in err and "5 of 180 training windows" in err and "NaN/Inf" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_second_train_into_one_folder_refuses_in_one_line(tmp_path, capsys) -> None:
+    import os
+
+    from wncs_mj.atomic import exclusive_lock
+
+    out = tmp_path / "o"
+    out.mkdir()
+    with exclusive_lock(out / ".train-dkuc.lock", "first train"):
+        rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(out), "--no-progress"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert "another wncs train of dkuc is writing there" in err and f"pid {os.getpid()}" in err
+        assert sorted(p.name for p in out.iterdir()) == [".train-dkuc.lock"]
+    assert not (out / ".train-dkuc.lock").exists()

@@ -39,6 +39,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -102,6 +103,13 @@ def window_index(states: np.ndarray, actions: np.ndarray, length: int) -> np.nda
     good = (bad_steps == 0) & ok_x[:, length:]
     traj, start = np.nonzero(good)
     return np.stack([traj, start], axis=1).astype(np.int64)
+
+
+def dropped_windows(states: np.ndarray, actions: np.ndarray, length: int) -> tuple[int, int]:
+    """(windows of ``length`` steps dropped for NaN/Inf data, all windows of that length)."""
+    N, T1, _ = states.shape
+    total = N * max(0, T1 - length)
+    return total - int(window_index(states, actions, length).shape[0]), total
 
 
 def gather_windows(
@@ -554,6 +562,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{available_cores()} here); the CPU result bits depend on this number")
     parser.add_argument("--save-data", default=None, help="also write the collected dataset to this .npz")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--strict", action="store_true",
+                        help="refuse data with NaN/Inf windows (default: drop them and say how many)")
 
 
 def _positive(name: str, value: int | None) -> None:
@@ -561,7 +571,29 @@ def _positive(name: str, value: int | None) -> None:
         raise ConfigError(f"{name}={value}: must be a positive integer")
 
 
+LOCK_FILE = ".train-{model}.lock"
+"""``OUT/.train-<model>.lock``: held while ``wncs train`` writes ``OUT/<model>/``."""
+
+
 def run(args: argparse.Namespace) -> int:
+    """Entry point of ``wncs train``: holds :data:`LOCK_FILE` in ``--out`` (a second
+    ``wncs train`` of the same model into that folder is refused in one line)."""
+    from wncs_mj.atomic import exclusive_lock
+
+    check_output_path("--out", Path(args.out) / args.model, directory=True)
+    out = Path(args.out)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with exclusive_lock(out / LOCK_FILE.format(model=args.model),
+                            f"--out {str(out)!r}: another wncs train of {args.model} is writing there"):
+            return _run(args)
+    finally:
+        if created and not any(out.iterdir()):  # refused before writing: leave no folder
+            out.rmdir()
+
+
+def _run(args: argparse.Namespace) -> int:
     from wncs_mj.plants import load_plant
 
     _positive("--horizon", args.horizon)
@@ -601,6 +633,14 @@ def run(args: argparse.Namespace) -> int:
 
             save_dataset(args.save_data, ds)
     meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)
+    dropped, total = dropped_windows(ds.states, ds.actions, config.horizon)
+    if dropped:
+        line = (f"{dropped} of {total} training windows of {config.horizon} steps hold NaN/Inf data "
+                f"({args.data or 'the collected data'})")
+        if getattr(args, "strict", False):
+            raise DatasetError(f"--strict: {line}; accepted is data without NaN/Inf, or drop --strict "
+                               "to train on the finite windows")
+        print(f"{line}: dropped", file=sys.stderr)
     res = train(plant, args.model, config, args.out, ds.states, ds.actions, data_sha, meta,
                 resume=args.resume, progress=not args.no_progress, device=device)
     print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "

@@ -125,7 +125,25 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
             f"`wncs train --plant {plant.name} --model {method} --out {root}` then "
             f"`wncs fit-error --checkpoint {ckpt}`, or pass --checkpoints DIR holding {method}/"
         )
+    check_checkpoint_kind(ckpt, method)
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
     return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds)
+
+
+def check_checkpoint_kind(ckpt: Path, method: str) -> dict[str, Any]:
+    """``ckpt``'s meta.json, after checking its ``model_kind`` is ``method`` (a dkuc
+    checkpoint copied into ``proposed/`` would otherwise be evaluated as ``proposed``).
+
+    Raises:
+        CheckpointError: meta.json is missing or corrupt, or records another model kind.
+    """
+    from wncs_mj.koopman.checkpoint import read_meta
+
+    meta = read_meta(ckpt)
+    kind = meta.get("model_kind")
+    if kind != method:
+        raise CheckpointError(f"checkpoint {ckpt} holds a {kind!r} model, not {method!r}: accepted is a "
+                              f"{method} checkpoint in {method}/ (move it to {Path(ckpt).parent / str(kind)})")
+    return meta
