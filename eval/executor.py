@@ -33,12 +33,16 @@ from typing import Any, Callable, Sequence
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, EvaluationResult, prepare_evaluation, run_evaluation
-from wncs_mj.validation import check_choice, check_int
+from wncs_mj.validation import check_choice, check_finite, check_int
 
 EXECUTORS: tuple[str, ...] = ("local", "ray")
 """Accepted by ``--executor``."""
 
 RAY_INSTALL = "pip install -e '.[ray]'"
+CONNECT_TIMEOUT_S = 30.0
+"""Default ``--connect-timeout``: seconds to reach a Ray cluster before giving up."""
+ADDRESS_FORMS = "auto, HOST:PORT (a cluster's GCS, e.g. 10.0.0.5:6379) or ray://HOST:PORT (Ray Client)"
+"""The ``--address`` forms accepted."""
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -159,13 +163,18 @@ class RayExecutor:
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, workers: int | None = None) -> None:
+    def __init__(self, address: str | None = None, workers: int | None = None,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        form = parse_address(address) if address is not None else None
+        check_finite("--connect-timeout", connect_timeout_s, low=0.0, low_open=True)
         try:
             import ray
         except ImportError:
             raise ConfigError(f"--executor ray: Ray is not installed; install it with {RAY_INSTALL}") from None
         if workers is not None:
             check_int("workers", workers, 1)
+        if form is not None:
+            probe_address(address, form, connect_timeout_s)
         self._ray = ray
         self._started = False
         if not ray.is_initialized():
@@ -178,7 +187,7 @@ class RayExecutor:
                 kw["address"] = address
             elif workers is not None:
                 kw["num_cpus"] = workers
-            ray.init(**kw)
+            _bounded_init(ray, kw, address, connect_timeout_s)
             self._started = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         self._task = ray.remote(num_cpus=1)(run_block)
@@ -211,15 +220,107 @@ class RayExecutor:
 Executor = LocalExecutor | RayExecutor
 
 
+def parse_address(address: str) -> tuple[str, str, int]:
+    """(form, host, port) of an ``--address``: form ``auto`` (host "", port 0), ``gcs``
+    (HOST:PORT) or ``client`` (ray://HOST:PORT).
+
+    Raises:
+        ConfigError: any other form, or a port outside 1..65535 (names the accepted forms).
+    """
+    import re
+
+    if address == "auto":
+        return "auto", "", 0
+    m = re.fullmatch(r"(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})", address or "")
+    if m is None or not 1 <= int(m.group(3)) <= 65535:
+        raise ConfigError(f"--address {address!r}: accepted are {ADDRESS_FORMS}")
+    return ("client" if m.group(1) else "gcs"), m.group(2).strip("[]"), int(m.group(3))
+
+
+def probe_address(address: str, form: tuple[str, str, int], timeout_s: float) -> None:
+    """Refuse, in one line, an address no process answers at within ``timeout_s`` (a TCP
+    connect, before Ray retries on its own), and ``ray://`` without the Ray Client."""
+    import socket
+
+    kind, host, port = form
+    if kind == "client":
+        try:
+            import grpc  # noqa: F401  (what Ray Client needs beyond ray)
+        except ImportError:
+            raise ConfigError(f"--address {address!r}: Ray Client needs ray[client]; install it with "
+                              f"{RAY_INSTALL} (it pulls ray[client]), or give the cluster's HOST:PORT") from None
+    if kind == "auto":
+        return
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
+        raise ConfigError(f"--address {address!r}: no Ray cluster answered within {timeout_s:g} s ({why}); "
+                          f"start one there (ray start --head), raise --connect-timeout, or drop "
+                          f"--address to start Ray on this machine") from None
+
+
+class _InitTimeout(Exception):
+    """ray.init ran past ``--connect-timeout``."""
+
+
+def _bounded_init(ray: Any, kw: dict[str, Any], address: str | None, timeout_s: float) -> None:
+    """``ray.init(**kw)`` within ``timeout_s`` (SIGALRM in the main thread; SIGTERM stops
+    it too), every failure one ConfigError naming the address and the way out."""
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    where = f"--address {address!r}" if address is not None else "--executor ray (a Ray started here)"
+
+    def expire(signum: int, frame: Any) -> None:
+        raise _InitTimeout()
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt()
+
+    old = (signal.signal(signal.SIGALRM, expire), signal.signal(signal.SIGTERM, stop)) if main else None
+    if main:
+        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+    try:
+        ray.init(**kw)
+    except _InitTimeout:
+        _shutdown_quietly(ray)
+        raise ConfigError(f"{where}: Ray did not connect within {timeout_s:g} s; check the cluster is up "
+                          "(ray status there), raise --connect-timeout, or drop --address to start Ray "
+                          "on this machine") from None
+    except (ConnectionError, RuntimeError, ValueError, OSError) as exc:
+        _shutdown_quietly(ray)
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        way = ("start one with ray start --head, or drop --address to start Ray on this machine"
+               if address == "auto" else "check the address and the cluster, or drop --address to start "
+               "Ray on this machine" if address is not None else "see Ray's logs under /tmp/ray")
+        raise ConfigError(f"{where}: Ray could not connect ({type(exc).__name__}: {first[:200]}); {way}") from None
+    finally:
+        if main:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, old[0])
+            signal.signal(signal.SIGTERM, old[1])
+
+
+def _shutdown_quietly(ray: Any) -> None:
+    """Undo a half-finished ray.init (nothing to undo is fine)."""
+    try:
+        ray.shutdown()
+    except Exception:  # noqa: BLE001  (best effort after a failed start)
+        pass
+
+
 def make_executor(name: str = "local", address: str | None = None,
-                  workers: int | None = None) -> Executor:
-    """The executor ``--executor name`` (``--address`` only with ray)."""
+                  workers: int | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Executor:
+    """The executor ``--executor name`` (``--address`` only with ray; a Ray that does
+    not connect within ``connect_timeout_s`` is refused in one line)."""
     check_choice("--executor", name, EXECUTORS)
     if name == "local":
         if address is not None:
             raise ConfigError(f"--address {address!r}: only with --executor ray")
         return LocalExecutor()
-    return RayExecutor(address, workers)
+    return RayExecutor(address, workers, connect_timeout_s)
 
 
 def add_executor_arguments(parser: Any) -> None:
@@ -228,7 +329,9 @@ def add_executor_arguments(parser: Any) -> None:
                         help="where closed-loop runs execute: local (default, this process) or ray "
                              f"(Ray tasks; needs {RAY_INSTALL})")
     parser.add_argument("--address", default=None, metavar="ADDR",
-                        help="join this Ray cluster (e.g. auto or ray://host:10001); default: start Ray here")
+                        help=f"join this Ray cluster: {ADDRESS_FORMS}; default: start Ray here")
+    parser.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                        help=f"seconds to reach Ray before giving up in one line (default {CONNECT_TIMEOUT_S:g})")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="CPUs of a Ray started here (default: all)")
     parser.add_argument("--block-sims", type=int, default=None, metavar="B",

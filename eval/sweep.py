@@ -229,7 +229,8 @@ def run(args: argparse.Namespace) -> int:
     configs = expand_grid(grid, args.seeds)  # refuse a bad grid before starting Ray
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)
-    executor = make_executor(args.executor, args.address, args.workers) if args.executor != "local" else None
+    executor = (make_executor(args.executor, args.address, args.workers, args.connect_timeout)
+                if args.executor != "local" else None)
     cache = base.EvaluationCache.under(args.out)
     try:
         rows, finished = sweep(grid, args.out, args.seeds, executor, args.block_sims,

@@ -244,3 +244,69 @@ def test_second_sweep_into_one_folder_refuses_in_one_line(tmp_path: Path, capsys
         assert "another wncs sweep is writing there" in err and f"pid {os.getpid()}" in err
         assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]
     assert not (out / ".sweep.lock").exists()
+
+
+# ------------------------------------------------------------ Ray failures bounded (issue 18)
+
+
+def _hanging_ray(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A ``ray`` whose init never returns (sleeps, as a retry loop would)."""
+    import time
+    import types
+
+    fake = types.SimpleNamespace(is_initialized=lambda: False, shutdown=lambda: None,
+                                 init=lambda **kw: time.sleep(120))
+    monkeypatch.setitem(sys.modules, "ray", fake)
+
+
+@pytest.mark.parametrize("address, says", [
+    ("127.0.0.1:1", "no Ray cluster answered within 2 s"),
+    ("foo", "accepted are auto, HOST:PORT"),
+    ("http://h:1", "accepted are auto, HOST:PORT"),
+    ("h:70000", "accepted are auto, HOST:PORT"),
+])
+def test_every_address_form_is_refused_in_one_line_or_accepted(address: str, says: str) -> None:
+    import time
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=says) as info:
+        make_executor("ray", address, connect_timeout_s=2.0)
+    assert "\n" not in str(info.value) and time.monotonic() - t0 < 10
+    assert repr(address) in str(info.value)
+
+
+def test_ray_init_is_bounded_by_the_connect_timeout(monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    _hanging_ray(monkeypatch)
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"--address 'auto': Ray did not connect within 1 s.*--connect-timeout"):
+        make_executor("ray", "auto", connect_timeout_s=1.0)
+    assert time.monotonic() - t0 < 5
+    with pytest.raises(ConfigError, match="--connect-timeout=0"):
+        make_executor("ray", "auto", connect_timeout_s=0)
+
+
+def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import time
+
+    code = ("import sys, time, types\n"
+            "sys.modules['ray'] = types.SimpleNamespace(is_initialized=lambda: False, shutdown=lambda: None,\n"
+            "    init=lambda **kw: (print('connecting', flush=True), time.sleep(120)))\n"
+            "from wncs_mj.cli import main\n"
+            f"sys.exit(main(['sweep', {str(tmp_path / 'g.json')!r}, '--out', {str(tmp_path / 'o')!r},\n"
+            "                '--executor', 'ray', '--address', 'auto', '--connect-timeout', '100']))\n")
+    (tmp_path / "g.json").write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "sims": 1, "steps": 2}))
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "connecting"
+        t0 = time.monotonic()
+        child.send_signal(signal.SIGTERM)
+        _, err = child.communicate(timeout=30)
+        assert time.monotonic() - t0 < 30 and child.returncode == 130 and "interrupted" in err, err
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
