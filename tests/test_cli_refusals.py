@@ -242,3 +242,51 @@ def test_help_exits_0_from_the_console() -> None:
     out = subprocess.run([sys.executable, "-m", "wncs_mj.cli", "reproduce", "--help"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "usage: wncs reproduce" in out.stdout
+
+
+# ------------------------------------------------------- sizes checked before work (issue 18)
+
+
+def test_a_legal_long_output_name_works_and_a_longer_one_is_refused_first(tmp_path: Path, capsys) -> None:
+    import json
+
+    from wncs_mj.atomic import atomic_write_text, name_max
+
+    limit = name_max(tmp_path)
+    longest = tmp_path / ("x" * (limit - 5) + ".json")  # exactly NAME_MAX: its temporary name is longer
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "2", "--steps", "5",
+               "--no-progress", "--json", str(longest)])
+    assert rc == 0 and json.loads(longest.read_text())["methods"]["oracle"]
+    capsys.readouterr()
+    assert [p.name for p in tmp_path.iterdir()] == [longest.name], "no temporary file left"
+    wide = tmp_path / ("é" * ((limit - 4) // 2) + ".txt")
+    atomic_write_text(wide, "multi-byte names fit too")
+    wide.unlink()
+    too_long = tmp_path / ("y" * (limit - 4) + ".json")
+    _refuses(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "2", "--steps", "5",
+              "--no-progress", "--json", str(too_long)], tmp_path, capsys,
+             f"{limit + 1} bytes long: accepted names of at most {limit} bytes")
+
+
+@pytest.mark.parametrize("delay", ["100000000", "geometric(1e-300)"])
+def test_delays_far_beyond_the_run_need_a_ring_of_steps_plus_two(delay: str) -> None:
+    from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
+
+    cfg = EvaluationConfig(plant="cartpole", methods=("oracle",), sims=2, steps=50, sc_delay_steps=delay,
+                           ca_delay_steps=delay)
+    setup = prepare_evaluation(cfg)
+    assert int(setup.randomness.sc_delay.max()) <= 51
+    res = run_evaluation(setup, progress=False)
+    assert res.metrics["oracle"]["sc_delivered"] == 0
+
+
+@pytest.mark.parametrize("delay, says", [("uniform(0, 9223372036854775807)", "high=9223372036854775807: accepted at most 2\\*\\*62"),
+                                         ("100000000000000000000000", "fixed_steps=.*accepted at most 2\\*\\*62"),
+                                         ("1e23", "accepted forms")])
+def test_delays_beyond_int64_are_refused_in_one_line(tmp_path: Path, capsys, delay: str, says: str) -> None:
+    import re
+
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "2", "--steps", "5",
+               "--no-progress", "--delay-steps", delay])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and re.search(says, err), err

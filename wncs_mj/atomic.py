@@ -13,12 +13,42 @@ from typing import Iterator
 from wncs_mj.errors import WncsError
 
 
+TMP_EXTRA_CHARS = 14
+"""Characters a temporary file's name adds to the target's: ``.`` + name + ``.`` +
+mkstemp's 8 random characters + ``.tmp``."""
+
+
+def name_max(folder: str | os.PathLike[str]) -> int:
+    """The longest file name (bytes) the file system holding ``folder`` (or its nearest
+    existing parent) accepts: ``os.pathconf(..., "PC_NAME_MAX")``, 255 where unknown."""
+    p = Path(folder)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return int(os.pathconf(p, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return 255
+
+
+def temporary_prefix(path: str | os.PathLike[str]) -> str:
+    """mkstemp's prefix for ``path``'s temporary file: ``.<name>.``, the name shortened
+    (at its start, UTF-8-safe) so the whole temporary name fits the file system's
+    :func:`name_max` whenever ``path``'s own name does."""
+    path = Path(path)
+    room = name_max(path.parent) - TMP_EXTRA_CHARS
+    name = path.name
+    while len(name.encode("utf-8", "surrogateescape")) > max(room, 1):
+        name = name[1:]
+    return f".{name}."
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` via a temporary file in the same folder, fsync, then
-    ``os.replace``; the file gets the usual permissions (umask), not mkstemp's 0600."""
+    ``os.replace``; the file gets the usual permissions (umask), not mkstemp's 0600. The
+    temporary name fits the file system's name limit whenever ``path``'s does."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(path), suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)

@@ -101,8 +101,10 @@ def check_output_path(flag: str, path: str | os.PathLike[str], *, directory: boo
             must already exist.
 
     Raises:
-        ConfigError: the path is a folder where a file is wanted (or a file where a
-            folder is), a parent on the way is a file, the suffix is wrong, the parent is
+        ConfigError: a name on the path is longer than the file system accepts
+            (``NAME_MAX``; the temporary files beside it fit whenever it does), the path
+            is a folder where a file is wanted (or a file where a folder is), a parent on
+            the way is a file, the suffix is wrong, the parent is
             missing (without ``create_parents``), or the nearest existing folder is not
             writable (probed by creating and removing a file there).
 
@@ -111,6 +113,13 @@ def check_output_path(flag: str, path: str | os.PathLike[str], *, directory: boo
     p = Path(path)
     if suffix is not None and not directory and p.suffix != suffix:
         raise ConfigError(f"{flag} {str(p)!r}: accepted a file name ending in {suffix}")
+    from wncs_mj.atomic import name_max
+
+    limit = name_max(p if directory else (p.parent if str(p.parent) else Path(".")))
+    for part in p.parts:
+        if len(part.encode("utf-8", "surrogateescape")) > limit:
+            raise ConfigError(f"{flag}: the name {part[:40]!r}... is {len(part.encode('utf-8', 'surrogateescape'))} "
+                              f"bytes long: accepted names of at most {limit} bytes on this file system")
     if os.path.lexists(p):
         if directory and not p.is_dir():
             raise ConfigError(f"{flag} {str(p)!r} is a file: accepted a folder (existing or new)")

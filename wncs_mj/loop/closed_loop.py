@@ -409,9 +409,12 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
         ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
         noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
         if sc_delay is not None:
-            sc_delay[i] = sc_spec.sample(np.random.default_rng(s_sc_delay), t)
+            # capped at T + 1 (no later packet arrives in the run): the SC ring then needs
+            # at most T + 2 slots whatever the law's maximum
+            sc_delay[i] = sc_spec.sample(np.random.default_rng(s_sc_delay), t, cap=t + 1)
         if ca_delay is not None:
-            ca_delay[i] = ca_spec.sample(np.random.default_rng(s_ca_delay), t)
+            # N_c or more steps late is lost either way: the cap keeps that and t + d in int64
+            ca_delay[i] = ca_spec.sample(np.random.default_rng(s_ca_delay), t, cap=max(t + 1, config.nc))
     return Randomness(x_init, sc, ca, noise, sc_delay, ca_delay)
 
 

@@ -31,6 +31,11 @@ __all__ = ["DELAY_FORMS", "DELAY_KINDS", "DelaySpec", "parse_delay"]
 
 DELAY_KINDS: tuple[str, ...] = ("fixed", "geometric", "uniform")
 
+MAX_DELAY_STEPS = 2**62
+"""The largest delay a law may name (steps): t + d stays within int64. A draw is capped
+by :meth:`DelaySpec.sample` ``cap`` anyway (a run of T steps never delivers a packet
+more than T steps late, so ``cap = T + 1`` changes no delivery)."""
+
 DELAY_FORMS = ("0 (no delay), d (fixed, an integer d >= 0 of steps), geometric(p) (P(d = k) = (1 - p)^k p, "
                "k = 0, 1, ...; p in (0, 1]), uniform(a, b) (integers a <= d <= b, 0 <= a)")
 
@@ -64,6 +69,10 @@ class DelaySpec:
         if self.kind != "fixed" and self.fixed_steps != 0:
             raise ConfigError(f"fixed_steps={self.fixed_steps!r} with kind={self.kind!r}: accepted 0")
         object.__setattr__(self, "fixed_steps", int(self.fixed_steps))
+        for name in ("fixed_steps", "high"):
+            if getattr(self, name) is not None and getattr(self, name) > MAX_DELAY_STEPS:
+                raise ConfigError(f"{name}={getattr(self, name)!r}: accepted at most 2**62 steps "
+                                  "(a run of T steps delivers nothing more than T steps late)")
         if self.kind == "geometric":
             if self.p is None:
                 raise ConfigError("p=None with kind='geometric': accepted a finite number > 0 and <= 1")
@@ -110,8 +119,12 @@ class DelaySpec:
             return (self.low + self.high) / 2.0
         return float(self.fixed_steps)
 
-    def sample(self, rng: np.random.Generator, shape: int | tuple[int, ...]) -> np.ndarray:
-        """Delays of ``shape`` (int64, steps) drawn from ``rng`` (nothing drawn for a point mass).
+    def sample(self, rng: np.random.Generator, shape: int | tuple[int, ...],
+               cap: int | None = None) -> np.ndarray:
+        """Delays of ``shape`` (int64, steps) drawn from ``rng`` (nothing drawn for a point mass),
+        each at most ``cap`` (None: :data:`MAX_DELAY_STEPS`); the draws themselves do not
+        depend on ``cap``. A run of T steps passes ``cap = T + 1``: every packet later than
+        that is as undelivered as at T + 1, and its ring needs at most T + 2 slots.
 
         Raises:
             ConfigError: ``rng`` is not a numpy Generator, or ``shape`` not ints >= 0.
@@ -124,11 +137,15 @@ class DelaySpec:
         for i, n in enumerate(dims):
             check_int(f"shape[{i}]", n, 0)
         dims = tuple(int(n) for n in dims)
+        check_int("cap", cap, 0, optional=True)
+        top = MAX_DELAY_STEPS if cap is None else min(int(cap), MAX_DELAY_STEPS)
         if self.max_steps is not None and (self.kind != "uniform" or self.low == self.high):
-            return np.full(dims, self.max_steps, dtype=np.int64)
+            return np.full(dims, min(self.max_steps, top), dtype=np.int64)
         if self.kind == "geometric":
-            return rng.geometric(self.p, size=dims).astype(np.int64) - 1
-        return rng.integers(self.low, self.high, size=dims, dtype=np.int64, endpoint=True)
+            d = rng.geometric(self.p, size=dims).astype(np.int64) - 1
+        else:
+            d = rng.integers(self.low, self.high, size=dims, dtype=np.int64, endpoint=True)
+        return np.minimum(d, top)
 
 
 _NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
