@@ -45,6 +45,10 @@ from wncs_mj.validation import check_int
 CSV_NAME = "results.csv"
 LOCK_FILE = ".sweep.lock"
 MANIFEST_NAME = "manifest.json"
+MAX_POINTS = 100_000
+"""Point x seed runs a sweep starts without ``--yes``."""
+MAX_SIM_STEPS = 10**9
+"""Simulated steps (points x seeds x methods x sims x steps) a sweep starts without ``--yes``."""
 NOT_SWEPT = ("methods",)
 """Grid keys whose list value is one setting, not a list of points."""
 
@@ -57,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=1, metavar="R",
                         help="seeds per point: s, s+1, ..., s+R-1 (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--yes", action="store_true",
+                        help=f"start a grid over {MAX_POINTS:,} point x seed runs or {MAX_SIM_STEPS:.0e} "
+                             "sim-steps (default: refused, with the estimate)")
     add_executor_arguments(parser)
 
 
@@ -124,6 +131,44 @@ def expand_grid(grid: Mapping[str, Any], seeds: int = 1) -> list[EvaluationConfi
             raise ConfigError(f"grid point {cfg.plant}: no checkpoint for {', '.join(missing)} under "
                               f"{resolve_checkpoints(cfg, cfg.plant)}; drop it from methods or train it")
     return configs
+
+
+def estimate_grid(grid: Mapping[str, Any], seeds: int = 1) -> tuple[int, int, int, int]:
+    """(point x seed runs, sim-steps, largest sims x steps of one point, methods) of
+    ``grid``, counted from its axes before any config is built (a value that is not a
+    positive integer counts as 1 here; the configs refuse it later)."""
+    check_int("--seeds", seeds, 1)
+    defaults = {f.name: f.default for f in dataclasses.fields(EvaluationConfig)}
+
+    def values(k: str) -> list[Any]:
+        v = grid.get(k, defaults.get(k))
+        return list(v) if isinstance(v, list) and k not in NOT_SWEPT else [v]
+
+    def count(v: Any) -> int:
+        return int(v) if isinstance(v, int) and not isinstance(v, bool) and v > 0 else 1
+
+    others = 1
+    for k, v in grid.items():
+        if k not in NOT_SWEPT and k not in ("sims", "steps") and isinstance(v, list):
+            others *= max(len(v), 1)
+    sims, steps = [count(v) for v in values("sims")], [count(v) for v in values("steps")]
+    methods = grid.get("methods", defaults.get("methods"))
+    n_methods = len(methods) if isinstance(methods, (list, tuple)) and methods else 1
+    points = others * len(sims) * len(steps) * seeds
+    sim_steps = others * sum(sims) * sum(steps) * seeds * n_methods
+    return points, sim_steps, max(sims) * max(steps), n_methods
+
+
+def check_grid_size(grid: Mapping[str, Any], seeds: int, yes: bool = False) -> str:
+    """One line with the grid's estimate; ConfigError over :data:`MAX_POINTS` runs or
+    :data:`MAX_SIM_STEPS` sim-steps unless ``yes``."""
+    points, sim_steps, largest, n_methods = estimate_grid(grid, seeds)
+    line = (f"sweep: {points:,} point x seed run(s) x {n_methods} method(s), {sim_steps:.3g} sim-steps "
+            f"(largest point {largest:,} sim-steps per method)")
+    if not yes and (points > MAX_POINTS or sim_steps > MAX_SIM_STEPS):
+        raise ConfigError(f"{line}: over the {MAX_POINTS:,} runs / {MAX_SIM_STEPS:.0e} sim-steps a sweep "
+                          "starts without --yes; accepted: a smaller grid, or --yes to start it")
+    return line
 
 
 def _describe(settings: Mapping[str, Any]) -> str:
@@ -222,11 +267,33 @@ def sweep(grid: Mapping[str, Any], out_dir: Path, seeds: int = 1, executor: Any 
     return rows, finished
 
 
+def _check_memory(configs: Sequence[EvaluationConfig], block_sims: int | None) -> None:
+    """Refuse a grid whose largest block's arrays would not fit in memory (one line)."""
+    from wncs_mj.plants import load_plant
+    from wncs_mj.validation import check_fits_in_memory, evaluation_bytes
+
+    dims = {name: (lambda p: (p.state_dim, p.control_dim))(load_plant(name))
+            for name in sorted({c.plant for c in configs})}
+    worst, which = 0, None
+    for c in configs:
+        sims = c.sims if block_sims is None else min(block_sims, c.sims)
+        need = evaluation_bytes(sims, c.steps, *dims[c.plant], 1,
+                                delayed_links=sum(not s.is_zero for s in (c.sc_delay, c.ca_delay)))
+        if need > worst:
+            worst, which = need, c
+    if which is not None:
+        check_fits_in_memory(f"grid point {which.plant} --sims {which.sims} x --steps {which.steps} "
+                             "(one block's traces and randomness)", worst)
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``wncs sweep``."""
     grid = read_grid(args.grid)
     check_int("--seeds", args.seeds, 1)
+    estimate = check_grid_size(grid, args.seeds, getattr(args, "yes", False))  # before any config
     configs = expand_grid(grid, args.seeds)  # refuse a bad grid before starting Ray
+    _check_memory(configs, args.block_sims)
+    print(estimate, file=sys.stderr)
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)
     executor = (make_executor(args.executor, args.address, args.workers, args.connect_timeout)

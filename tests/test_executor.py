@@ -310,3 +310,27 @@ def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
         if child.poll() is None:
             child.kill()
             child.wait()
+
+
+def test_a_huge_grid_is_refused_with_its_estimate_before_any_config(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from wncs_apps.eval import sweep as sweep_mod
+
+    def boom(*a: object, **k: object) -> None:
+        raise AssertionError("configs were built")
+
+    monkeypatch.setattr(sweep_mod, "expand_grid", boom)
+    grid = tmp_path / "g.json"
+    grid.write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "kappa": list(range(1000)),
+                                "snr_db": list(range(1000)), "sims": 2, "steps": 10}))
+    assert main(["sweep", str(grid), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "1,000,000 point x seed run(s)" in err and "2e+07 sim-steps" in err
+    assert "--yes" in err and not (tmp_path / "o").exists()
+    assert sweep_mod.estimate_grid({"plant": "cartpole", "sims": [1000, 10], "steps": 100000,
+                                    "methods": ["oracle", "proposed"], "kappa": [1.0, 2.0]}, 100) == \
+        (400, 2 * 1010 * 100000 * 100 * 2, 1000 * 100000, 2)
+    monkeypatch.undo()
+    with pytest.raises(ConfigError, match="more than the"):
+        sweep_mod._check_memory(expand_grid({"plant": "cartpole", "methods": ["oracle"], "sims": 10**6,
+                                             "steps": 10**6}), None)
