@@ -117,8 +117,13 @@ def test_side_car_precedence_and_hashing(tmp_path: Path) -> None:
     side = tmp_path / "arm.wncs.json"
     side.write_text(json.dumps({"control_weights": [7.0], "state_weights": [1, 2, 3, 4],
                                 "target_state": [0, 0, -0.002, 0]}, indent=4))
+    with pytest.raises(PlantError, match=r"side-car arm.wncs.json sets control_weights, which <custom> in "
+                                         r"arm.xml declares with another value .*remove it from the side-car") as info:
+        load_plant(xml, nthread=1)                            # a key in both places is refused
+    assert "\n" not in str(info.value)
+    side.write_text(json.dumps({"state_weights": [1, 2, 3, 4], "target_state": [0, 0, -0.002, 0]}, indent=4))
     p = load_plant(xml, nthread=1)
-    assert p.provenance["control_weights"] == "declared"      # <custom> wins
+    assert p.provenance["control_weights"] == "declared"
     np.testing.assert_array_equal(p.control_weights, [[0.5]])
     assert p.provenance["state_weights"] == "side-car"
     np.testing.assert_array_equal(np.diag(p.state_weights), [1, 2, 3, 4])
@@ -271,3 +276,66 @@ def test_dm_control_cartpole_whole_pipeline_quick(tmp_path: Path) -> None:
                  "--no-progress"]) == 0
     frac = json.loads(report.read_text())["methods"]["proposed"]["stabilised_fraction"]
     assert frac >= 0.9
+
+
+# ------------------------------------------------- outside plants without dead ends (issue 18)
+def test_only_training_keys_enter_the_identity_and_a_mismatch_names_the_part(tmp_path: Path) -> None:
+    xml = tmp_path / "arm.xml"
+    xml.write_text(offaxis_cartpole())
+    bare = load_plant(xml, nthread=1)
+    side = tmp_path / "arm.wncs.json"
+    side.write_text(json.dumps({"settle_tolerance": [0.1, 0.1, 0.1, 0.1], "state_weights": [1, 2, 3, 4]}))
+    assert load_plant(xml, nthread=1).file_sha256 == bare.file_sha256 == bare.mjcf_sha256
+    side.write_text(json.dumps({"target_state": [0, 0, -0.002, 0]}))
+    p = load_plant(xml, nthread=1)
+    assert p.file_sha256 != bare.file_sha256
+    ds = collect(p, 10, 5, seed=0, progress=False)
+    save_dataset(tmp_path / "d.npz", ds)
+    side.write_text(json.dumps({"target_state": [0, 0, -0.002, 0], "settle_tolerance": [0.1, 0.1, 0.1, 0.1]}))
+    same = load_plant(xml, nthread=1)
+    assert same.file_sha256 == p.file_sha256
+    load_dataset(tmp_path / "d.npz", same)                    # an evaluation-only key: still usable
+    side.write_text(json.dumps({"target_state": [0, 0, -0.002, 0], "divergence_bound": [3, 3, 3, 3]}))
+    with pytest.raises(DatasetError, match=r"differs in side-car key divergence_bound \(\[3.0, 3.0, 3.0, 3.0\] here, "
+                                           r"not set recorded\)"):
+        load_dataset(tmp_path / "d.npz", load_plant(xml, nthread=1))
+    side.write_text(json.dumps({"target_state": [0, 0, -0.002, 0], "transmission": "tanh"}))
+    with pytest.raises(DatasetError, match=r"differs in .*transmission \(tanh here, identity recorded\)"):
+        load_dataset(tmp_path / "d.npz", load_plant(xml, nthread=1))
+    from wncs_mj.koopman.checkpoint import check_plant
+
+    side.write_text(json.dumps({"target_state": [0, 0, -0.002, 0], "divergence_bound": [3, 3, 3, 3]}))
+    with pytest.raises(CheckpointError, match="differs in side-car key divergence_bound"):
+        check_plant({"plant": p.name, "plant_sha256": p.file_sha256, "data_meta": ds.meta}, load_plant(xml, nthread=1),
+                    tmp_path)
+
+
+def test_a_declared_range_beyond_a_limited_ctrlrange_is_refused(tmp_path: Path) -> None:
+    xml = tmp_path / "arm.xml"
+    xml.write_text(offaxis_cartpole())
+    spec = tmp_path / "wide.json"
+    spec.write_text(json.dumps({"control_low": [-5], "control_high": [5]}))
+    with pytest.raises(PlantError, match=r"declared control range slide \[-5, 5\] beyond ctrlrange \[-1, 1\] "
+                                         r"\(MuJoCo clamps") as info:
+        load_plant(xml, nthread=1, spec=spec)
+    assert "\n" not in str(info.value)
+    spec.write_text(json.dumps({"control_low": [-0.5], "control_high": [0.5]}))
+    assert load_plant(xml, nthread=1, spec=spec).control_high.tolist() == [0.5]
+
+
+def test_fit_error_applies_plant_spec_without_plant(tmp_path: Path, capsys) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "proposed"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "proposed", ck)
+    before = (ck / "error_model.json").read_bytes()
+    spec = tmp_path / "wide.json"
+    spec.write_text(json.dumps({"divergence_bound": [3, 3, 3, 3]}))
+    rc = main(["fit-error", "--checkpoint", str(ck), "--plant-spec", str(spec), "--samples", "50", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    # the spec is read (before: ignored without --plant); the shipped plant declares the key
+    assert "side-car wide.json sets divergence_bound, which <custom> in cartpole.xml declares" in err
+    assert (ck / "error_model.json").read_bytes() == before

@@ -389,10 +389,14 @@ def load_dataset(path: str | os.PathLike[str], plant: Plant | None = None) -> Da
                            f"{actions.shape}: accepted (N, T+1, D) and (N, T, D')")
     if plant is not None:
         if meta.get("plant_sha256") != plant.file_sha256:
+            from wncs_mj.plants.spec import identity_difference
+
+            what = identity_difference(meta, plant) if meta.get("plant") == plant.name else ""
             raise DatasetError(
                 f"dataset {str(path)!r} was collected on {meta.get('plant')!r} "
                 f"(sha256 {str(meta.get('plant_sha256'))[:12]}), not on {plant.name!r} "
-                f"(sha256 {plant.file_sha256[:12]}): accepted data of this plant file")
+                f"(sha256 {plant.file_sha256[:12]})" + (f": differs in {what}" if what else "")
+                + ": accepted data of this plant file")
         if states.shape[2] != plant.state_dim or actions.shape[2] != plant.control_dim:
             raise DatasetError(f"dataset {str(path)!r}: dimensions {states.shape[2]}/"
                                f"{actions.shape[2]}: accepted {plant.state_dim}/"

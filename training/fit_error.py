@@ -23,6 +23,7 @@ figure poly_error_vs_real_error), log ||x_last|| axis.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -154,20 +155,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def plant_of_checkpoint(meta: dict) -> Plant:
+def plant_of_checkpoint(meta: dict, spec: str | os.PathLike[str] | None = None) -> Plant:
     """The plant a checkpoint was trained on: the MJCF file it was trained from where that
     file is here and still has the recorded identity, else the registered plant of that
     name (shipped checkpoints record another machine's path). A user's file may share a
     registered plant's name (dm_control's ``cartpole.xml``): the identity decides.
+    ``spec``: the ``--plant-spec`` side-car to load it with (None: its default).
     """
     xml = meta.get("plant_xml")
     if xml and Path(xml).is_file():
-        plant = load_plant(xml)
-        if plant.file_sha256 == meta.get("plant_sha256"):
+        plant = load_plant(xml, spec=spec)
+        if plant.file_sha256 == meta.get("plant_sha256") or spec is not None:
             return plant
     if meta["plant"] in registered_plants():
-        return load_plant(meta["plant"])
-    return load_plant(xml or meta["plant"])
+        return load_plant(meta["plant"], spec=spec)
+    return load_plant(xml or meta["plant"], spec=spec)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -190,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     sampling = ErrorSamplingConfig(box_share=args.box_share, scale_min=args.scale_min)
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
-    plant = load_plant(args.plant) if args.plant else plant_of_checkpoint(meta)
+    plant = load_plant(args.plant) if args.plant else plant_of_checkpoint(meta, getattr(args, "plant_spec", None))
     controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
                           progress=not args.no_progress, sampling=sampling, weighting=args.weighting)

@@ -106,12 +106,19 @@ def read_meta(directory: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def check_plant(meta: dict[str, Any], plant: Any, directory: str | os.PathLike[str]) -> None:
-    """Raise CheckpointError unless ``meta`` was made for ``plant`` (name and MJCF sha256)."""
+    """Raise CheckpointError unless ``meta`` was made for ``plant`` (name and identity
+    sha256); the message says which part differs (the MJCF file, a side-car key the
+    training read, or the transmission) where the checkpoint's data record says."""
     if meta["plant"] != plant.name or meta["plant_sha256"] != plant.file_sha256:
+        from wncs_mj.plants.spec import identity_difference
+
+        data = meta.get("data_meta") if isinstance(meta.get("data_meta"), dict) else {}
+        what = identity_difference(data, plant) if meta["plant"] == plant.name else ""
         raise CheckpointError(
             f"checkpoint {directory} was trained on plant {meta['plant']!r} "
             f"(sha256 {str(meta['plant_sha256'])[:12]}), not on {plant.name!r} "
-            f"(sha256 {plant.file_sha256[:12]})"
+            f"(sha256 {plant.file_sha256[:12]})" + (f": differs in {what}" if what else "")
+            + ": accepted is the plant it was trained on, or retrain on this one"
         )
 
 

@@ -55,7 +55,7 @@ import numpy as np
 
 from wncs_mj.errors import ConfigError, PlantError
 from wncs_mj.plants.equilibrium import default_scales, find_equilibrium, force_balance
-from wncs_mj.plants.spec import SPEC_KEYS, custom_numeric, custom_text, load_side_car
+from wncs_mj.plants.spec import SPEC_KEYS, custom_numeric, custom_text, identity_sha256, load_side_car
 from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission
 
 __all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "SETTLE_TOLERANCE_OF_HALF_WIDTH",
@@ -117,16 +117,26 @@ class _StepBuffers:
         self.sensordata = np.empty((n, k, m.nsensordata))
         self.models = [m] * n
 
+def _same_numeric(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two declarations of one numeric key mean the same: equal, or a weight's diagonal
+    (n,) and the full (n * n,) matrix it stands for."""
+    if a.shape == b.shape:
+        return bool(np.all(a == b))
+    small, big = (a, b) if a.size < b.size else (b, a)
+    return small.size ** 2 == big.size and bool(np.all(np.diag(small) == big.reshape(small.size, small.size)))
+
+
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
 
     Construct with :func:`wncs_mj.plants.load_plant`. All array attributes are float64
     numpy arrays; see ``docs/interfaces.md`` for the contract.
 
-    Identity: ``file_sha256`` is the sha256 of the MJCF bytes when no side-car spec is
-    used (so the shipped plants keep their hash), else the sha256 of
-    ``mjcf_sha256 + ":" + spec_sha256``: datasets, checkpoints and recordings that carry it
-    refuse a plant whose file or spec changed. ``provenance`` maps every key of
+    Identity: ``file_sha256`` is the sha256 of the MJCF bytes when no side-car spec sets
+    a key training reads (so the shipped plants keep their hash), else
+    :func:`~wncs_mj.plants.spec.identity_sha256` of the MJCF and those keys: datasets,
+    checkpoints and recordings that carry it refuse a plant whose file or training keys
+    changed (evaluation-only keys such as ``settle_tolerance`` keep it). ``provenance`` maps every key of
     :data:`~wncs_mj.plants.spec.SPEC_KEYS` to ``declared`` (``<custom>``), ``side-car``,
     ``default`` or ``found`` (the equilibrium search).
     """
@@ -157,12 +167,28 @@ class Plant:
         self.name: str = name if name is not None else path.stem
         self._where = f"plant {self.name!r} ({path.name})"
         side_car = load_side_car(path, spec)
+        both: list[str] = []
+        if side_car is not None:
+            differ = []
+            for k, v in side_car.values.items():
+                mine = custom_text(model, k) if k == "transmission" else custom_numeric(model, k)
+                if mine is None:
+                    continue
+                both.append(k)
+                same = mine.strip() == v if k == "transmission" else _same_numeric(mine, v)
+                if not same:
+                    differ.append(k)
+            if differ:
+                raise PlantError(f"{self._where}: side-car {side_car.path.name} sets {', '.join(differ)}, which "
+                                 f"<custom> in {path.name} declares with another value (the <custom> one would "
+                                 f"be used): accepted is each key in one place: remove it from the side-car")
         self._side_car = side_car
         self.spec_path: Path | None = side_car.path if side_car else None
         self.spec: dict[str, Any] | None = dict(side_car.spec) if side_car else None
         self.spec_sha256: str | None = side_car.sha256 if side_car else None
-        self.file_sha256: str = self.mjcf_sha256 if side_car is None else hashlib.sha256(
-            f"{self.mjcf_sha256}:{side_car.sha256}".encode()).hexdigest()
+        # keys <custom> declares with the same value change nothing, so not the identity either
+        self.applied_spec: dict[str, Any] = {k: v for k, v in (self.spec or {}).items() if k not in both}
+        self.file_sha256: str = identity_sha256(self.mjcf_sha256, self.applied_spec)
         self.provenance: dict[str, str] = {}
         self.equilibrium_distance: float = 0.0
 
@@ -205,6 +231,14 @@ class Plant:
         rng_hi = np.where(limited, model.actuator_ctrlrange[:, 1], 1.0)
         self.control_low: np.ndarray = lo if lo is not None else rng_lo.astype(np.float64)
         self.control_high: np.ndarray = hi if hi is not None else rng_hi.astype(np.float64)
+        beyond = [f"{self.control_names[i]} [{self.control_low[i]:g}, {self.control_high[i]:g}] "
+                  f"beyond ctrlrange [{rng_lo[i]:g}, {rng_hi[i]:g}]"
+                  for i in range(Du) if limited[i] and (self.control_low[i] < rng_lo[i] - 1e-12
+                                                        or self.control_high[i] > rng_hi[i] + 1e-12)]
+        if beyond:
+            raise PlantError(f"{self._where}: declared control range {'; '.join(beyond)} (MuJoCo clamps "
+                             f"to ctrlrange, so u beyond it acts as the limit): accepted is a range within "
+                             f"ctrlrange, or widen ctrlrange in the MJCF")
         if np.any(self.control_low >= self.control_high):
             raise PlantError(f"{self._where}: control_low {self.control_low.tolist()} is not "
                              f"below control_high {self.control_high.tolist()} in every entry: "

@@ -4,13 +4,16 @@ A file a user may not edit (one shipped inside another package, say) takes its
 declarations from a side-car JSON object holding the same keys as ``<custom>``:
 ``FILE.wncs.json`` beside ``FILE.xml`` is read automatically, or any path given with
 ``--plant-spec`` (:func:`wncs_mj.plants.load_plant`'s ``spec``). A key declared in both
-takes the ``<custom>`` value. ``transmission`` is a string, ``control_period_s`` a number,
+with different values is refused in one line (the side-car's value would never be used);
+with the same value it changes nothing (nor the identity). ``transmission`` is a string, ``control_period_s`` a number,
 every other key a list of numbers (or one number for a single entry)::
 
     {"target_state": [0, 0, 0, 0], "state_weights": [1, 0.1, 10, 0.1]}
 
 The spec's sha256 is that of its canonical JSON (sorted keys, no whitespace), so
-re-indenting the file keeps the plant's identity and changing a value changes it.
+re-indenting the file keeps it. The plant's identity (:func:`identity_sha256`) hashes only
+the :data:`TRAINING_KEYS` among them: changing ``settle_tolerance`` or a weight keeps the
+identity (and the checkpoints trained on it), changing a training key changes it.
 """
 
 from __future__ import annotations
@@ -28,8 +31,8 @@ import numpy as np
 
 from wncs_mj.errors import PlantError
 
-__all__ = ["SPEC_KEYS", "NUMERIC_KEYS", "SideCar", "side_car_path", "load_side_car",
-           "custom_text", "custom_numeric"]
+__all__ = ["SPEC_KEYS", "NUMERIC_KEYS", "TRAINING_KEYS", "EVALUATION_KEYS", "SideCar", "side_car_path",
+           "load_side_car", "custom_text", "custom_numeric", "identity_sha256", "identity_difference"]
 
 NUMERIC_KEYS: tuple[str, ...] = (
     "control_period_s", "target_state", "state_weights", "control_weights", "control_low",
@@ -40,7 +43,50 @@ NUMERIC_KEYS: tuple[str, ...] = (
 SPEC_KEYS: tuple[str, ...] = ("transmission",) + NUMERIC_KEYS
 """Every key a plant reads from ``<custom>`` or a side-car, in documentation order."""
 
+TRAINING_KEYS: tuple[str, ...] = (
+    "transmission", "control_period_s", "target_state", "control_low", "control_high",
+    "initial_state_low", "initial_state_high", "divergence_bound")
+"""The keys data collection and training read: only these enter the plant's identity."""
+
+EVALUATION_KEYS: tuple[str, ...] = ("state_weights", "control_weights", "settle_tolerance")
+"""Keys only the evaluation reads (LQR weights, the settled test): changing them keeps the
+plant's identity, so its datasets and checkpoints stay usable."""
+
 SIDE_CAR_SUFFIX = ".wncs.json"
+
+
+def identity_sha256(mjcf_sha256: str, spec: dict[str, Any] | None) -> str:
+    """A plant's identity: the MJCF's sha256 when the side-car sets no
+    :data:`TRAINING_KEYS` (so the shipped plants, and a side-car of evaluation-only keys,
+    keep the plain file hash), else sha256 of ``mjcf_sha256 + ":" +`` the sha256 of the
+    canonical JSON of those keys."""
+    train = {k: v for k, v in (spec or {}).items() if k in TRAINING_KEYS}
+    if not train:
+        return mjcf_sha256
+    return hashlib.sha256(f"{mjcf_sha256}:{hashlib.sha256(canonical_json(train)).hexdigest()}".encode()).hexdigest()
+
+
+def identity_difference(recorded: dict[str, Any], plant: Any) -> str:
+    """Which part of a plant's identity differs from what a dataset or checkpoint recorded
+    (``recorded``: a dataset's meta, with ``plant_mjcf_sha256``, ``plant_spec`` and
+    ``transmission``): "the MJCF file", "transmission A here, B recorded", "side-car key
+    K", or "" where the record does not say."""
+    parts = []
+    mjcf = recorded.get("plant_mjcf_sha256")
+    if mjcf is not None and mjcf != plant.mjcf_sha256:
+        parts.append(f"the MJCF file (sha256 {plant.mjcf_sha256[:12]} here, {str(mjcf)[:12]} recorded)")
+    if "plant_spec" in recorded:
+        mine = {k: v for k, v in getattr(plant, "applied_spec", plant.spec or {}).items() if k in TRAINING_KEYS}
+        theirs = {k: v for k, v in (recorded.get("plant_spec") or {}).items() if k in TRAINING_KEYS}
+        for k in TRAINING_KEYS:
+            if mine.get(k) != theirs.get(k):
+                if k == "transmission" or (k not in mine and k not in theirs):
+                    continue
+                parts.append(f"side-car key {k} ({mine.get(k, 'not set')} here, {theirs.get(k, 'not set')} recorded)")
+    tr = recorded.get("transmission")
+    if tr is not None and tr != plant.transmission.name:
+        parts.append(f"transmission ({plant.transmission.name} here, {tr} recorded)")
+    return "; ".join(parts)
 
 
 def custom_text(model: mujoco.MjModel, name: str) -> str | None:
