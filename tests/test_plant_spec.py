@@ -339,3 +339,16 @@ def test_fit_error_applies_plant_spec_without_plant(tmp_path: Path, capsys) -> N
     # the spec is read (before: ignored without --plant); the shipped plant declares the key
     assert "side-car wide.json sets divergence_bound, which <custom> in cartpole.xml declares" in err
     assert (ck / "error_model.json").read_bytes() == before
+
+
+def test_describe_prints_the_state_layout_when_it_refuses_a_default(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "floating.xml"
+    path.write_text("""<mujoco><worldbody><body name="base" pos="0 0 1"><freejoint name="root"/>
+      <geom type="sphere" size="0.1" mass="1"/><body name="arm"><joint name="elbow" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.03" mass="0.1"/></body></body></worldbody>
+      <actuator><motor name="tau" joint="elbow"/></actuator></mujoco>""")
+    assert main(["plants", "--describe", str(path)]) == 2
+    captured = capsys.readouterr()
+    assert "state (15): root[0], root[1], root[2], root[3], root[4], root[5], root[6], droot[0], droot[1], droot[2], droot[3], droot[4], droot[5], elbow, delbow" in captured.out
+    assert "controls (1): tau" in captured.out
+    assert len(captured.err.strip().splitlines()) == 1 and "free/ball joints" in captured.err

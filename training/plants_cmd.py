@@ -73,9 +73,37 @@ def describe_text(plant: Plant) -> str:
     return "\n".join(lines)
 
 
+def state_layout(name_or_path: str) -> str | None:
+    """The state and control layout of a plant's MJCF, read without deriving anything
+    (so it is shown where :class:`Plant` refuses a default); None if the file cannot be
+    loaded at all."""
+    import mujoco
+
+    path = registered_plants().get(name_or_path, name_or_path)
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception:  # noqa: BLE001  (the Plant's own error says why)
+        return None
+    shell = Plant.__new__(Plant)
+    shell.model = model
+    Plant._build_state_maps(shell)
+    controls = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator{i}"
+                for i in range(model.nu)]
+    return (f"plant {name_or_path}: state ({len(shell.state_names)}): {', '.join(shell.state_names)}\n"
+            f"  controls ({len(controls)}): {', '.join(controls)}")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.describe is not None:
-        plant = load_plant(args.describe, nthread=1, spec=args.plant_spec)
+        from wncs_mj.errors import PlantError
+
+        try:
+            plant = load_plant(args.describe, nthread=1, spec=args.plant_spec)
+        except PlantError:
+            layout = None if args.json else state_layout(args.describe)
+            if layout is not None:  # what target_state and the other keys must hold
+                print(layout)
+            raise
         print(json.dumps(plant.describe(), indent=2) if args.json else describe_text(plant))
         return 0
     names = [args.plant] if args.plant is not None else list(registered_plants())
