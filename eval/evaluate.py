@@ -30,6 +30,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -216,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
                          len(config.methods),
                          delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
 
-    setup = prepare_evaluation(config, plant=plant)
+    setup, config, failed = prepare_each(config, plant)
     unfinished = unfinished_checkpoints(config, plant.name)
     for m, info in unfinished.items():
         print(f"{m}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
@@ -237,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
     plant = setup.plant
 
     payload = result.to_json_dict()
+    if failed:
+        payload["failed_methods"] = failed
     if unfinished:
         payload["unfinished_checkpoints"] = unfinished
     if args.json is not None:
@@ -246,7 +249,47 @@ def run(args: argparse.Namespace) -> int:
           + (", perfect comms" if config.perfect_comms else ""))
     print(format_table(result.metrics))
     walls = ", ".join(f"{m} {s:.1f} s" for m, s in result.wall_s.items())
-    return _finish(args, walls)
+    code = _finish(args, walls)
+    if failed:
+        print(f"wncs evaluate: {len(failed)} of {len(failed) + len(config.methods)} methods not evaluated "
+              f"({', '.join(failed)}; see above)", file=sys.stderr)
+        return 1
+    return code
+
+
+def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationConfig, dict[str, str]]:
+    """``prepare_evaluation`` of ``config``; where it fails with several methods, each
+    method is tried alone and the ones that fail are dropped, each said in one line
+    (stderr), so one method's failure (a missing checkpoint, an unstabilisable oracle)
+    does not take the others' results with it. Every method draws its own streams, so
+    the others' results are those of the full run.
+
+    Returns (setup, the config of the methods run, method -> error message of those dropped).
+
+    Raises:
+        WncsError: the failure is not one method's (every method, or the run itself, fails).
+    """
+    from wncs_mj.errors import WncsError
+
+    try:
+        return prepare_evaluation(config, plant=plant), config, {}
+    except WncsError as exc:
+        if len(config.methods) < 2:
+            raise
+        first = exc
+    failed: dict[str, str] = {}
+    for m in config.methods:
+        try:
+            prepare_evaluation(dataclasses.replace(config, methods=(m,), sims=1, steps=1), plant=plant)
+        except WncsError as exc:
+            failed[m] = str(exc)
+    ok = tuple(m for m in config.methods if m not in failed)
+    if not failed or not ok:
+        raise first
+    for m, msg in failed.items():
+        print(f"{m}: not evaluated: {msg}", file=sys.stderr)
+    config = dataclasses.replace(config, methods=ok)
+    return prepare_evaluation(config, plant=plant), config, failed
 
 
 def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[str, dict[str, Any]]:

@@ -149,3 +149,41 @@ def test_unfinished_checkpoint_is_said_and_recorded(tmp_path: Path, capsys: pyte
     assert "proposed: checkpoint" in err and "is unfinished (finished: false" in err
     doc = json.loads(out.read_text())
     assert doc["unfinished_checkpoints"]["proposed"]["checkpoint"] == str(ck / "proposed")
+
+
+def test_one_methods_failure_keeps_the_others_results(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "CK"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkuc", ck / "proposed")   # the wrong kind
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkac", ck / "dkac")
+    out, ref = tmp_path / "run.json", tmp_path / "ref.json"
+    small = ["--plant", "cartpole", "--sims", "2", "--steps", "8", "--no-progress", "--checkpoints", str(ck)]
+    rc = main(["evaluate", *small, "--methods", "proposed,oracle,dkac", "--json", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "proposed: not evaluated: checkpoint" in captured.err and "1 of 3 methods not evaluated" in captured.err
+    assert "oracle" in captured.out and "dkac" in captured.out
+    doc = json.loads(out.read_text())
+    assert set(doc["methods"]) == {"oracle", "dkac"} and "holds a 'dkuc' model" in doc["failed_methods"]["proposed"]
+    assert main(["evaluate", *small, "--methods", "oracle,dkac", "--json", str(ref)]) == 0
+    assert json.loads(ref.read_text())["methods"] == doc["methods"]     # the others' results unchanged
+
+
+def test_unactuated_joints_are_named_where_the_oracle_cannot_stabilise(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    xml = tmp_path / "reacher.xml"
+    xml.write_text("""<mujoco model="reacher"><option timestep="0.01" gravity="0 0 0"/><worldbody>
+      <body name="arm" pos="0 0 0.1"><joint name="joint0" type="hinge" axis="0 0 1" damping="1"/>
+      <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1"/></body>
+      <body name="target" pos="0.1 0.1 0.1">
+      <joint name="target_x" type="slide" axis="1 0 0" limited="true" range="-0.27 0.27"/>
+      <joint name="target_y" type="slide" axis="0 1 0" limited="true" range="-0.27 0.27"/>
+      <geom type="sphere" size="0.01" mass="0.01" contype="0" conaffinity="0"/></body></worldbody>
+      <actuator><motor name="m0" joint="joint0" ctrllimited="true" ctrlrange="-1 1"/></actuator></mujoco>""")
+    rc = main(["evaluate", "--plant", str(xml), "--methods", "oracle", "--sims", "2", "--steps", "5", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "no actuator reaches joint(s) target_x, target_y of plant 'reacher'" in err

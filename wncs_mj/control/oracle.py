@@ -30,7 +30,7 @@ in u would overestimate the cubic's torque wherever the LQR saturates.)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import mujoco
 import numpy as np
@@ -180,6 +180,25 @@ def _linearise_rollout(plant: Plant, x0: np.ndarray, u_hold: np.ndarray,
     return diff[:D].T.copy(), diff[D:].T.copy()
 
 
+def unreachable_states(A: np.ndarray, B: np.ndarray, names: Sequence[str], tol: float = 1e-8) -> list[str]:
+    """The state entries (by name) of the modes with |eigenvalue| >= 1 that no input
+    reaches (the PBH test: w with w^H (A - lambda I) = 0 and w^H B = 0), in state order;
+    [] when (A (D, D), B (D, D')) is stabilisable."""
+    from scipy.linalg import null_space
+
+    D = A.shape[0]
+    hit = np.zeros(D, dtype=bool)
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) < 1.0 - 1e-9:
+            continue
+        M = np.vstack([(A - lam * np.eye(D)).conj().T, B.conj().T])
+        W = null_space(M, rcond=tol)
+        for w in W.T:
+            mag = np.abs(w)
+            hit |= mag > 0.1 * mag.max(initial=0.0)
+    return [names[i] for i in np.flatnonzero(hit)]
+
+
 def lqr_gain(lin: Linearisation, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """(D', D) discrete LQR gain of ``lin`` with python-control's ``dlqr``.
 
@@ -218,7 +237,19 @@ class OracleController:
                  clip_bounds: ClipBounds | None = None) -> None:
         self.plant = plant
         self.lin = lin if lin is not None else linearise(plant)
-        self.K = lqr_gain(self.lin, np.asarray(plant.state_weights), np.asarray(plant.control_weights))
+        try:
+            self.K = lqr_gain(self.lin, np.asarray(plant.state_weights), np.asarray(plant.control_weights))
+        except NotStabilisableError as exc:
+            states = unreachable_states(self.lin.A, self.lin.B, plant.state_names)
+            if not states:
+                raise
+            names = set(plant.state_names)  # a velocity "d<joint>" names its joint
+            stuck = list(dict.fromkeys(n[1:] if n.startswith("d") and n[1:] in names else n for n in states))
+            raise NotStabilisableError(
+                f"{exc}: no actuator reaches joint(s) {', '.join(stuck)} of plant {plant.name!r} (a mode with "
+                f"|eigenvalue| >= 1 there is uncontrollable, e.g. an unactuated joint), so no LQR-based "
+                f"method can stabilise it: accepted is a plant whose unstable or marginal joints are "
+                f"actuated (remove or weld those joints in the MJCF)") from None
         self.error_model = error_model
         self._low, self._high = check_clip_bounds(clip_bounds, plant)
         if self.lin.B_force is not None:
