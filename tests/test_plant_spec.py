@@ -247,8 +247,20 @@ def test_exactly_n_or_a_clear_error_and_counts_that_add_up() -> None:
     assert m["n_trajectories"] + m["dropped"] == m["attempted"]
     assert m["dropped"] == m["dropped_nonfinite"] + m["dropped_beyond_bound"] > 0
     with pytest.raises(DatasetError, match=r"16 trajectories cannot be had.*would work: "
-                                           r"--steps \d+.*--trajectories \d+"):
+                                           r"--steps \d+") as info:
         collect(cart, 16, 40, seed=0, progress=False)
+    # only checked suggestions: fewer trajectories cannot help (the try cap scales with
+    # them), and the suggested horizon works, with the training horizon it needs
+    import re
+
+    from wncs_apps.training.presets import preset as train_preset
+
+    msg = str(info.value)
+    assert "--trajectories" not in msg
+    steps = int(re.search(r"--steps (\d+)", msg).group(1))
+    assert collect(cart, 16, steps, seed=0, progress=False).states.shape == (16, steps + 1, 4)
+    horizon = train_preset("quick", "cartpole").horizon
+    assert (f"wncs train --horizon {steps}" in msg) == (steps < horizon)
 
 
 def test_a_hopeless_request_fails_after_one_batch() -> None:

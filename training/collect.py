@@ -181,22 +181,30 @@ def _first_exit(x: np.ndarray, target: np.ndarray, bound: np.ndarray) -> np.ndar
 
 def _what_would_work(plant: Plant, config: CollectConfig, exits: np.ndarray,
                      n_finite: int) -> str:
-    """Concrete settings under which ``config`` would succeed, from the exit steps seen."""
+    """Settings under which ``config`` would succeed, each checked against the exit steps
+    seen: a shorter ``--steps`` only where enough rollouts survived that long (with the
+    ``wncs train --horizon`` it then needs, when shorter than the quick training preset's
+    horizon), ``--preset paper`` only where enough rollouts stayed finite. Fewer
+    ``--trajectories`` is never offered: the try cap scales with them, so a survival rate
+    below 1 / ``max_attempts_factor`` fails at every count."""
+    from wncs_apps.training.presets import preset as train_preset
+
     want, cap = config.n_trajectories, config.max_attempts_factor * config.n_trajectories
     need = min(1.0, 1.5 * want / cap)  # survival rate that reaches N with a margin
+    horizon = train_preset("quick", plant.name).horizon  # wncs train's default needs T >= this
     options = []
     horizons = [t for t in range(1, config.n_steps) if np.mean(exits > t) >= need]
     if horizons:
-        options.append(f"--steps {horizons[-1]} (about {np.mean(exits > horizons[-1]):.0%} "
-                       f"survive that long)")
-    rate = float(np.mean(exits > config.n_steps))
-    feasible = int(rate * cap / 1.5)
-    if feasible >= 1:
-        options.append(f"--trajectories {feasible}")
+        t = horizons[-1]
+        train = "" if t >= horizon else f", then wncs train --horizon {t} (the quick preset's {horizon} needs " \
+                                        f"{horizon} steps)"
+        options.append(f"--steps {t} (about {np.mean(exits > t):.0%} survive that long{train})")
     if math.isfinite(config.divergence_factor) and n_finite >= need * exits.size:
         options.append("--preset paper (keeps every finite rollout)")
     return ", or ".join(options) if options else (
-        "declare a smaller initial_state box or a wider divergence_bound for the plant")
+        "declare a smaller initial_state box or a wider divergence_bound for the plant "
+        f"(fewer --trajectories cannot help: {config.max_attempts_factor} tries per trajectory "
+        f"need more than 1 in {config.max_attempts_factor} to survive)")
 
 
 def collect_with_config(plant: Plant, config: CollectConfig,
@@ -212,7 +220,7 @@ def collect_with_config(plant: Plant, config: CollectConfig,
 
     Raises:
         DatasetError: N cannot be reached under the drop rule; the message says what
-            would work (fewer steps, fewer trajectories, or the paper preset).
+            would work (fewer steps, with the training horizon they need, or the paper preset).
     """
     from wncs_mj.progress import progress as tqdm
 
