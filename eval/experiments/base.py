@@ -581,6 +581,7 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
         hit = _cached(path, key, cache, cfg, require)
         if hit is not None:
             results[key] = hit
+            _drop_blocks(path)  # left by a run stopped between storing the entry and this
         else:
             todo[key] = cfg
     if todo:
