@@ -258,22 +258,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationConfig, dict[str, str]]:
-    """``prepare_evaluation`` of ``config``; where it fails with several methods, each
-    method is tried alone and the ones that fail are dropped, each said in one line
-    (stderr), so one method's failure (a missing checkpoint, an unstabilisable oracle)
-    does not take the others' results with it. Every method draws its own streams, so
+    """``prepare_evaluation`` of ``config``; where a method proves impossible on the plant
+    (``NotStabilisableError``: an oracle LQR on unactuated joints, a latent pair without a
+    stabilising gain) with several methods, each method is tried alone and the ones that
+    fail are dropped, each said in one line (stderr), so one method's failure does not
+    take the others' results with it (input errors, such as a missing checkpoint, still
+    refuse the whole run before work). Every method draws its own streams, so
     the others' results are those of the full run.
 
     Returns (setup, the config of the methods run, method -> error message of those dropped).
 
     Raises:
-        WncsError: the failure is not one method's (every method, or the run itself, fails).
+        WncsError: any other failure, or every method is impossible.
     """
-    from wncs_mj.errors import WncsError
+    from wncs_mj.errors import NotStabilisableError
 
     try:
         return prepare_evaluation(config, plant=plant), config, {}
-    except WncsError as exc:
+    except NotStabilisableError as exc:
         if len(config.methods) < 2:
             raise
         first = exc
@@ -281,7 +283,7 @@ def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationC
     for m in config.methods:
         try:
             prepare_evaluation(dataclasses.replace(config, methods=(m,), sims=1, steps=1), plant=plant)
-        except WncsError as exc:
+        except NotStabilisableError as exc:
             failed[m] = str(exc)
     ok = tuple(m for m in config.methods if m not in failed)
     if not failed or not ok:

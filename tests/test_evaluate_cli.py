@@ -151,25 +151,27 @@ def test_unfinished_checkpoint_is_said_and_recorded(tmp_path: Path, capsys: pyte
     assert doc["unfinished_checkpoints"]["proposed"]["checkpoint"] == str(ck / "proposed")
 
 
-def test_one_methods_failure_keeps_the_others_results(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import shutil
+def test_one_methods_failure_keeps_the_others_results(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from wncs_mj.errors import NotStabilisableError
 
-    from wncs_mj import CHECKPOINTS_DIR
-
-    ck = tmp_path / "CK"
-    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkuc", ck / "proposed")   # the wrong kind
-    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkac", ck / "dkac")
     out, ref = tmp_path / "run.json", tmp_path / "ref.json"
-    small = ["--plant", "cartpole", "--sims", "2", "--steps", "8", "--no-progress", "--checkpoints", str(ck)]
-    rc = main(["evaluate", *small, "--methods", "proposed,oracle,dkac", "--json", str(out)])
+    small = ["--plant", "cartpole", "--sims", "2", "--steps", "8", "--no-progress"]
+    assert main(["evaluate", *small, "--methods", "dkac", "--json", str(ref)]) == 0
+
+    def impossible(*a: object, **k: object) -> None:
+        raise NotStabilisableError("dlqr failed on the oracle's linearisation: no actuator reaches joint(s) x")
+
+    monkeypatch.setattr("wncs_mj.control.oracle.lqr_gain", impossible)
+    capsys.readouterr()
+    rc = main(["evaluate", *small, "--methods", "oracle,dkac", "--json", str(out)])
     captured = capsys.readouterr()
     assert rc == 1
-    assert "proposed: not evaluated: checkpoint" in captured.err and "1 of 3 methods not evaluated" in captured.err
-    assert "oracle" in captured.out and "dkac" in captured.out
+    assert "oracle: not evaluated: dlqr failed" in captured.err and "1 of 2 methods not evaluated" in captured.err
+    assert "dkac" in captured.out
     doc = json.loads(out.read_text())
-    assert set(doc["methods"]) == {"oracle", "dkac"} and "holds a 'dkuc' model" in doc["failed_methods"]["proposed"]
-    assert main(["evaluate", *small, "--methods", "oracle,dkac", "--json", str(ref)]) == 0
-    assert json.loads(ref.read_text())["methods"] == doc["methods"]     # the others' results unchanged
+    assert set(doc["methods"]) == {"dkac"} and "no actuator reaches" in doc["failed_methods"]["oracle"]
+    assert json.loads(ref.read_text())["methods"] == doc["methods"]     # the other's results unchanged
 
 
 def test_unactuated_joints_are_named_where_the_oracle_cannot_stabilise(tmp_path: Path,
