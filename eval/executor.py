@@ -265,12 +265,14 @@ class _InitTimeout(Exception):
 
 
 def _bounded_init(ray: Any, kw: dict[str, Any], address: str | None, timeout_s: float) -> None:
-    """``ray.init(**kw)`` within ``timeout_s`` (SIGALRM in the main thread; SIGTERM stops
-    it too), every failure one ConfigError naming the address and the way out."""
+    """``ray.init(**kw)``, joining ``address`` within ``timeout_s`` (SIGALRM in the main
+    thread; SIGTERM stops it too), every failure one ConfigError naming the address and
+    the way out."""
     import signal
     import threading
 
-    main = threading.current_thread() is threading.main_thread()
+    # a cluster is joined within the timeout; starting Ray here takes what it takes
+    main = threading.current_thread() is threading.main_thread() and address is not None
     where = f"--address {address!r}" if address is not None else "--executor ray (a Ray started here)"
 
     def expire(signum: int, frame: Any) -> None:
