@@ -114,3 +114,78 @@ def test_record_writes_a_rerun_file(tmp_path: Path) -> None:
 def test_record_path_must_be_rrd(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--record", str(tmp_path / "x.txt")])
     assert rc == 2 and ".rrd" in capsys.readouterr().err
+
+
+def test_checkpoint_of_another_kind_is_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "CK"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "dkuc", ck / "proposed")
+    out = tmp_path / "run.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "proposed", "--checkpoints", str(ck),
+               "--sims", "2", "--steps", "5", "--no-progress", "--json", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "holds a 'dkuc' model, not 'proposed'" in err and not out.exists()
+
+
+def test_unfinished_checkpoint_is_said_and_recorded(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    ck = tmp_path / "CK"
+    shutil.copytree(CHECKPOINTS_DIR / "cartpole" / "proposed", ck / "proposed")
+    meta = json.loads((ck / "proposed" / "meta.json").read_text())
+    meta["finished"] = False
+    (ck / "proposed" / "meta.json").write_text(json.dumps(meta))
+    out = tmp_path / "run.json"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "proposed", "--checkpoints", str(ck),
+               "--sims", "2", "--steps", "5", "--no-progress", "--json", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert "proposed: checkpoint" in err and "is unfinished (finished: false" in err
+    doc = json.loads(out.read_text())
+    assert doc["unfinished_checkpoints"]["proposed"]["checkpoint"] == str(ck / "proposed")
+
+
+def test_one_methods_failure_keeps_the_others_results(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from wncs_mj.errors import NotStabilisableError
+
+    out, ref = tmp_path / "run.json", tmp_path / "ref.json"
+    small = ["--plant", "cartpole", "--sims", "2", "--steps", "8", "--no-progress"]
+    assert main(["evaluate", *small, "--methods", "dkac", "--json", str(ref)]) == 0
+
+    def impossible(*a: object, **k: object) -> None:
+        raise NotStabilisableError("dlqr failed on the oracle's linearisation: no actuator reaches joint(s) x")
+
+    monkeypatch.setattr("wncs_mj.control.oracle.lqr_gain", impossible)
+    capsys.readouterr()
+    rc = main(["evaluate", *small, "--methods", "oracle,dkac", "--json", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "oracle: not evaluated: dlqr failed" in captured.err and "1 of 2 methods not evaluated" in captured.err
+    assert "dkac" in captured.out
+    doc = json.loads(out.read_text())
+    assert set(doc["methods"]) == {"dkac"} and "no actuator reaches" in doc["failed_methods"]["oracle"]
+    assert json.loads(ref.read_text())["methods"] == doc["methods"]     # the other's results unchanged
+
+
+def test_unactuated_joints_are_named_where_the_oracle_cannot_stabilise(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    xml = tmp_path / "reacher.xml"
+    xml.write_text("""<mujoco model="reacher"><option timestep="0.01" gravity="0 0 0"/><worldbody>
+      <body name="arm" pos="0 0 0.1"><joint name="joint0" type="hinge" axis="0 0 1" damping="1"/>
+      <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1"/></body>
+      <body name="target" pos="0.1 0.1 0.1">
+      <joint name="target_x" type="slide" axis="1 0 0" limited="true" range="-0.27 0.27"/>
+      <joint name="target_y" type="slide" axis="0 1 0" limited="true" range="-0.27 0.27"/>
+      <geom type="sphere" size="0.01" mass="0.01" contype="0" conaffinity="0"/></body></worldbody>
+      <actuator><motor name="m0" joint="joint0" ctrllimited="true" ctrlrange="-1 1"/></actuator></mujoco>""")
+    rc = main(["evaluate", "--plant", str(xml), "--methods", "oracle", "--sims", "2", "--steps", "5", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "no actuator reaches joint(s) target_x, target_y of plant 'reacher'" in err

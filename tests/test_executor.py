@@ -165,3 +165,172 @@ def test_seed_section_verdicts_use_the_intervals() -> None:
     close = "\n".join(seed_section({"total_cost": [res(0, 1.0, 1.05), res(1, 1.3, 0.95), res(2, 0.9, 1.2)]}))
     assert "do not separate them" in close
     assert seed_section({"total_cost": [res(0, 1.0, 2.0)]}) == []
+
+
+# ------------------------------------------------- interrupted sweeps resume per block (issue 18)
+
+RESUME_GRID = {"plant": "cartpole", "methods": ["oracle"], "kappa": [3.0, 10.0], "sims": 4, "steps": 10}
+RESUME_BLOCKS = 8
+"""2 points x 1 method x 4 simulations in blocks of 1."""
+
+_SLOW_CHILD = """
+import sys, time
+import wncs_apps.eval.executor as ex
+run = ex.run_block
+def slow(block):
+    time.sleep(0.4)
+    return run(block)
+ex.run_block = slow
+from wncs_mj.cli import main
+sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--block-sims", "1", "--no-progress"]))
+"""
+
+
+def _block_files(out: Path) -> list[Path]:
+    return sorted((out / "_evaluations").glob("*.blocks/*.pkl"))
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGKILL"])
+def test_interrupted_sweep_keeps_finished_blocks_and_resumes(tmp_path: Path, signum: str) -> None:
+    import signal
+    import subprocess
+    import time
+
+    grid_file = tmp_path / "grid.json"
+    grid_file.write_text(json.dumps(RESUME_GRID))
+    ref_rows, _ = sweep(RESUME_GRID, tmp_path / "ref", block_sims=1, progress=False)
+    out = tmp_path / "run"
+    child = subprocess.Popen([sys.executable, "-c", _SLOW_CHILD, str(grid_file), str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while len(_block_files(out)) < 2:
+            assert child.poll() is None, f"the sweep ended before it was interrupted: {child.communicate()}"
+            assert time.monotonic() < deadline, "no block landed in time"
+            time.sleep(0.02)
+        child.send_signal(getattr(signal, signum))
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    if signum == "SIGINT":
+        assert child.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    else:
+        assert child.returncode == -signal.SIGKILL
+    kept = len(_block_files(out))
+    assert 2 <= kept < RESUME_BLOCKS, kept
+    assert not (out / "results.csv").exists()
+    cache = base.EvaluationCache.under(out)
+    rows, loaded = sweep(RESUME_GRID, out, block_sims=1, progress=False, cache=cache)
+    assert loaded == 0
+    assert (cache.blocks_loaded, cache.blocks_run) == (kept, RESUME_BLOCKS - kept)
+    assert (out / "results.csv").read_bytes() == (tmp_path / "ref" / "results.csv").read_bytes()
+    assert _block_files(out) == [] and not list((out / "_evaluations").glob("*.blocks"))
+
+
+def test_second_sweep_into_one_folder_refuses_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from wncs_mj.atomic import exclusive_lock
+    import os
+
+    grid_file = tmp_path / "grid.json"
+    grid_file.write_text(json.dumps({**RESUME_GRID, "sims": 1}))
+    out = tmp_path / "run"
+    out.mkdir()
+    with exclusive_lock(out / ".sweep.lock", "first sweep"):
+        rc = main(["sweep", str(grid_file), "--out", str(out), "--no-progress"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert "another wncs sweep is writing there" in err and f"pid {os.getpid()}" in err
+        assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]
+    assert not (out / ".sweep.lock").exists()
+
+
+# ------------------------------------------------------------ Ray failures bounded (issue 18)
+
+
+def _hanging_ray(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A ``ray`` whose init never returns (sleeps, as a retry loop would)."""
+    import time
+    import types
+
+    fake = types.SimpleNamespace(is_initialized=lambda: False, shutdown=lambda: None,
+                                 init=lambda **kw: time.sleep(120))
+    monkeypatch.setitem(sys.modules, "ray", fake)
+
+
+@pytest.mark.parametrize("address, says", [
+    ("127.0.0.1:1", "no Ray cluster answered within 2 s"),
+    ("foo", "accepted are auto, HOST:PORT"),
+    ("http://h:1", "accepted are auto, HOST:PORT"),
+    ("h:70000", "accepted are auto, HOST:PORT"),
+])
+def test_every_address_form_is_refused_in_one_line_or_accepted(address: str, says: str) -> None:
+    import time
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=says) as info:
+        make_executor("ray", address, connect_timeout_s=2.0)
+    assert "\n" not in str(info.value) and time.monotonic() - t0 < 10
+    assert repr(address) in str(info.value)
+
+
+def test_ray_init_is_bounded_by_the_connect_timeout(monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    _hanging_ray(monkeypatch)
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"--address 'auto': Ray did not connect within 1 s.*--connect-timeout"):
+        make_executor("ray", "auto", connect_timeout_s=1.0)
+    assert time.monotonic() - t0 < 5
+    with pytest.raises(ConfigError, match="--connect-timeout=0"):
+        make_executor("ray", "auto", connect_timeout_s=0)
+
+
+def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import time
+
+    code = ("import sys, time, types\n"
+            "sys.modules['ray'] = types.SimpleNamespace(is_initialized=lambda: False, shutdown=lambda: None,\n"
+            "    init=lambda **kw: (print('connecting', flush=True), time.sleep(120)))\n"
+            "from wncs_mj.cli import main\n"
+            f"sys.exit(main(['sweep', {str(tmp_path / 'g.json')!r}, '--out', {str(tmp_path / 'o')!r},\n"
+            "                '--executor', 'ray', '--address', 'auto', '--connect-timeout', '100']))\n")
+    (tmp_path / "g.json").write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "sims": 1, "steps": 2}))
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "connecting"
+        t0 = time.monotonic()
+        child.send_signal(signal.SIGTERM)
+        _, err = child.communicate(timeout=30)
+        assert time.monotonic() - t0 < 30 and child.returncode == 130 and "interrupted" in err, err
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+
+
+def test_a_huge_grid_is_refused_with_its_estimate_before_any_config(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from wncs_apps.eval import sweep as sweep_mod
+
+    def boom(*a: object, **k: object) -> None:
+        raise AssertionError("configs were built")
+
+    monkeypatch.setattr(sweep_mod, "expand_grid", boom)
+    grid = tmp_path / "g.json"
+    grid.write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "kappa": list(range(1000)),
+                                "snr_db": list(range(1000)), "sims": 2, "steps": 10}))
+    assert main(["sweep", str(grid), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "1,000,000 point x seed run(s)" in err and "2e+07 sim-steps" in err
+    assert "--yes" in err and not (tmp_path / "o").exists()
+    assert sweep_mod.estimate_grid({"plant": "cartpole", "sims": [1000, 10], "steps": 100000,
+                                    "methods": ["oracle", "proposed"], "kappa": [1.0, 2.0]}, 100) == \
+        (400, 2 * 1010 * 100000 * 100 * 2, 1000 * 100000, 2)
+    monkeypatch.undo()
+    with pytest.raises(ConfigError, match="more than the"):
+        sweep_mod._check_memory(expand_grid({"plant": "cartpole", "methods": ["oracle"], "sims": 10**6,
+                                             "steps": 10**6}), None)

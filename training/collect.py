@@ -181,22 +181,30 @@ def _first_exit(x: np.ndarray, target: np.ndarray, bound: np.ndarray) -> np.ndar
 
 def _what_would_work(plant: Plant, config: CollectConfig, exits: np.ndarray,
                      n_finite: int) -> str:
-    """Concrete settings under which ``config`` would succeed, from the exit steps seen."""
+    """Settings under which ``config`` would succeed, each checked against the exit steps
+    seen: a shorter ``--steps`` only where enough rollouts survived that long (with the
+    ``wncs train --horizon`` it then needs, when shorter than the quick training preset's
+    horizon), ``--preset paper`` only where enough rollouts stayed finite. Fewer
+    ``--trajectories`` is never offered: the try cap scales with them, so a survival rate
+    below 1 / ``max_attempts_factor`` fails at every count."""
+    from wncs_apps.training.presets import preset as train_preset
+
     want, cap = config.n_trajectories, config.max_attempts_factor * config.n_trajectories
     need = min(1.0, 1.5 * want / cap)  # survival rate that reaches N with a margin
+    horizon = train_preset("quick", plant.name).horizon  # wncs train's default needs T >= this
     options = []
     horizons = [t for t in range(1, config.n_steps) if np.mean(exits > t) >= need]
     if horizons:
-        options.append(f"--steps {horizons[-1]} (about {np.mean(exits > horizons[-1]):.0%} "
-                       f"survive that long)")
-    rate = float(np.mean(exits > config.n_steps))
-    feasible = int(rate * cap / 1.5)
-    if feasible >= 1:
-        options.append(f"--trajectories {feasible}")
+        t = horizons[-1]
+        train = "" if t >= horizon else f", then wncs train --horizon {t} (the quick preset's {horizon} needs " \
+                                        f"{horizon} steps)"
+        options.append(f"--steps {t} (about {np.mean(exits > t):.0%} survive that long{train})")
     if math.isfinite(config.divergence_factor) and n_finite >= need * exits.size:
         options.append("--preset paper (keeps every finite rollout)")
     return ", or ".join(options) if options else (
-        "declare a smaller initial_state box or a wider divergence_bound for the plant")
+        "declare a smaller initial_state box or a wider divergence_bound for the plant "
+        f"(fewer --trajectories cannot help: {config.max_attempts_factor} tries per trajectory "
+        f"need more than 1 in {config.max_attempts_factor} to survive)")
 
 
 def collect_with_config(plant: Plant, config: CollectConfig,
@@ -212,7 +220,7 @@ def collect_with_config(plant: Plant, config: CollectConfig,
 
     Raises:
         DatasetError: N cannot be reached under the drop rule; the message says what
-            would work (fewer steps, fewer trajectories, or the paper preset).
+            would work (fewer steps, with the training horizon they need, or the paper preset).
     """
     from wncs_mj.progress import progress as tqdm
 
@@ -389,10 +397,14 @@ def load_dataset(path: str | os.PathLike[str], plant: Plant | None = None) -> Da
                            f"{actions.shape}: accepted (N, T+1, D) and (N, T, D')")
     if plant is not None:
         if meta.get("plant_sha256") != plant.file_sha256:
+            from wncs_mj.plants.spec import identity_difference
+
+            what = identity_difference(meta, plant) if meta.get("plant") == plant.name else ""
             raise DatasetError(
                 f"dataset {str(path)!r} was collected on {meta.get('plant')!r} "
                 f"(sha256 {str(meta.get('plant_sha256'))[:12]}), not on {plant.name!r} "
-                f"(sha256 {plant.file_sha256[:12]}): accepted data of this plant file")
+                f"(sha256 {plant.file_sha256[:12]})" + (f": differs in {what}" if what else "")
+                + ": accepted data of this plant file")
         if states.shape[2] != plant.state_dim or actions.shape[2] != plant.control_dim:
             raise DatasetError(f"dataset {str(path)!r}: dimensions {states.shape[2]}/"
                                f"{actions.shape[2]}: accepted {plant.state_dim}/"
