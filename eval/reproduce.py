@@ -57,7 +57,7 @@ LOCK_FILE = ".reproduce.lock"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``wncs reproduce``."""
-    parser.add_argument("--preset", default="quick", metavar="NAME",
+    parser.add_argument("--preset", default="quick", metavar="{" + ",".join(PRESET_NAMES) + "}",
                         help="sizes: quick (default; 4.3 min measured on 2 cores) or paper (100 sims "
                              "x 1000 steps, 1e5 error samples; 7.2 min measured); tiny is for tests")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR",

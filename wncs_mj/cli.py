@@ -45,13 +45,35 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_of(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word that is not an option (None when
+    there is none, e.g. ``wncs --help``). The top-level parser has no option taking a
+    value, so the first non-option word is the command."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word
+    return None
+
+
+def build_parser(only: str | None | tuple[()] = ()) -> argparse.ArgumentParser:
+    """The ``wncs`` parser.
+
+    Args:
+        only: import and register the arguments of this command alone (the others are
+            listed by name and help; their modules, and torch, MuJoCo, python-control ...
+            behind them, are not imported); None: no command's module; the default
+            ``()``: every command's (for tests that read every command's help).
+    """
     parser = argparse.ArgumentParser(prog="wncs", description=DESCRIPTION,
                                      formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         cmd = sub.add_parser(name, help=help_text, description=help_text,
                              formatter_class=HelpFormatter)
+        if only != () and name != only:
+            continue
         module = importlib.import_module(module_name)
         module.add_arguments(cmd)
         options = {o for a in cmd._actions for o in a.option_strings}
@@ -65,7 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from wncs_mj.errors import WncsError
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = _command_of(argv)
+    # Only the named command's module is imported: ``wncs --help`` and ``wncs plants``
+    # stay clear of torch, python-control and the other heavy imports.
+    args = build_parser(only=command if command in COMMANDS else None).parse_args(argv)
     try:
         if getattr(args, "plant", None) is not None:
             from wncs_mj.plants import use_spec

@@ -31,10 +31,8 @@ _ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
 _FIELD = re.compile(r"^(\w+):\s*(.*)$")
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """Each field's documentation from ``cls``'s docstring ``Attributes:`` section, one
-    line (continuation lines joined, literals as plain text, a Sphinx role naming a
-    tuple of strings in ``cls``'s module as its values ``a|b|c``, any other as its name).
+def _raw_field_docs(cls: type) -> dict[str, str]:
+    """Each field's docstring entry as written (continuation lines joined, markup kept).
 
     Raises:
         TypeError: a dataclass field has no entry there.
@@ -59,21 +57,60 @@ def field_docs(cls: type) -> dict[str, str]:
             docs[current] = [m.group(2)]
         elif current is not None:
             docs[current].append(text)
-    module = sys.modules.get(cls.__module__)
-
-    def role(m: re.Match[str]) -> str:
-        # :data:`METHODS` -> its values when it is a tuple of strings, else the short name
-        target = m.group(1)
-        value = getattr(module, target, None) if "." not in target else None
-        if isinstance(value, tuple) and value and all(isinstance(v, str) for v in value):
-            return "|".join(value)
-        return target.rsplit(".", 1)[-1]
-
-    out = {name: _ROLE.sub(role, " ".join(parts)).replace("``", "") for name, parts in docs.items()}
-    missing = [f.name for f in dataclasses.fields(cls) if f.name not in out]
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in docs]
     if missing:
         raise TypeError(f"{cls.__name__}: fields {missing} have no entry in its docstring's Attributes section")
+    return {name: " ".join(parts) for name, parts in docs.items()}
+
+
+def _role_values(cls: type, target: str) -> tuple[str, ...] | None:
+    """The tuple of strings a Sphinx role's ``target`` names in ``cls``'s module, if it is one."""
+    module = sys.modules.get(cls.__module__)
+    value = getattr(module, target, None) if "." not in target else None
+    if isinstance(value, tuple) and value and all(isinstance(v, str) for v in value):
+        return value
+    return None
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's documentation from ``cls``'s docstring ``Attributes:`` section, one
+    line (continuation lines joined, literals as plain text, a Sphinx role naming a
+    tuple of strings in ``cls``'s module as its values ``a|b|c``, any other as its name).
+
+    Raises:
+        TypeError: a dataclass field has no entry there.
+    """
+    def role(m: re.Match[str]) -> str:
+        # :data:`METHODS` -> its values when it is a tuple of strings, else the short name
+        values = _role_values(cls, m.group(1))
+        return "|".join(values) if values else m.group(1).rsplit(".", 1)[-1]
+
+    return {name: _ROLE.sub(role, text).replace("``", "")
+            for name, text in _raw_field_docs(cls).items()}
+
+
+def field_choices(cls: type) -> dict[str, tuple[str, ...]]:
+    """field name -> its accepted values, for each field whose docstring entry names a
+    tuple of strings by a Sphinx role (``one of :data:`ACTUATOR_POLICIES```)."""
+    out: dict[str, tuple[str, ...]] = {}
+    for name, text in _raw_field_docs(cls).items():
+        for m in _ROLE.finditer(text):
+            values = _role_values(cls, m.group(1))
+            if values:
+                out[name] = values
+                break
     return out
+
+
+def _default_phrase(help_text: str, default: Any, shown: str = "%(default)s") -> str:
+    """``help_text`` with its default stated once: unchanged where it already says one
+    (it has the word "default"); a ``None`` default's "None: X" / "None means X" as
+    "default: X" (a command line cannot spell None); else " (default SHOWN)" appended."""
+    if default is None:
+        return re.sub(r"\bNone(?: means|:) ", "default: ", help_text)
+    if re.search(r"\bdefault\b", help_text, flags=re.IGNORECASE):
+        return help_text
+    return f"{help_text} (default {shown})"
 
 
 def _comma_tuple(item: Callable[[str], Any]) -> Callable[[str], tuple[Any, ...]]:
@@ -109,6 +146,7 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
     """
     flags, metavars = dict(flags or {}), dict(metavars or {})
     docs = field_docs(cls)
+    choices = field_choices(cls)
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         flag = flags.get(f.name, "--" + f.name.replace("_", "-"))
@@ -121,7 +159,7 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
         if tp is bool:
             if default:
                 kwargs.update(action=argparse.BooleanOptionalAction, default=True,
-                              help=help_text + " (default %(default)s)")
+                              help=_default_phrase(help_text, default))
             else:
                 kwargs.update(action="store_true", help=help_text)
             parser.add_argument(flag, **kwargs)
@@ -144,11 +182,17 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
         if f.name in required:
             kwargs.update(required=True, help=help_text)
         elif f.name in tell_given:
-            kwargs.update(default=argparse.SUPPRESS, help=help_text + f" (default {default})")
+            kwargs.update(default=argparse.SUPPRESS,
+                          help=_default_phrase(help_text, default, str(default).replace("%", "%%")))
         else:
-            kwargs.update(default=default, help=help_text + " (default %(default)s)")
+            kwargs.update(default=default, help=_default_phrase(help_text, default))
         if f.name in metavars:
             kwargs["metavar"] = metavars[f.name]
+        elif f.name in choices:
+            # the accepted values in the usage, as argparse shows ``choices`` (the config
+            # itself validates them, so a bad one is still its one-line error)
+            listed = "{" + ",".join(choices[f.name]) + "}"
+            kwargs["metavar"] = listed + "[,...]" if typing.get_origin(tp) is tuple else listed
         parser.add_argument(flag, **kwargs)
 
 

@@ -51,8 +51,8 @@ class EvaluationConfig:
         plant: registered plant name or path to an MJCF file.
         methods: controllers to evaluate, each in :data:`METHODS`, no repeats.
         actuator: CA-failure policy, one of :data:`ACTUATOR_POLICIES`.
-        checkpoints: folder holding ``<method>/`` checkpoint folders; ``None`` means
-            ``wncs_mj.CHECKPOINTS_DIR / <plant name>``.
+        checkpoints: folder holding ``<method>/`` checkpoint folders; ``None``: the
+            shipped ``checkpoints/<plant name>/``.
         sims: number of simulations N run in lockstep (>= 1).
         steps: control steps T per simulation (>= 1).
         seed: root seed; simulation i uses ``SeedSequence(seed).spawn(sims)[i]``.

@@ -32,7 +32,6 @@ from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
-from scipy.optimize import least_squares
 
 from wncs_mj.errors import PlantError
 from wncs_mj.plants.spec import side_car_path
@@ -154,6 +153,8 @@ def find_equilibrium(plant: "Plant") -> tuple[np.ndarray, bool]:
         tiny = np.abs(jac).max(axis=0) <= 1e-9 * max(1.0, float(np.abs(jac).max(initial=0.0)))
         jac[:, tiny] = 0.0
         return jac
+
+    from scipy.optimize import least_squares  # here: importing it costs ~1 s (wncs plants)
 
     sol = least_squares(residual, start, bounds=(lo, hi), method="trf", jac=jacobian,
                         xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)
