@@ -42,7 +42,7 @@ from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
 from wncs_mj.atomic import exclusive_lock
-from wncs_mj.progress import progress as progress_bar
+from wncs_mj.progress import progress as progress_bar, start_unit
 from wncs_mj.recording import RunRecorder
 from wncs_mj.validation import check_int, check_output_path
 
@@ -53,6 +53,61 @@ SHARED_RECORDING_SIMS = 2
 """Simulations of the shared-channel recording (of its largest K, smallest C, lyapunov)."""
 LOCK_FILE = ".reproduce.lock"
 """Held (fcntl.flock) in the output folder while a run writes there; removed on exit."""
+
+
+RECORDED_S: dict[str, dict[str, float]] = {
+    "tiny": {"poly_error_vs_real_error": 41.2, "total_cost": 81.6, "consecutive_ca_failure": 40.9,
+             "stat_no_of_a": 49.6, "battery_usage_snr": 65.9, "battery_usage_k": 41.4,
+             "totalcost_k": 6.3, "shared_channel": 32.0},
+}
+"""Measured wall seconds per experiment, per preset, of a fresh run (nothing cached): the
+estimate's fallback where this output folder has no timing of its own."""
+RECORDED_WHERE = "fresh run, commit 86003c5, shared 2-core machine at load average 4 to 7"
+"""Where and how :data:`RECORDED_S` was measured."""
+
+
+def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) -> str:
+    """One line: the expected wall time of running ``configs`` into ``out``, and what it
+    is based on. Per experiment: 0 where a finished, unchanged result will be loaded
+    (unless ``force``); else the time this folder's last run of it took (its
+    ``<name>.result.json``); else :data:`RECORDED_S`. The measured work of an
+    experiment is dominated by per-evaluation set-up (model loading, LQR, error model)
+    as much as by simulation-steps, so whole-experiment timings are what is recorded."""
+    loaded, here, recorded, unknown = [], {}, {}, []
+    for name, cfg in configs.items():
+        module = experiment_module(name)
+        if not force and base.load_finished(module, cfg, out) is not None:
+            loaded.append(name)
+            continue
+        try:
+            elapsed = json.loads(base.result_path(out, name).read_text()).get("elapsed_s")
+        except (OSError, json.JSONDecodeError):
+            elapsed = None
+        if isinstance(elapsed, (int, float)) and elapsed > 0:
+            here[name] = float(elapsed)
+        elif name in RECORDED_S.get(preset_name, {}):
+            recorded[name] = RECORDED_S[preset_name][name]
+        else:
+            unknown.append(name)
+    total = sum(here.values()) + sum(recorded.values())
+    basis = []
+    if loaded:
+        basis.append(f"{len(loaded)} finished, loaded")
+    if here:
+        basis.append(f"{len(here)} timed by the last run in {out}")
+    if recorded:
+        basis.append(f"{len(recorded)} by the recorded {preset_name} run ({RECORDED_WHERE})")
+    if unknown:
+        basis.append(f"{len(unknown)} with no recorded time ({', '.join(unknown)}), not counted")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    cores = os.cpu_count() or 1
+    busy = (f"; load average now {load:.1f} on {cores} cores, so expect longer" if load > cores else "")
+    if not here and not recorded and unknown:
+        return (f"reproduce {preset_name}: no time estimate: no recorded time for "
+                f"{', '.join(unknown)}" + (f" ({len(loaded)} finished, loaded)" if loaded else "") + busy)
+    span = f"{total / 60:.1f} min" if total >= 60 else f"{total:.0f} s"
+    return (f"reproduce {preset_name}: estimate {span} for {len(configs)} experiment(s) "
+            f"({'; '.join(basis)}){busy}")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -231,6 +286,8 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                       progress: bool, executor: Any = None, extra: Sequence[dict[str, Any]] = (),
                       block_sims: int | None = None) -> ReportInputs:
     t0 = time.perf_counter()
+    if progress:
+        print(estimate(preset_name, configs, out, force), file=sys.stderr, flush=True)
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
@@ -286,7 +343,7 @@ def _add_finished_others(preset_name: str, names: Sequence[str], checkpoints: Pa
 def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs, progress: bool,
              force: bool, cache: base.EvaluationCache) -> None:
     for name in bar:
-        bar.set_postfix_str(name)
+        start_unit(bar, name)
         try:
             inputs.results[name] = base.run_experiment(experiment_module(name), configs[name], out,
                                                        progress=progress, force=force, cache=cache)

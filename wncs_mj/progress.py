@@ -3,11 +3,13 @@
 On a terminal (stderr is a tty) :func:`progress` is a tqdm bar placed at its nesting
 depth, so nested bars stay stacked in order and inner ones vanish when done. Otherwise
 (a log file, a pipe, CI) nothing is redrawn: a bar prints one plain line per finished
-unit, indented by its depth, and one line when it closes, e.g.::
+unit, indented by its depth, and one line when it closes; a line inside an outer bar's
+named unit (:func:`start_unit`) carries that name, so every run says what it belongs to::
 
-    reproduce quick: 1/7 poly_error_vs_real_error (12.3 s)
+    reproduce quick: 2/8 experiment total_cost started
       total_cost: 1/6 (4.1 s)
-        double_pendulum_cubic/proposed: 1000/1000 step done (3.9 s)
+        [total_cost] double_pendulum_cubic/proposed: 1000/1000 step done (3.9 s)
+    reproduce quick: 2/8 experiment total_cost (25.0 s)
 
 A bar over many fine-grained units (simulation steps, trajectories: ``fine=True``)
 prints only its closing line there. The call takes tqdm's arguments, so a module swaps
@@ -20,7 +22,7 @@ import sys
 import time
 from typing import Any, Iterable, Iterator, TextIO
 
-__all__ = ["progress", "is_terminal", "LineProgress"]
+__all__ = ["progress", "is_terminal", "start_unit", "LineProgress"]
 
 _open: list[Any] = []
 """Bars open now, outermost first (their depth is their index)."""
@@ -53,6 +55,7 @@ class LineProgress:
         self.disable = disable
         self.file = file
         self.postfix = ""
+        self.unit_name = ""
         self._t0 = time.perf_counter()
         self._closed = False
         self.depth = len(_open)
@@ -61,7 +64,14 @@ class LineProgress:
 
     def _print(self, text: str) -> None:
         out = self.file if self.file is not None else sys.stderr
-        print("  " * self.depth + text, file=out, flush=True)
+        print("  " * self.depth + self._context(text) + text, file=out, flush=True)
+
+    def _context(self, text: str) -> str:
+        """``[unit] `` naming the outer bars' current units (:func:`start_unit`) that
+        ``text`` does not already start with."""
+        names = [bar.unit_name for bar in _open[: self.depth]
+                 if getattr(bar, "unit_name", "") and not text.startswith(bar.unit_name)]
+        return f"[{' / '.join(names)}] " if names else ""
 
     def _count(self) -> str:
         tot = f"/{self.total:g}" if self.total is not None else ""
@@ -138,6 +148,21 @@ class _TerminalProgress:
 
             bar.close = _close  # type: ignore[method-assign]
         return bar
+
+
+def start_unit(bar: Any, name: str) -> None:
+    """Say that ``bar``'s next unit, ``name``, starts: off a terminal one line
+    (``desc: k/total unit name started``) and the name on every line printed inside it; on a
+    terminal the bar's postfix."""
+    if isinstance(bar, LineProgress):
+        bar.unit_name = name
+        bar.postfix = name
+        if not bar.disable:
+            tot = f"/{bar.total:g}" if bar.total is not None else ""
+            unit = f" {bar.unit}" if bar.unit and bar.unit != "it" else ""
+            bar._print(f"{bar.desc}: {bar.n + 1:g}{tot}{unit} {name} started")
+    else:
+        bar.set_postfix_str(name)
 
 
 def progress(iterable: Iterable[Any] | None = None, *, total: float | None = None,

@@ -513,9 +513,8 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
     Equal settings are run once. Returns one summary per entry, in order. ``require``:
     as :func:`evaluate`.
     """
-    from tqdm.auto import tqdm
-
     from wncs_apps.eval.executor import LocalExecutor, split_blocks
+    from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
     from wncs_mj.loop import merge_results
 
     cfgs = [EvaluationConfig(**s) for s in settings_list]
@@ -539,7 +538,7 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
         executor = cache.executor if cache.executor is not None else LocalExecutor()
         bar = tqdm(total=sum(b.sims * b.config.steps for _, b in blocks), unit="sim-step",
                    desc=f"closed loop ({executor.name}, {len(blocks)} blocks)", disable=not progress,
-                   leave=False, dynamic_ncols=True)
+                   leave=False, dynamic_ncols=True, fine=True)
         try:
             done = executor.run([b for _, b in blocks],
                                 on_done=lambda i, b: bar.update(b.sims * b.config.steps))

@@ -119,9 +119,8 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
     """Every scenario's summary (:meth:`MultiLoopResult.summary`), cached under
     ``cache.folder`` by the scenario's settings and the checkpoints it reads; the
     uncached ones go to ``cache.executor`` (None: this process) as whole scenarios."""
-    from tqdm.auto import tqdm
-
     from wncs_apps.eval.executor import LocalExecutor, ScenarioBlock
+    from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
 
     keys, paths = [], []
     for cfg in configs:
@@ -150,7 +149,7 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
         per_round = max(1, 2 * int(getattr(executor, "workers", 1)))
         bar = tqdm(total=sum(b.sims * b.steps for _, b in blocks), unit="loop-step",
                    desc=f"{NAME} ({executor.name}, {len(blocks)} scenarios)", disable=not progress,
-                   leave=False, dynamic_ncols=True)
+                   leave=False, dynamic_ncols=True, fine=True)
         try:
             for at in range(0, len(blocks), per_round):
                 chunk = blocks[at:at + per_round]
