@@ -238,6 +238,11 @@ def run(args: argparse.Namespace) -> int:
           f"actuator {config.actuator}, SC/CA power {result.links.sc_power_w:.3g} W"
           + (", perfect comms" if config.perfect_comms else ""))
     print(format_table(result.metrics))
+    from wncs_mj.notices import all_diverged_notice
+
+    for line in all_diverged_notice([{"plant": plant.name, "method": m, **v}
+                                     for m, v in result.metrics.items()], config.clip):
+        print(line, file=sys.stderr)
     walls = ", ".join(f"{m} {s:.1f} s" for m, s in result.wall_s.items())
     return _finish(args, walls)
 

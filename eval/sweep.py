@@ -226,4 +226,9 @@ def run(args: argparse.Namespace) -> int:
             executor.close()
     print(f"{len(configs)} point x seed runs ({finished} loaded from a previous run), {len(rows)} rows: "
           f"{Path(args.out) / CSV_NAME}; manifest {Path(args.out) / MANIFEST_NAME}", file=sys.stdout)
+    from wncs_mj.notices import all_diverged_notice
+
+    clips = {getattr(c, "clip", None) for c in configs}
+    for line in all_diverged_notice(rows, clips.pop() if len(clips) == 1 else None):
+        print(line, file=sys.stderr)
     return 0

@@ -52,3 +52,17 @@ def test_reproduce_prints_its_estimate_first_and_names_the_experiment_as_it_star
                  "--no-recording"]) == 0
     again = capsys.readouterr().err.splitlines()
     assert again[0].startswith("reproduce tiny: estimate 0 s") and "1 finished, loaded" in again[0]
+
+
+def test_a_plant_that_diverged_everywhere_gets_one_line_naming_the_way_out() -> None:
+    from wncs_mj.notices import all_diverged_notice
+
+    rows = [{"plant": "double_pendulum_cubic", "method": m, "stabilised_fraction": 0.0}
+            for m in ("proposed", "dkac") for _ in range(8)]
+    rows += [{"plant": "cartpole", "method": "proposed", "stabilised_fraction": 0.5},
+             {"plant": "cartpole", "method": "dkac", "stabilised_fraction": 0.0}]
+    lines = all_diverged_notice(rows, "range")
+    assert len(lines) == 1 and "double_pendulum_cubic" in lines[0] and "16 run(s)" in lines[0]
+    assert "--clip monotone" in lines[0]
+    assert "--clip" not in all_diverged_notice(rows, "monotone")[0]
+    assert all_diverged_notice(rows[-2:], "range") == []
