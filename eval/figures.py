@@ -201,6 +201,31 @@ def note(ax: Axes, text: str, loc: str = "lower right", fontsize: float = 7.0) -
             bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.7", alpha=0.9))
 
 
+PAPER_STYLE: dict[str, Any] = dict(marker="_", ms=16, mew=2.2, color="k", ls="none", zorder=5)
+"""How a value the paper prints is drawn: a black bar across the series' position."""
+
+
+def paper_marks(ax: Axes, points: Sequence[tuple[float, float]], label: str = "paper's value") -> None:
+    """Draw the paper's printed values ``points`` ((x, value) pairs) on ``ax``, one
+    legend entry for all; nothing when ``points`` is empty."""
+    if points:
+        xs, ys = zip(*points)
+        ax.plot(xs, ys, label=label, **PAPER_STYLE)
+
+
+def all_diverged_note(ax: Axes, where: Sequence[str], loc: str = "upper right") -> None:
+    """One note naming the x positions (``where``) at which every simulation of every
+    series diverged: the values drawn there are the cost of divergence."""
+    if where:
+        note(ax, "every simulation diverged at: " + ", ".join(where)
+             + "\n(the values there are what divergence costs)", loc=loc)
+
+
+def short_plant(name: str) -> str:
+    """A tick-sized plant name: ``double_pendulum_cubic`` -> ``cubic``, ``cartpole`` as is."""
+    return name.removeprefix("double_pendulum_")
+
+
 def figure(ncols: int, nrows: int = 1, width: float = 4.0, height: float = 3.4,
            **kw: Any) -> tuple["plt.Figure", np.ndarray]:
     """A constrained-layout figure of ``nrows x ncols`` panels; axes as a flat array."""
@@ -252,4 +277,4 @@ def redraw(out_dir: Path, names: Iterable[str] | None = None) -> list[Path]:
 __all__ = ["PERCENTILES", "SPREAD_NOTE", "STABILISED_TITLE", "MARKERS", "COINCIDE_REL",
            "percentiles", "percentile_columns", "pcols", "offsets", "coincidence", "label",
            "band", "whiskers", "stabilised_panel", "note", "figure", "config_from_dict",
-           "redraw"]
+           "redraw", "PAPER_STYLE", "paper_marks", "all_diverged_note", "short_plant"]

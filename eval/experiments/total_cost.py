@@ -346,6 +346,11 @@ def _is_reference(method: str) -> bool:
     return name.endswith("_perfect_comms") or name in REFERENCE_METHODS
 
 
+def _all_diverged(rows: list[base.Row]) -> bool:
+    """Whether there are rows and no simulation of any of them stabilised."""
+    return bool(rows) and all(float(r["stabilised_fraction"]) == 0 for r in rows)
+
+
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
     """Every figure of this experiment from its stored tables (no closed loop runs)."""
     return {NAME: _figure(tables[NAME], config)}
@@ -372,7 +377,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
                 cats.append(c)
             if c[0] == p and m not in methods:
                 methods.append(m)
-    ticks = [p + (f"\n@{v}" if v else "") for p, v in cats]
+    ticks = [F.short_plant(p) + ("\n" + v.replace("-", "\n") if v else "") for p, v in cats]
     compared = [m for m in methods if not _is_reference(m)]
     refs = [m for m in methods if _is_reference(m)]
     colour = {m: f"C{j}" for j, m in enumerate(methods)}
@@ -380,8 +385,15 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     fig, axes = F.figure(2, 2, width=max(5.6, 1.5 * len(cats)), height=3.6)
     xs = np.arange(len(cats), dtype=float)
 
+    from wncs_apps.eval.paper_numbers import paper_numbers_for
+
+    paper = {p.key: p.value for p in paper_numbers_for(NAME)}
+
     def draw(ax: Any, group: list[str], key: str, spread: str | None, hollow: bool = False) -> None:
         offs = F.offsets(len(group), 0.6 if len(group) > 1 else 0.0)
+        # the paper's printed value of (plant, method, key), at the plant's default setting
+        F.paper_marks(ax, [(i + offs[j], paper[f"{c[0]}/{m}/{key}"]) for j, m in enumerate(group)
+                           for i, c in enumerate(cats) if not c[1] and f"{c[0]}/{m}/{key}" in paper])
         for j, m in enumerate(group):
             pts = [(i, r) for i, c in enumerate(cats) for r in rows if split(r) == (c, m)]
             if not pts:
@@ -403,23 +415,28 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
 
     lam_txt = "(1/T)(sum J_t + lambda sum a_t), J on the belief"
     draw(axes[0], compared, "total_cost", "total_cost")
-    F.label(axes[0], "plant @ setting", "total cost (-, log)", "(a) paper's total cost, compared methods")
+    F.label(axes[0], "plant, setting", "total cost (-, log)", "(a) paper's total cost, compared methods")
     if compared:
-        axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="best")
+        axes[0].legend(fontsize=7, title=lam_txt, title_fontsize=6.5, loc="upper left",
+                       bbox_to_anchor=(1.0, 1.0))
+    F.all_diverged_note(axes[0], [t.replace("\n", " ") for t, c in zip(ticks, cats)
+                                  if _all_diverged([r for r in rows if split(r)[0] == c
+                                                    and split(r)[1] in compared])],
+                        loc="lower right")
     draw(axes[1], refs, "total_cost", "total_cost")
-    F.label(axes[1], "plant @ setting", "total cost (-, log)",
+    F.label(axes[1], "plant, setting", "total cost (-, log)",
             "(b) our references, own axis\n(perfect comms sends every step: lambda sum a_t / T = lambda)")
     if refs:
-        axes[1].legend(fontsize=7, loc="best")
+        axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     draw(axes[2], methods, "true_cost", None)
     draw(axes[2], methods, "control_cost", None, hollow=True)
-    F.label(axes[2], "plant @ setting", "time-averaged control cost (-, log)",
+    F.label(axes[2], "plant, setting", "time-averaged control cost (-, log)",
             "(c) (1/T) sum J_t: filled on the true state x_t,\nhollow on the belief (the paper's J); mean")
-    axes[2].legend(fontsize=6.5, ncols=2, loc="best")
+    axes[2].legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     F.stabilised_panel(axes[3], xs, {m: [next((float(r["stabilised_fraction"]) for r in rows
                                                if split(r) == (c, m)), np.nan)
                                          for c in cats] for m in methods},
-                       "plant @ setting", categorical=ticks)
+                       "plant, setting", categorical=ticks)
     axes[3].set_title("(d) " + F.STABILISED_TITLE + ", colours as in (c)", fontsize=9)
     fig.suptitle(f"total cost, {config.sims} sims x {config.steps} steps, V = {config.V:g}; "
                  f"{F.SPREAD_NOTE}", fontsize=9)
