@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -335,7 +336,18 @@ def _time_figure(window: list[base.Row], per_step: list[base.Row], config: Confi
 
     src = window or per_step
     outs = sorted({r["outage"] for r in src})
-    fig, axes = F.figure(1, len(outs), width=8.0, height=1.7, sharex=True)
+    # thresholds whose series are identical share one panel (and say so)
+    def signature(o: float) -> tuple[Any, ...]:
+        return tuple((r["step"], r.get("aoi"), r.get("scheduled"), r.get("delivered"),
+                      r.get("diverged_at"), r.get("scheduled_fraction"))
+                     for r in sorted((r for r in src if r["outage"] == o), key=lambda r: r["step"]))
+
+    groups: dict[tuple[Any, ...], list[float]] = {}
+    for o in outs:
+        groups.setdefault(signature(o), []).append(o)
+    same = {g[0]: g for g in groups.values()}
+    outs = list(same)
+    fig, axes = F.figure(1, len(outs), width=8.0, height=1.7 if len(outs) > 1 else 2.4, sharex=True)
     if window:
         peak = max((max((r["aoi"] for r in window if r["outage"] == o), default=1.0) for o in outs),
                    default=1.0)
@@ -345,7 +357,9 @@ def _time_figure(window: list[base.Row], per_step: list[base.Row], config: Confi
         if divs:  # show where the plant diverges too (the story at a loose threshold)
             span = int(min(length, max(span, max(divs) + 0.15 * span)))
     for ax, o in zip(axes, outs):
-        otxt = rf"$\tilde{{O}}$ = {o:g}"
+        otxt = rf"$\tilde{{O}}$ = " + ", ".join(f"{v:g}" for v in same[o])
+        if len(same[o]) > 1:
+            otxt += " (identical: the same steps sent and delivered under each)"
         if not window:
             sub = [r for r in per_step if r["outage"] == o]
             ax.step([r["step"] for r in sub], [r["scheduled_fraction"] for r in sub], where="mid")
@@ -367,7 +381,7 @@ def _time_figure(window: list[base.Row], per_step: list[base.Row], config: Confi
             ax.axvline(div, color="k", ls="--", lw=1.0, label=f"diverged at t = {div}")
         ax.set_ylim(0, max(b.max() if b.size else 1.0, 1.0) * 1.15)
         F.label(ax, "time step t (steps)", r"AoI $\beta_t$ (steps)", otxt, fontsize=8)
-        ax.legend(fontsize=6.5, loc="upper left", ncols=4)
+        ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.suptitle(f"SC transmissions and AoI of simulation 0, {config.plant}, V = {config.V:g}, "
                  f"SNR threshold {config.snr_db:g} dB", fontsize=9)
     return fig
