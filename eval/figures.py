@@ -196,7 +196,7 @@ def stabilised_panel(ax: Axes, x: Sequence[float], series: Mapping[str, Sequence
 def note(ax: Axes, text: str, loc: str = "lower right", fontsize: float = 7.0) -> None:
     """A short note inside the panel (e.g. 'curves coincide within 0.3%')."""
     x, ha = (0.98, "right") if "right" in loc else (0.02, "left")
-    y, va = (0.03, "bottom") if "lower" in loc else (0.97, "top")
+    y, va = (0.03, "bottom") if "lower" in loc else (0.5, "center") if "center" in loc else (0.97, "top")
     ax.text(x, y, text, transform=ax.transAxes, ha=ha, va=va, fontsize=fontsize,
             bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.7", alpha=0.9))
 
@@ -219,6 +219,58 @@ def all_diverged_note(ax: Axes, where: Sequence[str], loc: str = "upper right") 
     if where:
         note(ax, "every simulation diverged at: " + ", ".join(where)
              + "\n(the values there are what divergence costs)", loc=loc)
+
+
+def all_diverged(stabilised: Iterable[Sequence[float]], diverged: Iterable[Sequence[float]]) -> bool:
+    """Whether every series stabilised no simulation and diverged every one, everywhere."""
+    st = [float(v) for s in stabilised for v in s]
+    dv = [float(v) for s in diverged for v in s]
+    return bool(st) and all(v == 0 for v in st) and bool(dv) and all(v == 1 for v in dv)
+
+
+def outcome_panel(ax: Axes, x: Sequence[float], series: Sequence[Mapping[str, Any]],
+                  xlabel: str) -> bool:
+    """The stabilised (steps), battery-empty (dotted) and diverged (dashed) fractions of
+    each series, legend beside the panel. Where every series diverged everywhere, the
+    stacked lines at 0 and 1 are drawn once in black with one note saying so.
+
+    Args:
+        x: shape (X,), the swept values shared by the series.
+        series: each ``{"name", "color", "marker", "dx", "stabilised", "diverged",
+            "empty"}`` (fractions shape (X,); ``diverged`` may be None), optionally its
+            own ``"x"``.
+        xlabel: the x-axis label with units.
+
+    Returns:
+        Whether every series diverged everywhere.
+    """
+    every = all_diverged([s["stabilised"] for s in series],
+                         [s["diverged"] for s in series if s.get("diverged") is not None])
+    xs = np.asarray(x, float)
+    if every:
+        ax.plot(xs, np.zeros_like(xs), color="k", marker="o", ms=4, drawstyle="steps-mid",
+                label="stabilised (every series)")
+        ax.plot(xs, np.ones_like(xs), color="k", ls="--", marker="x", ms=5, drawstyle="steps-mid",
+                label="diverged (every series)")
+        note(ax, f"every simulation of all {len(series)} series\ndiverged at every point",
+             loc="center right")
+    for s in series:
+        own = np.asarray(s.get("x", x), float)
+        xd = own + s["dx"]
+        if not every:
+            band(ax, own, s["stabilised"], label=s["name"] + ": stabilised", color=s["color"],
+                 marker=s["marker"], dx=s["dx"], step=True)
+            dv = s.get("diverged")
+            if dv is not None and any(d > 0 for d in dv):
+                ax.plot(xd, dv, color=s["color"], ls="--", marker="x", ms=5, drawstyle="steps-mid",
+                        label=s["name"] + ": diverged")
+        ax.plot(xd, s["empty"], color=s["color"], ls=":", marker="v", ms=4, drawstyle="steps-mid",
+                label=s["name"] + ": battery empty")
+    ax.set_ylim(-0.04, 1.04)
+    label(ax, xlabel, "share of simulations (-)",
+          STABILISED_TITLE + ",\nbattery empty (dotted), diverged (dashed)")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    return every
 
 
 def short_plant(name: str) -> str:
@@ -277,4 +329,5 @@ def redraw(out_dir: Path, names: Iterable[str] | None = None) -> list[Path]:
 __all__ = ["PERCENTILES", "SPREAD_NOTE", "STABILISED_TITLE", "MARKERS", "COINCIDE_REL",
            "percentiles", "percentile_columns", "pcols", "offsets", "coincidence", "label",
            "band", "whiskers", "stabilised_panel", "note", "figure", "config_from_dict",
-           "redraw", "PAPER_STYLE", "paper_marks", "all_diverged_note", "short_plant"]
+           "redraw", "PAPER_STYLE", "paper_marks", "all_diverged_note", "short_plant", "all_diverged",
+           "outcome_panel"]

@@ -72,8 +72,14 @@ def test_total_cost_figure() -> None:
     a, b, c, d = fig.axes[:4]
     assert a.get_yscale() == b.get_yscale() == c.get_yscale() == "log"
     # the references have their own panel: perfect comms never squashes the compared methods
-    assert [t.get_text() for t in a.get_legend().get_texts()] == ["dkac", "dkuc", "proposed"]
+    assert [t.get_text() for t in a.get_legend().get_texts()] == ["paper's value", "dkac", "dkuc", "proposed"]
     assert [t.get_text() for t in b.get_legend().get_texts()] == ["oracle", "proposed_perfect_comms"]
+    # the paper's printed total costs, one black bar each (tanh x 3, cartpole x 3, cubic proposed)
+    from wncs_apps.eval.paper_numbers import paper_numbers_for
+    printed = {p.value for p in paper_numbers_for("total_cost") if p.key.endswith("/total_cost")
+               and p.key.split("/")[0] in cfg.plants}
+    marks = next(line for line in a.get_lines() if line.get_label() == "paper's value")
+    assert set(map(float, marks.get_ydata())) == printed
     assert len(a.containers) == 3  # errorbars = percentile whiskers
     assert _stabilised(fig) == [d]
     assert len(d.patches) == 5 * len(cfg.plants)
@@ -146,7 +152,12 @@ def test_a_vs_time_shows_a_window_per_outage_with_mathtext() -> None:
     cfg = _cfg(stat_no_of_a.Config, sims=3)
     fig = stat_no_of_a.figures_for(_stat_tables(cfg), cfg)["a_vs_time"]
     _check_labels(fig)
-    assert len(fig.axes) == len(cfg.outages)
+    # one panel per distinct series: thresholds whose windows are identical share one
+    # panel, its title listing them and saying so
+    titles = [ax.get_title() for ax in fig.axes]
+    listed = [float(v) for t in titles for v in t.split("=", 1)[1].split("(")[0].split(",")]
+    assert sorted(listed) == sorted(cfg.outages)
+    assert all(("identical" in t) == ("," in t.split("(")[0]) for t in titles)
     for ax in fig.axes:
         assert ax.get_title().startswith(r"$\tilde{O}$")
         assert ax.get_xlim()[1] >= 100  # many transmissions, not one
@@ -207,6 +218,25 @@ def test_totalcost_k_true_cost_beside_belief_cost_and_steps() -> None:
     assert _stabilised(fig) == [c]
     assert all(ln.get_drawstyle() == "steps-mid" for ln in c.get_lines())
     assert _series(a) == len(cfg.kappas)
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("module,param,attr", [(battery_usage_snr, "delta", "deltas"),
+                                               (totalcost_k, "kappa", "kappas")])
+def test_all_diverged_is_said_once_not_drawn_per_series(module, param: str, attr: str) -> None:
+    snrs = (20.0, 30.0, 40.0)
+    cfg = _cfg(module.Config, snr_dbs=snrs, sims=2)
+    rows = _sweep_rows(param, getattr(cfg, attr), snrs)
+    for r in rows:
+        r["stabilised_fraction"], r["diverged_fraction"] = 0.0, 1.0
+    fig = module.figures_for({module.NAME: rows}, cfg)[module.NAME]
+    c = fig.axes[2]
+    labels = [t.get_text() for t in c.get_legend().get_texts()]
+    assert labels.count("stabilised (every series)") == 1 and labels.count("diverged (every series)") == 1
+    assert not any(lb.endswith((": stabilised", ": diverged")) for lb in labels)
+    assert sum("diverged at every point" in t.get_text() for t in c.texts) == 1
+    if module is totalcost_k:  # its costs are the cost of divergence, and it says so
+        assert "what divergence costs" in fig._suptitle.get_text()
     plt.close(fig)
 
 

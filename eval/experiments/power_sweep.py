@@ -178,12 +178,13 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
     """
     from wncs_apps.eval import figures as F
 
-    fig, axes = F.figure(3, width=4.2, height=3.5)
+    fig, axes = F.figure(3, width=5.4, height=3.6)
     ax1, ax2, ax3 = axes
     snr_all = sorted({r["snr_db"] for r in rows})
     step = float(np.min(np.diff(snr_all))) if len(snr_all) > 1 else 1.0
     offs = F.offsets(len(values), 0.35 * step)
     energies, powers = [], []
+    outcomes: list[dict[str, Any]] = []
     for j, v in enumerate(values):
         c, mk, name = f"C{j}", F.MARKERS[j % len(F.MARKERS)], rf"{symbol} = {v:g}"
         snr, p = series(rows, param, v, "least_power_w")
@@ -200,21 +201,16 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
         hi = series(rows, param, v, hi_k)[1] if hi_k in rows[0] else None
         energies.append(e)
         F.band(ax2, snr, e, lo, hi, label=name, color=c, marker=mk, dx=offs[j])
-        _, st = series(rows, param, v, "stabilised_fraction")
-        _, dv = series(rows, param, v, "diverged_fraction")
-        _, em = series(rows, param, v, "battery_empty_fraction")
-        F.band(ax3, snr, st, label=name + ": stabilised", color=c, marker=mk, dx=offs[j], step=True)
-        ax3.plot(x, em, color=c, ls=":", marker="v", ms=4, drawstyle="steps-mid",
-                 label=name + ": battery empty")
-        if any(d > 0 for d in dv):
-            ax3.plot(x, dv, color=c, ls="--", marker="x", ms=5, drawstyle="steps-mid",
-                     label=name + ": diverged")
+        outcomes.append({"name": name, "color": c, "marker": mk, "dx": offs[j], "x": snr,
+                         "stabilised": series(rows, param, v, "stabilised_fraction")[1],
+                         "diverged": series(rows, param, v, "diverged_fraction")[1],
+                         "empty": series(rows, param, v, "battery_empty_fraction")[1]})
     ax1.plot([], [], color="k", ls="none", marker="x", label="measured in the loop")
     ax1.plot([], [], color="k", ls="--", lw=0.9, label="paper's parameters, 0 dB")
     ax1.set_yscale("log")
     F.label(ax1, "SNR threshold $\\gamma_0$ (dB)", "per-packet SC power $p_{SC}$ (W, log)",
             f"(a) SC transmit power, path loss {config.path_loss_db:g} dB")
-    ax1.legend(fontsize=6, loc="upper left")
+    ax1.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax2.axhline(config.battery_j, color="k", lw=0.9, label=f"battery capacity $p_{{b,0}}$ = {config.battery_j:g} J")
     empty = [r["snr_db"] for r in rows if r["battery_empty_fraction"] > 0]
     if empty:
@@ -223,16 +219,14 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
     ax2.set_yscale("log")
     F.label(ax2, "SNR threshold $\\gamma_0$ (dB)", "SC energy per simulation $\\sum_t a_t p_{SC}$ (J, log)",
             "(b) battery energy spent on SC\nline: mean; band: 10th-90th percentile")
-    ax2.legend(fontsize=6, loc="upper left")
+    ax2.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     for ax, ser, what in ((ax2, energies, "energies"), (ax1, powers, "powers")):
         spread = F.coincidence(ser)
         if np.isfinite(spread) and spread < F.COINCIDE_REL:
             F.note(ax, f"the {len(ser)} curves' {what} coincide (within {100 * spread:.2g}%);\n"
                        f"markers offset by up to {0.35 * step / 2:.2g} dB to show each", "lower right")
-    ax3.set_ylim(-0.04, 1.04)
-    F.label(ax3, "SNR threshold $\\gamma_0$ (dB)", "share of simulations (-)",
-            "(c) " + F.STABILISED_TITLE + ",\nbattery empty (dotted), diverged (dashed)")
-    ax3.legend(fontsize=5.5, loc="center left")
+    F.outcome_panel(ax3, snr_all, outcomes, "SNR threshold $\\gamma_0$ (dB)")
+    ax3.set_title("(c) " + ax3.get_title(), fontsize=9)
     fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, {config.sims} sims x "
                  f"{config.steps} steps, no recharge; one packet draws $p_{{SC}}$ x 1 step from the battery",
                  fontsize=9)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from typing import Any
+
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -110,12 +112,13 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     battery-empty and diverged fractions as steps, per Rician factor."""
     from wncs_apps.eval import figures as F
 
-    fig, axes = F.figure(3, width=4.2, height=3.5)
+    fig, axes = F.figure(3, width=5.2, height=3.6)
     snr_all = sorted({r["snr_db"] for r in rows})
     step = float(np.min(np.diff(snr_all))) if len(snr_all) > 1 else 1.0
     ks = tuple(config.kappas)
     offs = F.offsets(len(ks), 0.35 * step)
     lo_k, _, hi_k = F.pcols("total_cost")
+    outcomes: list[dict[str, Any]] = []
     for j, k in enumerate(ks):
         c, mk, name = f"C{j}", F.MARKERS[j % len(F.MARKERS)], rf"$\kappa$ = {k:g}"
         snr, tc = power_sweep.series(rows, "kappa", k, "total_cost")
@@ -124,29 +127,31 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
         F.band(axes[0], snr, tc, lo, hi, label=name, color=c, marker=mk, dx=offs[j])
         F.band(axes[1], snr, power_sweep.series(rows, "kappa", k, "true_cost")[1], label=name, color=c,
                marker=mk, dx=offs[j])
-        x = np.asarray(snr) + offs[j]
-        F.band(axes[2], snr, power_sweep.series(rows, "kappa", k, "stabilised_fraction")[1],
-               label=name + ": stabilised", color=c, marker=mk, dx=offs[j], step=True)
-        axes[2].plot(x, power_sweep.series(rows, "kappa", k, "battery_empty_fraction")[1], color=c,
-                     ls=":", marker="v", ms=4, drawstyle="steps-mid", label=name + ": battery empty")
-        if "diverged_fraction" in rows[0]:
-            dv = power_sweep.series(rows, "kappa", k, "diverged_fraction")[1]
-            if any(d > 0 for d in dv):
-                axes[2].plot(x, dv, color=c, ls="--", marker="x", ms=5, drawstyle="steps-mid",
-                             label=name + ": diverged")
+        outcomes.append({"name": name, "color": c, "marker": mk, "dx": offs[j], "x": snr,
+                         "stabilised": power_sweep.series(rows, "kappa", k, "stabilised_fraction")[1],
+                         "diverged": (power_sweep.series(rows, "kappa", k, "diverged_fraction")[1]
+                                      if "diverged_fraction" in rows[0] else None),
+                         "empty": power_sweep.series(rows, "kappa", k, "battery_empty_fraction")[1]})
     xl = "SNR threshold $\\gamma_0$ (dB)"
     for ax in axes[:2]:
         ax.set_yscale("log")
     F.label(axes[0], xl, "total cost (-, log)",
             "(a) paper's total cost, J on the belief + lambda a_t\nline: mean; band: 10th-90th percentile")
-    axes[0].legend(fontsize=7, loc="best")
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     F.label(axes[1], xl, "cost on the true state (-, log)", "(b) (1/T) sum J_t on the true state x_t, mean")
-    axes[1].legend(fontsize=7, loc="best")
-    axes[2].set_ylim(-0.04, 1.04)
-    F.label(axes[2], xl, "share of simulations (-)",
-            "(c) " + F.STABILISED_TITLE + ",\nbattery empty (dotted), diverged (dashed)")
-    axes[2].legend(fontsize=5.5, loc="center left")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    every = F.outcome_panel(axes[2], snr_all, outcomes, xl)
+    axes[2].set_title("(c) " + axes[2].get_title(), fontsize=9)
+    diverging = every or any(float(r.get("diverged_fraction", 0)) > 0 for r in rows)
+    cost_note = ""
+    if diverging:  # a diverged simulation's cost is the cost of divergence, not of control
+        how = ("a diverged run pays its last finite state's stage cost for the rest of T"
+               if config.evaluation.divergence_cost == "hold" else
+               "a diverged run is averaged over the steps it ran")
+        cost_note = ("\n(a), (b): " + ("every simulation diverged, so these costs are what divergence costs"
+                                       if every else "some simulations diverged; their costs are what divergence costs")
+                     + f" (divergence_cost {config.evaluation.divergence_cost}: {how})")
     fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, path loss "
                  f"{config.path_loss_db:g} dB, battery {config.battery_j:g} J, {config.sims} sims x "
-                 f"{config.steps} steps", fontsize=9)
+                 f"{config.steps} steps" + cost_note, fontsize=9)
     return fig
