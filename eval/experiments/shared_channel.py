@@ -306,7 +306,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     error-forced transmission unserved."""
     from wncs_apps.eval import figures as F
 
-    fig, axes = F.figure(3, nrows=2, width=4.3, height=3.3)
+    fig, axes = F.figure(3, nrows=2, width=4.8, height=3.6)
     ks = sorted({int(r["loops"]) for r in rows})
     cs = sorted({int(r["channels"]) for r in rows})
     scheds = list(dict.fromkeys(r["scheduler"] for r in rows))
@@ -349,7 +349,6 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     axes[0].set_ylim(-0.04, 1.04)
     F.label(axes[0], xl, "share of loop-simulations (-)",
             "(a) " + F.STABILISED_TITLE + ", all K loops\nbars: 95% t-interval over simulations")
-    axes[0].legend(fontsize=6, loc="lower left", ncol=2)
     F.label(axes[1], xl, "AoI (steps)", "(b) time-mean AoI: mean loop (marker),\nworst loop (x, thin)")
     for ax in (axes[2], axes[3], axes[4]):
         ax.set_yscale("log")
@@ -359,6 +358,11 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     axes[5].set_ylim(-0.04, 1.04)
     F.label(axes[5], xl, "share (-)", "(f) channel utilisation (marker); error-forced\n"
                                       "packets the capacity left unserved (v, thin)")
+    # one legend for the six panels, below them (off the data): colour = scheduler, line = C
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4), fontsize=7.5,
+                   title="scheduler, C (colour: scheduler; line style: C)", title_fontsize=7.5)
     ev = config.evaluation
     fig.suptitle(f"K loops ({', '.join(config.mix)} cycled) sharing C SC packets per step; outage "
                  f"{ev.outage:g}, clip {ev.clip}, {ev.sims} sims x {ev.steps} steps", fontsize=9)
