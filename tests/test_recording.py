@@ -172,7 +172,9 @@ def test_series_values_equal_logged_arrays_exactly(recorded, plant, traces):
         for k in SIM_IDS:
             root = f"/{m}/sim_{k}"
             for spec in SERIES:
-                arr = np.asarray(traces[m][spec.key], dtype=np.float64)[k, :T]
+                # the logged values: the trace times the spec's scale (SC power in nW), or
+                # its log10 (the belief cost's log view); the plain series bit-exact
+                arr = spec.values(np.asarray(traces[m][spec.key], dtype=np.float64)[k, :T])
                 if spec.per is None:
                     cols = {spec.entity: arr}
                 else:
@@ -605,7 +607,13 @@ def test_no_view_mixes_units_and_legends_hide_on_single_series(plant_name):
         units = {_unit_of(plant, e.split("/", 3)[3]) for e in sel}
         assert len(units) == 1, (view.name, units)
         legend = view.properties["PlotLegend"]
-        assert (legend.visible.as_arrow_array().to_pylist() == [False]) == (len(sel) == 1), view.name
+        hidden = legend.visible.as_arrow_array().to_pylist() == [False]
+        if str(view.name).startswith("state"):
+            # no legend over the state curves: the title names every entry's colour
+            names = {e.split("/")[-2] for e in sel}
+            assert hidden and all(n in str(view.name) for n in names), view.name
+        else:
+            assert hidden == (len(sel) == 1), view.name
         checked += 1
     assert checked >= 10
     state_views = [v.name for v in _views(bp.root_container) if str(v.name).startswith("state")]
@@ -641,3 +649,30 @@ def test_state_and_control_components_have_distinct_colours(recorded, plant):
     markers = {ents[f"{root}/comms/{e}"]["static"]["SeriesPoints:markers"][0]
                for e in ("scheduled", "sc_delivered", "ca_delivered")}
     assert len(markers) == 3
+
+
+@pytest.mark.parametrize("plant_name", ["double_pendulum_cubic", "cartpole"])
+def test_plant_cameras_frame_the_whole_reach_and_follow_a_cart(plant_name):
+    """Each plant view's camera sees the sphere the plant can reach (fallen or upright),
+    and on a plant with a slide joint it follows the sliding body."""
+    from wncs_mj.recording.geometry import plant_frame
+    from wncs_mj.recording.schema import CAMERA_MARGIN
+
+    plant = load_plant(plant_name)
+    bp = default_blueprint(plant, ("proposed", "oracle"), (0,))
+    q = plant.qpos_qvel_from_state(np.asarray(plant.target_state, float)[None])[0][0]
+    frame = plant_frame(plant.model, q)
+    # the reach covers the links hanging straight down as well as upright
+    assert frame.radius_m >= 0.5
+    views = [v for v in _views(bp.root_container) if v.class_identifier == "3D"]
+    assert views
+    for view in views:
+        eye = view.properties["EyeControls3D"]
+        pos = np.array(eye.position.as_arrow_array().to_pylist()[0])
+        target = np.array(eye.look_target.as_arrow_array().to_pylist()[0])
+        assert np.linalg.norm(pos - target) >= CAMERA_MARGIN * frame.radius_m * 0.99
+        tracking = eye.tracking_entity.as_arrow_array().to_pylist() if eye.tracking_entity else []
+        if plant_name == "cartpole":
+            assert tracking and tracking[0].endswith("/plant/bodies/cart")
+        else:
+            assert not tracking or tracking == [None]

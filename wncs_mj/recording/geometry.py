@@ -232,3 +232,49 @@ def body_poses_and_tendons(
                 branches.append(np.array(current))
             strips[k].append(branches)
     return KinematicsResult(pos=pos, quat_xyzw=quat, tendon_strips=strips)
+
+
+@dataclass(frozen=True)
+class PlantFrame:
+    """Where a camera must look to see all a plant can reach (world frame, m).
+
+    Attributes:
+        center: (3,) the first hinge's anchor (the pivot the links swing about), else the
+            first moving body's origin.
+        radius_m: distance from ``center`` to the farthest geom extremity of the moving
+            bodies at the target state: a pendulum upright, hanging or fallen stays inside.
+        view_axis: (3,) unit vector along the first hinge's axis (the swing plane is seen
+            face-on looking along it), else -y.
+        slider: name of the body of the first slide joint (the plant travels with it: a
+            camera follows that body), or None.
+    """
+
+    center: np.ndarray
+    radius_m: float
+    view_axis: np.ndarray
+    slider: str | None
+
+
+def plant_frame(model: mujoco.MjModel, qpos: np.ndarray) -> PlantFrame:
+    """The :class:`PlantFrame` of ``model`` at joint positions ``qpos`` (nq,)."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    hinges = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
+    moving = sorted({int(model.geom_bodyid[g]) for g in range(model.ngeom)} - {0})
+    if hinges:
+        center = np.array(data.xanchor[hinges[0]], float)
+        axis = np.array(data.xaxis[hinges[0]], float)
+    else:
+        center = np.array(data.xpos[moving[0]] if moving else np.zeros(3), float)
+        axis = np.array([0.0, -1.0, 0.0])
+    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
+    reach = 0.1
+    for g in range(model.ngeom):
+        if int(model.geom_bodyid[g]) in moving and model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE:
+            extent = float(model.geom_rbound[g]) if model.geom_rbound[g] > 0 else float(np.max(model.geom_size[g]))
+            reach = max(reach, float(np.linalg.norm(data.geom_xpos[g] - center)) + extent)
+    slider = (object_name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[slides[0]]), "body")
+              if slides else None)
+    return PlantFrame(center=center, radius_m=reach, view_axis=axis, slider=slider)

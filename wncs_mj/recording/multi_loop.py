@@ -31,7 +31,7 @@ import rerun.blueprint as rrb
 from wncs_mj.errors import ConfigError
 from wncs_mj.recording.geometry import body_poses_and_tendons, geom_shapes, object_name, spatial_tendons
 from wncs_mj.recording.schema import (APPLICATION_ID, STEP_TIMELINE, component_color, config_json,
-                                      metadata_views, sim_root)
+                                      metadata_views, plant_eye, sim_root)
 from wncs_mj.recording.writer import (_time_columns, log_completed, log_plant_geometry, send_body_poses,
                                       send_scalar_series, send_tendons)
 
@@ -126,7 +126,7 @@ def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiL
     offsets = grid_offsets_m([plant_width_m(p) for p in plants])
 
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
-    rec.save(path, default_blueprint=_blueprint(ids, labels, config.channels))
+    rec.save(path, default_blueprint=_blueprint(ids, labels, config.channels, plants))
     rec.send_recording_name(f"{K} loops, C = {config.channels}, {config.scheduler}")
     _log_metadata(rec, setup, labels, plants, ids)
     dt = float(setup.settings["dt"])
@@ -197,16 +197,22 @@ def _series(name: str, contents: list[str], axis: rrb.ScalarAxis | None = None,
                               plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.LeftTop, visible=legend))
 
 
-def _blueprint(sim_ids: Sequence[int], labels: Sequence[str], channels: int) -> rrb.Blueprint:
+def _blueprint(sim_ids: Sequence[int], labels: Sequence[str], channels: int,
+               plants: Sequence["Plant"]) -> rrb.Blueprint:
+    """Per simulation a tab: every loop's plant in its own view of a grid (each camera
+    framing that plant's reach, named by the loop, so which fell is seen at a glance)
+    beside the channel's and the loops' time series."""
     K = len(labels)
     tabs = []
     for i in sim_ids:
         loops = [sim_root(f"loop{k}", i) for k in range(K)]
         channel = sim_root("channel", i)
+        views = [rrb.Spatial3DView(origin=f"{r}/plant", name=labels[k],
+                                   eye_controls=plant_eye(plants[k], f"{r}/plant"))
+                 for k, r in enumerate(loops)]
         tabs.append(rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(origin="/", contents=[f"{r}/**" for r in loops],
-                                           name=f"every loop's plant, sim {i}"),
-                         metadata_views(), row_shares=[3, 2]),
+            rrb.Vertical(rrb.Grid(*views, grid_columns=int(np.ceil(np.sqrt(K)))),
+                         metadata_views(), row_shares=[5, 1]),
             rrb.Vertical(
                 _series("channel grants: loop k's lane at k, raised where granted",
                         [f"{r}/channel/granted" for r in loops],

@@ -100,6 +100,9 @@ PALETTE: tuple[RGB, ...] = (
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
 )
+#: The names of the palette's colours, as titles name them (no legend over the data).
+PALETTE_NAMES: tuple[str, ...] = ("blue", "orange", "green", "red", "purple", "brown", "pink", "grey",
+                                  "olive", "cyan")
 #: One colour per known method, the same in every recording and comparison view.
 METHOD_COLORS: dict[str, RGB] = dict(zip(METHODS, ((214, 39, 40), (31, 119, 180), (44, 160, 44),
                                                    (40, 40, 40)), strict=True))
@@ -113,6 +116,11 @@ def method_color(method: str, index: int) -> RGB:
 def component_color(index: int) -> RGB:
     """The colour of the ``index``-th state (or control) component."""
     return PALETTE[index % len(PALETTE)]
+
+
+def colour_name(color: RGB) -> str:
+    """The name of a palette colour (``(31, 119, 180)`` -> ``blue``), else its RGB."""
+    return PALETTE_NAMES[PALETTE.index(color)] if color in PALETTE else "rgb" + str(tuple(color))
 
 
 def tint(color: RGB, amount: float = 0.55) -> RGB:
@@ -150,6 +158,22 @@ class SeriesSpec:
     plus_one: bool = False
     marker: str | None = None
     width: float = 1.5
+    scale: float = 1.0
+    log10: bool = False
+
+    def values(self, raw: np.ndarray) -> np.ndarray:
+        """The logged values of the trace column ``raw``: times ``scale`` (engineering
+        units: W -> nW), and with ``log10`` their log10 with 0 as the floor
+        :data:`LOG10_FLOOR` (rerun's plots have no log axis; NaN stays NaN)."""
+        v = np.asarray(raw, dtype=np.float64) * self.scale
+        if self.log10:
+            with np.errstate(invalid="ignore"):
+                v = np.where(np.isnan(v), np.nan, np.log10(np.maximum(v, LOG10_FLOOR)))
+        return v
+
+
+LOG10_FLOOR = 1e-12
+"""The smallest value a log10 series shows (a zero cost is drawn at log10 1e-12 = -12)."""
 
 
 #: The scalar series every block logs (when the array is in the block).
@@ -168,20 +192,23 @@ SERIES: tuple[SeriesSpec, ...] = (
                marker="diamond"),
     SeriesSpec("ca_delivered", "comms/ca_delivered", "CA delivered", "events", "0/1", color=(188, 189, 34),
                marker="cross"),
-    SeriesSpec("sc_power_w", "comms/sc_power_w", "SC power", "sc_power", "W", color=(140, 86, 75)),
+    SeriesSpec("sc_power_w", "comms/sc_power_nw", "SC power", "sc_power", "nW", color=(140, 86, 75),
+               scale=1e9),
     SeriesSpec("aoi", "sensor/aoi", "AoI", "aoi", "steps", "method"),
     SeriesSpec("battery_j", "sensor/battery_j", "battery", "battery", "J", "method", plus_one=True),
     SeriesSpec("queue", "scheduler/queue", "virtual queue Q", "queue", "transmissions", color=(31, 119, 180),
                plus_one=True),
     SeriesSpec("gamma", "scheduler/gamma", "Gamma", "queue", "transmissions", color=(255, 127, 14)),
     SeriesSpec("cost", "cost/J", "J_t", "cost", "belief cost", "method"),
+    SeriesSpec("cost", "cost_log10/J", "log10 J_t", "cost_log10", "log10 belief cost", "method",
+               log10=True),
     SeriesSpec("error_estimate", "error/estimate", "estimated error", "error", "state norm",
                color=(255, 127, 14)),
     SeriesSpec("error_true", "error/true", "true error", "error", "state norm", color=(31, 119, 180)),
 )
 DELTA_ENTITY = "error/delta"
 DELTA_COLOR: RGB = (0, 0, 0)
-SERIES_BY_KEY: dict[str, SeriesSpec] = {s.key: s for s in SERIES}
+SERIES_BY_KEY: dict[str, SeriesSpec] = {s.key: s for s in SERIES if not s.log10}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,20 +320,23 @@ def state_unit_groups(plant: Plant) -> list[tuple[str, list[str]]]:
 def sim_views(plant: Plant, root: str, with_delta: bool) -> tuple[list[rrb.View], list[rrb.View]]:
     """The time-series views of one simulation: (dynamics column, communication column)."""
     esc = rr.escape_entity_path_part
+    index = {n: j for j, n in enumerate(plant.state_names)}
     dynamics: list[rrb.View] = [
-        _series_view(f"state {', '.join(names)} ({unit}): true vs controller",
-                     [f"{root}/state/{esc(n)}/**" for n in names], True)
+        # no legend over the curves: the title names each entry's colour
+        _series_view(f"state ({unit}): " + ", ".join(f"{n} {colour_name(component_color(index[n]))}"
+                                                      for n in names) + "; thick true, thin controller",
+                     [f"{root}/state/{esc(n)}/**" for n in names], False)
         for unit, names in state_unit_groups(plant)
     ]
     dynamics.append(_series_view(f"action {', '.join(plant.control_names)} (plant input): applied vs planned",
                                  [f"{root}/action/**"], True))
     dynamics.append(_series_view("prediction error vs delta (state norm)", [f"{root}/error/**"], True))
-    dynamics.append(_series_view("belief cost J_t", [f"{root}/cost/**"], False))
+    dynamics.append(_series_view("belief cost log10 J_t (log10 of 0 drawn at -12)", [f"{root}/cost_log10/**"], False))
     comms: list[rrb.View] = [
         _series_view("events (0/1): scheduled, SC and CA delivered",
                      [f"{root}/comms/scheduled", f"{root}/comms/sc_delivered", f"{root}/comms/ca_delivered"],
                      True, rrb.components.Corner2D.LeftTop, _EVENT_AXIS),
-        _series_view("SC transmit power (W)", [f"{root}/comms/sc_power_w"], False),
+        _series_view("SC transmit power (nW)", [f"{root}/comms/sc_power_nw"], False),
         _series_view("AoI (steps)", [f"{root}/sensor/aoi"], False),
         _series_view("battery (J)", [f"{root}/sensor/battery_j"], False),
         _series_view("virtual queue Q and Gamma (transmissions)", [f"{root}/scheduler/**"], True),
@@ -318,10 +348,30 @@ def compare_views(methods: Sequence[str], k: int) -> list[rrb.View]:
     """Views drawing one series per method (each in its method's colour, named by it)."""
     roots = [sim_root(m, k) for m in methods]
     return [
-        _series_view(f"belief cost J_t, sim {k}", [f"{r}/cost/**" for r in roots], True),
+        _series_view(f"belief cost log10 J_t, sim {k}", [f"{r}/cost_log10/**" for r in roots], True),
         _series_view(f"AoI (steps), sim {k}", [f"{r}/sensor/aoi" for r in roots], True),
         _series_view(f"battery (J), sim {k}", [f"{r}/sensor/battery_j" for r in roots], True),
     ]
+
+
+CAMERA_MARGIN = 2.6
+"""Camera distance over the plant's reach: the whole reach sphere fits the view."""
+
+
+def plant_eye(plant: Plant, origin: str) -> rrb.EyeControls3D:
+    """A camera that frames all the plant can reach (:func:`~wncs_mj.recording.geometry.plant_frame`)
+    seen along its first hinge's axis, following the slider's body (a cart) when it has
+    one, so a fallen or travelling plant stays in view. ``origin`` is the view's origin
+    (``<sim root>/plant``)."""
+    from wncs_mj.recording.geometry import plant_frame
+
+    qpos = plant.qpos_qvel_from_state(np.asarray(plant.target_state, float)[None])[0][0]
+    f = plant_frame(plant.model, qpos)
+    side = f.view_axis if abs(float(f.view_axis[2])) < 0.9 else np.array([0.0, -1.0, 0.0])
+    eye = f.center - side * CAMERA_MARGIN * f.radius_m + np.array([0.0, 0.0, 0.25 * f.radius_m])
+    tracking = (f"{origin}/bodies/{rr.escape_entity_path_part(f.slider)}" if f.slider else None)
+    return rrb.EyeControls3D(position=[float(v) for v in eye], look_target=[float(v) for v in f.center],
+                             eye_up=[0.0, 0.0, 1.0], tracking_entity=tracking)
 
 
 def default_blueprint(plant: Plant, methods: Sequence[str], sim_ids: Sequence[int],
@@ -332,7 +382,8 @@ def default_blueprint(plant: Plant, methods: Sequence[str], sim_ids: Sequence[in
         k = sim_ids[0]
         tabs.append(
             rrb.Horizontal(
-                rrb.Grid(*[rrb.Spatial3DView(origin=f"{sim_root(m, k)}/plant", name=f"{m} sim {k}")
+                rrb.Grid(*[rrb.Spatial3DView(origin=f"{sim_root(m, k)}/plant", name=f"{m} sim {k}",
+                                             eye_controls=plant_eye(plant, f"{sim_root(m, k)}/plant"))
                            for m in methods]),
                 rrb.Vertical(*compare_views(methods, k)),
                 column_shares=[1, 1],
@@ -345,7 +396,9 @@ def default_blueprint(plant: Plant, methods: Sequence[str], sim_ids: Sequence[in
             dynamics, comms = sim_views(plant, root, with_delta)
             tabs.append(
                 rrb.Horizontal(
-                    rrb.Vertical(rrb.Spatial3DView(origin=f"{root}/plant", name="plant"), metadata_views(),
+                    rrb.Vertical(rrb.Spatial3DView(origin=f"{root}/plant", name="plant",
+                                                   eye_controls=plant_eye(plant, f"{root}/plant")),
+                                 metadata_views(),
                                  row_shares=[3, 2]),
                     rrb.Vertical(*dynamics),
                     rrb.Vertical(*comms),

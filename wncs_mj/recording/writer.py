@@ -60,7 +60,7 @@ CHUNK_STEPS = 1000
 """Default most steps of one method buffered before they are sent."""
 
 #: the arrays a block may carry that the recorder keeps
-_KEPT = tuple(s.key for s in SERIES)
+_KEPT = tuple(dict.fromkeys(s.key for s in SERIES))  # a key may feed two series (cost: J, log10 J)
 
 DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
 
@@ -468,7 +468,7 @@ class RunRecorder:
             for spec in SERIES:
                 if spec.key not in arrays:
                     continue
-                values = arrays[spec.key][i]
+                values = spec.values(arrays[spec.key][i])
                 if spec.per is None:
                     send_scalar_series(self.rec, f"{root}/{spec.entity}", times, values)
                     continue
