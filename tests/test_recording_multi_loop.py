@@ -59,3 +59,13 @@ def test_evaluate_records_a_scenario_and_refuses_bad_sims(tmp_path: Path) -> Non
     with pytest.raises(ConfigError, match="sim_ids"):
         record_multi_loop(tmp_path / "y.rrd", setup, result, sim_ids=(5,))
     assert not (tmp_path / "y.rrd").exists()
+
+
+def test_replay_lists_loops_in_order_with_their_plants() -> None:
+    from wncs_mj.recording.reader import _loop_plants, _natural
+
+    names = ["loop10", "channel", "loop2", "loop0", "loop1"]
+    assert sorted(names, key=_natural) == ["channel", "loop0", "loop1", "loop2", "loop10"]
+    table = "| loop | plant file | sha256 |\n|---|---|---|\n| 0 cartpole:proposed | `a` | `b` |\n" \
+            "| 10 double_pendulum_cubic:oracle | `c` | `d` |"
+    assert _loop_plants(table) == {"loop0": "cartpole:proposed", "loop10": "double_pendulum_cubic:oracle"}

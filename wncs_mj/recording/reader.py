@@ -10,8 +10,10 @@ are written up front, so they prove nothing).
 from __future__ import annotations
 
 import dataclasses
+import re
 import warnings
 from pathlib import Path
+from typing import Any
 
 from rerun.chunk import RrdReader
 
@@ -43,6 +45,8 @@ class RecordingSummary:
     steps: tuple[int, int] | None
     plant: str | None
     plant_sha256: str | None
+    loop_plants: dict[str, str] = dataclasses.field(default_factory=dict)
+    """Multi-loop recordings: ``loop<k>`` -> its ``plant:method`` (from ``/meta/plant``)."""
 
     def lines(self) -> list[str]:
         """Human-readable lines describing the recording."""
@@ -58,7 +62,9 @@ class RecordingSummary:
             out.append(f"  plant: {self.plant} (sha256 {self.plant_sha256})")
         for m, sims in self.methods.items():
             first, last = self.method_steps[m]
-            out.append(f"  method {m}: simulations {', '.join(str(k) for k in sims)}, steps {first}..{last}")
+            what = (f"loop {m[4:]} ({self.loop_plants[m]})" if m in self.loop_plants
+                    else m if self.loop_plants else f"method {m}")
+            out.append(f"  {what}: simulations {', '.join(str(k) for k in sims)}, steps {first}..{last}")
         if not self.methods:
             out.append("  no per-step data")
         missing = [m for m in self.planned if m not in self.methods]
@@ -86,6 +92,25 @@ def _sim_of(entity: str) -> tuple[str, int] | None:
     return None
 
 
+def _natural(name: str) -> tuple[Any, ...]:
+    """Sort key putting ``loop2`` before ``loop10``."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
+
+
+_LOOP_ROW = re.compile(r"^\|\s*(\d+) (\S+)\s*\|")
+
+
+def _loop_plants(markdown: str) -> dict[str, str]:
+    """``loop<k>`` -> ``plant:method`` from a multi-loop recording's ``/meta/plant`` table
+    (rows ``| k plant:method | file | sha |``); empty for a single-plant recording."""
+    out = {}
+    for line in markdown.splitlines():
+        m = _LOOP_ROW.match(line)
+        if m:
+            out[f"loop{m.group(1)}"] = m.group(2)
+    return out
+
+
 def summarize_recording(path: str | Path) -> RecordingSummary:
     """Read a .rrd file's contents into a :class:`RecordingSummary`.
 
@@ -99,6 +124,7 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
     spans: dict[str, tuple[int, int]] = {}
     entities: set[str] = set()
     plant_name = plant_sha = None
+    loop_plants: dict[str, str] = {}
     complete = False
     try:
         with warnings.catch_warnings():
@@ -129,6 +155,11 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
                             plant_sha = str(rb.column(name).to_pylist()[-1][0])
                 elif ent == f"/__properties/{COMPLETED_PROPERTY}":
                     complete = True
+                elif ent == "/meta/plant" and chunk.is_static:
+                    rb = chunk.to_record_batch()
+                    for name in rb.schema.names:
+                        if name.split(":")[-1] == "text":
+                            loop_plants.update(_loop_plants(str(rb.column(name).to_pylist()[-1][0])))
                 if owner is None or chunk.is_static or STEP_TIMELINE not in chunk.timeline_names:
                     continue
                 steps = chunk.to_record_batch().column(STEP_TIMELINE).to_numpy()
@@ -144,7 +175,7 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
         raise
     except (RuntimeError, ValueError, OSError) as exc:
         raise RecordingError(f"{str(p)!r} is not a readable rerun recording: {exc}") from exc
-    order = sorted(sims)
+    order = sorted(sims, key=_natural)
     return RecordingSummary(
         path=p,
         application_id=store.application_id,
@@ -155,8 +186,9 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
         entities=len(entities),
         methods={m: tuple(sorted(sims[m])) for m in order},
         method_steps={m: spans[m] for m in order},
-        planned=tuple(sorted(planned)),
+        planned=tuple(sorted(planned, key=_natural)),
         steps=(min(s[0] for s in spans.values()), max(s[1] for s in spans.values())) if spans else None,
         plant=plant_name,
         plant_sha256=plant_sha,
+        loop_plants=loop_plants,
     )
