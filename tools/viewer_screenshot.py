@@ -2,8 +2,8 @@
 """Screenshot a recording in the rerun web viewer, headless (checks the layout a user sees).
 
 Serves ``RRD`` with the project's ``rerun`` on 127.0.0.1 (free ports), opens the web viewer
-in headless Chromium through Playwright, waits for the recording to stream in, writes a
-PNG and stops the server by its PID.
+in headless Chromium through Playwright, waits until the viewer has loaded the recording
+(two identical, non-blank shots 3 s apart), writes the PNG and stops the server by its PID.
 
 Needs Debian's ``chromium`` (``apt-get install chromium``) and the ``playwright`` Python
 package (``pip install playwright``; no browser download: the system Chromium is used).
@@ -52,6 +52,23 @@ def wait_for_http(url: str, timeout_s: float) -> None:
     raise TimeoutError(f"{url} did not answer within {timeout_s} s")
 
 
+def settled_screenshot(page: "object", max_s: float, every_s: float = 3.0,
+                       min_bytes: int = 40_000) -> bytes:
+    """A PNG of ``page`` once the viewer has loaded: two shots ``every_s`` apart that are
+    identical and not blank (a blank or still-loading page compresses below ``min_bytes``).
+    Raises TimeoutError after ``max_s`` seconds without that (the viewer draws everything
+    on one canvas, so there is no DOM element to wait for)."""
+    deadline = time.monotonic() + max_s
+    previous = b""
+    while time.monotonic() < deadline:
+        time.sleep(every_s)
+        shot = page.screenshot()  # type: ignore[attr-defined]
+        if shot == previous and len(shot) >= min_bytes:
+            return shot
+        previous = shot
+    raise TimeoutError(f"the viewer did not settle within {max_s} s (last shot {len(previous)} bytes)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -59,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out", type=Path, help="PNG to write")
     parser.add_argument("--rerun", default=shutil.which("rerun") or "rerun", help="rerun executable")
     parser.add_argument("--chromium", default="/usr/bin/chromium", help="Chromium executable")
-    parser.add_argument("--wait-s", type=float, default=45.0,
-                        help="seconds to let the recording stream in before the shot")
+    parser.add_argument("--wait-s", type=float, default=180.0,
+                        help="most seconds to wait for the viewer to load the recording and settle "
+                             "(two identical, non-blank shots 3 s apart)")
     parser.add_argument("--size", default="1600x1000", help="viewport WIDTHxHEIGHT in pixels")
     args = parser.parse_args(argv)
     if not args.rrd.is_file():
@@ -88,9 +106,11 @@ def main(argv: list[str] | None = None) -> int:
             browser = p.chromium.launch(executable_path=args.chromium, headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": width, "height": height})
             page.goto(f"{base}/?url={source}")
-            time.sleep(args.wait_s)
+            shot = settled_screenshot(page, args.wait_s)
             args.out.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(args.out))
+            tmp = args.out.with_name(f".partial-{os.getpid()}-{args.out.name}")
+            tmp.write_bytes(shot)
+            os.replace(tmp, args.out)
             browser.close()
     finally:
         os.killpg(server.pid, signal.SIGTERM)  # the whole group: wrapper and viewer
