@@ -113,8 +113,8 @@ def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``wncs reproduce``."""
     parser.add_argument("--preset", default="quick", metavar="{" + ",".join(PRESET_NAMES) + "}",
-                        help="sizes: quick (default; 4.3 min measured on 2 cores) or paper (100 sims "
-                             "x 1000 steps, 1e5 error samples; 7.2 min measured); tiny is for tests")
+                        help="sizes: quick (default), paper (100 sims x 1000 steps, 1e5 error "
+                             "samples) or tiny (tests); the run prints its time estimate first")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="output folder (default runs/reproduce-<preset>/)")
     parser.add_argument("--only", default=None, metavar="NAME,...",
