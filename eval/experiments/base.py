@@ -568,9 +568,8 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
     Equal settings are run once. Returns one summary per entry, in order. ``require``:
     as :func:`evaluate`.
     """
-    from tqdm.auto import tqdm
-
     from wncs_apps.eval.executor import LocalExecutor, split_blocks
+    from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
     from wncs_mj.loop import merge_results
 
     cfgs = [EvaluationConfig(**s) for s in settings_list]
@@ -604,7 +603,7 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
         executor = cache.executor if cache.executor is not None else LocalExecutor()
         bar = tqdm(total=sum(blocks[i][1].sims * blocks[i][1].config.steps for i in missing_idx),
                    unit="sim-step", desc=f"closed loop ({executor.name}, {len(missing_idx)} blocks)",
-                   disable=not progress, leave=False, dynamic_ncols=True)
+                   disable=not progress, leave=False, dynamic_ncols=True, fine=True)
 
         def landed(j: int, b: Any, result: Any) -> None:
             i = missing_idx[j]
