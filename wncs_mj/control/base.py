@@ -70,6 +70,10 @@ class Controller(Protocol):
 CLIP_CHOICES: tuple[str, ...] = ("range", "monotone")
 """``clip`` values :func:`build_controller` accepts (EvaluationConfig ``clip``)."""
 
+DECODE_CHOICES: tuple[str, ...] = ("network", "projection")
+"""``decode`` values :func:`build_controller` accepts (EvaluationConfig ``decode``), torch-free
+here; :data:`wncs_mj.koopman.lqr.DECODE_MODES` is the same tuple (a test keeps them equal)."""
+
 
 def clip_limits(plant: Plant, clip: str) -> ClipBounds:
     """The (low, high) bounds, each (D',), a controller clips its u to under ``clip``.
@@ -85,7 +89,8 @@ def clip_limits(plant: Plant, clip: str) -> ClipBounds:
 
 
 def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
-                     nc: int, rng: np.random.Generator, clip: str = "range") -> Controller:
+                     nc: int, rng: np.random.Generator, clip: str = "range",
+                     decode: str = "network") -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
     Args:
@@ -99,6 +104,9 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
             samples).
         clip: what the controller clips its u to (:func:`clip_limits`): ``range``
             (default, the admissible range) or ``monotone`` (h's monotone branch).
+        decode: how a learned method turns its latent control into u: ``network``
+            (default, g_rho) or ``projection`` (:mod:`wncs_mj.koopman.lqr`); the oracle
+            has no latent control and ignores it.
 
     Every controller clips its actions to the bounds chosen here (:func:`clip_limits`).
 
@@ -112,6 +120,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
         raise ConfigError(f"nc={nc!r}: expected an integer >= 1")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
+    if decode not in DECODE_CHOICES:
+        raise ConfigError(f"decode={decode!r}: accepted are {', '.join(DECODE_CHOICES)}")
     # The one place an evaluation's clip bounds are chosen (every controller clips to them).
     clip_bounds = clip_limits(plant, clip)
     if not is_learned(method):
@@ -128,4 +138,4 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds, decode=decode)

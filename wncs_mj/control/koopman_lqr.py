@@ -74,6 +74,8 @@ class KoopmanLQRController:
             from (set by :meth:`from_checkpoint`; None for a model built in memory).
         clip_bounds: (low (D',), high (D',)) the decoded actions are clipped to
             (:mod:`wncs_mj.control.bounds`; None: the plant's monotone control limits).
+        decode: "network" (clip(g_rho(w*)), default) or "projection" (the admissible u
+            nearest w* in the LQR's one-step cost; :mod:`wncs_mj.koopman.lqr`).
     """
 
     def __init__(
@@ -86,6 +88,7 @@ class KoopmanLQRController:
         eps: float = 1e-3,
         checkpoint_sha256: str | None = None,
         clip_bounds: ClipBounds | None = None,
+        decode: str = "network",
     ) -> None:
         if not isinstance(nc, (int, np.integer)) or nc < 1:
             raise ConfigError(f"nc={nc!r}: must be a positive integer")
@@ -107,7 +110,7 @@ class KoopmanLQRController:
             plant.control_weights,
             low,
             high,
-            LQRConfig(eps=eps, feedforward=feedforward),
+            LQRConfig(eps=eps, feedforward=feedforward, decode=decode),
         )
         self.name: str = model.kind
         self.checkpoint_sha256: str | None = checkpoint_sha256
@@ -125,6 +128,7 @@ class KoopmanLQRController:
         feedforward: str = "equilibrium",
         require_error_model: bool = True,
         clip_bounds: ClipBounds | None = None,
+        decode: str = "network",
     ) -> "KoopmanLQRController":
         """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
         model, meta = load_checkpoint(directory, plant)
@@ -133,7 +137,8 @@ class KoopmanLQRController:
             error_model = load_error_model(directory)
         # load_checkpoint verified meta's model_sha256 against model.pt's bytes.
         return cls(model, plant, error_model, nc=nc, feedforward=feedforward,
-                   checkpoint_sha256=str(meta["model_sha256"]), clip_bounds=clip_bounds)
+                   checkpoint_sha256=str(meta["model_sha256"]), clip_bounds=clip_bounds,
+                   decode=decode)
 
     @property
     def error_model(self) -> PredictionErrorModel:

@@ -458,7 +458,8 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     built: dict[str, Controller] = {}
     for m in config.methods:  # build all first: a missing checkpoint fails before any run
         built[m] = given[m] if m in given else build_controller(
-            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip)
+            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip,
+            decode=config.decode)
         if built[m].error_model is None:
             raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
     return EvaluationSetup(

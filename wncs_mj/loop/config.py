@@ -15,14 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wncs_mj.control.base import CLIP_CHOICES
+from wncs_mj.control.base import CLIP_CHOICES, DECODE_CHOICES
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
-__all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DIVERGENCE_COSTS",
+__all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DECODES", "DIVERGENCE_COSTS",
            "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
 ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
@@ -36,6 +36,11 @@ h none of the paper's methods has; an explicit option)."""
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see
 :mod:`wncs_mj.loop.closed_loop`, "CA feedback")."""
+
+DECODES: tuple[str, ...] = DECODE_CHOICES
+"""How a learned controller turns the latent LQR's w* into u: ``network`` (g_rho, the
+paper's) or ``projection`` (the admissible u nearest w* in the one-step cost; see
+:mod:`wncs_mj.koopman.lqr`)."""
 
 DIVERGENCE_COSTS: tuple[str, ...] = DIVERGENCE_COST_MODES
 """How a diverged simulation enters the time averages: ``hold`` (default) charges each
@@ -106,6 +111,11 @@ class EvaluationConfig:
             :mod:`wncs_mj.loop.closed_loop`, "Packet delays").
         ca_delay_steps: delay of each CA (controller -> actuator) command packet, same
             forms; a packet delayed N_c steps or more is dropped.
+        decode: how the learned controllers decode the latent LQR's control, one of
+            :data:`DECODES`: ``network`` (default, the paper's u = clip(g_rho(w*)))
+            or ``projection`` (u* = argmin over the admissible box of (g_mu(u) - w*)'
+            H (g_mu(u) - w*), H = R_hat + K_u' P K_u; a box QP for DKUC/DKAC). The
+            oracle ignores it.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -136,6 +146,7 @@ class EvaluationConfig:
     initial_box_scale: float = 1.0
     sc_delay_steps: str = "0"
     ca_delay_steps: str = "0"
+    decode: str = "network"
 
     def __post_init__(self) -> None:
         for name in ("sc_delay_steps", "ca_delay_steps"):
@@ -155,7 +166,7 @@ class EvaluationConfig:
                 f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
             )
         for name, accepted in (("clip", CLIP_MODES), ("ca_feedback", CA_FEEDBACK_MODES),
-                               ("divergence_cost", DIVERGENCE_COSTS)):
+                               ("divergence_cost", DIVERGENCE_COSTS), ("decode", DECODES)):
             if getattr(self, name) not in accepted:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:
