@@ -235,6 +235,18 @@ PAPER_CLAIMS: tuple[PaperClaim, ...] = (
 """The claims each experiment tests, quoted from the paper's Section V in its order."""
 
 
+def nonaffine_map_claims() -> tuple[PaperClaim, ...]:
+    """The cubic pendulum's headline as the nonaffine_map experiment tests it, cell by
+    cell over the input range, initial box, decode and link the paper leaves open."""
+    return (PaperClaim("nonaffine_map", _S2,
+                       "Notably, in the more challenging double pendulum setting where the control "
+                       "input follows the form u - u^3/3, only the proposed method maintains a low "
+                       "total cost 0.1607.", ("only the proposed method maintains a low total cost",)),)
+
+
+PAPER_CLAIMS = PAPER_CLAIMS + nonaffine_map_claims()
+
+
 def paper_claims_for(experiment: str) -> tuple[PaperClaim, ...]:
     """The claims one experiment tests, in the paper's order."""
     return tuple(c for c in PAPER_CLAIMS if c.experiment == experiment)

@@ -47,6 +47,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
+        "nonaffine_map": {"sims": 100, "steps": 1000, "seeds": 3},
         "shared_channel": {"sims": 100, "steps": 1000},
         "_recording": {"sims": 2, "steps": 1000},
     },
@@ -65,6 +66,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
+        # 4 ranges x 2 boxes x 2 links x 3 seeds x 2 decodes; the proposed model's
+        # projection decode costs ~100x the network's per step (bench/decode.py)
+        "nonaffine_map": {"sims": 10, "steps": 300, "seeds": 3},
         "shared_channel": {"sims": 20, "steps": 300},
         "_recording": {"sims": 2, "steps": 500},
     },
@@ -87,6 +91,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
                         "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+        # the shipped cubic checkpoints stand in for U_max = 2 (their plant's range)
+        "nonaffine_map": {"u_maxes": (2.0,), "boxes": (1.0,), "methods": ("proposed", "dkac", "dkuc", "oracle"),
+                          "plant_pattern": "double_pendulum_cubic",
+                          "checkpoint_pattern": "double_pendulum_cubic", "seeds": 2, "sims": 2,
+                          "steps": 6, "nc": 2},
         "shared_channel": {"mix": ("cartpole:oracle", "double_pendulum_tanh:oracle"), "sims": 3,
                            "steps": 20, "loop_counts": (2, 3), "channels": (1,)},
         "_recording": {"methods": ("oracle",), "sims": 1, "steps": 10},

@@ -36,12 +36,16 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                             "least_power_w"}},
     "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
                                     "battery_empty_fraction"}},
+    "nonaffine_map": {"nonaffine_map": {"u_max", "initial_box_scale", "link", "decode", "method",
+                                        "bounded_share", "bounded_share_ci_low", "settled_share",
+                                        "true_cost", "total_cost", "total_cost_ci_high"}},
     "shared_channel": {"shared_channel": {"loops", "channels", "scheduler", "stabilised_share",
                                           "stabilised_share_ci_low", "total_cost", "true_cost", "aoi_mean",
                                           "worst_aoi_mean", "aoi_fairness_jain", "channel_utilisation",
                                           "unserved_share", "energy_j_per_loop_step"}},
 }
-TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler"}
+TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler", "link",
+                "decode"}
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,7 @@ EXPERIMENT_NAMES: tuple[str, ...] = (
     "battery_usage_snr",
     "battery_usage_k",
     "totalcost_k",
+    "nonaffine_map",
     "shared_channel",
 )
 """Registered experiments in the paper's order (Section V), then those beyond the paper."""
