@@ -75,8 +75,11 @@ def fold_table(plant: object, folder: object) -> list[str]:
         u = np.zeros((len(s), Dp))
         u[:, j] = s
         x = np.tile(x0, (len(s), 1))
-        true = plant.step(x, u)[:, D // 2 + j] - x0[D // 2 + j]  # type: ignore[attr-defined]
-        pred = model.predict_numpy(x, u[:, None, :])[:, 1, D // 2 + j] - x0[D // 2 + j]
+        v = D // 2 + j  # joint j's velocity
+        # the response to u: the velocity change less the one at u = 0
+        true = plant.step(x, u)[:, v] - plant.step(x, 0 * u)[:, v]  # type: ignore[attr-defined]
+        pred = (model.predict_numpy(x, u[:, None, :])[:, 1, v]
+                - model.predict_numpy(x, 0 * u[:, None, :])[:, 1, v])
         # the fold: where the response in the small-u direction is largest
         at_t = s[np.argmax(true * np.sign(true[5]))]
         at_p = s[np.argmax(pred * np.sign(pred[5]))]

@@ -1,0 +1,70 @@
+"""nonaffine_map: its cells' verdict, file layout and config checks (no closed loop here;
+the tiny preset runs in test_experiments)."""
+
+from __future__ import annotations
+
+import pytest
+
+from wncs_apps.eval.experiments import nonaffine_map as nm
+from wncs_apps.eval.paper_numbers import match_verdicts
+from wncs_mj import CHECKPOINTS_DIR, MODELS_DIR
+from wncs_mj.errors import ConfigError
+
+
+def row(u: float, method: str, total: float, lo: float, hi: float, bounded: float = 1.0,
+        link: str = "perfect", decode: str = "network") -> dict:
+    return {"u_max": u, "initial_box_scale": 1.0, "link": link, "decode": decode, "method": method,
+            "bounded_share": bounded, "total_cost": total, "total_cost_ci_low": lo,
+            "total_cost_ci_high": hi}
+
+
+def test_verdict_names_cells_where_it_holds_and_fails() -> None:
+    rows = [  # U 1: proposed clearly lowest; U 2: DKUC clearly below; U 3: overlap
+        row(1, "proposed", 0.1, 0.09, 0.11), row(1, "dkac", 5, 4, 6), row(1, "dkuc", 7, 6, 8),
+        row(2, "proposed", 3, 2.9, 3.1), row(2, "dkac", 5, 4, 6), row(2, "dkuc", 1, 0.9, 1.1),
+        row(3, "proposed", 1, 0.5, 1.5), row(3, "dkac", 1.2, 0.8, 1.6), row(3, "dkuc", 5, 4, 6),
+        row(1, "oracle", 0.05, 0.04, 0.06),
+    ]
+    (v,) = nm.claim_verdicts(rows)
+    assert v.startswith("does not hold in every cell:")
+    assert "in 1 of 3 testable cells" in v
+    assert "holds in U_max 1, box x1, perfect, network" in v
+    assert "fails in U_max 2, box x1, perfect, network" in v
+    assert "not shown in U_max 3, box x1, perfect, network" in v
+    paired, rest = match_verdicts("nonaffine_map", [v])
+    assert paired[0][1] == [v] and rest == []
+
+
+def test_unbounded_proposed_fails_and_all_diverged_is_not_testable() -> None:
+    rows = [row(1, "proposed", 0.1, 0.09, 0.11, bounded=0.2), row(1, "dkac", 5, 4, 6),
+            row(1, "dkuc", 7, 6, 8)]
+    assert nm.claim_verdicts(rows)[0].startswith("does not hold:")
+    dead = [row(1, m, 9, 8, 10, bounded=0.0) for m in ("proposed", "dkac", "dkuc")]
+    assert nm.claim_verdicts(dead)[0].startswith("not testable here: every run diverged")
+    ok = [row(1, "proposed", 0.1, 0.09, 0.11), row(1, "dkac", 5, 4, 6), row(1, "dkuc", 7, 6, 8)]
+    assert nm.claim_verdicts(ok)[0].startswith("holds:")
+
+
+def test_layout_of_variants_and_checkpoints() -> None:
+    cfg = nm.Config()
+    assert [nm.u_tag(u) for u in cfg.u_maxes] == ["1", "1p5", "2", "3"]
+    assert nm.plant_for(cfg, 1.5) == str(MODELS_DIR / "nonaffine_map" / "double_pendulum_cubic_u1p5.xml")
+    assert nm.checkpoints_for(cfg, 3.0) == CHECKPOINTS_DIR / "nonaffine_map" / "u3"
+    folders, methods, root = nm.checkpoints_read(cfg)
+    assert root == CHECKPOINTS_DIR / "nonaffine_map" and folders == ["u1", "u1p5", "u2", "u3"]
+    shipped = nm.Config(plant_pattern="double_pendulum_cubic", checkpoint_pattern="double_pendulum_cubic")
+    assert nm.plant_for(shipped, 2.0) == "double_pendulum_cubic"
+
+
+@pytest.mark.parametrize("bad, needle", [({"decodes": ("exact",)}, "exact"),
+                                         ({"links": ("wifi",)}, "wifi"),
+                                         ({"u_maxes": (0.0,)}, "u_maxes"),
+                                         ({"seeds": 0}, "seeds")])
+def test_bad_config_is_refused(bad: dict, needle: str) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        nm.Config(**bad)
+
+
+def test_a_plant_whose_range_is_not_u_max_is_refused() -> None:
+    with pytest.raises(ConfigError, match="not \\+-1"):
+        nm._check_plant_range("double_pendulum_cubic", 1.0)
