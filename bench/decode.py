@@ -99,6 +99,8 @@ def study(args: argparse.Namespace) -> int:
         print(line)
     runs = [("perfect", True, 10.0, "range")] + [(f"V={v:g}", False, v, "range") for v in args.vs]
     runs += [("perfect", True, 10.0, "monotone"), ("V=10", False, 10.0, "monotone")]
+    if args.link_only:
+        runs = [r for r in runs if not r[1]]
     print(f"proposed, {args.sims} sims x {args.study_steps} steps, box x{args.box:g}, seed {args.seed}")
     print(f"{'decode':<11} {'clip':<9} {'link':<8} {'bounded':>8} {'settled':>8} {'|u|>1':>7} "
           f"{'err_p90':>8} {'Ehat_med|err>d':>15} {'forced':>7} {'sc/step':>8} {'wall_s':>7}")
@@ -142,7 +144,8 @@ def main() -> int:
     p.add_argument("--study", action="store_true", help="the over-the-link study instead of the timing")
     p.add_argument("--sims", type=int, default=20)
     p.add_argument("--study-steps", type=int, default=500)
-    p.add_argument("--vs", type=lambda t: [float(v) for v in t.split(",")], default=[1.0, 2.0, 10.0])
+    p.add_argument("--link-only", action="store_true", help="--study: leave out the perfect-comms runs")
+    p.add_argument("--vs", type=lambda t: [float(v) for v in t.split(",") if v.strip()], default=[1.0, 2.0, 10.0])
     args = p.parse_args()
     torch.set_num_threads(1)
     if args.study:
