@@ -13,7 +13,8 @@ streams the first ``--record-sims`` simulations of every method into a rerun rec
 (``--connect`` also to a running viewer).
 
 ``--loops PLANT:METHOD,PLANT:METHOD,...`` runs K loops that share one channel of
-``--channels C`` SC packets per step under ``--scheduler`` (:mod:`wncs_mj.loop.multi_loop`);
+``--channels C`` SC packets per step under ``--mac`` (``scheduled`` by ``--scheduler``,
+``tdma``, ``slotted-aloha``, ``csma``; :mod:`wncs_mj.wireless.link`, :mod:`wncs_mj.loop.multi_loop`);
 ``--plant`` and ``--methods`` are then not used, and ``--json`` writes
 
     {"config": {...}, "loops": [{"plant": ..., "method": ..., "metrics": {...}}, ...],
@@ -25,6 +26,7 @@ Examples::
     wncs evaluate --plant cartpole --methods oracle --sims 8 --steps 200 --json out.json
     wncs evaluate --plant double_pendulum_tanh --methods proposed --delay-steps 'geometric(0.5)'
     wncs evaluate --loops cartpole:oracle*2,double_pendulum_tanh:proposed --channels 1
+    wncs evaluate --loops cartpole:oracle*8 --channels 2 --mac csma --backoff-window 8
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from wncs_mj.loop.config import canonical_delay
 from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, prepare_multi_loop,
                                      run_multi_loop)
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
+from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.recording.multi_loop import record_multi_loop
@@ -83,6 +86,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", default=None, metavar="|".join(SCHEDULERS),
                         help="with --loops: the joint SC scheduler (default lyapunov, the joint "
                              "drift-plus-penalty; round-robin, random and greedy-aoi are baselines)")
+    parser.add_argument("--mac", default=None, metavar="|".join(MEDIUM_ACCESS),
+                        help="with --loops: the medium access (default scheduled, the --scheduler "
+                             "grants C packets a step; tdma fixed slots; slotted-aloha and csma: each loop "
+                             "decides alone and contends)")
+    parser.add_argument("--backoff-window", type=int, default=None, metavar="W",
+                        help=f"with --loops --mac csma: mini-slots of the back-off (default {DEFAULT_BACKOFF_WINDOW})")
     parser.add_argument("--delay-steps", default=None, metavar="DIST",
                         help="the packet delay of both links (sets --sc-delay-steps and "
                              "--ca-delay-steps; refused if either is given with another value)")
@@ -133,14 +142,19 @@ def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | N
     ``--scheduler`` are refused without it)."""
     loops = getattr(args, "loops", None)
     if loops is None:
-        extra = [f for f, v in (("--channels", args.channels), ("--scheduler", args.scheduler)) if v is not None]
+        extra = [f for f, v in (("--channels", args.channels), ("--scheduler", args.scheduler),
+                                ("--mac", getattr(args, "mac", None)),
+                                ("--backoff-window", getattr(args, "backoff_window", None))) if v is not None]
         if extra:
             raise ConfigError(f"{' and '.join(extra)} only apply to a shared channel: give --loops "
                               f"{LOOPS_FORMS} too")
         return None
     return MultiLoopConfig(loops=parse_loops(loops), evaluation=config_from_args(args),
                            channels=1 if args.channels is None else args.channels,
-                           scheduler="lyapunov" if args.scheduler is None else args.scheduler)
+                           scheduler="lyapunov" if args.scheduler is None else args.scheduler,
+                           mac="scheduled" if getattr(args, "mac", None) is None else args.mac,
+                           backoff_window=(DEFAULT_BACKOFF_WINDOW if getattr(args, "backoff_window", None) is None
+                                           else args.backoff_window))
 
 
 def format_multi_loop_table(loops: list[dict[str, Any]], aggregate: dict[str, float]) -> str:

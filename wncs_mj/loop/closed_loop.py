@@ -4,104 +4,11 @@ The step itself is :class:`wncs_mj.loop.stepper.LoopStepper` (the scheduler sits
 its two calls, so that :mod:`wncs_mj.loop.multi_loop` can put one joint scheduler over
 several loops there); this module builds the setup, runs it and merges blocks.
 
-Per control step t and for every simulation (vectorised):
-
-1. Scheduler (exact drift-plus-penalty, :class:`wncs_mj.wireless.LyapunovScheduler`)
-   decides a_t and Gamma_t from the queue Q_t, battery p_b,t, AoI beta_{t-1}, the SC
-   energy p_SC, the sensing energy p_s, and ``error_if_skip`` =
-   E_hat(||x_last - x0||, beta_{t-1} + 1), the error at the AoI the belief would have
-   if this step is skipped (the error models are fitted on AoI-labelled samples: after
-   beta - 1 prediction steps), x_last the last state the controller received (at t = 0
-   the initial state). The norm is taken of the deviation from the
-   target because that is what the error models are fitted on
-   (``wncs_apps.training.fit_error.sample_prediction_errors``); every shipped plant has x0 = 0,
-   where it equals the paper's ||x_{t - beta_t}||.
-2. SC link: delivered_t = a_t and p_SC |h_SC,t|^2 >= gamma0 N0 W L (fresh fading)
-   (with SC delay: that packet leaves, and delivered_t is whether one arrives now;
-   "Packet delays" below).
-3. Sensor update (battery, AoI, queue; :class:`wncs_mj.wireless.Sensor`).
-4. x_tilde_t = controller.observe(x_t, delivered_t) (with SC delay
-   ``observe_delayed`` of the sample that arrived); plan N_c actions from it.
-5. CA link: ca_t = p_CA |h_CA,t|^2 >= gamma0 N0 W L (fresh fading), False during the
-   forced-failure window; the actuator (cache | b1 | b2) gives u_applied (with CA
-   delay: from the packets arriving now).
-6. J_t = stage_cost(x_tilde_t, u_applied_t) (paper eq. our_stabilitycost).
-7. x_{t+1} = plant.step(x_t, u_applied_t) + n_t, n_t ~ N(0, noise_std^2 I) (the
-   transmission h is applied only inside the plant).
-8. controller.advance(u): u = plan[:, 0], the action it sent (``ca_feedback`` none or
-   piggyback), or u = u_applied (``ack``).
-
-CA feedback (``EvaluationConfig.ca_feedback``; the paper does not say how the
-controller learns what was applied). Without packet delays everything within step t
-happens at once:
-the SC packet (x_t) arrives before the controller plans, the command packet after, and
-the belief for step t + 1 is the one-step prediction from the belief of step t under
-some action u. Which u the controller can use is the question:
-
-- ``none``: the action it sent, plan[:, 0]. A lost command (the actuator applies its
-  cache, zero, or the last action) goes unnoticed until the next delivery. This is
-  what the paper's description implies.
-- ``piggyback``: each SC packet carries the actions the actuator applied since the
-  last delivery (sensor and actuator sit at the plant). With zero delay this changes
-  nothing: the packet arrives together with x_t, which already is the true state
-  after those actions, so the belief after a delivery is x_t (g_x(x_t) for the
-  Koopman models) and re-predicting from x_last under the applied actions would only
-  give a worse estimate of the same x_t; between deliveries the controller still knows
-  nothing new. It is offered so that the equivalence is shown, not assumed (a test
-  checks the traces are bit-identical to ``none``). With SC delay it adds nothing
-  either (see "Packet delays"): a packet sampled at s can only carry actions applied
-  before s, which x_s already reflects; the re-prediction from s to now needs the
-  actions after s, which no packet sampled at s can carry.
-- ``ack`` (default): the actuator acknowledges every command packet on the reverse CA
-  link within the same step. Decided: the ack is subject to fading, but to the *same*
-  fading block as the command (fresh h each step, reciprocal channel, same power and
-  SNR threshold), so it arrives iff the command did; a missing ack therefore means
-  exactly a lost command, and the controller, knowing the actuator's policy and the
-  packets it sent, knows the applied action. It advances its belief with u_applied.
-  (An ack on an independently fading link would leave lost acks ambiguous; not
-  modelled.)
-
-Packet delays (``EvaluationConfig.sc_delay_steps`` / ``ca_delay_steps``, distributions
-of :mod:`wncs_mj.wireless.delay`; default 0 on both). Each link's delay d_t of the
-packet it would send at step t is pre-drawn (see Randomness); a link with zero delay
-runs exactly the zero-delay step above (bit for bit), whatever the other link does.
-
-- SC: a state sampled and sent at step s (a_s = 1, fading ok; the battery pays at send
-  time, and ``perfect_comms`` only removes the fading) arrives at step s + d_s, if that
-  step is run. At an arrival step tau the controller takes the packet's timestamp: its
-  belief is x_s re-predicted tau - s steps under the actions it advanced its own belief
-  with over steps s .. tau - 1 (``Controller.observe_delayed``: the oracle steps its
-  linear model, the Koopman controllers their latent model; lag 0 is ``observe``).
-  Several arrivals in one step: the newest sample wins. A packet whose sample is not
-  newer than the newest one already received is stale: discarded and counted
-  (``Trace.sc_stale``, with the ones that lost to a newer arrival in the same step).
-  The reset state counts as a sample of step -1, so the packet of step 0 is fresh.
-  ``Trace.sc_delivered`` is "a fresh sample arrived at the controller at step tau"
-  (not "the packet sent at tau arrived"); the AoI counts from the sample time:
-  beta_tau = tau - s + 1 on an arrival, beta_{tau-1} + 1 otherwise; and the scheduler's
-  x_last is the newest sample received. The scheduler sees the controller's AoI and
-  x_last as it does without delay (it is told of each arrival at once), not the packets
-  in flight: while one is in flight the AoI keeps growing, so it may send again.
-- CA: each command packet carries its creation step t' and arrives at t' + d if it
-  survives fading (drawn at t') and was not sent in the ``force_ca_failures`` window; a
-  packet with d >= N_c could not be used (every entry it holds is past) and is dropped.
-  The actuator keeps the newest plan by creation time (a packet older than the plan it
-  holds is ignored) and at step tau applies, under ``cache``, plan[tau - t'] of that plan
-  while tau - t' < N_c, else zero; ``b1`` the arriving packet's entry for now,
-  plan[tau - t'], if one was taken this step, else zero; ``b2`` that entry too, and on
-  steps without one the last action it applied from a received packet.
-  ``Trace.ca_delivered`` is "a packet was taken at step tau".
-- CA feedback under delay: ``ack`` means the actuator reports the action it applied each
-  step on a zero-delay feedback, so the controller advances (and re-predicts late
-  states) with u_applied; ``none`` and ``piggyback`` advance with the sent action
-  plan[:, 0] (piggyback adds nothing, above).
-- Vectorised: in-flight packets sit in ring buffers with one slot per arrival step,
-  sized by the largest pre-drawn delay (CA: capped at N_c - 1), and the belief's recent
-  actions in a ring of that SC size; no Python loop over simulations per step.
-
-Error-forced transmissions: ``Trace.error_forced`` marks steps where the scheduler sent
-(a_t = 1) but, solved again with the error constraint removed (E_hat := 0), would not
-have: the constraint (1 - a) E_hat <= delta forced the transmission.
+The step's rules sit beside the code that runs them: the order of a step, CA feedback,
+error-forced transmissions and divergence in :mod:`wncs_mj.loop.stepper`; fading, packet
+delays, ``perfect_comms`` and the forced CA failures in :mod:`wncs_mj.wireless.link`;
+the battery, AoI and queue in :mod:`wncs_mj.wireless.sensor`; the actuator's policies in
+:mod:`wncs_mj.wireless.actuator`.
 
 Divergence cost (``EvaluationConfig.divergence_cost``): see :mod:`wncs_mj.loop.metrics`;
 ``Trace.tail_cost`` is the stage cost of each diverged simulation's last finite true
@@ -124,18 +31,9 @@ result of the whole run, bit for bit (executors split runs this way). Anything
 random in building a controller (the oracle's error-model samples) uses
 ``SeedSequence(seed, spawn_key=(CONTROLLER_KEY, method index))``.
 
-``perfect_comms``: every state and every command is delivered; the scheduler is not
-consulted (a_t = Gamma_t = 1), the battery and queue follow their recursions with
-a_t = 1 (the energy cost of always sending; the battery floors at 0 and never blocks
-delivery), and lambda * 1 per step enters the total cost.
-
-``force_ca_failures = K``: the CA link fails on steps ca_failure_start ..
-ca_failure_start + K - 1 (default start 50), in every simulation (with
-``perfect_comms`` too: then the window is the only CA failure).
-
-Divergence: a simulation whose state leaves the plant's divergence bound (or turns
-non-finite) is frozen (not stepped again; see :mod:`wncs_mj.loop.trace`) and counted;
-the run never crashes on it.
+Frozen simulations: a simulation whose state leaves the plant's divergence bound (or
+turns non-finite) is frozen (not stepped again; see :mod:`wncs_mj.loop.trace`) and
+counted; the run never crashes on it.
 """
 
 from __future__ import annotations

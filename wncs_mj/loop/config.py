@@ -20,13 +20,12 @@ from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
+from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DIVERGENCE_COSTS",
            "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
-ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
-"""Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
 
 CLIP_MODES: tuple[str, ...] = CLIP_CHOICES
 """What a controller clips its planned u to: the plant's admissible range (MJCF

@@ -4,10 +4,15 @@ A scenario is K loops (each a plant with its own controller: ``PLANT:METHOD``; t
 plant may appear more than once) and a channel that carries at most C sensor packets
 per step. Every loop keeps its own sensor (battery, AoI, virtual queue), actuator cache,
 error model and controller belief, exactly as in the single-loop evaluation
-(:mod:`wncs_mj.loop.closed_loop`, whose step conventions hold per loop); what they share
-is the scheduler, which each step decides every loop's a_k, Gamma_k jointly subject to
-sum_k a_k <= C (:mod:`wncs_mj.wireless.joint_scheduler`: ``lyapunov``, the joint
-drift-plus-penalty, or the ``round-robin``, ``random`` and ``greedy-aoi`` baselines).
+(:mod:`wncs_mj.loop.stepper`, whose step rules hold per loop); what they share is the
+medium access (:mod:`wncs_mj.wireless.link`, ``MultiLoopConfig.mac``). Under
+``scheduled`` (default) a joint scheduler decides every loop's a_k, Gamma_k each step
+subject to sum_k a_k <= C (:mod:`wncs_mj.wireless.joint_scheduler`: ``lyapunov``, the
+joint drift-plus-penalty, or the ``round-robin``, ``random`` and ``greedy-aoi``
+baselines); ``tdma`` gives fixed slots; under ``slotted-aloha`` and ``csma`` each loop
+decides alone and contends for one of C sub-channels (collided packets are paid for and
+lost; CSMA's deferred loops pay nothing). The random access's draws come from
+per-(loop, simulation) streams ``SeedSequence(seed, spawn_key=(ACCESS_KEY, k, i))``.
 The CA link is per loop (each controller's commands go to its own actuator) and is not
 capacity-limited; both links keep the single-loop fading model and powers.
 
@@ -61,14 +66,13 @@ from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
 from wncs_mj.progress import progress as tqdm
 from wncs_mj.validation import check_int
-from wncs_mj.wireless.joint_scheduler import SCHEDULERS, JointSchedulerConfig, build_joint_scheduler
+from wncs_mj.wireless.joint_scheduler import SCHEDULERS
+from wncs_mj.wireless.link import (DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS, SCHEDULER_KEY, AccessDraws,
+                                   AccessRequests, MediumAccessConfig, build_medium_access, draw_access)
 
 __all__ = ["AGGREGATE_KEYS", "LoopSpec", "MultiLoopConfig", "MultiLoopResult", "MultiLoopSetup",
            "SCHEDULER_KEY", "aggregate_metrics", "jain_index", "parse_loops", "prepare_multi_loop",
            "run_multi_loop"]
-
-SCHEDULER_KEY: int = 2**31 - 3
-"""Spawn-key prefix of the ``random`` scheduler's per-(loop, simulation) streams."""
 
 LOOPS_FORMS = "PLANT:METHOD[*COUNT],PLANT:METHOD[*COUNT],..."
 
@@ -130,13 +134,24 @@ class MultiLoopConfig:
             is refused (a shared channel is the point); ``checkpoints`` only with a
             single distinct plant (otherwise each plant's registry folder is used).
         channels: C >= 1, SC packets the channel carries per step.
-        scheduler: one of :data:`wncs_mj.wireless.joint_scheduler.SCHEDULERS`.
+        scheduler: one of :data:`wncs_mj.wireless.joint_scheduler.SCHEDULERS`, the joint
+            scheduler of ``mac = scheduled``; the other MACs take ``lyapunov`` (each
+            loop's own rule).
+        mac: the medium access, one of :data:`wncs_mj.wireless.link.MEDIUM_ACCESS`:
+            ``scheduled`` (default: a central joint scheduler grants at most C loops,
+            collision-free), ``tdma`` (fixed slots, loop (t C + j) mod K), ``slotted-aloha``
+            (each loop decides alone, picks one of C sub-channels; two or more senders
+            collide) or ``csma`` (as ALOHA plus a back-off in W mini-slots: the earliest
+            sends, ties collide, the rest defer).
+        backoff_window: W >= 1, the mini-slots of a CSMA back-off (default 8).
     """
 
     loops: tuple[LoopSpec, ...]
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     channels: int = 1
     scheduler: str = "lyapunov"
+    mac: str = "scheduled"
+    backoff_window: int = DEFAULT_BACKOFF_WINDOW
 
     def __post_init__(self) -> None:
         loops = tuple(self.loops)
@@ -148,6 +163,9 @@ class MultiLoopConfig:
         check_int("channels", self.channels, 1)
         if self.scheduler not in SCHEDULERS:
             raise ConfigError(f"scheduler={self.scheduler!r}: accepted are {', '.join(SCHEDULERS)}")
+        if self.mac not in MEDIUM_ACCESS:
+            raise ConfigError(f"mac={self.mac!r}: accepted are {', '.join(MEDIUM_ACCESS)}")
+        _ = self.access_config  # validates the combination (a joint scheduler only under scheduled)
         ev = self.evaluation
         if ev.perfect_comms:
             raise ConfigError("perfect_comms=True with loops: a shared channel with every packet "
@@ -164,13 +182,23 @@ class MultiLoopConfig:
         """K, the number of loops."""
         return len(self.loops)
 
+    @property
+    def access_config(self) -> MediumAccessConfig:
+        """The :class:`MediumAccessConfig` of this scenario."""
+        ev = self.evaluation
+        return MediumAccessConfig(name=self.mac, channels=self.channels, scheduler=self.scheduler, V=ev.V,
+                                  delta=ev.delta, backoff_window=self.backoff_window)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready settings: the shared evaluation settings (without plant and
-        methods), the loops as ``PLANT:METHOD`` strings, channels and scheduler."""
+        methods), the loops as ``PLANT:METHOD`` strings, channels, scheduler, mac and
+        backoff_window."""
         out = {k: v for k, v in self.evaluation.to_dict().items() if k not in ("plant", "methods")}
         out["loops"] = [str(s) for s in self.loops]
         out["channels"] = self.channels
         out["scheduler"] = self.scheduler
+        out["mac"] = self.mac
+        out["backoff_window"] = self.backoff_window
         return out
 
 
@@ -202,16 +230,21 @@ class MultiLoopSetup:
         config: the scenario.
         groups: the loop groups (module docstring, "Batching").
         links: the wireless constants (shared by every loop).
-        priority: (N, T, K) the ``random`` scheduler's keys in [0, 1) (zeros for the
-            other schedulers).
+        draws: the medium access's pre-drawn randomness, each (N, T, K)
+            (:func:`wncs_mj.wireless.link.draw_access`).
         settings: the JSON ``config`` block.
     """
 
     config: MultiLoopConfig
     groups: tuple[LoopGroup, ...]
     links: LinkSetup
-    priority: np.ndarray
+    draws: AccessDraws
     settings: Mapping[str, Any]
+
+    @property
+    def priority(self) -> np.ndarray:
+        """(N, T, K) the ``random`` scheduler's keys in [0, 1) (zeros for the others)."""
+        return self.draws.priority
 
     @property
     def sims(self) -> int:
@@ -227,11 +260,14 @@ class MultiLoopResult:
         loops: per loop k: ``{"plant", "method", "metrics"}``.
         traces: per loop k, its :class:`Trace` (N simulations).
         true_cost, stabilised: per loop k, (N, T) true-state stage cost and (N,) bool.
-        grants: (N, T, K) bool, a_k,t: loop k was granted the channel at step t.
+        grants: (N, T, K) bool, a_k,t: loop k sent its SC packet at step t (granted by
+            the scheduler, or its own choice under a random access; collided ones too).
         unserved: (N, T, K) bool, the error bound forced a transmission the capacity
             did not grant.
         aggregate: :func:`aggregate_metrics`.
         wall_s: seconds of the closed loop.
+        collided: (N, T, K) bool, the loop sent and its packet collided.
+        deferred: (N, T, K) bool, the loop wanted to send and deferred (CSMA).
     """
 
     config: MultiLoopConfig
@@ -244,16 +280,19 @@ class MultiLoopResult:
     unserved: np.ndarray
     aggregate: dict[str, float]
     wall_s: float
+    collided: np.ndarray | None = None
+    deferred: np.ndarray | None = None
 
     def summary(self) -> dict[str, Any]:
         """:meth:`to_json_dict` plus, per loop, per-simulation lists (what experiments
         and executors pass around instead of the traces): ``stabilised`` (bool, and not
         diverged), ``true_cost`` (time mean of the true-state stage cost), ``total_cost``, ``sc_energy_j`` and ``diverged`` from
-        :func:`wncs_mj.loop.metrics.per_simulation`, and ``aoi_mean`` (time mean of
-        beta_t over the steps run)."""
+        :func:`wncs_mj.loop.metrics.per_simulation`, ``aoi_mean`` (time mean of
+        beta_t over the steps run), ``delivered`` (SC packets that reached the
+        controller) and ``collisions`` (SC packets sent that collided)."""
         out = self.to_json_dict()
         ev = self.config.evaluation
-        for d, tr, stab, tc in zip(out["loops"], self.traces, self.stabilised, self.true_cost):
+        for k, (d, tr, stab, tc) in enumerate(zip(out["loops"], self.traces, self.stabilised, self.true_cost)):
             per = per_simulation(tr, ev.lam, divergence_cost=ev.divergence_cost)
             true_cost, _ = time_averages(tr, tc, ev.divergence_cost)
             with np.errstate(invalid="ignore"):
@@ -262,13 +301,20 @@ class MultiLoopResult:
             d["per_sim"] = {"stabilised": (np.asarray(stab, bool) & ~diverged).tolist(),
                             "total_cost": per["total_cost_per_sim"], "true_cost": true_cost.tolist(),
                             "sc_energy_j": per["sc_energy_j_per_sim"],
-                            "diverged": diverged.tolist(), "aoi_mean": aoi.tolist()}
+                            "diverged": diverged.tolist(), "aoi_mean": aoi.tolist(),
+                            "delivered": tr.sc_delivered.sum(axis=1).tolist(),
+                            "collisions": (np.zeros(tr.sims, int) if self.collided is None
+                                           else self.collided[:, :, k].sum(axis=1)).tolist()}
         return out
 
     def to_json_dict(self) -> dict[str, Any]:
-        """``{"config": ..., "loops": [{"plant", "method", "metrics"}], "aggregate": {...}}``."""
+        """``{"config": ..., "loops": [{"plant", "method", "metrics", "medium_access"}],
+        "aggregate": {...}}`` (``medium_access``: the loop's ``collisions``, packets sent
+        that collided, summed over simulations, and ``collision_share`` of its packets
+        sent)."""
         return {"config": dict(self.settings),
-                "loops": [{"plant": d["plant"], "method": d["method"], "metrics": dict(d["metrics"])}
+                "loops": [{"plant": d["plant"], "method": d["method"], "metrics": dict(d["metrics"]),
+                           "medium_access": dict(d.get("medium_access", {}))}
                           for d in self.loops],
                 "aggregate": dict(self.aggregate)}
 
@@ -323,13 +369,7 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
         rnd = Randomness.concatenate(parts)
         groups.append(LoopGroup(plant=plant, method=method, controller=ctrl, loop_indices=tuple(ks),
                                 randomness=rnd, checkpoint_hash=checkpoint_label(method, ctrl)))
-    n, T, K = ev.sims, ev.steps, config.n_loops
-    priority = np.zeros((n, T, K))
-    if config.scheduler == "random":
-        for k in range(K):
-            for i in range(n):
-                ss = np.random.SeedSequence(ev.seed, spawn_key=(SCHEDULER_KEY, k, i))
-                priority[i, :, k] = np.random.default_rng(ss).random(T)
+    draws = draw_access(config.access_config, ev.seed, ev.sims, ev.steps, config.n_loops)
     settings: dict[str, Any] = {"dt": None}
     settings.update(config.to_dict())
     settings["dt"] = float(dts.pop())
@@ -341,12 +381,13 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
                         plants[config.loops[0].plant].file_sha256, links)
     for key in ("sc_power_w", "ca_power_w", "noise_psd_dbm_per_hz", "bandwidth_hz", "los_phase_rad"):
         settings[key] = one[key]
-    return MultiLoopSetup(config=config, groups=tuple(groups), links=links, priority=priority,
-                          settings=settings)
+    return MultiLoopSetup(config=config, groups=tuple(groups), links=links, draws=draws, settings=settings)
 
 
 def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopResult:
-    """Run the scenario's K loops in lockstep under the joint scheduler.
+    """Run the scenario's K loops in lockstep under the medium access (each step: the
+    loops' requests, the medium access's step, each loop's links and the rest of its
+    step, :class:`LoopStepper`).
 
     Returns:
         :class:`MultiLoopResult` with per-loop metrics and traces, the grants and the
@@ -356,9 +397,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
         raise ConfigError(f"setup={setup!r}: expected a MultiLoopSetup from prepare_multi_loop")
     config, ev, links = setup.config, setup.config.evaluation, setup.links
     n, T, K = ev.sims, ev.steps, config.n_loops
-    scheduler = build_joint_scheduler(JointSchedulerConfig(
-        name=config.scheduler, channels=config.channels, V=ev.V, delta=ev.delta))
-    free_scheduler = scheduler if config.scheduler == "lyapunov" else None
+    mac = build_medium_access(config.access_config, K)
     steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
                             links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
                             g.randomness.ca_gain, g.randomness.noise,
@@ -367,9 +406,10 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     cols = [np.asarray(g.loop_indices) for g in setup.groups]
     queue, battery, aoi, err = (np.empty((n, K)) for _ in range(4))
     active = np.empty((n, K), dtype=bool)
-    zero_err = np.zeros((n, K))
     grants = np.zeros((n, T, K), dtype=bool)
     unserved = np.zeros((n, T, K), dtype=bool)
+    collided = np.zeros((n, T, K), dtype=bool)
+    deferred = np.zeros((n, T, K), dtype=bool)
     capacity_bound = np.zeros((n, T), dtype=bool)
 
     def to_cols(values: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -378,7 +418,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     def to_rows(values: np.ndarray, c: np.ndarray) -> np.ndarray:
         return values[:, c].T.reshape(-1)  # [i, c_j] -> row j N + i
 
-    bar = tqdm(total=T, desc=f"{K} loops / {config.scheduler} / C={config.channels}", unit="step",
+    what = config.scheduler if config.mac == "scheduled" else config.mac
+    bar = tqdm(total=T, desc=f"{K} loops / {what} / C={config.channels}", unit="step",
                disable=not progress, leave=False, dynamic_ncols=True, fine=True)
     t0 = time.perf_counter()
     try:
@@ -391,19 +432,16 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                     aoi[:, c] = to_cols(inp.aoi_prev, c)
                     err[:, c] = to_cols(inp.error_if_skip, c)
                     active[:, c] = to_cols(inp.active, c)
-                dec = scheduler.schedule(queue, battery, aoi, links.sc_power_w, ev.sensing_j, err,
-                                         active, t, setup.priority[:, t])
-                if free_scheduler is not None:
-                    free = free_scheduler.schedule(queue, battery, aoi, links.sc_power_w, ev.sensing_j,
-                                                   zero_err, active, t, setup.priority[:, t]).a
-                    forced = dec.a & ~free
-                else:
-                    forced = np.zeros((n, K), dtype=bool)
-                grants[:, t] = dec.a & active
-                unserved[:, t] = dec.unserved & active
-                capacity_bound[:, t] = dec.demand.sum(axis=1) > config.channels
+                out = mac.access(AccessRequests(queue, battery, aoi, err, active, links.sc_power_w,
+                                                ev.sensing_j), t, setup.draws)
+                grants[:, t] = out.sent & active
+                unserved[:, t] = out.unserved & active
+                collided[:, t] = out.collided & active
+                deferred[:, t] = out.deferred & active
+                capacity_bound[:, t] = out.demand.sum(axis=1) > config.channels
                 for st, c in zip(steppers, cols):
-                    st.end_step(to_rows(dec.a, c), to_rows(dec.gamma, c), to_rows(forced, c))
+                    st.end_step(to_rows(out.sent, c), to_rows(out.gamma, c), to_rows(out.error_forced, c),
+                                collided=to_rows(out.collided, c) if mac.random_access else None)
                 bar.update(1)
     finally:
         bar.close()
@@ -424,20 +462,30 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
             traces[k], true_costs[k], stabilised[k] = tr, tc, stab
             metrics[k] = compute_metrics(tr, ev.lam, tc, stab, divergence_cost=ev.divergence_cost,
                                          target=np.asarray(g.plant.target_state, dtype=np.float64))
-    loops = [{"plant": spec.plant, "method": spec.method, "metrics": metrics[k]}
+    loops = [{"plant": spec.plant, "method": spec.method, "metrics": metrics[k],
+              "medium_access": collision_counts(grants[:, :, k], collided[:, :, k])}
              for k, spec in enumerate(config.loops)]
     agg = aggregate_metrics([m for m in metrics if m is not None], grants, unserved, config.channels,
-                            capacity_bound)
+                            capacity_bound, collided=collided, deferred=deferred)
     return MultiLoopResult(config=config, settings=setup.settings, loops=loops,
                            traces=[t for t in traces if t is not None],
                            true_cost=[c for c in true_costs if c is not None],
                            stabilised=[s for s in stabilised if s is not None],
-                           grants=grants, unserved=unserved, aggregate=agg, wall_s=wall)
+                           grants=grants, unserved=unserved, aggregate=agg, wall_s=wall,
+                           collided=collided, deferred=deferred)
+
+
+def collision_counts(sent: np.ndarray, collided: np.ndarray) -> dict[str, float]:
+    """``{"collisions": packets sent that collided, "collision_share": that over the
+    packets sent (NaN if none)}`` of bool arrays of one shape (summed over all)."""
+    total = int(np.sum(sent))
+    hit = int(np.sum(collided))
+    return {"collisions": float(hit), "collision_share": hit / total if total else float("nan")}
 
 
 AGGREGATE_KEYS: tuple[str, ...] = (
     "stabilised_share", "aoi_fairness_jain", "channel_utilisation", "capacity_bound_share", "unserved_forced",
-    "unserved_forced_share", "worst_total_cost", "worst_true_cost", "worst_aoi_mean",
+    "unserved_forced_share", "collisions", "collision_share", "deferred_share", "worst_total_cost", "worst_true_cost", "worst_aoi_mean",
     "worst_stabilised_fraction",
 ) + tuple(f"mean_{k}" for k in METRIC_KEYS)
 """Keys of :func:`aggregate_metrics`, in order."""
@@ -454,7 +502,8 @@ def jain_index(values: np.ndarray) -> float:
 
 
 def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, unserved: np.ndarray,
-                      channels: int, capacity_bound: np.ndarray | None = None) -> dict[str, float]:
+                      channels: int, capacity_bound: np.ndarray | None = None, *,
+                      collided: np.ndarray | None = None, deferred: np.ndarray | None = None) -> dict[str, float]:
     """Scenario-level numbers (:data:`AGGREGATE_KEYS`).
 
     Args:
@@ -464,13 +513,17 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
         capacity_bound: (N, T) bool, the scheduler's demand exceeded C: for ``lyapunov``
             its decisions without the capacity, for a baseline (which would send every
             loop it may) the active loops whose battery can pay (None: NaN).
+        collided, deferred: (N, T, K) bool, packets sent that collided, and loops that
+            deferred (None: none).
 
     Keys: ``stabilised_share`` (mean over loops of ``stabilised_fraction``, i.e. the share
     of all K N loop-simulations stabilised), ``aoi_fairness_jain`` (Jain's index of the
-    loops' ``aoi_mean``), ``channel_utilisation`` (granted packets / (C N T)),
+    loops' ``aoi_mean``), ``channel_utilisation`` (packets sent without collision / (C N T)),
     ``unserved_forced`` (loop-steps where the error bound demanded a transmission the
     capacity did not grant, summed over simulations) and its share of all loop-steps,
-    ``worst_*`` (the worst loop: largest cost or AoI, smallest stabilised fraction) and
+    ``collisions`` (packets sent that collided, summed) and ``collision_share`` (of the
+    packets sent), ``deferred_share`` (loop-steps a loop wanted to send and deferred,
+    of all loop-steps), ``worst_*`` (the worst loop: largest cost or AoI, smallest stabilised fraction) and
     ``mean_<metric>`` (the mean over loops of each per-loop metric).
     """
     def col(key: str) -> np.ndarray:
@@ -480,10 +533,13 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
     out: dict[str, float] = {
         "stabilised_share": float(np.mean(col("stabilised_fraction"))),
         "aoi_fairness_jain": jain_index(col("aoi_mean")),
-        "channel_utilisation": float(grants.sum()) / float(channels * n * T),
+        "channel_utilisation": float((grants if collided is None else grants & ~collided).sum())
+        / float(channels * n * T),
         "capacity_bound_share": float(np.mean(capacity_bound)) if capacity_bound is not None else float("nan"),
         "unserved_forced": float(unserved.sum()),
         "unserved_forced_share": float(unserved.sum()) / float(n * T * K),
+        **collision_counts(grants, np.zeros_like(grants) if collided is None else collided),
+        "deferred_share": 0.0 if deferred is None else float(deferred.sum()) / float(n * T * K),
         "worst_total_cost": float(np.max(col("total_cost"))),
         "worst_true_cost": float(np.max(col("true_cost"))),
         "worst_aoi_mean": float(np.max(col("aoi_mean"))),

@@ -1,21 +1,55 @@
 """One control loop stepped from outside: the body of the batched closed loop.
 
 A :class:`LoopStepper` holds one method's loop over n simulations (plant, controller,
-sensor, actuator, the pre-drawn randomness, the trace being filled). Each control step
-is two calls, so that whoever decides the SC transmissions can sit between them:
+links, sensor, actuator, the pre-drawn randomness, the trace being filled). Each control
+step is two calls, so that whoever decides the SC transmissions can sit between them:
 
 1. :meth:`LoopStepper.begin_step` returns the scheduler's inputs for step t
    (:class:`ScheduleInputs`: queue, battery, AoI, the skip error, which simulations run);
 2. :meth:`LoopStepper.end_step` takes the decisions (a_t, Gamma_t, which transmissions the
-   error bound forced) and runs the rest of step t: SC link, sensor, controller, CA link,
-   actuator, cost, physics, the trace.
+   error bound forced; on a shared channel, which packets collided) and runs the rest.
 
 The single-loop evaluation (:func:`wncs_mj.loop.closed_loop.run_evaluation`) puts the
 per-loop :class:`wncs_mj.wireless.LyapunovScheduler` between the two calls; the
-multi-loop evaluation (:mod:`wncs_mj.loop.multi_loop`) puts one joint scheduler over
-every loop's inputs there. The step's order, conventions and randomness are documented
-in :mod:`wncs_mj.loop.closed_loop`, the packet delays too (the keyword-only ``sc_delay``
-/ ``ca_delay`` arrays; a link without them runs the zero-delay step unchanged).
+multi-loop evaluation (:mod:`wncs_mj.loop.multi_loop`) puts one medium access over every
+loop's inputs there (:mod:`wncs_mj.wireless.link`).
+
+A step t, in the order :meth:`LoopStepper.end_step` runs it (vectorised over n):
+
+1. Scheduler: a_t, Gamma_t from Q_t, p_b,t, beta_{t-1}, p_SC, p_s and the skip error
+   (:meth:`LoopStepper.begin_step`); under ``perfect_comms`` not consulted.
+2. SC link (:class:`wncs_mj.wireless.link.ScLink`): fading, collisions, delays;
+   ``delivered`` is whether a (fresh) state reaches the controller now.
+3. Sensor (:class:`wncs_mj.wireless.Sensor`): battery pays what was sent, AoI, queue.
+4. Controller: x_tilde_t = observe(x_t, delivered) (a late sample: ``observe_delayed``,
+   re-predicted under the actions the belief advanced with since); plan N_c actions.
+5. CA link (:class:`wncs_mj.wireless.link.CaLink`): fading, the forced-failure window,
+   delays; the packet arriving now.
+6. Actuator (:class:`wncs_mj.wireless.ActuatorCache`, policy cache | b1 | b2): u_applied.
+7. Plant: J_t = stage_cost(x_tilde_t, u_applied_t) (paper eq. our_stabilitycost);
+   x_{t+1} = plant.step(x_t, u_applied_t) + n_t (h applied only inside the plant); the
+   controller advances its belief with u (CA feedback, below).
+8. Trace: step t's values (those of frozen simulations masked out).
+
+CA feedback (``EvaluationConfig.ca_feedback``; the paper does not say how the controller
+learns what was applied): ``none``, the action it sent, plan[:, 0] (a lost command goes
+unnoticed until the next delivery; what the paper implies); ``piggyback``, each SC
+packet carries the actions applied since the last delivery: with or without SC delay
+this changes nothing (the delivered x_s already reflects every action before s, and
+the re-prediction to now needs actions after s, which no packet sampled at s carries;
+a test checks the traces equal ``none``'s); ``ack`` (default), the actuator
+acknowledges every command on the reverse CA link within the step, in the *same*
+fading block (reciprocal channel), so a missing ack is exactly a lost command and the
+belief advances with u_applied (under CA delay: a zero-delay report of the applied
+action). An ack on an independently fading link is not modelled.
+
+Error-forced transmissions: ``Trace.error_forced`` marks steps where the scheduler sent
+(a_t = 1) but, solved again with the error constraint removed (E_hat := 0), would not
+have: the constraint (1 - a) E_hat <= delta forced the transmission.
+
+Divergence: a simulation whose state leaves the plant's divergence bound (or turns
+non-finite, e.g. from non-finite actions) is frozen: not stepped again, its values
+masked in the trace, its tail cost charged (:func:`tail_costs`).
 """
 
 from __future__ import annotations
@@ -31,6 +65,7 @@ from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant
 from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
+from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome
 
 __all__ = ["LoopStepper", "ScheduleInputs", "NONAFFINE_TOLERANCE", "nonaffine_controls", "tail_costs"]
 
@@ -78,18 +113,20 @@ class LoopStepper:
                  noise: np.ndarray, label: str, *, sc_delay: np.ndarray | None = None,
                  ca_delay: np.ndarray | None = None) -> None:
         self.config, self.plant, self.ctrl, self.label = config, plant, controller, label
-        self.sc_gain, self.ca_gain, self.noise = sc_gain, ca_gain, noise
-        self.p_sc, self.p_ca, self.ref = float(sc_power_w), float(ca_power_w), float(reference_power_w)
+        self.noise = noise
         n, T, D, Du = int(x_init.shape[0]), config.steps, plant.state_dim, plant.control_dim
         self.n, self.T, self.Du = n, T, Du
+        for name, arr in (("sc_gain", sc_gain), ("ca_gain", ca_gain)):
+            if np.shape(arr) != (n, T):
+                raise ConfigError(f"{name} has shape {np.shape(arr)}; accepted: ({n}, {T}) fading power gains")
         self.x0 = np.asarray(plant.target_state, dtype=np.float64)
         self.trace = Trace.empty(n, T, D, Du)
+        self.sc_link = ScLink(sc_power_w, reference_power_w, sc_gain, sc_delay, config.perfect_comms, D)
+        self.ca_link = CaLink(ca_power_w, reference_power_w, ca_gain, ca_delay, config.perfect_comms,
+                              (config.ca_failure_start, config.force_ca_failures), config.nc, Du)
         self.sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
                                           recharge_steps=config.recharge_steps), n)
         self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)
-        self.forced_ca = np.zeros(T, dtype=bool)
-        if config.force_ca_failures > 0:
-            self.forced_ca[config.ca_failure_start:config.ca_failure_start + config.force_ca_failures] = True
         self.x = np.array(x_init, dtype=np.float64, copy=True)
         self.ctrl.reset(self.x.copy())
         self.x_last = self.x.copy()
@@ -107,19 +144,21 @@ class LoopStepper:
         self.t = 0
         self._ran: np.ndarray | None = None
         self._err_skip: np.ndarray | None = None
-        self.sc_delay = _check_delays("sc_delay", sc_delay, n, T)
-        self.ca_delay = _check_delays("ca_delay", ca_delay, n, T)
-        if self.sc_delay is not None:
-            self._sc_ring = _Ring(n, int(self.sc_delay.max(initial=0)) + 1, (D,))
-            self._sc_superseded = np.zeros((n, self._sc_ring.slots), dtype=np.int64)
-            self._sc_newest = np.full(n, -1, dtype=np.int64)  # the reset state: sample of step -1
-            self._u_hist = np.zeros((n, max(self._sc_ring.slots - 1, 1), Du))
-        if self.ca_delay is not None:
-            lag = min(int(self.ca_delay.max(initial=0)), config.nc - 1)
-            self._ca_ring = _Ring(n, lag + 1, (config.nc, Du))
+        if self.sc_link.delay is not None:  # the actions a late state is re-predicted under
+            self._u_hist = np.zeros((n, max(self.sc_link.slots - 1, 1), Du))
 
     def begin_step(self) -> ScheduleInputs:
-        """The scheduler's inputs for the current step t (call :meth:`end_step` next)."""
+        """The scheduler's inputs for the current step t (call :meth:`end_step` next).
+
+        ``error_if_skip`` = E_hat(||x_last - x0||, beta_{t-1} + 1): the error at the AoI
+        the belief would have if this step is skipped (the error models are fitted on
+        AoI-labelled samples: after beta - 1 prediction steps), x_last the newest state
+        the controller received (at t = 0 the initial state). The norm is of the
+        deviation from the target, what the error models are fitted on; every shipped
+        plant has x0 = 0, where it is the paper's ||x_{t - beta_t}||. The scheduler sees
+        the controller's AoI and x_last (it is told of each arrival at once), not the
+        packets in flight: while one is in flight the AoI keeps growing.
+        """
         if self._ran is not None:
             raise ConfigError(f"{self.label}: begin_step called twice without end_step")
         if self.t >= self.T:
@@ -134,95 +173,84 @@ class LoopStepper:
                               active=self._ran)
 
     def end_step(self, a: np.ndarray | None, gamma: np.ndarray | None,
-                 error_forced: np.ndarray | None) -> None:
-        """Run the rest of step t with the scheduler's decisions, each (n,).
+                 error_forced: np.ndarray | None, *, collided: np.ndarray | None = None) -> None:
+        """Run the rest of step t with the scheduler's decisions, each (n,): SC link,
+        sensor, controller, CA link, actuator, plant, trace.
 
         Args:
             a: bool, SC transmission scheduled; gamma: Gamma_t in [a, 1];
                 error_forced: bool, the error bound forced the transmission. Entries of
                 simulations that no longer run are ignored. All three ``None`` under
                 ``perfect_comms`` (every state and command delivered, a = Gamma = 1).
+            collided: bool or None, the SC packet was sent (the battery pays) but lost
+                to another sender on a shared channel (:mod:`wncs_mj.wireless.link`).
         """
         ran, err_skip = self._ran, self._err_skip
         if ran is None or err_skip is None:
             raise ConfigError(f"{self.label}: end_step called before begin_step")
-        config, plant, ctrl, sensor, tr, t = self.config, self.plant, self.ctrl, self.sensor, self.trace, self.t
-        n, x, x0 = self.n, self.x, self.x0
-        nan = np.nan
-        p_sc = self.p_sc
-        if config.perfect_comms:
-            a = np.ones(n, dtype=bool)
-            gamma = np.ones(n)
-            delivered = a.copy()
-            sc_cost = np.minimum(p_sc, sensor.battery_j)
-            forced_tx = np.zeros(n, dtype=bool)
+        plant, ctrl, sensor, t = self.plant, self.ctrl, self.sensor, self.t
+        x, x0, frozen = self.x, self.x0, ~ran
+        # scheduler's decisions, as the SC link admits them (perfect comms: a = Gamma = 1)
+        sent = self.sc_link.admit(a, gamma, error_forced, ran, sensor.battery_j, self.label)
+        # SC link: fading, collisions, delays (module wncs_mj.wireless.link)
+        sc = self.sc_link.transmit(t, sent.a, x, ran, lost=collided)
+        # sensor: battery pays what was sent, AoI from the delivered sample's age, queue
+        sensor.step(sent.a, sc.delivered, sent.gamma, sent.energy_j, age=sc.age)
+        # controller: belief from the delivered state (frozen simulations get the target
+        # as a delivered state so the belief stays finite; none of their values is
+        # recorded), a late state re-predicted under the actions the belief advanced with
+        x_obs = np.where(frozen[:, None], x0, sc.sample)
+        if sc.age is None:
+            x_tilde = ctrl.observe(x_obs, sc.delivered | frozen)
         else:
-            if a is None or gamma is None or error_forced is None:
-                raise ConfigError(f"{self.label}: end_step needs a, gamma and error_forced "
-                                  "unless perfect_comms")
-            forced_tx = error_forced & ran
-            a = a & ran
-            gamma = np.where(ran, gamma, 0.0)
-            delivered = a & (p_sc * self.sc_gain[:, t] >= self.ref)
-            sc_cost = np.full(n, p_sc)
-        # Frozen simulations: hand the controller the target as a delivered state so
-        # its belief stays finite; none of their values below is recorded.
-        frozen = ~ran
-        if self.sc_delay is None:
-            sc_sent = np.where(delivered & ran, 0, -1)
-            sensor.step(a, delivered, gamma, sc_cost)
-            x_obs = np.where(frozen[:, None], x0, x)
-            x_tilde = ctrl.observe(x_obs, delivered | frozen)
-            self.x_last = np.where(delivered[:, None], x, self.x_last)
-        else:
-            sc_sent = np.where(delivered & ran, self.sc_delay[:, t], -1)
-            delivered, age, x_sample, sc_stale = self._sc_arrivals(delivered & ran, t)
-            delivered &= ran
-            sensor.step(a, delivered, gamma, sc_cost, age=age)
-            lags = np.where(frozen, 0, age)
-            x_obs = np.where(frozen[:, None], x0, x_sample)
-            x_tilde = ctrl.observe_delayed(x_obs, delivered | frozen, lags, self._actions_since(t, lags))
-            self.x_last = np.where(delivered[:, None], x_sample, self.x_last)
-        plan = np.asarray(ctrl.plan(config.nc), dtype=np.float64)
-        if plan.shape != (n, config.nc, self.Du):
+            lags = np.where(frozen, 0, sc.age)
+            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | frozen, lags, self._actions_since(t, lags))
+        self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
+        plan = np.asarray(ctrl.plan(self.config.nc), dtype=np.float64)
+        if plan.shape != (self.n, self.config.nc, self.Du):
             raise ConfigError(f"controller {self.label!r} planned shape {plan.shape}: expected "
-                              f"({n}, {config.nc}, {self.Du})")
-        if config.perfect_comms:
-            ca_ok = ~np.full(n, self.forced_ca[t])
-        else:
-            ca_ok = (self.p_ca * self.ca_gain[:, t] >= self.ref) & ~self.forced_ca[t]
-        if self.ca_delay is None:
-            ca_sent = np.where(ca_ok & ran, 0, -1)
-            u_app = self.actuator.apply(plan, ca_ok)  # non-finite actions diverge the sim below
-        else:
-            d_ca = self.ca_delay[:, t]
-            ca_ok = ca_ok & (d_ca < config.nc)  # a packet N_c or more steps late is useless
-            ca_sent = np.where(ca_ok & ran, d_ca, -1)
-            self._ca_ring.put(ca_ok, (t + d_ca) % self._ca_ring.slots, plan, t)
-            created, plan_in = self._ca_ring.take(t % self._ca_ring.slots)
-            u_app, ca_ok = self.actuator.apply_delayed(plan_in, created >= 0, created)
+                              f"({self.n}, {self.config.nc}, {self.Du})")
+        # CA link, then the actuator (non-finite actions diverge the simulation below)
+        ca = self.ca_link.transmit(t, plan, ran)
+        u_app, ca_ok = self.actuator.apply_delayed(ca.plan, ca.arrived, ca.created)
+        # plant: stage cost J_t = stage_cost(x_tilde_t, u_t), x_{t+1} = step(x_t, u_t) + n_t
         with np.errstate(over="ignore", invalid="ignore"):
             cost = plant.stage_cost(x_tilde, u_app)
-
-        step_ok = ran & np.all(np.isfinite(u_app), axis=1)
-        if step_ok.all():  # the common case: every simulation steps, no masked copies
-            x_new = plant.step(x, u_app) + self.noise[:, t]
-        else:
-            x_new = x.copy()
-            if step_ok.any():
-                x_new[step_ok] = plant.step(x[step_ok], u_app[step_ok]) + self.noise[step_ok, t]
-            x_new[ran & ~step_ok] = np.nan  # a controller produced non-finite actions
+        x_new = self._advance_plant(ran, u_app)
+        # the belief advances with the action it sent (ca_feedback none / piggyback) or
+        # with the applied one (ack: the reverse CA link shares the command's fading block)
         u_belief = u_app if self.ack else plan[:, 0]
         u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
         ctrl.advance(u_belief)
-        if self.sc_delay is not None:  # the actions a late state is re-predicted under
+        if sc.age is not None:
             self._u_hist[:, t % self._u_hist.shape[1]] = u_belief
         newly = ran & plant.is_diverged(x_new)
-        tr.diverged_at[newly] = t + 1
+        self.trace.diverged_at[newly] = t + 1
         self.active = ran & ~newly
+        self._record(t, ran, x_new, x_tilde, plan, u_app, sent, sc, ca_ok, ca.sent_delay, cost, err_skip)
+        self.x = x_new
+        self.t = t + 1
+        self._ran = self._err_skip = None
 
-        # record step t: values of simulations that no longer run are masked out (fill);
-        # where every simulation runs the mask selects everything, so no copy is made
+    def _advance_plant(self, ran: np.ndarray, u_app: np.ndarray) -> np.ndarray:
+        """x_{t+1} of the simulations that run with finite actions (NaN where a
+        controller produced non-finite ones; frozen rows unchanged)."""
+        x, t = self.x, self.t
+        step_ok = ran & np.all(np.isfinite(u_app), axis=1)
+        if step_ok.all():  # the common case: every simulation steps, no masked copies
+            return self.plant.step(x, u_app) + self.noise[:, t]
+        x_new = x.copy()
+        if step_ok.any():
+            x_new[step_ok] = self.plant.step(x[step_ok], u_app[step_ok]) + self.noise[step_ok, t]
+        x_new[ran & ~step_ok] = np.nan
+        return x_new
+
+    def _record(self, t: int, ran: np.ndarray, x_new: np.ndarray, x_tilde: np.ndarray, plan: np.ndarray,
+                u_app: np.ndarray, sent: ScAdmission, sc: ScOutcome, ca_ok: np.ndarray,
+                ca_sent: np.ndarray, cost: np.ndarray, err_skip: np.ndarray) -> None:
+        """Step t into the trace: values of simulations that no longer run are masked out
+        (fill); where every simulation runs the mask selects everything, no copy made."""
+        tr, sensor, x, nan = self.trace, self.sensor, self.x, np.nan
         everyone = bool(ran.all())
 
         def ran_only(values: np.ndarray, fill: float | bool | np.ndarray = nan) -> np.ndarray:
@@ -236,48 +264,23 @@ class LoopStepper:
         tr.x_tilde[:, t] = ran_only(x_tilde)
         tr.u_planned[:, t] = ran_only(plan[:, 0])
         tr.u_applied[:, t] = ran_only(u_app)
-        tr.scheduled[:, t] = ran_only(a, False)
-        tr.sc_delivered[:, t] = ran_only(delivered, False)
+        tr.scheduled[:, t] = ran_only(sent.a, False)
+        tr.sc_delivered[:, t] = ran_only(sc.delivered, False)
         tr.ca_delivered[:, t] = ran_only(ca_ok, False)
         tr.aoi[:, t] = ran_only(sensor.aoi)
         tr.battery_j[:, t + 1] = ran_only(sensor.battery_j, tr.battery_j[:, t])
         tr.queue[:, t + 1] = ran_only(sensor.queue, tr.queue[:, t])
-        tr.gamma[:, t] = ran_only(gamma)
-        tr.sc_power_w[:, t] = ran_only(np.where(a, sc_cost, 0.0))
+        tr.gamma[:, t] = ran_only(sent.gamma)
+        tr.sc_power_w[:, t] = ran_only(np.where(sent.a, sent.energy_j, 0.0))
         tr.cost[:, t] = ran_only(cost)
         tr.error_estimate[:, t] = ran_only(err_skip)
-        tr.error_forced[:, t] = forced_tx
+        tr.error_forced[:, t] = sent.error_forced
         tr.nonaffine[:, t] = ran_only(nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high), False)
         tr.error_true[:, t] = ran_only(err_true)
-        tr.sc_delay[:, t] = sc_sent
+        tr.sc_delay[:, t] = sc.sent_delay
         tr.ca_delay[:, t] = ca_sent
-        if self.sc_delay is not None:
-            tr.sc_stale[:, t] = np.where(ran, sc_stale, 0)
-
-        self.x = x_new
-        self.t = t + 1
-        self._ran = self._err_skip = None
-
-    def _sc_arrivals(self, sent: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """SC delays: send x_t where ``sent`` (n,) bool (arriving at t + d_t), then
-        receive step t's arrivals.
-
-        Returns (n,) each: a fresh sample arrived (newer than every sample received
-        before), its age t - s (0 where none), (n, D) the sample x_s (rows where fresh),
-        and how many arrivals were discarded as stale.
-        """
-        ring, now = self._sc_ring, t % self._sc_ring.slots
-        slot = (t + self.sc_delay[:, t]) % ring.slots
-        # a packet already in the slot arrives with this newer one and loses to it
-        rows = np.flatnonzero(sent)
-        self._sc_superseded[rows, slot[rows]] += ring.time[rows, slot[rows]] >= 0
-        ring.put(sent, slot, self.x, t)
-        s_time, x_sample = ring.take(now)
-        fresh = (s_time >= 0) & (s_time > self._sc_newest)
-        stale = self._sc_superseded[:, now] + ((s_time >= 0) & ~fresh)
-        self._sc_superseded[:, now] = 0
-        self._sc_newest = np.where(fresh, s_time, self._sc_newest)
-        return fresh, np.where(fresh, t - s_time, 0), x_sample, stale
+        if sc.stale is not None:
+            tr.sc_stale[:, t] = sc.stale
 
     def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
         """(n, max lag, D'): row i holds the belief's actions of steps t - lags[i] ..
@@ -293,41 +296,6 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: finish after {self.t} of {self.T} steps")
         self.trace.tail_cost[:] = tail_costs(self.plant, self.trace)
         return self.trace
-
-
-class _Ring:
-    """In-flight packets of one link, n simulations x ``slots`` arrival slots: the packet
-    arriving at step tau sits in slot tau % slots (slots = the largest delay + 1, so the
-    pending arrivals t .. t + slots - 1 never share one); a later packet for the same
-    slot replaces the earlier (it is newer)."""
-
-    def __init__(self, n: int, slots: int, shape: tuple[int, ...]) -> None:
-        self.slots = slots
-        self.time = np.full((n, slots), -1, dtype=np.int64)  # the packet's send step; -1 empty
-        self.data = np.zeros((n, slots) + shape)
-
-    def put(self, send: np.ndarray, slot: np.ndarray, data: np.ndarray, t: int) -> None:
-        """Rows where ``send`` (n,) bool put ``data`` (n, ...) sent at t into ``slot`` (n,)."""
-        rows = np.flatnonzero(send)
-        self.time[rows, slot[rows]] = t
-        self.data[rows, slot[rows]] = data[rows]
-
-    def take(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
-        """Empty ``slot``: ((n,) send steps, -1 where nothing arrives; (n, ...) the data)."""
-        time, data = self.time[:, slot].copy(), self.data[:, slot].copy()
-        self.time[:, slot] = -1
-        return time, data
-
-
-def _check_delays(name: str, delays: np.ndarray | None, n: int, steps: int) -> np.ndarray | None:
-    """``delays`` as an (n, T) int64 array of values >= 0 (None stays None)."""
-    if delays is None:
-        return None
-    arr = np.asarray(delays)
-    if arr.shape != (n, steps) or not np.issubdtype(arr.dtype, np.integer) or np.any(arr < 0):
-        raise ConfigError(f"{name} has shape {arr.shape} dtype {arr.dtype}; accepted: ({n}, {steps}) "
-                          "integers >= 0 (steps), or None for no delay")
-    return arr.astype(np.int64)
 
 
 NONAFFINE_TOLERANCE: float = 0.05

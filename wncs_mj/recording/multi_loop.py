@@ -127,7 +127,8 @@ def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiL
 
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
     rec.save(path, default_blueprint=_blueprint(ids, labels, config.channels))
-    rec.send_recording_name(f"{K} loops, C = {config.channels}, {config.scheduler}")
+    access = config.scheduler if config.mac == "scheduled" else config.mac
+    rec.send_recording_name(f"{K} loops, C = {config.channels}, {access}")
     _log_metadata(rec, setup, labels, plants, ids)
     dt = float(setup.settings["dt"])
     times = _time_columns(np.arange(T, dtype=np.int64), dt)
@@ -159,6 +160,13 @@ def record_multi_loop(path: str | Path, setup: "MultiLoopSetup", result: "MultiL
             for entity, values in series.items():
                 rec.log(entity, rr.SeriesLines(colors=[colors[k]], names=[labels[k]], widths=[1.5]), static=True)
                 send_scalar_series(rec, entity, times, values)
+            hit = np.flatnonzero(result.collided[i, :, k]) if result.collided is not None else np.array([], int)
+            if hit.size:  # collisions: red crosses on the loop's raised lane, at the steps they happened
+                entity = f"{lroot}/channel/collided"
+                rec.log(entity, rr.SeriesPoints(colors=[[220, 30, 30]], markers=["cross"], marker_sizes=[4.0],
+                                                names=[f"collision ({labels[k]})"]), static=True)
+                send_scalar_series(rec, entity, _time_columns(hit.astype(np.int64), dt),
+                                   np.full(hit.size, k + LANE_HEIGHT))
         used = result.grants[i].sum(axis=1).astype(float)
         rec.log(f"{root}/used", rr.SeriesLines(colors=[[40, 40, 40]], names=["packets sent"], widths=[1.5]),
                 static=True)
@@ -179,7 +187,8 @@ def _log_metadata(rec: rr.RecordingStream, setup: "MultiLoopSetup", labels: Sequ
     rec.log("/meta/config", rr.TextDocument(json.dumps(json.loads(config_json(setup.settings)), sort_keys=True,
                                                        indent=2), media_type=rr.MediaType.TEXT), static=True)
     lines = [f"# {len(labels)} loops sharing C = {setup.config.channels} SC packets per step",
-             "", f"- scheduler: {setup.config.scheduler}",
+             "", f"- medium access: {setup.config.mac}"
+             + (f" ({setup.config.scheduler})" if setup.config.mac == "scheduled" else ""),
              f"- recorded simulations: {', '.join(map(str, sim_ids))}", "", "| loop | plant file | sha256 |",
              "|---|---|---|"]
     lines += [f"| {lab} | `{p.xml_path}` | `{p.file_sha256[:16]}…` |" for lab, p in zip(labels, plants)]
@@ -208,8 +217,8 @@ def _blueprint(sim_ids: Sequence[int], labels: Sequence[str], channels: int) -> 
                                            name=f"every loop's plant, sim {i}"),
                          metadata_views(), row_shares=[3, 2]),
             rrb.Vertical(
-                _series("channel grants: loop k's lane at k, raised where granted",
-                        [f"{r}/channel/granted" for r in loops],
+                _series("channel grants: loop k's lane at k, raised where sent; x: collided",
+                        [f"{r}/channel/granted" for r in loops] + [f"{r}/channel/collided" for r in loops],
                         rrb.ScalarAxis(range=(-0.3, K + 1.6), zoom_lock=False), legend=True),
                 _series("packets sent per step vs capacity C", [f"{channel}/used", f"{channel}/capacity"],
                         rrb.ScalarAxis(range=(-0.1, channels + 0.8), zoom_lock=False), legend=True),

@@ -19,14 +19,85 @@ for now, plan[tau - t']).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.validation import check_choice, check_int
 
-__all__ = ["ACTUATOR_POLICIES", "ActuatorCache"]
+__all__ = ["ACTUATOR_POLICIES", "ActuatorCache", "ActuatorPolicy", "CachePolicy", "HoldLastPolicy",
+           "ZeroPolicy", "actuator_policy"]
 
-ACTUATOR_POLICIES: tuple[str, ...] = ("cache", "b1", "b2")
+
+class ActuatorPolicy:
+    """What N actuators apply at step tau, given the packet taken now (subclasses, one per
+    name of :data:`ACTUATOR_POLICIES`; state lives in the :class:`ActuatorCache`)."""
+
+    name: ClassVar[str] = ""
+
+    def apply(self, act: "ActuatorCache", planned: np.ndarray, taken: np.ndarray, age_new: np.ndarray) -> np.ndarray:
+        """(N, D') applied actions; ``taken`` (N,) the arriving packet replaces the plan
+        held (``act.last_delivery_step`` already updated), ``age_new`` (N,) tau - t' of
+        the arriving packet."""
+        raise NotImplementedError  # pragma: no cover
+
+
+class CachePolicy(ActuatorPolicy):
+    """The paper's: the newest plan held, plan[tau - t'] while tau - t' < N_c, else zero."""
+
+    name = "cache"
+
+    def apply(self, act: "ActuatorCache", planned: np.ndarray, taken: np.ndarray, age_new: np.ndarray) -> np.ndarray:
+        act._cache[taken] = planned[taken]
+        age = act.step_index - act.last_delivery_step  # 0 where delivered now
+        valid = (act.last_delivery_step >= 0) & (age < act.horizon_nc)
+        idx = np.clip(age, 0, act.horizon_nc - 1)
+        from_cache = act._cache[np.arange(act.n_sims), idx]
+        return np.where(valid[:, None], from_cache, 0.0)
+
+
+class _EntryPolicy(ActuatorPolicy):
+    """Policies that use only the taken packet's entry for now, plan[tau - t']."""
+
+    def apply(self, act: "ActuatorCache", planned: np.ndarray, taken: np.ndarray, age_new: np.ndarray) -> np.ndarray:
+        now = planned[np.arange(act.n_sims), np.clip(age_new, 0, act.horizon_nc - 1)]
+        act._last_received[taken] = now[taken]
+        return self.without_packet(act, now, taken)
+
+    def without_packet(self, act: "ActuatorCache", now: np.ndarray, taken: np.ndarray) -> np.ndarray:
+        """(N, D'): the entry ``now`` where ``taken``, the policy's fallback elsewhere."""
+        raise NotImplementedError  # pragma: no cover
+
+
+class ZeroPolicy(_EntryPolicy):
+    """B1: zero control on steps without a packet."""
+
+    name = "b1"
+
+    def without_packet(self, act: "ActuatorCache", now: np.ndarray, taken: np.ndarray) -> np.ndarray:
+        return np.where(taken[:, None], now, 0.0)
+
+
+class HoldLastPolicy(_EntryPolicy):
+    """B2: the last action applied from a received packet, held."""
+
+    name = "b2"
+
+    def without_packet(self, act: "ActuatorCache", now: np.ndarray, taken: np.ndarray) -> np.ndarray:
+        return act._last_received.copy()
+
+
+_POLICIES: dict[str, type[ActuatorPolicy]] = {c.name: c for c in (CachePolicy, ZeroPolicy, HoldLastPolicy)}
+
+ACTUATOR_POLICIES: tuple[str, ...] = tuple(_POLICIES)
+"""Actuator behaviour on a CA failure: planned cache (paper), B1 zero, B2 hold last."""
+
+
+def actuator_policy(name: str) -> ActuatorPolicy:
+    """The policy ``name`` (one of :data:`ACTUATOR_POLICIES`)."""
+    check_choice("policy", name, ACTUATOR_POLICIES)
+    return _POLICIES[name]()
 
 
 class ActuatorCache:
@@ -40,7 +111,7 @@ class ActuatorCache:
     """
 
     def __init__(self, policy: str, n_sims: int, horizon_nc: int, control_dim: int) -> None:
-        check_choice("policy", policy, ACTUATOR_POLICIES)
+        self._policy = actuator_policy(policy)
         for name, v in (("n_sims", n_sims), ("horizon_nc", horizon_nc), ("control_dim", control_dim)):
             check_int(name, v, 1)
         self.policy = policy
@@ -48,7 +119,6 @@ class ActuatorCache:
         self.horizon_nc = int(horizon_nc)
         self.control_dim = int(control_dim)
         self.reset()
-
     def reset(self) -> None:
         """Empty cache, clock t = 0."""
         self.step_index = 0
@@ -101,21 +171,7 @@ class ActuatorCache:
                               f"accepted: ({self.n_sims},) steps <= {t}")
         age_new = t - created
         d = arrived & (created > self.last_delivery_step) & (age_new < self.horizon_nc)
-        rows = np.arange(self.n_sims)
         self.last_delivery_step[d] = created[d]
-        if self.policy == "cache":
-            self._cache[d] = planned[d]
-            age = t - self.last_delivery_step  # 0 where delivered now
-            valid = (self.last_delivery_step >= 0) & (age < self.horizon_nc)
-            idx = np.clip(age, 0, self.horizon_nc - 1)
-            from_cache = self._cache[rows, idx]
-            u = np.where(valid[:, None], from_cache, 0.0)
-        else:
-            now = planned[rows, np.clip(age_new, 0, self.horizon_nc - 1)]
-            self._last_received[d] = now[d]
-            if self.policy == "b1":
-                u = np.where(d[:, None], now, 0.0)
-            else:  # b2
-                u = self._last_received.copy()
+        u = self._policy.apply(self, planned, d, age_new)
         self.step_index = t + 1
         return u, d

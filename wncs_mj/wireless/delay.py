@@ -21,15 +21,141 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.validation import check_choice, check_finite, check_int
 
-__all__ = ["DELAY_FORMS", "DELAY_KINDS", "DelaySpec", "parse_delay"]
+__all__ = ["DELAY_FORMS", "DELAY_KINDS", "DelayKind", "DelaySpec", "FixedDelay", "GeometricDelay",
+           "UniformDelay", "parse_delay"]
 
-DELAY_KINDS: tuple[str, ...] = ("fixed", "geometric", "uniform")
+_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+_INT = r"[+-]?\d+"
+
+
+class DelayKind:
+    """One delay law (subclasses, registered by ``name`` in :data:`DELAY_KINDS`): how it
+    validates a :class:`DelaySpec`, writes and reads it as text, and draws from it."""
+
+    name: ClassVar[str] = ""
+    parameters: ClassVar[tuple[str, ...]] = ()
+    """The :class:`DelaySpec` fields among p, low, high this law uses (the rest stay None)."""
+    pattern: ClassVar[re.Pattern[str]]
+
+    def check(self, spec: "DelaySpec") -> None:
+        """Validate (and normalise, via ``object.__setattr__``) the law's fields of ``spec``."""
+
+    def from_match(self, m: re.Match[str]) -> "DelaySpec":
+        """The spec a text matching :attr:`pattern` writes."""
+        raise NotImplementedError  # pragma: no cover
+
+    def text(self, spec: "DelaySpec") -> str:
+        raise NotImplementedError  # pragma: no cover
+
+    def max_steps(self, spec: "DelaySpec") -> int | None:
+        raise NotImplementedError  # pragma: no cover
+
+    def mean(self, spec: "DelaySpec") -> float:
+        raise NotImplementedError  # pragma: no cover
+
+    def is_point_mass(self, spec: "DelaySpec") -> bool:
+        """A single value has probability 1 (bounded laws other than uniform)."""
+        return self.max_steps(spec) is not None
+
+    def draw(self, spec: "DelaySpec", rng: np.random.Generator, dims: tuple[int, ...]) -> np.ndarray:
+        """Draws where the law is not a point mass (the caller handles point masses)."""
+        raise NotImplementedError  # pragma: no cover
+
+
+class FixedDelay(DelayKind):
+    """Every packet takes d >= 0 extra steps."""
+
+    name = "fixed"
+    pattern = re.compile(rf"({_INT})")
+
+    def from_match(self, m: re.Match[str]) -> "DelaySpec":
+        return DelaySpec("fixed", fixed_steps=int(m.group(1)))
+
+    def text(self, spec: "DelaySpec") -> str:
+        return str(spec.fixed_steps)
+
+    def max_steps(self, spec: "DelaySpec") -> int | None:
+        return spec.fixed_steps
+
+    def mean(self, spec: "DelaySpec") -> float:
+        return float(spec.fixed_steps)
+
+
+class GeometricDelay(DelayKind):
+    """P(d = k) = (1 - p)^k p, k = 0, 1, ...: numpy's geometric (tries, from 1) minus 1."""
+
+    name = "geometric"
+    parameters = ("p",)
+    pattern = re.compile(rf"geometric\s*\(\s*({_NUMBER})\s*\)", re.IGNORECASE)
+
+    def check(self, spec: "DelaySpec") -> None:
+        if spec.p is None:
+            raise ConfigError("p=None with kind='geometric': accepted a finite number > 0 and <= 1")
+        object.__setattr__(spec, "p", check_finite("p", spec.p, low=0.0, low_open=True, high=1.0))
+
+    def from_match(self, m: re.Match[str]) -> "DelaySpec":
+        return DelaySpec("geometric", p=float(m.group(1)))
+
+    def text(self, spec: "DelaySpec") -> str:
+        return f"geometric({spec.p!r})"
+
+    def max_steps(self, spec: "DelaySpec") -> int | None:
+        return 0 if spec.p == 1.0 else None
+
+    def mean(self, spec: "DelaySpec") -> float:
+        assert spec.p is not None
+        return (1.0 - spec.p) / spec.p
+
+    def draw(self, spec: "DelaySpec", rng: np.random.Generator, dims: tuple[int, ...]) -> np.ndarray:
+        return rng.geometric(spec.p, size=dims).astype(np.int64) - 1
+
+
+class UniformDelay(DelayKind):
+    """Integers low <= d <= high, each equally likely."""
+
+    name = "uniform"
+    parameters = ("low", "high")
+    pattern = re.compile(rf"uniform\s*\(\s*({_INT})\s*,\s*({_INT})\s*\)", re.IGNORECASE)
+
+    def check(self, spec: "DelaySpec") -> None:
+        check_int("low", spec.low, 0)
+        check_int("high", spec.high, 0)
+        assert spec.low is not None and spec.high is not None
+        if spec.high < spec.low:
+            raise ConfigError(f"high={spec.high!r} < low={spec.low!r}: accepted low <= high")
+        object.__setattr__(spec, "low", int(spec.low))
+        object.__setattr__(spec, "high", int(spec.high))
+
+    def from_match(self, m: re.Match[str]) -> "DelaySpec":
+        return DelaySpec("uniform", low=int(m.group(1)), high=int(m.group(2)))
+
+    def text(self, spec: "DelaySpec") -> str:
+        return f"uniform({spec.low}, {spec.high})"
+
+    def max_steps(self, spec: "DelaySpec") -> int | None:
+        return spec.high
+
+    def mean(self, spec: "DelaySpec") -> float:
+        assert spec.low is not None and spec.high is not None
+        return (spec.low + spec.high) / 2.0
+
+    def is_point_mass(self, spec: "DelaySpec") -> bool:
+        return spec.low == spec.high
+
+    def draw(self, spec: "DelaySpec", rng: np.random.Generator, dims: tuple[int, ...]) -> np.ndarray:
+        return rng.integers(spec.low, spec.high, size=dims, dtype=np.int64, endpoint=True)
+
+
+_KINDS: dict[str, DelayKind] = {k.name: k for k in (FixedDelay(), GeometricDelay(), UniformDelay())}
+
+DELAY_KINDS: tuple[str, ...] = tuple(_KINDS)
 
 DELAY_FORMS = ("0 (no delay), d (fixed, an integer d >= 0 of steps), geometric(p) (P(d = k) = (1 - p)^k p, "
                "k = 0, 1, ...; p in (0, 1]), uniform(a, b) (integers a <= d <= b, 0 <= a)")
@@ -57,32 +183,22 @@ class DelaySpec:
     def __post_init__(self) -> None:
         check_choice("kind", self.kind, DELAY_KINDS)
         check_int("fixed_steps", self.fixed_steps, 0)
-        unused = {"fixed": ("p", "low", "high"), "geometric": ("low", "high"), "uniform": ("p",)}[self.kind]
-        for name in unused:
-            if getattr(self, name) is not None:
+        law = self.law
+        for name in ("p", "low", "high"):
+            if name not in law.parameters and getattr(self, name) is not None:
                 raise ConfigError(f"{name}={getattr(self, name)!r} with kind={self.kind!r}: accepted None")
         if self.kind != "fixed" and self.fixed_steps != 0:
             raise ConfigError(f"fixed_steps={self.fixed_steps!r} with kind={self.kind!r}: accepted 0")
         object.__setattr__(self, "fixed_steps", int(self.fixed_steps))
-        if self.kind == "geometric":
-            if self.p is None:
-                raise ConfigError("p=None with kind='geometric': accepted a finite number > 0 and <= 1")
-            object.__setattr__(self, "p", check_finite("p", self.p, low=0.0, low_open=True, high=1.0))
-        if self.kind == "uniform":
-            check_int("low", self.low, 0)
-            check_int("high", self.high, 0)
-            assert self.low is not None and self.high is not None
-            if self.high < self.low:
-                raise ConfigError(f"high={self.high!r} < low={self.low!r}: accepted low <= high")
-            object.__setattr__(self, "low", int(self.low))
-            object.__setattr__(self, "high", int(self.high))
+        law.check(self)
+
+    @property
+    def law(self) -> DelayKind:
+        """The :class:`DelayKind` of ``kind``."""
+        return _KINDS[self.kind]
 
     def __str__(self) -> str:
-        if self.kind == "geometric":
-            return f"geometric({self.p!r})"
-        if self.kind == "uniform":
-            return f"uniform({self.low}, {self.high})"
-        return str(self.fixed_steps)
+        return self.law.text(self)
 
     @property
     def is_zero(self) -> bool:
@@ -93,22 +209,17 @@ class DelaySpec:
     def max_steps(self) -> int | None:
         """The largest delay that can be drawn (steps); None where unbounded (geometric
         with p < 1)."""
-        if self.kind == "geometric":
-            return 0 if self.p == 1.0 else None
-        if self.kind == "uniform":
-            return self.high
-        return self.fixed_steps
+        return self.law.max_steps(self)
 
     @property
     def mean(self) -> float:
         """E[d] in steps: d, (1 - p)/p, or (a + b)/2."""
-        if self.kind == "geometric":
-            assert self.p is not None
-            return (1.0 - self.p) / self.p
-        if self.kind == "uniform":
-            assert self.low is not None and self.high is not None
-            return (self.low + self.high) / 2.0
-        return float(self.fixed_steps)
+        return self.law.mean(self)
+
+    @property
+    def is_point_mass(self) -> bool:
+        """A single value has probability 1 (nothing is drawn)."""
+        return self.law.is_point_mass(self)
 
     def sample(self, rng: np.random.Generator, shape: int | tuple[int, ...]) -> np.ndarray:
         """Delays of ``shape`` (int64, steps) drawn from ``rng`` (nothing drawn for a point mass).
@@ -124,20 +235,9 @@ class DelaySpec:
         for i, n in enumerate(dims):
             check_int(f"shape[{i}]", n, 0)
         dims = tuple(int(n) for n in dims)
-        if self.max_steps is not None and (self.kind != "uniform" or self.low == self.high):
+        if self.is_point_mass:
             return np.full(dims, self.max_steps, dtype=np.int64)
-        if self.kind == "geometric":
-            return rng.geometric(self.p, size=dims).astype(np.int64) - 1
-        return rng.integers(self.low, self.high, size=dims, dtype=np.int64, endpoint=True)
-
-
-_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
-_INT = r"[+-]?\d+"
-_FORMS = (
-    (re.compile(rf"({_INT})"), "fixed"),
-    (re.compile(rf"geometric\s*\(\s*({_NUMBER})\s*\)", re.IGNORECASE), "geometric"),
-    (re.compile(rf"uniform\s*\(\s*({_INT})\s*,\s*({_INT})\s*\)", re.IGNORECASE), "uniform"),
-)
+        return self.law.draw(self, rng, dims)
 
 
 def parse_delay(text: str) -> DelaySpec:
@@ -149,16 +249,12 @@ def parse_delay(text: str) -> DelaySpec:
     if not isinstance(text, str):
         raise ConfigError(f"delay {text!r}: accepted a text, one of {DELAY_FORMS}")
     body = text.strip()
-    for pattern, kind in _FORMS:
-        m = pattern.fullmatch(body)
+    for law in _KINDS.values():
+        m = law.pattern.fullmatch(body)
         if m is None:
             continue
         try:
-            if kind == "fixed":
-                return DelaySpec("fixed", fixed_steps=int(m.group(1)))
-            if kind == "geometric":
-                return DelaySpec("geometric", p=float(m.group(1)))
-            return DelaySpec("uniform", low=int(m.group(1)), high=int(m.group(2)))
+            return law.from_match(m)
         except ConfigError as exc:
             raise ConfigError(f"delay {text!r}: {exc}; accepted forms: {DELAY_FORMS}") from None
     raise ConfigError(f"delay {text!r}: accepted forms: {DELAY_FORMS}")

@@ -88,6 +88,7 @@ __all__ = [
     "JointSchedulerConfig",
     "LyapunovJointScheduler",
     "RandomScheduler",
+    "Resolver",
     "RoundRobinScheduler",
     "build_joint_scheduler",
 ]
@@ -231,20 +232,31 @@ class JointScheduler:
         Raises:
             ConfigError: a shape, dtype or value out of what is accepted (one line).
         """
+        return self.schedule_with(queue, battery_j, aoi_prev, sc_power_w, sensing_j, error_if_skip, active, step,
+                                  priority)[0]
+
+    def schedule_with(
+        self,
+        queue: np.ndarray,
+        battery_j: np.ndarray,
+        aoi_prev: np.ndarray,
+        sc_power_w: np.ndarray | float,
+        sensing_j: np.ndarray | float,
+        error_if_skip: np.ndarray,
+        active: np.ndarray,
+        step: int,
+        priority: np.ndarray | None = None,
+    ) -> tuple[JointDecision, "Resolver"]:
+        """:meth:`schedule` and a :class:`Resolver` that gives the decision of any other
+        choice of senders on the same inputs (what a medium access that overrides the
+        scheduler's choice records: gamma, objective, unserved)."""
         x = self._validate(queue, battery_j, aoi_prev, sc_power_w, sensing_j, error_if_skip, active, step, priority)
         err = np.where(x.active, x.error_if_skip, 0.0)  # inactive entries may be anything
         terms = decision_terms(x.queue, x.battery_j, x.aoi_prev, x.sc_power_w, x.sensing_j, err, self._terms_config)
         demand = self._demand(x, terms) & x.active & terms.ok1
         a = self._choose(x, terms, demand) & demand
-        d = terms.decision(a)
-        return JointDecision(
-            a=a,
-            gamma=np.where(x.active, d.gamma, 0.0),
-            objective=np.where(x.active, d.objective, x.aoi_prev - x.battery_j * x.sensing_j),
-            infeasible=d.infeasible & x.active,
-            unserved=x.active & ~terms.ok0 & terms.ok1 & ~a,
-            demand=demand,
-        )
+        resolve = Resolver(x, terms, demand)
+        return resolve(a), resolve
 
     def _demand(self, x: _Inputs, terms: DecisionTerms) -> np.ndarray:
         """(N, K) bool, the loops this scheduler would send without the capacity (the
@@ -286,6 +298,36 @@ class JointScheduler:
             active=act,
             step=int(step),
             priority=prio,
+        )
+
+
+class Resolver:
+    """The decision of a chosen set of senders on one step's validated inputs.
+
+    Attributes:
+        affordable: (N, K) bool, active loops whose battery pays one transmission.
+        free_choice: (N, K) bool, the active affordable loops whose single-loop decision
+            without the error bound (E := 0) is to send (gain > 0).
+    """
+
+    def __init__(self, x: _Inputs, terms: DecisionTerms, demand: np.ndarray) -> None:
+        self._x, self._terms, self._demand = x, terms, demand
+        self.affordable = x.active & terms.ok1
+        self.free_choice = self.affordable & (terms.gain > 0.0)
+
+    def __call__(self, a: np.ndarray) -> JointDecision:
+        """The :class:`JointDecision` that sends where ``a`` ((N, K) bool, within
+        ``affordable``): gamma and objective of that point, the flags (class doc of
+        :class:`JointDecision`)."""
+        x, terms = self._x, self._terms
+        d = terms.decision(a)
+        return JointDecision(
+            a=a,
+            gamma=np.where(x.active, d.gamma, 0.0),
+            objective=np.where(x.active, d.objective, x.aoi_prev - x.battery_j * x.sensing_j),
+            infeasible=d.infeasible & x.active,
+            unserved=x.active & ~terms.ok0 & terms.ok1 & ~a,
+            demand=self._demand,
         )
 
 
