@@ -68,7 +68,8 @@ from wncs_mj.progress import progress as tqdm
 from wncs_mj.validation import check_int
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import (DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS, SCHEDULER_KEY, AccessDraws,
-                                   AccessRequests, MediumAccessConfig, build_medium_access, draw_access)
+                                   AccessRequests, MediumAccessConfig, build_medium_access, channel_utilisation,
+                                   draw_access)
 
 __all__ = ["AGGREGATE_KEYS", "LoopSpec", "MultiLoopConfig", "MultiLoopResult", "MultiLoopSetup",
            "SCHEDULER_KEY", "aggregate_metrics", "jain_index", "parse_loops", "prepare_multi_loop",
@@ -533,8 +534,7 @@ def aggregate_metrics(per_loop: list[Mapping[str, float]], grants: np.ndarray, u
     out: dict[str, float] = {
         "stabilised_share": float(np.mean(col("stabilised_fraction"))),
         "aoi_fairness_jain": jain_index(col("aoi_mean")),
-        "channel_utilisation": float((grants if collided is None else grants & ~collided).sum())
-        / float(channels * n * T),
+        "channel_utilisation": channel_utilisation(grants, collided, channels),
         "capacity_bound_share": float(np.mean(capacity_bound)) if capacity_bound is not None else float("nan"),
         "unserved_forced": float(unserved.sum()),
         "unserved_forced_share": float(unserved.sum()) / float(n * T * K),

@@ -75,7 +75,8 @@ from wncs_mj.wireless.joint_scheduler import (SCHEDULERS, JointDecision, JointSc
 
 __all__ = ["ACCESS_KEY", "AccessDraws", "AccessOutcome", "AccessRequests", "CaLink", "CaOutcome",
            "DEFAULT_BACKOFF_WINDOW", "MEDIUM_ACCESS", "MediumAccess", "MediumAccessConfig", "PacketRing",
-           "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "build_medium_access", "check_delays",
+           "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "build_medium_access", "channel_utilisation",
+           "check_delays",
            "draw_access", "fading_ok", "unique_earliest_probability"]
 
 SCHEDULER_KEY: int = 2**31 - 3
@@ -526,6 +527,14 @@ def build_medium_access(config: MediumAccessConfig, loops: int) -> MediumAccess:
         raise ConfigError(f"config={config!r} is not a MediumAccessConfig")
     check_int("loops", loops, 1)
     return _CLASSES[config.name](config, loops)
+
+
+def channel_utilisation(sent: np.ndarray, collided: np.ndarray | None, channels: int) -> float:
+    """Packets sent without collision / (C N T) of (N, T, K) bool arrays: the share of
+    the channel's sub-channel-steps that carried a packet (<= 1 under every MAC)."""
+    n, T, _ = sent.shape
+    ok = sent if collided is None else sent & ~collided
+    return float(ok.sum()) / float(channels * n * T)
 
 
 def unique_earliest_probability(contenders: int, window: int) -> float:
