@@ -48,6 +48,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "totalcost_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
         "shared_channel": {"sims": 100, "steps": 1000},
+        "medium_access": {"sims": 100, "steps": 1000},
         "_recording": {"sims": 2, "steps": 1000},
     },
     # Sized to finish well within 15 minutes on 2 cores with the shipped checkpoints:
@@ -66,6 +67,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
         "shared_channel": {"sims": 20, "steps": 300},
+        "medium_access": {"sims": 20, "steps": 300, "loop_counts": (4, 16)},
         "_recording": {"sims": 2, "steps": 500},
     },
     # Tests only: the oracle controller (no checkpoint needed), minimal grids.
@@ -89,6 +91,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                         "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
         "shared_channel": {"mix": ("cartpole:oracle", "double_pendulum_tanh:oracle"), "sims": 3,
                            "steps": 20, "loop_counts": (2, 3), "channels": (1,)},
+        "medium_access": {"mix": ("cartpole:oracle", "double_pendulum_tanh:oracle"), "sims": 3,
+                          "steps": 20, "loop_counts": (2, 3), "channels": (1,)},
         "_recording": {"methods": ("oracle",), "sims": 1, "steps": 10},
     },
 }

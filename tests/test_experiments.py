@@ -40,8 +40,11 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                           "stabilised_share_ci_low", "total_cost", "true_cost", "aoi_mean",
                                           "worst_aoi_mean", "aoi_fairness_jain", "channel_utilisation",
                                           "unserved_share", "energy_j_per_loop_step"}},
+    "medium_access": {"medium_access": {"loops", "channels", "mac", "bounded_share", "bounded_share_ci_low",
+                                        "settled_share", "true_cost", "aoi_mean", "aoi_fairness_jain",
+                                        "collision_share", "deferred_share", "energy_j_per_delivered"}},
 }
-TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler"}
+TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler", "mac"}
 
 
 @pytest.fixture(scope="module")
@@ -328,3 +331,28 @@ def test_shared_channel_compares_every_scheduler_within_capacity(tiny_run) -> No
     assert any(v.startswith(f"K = {k} loops, C = {c}:") for v in r.verdicts for k, c in points)
     text = (out / "report.md").read_text()
     assert "**What the numbers say** (the paper has no such experiment):" in text
+
+
+def test_medium_access_compares_every_mac_on_the_same_draws(tiny_run) -> None:
+    from wncs_mj.wireless.link import MEDIUM_ACCESS
+
+    out, inputs = tiny_run
+    r = inputs.results["medium_access"]
+    rows = _csv(out, r, "medium_access")
+    points = {(row["loops"], row["channels"]) for row in rows}
+    for point in points:
+        assert sorted(row["mac"] for row in rows if (row["loops"], row["channels"]) == point) == sorted(MEDIUM_ACCESS)
+    for row in rows:
+        assert 0.0 <= float(row["bounded_share_ci_low"]) <= float(row["bounded_share"]) <= 1.0
+        assert float(row["settled_share"]) <= float(row["bounded_share"]) + 1e-12  # settled implies bounded
+        if row["mac"] in ("scheduled", "tdma"):
+            assert float(row["collision_share"]) == 0.0 and float(row["deferred_share"]) == 0.0
+    # the scheduled + lyapunov rows are shared_channel's lyapunov rows (one cache, the same draws)
+    shared = {(row["loops"], row["channels"]): row for row in _csv(out, inputs.results["shared_channel"],
+                                                                   "shared_channel")
+              if row["scheduler"] == "lyapunov"}
+    for row in rows:
+        key = (row["loops"], row["channels"])
+        if row["mac"] == "scheduled" and key in shared:
+            assert row["true_cost"] == shared[key]["true_cost"]
+    assert r.verdicts[0].startswith("When does central knowledge of the errors beat loops that decide alone?")

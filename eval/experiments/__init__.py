@@ -23,10 +23,11 @@ EXPERIMENT_NAMES: tuple[str, ...] = (
     "battery_usage_k",
     "totalcost_k",
     "shared_channel",
+    "medium_access",
 )
 """Registered experiments in the paper's order (Section V), then those beyond the paper."""
 
-BEYOND_PAPER: tuple[str, ...] = ("shared_channel",)
+BEYOND_PAPER: tuple[str, ...] = ("shared_channel", "medium_access")
 """Experiments the paper does not have (no claim of its own to test)."""
 
 EXPERIMENT_FIGURES: dict[str, tuple[str, ...]] = {

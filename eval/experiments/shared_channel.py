@@ -28,7 +28,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -38,6 +38,7 @@ from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig
 from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, parse_loops
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
+from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW
 
 NAME = "shared_channel"
 TITLE = "Many loops, one channel: the joint Lyapunov scheduler against round-robin, random and greedy-AoI"
@@ -99,8 +100,11 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
     return [s.plant for s in specs], [s.method for s in specs], base.root_path(config.checkpoints_root)
 
 
-def scenario(config: Config, k: int, c: int, scheduler: str) -> MultiLoopConfig:
-    """The :class:`MultiLoopConfig` of one point."""
+def scenario(config: Config, k: int, c: int, scheduler: str, mac: str = "scheduled",
+             backoff_window: int = DEFAULT_BACKOFF_WINDOW) -> MultiLoopConfig:
+    """The :class:`MultiLoopConfig` of one point (``config``: any experiment Config with
+    ``evaluation``, ``mix`` and ``checkpoints_root``; ``mac`` and ``backoff_window``: the
+    medium access, :mod:`wncs_mj.wireless.link`)."""
     loops = loops_of(config, k)
     ev = config.evaluation
     if config.checkpoints_root is not None:
@@ -111,7 +115,8 @@ def scenario(config: Config, k: int, c: int, scheduler: str) -> MultiLoopConfig:
                               "registry folder (leave checkpoints_root out)")
         ev = dataclasses.replace(ev, checkpoints=base.plant_checkpoints_or_default(
             config.checkpoints_root, loops[0].plant))
-    return MultiLoopConfig(loops=loops, evaluation=ev, channels=c, scheduler=scheduler)
+    return MultiLoopConfig(loops=loops, evaluation=ev, channels=c, scheduler=scheduler, mac=mac,
+                           backoff_window=backoff_window)
 
 
 def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCache,
@@ -299,6 +304,37 @@ def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, 
     return {NAME: _figure(tables[NAME], config)}
 
 
+def ci_bars(ax: Any, x: np.ndarray, sel: Sequence[base.Row], key: str, name: str, kw: dict[str, Any]) -> None:
+    """``key`` of the rows ``sel`` at ``x`` with its 95% interval (``key_ci_low/high``) as error bars."""
+    mid = np.array([r[key] for r in sel], float)
+    lo = np.array([r[f"{key}_ci_low"] for r in sel], float)
+    hi = np.array([r[f"{key}_ci_high"] for r in sel], float)
+    err = np.nan_to_num(np.vstack([np.maximum(mid - lo, 0), np.maximum(hi - mid, 0)]))
+    ax.errorbar(x, mid, yerr=err, capsize=2, label=name, **kw)
+
+
+def series_over_k(rows: Sequence[base.Row], column: str) -> Iterator[tuple[int, Any, int, np.ndarray,
+                                                                            list[base.Row], dict[str, Any]]]:
+    """Per value of ``column`` (colour) and C (line style): (colour index, value, C, x =
+    log2 K offset so the series do not overlap, the rows by K, the line's style)."""
+    from wncs_apps.eval import figures as F
+
+    cs = sorted({int(r["channels"]) for r in rows})
+    values = list(dict.fromkeys(r[column] for r in rows))
+    offs = F.offsets(len(values) * len(cs), 0.25)
+    styles = ["-", "--", ":", "-."]
+    j = 0
+    for vi, v in enumerate(values):
+        for ci, c in enumerate(cs):
+            sel = sorted((r for r in rows if r[column] == v and int(r["channels"]) == c), key=lambda r: r["loops"])
+            if not sel:
+                continue
+            x = np.log2([r["loops"] for r in sel]) + offs[j]
+            j += 1
+            yield vi, v, c, x, sel, dict(color=f"C{vi}", ls=styles[ci % len(styles)],
+                                         marker=F.MARKERS[vi % len(F.MARKERS)], ms=4)
+
+
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
     """Against K (log2 axis), one colour per scheduler, line style per C: (a) the stabilised
     share with its 95% interval, (b) the mean and worst loop's AoI, (c) the total cost
@@ -309,40 +345,20 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
 
     fig, axes = F.figure(3, nrows=2, width=4.3, height=3.3)
     ks = sorted({int(r["loops"]) for r in rows})
-    cs = sorted({int(r["channels"]) for r in rows})
-    scheds = list(dict.fromkeys(r["scheduler"] for r in rows))
-    offs = F.offsets(len(scheds) * len(cs), 0.25)
-    styles = ["-", "--", ":", "-."]
-
-    def bars(ax: Any, x: np.ndarray, sel: list[base.Row], key: str, name: str, kw: dict[str, Any]) -> None:
-        mid = np.array([r[key] for r in sel], float)
-        lo = np.array([r[f"{key}_ci_low"] for r in sel], float)
-        hi = np.array([r[f"{key}_ci_high"] for r in sel], float)
-        err = np.nan_to_num(np.vstack([np.maximum(mid - lo, 0), np.maximum(hi - mid, 0)]))
-        ax.errorbar(x, mid, yerr=err, capsize=2, label=name, **kw)
-
-    j = 0
-    for si, s in enumerate(scheds):
-        for ci, c in enumerate(cs):
-            sel = sorted((r for r in rows if r["scheduler"] == s and int(r["channels"]) == c),
-                         key=lambda r: r["loops"])
-            if not sel:
-                continue
-            x = np.log2([r["loops"] for r in sel]) + offs[j]
-            j += 1
-            ls = styles[ci % len(styles)]
-            kw = dict(color=f"C{si}", ls=ls, marker=F.MARKERS[si % len(F.MARKERS)], ms=4)
-            name = f"{s}, C={c}"
-            bars(axes[0], x, sel, "stabilised_share", name, kw)
-            axes[1].plot(x, [r["aoi_mean"] for r in sel], label=name, **kw)
-            axes[1].plot(x, [r["worst_aoi_mean"] for r in sel], color=f"C{si}", ls=ls, marker="x", ms=5,
-                         alpha=0.6, lw=0.8)
-            bars(axes[2], x, sel, "total_cost", name, kw)
-            bars(axes[3], x, sel, "true_cost", name, kw)
-            axes[4].plot(x, [r["energy_j_per_loop_step"] for r in sel], label=name, **kw)
-            axes[5].plot(x, [r["channel_utilisation"] for r in sel], label=name, **kw)
-            axes[5].plot(x, [r["unserved_share"] for r in sel], color=f"C{si}", ls=ls, marker="v", ms=4,
-                         alpha=0.6, lw=0.8)
+    bars = ci_bars
+    for si, s, c, x, sel, kw in series_over_k(rows, "scheduler"):
+        ls = kw["ls"]
+        name = f"{s}, C={c}"
+        bars(axes[0], x, sel, "stabilised_share", name, kw)
+        axes[1].plot(x, [r["aoi_mean"] for r in sel], label=name, **kw)
+        axes[1].plot(x, [r["worst_aoi_mean"] for r in sel], color=f"C{si}", ls=ls, marker="x", ms=5,
+                     alpha=0.6, lw=0.8)
+        bars(axes[2], x, sel, "total_cost", name, kw)
+        bars(axes[3], x, sel, "true_cost", name, kw)
+        axes[4].plot(x, [r["energy_j_per_loop_step"] for r in sel], label=name, **kw)
+        axes[5].plot(x, [r["channel_utilisation"] for r in sel], label=name, **kw)
+        axes[5].plot(x, [r["unserved_share"] for r in sel], color=f"C{si}", ls=ls, marker="v", ms=4,
+                     alpha=0.6, lw=0.8)
     for ax in axes:
         ax.set_xticks(np.log2(ks))
         ax.set_xticklabels([str(k) for k in ks])
