@@ -49,6 +49,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                         "path_loss_db": POWER_PATH_LOSS_DB},
         "nonaffine_map": {"sims": 100, "steps": 1000, "seeds": 3},
         "shared_channel": {"sims": 100, "steps": 1000},
+        "medium_access": {"sims": 100, "steps": 1000},
         "_recording": {"sims": 2, "steps": 1000},
     },
     # Sized to finish well within 15 minutes on 2 cores with the shipped checkpoints:
@@ -70,6 +71,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # projection decode costs ~100x the network's per step (bench/decode.py)
         "nonaffine_map": {"sims": 10, "steps": 300, "seeds": 3},
         "shared_channel": {"sims": 20, "steps": 300},
+        "medium_access": {"sims": 20, "steps": 300, "loop_counts": (4, 16)},
         "_recording": {"sims": 2, "steps": 500},
     },
     # Tests only: the oracle controller (no checkpoint needed), minimal grids.
@@ -98,6 +100,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                           "steps": 6, "nc": 2},
         "shared_channel": {"mix": ("cartpole:oracle", "double_pendulum_tanh:oracle"), "sims": 3,
                            "steps": 20, "loop_counts": (2, 3), "channels": (1,)},
+        "medium_access": {"mix": ("cartpole:oracle", "double_pendulum_tanh:oracle"), "sims": 3,
+                          "steps": 20, "loop_counts": (2, 3), "channels": (1,)},
         "_recording": {"methods": ("oracle",), "sims": 1, "steps": 10},
     },
 }
