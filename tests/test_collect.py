@@ -107,3 +107,36 @@ def test_cli_collect_writes_dataset(tmp_path, capsys):
     ds = load_dataset(out, plant=load_plant("cartpole"))
     assert ds.states.shape == (40, 11, 4) and ds.meta["seed"] == 3
     assert "kept 40" in capsys.readouterr().out
+
+
+def corner_share(u: np.ndarray, threshold: float) -> float:
+    """Share of samples (trajectory, step) with every input's |u_i| above ``threshold``."""
+    return float(np.mean(np.all(np.abs(u) > threshold, axis=2)))
+
+
+def test_corner_fraction_covers_the_corners_and_zero_draws_nothing_more(cubic):
+    default = random_actions(cubic, np.random.default_rng(3), 2000, 25, CollectConfig())
+    rng0 = np.random.default_rng(3)
+    zero = random_actions(cubic, rng0, 2000, 25, CollectConfig(corner_fraction=0.0))
+    np.testing.assert_array_equal(zero, default)
+    # corner_fraction 0 draws nothing more: the generator is where the default leaves it
+    rng_d = np.random.default_rng(3)
+    random_actions(cubic, rng_d, 2000, 25, CollectConfig())
+    assert rng0.random() == rng_d.random()
+    box = random_actions(cubic, np.random.default_rng(3), 2000, 25, CollectConfig(corner_fraction=0.5))
+    assert np.all(box >= cubic.control_low) and np.all(box <= cubic.control_high)
+    # the default reaches the corners (both |u_i| > 1 on [-2, 2]) rarely, the box draws often:
+    # half the trajectories uniform over the box put 0.5 x 1/4 of their samples there
+    assert corner_share(default, 1.0) < 0.06
+    assert 0.12 < corner_share(box, 1.0) < 0.18
+    assert corner_share(box, math.sqrt(3.0)) > 5 * corner_share(default, math.sqrt(3.0))
+
+
+def test_corner_fraction_is_recorded_and_validated(cubic):
+    ds = collect(cubic, 50, 10, seed=0, progress=False, corner_fraction=0.5)
+    assert ds.meta["config"]["corner_fraction"] == 0.5
+    assert "whole box" in ds.meta["action_distribution"]
+    assert "whole box" not in collect(cubic, 50, 10, seed=0, progress=False).meta["action_distribution"]
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="corner_fraction"):
+            CollectConfig(corner_fraction=bad)

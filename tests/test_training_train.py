@@ -263,3 +263,48 @@ def test_train_all_resumes_and_refuses_bad_settings(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert "--device cuda" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_patience_stops_the_run_and_meta_says_so(tmp_path) -> None:
+    x, u = data()
+    # patience 1 with a generous cap: the first epoch without a better held-out error ends it
+    cfg = TrainConfig(**{**TINY.to_dict(), "hidden": (16,), "epochs": 200, "patience": 1, "lr": 0.05})
+    res = train(plant2(), "dkuc", cfg, tmp_path, x, u, "e" * 64, progress=False)
+    meta = json.loads((res.directory / "meta.json").read_text())
+    assert res.stopped_early and meta["stopped_early"] is True
+    assert res.epochs_run < 200 and res.epochs_run == res.best_epoch + 1
+    assert meta["best_epoch"] < meta["epochs_run"]
+    assert 0 < meta["train_seconds"] == res.train_seconds
+
+
+def test_epoch_cap_is_recorded_and_reported(tmp_path, capsys) -> None:
+    x, u = data()
+    res = train(plant2(), "dkuc", TINY, tmp_path / "a", x, u, "e" * 64, progress=False)  # patience 100 > 4 epochs
+    assert res.epochs_run == 4 and not res.stopped_early
+    assert json.loads((res.directory / "meta.json").read_text())["stopped_early"] is False
+    # the CLI says so in one line
+    from wncs_apps.training.collect import collect, save_dataset
+    from wncs_mj.plants import load_plant
+
+    save_dataset(tmp_path / "d.npz", collect(load_plant("cartpole"), 20, 12, seed=0, progress=False))
+    rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "o"), "--data",
+               str(tmp_path / "d.npz"), "--epochs", "2", "--horizon", "5", "--device", "cpu", "--threads", "1",
+               "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert [line for line in out.splitlines() if "epoch cap 2" in line and "raise --epochs" in line]
+    meta = json.loads((tmp_path / "o" / "dkuc" / "meta.json").read_text())
+    assert meta["stopped_early"] is False and meta["epochs_run"] == 2
+
+
+def test_corner_fraction_is_refused_with_data(tmp_path, capsys) -> None:
+    rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "o"), "--data",
+               str(tmp_path / "d.npz"), "--corner-fraction", "0.5", "--no-progress"])
+    assert rc == 2
+    assert "--corner-fraction" in capsys.readouterr().err
+
+
+def test_quick_preset_stops_by_patience_not_by_its_cap() -> None:
+    q = preset("quick")
+    # the cap is a generous maximum: far beyond where the shipped runs stop (best epoch + patience)
+    assert q.epochs >= 300 and q.patience == 15

@@ -80,6 +80,13 @@ class CollectConfig:
         ar_rho: AR(1) coefficient per control step, in [0, 1).
         min_amplitude: lower end of the per-trajectory amplitude U(min_amplitude, 1).
         max_attempts_factor: at most this many times ``n_trajectories`` rollouts are tried.
+        corner_fraction: share of trajectories whose noise is instead drawn i.i.d. per step
+            and per input uniformly over the whole box ``[-1, 1]^D'`` at amplitude 1, so
+            every combination of inputs is sampled, the box's corners included (the default
+            draws reach the corners rarely: with a per-trajectory amplitude and
+            independent inputs, both cubic inputs are past 1 in 4.3% of the quick samples).
+            0 (default): no such trajectories and no extra random draws, the data of
+            earlier releases bit for bit.
     """
 
     n_trajectories: int = 4000
@@ -92,6 +99,7 @@ class CollectConfig:
     ar_rho: float = 0.9
     min_amplitude: float = 0.1
     max_attempts_factor: int = 10
+    corner_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         check_int("n_trajectories", self.n_trajectories, 1)
@@ -106,6 +114,8 @@ class CollectConfig:
             ("iid_fraction", self.iid_fraction, lambda v: 0.0 <= v <= 1.0, "a number in [0, 1]"),
             ("ar_rho", self.ar_rho, lambda v: 0.0 <= v < 1.0, "a number in [0, 1)"),
             ("min_amplitude", self.min_amplitude, lambda v: 0.0 <= v <= 1.0,
+             "a number in [0, 1]"),
+            ("corner_fraction", self.corner_fraction, lambda v: 0.0 <= v <= 1.0,
              "a number in [0, 1]"),
         ]
         for name, value, ok, accepted in checks:
@@ -165,6 +175,9 @@ def random_actions(plant: Plant, rng: np.random.Generator, n: int, n_steps: int,
     ar = np.clip(0.5 * ar, -1.0, 1.0)
     use_iid = rng.random(size=(n, 1, 1)) < config.iid_fraction
     e = amp * np.where(use_iid, iid, ar)
+    if config.corner_fraction > 0.0:  # drawn after the default ones: corner_fraction 0 draws nothing more
+        box = rng.uniform(-1.0, 1.0, size=(n, n_steps, du))
+        e = np.where(rng.random(size=(n, 1, 1)) < config.corner_fraction, box, e)
     uh, lo, hi = plant.holding_control, plant.control_low, plant.control_high
     u = np.where(e >= 0.0, uh + e * (hi - uh), uh + e * (uh - lo))
     return np.clip(u, lo, hi)
@@ -303,7 +316,10 @@ def collect_with_config(plant: Plant, config: CollectConfig,
             f"(share {config.iid_fraction}) or AR(1) rho={config.ar_rho} (0.5 x unit "
             f"variance, clipped to [-1, 1]); mapped about the holding control "
             f"{plant.holding_control.tolist()} to the limits "
-            f"[{plant.control_low.tolist()}, {plant.control_high.tolist()}]"),
+            f"[{plant.control_low.tolist()}, {plant.control_high.tolist()}]"
+            + (f"; share {config.corner_fraction} of the trajectories instead i.i.d. uniform "
+               f"over the whole box [-1, 1]^D' (amplitude 1, corners included)"
+               if config.corner_fraction > 0.0 else "")),
         "config": {k: (None if isinstance(v, float) and math.isinf(v) else v)
                    for k, v in dataclasses.asdict(config).items()},
     }
@@ -414,6 +430,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=None,
                         help="control steps T per trajectory (overrides the preset)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--corner-fraction", type=float, default=None,
+                        help="share of trajectories with i.i.d. actions uniform over the whole "
+                             "input box, corners included (default 0: the axis-heavy draws only)")
     parser.add_argument("--threads", type=int, default=None,
                         help="rollout threads (default: all cores)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -422,7 +441,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     config = preset(args.preset, n_trajectories=args.trajectories, n_steps=args.steps,
-                    seed=args.seed)
+                    seed=args.seed, corner_fraction=args.corner_fraction)
     if args.threads is not None:
         check_int("--threads", args.threads, 1)
     _check_out_path(out)

@@ -49,6 +49,10 @@ class TrainConfig:
             training/train.py: latent = paper's, state = extra normalised-state term,
             control = paper's reconstruction term, proposed only).
         seed: model initialisation, split and shuffling.
+        corner_fraction: the collection's ``CollectConfig.corner_fraction`` (share of
+            trajectories with actions uniform over the whole input box, corners included;
+            0 = the default draws, bit-identical to earlier data). Used only when the data
+            is collected here (no --data).
     """
 
     n_trajectories: int = 1000
@@ -70,6 +74,7 @@ class TrainConfig:
     state_weight: float = 1.0
     control_weight: float = 1.0
     seed: int = 0
+    corner_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("n_trajectories", "n_steps", "horizon", "epochs", "samples_per_epoch",
@@ -86,6 +91,7 @@ class TrainConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in hidden))
         for name in ("latent_weight", "state_weight", "control_weight"):
             check_finite(name, getattr(self, name), 0.0)
+        check_finite("corner_fraction", self.corner_fraction, 0.0, 1.0)
         if self.latent_weight == 0 and self.state_weight == 0:
             raise ConfigError("latent_weight and state_weight are both 0: nothing to fit")
 
@@ -109,7 +115,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # mean open-loop error under the planned actions after 5 steps 0.024 after 55 epochs,
     # against 0.037 with N_p = 10 after 100 epochs); at most 1200 Adam steps of 1000 windows.
     "quick": dict(
-        n_trajectories=4000, n_steps=25, horizon=20, epochs=60, samples_per_epoch=20_000,
+        n_trajectories=4000, n_steps=25, horizon=20, epochs=500, samples_per_epoch=20_000,
         patience=15, val_horizon=25,
     ),
 }

@@ -2,10 +2,13 @@
 # The exact commands that produce the shipped checkpoints in checkpoints/<plant>/<model>/.
 #
 # Preset "quick" (training/presets.py): training.collect's quick data (4000 random-action
-# trajectories x 25 steps, collect seed 0), N_p = 20, Adam lr 1e-3, batch 1000, at most
-# 60 epochs x 20 batches, early stopping on the held-out 25-step state error; model seed 0.
-# Two jobs at a time, one torch thread each. Measured on the shared 2-core machine: all nine
-# trained in 19 min, the nine fit-error runs in 2.5 min (21.5 min wall in all).
+# trajectories x 25 steps, collect seed 0), N_p = 20, Adam lr 1e-3, batch 1000, 20 batches
+# an epoch; training stops by early-stopping patience on the held-out 25-step state error
+# (15 epochs without a better one; the 500-epoch cap is a generous maximum, and meta.json's
+# stopped_early says which ended the run, train_seconds how long it took); model seed 0.
+# Two jobs at a time, one torch thread each. Measured on the shared 2-core machine under the
+# old fixed 60-epoch rule: all nine trained in 19 min, the nine fit-error runs in 2.5 min;
+# each checkpoint's train_seconds gives its time under the patience rule (README).
 # Then `wncs fit-error` (1e5 samples, beta <= 30, seed 0) on each, and the resume state
 # (optimiser, RNG) is deleted: it is not shipped. fit-error's defaults are the shipped rule:
 # x_last half in the initial-state box, half out to the divergence bound with a log-uniform

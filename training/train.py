@@ -145,13 +145,20 @@ def prediction_error_curve(
 # ----------------------------------------------------------------------------- training
 @dataclasses.dataclass
 class TrainResult:
-    """What a finished run wrote."""
+    """What a finished run wrote.
+
+    ``stopped_early``: patience ended the run (``config.patience`` epochs without a better
+    held-out error); False when the epoch cap did. ``train_seconds``: wall time of the
+    epochs (training and validation), summed over resumed sessions.
+    """
 
     directory: Path
     best_epoch: int
     best_val: float
     epochs_run: int
     history: dict[str, list[float]]
+    stopped_early: bool = False
+    train_seconds: float = 0.0
 
 
 # ----------------------------------------------------------------------------- device and threads
@@ -296,6 +303,8 @@ class RunState:
     epoch: int = 0
     bad_epochs: int = 0
     best_state: dict[str, torch.Tensor] | None = None
+    train_seconds: float = 0.0
+    """Wall time (s) spent in epochs so far, over every session of the run (resumes add up)."""
 
 
 def new_run_state(mcfg: KoopmanConfig, windows: Windows, config: TrainConfig, device: torch.device) -> RunState:
@@ -321,6 +330,7 @@ def save_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
         "best_epoch": state.best_epoch,
         "epoch": state.epoch,
         "bad_epochs": state.bad_epochs,
+        "train_seconds": state.train_seconds,
         "best_state": state.best_state if state.best_state is not None else state.model.state_dict(),
     })
 
@@ -348,6 +358,7 @@ def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     state.history = json.loads(blob["history"])
     state.best_val, state.best_epoch = float(blob["best_val"]), int(blob["best_epoch"])
     state.epoch, state.bad_epochs = int(blob["epoch"]), int(blob["bad_epochs"])
+    state.train_seconds = float(blob.get("train_seconds", 0.0))  # absent in resume files before it
     state.best_state = {k: v.to("cpu", copy=True) for k, v in blob["best_state"].items()}
 
 
@@ -375,6 +386,11 @@ def train_epoch(state: RunState, windows: Windows, config: TrainConfig) -> dict[
     return sums
 
 
+def stopped_by_patience(state: RunState, config: TrainConfig) -> bool:
+    """True once ``config.patience`` epochs in a row brought no better held-out error."""
+    return state.epoch > 0 and state.bad_epochs >= config.patience
+
+
 def run_epochs(
     state: RunState,
     windows: Windows,
@@ -394,13 +410,15 @@ def run_epochs(
     from wncs_mj.progress import progress as tqdm
 
     mcfg = state.model.config
-    stopped = state.epoch >= config.epochs or (state.bad_epochs >= config.patience and state.epoch > 0)
+    stopped = state.epoch >= config.epochs or stopped_by_patience(state, config)
     bar = tqdm(total=config.epochs, initial=state.epoch, disable=not progress, desc=desc,
                unit="epoch", dynamic_ncols=True)
     while not stopped and state.epoch < config.epochs:
+        t0 = time.perf_counter()
         sums = train_epoch(state, windows, config)
         val_err, _, _ = prediction_error_curve(state.model, windows.x_val, windows.u_val)
         state.epoch += 1
+        state.train_seconds += time.perf_counter() - t0
         if on_epoch is not None:
             on_epoch(state.epoch, state.model, val_err)
         h = state.history
@@ -414,13 +432,13 @@ def run_epochs(
             best_model.load_state_dict(state.best_state)
             save_checkpoint(directory, best_model, dict(
                 meta_base, best_epoch=state.best_epoch, best_val_error=state.best_val, epochs_run=state.epoch,
-                history=h, finished=False))
+                history=h, finished=False, train_seconds=state.train_seconds))
         else:
             state.bad_epochs += 1
         save_resume(directory / RESUME_FILE, run_key, state)
         bar.update(1)
         bar.set_postfix(loss=f"{sums['total']:.3g}", val=f"{val_err:.3g}", best=state.best_epoch)
-        if state.bad_epochs >= config.patience:
+        if stopped_by_patience(state, config):
             stopped = True
     bar.close()
 
@@ -517,7 +535,6 @@ def train(
             "loss": "sum_k MSE(z_k, z_hat_k) * latent_weight + sum_k MSE(x_n,k, x_hat_n,k) * state_weight"
             + (" + MSE(u, g_rho(g_mu(u))) * control_weight" if kind == "proposed" else ""),
         }
-        t0 = time.perf_counter()
         run_epochs(state, windows, config, directory, run_key, meta_base, progress, on_epoch,
                    desc=f"{plant.name}/{kind}")
         if state.best_state is None:
@@ -527,13 +544,16 @@ def train(
         best_model.eval()
         _, mse_curve, err_curve = prediction_error_curve(
             best_model, windows.x_val.cpu(), windows.u_val.cpu())
+    stopped_early = stopped_by_patience(state, config)
     save_checkpoint(directory, best_model, dict(
         meta_base, best_epoch=state.best_epoch, best_val_error=state.best_val, epochs_run=state.epoch,
         history=state.history, finished=True, val_mse_by_step=mse_curve.tolist(),
-        val_error_by_step=err_curve.tolist(), train_seconds_last_session=time.perf_counter() - t0,
+        val_error_by_step=err_curve.tolist(), stopped_early=stopped_early,
+        train_seconds=state.train_seconds,
     ))
     _plot(directory, state.history, err_curve, kind, plant.name)
-    return TrainResult(directory, state.best_epoch, state.best_val, state.epoch, state.history)
+    return TrainResult(directory, state.best_epoch, state.best_val, state.epoch, state.history,
+                       stopped_early, state.train_seconds)
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -546,6 +566,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--horizon", type=int, default=None, help="prediction horizon N_p of the loss")
     parser.add_argument("--epochs", type=int, default=None, help="maximum epochs")
     parser.add_argument("--seed", type=int, default=None, help="seed (init, split, shuffling)")
+    parser.add_argument("--corner-fraction", type=float, default=None,
+                        help="collection only (no --data): share of trajectories with actions uniform "
+                             "over the whole input box, corners included (default 0: the default draws)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT/<model>/")
     parser.add_argument("--device", default="auto", choices=DEVICES,
                         help="auto: CUDA when torch sees it, else the CPU (default auto)")
@@ -575,11 +598,16 @@ def run(args: argparse.Namespace) -> int:
     check_plant_spec("--plant", args.plant)
     device = resolve_device(args.device)
     plant = load_plant(args.plant)
-    config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed)
+    config = preset(args.preset, plant.name, horizon=args.horizon, epochs=args.epochs, seed=args.seed,
+                    corner_fraction=args.corner_fraction)
+    if args.data is not None and config.corner_fraction > 0.0:
+        raise ConfigError(f"--corner-fraction {config.corner_fraction} applies to collection only; "
+                          f"accepted with --data: none (collect with wncs collect --corner-fraction)")
     if args.data is None:
         from wncs_apps.training.collect import CollectConfig, collect_bytes
 
-        cc = CollectConfig(n_trajectories=config.n_trajectories, n_steps=config.n_steps)
+        cc = CollectConfig(n_trajectories=config.n_trajectories, n_steps=config.n_steps,
+                           corner_fraction=config.corner_fraction)
         check_fits_in_memory(
             f"preset {args.preset}: {config.n_trajectories} trajectories x {config.n_steps} steps "
             f"(collected, plus float32 training copies)",
@@ -594,7 +622,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         from wncs_apps.training.collect import collect
 
-        ds = collect(plant, config.n_trajectories, config.n_steps, config.collect_seed, progress=not args.no_progress)
+        ds = collect(plant, config.n_trajectories, config.n_steps, config.collect_seed, progress=not args.no_progress,
+                     corner_fraction=config.corner_fraction)
         data_sha = dataset_sha256(ds.states, ds.actions)
         if args.save_data:
             from wncs_apps.training.collect import save_dataset
@@ -606,4 +635,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "
           f"held-out state MSE {res.best_val:.4g} on {device.type} ({torch.get_num_threads()} CPU threads) "
           f"-> {res.directory}")
+    if not res.stopped_early:
+        print(f"{plant.name}/{args.model}: stopped at the epoch cap {res.epochs_run} before patience "
+              f"({config.patience} epochs without improvement) ran out, best epoch {res.best_epoch}: "
+              f"it may still be improving; raise --epochs")
     return 0
