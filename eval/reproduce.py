@@ -59,10 +59,12 @@ RECORDED_S: dict[str, dict[str, float]] = {
     "tiny": {"poly_error_vs_real_error": 41.2, "total_cost": 81.6, "consecutive_ca_failure": 40.9,
              "stat_no_of_a": 49.6, "battery_usage_snr": 65.9, "battery_usage_k": 41.4,
              "totalcost_k": 6.3, "shared_channel": 32.0},
+    # partial: the experiments that finished before this was committed
+    "quick": {"poly_error_vs_real_error": 481.6, "total_cost": 2216.2, "consecutive_ca_failure": 197.0},
 }
 """Measured wall seconds per experiment, per preset, of a fresh run (nothing cached): the
 estimate's fallback where this output folder has no timing of its own."""
-RECORDED_WHERE = "fresh run, commit 86003c5, shared 2-core machine at load average 4 to 7"
+RECORDED_WHERE = "fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8"
 """Where and how :data:`RECORDED_S` was measured."""
 
 

@@ -53,16 +53,18 @@ def wait_for_http(url: str, timeout_s: float) -> None:
 
 
 def settled_screenshot(page: "object", max_s: float, every_s: float = 3.0,
-                       min_bytes: int = 40_000) -> bytes:
+                       min_bytes: int = 150_000) -> bytes:
     """A PNG of ``page`` once the viewer has loaded: two shots ``every_s`` apart that are
-    identical and not blank (a blank or still-loading page compresses below ``min_bytes``).
+    identical and busy (a blank page, or the viewer's welcome screen before the recording
+    has streamed in, compresses below ``min_bytes``: 71 kB for the welcome screen at
+    1600x1000, about 390 kB with a recording's views).
     Raises TimeoutError after ``max_s`` seconds without that (the viewer draws everything
     on one canvas, so there is no DOM element to wait for)."""
     deadline = time.monotonic() + max_s
     previous = b""
     while time.monotonic() < deadline:
         time.sleep(every_s)
-        shot = page.screenshot()  # type: ignore[attr-defined]
+        shot = page.screenshot(timeout=150_000)  # type: ignore[attr-defined]  # slow under swiftshader
         if shot == previous and len(shot) >= min_bytes:
             return shot
         previous = shot
