@@ -50,6 +50,19 @@ def test_recording_holds_every_loop_and_the_grants(tmp_path: Path) -> None:
     assert np.array_equal(used, result.grants[0].sum(axis=1)) and used.max() <= 1
 
 
+def test_collisions_are_drawn_on_the_grants_timeline(tmp_path: Path) -> None:
+    cfg = MultiLoopConfig(loops=parse_loops("cartpole:oracle*4"), mac="slotted-aloha", channels=1,
+                          evaluation=EvaluationConfig(sims=2, steps=30, outage=0.1, delta=0.02))
+    setup = prepare_multi_loop(cfg)
+    result = run_multi_loop(setup, progress=False)
+    assert result.collided is not None and result.collided[1].any()
+    path = record_multi_loop(tmp_path / "aloha.rrd", setup, result, sim_ids=(1,))
+    for k in range(4):
+        hit = _columns(path, f"/loop{k}/sim_1/channel/collided")
+        assert hit.size == result.collided[1, :, k].sum()  # one cross per collided step
+        assert np.all(hit == k + 0.8)  # on the loop's raised (sent) lane
+
+
 def test_evaluate_records_a_scenario_and_refuses_bad_sims(tmp_path: Path) -> None:
     out = tmp_path / "x.rrd"
     rc = main(["evaluate", "--loops", "cartpole:oracle,cartpole:oracle", "--sims", "2", "--steps", "10",
