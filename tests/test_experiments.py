@@ -45,6 +45,8 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                         "collision_share", "deferred_share", "energy_j_per_delivered"}},
 }
 TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler", "mac"}
+UNDEFINED_WITHOUT = {"medium_access": {"energy_j_per_delivered": "delivered_per_loop_step"}}
+"""Ratio columns that are NaN (a ratio of nothing) exactly where their denominator column is 0."""
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +78,9 @@ def test_csv_columns_and_finite_values(tiny_run, name: str) -> None:
         assert cols <= set(rows[0]), f"{name}/{table} lacks {cols - set(rows[0])}"
         for row in rows:
             for k, v in row.items():
-                if k not in TEXT_COLUMNS:
+                if k in UNDEFINED_WITHOUT.get(name, {}) and float(row[UNDEFINED_WITHOUT[name][k]]) == 0:
+                    assert math.isnan(float(v)), f"{name}/{table}: {k}={v} with nothing to divide by"
+                elif k not in TEXT_COLUMNS:
                     assert math.isfinite(float(v)), f"{name}/{table}: {k}={v}"
     for key, fname in r.files.items():
         assert (out / fname).is_file(), key

@@ -17,7 +17,8 @@ sub-channel and back-off draws, :mod:`wncs_mj.wireless.link`):
 Per (K, C, MAC): the bounded share (loop-simulations that never diverged), the settled
 share (stabilised at the end, :meth:`wncs_mj.plants.Plant.is_stabilised`), the true-state
 cost, the AoI and Jain's index of the loops' AoI, the collision share of packets sent,
-the deferred share of loop-steps, and the SC energy per delivered packet. Intervals:
+the deferred share of loop-steps, and the SC energy per delivered packet (NaN where no
+packet was delivered: every one collided, or none was sent). Intervals:
 95% Student t over simulations of the per-simulation mean over the K loops. The
 scheduled + lyapunov scenarios are the shared_channel experiment's (the same cache keys:
 computed once for both where the sizes agree).
