@@ -293,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
     estimate = check_grid_size(grid, args.seeds, getattr(args, "yes", False))  # before any config
     configs = expand_grid(grid, args.seeds)  # refuse a bad grid before starting Ray
     _check_memory(configs, args.block_sims)
-    print(estimate, file=sys.stderr)
+    print(estimate)
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)
     executor = (make_executor(args.executor, args.address, args.workers, args.connect_timeout)

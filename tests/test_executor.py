@@ -178,7 +178,7 @@ import sys, time
 import wncs_apps.eval.executor as ex
 run = ex.run_block
 def slow(block):
-    time.sleep(0.4)
+    time.sleep(1.0)  # the parent signals between blocks even on a loaded machine
     return run(block)
 ex.run_block = slow
 from wncs_mj.cli import main
