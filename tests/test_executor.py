@@ -301,7 +301,8 @@ def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
     (tmp_path / "g.json").write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "sims": 1, "steps": 2}))
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert child.stdout.readline().strip() == "connecting"
+        lines = [child.stdout.readline().strip() for _ in range(2)]  # the grid's estimate, then Ray
+        assert lines[0].startswith("sweep: 1 point x seed run(s)") and lines[1] == "connecting", lines
         t0 = time.monotonic()
         child.send_signal(signal.SIGTERM)
         _, err = child.communicate(timeout=30)
