@@ -362,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
     from wncs_apps.eval.executor import make_executor
 
     check_int("--seeds", args.seeds, 1)
-    executor = make_executor(args.executor, args.address, args.workers) if args.executor != "local" else None
+    executor = make_executor(args.executor, args.address, args.workers, args.connect_timeout) if args.executor != "local" else None
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)  # refuses --address without ray
     try:
