@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from wncs_mj import REPO_ROOT
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, EvaluationResult, prepare_evaluation, run_evaluation
 from wncs_mj.validation import check_choice, check_finite, check_int
@@ -43,7 +44,6 @@ CONNECT_TIMEOUT_S = 30.0
 """Default ``--connect-timeout``: seconds to reach a Ray cluster before giving up."""
 ADDRESS_FORMS = "auto, HOST:PORT (a cluster's GCS, e.g. 10.0.0.5:6379) or ray://HOST:PORT (Ray Client)"
 """The ``--address`` forms accepted."""
-REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass(frozen=True)

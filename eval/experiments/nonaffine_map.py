@@ -40,7 +40,7 @@ from wncs_mj.control.registry import LEARNED_METHODS, METHODS, REFERENCE_METHODS
 from wncs_mj.control.registry import missing_checkpoints as registry_missing
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.loop import EvaluationConfig
-from wncs_mj.loop.config import DECODES
+from wncs_mj.loop.config import DECODE_CHOICES
 
 NAME = "nonaffine_map"
 TITLE = "Cubic pendulum: who holds, over input range x initial box x decode x link"
@@ -78,7 +78,7 @@ class Config(base.EvaluationView):
     evaluation: EvaluationConfig = EvaluationConfig(sims=20, steps=500)
     u_maxes: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
     boxes: tuple[float, ...] = (1.0, 2.0)
-    decodes: tuple[str, ...] = DECODES
+    decodes: tuple[str, ...] = DECODE_CHOICES
     methods: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
     links: tuple[str, ...] = LINKS
     seeds: int = 3
@@ -94,7 +94,7 @@ class Config(base.EvaluationView):
         for b in self.boxes:
             base.check_finite("boxes entry", b, 0.0, low_open=True)
         for d in self.decodes:
-            base.check_choice("decodes entry", d, DECODES)
+            base.check_choice("decodes entry", d, DECODE_CHOICES)
         for m in self.methods:
             base.check_choice("methods entry", m, METHODS)
         for link in self.links:

@@ -24,7 +24,7 @@ from wncs_apps.eval.experiments import base
 from wncs_apps.eval.paper_numbers import COST_TOLERANCE, cost_matches, paper_value, unless_every_run_diverged
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
-from wncs_mj.loop import CLIP_MODES, EvaluationConfig
+from wncs_mj.loop import CLIP_CHOICES, EvaluationConfig
 
 NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
@@ -69,7 +69,7 @@ class Config(base.EvaluationView):
     def __post_init__(self) -> None:
         base.check_evaluation(self)
         for c in self.variant_clips:
-            base.check_choice("variant_clips entry", c, CLIP_MODES)
+            base.check_choice("variant_clips entry", c, CLIP_CHOICES)
         if self.box_scale is not None:
             base.check_finite("box_scale", self.box_scale, 0.0, low_open=True)
         base.check_nonempty_tuple("plants", self.plants)

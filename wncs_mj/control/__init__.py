@@ -9,10 +9,11 @@
 
 from typing import Any
 
-from wncs_mj.control.base import CONTROLLER_METHODS, Controller, PredictionErrorModelLike, build_controller
+from wncs_mj.control.base import Controller, PredictionErrorModelLike, build_controller
 from wncs_mj.control.oracle import Linearisation, OracleController, linearise, lqr_gain
+from wncs_mj.control.registry import METHODS
 
-__all__ = ["CONTROLLER_METHODS", "Controller", "KoopmanLQRController", "Linearisation",
+__all__ = ["METHODS", "Controller", "KoopmanLQRController", "Linearisation",
            "OracleController", "PredictionErrorModelLike", "build_controller", "linearise",
            "lqr_gain"]
 

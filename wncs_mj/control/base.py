@@ -20,10 +20,6 @@ from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_l
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.plants import Plant
 
-CONTROLLER_METHODS: tuple[str, ...] = METHODS
-"""Names :func:`build_controller` accepts (:data:`wncs_mj.control.registry.METHODS`)."""
-
-
 @runtime_checkable
 class PredictionErrorModelLike(Protocol):
     """E_hat: expected prediction error of a belief with AoI beta (beta - 1 prediction steps) from a last state of norm x_norm."""

@@ -23,29 +23,13 @@ from wncs_mj.errors import ConfigError
 from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
-__all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DECODES", "DIVERGENCE_COSTS",
+__all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHOICES", "DIVERGENCE_COST_MODES",
            "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
-
-CLIP_MODES: tuple[str, ...] = CLIP_CHOICES
-"""What a controller clips its planned u to: the plant's admissible range (MJCF
-ctrlrange, default), or the transmission's monotone branch inside it (prior knowledge of
-h none of the paper's methods has; an explicit option)."""
 
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see
 :mod:`wncs_mj.loop.closed_loop`, "CA feedback")."""
-
-DECODES: tuple[str, ...] = DECODE_CHOICES
-"""How a learned controller turns the latent LQR's w* into u: ``network`` (g_rho, the
-paper's) or ``projection`` (the admissible u nearest w* in the one-step cost; see
-:mod:`wncs_mj.koopman.lqr`)."""
-
-DIVERGENCE_COSTS: tuple[str, ...] = DIVERGENCE_COST_MODES
-"""How a diverged simulation enters the time averages: ``hold`` (default) charges each
-remaining step the stage cost of its last finite state and averages over T;
-``steps_run`` is the old averaging over the steps it ran (caps the cost)."""
-
 
 @dataclass(frozen=True)
 class EvaluationConfig:
@@ -82,7 +66,7 @@ class EvaluationConfig:
             default 1e-4: small against the divergence bounds, non-zero so the
             predictor is never exact).
         clip: what the controllers clip their planned u to, one of
-            :data:`CLIP_MODES`: ``range`` (default) the plant's admissible control
+            :data:`CLIP_CHOICES`: ``range`` (default) the plant's admissible control
             range (MJCF ctrlrange, ``plant.control_low/high``); ``monotone`` the
             transmission's monotone branch inside it (``plant.monotone_control_low/
             high``: |u| <= 1 for the cubic u - u^3/3), prior knowledge of h.
@@ -100,7 +84,7 @@ class EvaluationConfig:
             1, the MJCF box): x0 + s (box - x0). Larger boxes take the controls out of
             h's affine range.
         divergence_cost: how a diverged simulation enters the time averages, one of
-            :data:`DIVERGENCE_COSTS`: ``hold`` (default) each remaining step costs
+            :data:`DIVERGENCE_COST_MODES`: ``hold`` (default) each remaining step costs
             the stage cost of its last finite true state (u = 0) and every time
             average is over T; ``steps_run`` the old averaging over the steps run.
         sc_delay_steps: delay of each SC (sensor -> controller) packet in control
@@ -111,7 +95,7 @@ class EvaluationConfig:
         ca_delay_steps: delay of each CA (controller -> actuator) command packet, same
             forms; a packet delayed N_c steps or more is dropped.
         decode: how the learned controllers decode the latent LQR's control, one of
-            :data:`DECODES`: ``network`` (default, the paper's u = clip(g_rho(w*)))
+            :data:`DECODE_CHOICES`: ``network`` (default, the paper's u = clip(g_rho(w*)))
             or ``projection`` (u* = argmin over the admissible box of (g_mu(u) - w*)'
             H (g_mu(u) - w*), H = R_hat + K_u' P K_u; a box QP for DKUC/DKAC). The
             oracle ignores it.
@@ -164,8 +148,8 @@ class EvaluationConfig:
             raise ConfigError(
                 f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
             )
-        for name, accepted in (("clip", CLIP_MODES), ("ca_feedback", CA_FEEDBACK_MODES),
-                               ("divergence_cost", DIVERGENCE_COSTS), ("decode", DECODES)):
+        for name, accepted in (("clip", CLIP_CHOICES), ("ca_feedback", CA_FEEDBACK_MODES),
+                               ("divergence_cost", DIVERGENCE_COST_MODES), ("decode", DECODE_CHOICES)):
             if getattr(self, name) not in accepted:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:

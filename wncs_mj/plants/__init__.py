@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from wncs_mj import MODELS_DIR
 from wncs_mj.errors import PlantError
 from wncs_mj.plants.plant import Plant, force_command
 from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission, get_transmission
@@ -21,8 +22,6 @@ from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission, get_transm
 __all__ = ["Plant", "load_plant", "registered_plants", "force_command", "Transmission",
            "TRANSMISSIONS", "get_transmission", "MODELS_DIR", "use_spec"]
 
-MODELS_DIR: Path = Path(__file__).resolve().parents[2] / "models"
-"""The repository's ``models/`` folder holding the registered MJCF files."""
 
 _REGISTRY: dict[str, str] = {
     "double_pendulum_tanh": "double_pendulum_tanh.xml",
