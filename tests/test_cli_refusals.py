@@ -78,6 +78,8 @@ def _cases(t: Path) -> dict[str, tuple[list[str], tuple[str, ...]]]:
                                     ("--steps", "of memory", "available")),
         "fit-error-too-many-samples": (["fit-error", "--checkpoint", str(t / "ck"), "--samples",
                                         str(10**13)], ("--samples", "of memory", "available")),
+        "fit-error-too-few-samples": (["fit-error", "--checkpoint", str(t / "ck"), "--samples", "5"],
+                                      ("--samples 5", "1 last-delivered state", "accepted", "580")),
     }
 
 

@@ -394,7 +394,7 @@ def test_fit_error_applies_plant_spec_without_plant(tmp_path: Path, capsys) -> N
     before = (ck / "error_model.json").read_bytes()
     spec = tmp_path / "wide.json"
     spec.write_text(json.dumps({"divergence_bound": [3, 3, 3, 3]}))
-    rc = main(["fit-error", "--checkpoint", str(ck), "--plant-spec", str(spec), "--samples", "50", "--no-progress"])
+    rc = main(["fit-error", "--checkpoint", str(ck), "--plant-spec", str(spec), "--samples", "600", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err
     # the spec is read (before: ignored without --plant); the shipped plant declares the key

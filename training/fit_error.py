@@ -86,6 +86,11 @@ def plot_error_fit(
     plt.close(fig)
 
 
+MIN_X_LAST_STATES = 20
+"""Fewest last-delivered states x_last a fit may rest on: its fitted range in ||x|| is
+the span of their norms, so one or a few would claim a range the data does not hold."""
+
+
 def fit_and_store(
     checkpoint: str | Path,
     plant: Any,
@@ -185,6 +190,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
     if Path(args.checkpoint).exists():  # a missing one is read_meta's "no checkpoint" below
         check_output_path("--checkpoint", Path(args.checkpoint) / ERROR_MODEL_FILE, create_parents=False)
+    x_lasts = -(-args.samples // max(args.max_beta - 1, 1))
+    if args.max_beta < 2 or x_lasts < MIN_X_LAST_STATES:
+        raise ConfigError(
+            f"--samples {args.samples} with --max-beta {args.max_beta}: {x_lasts} last-delivered state(s) "
+            f"x_last, {args.max_beta - 1} AoI values each, cannot span a range of ||x||; accepted "
+            f"--max-beta >= 2 and --samples >= {MIN_X_LAST_STATES * max(args.max_beta - 1, 1)} "
+            f"({MIN_X_LAST_STATES} x_last states)")
     if args.plant:
         check_plant_spec("--plant", args.plant)
     check_fits_in_memory(f"--samples {args.samples} with --max-beta {args.max_beta} (the sample arrays)",
