@@ -38,6 +38,21 @@ it is one thread and slow), and the ratios loop / rollout, step / rollout and lo
 Each N runs loop, rollout and raw ``--repeats`` times interleaved in one process and keeps
 the best of each (the machine is shared: compare the ratios, not the absolute numbers).
 Targets: loop / rollout <= 2 at N = 1000, loop / raw <= 3 at N = 100.
+
+``--breakdown`` prints, per N in ``--scaling-sims`` (``--steps`` steps, ``--clip``): the
+whole loop (``run_evaluation``), physics alone (``plant.step`` over the loop's states and
+applied controls, batch N), controller alone (the loop's observe / plan / advance calls
+replayed on its delivered states and applied actions), the scheduler alone (replayed on
+the loop's queue, battery, AoI and error estimates) and the rest inside the loop (links,
+sensor, actuator, trace: loop - its controller calls - its plant.step calls - scheduler);
+the ratio loop / (physics + controller) (goal <= 1.25); and a frozen run: every
+simulation frozen after step 10 (its actions turned non-finite) over ``--steps`` steps
+against a 10-step run (goal <= 1.1x). Best of ``--repeats``, interleaved.
+
+``--table TREE`` prints the issue's four rows (100 x 3000 and 1000 x 200, ``--clip
+monotone`` and the default, proposed), this tree against the source tree TREE (another
+checkout, e.g. main's), each row run in a fresh process per tree (``--table-row``),
+interleaved over ``--repeats`` and the best kept.
 """
 
 from __future__ import annotations
@@ -281,6 +296,144 @@ def scaling(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeat
           f"loop/raw <= {TARGET_VS_RAW:g}x at N = 100)")
 
 
+class _FreezeAfter:
+    """Delegating controller whose planned actions turn non-finite from step ``after`` on
+    (the loop then diverges and freezes every simulation)."""
+
+    def __init__(self, inner, after: int) -> None:
+        self._inner, self._after, self._t = inner, after, 0
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+    def plan(self, horizon: int) -> np.ndarray:
+        out = np.array(self._inner.plan(horizon), dtype=np.float64)
+        if self._t >= self._after:
+            out[:] = np.nan
+        self._t += 1
+        return out
+
+
+def _controller(plant, method: str, ev: EvaluationConfig):
+    return build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
+                            controller_rng(ev.seed, method), clip=ev.clip)
+
+
+def frozen_ratio(plant, method: str, sims: int, steps: int, seed: int, clip: str) -> tuple[float, float]:
+    """(seconds of ``steps`` steps with every simulation frozen after step 10, seconds of 10 steps)."""
+    out = []
+    for t in (steps, 10):
+        ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=sims, steps=t, seed=seed, clip=clip)
+        ctrl = _FreezeAfter(_controller(plant, method, ev), 10)
+        res = run_evaluation(prepare_evaluation(ev, plant=plant, controllers={method: ctrl}), progress=False)
+        if t == steps and not bool((res.traces[method].diverged_at >= 0).all()):
+            raise RuntimeError("frozen bench: not every simulation froze")
+        out.append(res.wall_s[method])
+    return out[0], out[1]
+
+
+def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -> tuple[float, float, float]:
+    """(physics alone, controller alone, scheduler alone) seconds, replayed on a loop's trace."""
+    from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig
+
+    T = tr.u_applied.shape[1]
+    xs, us = tr.x_true, np.where(np.isfinite(tr.u_applied), tr.u_applied, 0.0)
+    t0 = time.perf_counter()
+    for t in range(T):
+        plant.step(xs[:, t], us[:, t])
+    phys = time.perf_counter() - t0
+    ctrl = _controller(plant, method, ev)
+    delivered = tr.sc_delivered
+    with single_thread_torch():
+        t0 = time.perf_counter()
+        ctrl.reset(xs[:, 0])
+        for t in range(T):
+            ctrl.observe(xs[:, t], delivered[:, t])
+            ctrl.plan(ev.nc)
+            ctrl.advance(us[:, t])
+        ctl = time.perf_counter() - t0
+    links, _ = link_setup(ev)
+    sch = LyapunovScheduler(SchedulerConfig(V=ev.V, delta=ev.delta))
+    aoi_prev = np.concatenate([np.zeros((tr.sims, 1)), tr.aoi[:, :-1]], axis=1)
+    err = np.where(np.isfinite(tr.error_estimate), tr.error_estimate, np.inf)
+    t0 = time.perf_counter()
+    for t in range(T):
+        sch.schedule(tr.queue[:, t], tr.battery_j[:, t], aoi_prev[:, t], links.sc_power_w, ev.sensing_j, err[:, t])
+    return phys, ctl, time.perf_counter() - t0
+
+
+def breakdown(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeats: int, clip: str) -> None:
+    """Print the breakdown table (module docstring)."""
+    print(f"{plant.name}, {method}, clip={clip}: {cfg.steps} steps, {os.cpu_count()} cores, "
+          f"load average at start {os.getloadavg()[0]:.1f}")
+    print(f"{'N':>6}  {'loop':>7}  {'physics':>7}  {'ctrl':>7}  {'sched':>7}  {'links+':>7}  "
+          f"{'loop/(phys+ctrl)':>16}  {'frozen/10':>9}   (us per simulation-step; frozen: ratio)")
+    for n in sizes:
+        best: dict[str, float] = {}
+        for _ in range(repeats):
+            ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=n, steps=cfg.steps, seed=cfg.seed,
+                                  clip=clip)
+            ctrl = _Timed(_controller(plant, method, ev), ("reset", "observe", "plan", "advance"))
+            timed_plant = _Timed(plant, ("step",))
+            res = run_evaluation(prepare_evaluation(ev, plant=timed_plant, controllers={method: ctrl}),
+                                 progress=False)
+            tr = res.traces[method]
+            lt = LoopTiming(res.wall_s[method], ctrl.seconds, timed_plant.seconds, tr.u_applied, tr.x_true[:, 0],
+                            int((tr.diverged_at >= 0).sum()))
+            phys, ctl, sched = replay_parts(plant, method, lt, tr, ev)
+            fz, ten = frozen_ratio(plant, method, n, cfg.steps, cfg.seed, clip)
+            for k, v in (("loop", lt.loop_s), ("in_ctrl", lt.ctrl_s), ("in_step", lt.step_s), ("phys", phys),
+                         ("ctrl", ctl), ("sched", sched), ("frozen", fz / ten)):
+                best[k] = min(best.get(k, np.inf), v)
+        per = 1e6 / (n * cfg.steps)
+        rest = best["loop"] - best["in_ctrl"] - best["in_step"] - best["sched"]
+        print(f"{n:>6}  {best['loop'] * per:7.2f}  {best['phys'] * per:7.2f}  {best['ctrl'] * per:7.2f}  "
+              f"{best['sched'] * per:7.2f}  {rest * per:7.2f}  {best['loop'] / (best['phys'] + best['ctrl']):15.2f}x"
+              f"  {best['frozen']:8.2f}x", flush=True)
+    print(f"(best of {repeats}; load average at end {os.getloadavg()[0]:.1f}; goals: loop/(phys+ctrl) <= 1.25x, "
+          f"frozen/10 <= 1.1x)")
+
+
+TABLE_ROWS: tuple[tuple[int, int, str], ...] = ((100, 3000, "monotone"), (100, 3000, "range"),
+                                                (1000, 200, "monotone"), (1000, 200, "range"))
+"""The issue's rows: (sims, steps, clip); ``range`` is the default clip."""
+
+
+def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int) -> float:
+    """Closed-loop seconds of the proposed controller (building excluded), this process's tree."""
+    plant = load_plant(plant_name)
+    run_evaluation(prepare_evaluation(EvaluationConfig(plant=plant_name, methods=("proposed",), sims=2, steps=5),
+                                      plant=plant), progress=False)  # warm-up
+    ev = EvaluationConfig(plant=plant_name, methods=("proposed",), sims=sims, steps=steps, seed=seed, clip=clip)
+    return run_evaluation(prepare_evaluation(ev, plant=plant), progress=False).wall_s["proposed"]
+
+
+def table(cfg: BenchConfig, other: str, repeats: int) -> None:
+    """Print the four rows, the tree TREE (before) against this one (after), interleaved."""
+    import subprocess
+    import sys
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    trees = {"before": os.path.abspath(other), "after": here}
+    best: dict[tuple[str, int], float] = {}
+    print(f"load average at start {os.getloadavg()[0]:.1f}; before = {trees['before']}, after = {here}", flush=True)
+    for _ in range(repeats):
+        for i, (n, t, clip) in enumerate(TABLE_ROWS):
+            for name, tree in trees.items():
+                env = {**os.environ, "PYTHONPATH": tree}
+                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--table-row", f"{n},{t},{clip}",
+                                      "--plant", cfg.plant, "--seed", str(cfg.seed)], env=env, cwd=tree,
+                                     capture_output=True, text=True, check=True)
+                s = float(out.stdout.strip().splitlines()[-1])
+                best[(name, i)] = min(best.get((name, i), np.inf), s)
+                print(f"  {name:6s} {n} x {t} {clip}: {s:.2f} s", flush=True)
+    print(f"\n| run | before | after | before / after |\n|---|---|---|---|")
+    for i, (n, t, clip) in enumerate(TABLE_ROWS):
+        b, a = best[("before", i)], best[("after", i)]
+        label = "`--clip monotone`" if clip == "monotone" else "default"
+        print(f"| {n} sims x {t} steps, {label} | {b:.2f} s | {a:.2f} s | {b / a:.2f}x |")
+    print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     d = BenchConfig()
@@ -295,12 +448,27 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="best-of runs per N for --scaling")
     ap.add_argument("--raw-max-sims", type=int, default=1000,
                     help="largest N that also times raw Python mj_step in --scaling")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="print the loop's parts over --scaling-sims instead (module docstring)")
+    ap.add_argument("--clip", default=BENCH_CLIP, help="clip of the --breakdown runs")
+    ap.add_argument("--table", metavar="TREE", default=None,
+                    help="print the issue's four rows, TREE's code (before) against this tree's (after)")
+    ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
     args = vars(ap.parse_args())
+    if args["table_row"] is not None:
+        n, t, clip = args["table_row"].split(",")
+        print(table_row(args["plant"], int(n), int(t), clip, args["seed"]))
+        return
+    do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
+    args.pop("table_row")
     skip_naive = args.pop("skip_naive")
     do_scaling = args.pop("scaling")
     sizes = tuple(int(v) for v in args.pop("scaling_sims").split(","))
     repeats, raw_max_sims = args.pop("repeats"), args.pop("raw_max_sims")
     cfg = BenchConfig(**args)
+    if do_table is not None:
+        table(cfg, do_table, repeats)
+        return
 
     plant = load_plant(cfg.plant)
     method = cfg.method
@@ -314,6 +482,9 @@ def main() -> None:
                                       plant=plant), progress=False)  # warm-up (imports, thread pool)
     if do_scaling:
         scaling(cfg, plant, method, sizes, repeats, raw_max_sims)
+        return
+    if do_breakdown:
+        breakdown(cfg, plant, method, sizes, repeats, clip)
         return
     lt = timed_loop(plant, method, cfg.sims, cfg.steps, cfg.seed, progress=True)
     loop_s, ctrl_s, step_s, u, x0 = lt.loop_s, lt.ctrl_s, lt.step_s, lt.u, lt.x0

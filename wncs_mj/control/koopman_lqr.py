@@ -25,6 +25,17 @@ same operations on the same inputs as computing it again -- and shifts the cache
 while no state is delivered (``observe`` leaves z unchanged) the next plan reuses N_c - 1
 cached actions and rolls one new step: 2 network evaluations instead of 2 N_c. Any other
 change of z (reset, a delivery, another u_sent) drops the cache.
+
+Replanning (:data:`wncs_mj.loop.config.REPLAN_MODES`, ``EvaluationConfig.replan``, set by the loop with
+:meth:`KoopmanLQRController.set_replan`): ``every-step`` (default) is the cache above,
+all-or-nothing over the batch: one delivery anywhere replans all N simulations.
+``on-news`` keeps the cache per simulation: only the simulations whose information
+changed (a delivered state, an applied action other than the planned one -- the ack of a
+lost or altered command --, a cache shorter than the horizon) roll a new plan, as one
+smaller batch; every other one keeps its shifted plan and appends one step, all N in one
+batch. The plans are those of ``every-step`` up to float32 rounding (the batch sizes of
+the network evaluations differ, and BLAS kernels round by batch shape); where every
+simulation has news (``perfect_comms``) it is ``every-step`` exactly.
 """
 
 from __future__ import annotations
@@ -115,6 +126,9 @@ class KoopmanLQRController:
         # Closed latent loop rolled from self._z (module docstring): _zs[0] is self._z.
         self._zs: list[torch.Tensor] = []
         self._us: list[torch.Tensor] = []
+        self.replan: str = "every-step"
+        # on-news: (N,) simulations whose cache entries are not theirs (news since planned)
+        self._news: np.ndarray | None = None
 
     @classmethod
     def from_checkpoint(
@@ -160,33 +174,66 @@ class KoopmanLQRController:
             raise ConfigError(f"states have shape {x.shape}; accepted {want}")
         return torch.as_tensor(x, dtype=torch.float32)
 
+    def set_replan(self, mode: str) -> None:
+        """When to roll a new plan: one of :data:`wncs_mj.loop.config.REPLAN_MODES`
+        (module docstring, "Replanning")."""
+        from wncs_mj.loop.config import REPLAN_MODES  # the loop's options (no import cycle)
+
+        if mode not in REPLAN_MODES:
+            raise ConfigError(f"replan={mode!r}: accepted are {', '.join(REPLAN_MODES)}")
+        self.replan = mode
+        self._zs, self._us, self._news = [], [], None
+
+    def _rebase(self, z: torch.Tensor, changed: np.ndarray) -> None:
+        """on-news: the belief is now z, rows ``changed`` (N,) bool new; the cache of the
+        other rows stays (it was rolled from their unchanged z)."""
+        if self.replan == "on-news" and self._zs and self._zs[0] is self._z and self._news is not None:
+            self._zs = [z] + self._zs[1:]
+            self._news = self._news | changed
+        else:
+            self._zs, self._us, self._news = [], [], None
+        self._z = z
+
     @torch.no_grad()
     def reset(self, x_initial: np.ndarray) -> None:
         """Start the belief at the true initial states (N, D)."""
         self._z = self.model.encode_state(self._check_states(x_initial, None))
+        self._zs, self._us, self._news = [], [], None
+
+    accepts_batch_with: bool = True
+    """``observe``/``observe_delayed`` take ``batch_with`` (the loop's frozen simulations)."""
 
     @torch.no_grad()
-    def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
-        """Belief := g_x(x) where delivered (N,) bool; returns x_tilde (N, D) float64."""
+    def observe(self, x: np.ndarray, delivered: np.ndarray, *,
+                batch_with: np.ndarray | None = None) -> np.ndarray:
+        """Belief := g_x(x) where delivered (N,) bool; returns x_tilde (N, D) float64.
+
+        ``batch_with`` (N,) bool: rows encoded in the same batch as the delivered ones and
+        then discarded (the belief there is kept). The loop passes its frozen simulations,
+        whose target states it once wrote here each step: the encoder's float32 rounding
+        of a row depends on the batch it runs in, so this keeps the delivered rows' bits.
+        """
         z = self._require()
         xt = self._check_states(x, z.shape[0])
         d = np.asarray(delivered, dtype=bool)
         if d.shape != (z.shape[0],):
             raise ConfigError(f"delivered has shape {d.shape}; accepted ({z.shape[0]},)")
         if d.any():
-            idx = torch.as_tensor(np.flatnonzero(d))
+            rows = np.flatnonzero(d if batch_with is None else d | batch_with)
+            enc = self.model.encode_state(xt[torch.as_tensor(rows)])
+            keep = d[rows]
             z = z.clone()
-            z[idx] = self.model.encode_state(xt[idx])
-            self._z = z
+            z[torch.as_tensor(rows[keep])] = enc[torch.as_tensor(keep)]
+            self._rebase(z, d)
         return self.model.decode_state(z).double().numpy()
 
     @torch.no_grad()
     def observe_delayed(self, x: np.ndarray, delivered: np.ndarray, lags: np.ndarray,
-                        actions: np.ndarray) -> np.ndarray:
+                        actions: np.ndarray, *, batch_with: np.ndarray | None = None) -> np.ndarray:
         """Belief := g_x(x) rolled lags[i] latent steps (``step_belief``) under
-        actions[i, :lags[i]] (N, L, D') where delivered (N,) bool; lag 0 is :meth:`observe`.
-        Returns x_tilde (N, D) float64."""
-        x_tilde = self.observe(x, delivered)
+        actions[i, :lags[i]] (N, L, D') where delivered (N,) bool; lag 0 is :meth:`observe`
+        (``batch_with`` as there). Returns x_tilde (N, D) float64."""
+        x_tilde = self.observe(x, delivered, batch_with=batch_with)
         z = self._require()
         d, lag, u, steps = check_delayed(z.shape[0], self.model.control_dim, delivered, lags, actions)
         if steps == 0:
@@ -196,7 +243,7 @@ class KoopmanLQRController:
             rows = np.flatnonzero(d & (lag > j))
             idx = torch.as_tensor(rows)
             z[idx] = self.lqr.step_belief(z[idx], torch.as_tensor(u[rows, j], dtype=torch.float32))
-        self._z = z
+        self._rebase(z, d)
         return self.model.decode_state(z).double().numpy()
 
     @torch.no_grad()
@@ -208,6 +255,9 @@ class KoopmanLQRController:
         z = self._require()
         if not self._zs or self._zs[0] is not z:
             self._zs, self._us = [z], []
+            self._news = None
+        if self.replan == "on-news":
+            self._plan_news(int(h))
         while len(self._us) < h:
             u, z_next = self.lqr.act_step(self._zs[-1])
             self._us.append(u)
@@ -227,8 +277,40 @@ class KoopmanLQRController:
             self._zs, self._us = self._zs[1:], self._us[1:]  # z_1 = step_belief(z, u_0), cached
             self._z = self._zs[0]
             return
-        self._zs, self._us = [], []
+        if self.replan == "on-news" and self._us and self._zs[0] is z and len(self._zs) > 1:
+            # per simulation: the planned action sent -> the cached z_1; else news
+            other = ~torch.all(ut.view(torch.int32) == self._us[0].view(torch.int32), dim=1).numpy()
+            rows = torch.as_tensor(np.flatnonzero(other))
+            z1 = self._zs[1].clone()
+            z1[rows] = self.lqr.step_belief(z[rows], ut[rows])
+            news = (self._news if self._news is not None else np.zeros(other.shape, bool)) | other
+            self._zs, self._us, self._news = [z1] + self._zs[2:], self._us[1:], news
+            self._z = z1
+            return
+        self._zs, self._us, self._news = [], [], None
         self._z = self.lqr.step_belief(z, ut)
+
+    def _plan_news(self, h: int) -> None:
+        """on-news: roll a new plan for the simulations with news (one batch of those
+        rows) into the cache, so that the first ``len(self._us)`` entries are every row's
+        own; :meth:`plan` then appends the missing steps for all N at once."""
+        news = self._news
+        cached = len(self._us)
+        if news is None or cached == 0 or news.all():  # no per-row cache: plan from scratch
+            self._zs, self._us, self._news = [self._zs[0]], [], np.zeros(self._zs[0].shape[0], bool)
+            return
+        if news.any():
+            idx = torch.as_tensor(np.flatnonzero(news))
+            z = self._zs[0][idx]
+            for k in range(min(cached, h)):
+                u, z = self.lqr.act_step(z)
+                self._us[k] = self._us[k].clone()
+                self._us[k][idx] = u
+                self._zs[k + 1] = self._zs[k + 1].clone()
+                self._zs[k + 1][idx] = z
+            if cached > h:  # entries past the horizon are not these rows' own
+                self._zs, self._us = self._zs[:h + 1], self._us[:h]
+        self._news = np.zeros(news.shape, bool)
 
 
 def perfect_communication_rollout(

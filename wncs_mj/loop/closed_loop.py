@@ -495,18 +495,22 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                leave=False, dynamic_ncols=True, fine=True)
     block_start = 0
     try:
-        for t in range(T):
-            inp = stepper.begin_step()
-            if config.perfect_comms:
-                stepper.end_step(None, None, None)
+        while stepper.t < T:
+            t = stepper.t
+            if not stepper.active.any():  # all frozen: the rest of the block in one write
+                stepper.skip_frozen(min(T, block_start + block_steps) if on_block is not None else T)
             else:
-                dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
-                                         config.sensing_j, inp.error_if_skip)
-                stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
-            bar.update(1)
-            if on_block is not None and (t + 1 - block_start >= block_steps or t + 1 == T):
-                on_block(method, block_start, t + 1, stepper.trace.slice_steps(block_start, t + 1))
-                block_start = t + 1
+                inp = stepper.begin_step()
+                if config.perfect_comms:
+                    stepper.end_step(None, None, None)
+                else:
+                    dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
+                                             config.sensing_j, inp.error_if_skip)
+                    stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
+            bar.update(stepper.t - t)
+            if on_block is not None and (stepper.t - block_start >= block_steps or stepper.t == T):
+                on_block(method, block_start, stepper.t, stepper.trace.slice_steps(block_start, stepper.t))
+                block_start = stepper.t
     finally:
         bar.close()
     return stepper.finish()

@@ -24,13 +24,17 @@ from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_MODES", "DIVERGENCE_COSTS",
-           "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
+           "EvaluationConfig", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
 
 CLIP_MODES: tuple[str, ...] = CLIP_CHOICES
 """What a controller clips its planned u to: the plant's admissible range (MJCF
 ctrlrange, default), or the transmission's monotone branch inside it (prior knowledge of
 h none of the paper's methods has; an explicit option)."""
+
+REPLAN_MODES: tuple[str, ...] = ("every-step", "on-news")
+"""When a latent-LQR controller rolls a new plan (:mod:`wncs_mj.control.koopman_lqr`,
+"Replanning"): every step, or only for the simulations whose information changed."""
 
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see
@@ -105,6 +109,11 @@ class EvaluationConfig:
             :mod:`wncs_mj.loop.closed_loop`, "Packet delays").
         ca_delay_steps: delay of each CA (controller -> actuator) command packet, same
             forms; a packet delayed N_c steps or more is dropped.
+        replan: when the latent-LQR controllers roll a new plan, one of
+            :data:`REPLAN_MODES`: ``every-step`` (default; a delivery anywhere replans
+            the batch) or ``on-news`` (only the simulations whose information changed
+            replan, the others shift their plan and append a step; equal up to float32
+            rounding, :mod:`wncs_mj.control.koopman_lqr`). The oracle plans every step.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -135,6 +144,7 @@ class EvaluationConfig:
     initial_box_scale: float = 1.0
     sc_delay_steps: str = "0"
     ca_delay_steps: str = "0"
+    replan: str = "every-step"
 
     def __post_init__(self) -> None:
         for name in ("sc_delay_steps", "ca_delay_steps"):
@@ -154,7 +164,7 @@ class EvaluationConfig:
                 f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
             )
         for name, accepted in (("clip", CLIP_MODES), ("ca_feedback", CA_FEEDBACK_MODES),
-                               ("divergence_cost", DIVERGENCE_COSTS)):
+                               ("divergence_cost", DIVERGENCE_COSTS), ("replan", REPLAN_MODES)):
             if getattr(self, name) not in accepted:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:

@@ -128,6 +128,10 @@ class LoopStepper:
                                           recharge_steps=config.recharge_steps), n)
         self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)
         self.x = np.array(x_init, dtype=np.float64, copy=True)
+        self._batch_with = bool(getattr(controller, "accepts_batch_with", False))
+        set_replan = getattr(controller, "set_replan", None)  # latent LQR: EvaluationConfig.replan
+        if set_replan is not None:
+            set_replan(config.replan)
         self.ctrl.reset(self.x.copy())
         self.x_last = self.x.copy()
         tr = self.trace
@@ -136,6 +140,7 @@ class LoopStepper:
         tr.queue[:, 0] = self.sensor.queue
         self.active = ~plant.is_diverged(self.x)
         tr.diverged_at[~self.active] = 0
+        self._settled = np.zeros(n, dtype=bool)  # frozen and the belief set to the target
         self.ack = config.ca_feedback == "ack"
         self.h = plant.transmission.apply
         self.h0 = np.asarray(plant.transmission.derivative(np.zeros(Du)), float)
@@ -188,8 +193,16 @@ class LoopStepper:
         ran, err_skip = self._ran, self._err_skip
         if ran is None or err_skip is None:
             raise ConfigError(f"{self.label}: end_step called before begin_step")
+        if not ran.any():  # every simulation frozen: nothing runs, the step is recorded
+            self.skip_frozen(self.t + 1)
+            return
         plant, ctrl, sensor, t = self.plant, self.ctrl, self.sensor, self.t
         x, x0, frozen = self.x, self.x0, ~ran
+        # frozen simulations get the target as a delivered state once, at their first
+        # frozen step, so the belief stays finite (none of their values is recorded);
+        # after that nothing new reaches them and the controller's plan cache holds
+        reset = frozen & ~self._settled
+        self._settled |= frozen
         # scheduler's decisions, as the SC link admits them (perfect comms: a = Gamma = 1)
         sent = self.sc_link.admit(a, gamma, error_forced, ran, sensor.battery_j, self.label)
         # SC link: fading, collisions, delays (module wncs_mj.wireless.link)
@@ -200,11 +213,14 @@ class LoopStepper:
         # as a delivered state so the belief stays finite; none of their values is
         # recorded), a late state re-predicted under the actions the belief advanced with
         x_obs = np.where(frozen[:, None], x0, sc.sample)
+        # (a controller whose encoder rounds by batch encodes the frozen rows alongside)
+        extra = {"batch_with": frozen} if self._batch_with and frozen.any() else {}
         if sc.age is None:
-            x_tilde = ctrl.observe(x_obs, sc.delivered | frozen)
+            x_tilde = ctrl.observe(x_obs, sc.delivered | reset, **extra)
         else:
             lags = np.where(frozen, 0, sc.age)
-            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | frozen, lags, self._actions_since(t, lags))
+            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | reset, lags, self._actions_since(t, lags),
+                                           **extra)
         self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
         plan = np.asarray(ctrl.plan(self.config.nc), dtype=np.float64)
         if plan.shape != (self.n, self.config.nc, self.Du):
@@ -220,6 +236,8 @@ class LoopStepper:
         # the belief advances with the action it sent (ca_feedback none / piggyback) or
         # with the applied one (ack: the reverse CA link shares the command's fading block)
         u_belief = u_app if self.ack else plan[:, 0]
+        if frozen.any():  # a frozen belief follows its own plan (the cache holds)
+            u_belief = np.where(frozen[:, None], plan[:, 0], u_belief)
         u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
         ctrl.advance(u_belief)
         if sc.age is not None:
@@ -281,6 +299,37 @@ class LoopStepper:
         tr.ca_delay[:, t] = ca_sent
         if sc.stale is not None:
             tr.sc_stale[:, t] = sc.stale
+
+    def skip_frozen(self, stop: int) -> None:
+        """Record steps t .. stop - 1 of a batch in which every simulation is frozen, in
+        one write per trace field, and move to step ``stop``: exactly the values
+        :meth:`end_step` records for frozen simulations (states and battery held, the
+        rest masked, no delays), with no scheduler, link, controller or physics run.
+
+        Raises:
+            ConfigError: a simulation is still running, or ``stop`` is not in
+                (t, T].
+        """
+        t = self.t
+        if self.active.any():
+            raise ConfigError(f"{self.label}: skip_frozen with {int(self.active.sum())} simulations running")
+        if not t < stop <= self.T:
+            raise ConfigError(f"{self.label}: skip_frozen(stop={stop}) at step {t}: expected {t} < stop <= {self.T}")
+        tr, nan = self.trace, np.nan
+        tr.x_true[:, t + 1:stop + 1] = self.x[:, None]
+        tr.battery_j[:, t + 1:stop + 1] = tr.battery_j[:, t:t + 1]
+        tr.queue[:, t + 1:stop + 1] = tr.queue[:, t:t + 1]
+        for name in ("x_tilde", "u_planned", "u_applied", "aoi", "gamma", "sc_power_w", "cost",
+                     "error_estimate", "error_true"):
+            getattr(tr, name)[:, t:stop] = nan
+        for name in ("scheduled", "sc_delivered", "ca_delivered", "error_forced", "nonaffine"):
+            getattr(tr, name)[:, t:stop] = False
+        tr.sc_delay[:, t:stop] = -1
+        tr.ca_delay[:, t:stop] = -1
+        if self.sc_link.delay is not None:
+            tr.sc_stale[:, t:stop] = 0
+        self.t = stop
+        self._ran = self._err_skip = None
 
     def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
         """(n, max lag, D'): row i holds the belief's actions of steps t - lags[i] ..
