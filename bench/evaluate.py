@@ -394,6 +394,39 @@ def breakdown(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repe
           f"frozen/10 <= 1.1x)")
 
 
+def replan_diff(plants: tuple[str, ...], sims: int, steps: int, seed: int, clip: str) -> None:
+    """Print, per plant and learned method on the shipped checkpoints, how far
+    ``replan="on-news"`` departs from ``every-step``: the largest |difference| in applied u
+    and in stage cost over sims x steps (steps both ran), diverged counts, and whether
+    every metric agrees as ``wncs evaluate`` prints it (``format_table``)."""
+    from wncs_apps.eval.evaluate import _fmt
+
+    print(f"replan on-news against every-step: {sims} sims x {steps} steps, clip={clip}, seed {seed}, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print(f"{'plant':24s} {'method':9s} {'max|du|':>9s} {'max|dJ|':>9s} {'div e/n':>8s} "
+          f"{'t every':>8s} {'t news':>7s}  metrics differing as printed")
+    for name in plants:
+        plant = load_plant(name)
+        runs = {}
+        for mode in ("every-step", "on-news"):
+            ev = EvaluationConfig(plant=name, methods=("proposed", "dkac", "dkuc"), sims=sims, steps=steps,
+                                  seed=seed, clip=clip, replan=mode)
+            runs[mode] = run_evaluation(prepare_evaluation(ev, plant=plant), progress=False)
+        a, b = runs["every-step"], runs["on-news"]
+        for m in a.traces:
+            ta, tb = a.traces[m], b.traces[m]
+            both = ta.ran_mask() & tb.ran_mask()
+            with np.errstate(invalid="ignore"):
+                du = np.abs(ta.u_applied - tb.u_applied)[both]
+                dj = np.abs(ta.cost - tb.cost)[both]
+            differ = [k for k in a.metrics[m] if _fmt(a.metrics[m][k]) != _fmt(b.metrics[m].get(k, float("nan")))]
+            print(f"{name:24s} {m:9s} {du.max(initial=0.0):9.2e} {dj.max(initial=0.0):9.2e} "
+                  f"{int((ta.diverged_at >= 0).sum()):>3d}/{int((tb.diverged_at >= 0).sum()):<4d} "
+                  f"{a.wall_s[m]:7.1f}s {b.wall_s[m]:6.1f}s  "
+                  + (", ".join(f"{k} {_fmt(a.metrics[m][k])}->{_fmt(b.metrics[m][k])}" for k in differ) or "none"),
+                  flush=True)
+
+
 TABLE_ROWS: tuple[tuple[int, int, str], ...] = ((100, 3000, "monotone"), (100, 3000, "range"),
                                                 (1000, 200, "monotone"), (1000, 200, "range"))
 """The issue's rows: (sims, steps, clip); ``range`` is the default clip."""
@@ -454,6 +487,8 @@ def main() -> None:
     ap.add_argument("--table", metavar="TREE", default=None,
                     help="print the issue's four rows, TREE's code (before) against this tree's (after)")
     ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--replan-diff", default=None, metavar="PLANTS",
+                    help="comma-separated plants: print how far replan=on-news departs from every-step")
     args = vars(ap.parse_args())
     if args["table_row"] is not None:
         n, t, clip = args["table_row"].split(",")
@@ -461,6 +496,10 @@ def main() -> None:
         return
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
     args.pop("table_row")
+    diff_plants = args.pop("replan_diff")
+    if diff_plants is not None:
+        replan_diff(tuple(diff_plants.split(",")), args["sims"], args["steps"], args["seed"], clip)
+        return
     skip_naive = args.pop("skip_naive")
     do_scaling = args.pop("scaling")
     sizes = tuple(int(v) for v in args.pop("scaling_sims").split(","))

@@ -49,7 +49,13 @@ have: the constraint (1 - a) E_hat <= delta forced the transmission.
 
 Divergence: a simulation whose state leaves the plant's divergence bound (or turns
 non-finite, e.g. from non-finite actions) is frozen: not stepped again, its values
-masked in the trace, its tail cost charged (:func:`tail_costs`).
+masked in the trace, its tail cost charged (:func:`tail_costs`). A frozen simulation
+costs no physics; its belief is set to the target once (a delivered x0, keeping it
+finite) and then follows its own plan, so it no longer invalidates the controller's plan cache
+(a latent-LQR controller still encodes the frozen rows beside each step's delivered
+ones: its encoder's float32 rounding depends on the batch, and this keeps the live
+simulations' bits). Once every simulation is frozen nothing runs: :meth:`LoopStepper.
+skip_frozen` records the remaining steps in one write per trace field.
 """
 
 from __future__ import annotations
