@@ -297,8 +297,9 @@ def scaling(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeat
 
 
 class _FreezeAfter:
-    """Delegating controller whose planned actions turn non-finite from step ``after`` on
-    (the loop then diverges and freezes every simulation)."""
+    """Delegating controller whose planned actions turn non-finite from step ``after`` - 1
+    on: every x_after is non-finite, so every simulation runs steps 0 .. after - 1 and is
+    frozen after them."""
 
     def __init__(self, inner, after: int) -> None:
         self._inner, self._after, self._t = inner, after, 0
@@ -308,7 +309,7 @@ class _FreezeAfter:
 
     def plan(self, horizon: int) -> np.ndarray:
         out = np.array(self._inner.plan(horizon), dtype=np.float64)
-        if self._t >= self._after:
+        if self._t >= self._after - 1:
             out[:] = np.nan
         self._t += 1
         return out

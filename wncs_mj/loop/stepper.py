@@ -307,10 +307,12 @@ class LoopStepper:
             tr.sc_stale[:, t] = sc.stale
 
     def skip_frozen(self, stop: int) -> None:
-        """Record steps t .. stop - 1 of a batch in which every simulation is frozen, in
-        one write per trace field, and move to step ``stop``: exactly the values
-        :meth:`end_step` records for frozen simulations (states and battery held, the
-        rest masked, no delays), with no scheduler, link, controller or physics run.
+        """Record steps t .. stop - 1 of a batch in which every simulation is frozen and
+        move to step ``stop``: exactly the values :meth:`end_step` records for frozen
+        simulations, with no scheduler, link, controller or physics run. The held ones
+        (true state, battery, queue) are written in one go; every masked one (NaN, False,
+        no delay) is already what :meth:`Trace.empty` filled in, since no step writes
+        ahead of itself.
 
         Raises:
             ConfigError: a simulation is still running, or ``stop`` is not in
@@ -321,19 +323,10 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: skip_frozen with {int(self.active.sum())} simulations running")
         if not t < stop <= self.T:
             raise ConfigError(f"{self.label}: skip_frozen(stop={stop}) at step {t}: expected {t} < stop <= {self.T}")
-        tr, nan = self.trace, np.nan
+        tr = self.trace
         tr.x_true[:, t + 1:stop + 1] = self.x[:, None]
         tr.battery_j[:, t + 1:stop + 1] = tr.battery_j[:, t:t + 1]
         tr.queue[:, t + 1:stop + 1] = tr.queue[:, t:t + 1]
-        for name in ("x_tilde", "u_planned", "u_applied", "aoi", "gamma", "sc_power_w", "cost",
-                     "error_estimate", "error_true"):
-            getattr(tr, name)[:, t:stop] = nan
-        for name in ("scheduled", "sc_delivered", "ca_delivered", "error_forced", "nonaffine"):
-            getattr(tr, name)[:, t:stop] = False
-        tr.sc_delay[:, t:stop] = -1
-        tr.ca_delay[:, t:stop] = -1
-        if self.sc_link.delay is not None:
-            tr.sc_stale[:, t:stop] = 0
         self.t = stop
         self._ran = self._err_skip = None
 
@@ -373,16 +366,23 @@ def nonaffine_controls(u: np.ndarray, h: Callable[[np.ndarray], np.ndarray], h0:
 
 def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
     """(N,) the stage cost of each diverged simulation's last finite true state with
-    u = 0 (the cost charged per step after divergence); 0 where it never diverged."""
+    u = 0 (the cost charged per step after divergence); 0 where it never diverged.
+
+    One batched ``stage_cost`` over the diverged simulations (a row's cost is its own
+    einsum, the same bits as one call per simulation)."""
     out = np.zeros(trace.sims)
     du = trace.u_applied.shape[2]
-    for i in np.flatnonzero(trace.diverged_at >= 0):
-        xs = trace.x_true[i, :int(trace.diverged_at[i]) + 1]
-        finite = np.flatnonzero(np.all(np.isfinite(xs), axis=1))
-        if finite.size:
-            with np.errstate(over="ignore", invalid="ignore"):
-                c = float(np.asarray(plant.stage_cost(xs[finite[-1]][None], np.zeros((1, du))))[0])
-            out[i] = c if np.isfinite(c) else np.inf
-        else:
-            out[i] = np.inf
+    div = np.flatnonzero(trace.diverged_at >= 0)
+    if div.size == 0:
+        return out
+    xs = trace.x_true[div]  # (k, T + 1, D)
+    upto = np.arange(xs.shape[1])[None, :] <= trace.diverged_at[div][:, None]
+    finite = np.all(np.isfinite(xs), axis=2) & upto
+    has = finite.any(axis=1)
+    last = xs.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+    if has.any():
+        with np.errstate(over="ignore", invalid="ignore"):
+            c = np.asarray(plant.stage_cost(xs[has, last[has]], np.zeros((int(has.sum()), du))), dtype=np.float64)
+        out[div[has]] = np.where(np.isfinite(c), c, np.inf)
+    out[div[~has]] = np.inf
     return out
