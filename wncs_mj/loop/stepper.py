@@ -54,8 +54,8 @@ costs no physics; its belief is set to the target once (a delivered x0, keeping 
 finite) and then follows its own plan, so it no longer invalidates the controller's plan cache
 (a latent-LQR controller still encodes the frozen rows beside each step's delivered
 ones: its encoder's float32 rounding depends on the batch, and this keeps the live
-simulations' bits). Once every simulation is frozen nothing runs: :meth:`LoopStepper.
-skip_frozen` records the remaining steps in one write per trace field.
+simulations' bits). Once every simulation is frozen nothing runs:
+:meth:`LoopStepper.skip_frozen` writes the held values of the remaining steps at once.
 """
 
 from __future__ import annotations
