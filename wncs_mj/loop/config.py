@@ -24,8 +24,12 @@ from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHOICES", "DIVERGENCE_COST_MODES",
-           "EvaluationConfig", "LEARNED_METHODS", "METHODS", "canonical_delay"]
+           "EvaluationConfig", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
+
+REPLAN_MODES: tuple[str, ...] = ("every-step", "on-news")
+"""When a latent-LQR controller rolls a new plan (:mod:`wncs_mj.control.koopman_lqr`,
+"Replanning"): every step, or only for the simulations whose information changed."""
 
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see
@@ -99,6 +103,11 @@ class EvaluationConfig:
             or ``projection`` (u* = argmin over the admissible box of (g_mu(u) - w*)'
             H (g_mu(u) - w*), H = R_hat + K_u' P K_u; a box QP for DKUC/DKAC). The
             oracle ignores it.
+        replan: when the latent-LQR controllers roll a new plan, one of
+            :data:`REPLAN_MODES`: ``every-step`` (default; a delivery anywhere replans
+            the batch) or ``on-news`` (only the simulations whose information changed
+            replan, the others shift their plan and append a step; equal up to float32
+            rounding, :mod:`wncs_mj.control.koopman_lqr`). The oracle plans every step.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -130,6 +139,7 @@ class EvaluationConfig:
     sc_delay_steps: str = "0"
     ca_delay_steps: str = "0"
     decode: str = "network"
+    replan: str = "every-step"
 
     def __post_init__(self) -> None:
         for name in ("sc_delay_steps", "ca_delay_steps"):
@@ -149,7 +159,8 @@ class EvaluationConfig:
                 f"actuator={self.actuator!r}: accepted are {', '.join(ACTUATOR_POLICIES)}"
             )
         for name, accepted in (("clip", CLIP_CHOICES), ("ca_feedback", CA_FEEDBACK_MODES),
-                               ("divergence_cost", DIVERGENCE_COST_MODES), ("decode", DECODE_CHOICES)):
+                               ("divergence_cost", DIVERGENCE_COST_MODES), ("decode", DECODE_CHOICES),
+                               ("replan", REPLAN_MODES)):
             if getattr(self, name) not in accepted:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:

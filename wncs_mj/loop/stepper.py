@@ -49,7 +49,13 @@ have: the constraint (1 - a) E_hat <= delta forced the transmission.
 
 Divergence: a simulation whose state leaves the plant's divergence bound (or turns
 non-finite, e.g. from non-finite actions) is frozen: not stepped again, its values
-masked in the trace, its tail cost charged (:func:`tail_costs`).
+masked in the trace, its tail cost charged (:func:`tail_costs`). A frozen simulation
+costs no physics; its belief is set to the target once (a delivered x0, keeping it
+finite) and then follows its own plan, so it no longer invalidates the controller's plan cache
+(a latent-LQR controller still encodes the frozen rows beside each step's delivered
+ones: its encoder's float32 rounding depends on the batch, and this keeps the live
+simulations' bits). Once every simulation is frozen nothing runs:
+:meth:`LoopStepper.skip_frozen` writes the held values of the remaining steps at once.
 """
 
 from __future__ import annotations
@@ -128,6 +134,10 @@ class LoopStepper:
                                           recharge_steps=config.recharge_steps), n)
         self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)
         self.x = np.array(x_init, dtype=np.float64, copy=True)
+        self._batch_with = bool(getattr(controller, "accepts_batch_with", False))
+        set_replan = getattr(controller, "set_replan", None)  # latent LQR: EvaluationConfig.replan
+        if set_replan is not None:
+            set_replan(config.replan)
         self.ctrl.reset(self.x.copy())
         self.x_last = self.x.copy()
         tr = self.trace
@@ -136,6 +146,7 @@ class LoopStepper:
         tr.queue[:, 0] = self.sensor.queue
         self.active = ~plant.is_diverged(self.x)
         tr.diverged_at[~self.active] = 0
+        self._settled = np.zeros(n, dtype=bool)  # frozen and the belief set to the target
         self.ack = config.ca_feedback == "ack"
         self.h = plant.transmission.apply
         self.h0 = np.asarray(plant.transmission.derivative(np.zeros(Du)), float)
@@ -188,8 +199,16 @@ class LoopStepper:
         ran, err_skip = self._ran, self._err_skip
         if ran is None or err_skip is None:
             raise ConfigError(f"{self.label}: end_step called before begin_step")
+        if not ran.any():  # every simulation frozen: nothing runs, the step is recorded
+            self.skip_frozen(self.t + 1)
+            return
         plant, ctrl, sensor, t = self.plant, self.ctrl, self.sensor, self.t
         x, x0, frozen = self.x, self.x0, ~ran
+        # frozen simulations get the target as a delivered state once, at their first
+        # frozen step, so the belief stays finite (none of their values is recorded);
+        # after that nothing new reaches them and the controller's plan cache holds
+        reset = frozen & ~self._settled
+        self._settled |= frozen
         # scheduler's decisions, as the SC link admits them (perfect comms: a = Gamma = 1)
         sent = self.sc_link.admit(a, gamma, error_forced, ran, sensor.battery_j, self.label)
         # SC link: fading, collisions, delays (module wncs_mj.wireless.link)
@@ -200,11 +219,14 @@ class LoopStepper:
         # as a delivered state so the belief stays finite; none of their values is
         # recorded), a late state re-predicted under the actions the belief advanced with
         x_obs = np.where(frozen[:, None], x0, sc.sample)
+        # (a controller whose encoder rounds by batch encodes the frozen rows alongside)
+        extra = {"batch_with": frozen} if self._batch_with and frozen.any() else {}
         if sc.age is None:
-            x_tilde = ctrl.observe(x_obs, sc.delivered | frozen)
+            x_tilde = ctrl.observe(x_obs, sc.delivered | reset, **extra)
         else:
             lags = np.where(frozen, 0, sc.age)
-            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | frozen, lags, self._actions_since(t, lags))
+            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | reset, lags, self._actions_since(t, lags),
+                                           **extra)
         self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
         plan = np.asarray(ctrl.plan(self.config.nc), dtype=np.float64)
         if plan.shape != (self.n, self.config.nc, self.Du):
@@ -220,6 +242,8 @@ class LoopStepper:
         # the belief advances with the action it sent (ca_feedback none / piggyback) or
         # with the applied one (ack: the reverse CA link shares the command's fading block)
         u_belief = u_app if self.ack else plan[:, 0]
+        if frozen.any():  # a frozen belief follows its own plan (the cache holds)
+            u_belief = np.where(frozen[:, None], plan[:, 0], u_belief)
         u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
         ctrl.advance(u_belief)
         if sc.age is not None:
@@ -282,6 +306,30 @@ class LoopStepper:
         if sc.stale is not None:
             tr.sc_stale[:, t] = sc.stale
 
+    def skip_frozen(self, stop: int) -> None:
+        """Record steps t .. stop - 1 of a batch in which every simulation is frozen and
+        move to step ``stop``: exactly the values :meth:`end_step` records for frozen
+        simulations, with no scheduler, link, controller or physics run. The held ones
+        (true state, battery, queue) are written in one go; every masked one (NaN, False,
+        no delay) is already what :meth:`Trace.empty` filled in, since no step writes
+        ahead of itself.
+
+        Raises:
+            ConfigError: a simulation is still running, or ``stop`` is not in
+                (t, T].
+        """
+        t = self.t
+        if self.active.any():
+            raise ConfigError(f"{self.label}: skip_frozen with {int(self.active.sum())} simulations running")
+        if not t < stop <= self.T:
+            raise ConfigError(f"{self.label}: skip_frozen(stop={stop}) at step {t}: expected {t} < stop <= {self.T}")
+        tr = self.trace
+        tr.x_true[:, t + 1:stop + 1] = self.x[:, None]
+        tr.battery_j[:, t + 1:stop + 1] = tr.battery_j[:, t:t + 1]
+        tr.queue[:, t + 1:stop + 1] = tr.queue[:, t:t + 1]
+        self.t = stop
+        self._ran = self._err_skip = None
+
     def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
         """(n, max lag, D'): row i holds the belief's actions of steps t - lags[i] ..
         t - 1 first (what ``observe_delayed`` re-predicts under; the rest is unused)."""
@@ -318,16 +366,23 @@ def nonaffine_controls(u: np.ndarray, h: Callable[[np.ndarray], np.ndarray], h0:
 
 def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
     """(N,) the stage cost of each diverged simulation's last finite true state with
-    u = 0 (the cost charged per step after divergence); 0 where it never diverged."""
+    u = 0 (the cost charged per step after divergence); 0 where it never diverged.
+
+    One batched ``stage_cost`` over the diverged simulations (a row's cost is its own
+    einsum, the same bits as one call per simulation)."""
     out = np.zeros(trace.sims)
     du = trace.u_applied.shape[2]
-    for i in np.flatnonzero(trace.diverged_at >= 0):
-        xs = trace.x_true[i, :int(trace.diverged_at[i]) + 1]
-        finite = np.flatnonzero(np.all(np.isfinite(xs), axis=1))
-        if finite.size:
-            with np.errstate(over="ignore", invalid="ignore"):
-                c = float(np.asarray(plant.stage_cost(xs[finite[-1]][None], np.zeros((1, du))))[0])
-            out[i] = c if np.isfinite(c) else np.inf
-        else:
-            out[i] = np.inf
+    div = np.flatnonzero(trace.diverged_at >= 0)
+    if div.size == 0:
+        return out
+    xs = trace.x_true[div]  # (k, T + 1, D)
+    upto = np.arange(xs.shape[1])[None, :] <= trace.diverged_at[div][:, None]
+    finite = np.all(np.isfinite(xs), axis=2) & upto
+    has = finite.any(axis=1)
+    last = xs.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+    if has.any():
+        with np.errstate(over="ignore", invalid="ignore"):
+            c = np.asarray(plant.stage_cost(xs[has, last[has]], np.zeros((int(has.sum()), du))), dtype=np.float64)
+        out[div[has]] = np.where(np.isfinite(c), c, np.inf)
+    out[div[~has]] = np.inf
     return out
