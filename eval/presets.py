@@ -67,9 +67,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
-        # 4 ranges x 2 boxes x 2 links x 3 seeds x 2 decodes; the proposed model's
-        # projection decode costs ~100x the network's per step (bench/decode.py)
-        "nonaffine_map": {"sims": 10, "steps": 300, "seeds": 3},
+        # U_max = 2 only, on the shipped cubic checkpoints (trained on +-2 data with the
+        # default sampling): the corner-covering retrained sets of
+        # checkpoints/nonaffine_map/ are not all shipped yet (training/ship_nonaffine.sh
+        # trains them; the paper preset maps all four ranges on them). x 2 boxes x 2
+        # links x 3 seeds x 2 decodes; the proposed model's projection decode costs
+        # ~100x the network's per step (bench/decode.py).
+        "nonaffine_map": {"sims": 10, "steps": 300, "seeds": 3, "u_maxes": (2.0,),
+                          "plant_pattern": "double_pendulum_cubic",
+                          "checkpoint_pattern": "double_pendulum_cubic"},
         "shared_channel": {"sims": 20, "steps": 300},
         "medium_access": {"sims": 20, "steps": 300, "loop_counts": (4, 16)},
         "_recording": {"sims": 2, "steps": 500},
