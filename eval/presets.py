@@ -73,7 +73,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # trains them; the paper preset maps all four ranges on them). x 2 boxes x 2
         # links x 3 seeds x 2 decodes; the proposed model's projection decode costs
         # ~100x the network's per step (bench/decode.py).
-        "nonaffine_map": {"sims": 10, "steps": 300, "seeds": 3, "u_maxes": (2.0,),
+        "nonaffine_map": {"sims": 5, "steps": 150, "seeds": 3, "u_maxes": (2.0,),
                           "plant_pattern": "double_pendulum_cubic",
                           "checkpoint_pattern": "double_pendulum_cubic"},
         "shared_channel": {"sims": 20, "steps": 300},
