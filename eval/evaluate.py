@@ -48,7 +48,7 @@ from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, 
                                      run_multi_loop)
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
-from wncs_mj.plants import load_plant
+from wncs_mj.plants import Plant, load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.recording.multi_loop import record_multi_loop
 from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
@@ -237,6 +237,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"{m}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
               f"{info['epochs_run']}, best epoch {info['best_epoch']}): evaluated as it stands",
               file=sys.stderr)
+    mismatched = error_model_mismatches(config, plant)
+    for m, info in mismatched.items():
+        print(f"{m}: error model {info['error_model']} was fitted under "
+              + ", ".join(f"--{k} {v}" for k, v in info["fitted_under"].items())
+              + ", evaluated under " + ", ".join(f"--{k} {v}" for k, v in info["evaluated_under"].items())
+              + f": refit with `wncs fit-error --checkpoint {Path(info['error_model']).parent} "
+              + " ".join(f"--{k} {v}" for k, v in info["evaluated_under"].items()) + "`",
+              file=sys.stderr)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
@@ -256,6 +264,8 @@ def run(args: argparse.Namespace) -> int:
         payload["failed_methods"] = failed
     if unfinished:
         payload["unfinished_checkpoints"] = unfinished
+    if mismatched:
+        payload["error_model_mismatches"] = mismatched
     if args.json is not None:
         write_json_atomic(args.json, payload)
     print(f"{plant.name}: {config.sims} sims x {config.steps} steps, dt {plant.control_period_s} s, "
@@ -327,6 +337,38 @@ def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[st
         if meta.get("finished") is False:
             out[m] = {"checkpoint": str(ckpt), "epochs_run": meta.get("epochs_run"),
                       "best_epoch": meta.get("best_epoch")}
+    return out
+
+
+def error_model_mismatches(config: EvaluationConfig, plant: Plant) -> dict[str, dict[str, Any]]:
+    """Learned methods of ``config`` whose error model was fitted under other loop settings
+    (clip, decode) than ``config``'s: method -> {error_model, fitted_under, evaluated_under},
+    each settings dict holding only the settings that differ. E_hat is then the error of
+    plans other than the ones the loop makes, and the scheduler's bound is off by that.
+    Two clip modes whose bounds coincide on ``plant`` (every monotone transmission) do not
+    differ."""
+    import numpy as np
+
+    from wncs_mj.control.base import clip_limits
+    from wncs_mj.control.koopman_lqr import ERROR_MODEL_SETTINGS, error_model_settings
+    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE
+    from wncs_mj.loop import resolve_checkpoints
+
+    def same(key: str, fitted: str, evaluated: str) -> bool:
+        if key == "clip" and fitted != evaluated:
+            return all(np.array_equal(a, b) for a, b in zip(clip_limits(plant, fitted), clip_limits(plant, evaluated)))
+        return fitted == evaluated
+
+    out: dict[str, dict[str, Any]] = {}
+    for m in learned(config.methods):
+        ckpt = checkpoint_dir(resolve_checkpoints(config, plant.name), m)
+        fitted = error_model_settings(ckpt)
+        differ = [k for k in ERROR_MODEL_SETTINGS if k in fitted and not same(k, fitted[k], str(getattr(config, k)))]
+        if differ:
+            out[m] = {"error_model": str(ckpt / ERROR_MODEL_FILE),
+                      "fitted_under": {k: fitted[k] for k in differ},
+                      "evaluated_under": {k: str(getattr(config, k)) for k in differ}}
     return out
 
 

@@ -114,3 +114,43 @@ def test_a_checkpoint_finds_its_own_file_before_a_registered_plant_of_the_same_n
     moved = {"plant": "cartpole", "plant_xml": "/elsewhere/models/cartpole.xml",
              "plant_sha256": shipped.file_sha256}  # a shipped checkpoint from another machine
     assert plant_of_checkpoint(moved).file_sha256 == shipped.file_sha256
+
+
+def test_fit_error_records_the_loop_settings_and_the_loop_names_a_mismatch(tmp_path) -> None:
+    """The fit samples E under the controller's own plans, so it is fitted under a clip and
+    a decode (default: the loop's); the evaluation names the settings that differ, and a
+    clip whose bounds coincide on the plant (tanh: monotone = range) is no difference."""
+    import argparse
+
+    from wncs_apps.eval.evaluate import error_model_mismatches
+    from wncs_apps.training import fit_error
+    from wncs_mj.control.koopman_lqr import LEGACY_ERROR_MODEL_SETTINGS, error_model_settings
+    from wncs_mj.loop import EvaluationConfig
+
+    parser = argparse.ArgumentParser()
+    fit_error.add_arguments(parser)
+    for name in ("double_pendulum_cubic", "double_pendulum_tanh"):
+        plant = load_plant(name)
+        root = tmp_path / name
+        m = KoopmanModel(KoopmanConfig("dkuc", plant.state_dim, plant.control_dim, latent_dim=2, hidden=(8,)), seed=0)
+        save_checkpoint(root / "dkuc", m, {"plant": plant.name, "plant_sha256": plant.file_sha256,
+                                           "model_kind": "dkuc"})
+        args = parser.parse_args(["--checkpoint", str(root / "dkuc"), "--samples", "580", "--no-progress",
+                                  "--plant", name])
+        assert args.clip == EvaluationConfig.clip == "range"
+        assert fit_error.run(args) == 0
+        stored = json.loads((root / "dkuc" / "error_model.json").read_text())
+        assert stored["controller_settings"] == {"clip": "range", "decode": "network", "nc": 10}
+        assert error_model_settings(root / "dkuc") == {"clip": "range", "decode": "network"}
+        config = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="range")
+        assert error_model_mismatches(config, plant) == {}
+        monotone = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="monotone")
+        found = error_model_mismatches(monotone, plant)
+        if name == "double_pendulum_cubic":  # [-1, 1] against [-2, 2]
+            assert found["dkuc"]["fitted_under"] == {"clip": "range"}
+            assert found["dkuc"]["evaluated_under"] == {"clip": "monotone"}
+        else:  # tanh is monotone over its whole range
+            assert found == {}
+    del stored["controller_settings"]  # a file from before the option: fitted on the monotone branch
+    (root / "dkuc" / "error_model.json").write_text(json.dumps(stored))
+    assert error_model_settings(root / "dkuc") == LEGACY_ERROR_MODEL_SETTINGS

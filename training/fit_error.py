@@ -18,6 +18,12 @@ range; the model, its fitted range and the sampling rule are written to
 ``error_model.json`` in the checkpoint directory, with a figure ``error_fit.png``
 comparing the real and the approximated error for beta = 5, 10, 15, 20 (the paper's
 figure poly_error_vs_real_error), log ||x_last|| axis.
+
+The planned actions are the controller's as the loop will run it: ``--clip`` and
+``--decode`` (defaults: the loop's, ``range`` and ``network``) are recorded in
+``error_model.json`` as ``controller_settings``, and ``wncs evaluate`` says when it serves
+a model under other settings. (Before these options the fit clipped to the monotone
+branch, knowledge of h the paper's methods lack; such files read as ``clip: monotone``.)
 """
 
 from __future__ import annotations
@@ -30,7 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from wncs_mj.control.base import clip_limits
 from wncs_mj.errors import ConfigError
+from wncs_mj.loop.config import CLIP_CHOICES, DECODE_CHOICES, EvaluationConfig
 from wncs_mj.plants import Plant, load_plant, registered_plants
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
@@ -101,11 +109,15 @@ def fit_and_store(
     progress: bool = True,
     sampling: ErrorSamplingConfig = ErrorSamplingConfig(),
     weighting: str = "relative",
+    controller_settings: dict[str, Any] | None = None,
 ) -> PredictionErrorModel:
     """Sample, fit (degrees 1-3), write ``error_model.json`` + ``error_fit.png``; return the model.
 
     ``sampling``: how x_last is drawn; ``weighting``: "relative" or "absolute"
-    (``wncs_mj.koopman.error_model``).
+    (``wncs_mj.koopman.error_model``); ``controller_settings``: the loop settings
+    ``controller`` was built with (clip, decode, nc), recorded as ``controller_settings``
+    so the loop can say when it serves the model under others
+    (:func:`wncs_mj.control.koopman_lqr.error_model_settings`).
     """
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
@@ -122,6 +134,7 @@ def fit_and_store(
     atomic_write_json(checkpoint / ERROR_MODEL_FILE, {
         "model": model.to_dict(),
         "controller": getattr(controller, "name", type(controller).__name__),
+        **({"controller_settings": dict(controller_settings)} if controller_settings else {}),
         "samples_requested": int(samples),
         "samples_finite": int(x_norm.size),
         "max_beta": int(max_beta),
@@ -156,6 +169,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="least-squares weights: relative (1/(||x||+floor)^2) or absolute")
     parser.add_argument("--plant", default=None, help="plant name or MJCF path (default: the one in meta.json)")
     parser.add_argument("--nc", type=int, default=10, help="planning horizon N_c of the controller")
+    parser.add_argument("--clip", choices=CLIP_CHOICES, default=EvaluationConfig.clip,
+                        help="what the controller clips its planned u to while sampling: the loop's --clip "
+                             "the model will serve (default %(default)s, the loop's default; monotone uses "
+                             "knowledge of h none of the paper's methods has)")
+    parser.add_argument("--decode", choices=DECODE_CHOICES, default=EvaluationConfig.decode,
+                        help="how the controller decodes its latent control while sampling: the loop's "
+                             "--decode the model will serve (default %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -205,9 +225,11 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     meta = read_meta(args.checkpoint)
     plant = load_plant(args.plant) if args.plant else plant_of_checkpoint(meta, getattr(args, "plant_spec", None))
-    controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False)
+    controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False,
+                                                     clip_bounds=clip_limits(plant, args.clip), decode=args.decode)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
-                          progress=not args.no_progress, sampling=sampling, weighting=args.weighting)
+                          progress=not args.no_progress, sampling=sampling, weighting=args.weighting,
+                          controller_settings={"clip": args.clip, "decode": args.decode, "nc": args.nc})
     rmse = ", ".join(f"deg {d}: {v:.3g}" for d, v in sorted(model.holdout_rmse.items()))
     r2 = ", ".join(f"deg {d}: {model.holdout_r2_weighted[d]:.3g} ({model.weighting}) / "
                    f"{model.holdout_r2[d]:.3g} (plain)" for d in sorted(model.holdout_r2))

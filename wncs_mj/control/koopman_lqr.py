@@ -71,6 +71,31 @@ def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
         raise CheckpointError(f"corrupt prediction-error model {path}: {exc}") from None
 
 
+ERROR_MODEL_SETTINGS: tuple[str, ...] = ("clip", "decode")
+"""The loop settings that shape the planned actions an error model is fitted on (the
+fit samples E under the controller's own plans), recorded in ``error_model.json``."""
+
+LEGACY_ERROR_MODEL_SETTINGS: dict[str, str] = {"clip": "monotone", "decode": "network"}
+"""What an ``error_model.json`` without ``controller_settings`` was fitted under: before
+``wncs fit-error --clip`` existed it built its controller with the default clip bounds of
+:class:`KoopmanLQRController`, the monotone branch."""
+
+
+def error_model_settings(directory: str | os.PathLike[str]) -> dict[str, str]:
+    """The loop settings (:data:`ERROR_MODEL_SETTINGS`) ``directory``'s error model was
+    fitted under: its recorded ``controller_settings``, else
+    :data:`LEGACY_ERROR_MODEL_SETTINGS`; {} where there is no readable error model."""
+    try:
+        data = json.loads((Path(directory) / ERROR_MODEL_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    recorded = data.get("controller_settings") if isinstance(data, dict) else None
+    base = dict(LEGACY_ERROR_MODEL_SETTINGS)
+    if isinstance(recorded, dict):
+        base.update({k: str(recorded[k]) for k in ERROR_MODEL_SETTINGS if k in recorded})
+    return base
+
+
 class KoopmanLQRController:
     """Batched latent-LQR controller.
 

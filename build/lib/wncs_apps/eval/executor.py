@@ -1,0 +1,341 @@
+"""Executors for independent closed-loop runs: ``local`` (in this process) and ``ray``.
+
+The unit of work is a block: one evaluation point (an :class:`EvaluationConfig`), one
+method and simulations [a, b) of its ``sims``. A block draws exactly the randomness the
+whole run draws for those simulations (``SeedSequence(seed).spawn(sims)[a:b]``,
+:func:`wncs_mj.loop.prepare_evaluation` ``sim_range``) and
+:func:`wncs_mj.loop.merge_results` joins the blocks of a (point, method), recomputing
+every population metric from the merged per-simulation arrays.
+
+The block decomposition is a function of the configuration and ``block_sims`` only,
+never of the number of workers, and both executors run the same blocks: ``local`` and
+``ray`` give the same bits for the same seed. (A learned controller's float32 network
+gives bits that depend on the batch size: measured, a 132 -> 1 linear layer changes its
+per-row output for most row counts. So splitting a run into smaller blocks changes the
+learned controllers' last bits, which is why ``block_sims`` is part of the evaluation's
+identity; with numpy-only controllers such as the oracle, the merged blocks equal the
+single-block run bit for bit.) The default ``block_sims=None`` runs one block per
+(point, method): today's numbers, with the points and methods spread over the workers.
+
+Ray is optional (``pip install -e '.[ray]'``): tasks (``ray.remote``) on a local Ray
+started with ``workers`` CPUs, or on an existing cluster (``address``). The driver
+keeps the progress bar (simulations finished, across workers) and writes every cache
+file; workers write nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from wncs_mj import REPO_ROOT
+from wncs_mj.errors import ConfigError
+from wncs_mj.loop import EvaluationConfig, EvaluationResult, prepare_evaluation, run_evaluation
+from wncs_mj.validation import check_choice, check_finite, check_int
+
+EXECUTORS: tuple[str, ...] = ("local", "ray")
+"""Accepted by ``--executor``."""
+
+RAY_INSTALL = "pip install -e '.[ray]'"
+CONNECT_TIMEOUT_S = 30.0
+"""Default ``--connect-timeout``: seconds to reach a Ray cluster before giving up."""
+ADDRESS_FORMS = "auto, HOST:PORT (a cluster's GCS, e.g. 10.0.0.5:6379) or ray://HOST:PORT (Ray Client)"
+"""The ``--address`` forms accepted."""
+
+
+@dataclass(frozen=True)
+class Block:
+    """One unit of work: ``method`` of ``config`` on simulations [start, stop)."""
+
+    config: EvaluationConfig
+    method: str
+    start: int
+    stop: int
+
+    @property
+    def sims(self) -> int:
+        """Simulations in the block."""
+        return self.stop - self.start
+
+
+def split_blocks(config: EvaluationConfig, block_sims: int | None = None) -> list[Block]:
+    """Blocks of ``config``: per method (in order), simulations in runs of ``block_sims``
+    (the last one shorter; None: one block of all ``config.sims``)."""
+    if block_sims is not None:
+        check_int("block_sims", block_sims, 1)
+    size = config.sims if block_sims is None else min(block_sims, config.sims)
+    return [Block(config, m, a, min(a + size, config.sims))
+            for m in config.methods for a in range(0, config.sims, size)]
+
+
+@dataclass(frozen=True)
+class ScenarioBlock:
+    """One shared-channel scenario (:class:`wncs_mj.loop.multi_loop.MultiLoopConfig`), run
+    whole: its loops are coupled at every step, so it is not split by simulations.
+    Its result is :meth:`wncs_mj.loop.multi_loop.MultiLoopResult.summary` (plain data)."""
+
+    config: Any
+
+    @property
+    def sims(self) -> int:
+        """Loop-simulations in the scenario (K N), for progress counts."""
+        return int(self.config.evaluation.sims * self.config.n_loops)
+
+    @property
+    def steps(self) -> int:
+        """Control steps T."""
+        return int(self.config.evaluation.steps)
+
+
+_PLANTS: dict[str, Any] = {}
+"""Plants loaded by this process's blocks (a worker runs many blocks of few plants)."""
+
+_CONTROLLERS: dict[Any, Any] = {}
+"""Controllers built by this process's scenario blocks
+(:func:`wncs_mj.loop.multi_loop.controller_key`)."""
+
+
+def run_block(block: Block | ScenarioBlock) -> Any:
+    """Run one block here (a worker's task; also the local executor's).
+
+    Returns the block's :class:`EvaluationResult` (one method, ``block.sims`` rows), or
+    for a :class:`ScenarioBlock` the scenario's summary dict.
+    """
+    from wncs_mj.plants import load_plant
+
+    if isinstance(block, ScenarioBlock):
+        from wncs_mj.loop.multi_loop import prepare_multi_loop, run_multi_loop
+
+        setup = prepare_multi_loop(block.config, plants=_PLANTS, controllers=_CONTROLLERS)
+        return run_multi_loop(setup, progress=False).summary()
+
+    cfg = dataclasses.replace(block.config, methods=(block.method,))
+    plant = _PLANTS.get(cfg.plant)
+    if plant is None:
+        plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
+    setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop))
+    return run_evaluation(setup, progress=False)
+
+
+OnDone = Callable[[int, Block], None]
+OnResult = Callable[[int, Block, Any], None]
+"""``on_result(i, block, result)``: called with each block's result as it lands (the
+driver stores it there, so an interrupted run keeps its finished blocks)."""
+
+
+class LocalExecutor:
+    """Runs blocks one after the other in this process."""
+
+    name = "local"
+    workers = 1
+
+    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
+            on_result: OnResult | None = None) -> list[EvaluationResult]:
+        """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
+        ``on_done(i, block)`` after each."""
+        out = []
+        for i, b in enumerate(blocks):
+            out.append(run_block(b))
+            if on_result is not None:
+                on_result(i, b, out[-1])
+            if on_done is not None:
+                on_done(i, b)
+        return out
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class RayExecutor:
+    """Runs blocks as Ray tasks (one CPU each, torch single-threaded in the loop).
+
+    Args:
+        address: an existing cluster's address (``ray.init(address=...)``); None starts
+            Ray here with ``workers`` CPUs (default: this machine's).
+        workers: CPUs of a locally started Ray.
+
+    Raises:
+        ConfigError: Ray is not installed (names the install command).
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, workers: int | None = None,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        form = parse_address(address) if address is not None else None
+        check_finite("--connect-timeout", connect_timeout_s, low=0.0, low_open=True)
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError(f"--executor ray: Ray is not installed; install it with {RAY_INSTALL}") from None
+        if workers is not None:
+            check_int("workers", workers, 1)
+        if form is not None:
+            probe_address(address, form, connect_timeout_s)
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            env = {"PYTHONPATH": os.pathsep.join(p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p),
+                   "MUJOCO_GL": os.environ.get("MUJOCO_GL", "disable"), "OMP_NUM_THREADS": "1",
+                   "MKL_NUM_THREADS": "1"}
+            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "runtime_env": {"env_vars": env}}
+            if address is not None:
+                kw["address"] = address
+            elif workers is not None:
+                kw["num_cpus"] = workers
+            _bounded_init(ray, kw, address, connect_timeout_s)
+            self._started = True
+        self.workers = int(ray.cluster_resources().get("CPU", 1))
+        self._task = ray.remote(num_cpus=1)(run_block)
+
+    def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
+            on_result: OnResult | None = None) -> list[EvaluationResult]:
+        """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
+        ``on_done(i, block)`` as each finishes."""
+        ray = self._ray
+        refs = [self._task.remote(b) for b in blocks]
+        index = {r: i for i, r in enumerate(refs)}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for r in done:
+                got = ray.get(r)  # raise a worker's error here
+                if on_result is not None:
+                    on_result(index[r], blocks[index[r]], got)
+                if on_done is not None:
+                    on_done(index[r], blocks[index[r]])
+        return list(ray.get(refs))
+
+    def close(self) -> None:
+        """Shut down a Ray this executor started (not a cluster it joined)."""
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+            self._started = False
+
+
+Executor = LocalExecutor | RayExecutor
+
+
+def parse_address(address: str) -> tuple[str, str, int]:
+    """(form, host, port) of an ``--address``: form ``auto`` (host "", port 0), ``gcs``
+    (HOST:PORT) or ``client`` (ray://HOST:PORT).
+
+    Raises:
+        ConfigError: any other form, or a port outside 1..65535 (names the accepted forms).
+    """
+    import re
+
+    if address == "auto":
+        return "auto", "", 0
+    m = re.fullmatch(r"(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})", address or "")
+    if m is None or not 1 <= int(m.group(3)) <= 65535:
+        raise ConfigError(f"--address {address!r}: accepted are {ADDRESS_FORMS}")
+    return ("client" if m.group(1) else "gcs"), m.group(2).strip("[]"), int(m.group(3))
+
+
+def probe_address(address: str, form: tuple[str, str, int], timeout_s: float) -> None:
+    """Refuse, in one line, an address no process answers at within ``timeout_s`` (a TCP
+    connect, before Ray retries on its own), and ``ray://`` without the Ray Client."""
+    import socket
+
+    kind, host, port = form
+    if kind == "client":
+        try:
+            import grpc  # noqa: F401  (what Ray Client needs beyond ray)
+        except ImportError:
+            raise ConfigError(f"--address {address!r}: Ray Client needs ray[client]; install it with "
+                              f"{RAY_INSTALL} (it pulls ray[client]), or give the cluster's HOST:PORT") from None
+    if kind == "auto":
+        return
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
+        raise ConfigError(f"--address {address!r}: no Ray cluster answered within {timeout_s:g} s ({why}); "
+                          f"start one there (ray start --head), raise --connect-timeout, or drop "
+                          f"--address to start Ray on this machine") from None
+
+
+class _InitTimeout(Exception):
+    """ray.init ran past ``--connect-timeout``."""
+
+
+def _bounded_init(ray: Any, kw: dict[str, Any], address: str | None, timeout_s: float) -> None:
+    """``ray.init(**kw)``, joining ``address`` within ``timeout_s`` (SIGALRM in the main
+    thread; SIGTERM stops it too), every failure one ConfigError naming the address and
+    the way out."""
+    import signal
+    import threading
+
+    # a cluster is joined within the timeout; starting Ray here takes what it takes
+    main = threading.current_thread() is threading.main_thread() and address is not None
+    where = f"--address {address!r}" if address is not None else "--executor ray (a Ray started here)"
+
+    def expire(signum: int, frame: Any) -> None:
+        raise _InitTimeout()
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt()
+
+    old = (signal.signal(signal.SIGALRM, expire), signal.signal(signal.SIGTERM, stop)) if main else None
+    if main:
+        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+    try:
+        ray.init(**kw)
+    except _InitTimeout:
+        _shutdown_quietly(ray)
+        raise ConfigError(f"{where}: Ray did not connect within {timeout_s:g} s; check the cluster is up "
+                          "(ray status there), raise --connect-timeout, or drop --address to start Ray "
+                          "on this machine") from None
+    except (ConnectionError, RuntimeError, ValueError, OSError) as exc:
+        _shutdown_quietly(ray)
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        way = ("start one with ray start --head, or drop --address to start Ray on this machine"
+               if address == "auto" else "check the address and the cluster, or drop --address to start "
+               "Ray on this machine" if address is not None else "see Ray's logs under /tmp/ray")
+        raise ConfigError(f"{where}: Ray could not connect ({type(exc).__name__}: {first[:200]}); {way}") from None
+    finally:
+        if main:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, old[0])
+            signal.signal(signal.SIGTERM, old[1])
+
+
+def _shutdown_quietly(ray: Any) -> None:
+    """Undo a half-finished ray.init (nothing to undo is fine)."""
+    try:
+        ray.shutdown()
+    except Exception:  # noqa: BLE001  (best effort after a failed start)
+        pass
+
+
+def make_executor(name: str = "local", address: str | None = None,
+                  workers: int | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Executor:
+    """The executor ``--executor name`` (``--address`` only with ray; a Ray that does
+    not connect within ``connect_timeout_s`` is refused in one line)."""
+    check_choice("--executor", name, EXECUTORS)
+    if name == "local":
+        if address is not None:
+            raise ConfigError(f"--address {address!r}: only with --executor ray")
+        return LocalExecutor()
+    return RayExecutor(address, workers, connect_timeout_s)
+
+
+def add_executor_arguments(parser: Any) -> None:
+    """``--executor``, ``--address``, ``--workers``, ``--block-sims`` (reproduce, sweep)."""
+    parser.add_argument("--executor", default="local", metavar="local|ray",
+                        help="where closed-loop runs execute: local (default, this process) or ray "
+                             f"(Ray tasks; needs {RAY_INSTALL})")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help=f"join this Ray cluster: {ADDRESS_FORMS}; default: start Ray here")
+    parser.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                        help=f"seconds to reach Ray before giving up in one line (default {CONNECT_TIMEOUT_S:g})")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="CPUs of a Ray started here (default: all)")
+    parser.add_argument("--block-sims", type=int, default=None, metavar="B",
+                        help="split each (point, method) into blocks of B simulations (default: one "
+                             "block; part of the results' identity, the same under every executor)")

@@ -1,0 +1,778 @@
+"""Machinery shared by the experiment modules: results, atomic files, config hashes,
+cached closed-loop evaluations and figure helpers.
+
+An experiment module defines ``NAME`` (the paper's figure/table label), ``TITLE``,
+a frozen ``Config`` dataclass and ``run(config, out_dir, progress) -> ExperimentResult``.
+:func:`run_experiment` wraps ``run`` so finished work whose configuration (and the
+checkpoints it reads) is unchanged is loaded instead of recomputed.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Iterable, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from wncs_mj.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
+from wncs_mj.validation import check_choice, check_finite, check_int, check_nonempty_tuple  # noqa: F401  (re-exported)
+
+from wncs_mj.control.registry import checkpoint_dir, learned, plant_checkpoints  # noqa: E402
+from wncs_mj.control.registry import missing_checkpoints as registry_missing  # noqa: E402
+from wncs_mj.errors import ConfigError  # noqa: E402
+from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation  # noqa: E402
+from wncs_mj.loop.metrics import per_simulation  # noqa: E402
+
+RESULT_SUFFIX = ".result.json"
+RESULT_FORMAT = 3
+"""Bump when the stored result's layout changes (forces recomputation)."""
+
+Row = dict[str, Any]
+
+
+@dataclass
+class ExperimentResult:
+    """What one experiment measured, as stored beside its CSV files.
+
+    Attributes:
+        name: the experiment's name (= the paper's label).
+        title: one line saying what it shows.
+        config: the experiment's configuration as JSON-ready data.
+        config_hash: sha256 over ``config`` and the fingerprint of what it reads.
+        tables: table name -> rows (each a flat dict); every table is one CSV.
+        files: file role -> file name relative to the output folder ("csv:<table>",
+            "png:<figure>").
+        summary: flat key -> number/string: the values the report quotes (keys match
+            :mod:`wncs_apps.eval.paper_numbers` where the paper prints the same quantity).
+        verdicts: plain sentences: does the paper's claim hold here, and why not.
+        notes: settings the reader needs (path loss used, sizes, substitutions).
+        elapsed_s: wall time of the computation in s.
+        skipped: True when loaded from a previous run rather than computed.
+    """
+
+    name: str
+    title: str
+    config: dict[str, Any]
+    config_hash: str
+    tables: dict[str, list[Row]] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+    verdicts: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    skipped: bool = False
+
+    def to_json_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d.pop("skipped")
+        d["format"] = RESULT_FORMAT
+        return _jsonable(d)
+
+    @classmethod
+    def from_json_dict(cls, d: Mapping[str, Any]) -> "ExperimentResult":
+        keys = {f.name for f in dataclasses.fields(cls)} - {"skipped"}
+        return cls(**{k: d[k] for k in keys if k in d}, skipped=True)
+
+
+# ---------------------------------------------------------------- hashing, files
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types (tuples -> lists, paths -> str, numpy -> Python, NaN kept)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def config_dict(config: Any) -> dict[str, Any]:
+    """A frozen dataclass config as JSON-ready data."""
+    return _jsonable(dataclasses.asdict(config))
+
+
+def stable_hash(data: Any) -> str:
+    """sha256 (hex) of the canonical JSON of ``data``."""
+    text = json.dumps(_jsonable(data), sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def folder_hash(folder: Path) -> str:
+    """sha256 over the relative names and bytes of every file under ``folder``
+    ("missing" when it holds no file)."""
+    folder = Path(folder)
+    files = sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
+    if not files:
+        return "missing"
+    h = hashlib.sha256()
+    for p in files:
+        h.update(str(p.relative_to(folder)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def checkpoint_fingerprint(plants: Iterable[str], methods: Iterable[str],
+                           root: Path | None = None) -> dict[str, str]:
+    """:func:`folder_hash` of every ``<root>/<plant>/<method>/`` (root default: the
+    shipped ``checkpoints/``). A retrained or newly shipped checkpoint changes the
+    fingerprint, so experiments that read it are rerun rather than loaded.
+    """
+    return {f"{plant}/{method}": folder_hash(checkpoint_dir(plant_checkpoints(root, plant), method))
+            for plant in sorted(set(plants)) for method in learned(sorted(set(methods)))}
+
+
+def write_csv(path: Path, rows: Sequence[Row]) -> None:
+    """Write rows (dicts with the same keys, in order) as CSV, atomically."""
+    if not rows:
+        raise ValueError(f"{path}: no rows to write")
+    columns = list(rows[0].keys())
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        if list(row.keys()) != columns:
+            raise ValueError(f"{path}: row keys {list(row)} differ from columns {columns}")
+        writer.writerow({k: _fmt(v) for k, v in row.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return v
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def save_figure(fig: "plt.Figure", path: Path) -> None:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def finish(result: ExperimentResult, out_dir: Path,
+           figures: Mapping[str, "plt.Figure"]) -> ExperimentResult:
+    """Write every table as CSV and every figure as PNG under ``out_dir``.
+
+    The main table (named like the experiment) is ``<name>.csv``, others
+    ``<name>_<table>.csv``; figures likewise (``<figure>.png``). The result JSON is
+    written last by :func:`run_experiment`, so a crash leaves no finished marker.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for table, rows in result.tables.items():
+        fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
+        write_csv(out_dir / fname, rows)
+        result.files[f"csv:{table}"] = fname
+    for fig_name, fig in figures.items():
+        fname = f"{fig_name}.png"
+        save_figure(fig, out_dir / fname)
+        result.files[f"png:{fig_name}"] = fname
+    return result
+
+
+# ---------------------------------------------------------------- running with skip
+
+
+def code_hash() -> str:
+    """sha256 of the experiment modules' source: changed analysis code reruns the
+    experiments (cheaply: their closed-loop runs stay cached under ``_evaluations/``)."""
+    h = hashlib.sha256()
+    # the shared figure helpers (eval/figures.py) draw every PNG: changing them redraws
+    for p in [*sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parent.parent / "figures.py"]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def experiment_fingerprint(module: ModuleType, config: Any) -> dict[str, Any]:
+    """What the stored result depends on: the config, the checkpoints it reads and the
+    experiment code."""
+    reads = getattr(module, "checkpoints_read", None)
+    fp: dict[str, Any] = {"experiment": module.NAME, "config": config_dict(config),
+                          "format": RESULT_FORMAT, "code": code_hash()}
+    if reads is not None:
+        plants, methods, root = reads(config)
+        fp["checkpoints"] = checkpoint_fingerprint(plants, methods, root)
+    return fp
+
+
+def result_path(out_dir: Path, name: str) -> Path:
+    return Path(out_dir) / f"{name}{RESULT_SUFFIX}"
+
+
+def load_finished(module: ModuleType, config: Any, out_dir: Path) -> ExperimentResult | None:
+    """The stored result if it exists, matches the config hash and its files exist."""
+    path = result_path(out_dir, module.NAME)
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    want = stable_hash(experiment_fingerprint(module, config))
+    if stored.get("format") != RESULT_FORMAT or stored.get("config_hash") != want:
+        return None
+    result = ExperimentResult.from_json_dict(stored)
+    if not all((Path(out_dir) / f).is_file() for f in result.files.values()):
+        return None
+    return result
+
+
+def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: bool = True,
+                   force: bool = False, cache: "EvaluationCache | None" = None) -> ExperimentResult:
+    """Run one experiment, or load it when finished with the same configuration.
+
+    Writes ``<out_dir>/<name>.result.json`` (config hash + result) atomically after
+    the CSV and PNG files, so it marks finished work. ``cache`` (default: a fresh
+    :class:`EvaluationCache` under ``out_dir`` refreshing when ``force``) is shared
+    by experiments that run the same evaluations.
+    """
+    out_dir = Path(out_dir)
+    if not force:
+        done = load_finished(module, config, out_dir)
+        if done is not None:
+            return done
+    t0 = time.perf_counter()
+    if cache is None:
+        cache = EvaluationCache.under(out_dir, refresh=force)
+    result: ExperimentResult = module.run(config, out_dir, progress, cache)
+    result.elapsed_s = time.perf_counter() - t0
+    result.config_hash = stable_hash(experiment_fingerprint(module, config))
+    result.skipped = False
+    atomic_write_text(result_path(out_dir, module.NAME),
+                      json.dumps(result.to_json_dict(), indent=1, allow_nan=True))
+    return result
+
+
+def new_result(module_name: str, title: str, config: Any) -> ExperimentResult:
+    return ExperimentResult(name=module_name, title=title, config=config_dict(config),
+                            config_hash="")
+
+
+# ---------------------------------------------------------------- evaluation settings
+
+
+class EvaluationView:
+    """Read-only views of an experiment Config's ``evaluation`` (an
+    :class:`EvaluationConfig`): each loop setting is spelled once, in the evaluation
+    config, and read as ``config.sims``, ``config.V``, ... by the analysis and figure
+    code. The evaluation's ``plant``, ``methods`` and ``checkpoints`` are replaced per run
+    by the experiment's subject (its plant(s), method(s) and checkpoints root); its
+    other fields are every run's settings except the experiment's swept ones."""
+
+    evaluation: EvaluationConfig
+
+    @property
+    def sims(self) -> int:
+        """Simulations per run."""
+        return self.evaluation.sims
+
+    @property
+    def steps(self) -> int:
+        """Control steps T per simulation."""
+        return self.evaluation.steps
+
+    @property
+    def seed(self) -> int:
+        """Root seed of every run."""
+        return self.evaluation.seed
+
+    @property
+    def V(self) -> float:  # noqa: N802  (the paper's symbol)
+        """Drift-plus-penalty weight."""
+        return self.evaluation.V
+
+    @property
+    def outage(self) -> float:
+        """Outage threshold (where not swept)."""
+        return self.evaluation.outage
+
+    @property
+    def kappa(self) -> float:
+        """Rician K-factor (where not swept)."""
+        return self.evaluation.kappa
+
+    @property
+    def nc(self) -> int:
+        """Planned actions N_c per command packet."""
+        return self.evaluation.nc
+
+    @property
+    def snr_db(self) -> float:
+        """SNR threshold gamma0 in dB (where not swept)."""
+        return self.evaluation.snr_db
+
+    @property
+    def delta(self) -> float:
+        """Prediction-error threshold delta in state units (where not swept)."""
+        return self.evaluation.delta
+
+    @property
+    def path_loss_db(self) -> float:
+        """Extra path loss in dB."""
+        return self.evaluation.path_loss_db
+
+    @property
+    def battery_j(self) -> float:
+        """Initial battery p_b,0 in J."""
+        return self.evaluation.battery_j
+
+    @property
+    def clip(self) -> str:
+        """The controllers' clip mode of the main runs."""
+        return self.evaluation.clip
+
+    @property
+    def ca_failure_start(self) -> int:
+        """First step of forced CA failures."""
+        return self.evaluation.ca_failure_start
+
+
+def check_evaluation(config: Any) -> None:
+    """``config.evaluation`` must be an :class:`EvaluationConfig` (validated on construction)."""
+    if not isinstance(getattr(config, "evaluation", None), EvaluationConfig):
+        raise ConfigError(f"evaluation={getattr(config, 'evaluation', None)!r}: expected an EvaluationConfig")
+
+
+def run_settings(evaluation: EvaluationConfig, **changes: Any) -> dict[str, Any]:
+    """The ``EvaluationConfig`` keywords of one run: ``evaluation`` with ``changes``
+    (validated: an unknown field or a bad value raises ConfigError)."""
+    names = {f.name for f in dataclasses.fields(EvaluationConfig)}
+    bad = sorted(set(changes) - names)
+    if bad:
+        raise ConfigError(f"unknown evaluation setting(s) {', '.join(bad)}: accepted are {', '.join(sorted(names))}")
+    cfg = dataclasses.replace(evaluation, **changes)
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+
+
+def with_seed(config: Any, seed: int) -> Any:
+    """``config`` with its root seed replaced: in its ``evaluation`` where it carries one,
+    else its own ``seed`` field (the error-sampling experiment)."""
+    if isinstance(getattr(config, "evaluation", None), EvaluationConfig):
+        return dataclasses.replace(config, evaluation=dataclasses.replace(config.evaluation, seed=seed))
+    return dataclasses.replace(config, seed=seed)
+
+
+def with_evaluation(config_cls: type, settings: Mapping[str, Any]) -> Any:
+    """``config_cls(**settings)`` where keys naming :class:`EvaluationConfig` fields (and
+    not the experiment's own) override the class's default ``evaluation``, and an
+    ``evaluation`` mapping does the same: presets stay flat data."""
+    own = {f.name for f in dataclasses.fields(config_cls)}
+    if "evaluation" not in own:
+        return config_cls(**settings)
+    ev_names = {f.name for f in dataclasses.fields(EvaluationConfig)}
+    settings = dict(settings)
+    ev = settings.pop("evaluation", None)
+    overrides: dict[str, Any] = dict(ev) if isinstance(ev, Mapping) else {}
+    for k in list(settings):
+        if k not in own and k in ev_names:
+            overrides[k] = settings.pop(k)
+    default_ev = ev if isinstance(ev, EvaluationConfig) else next(
+        f.default for f in dataclasses.fields(config_cls) if f.name == "evaluation")
+    if overrides:
+        settings["evaluation"] = EvaluationConfig(**{**dataclasses.asdict(default_ev), **overrides})
+    elif isinstance(ev, EvaluationConfig):
+        settings["evaluation"] = ev
+    return config_cls(**settings)
+
+
+# ---------------------------------------------------------------- closed-loop runs
+
+
+@dataclass
+class EvaluationCache:
+    """Where cached closed-loop runs live and whether to recompute them.
+
+    Attributes:
+        folder: the cache folder (None: no cache).
+        refresh: recompute every cached run once (``--force``): a stored run is used
+            only if this cache computed it.
+        fresh: keys computed by this cache (filled by :func:`evaluate`).
+        executor: where closed-loop runs execute (:mod:`wncs_apps.eval.executor`; None: in this
+            process, today's single call per evaluation).
+        block_sims: simulations per block (None: one block per method; part of the
+            cache key when set, see :mod:`wncs_apps.eval.executor`).
+        blocks_run, blocks_loaded: blocks :func:`evaluate_many` computed here, and
+            finished blocks of an interrupted run it loaded instead.
+    """
+
+    folder: Path | None
+    refresh: bool = False
+    fresh: set[str] = field(default_factory=set)
+    executor: Any = None
+    block_sims: int | None = None
+    blocks_run: int = 0
+    blocks_loaded: int = 0
+
+    @classmethod
+    def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":
+        """The cache of an output folder: ``<out_dir>/_evaluations``."""
+        return cls(cache_dir_for(out_dir), refresh)
+
+
+def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
+             on_block: Any = None, require: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """Run ``run_evaluation`` with ``EvaluationConfig(**settings)``; summarised per method.
+
+    Results are cached as JSON under ``cache.folder`` keyed by the settings and the
+    fingerprint of the checkpoints read, so experiments sharing a run (e.g. the
+    kappa/SNR sweeps) and reruns after an interruption do not recompute it.
+    ``on_block`` (a recorder) disables the cache: the recording needs the run.
+    ``require``: metric keys the caller reads; a cached run stored before the loop
+    computed one of them is recomputed rather than read as missing.
+    """
+    if on_block is None and (cache.executor is not None or cache.block_sims is not None):
+        return evaluate_many([settings], cache, progress, require)[0]
+    cfg = EvaluationConfig(**settings)
+    path, key = _cache_entry(cfg, cache)
+    if on_block is None:
+        hit = _cached(path, key, cache, cfg, require)
+        if hit is not None:
+            return hit
+    result = run_evaluation(prepare_evaluation(cfg), on_block=on_block, progress=progress)
+    out = {m: _summarise(result, m, cfg) for m in cfg.methods}
+    _store(path, key, cfg, out, cache)
+    return out
+
+
+def _summarise(result: Any, method: str, cfg: EvaluationConfig) -> dict[str, Any]:
+    """The cached summary of one method: metrics and :func:`per_simulation`."""
+    return {"metrics": {k: float(v) for k, v in result.metrics[method].items()},
+            **per_simulation(result.traces[method], cfg.lam, divergence_cost=cfg.divergence_cost)}
+
+
+def _cache_entry(cfg: EvaluationConfig, cache: EvaluationCache) -> tuple[Path | None, str]:
+    """(cache file or None, key) of an evaluation: the settings, the checkpoints read
+    and, when set, the block size."""
+    folder = resolve_checkpoints(cfg, cfg.plant)
+    ident: dict[str, Any] = {"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
+                             "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
+                                             for m in learned(cfg.methods)}}
+    if cache.block_sims is not None and cache.block_sims < cfg.sims:
+        ident["block_sims"] = int(cache.block_sims)
+    key = stable_hash(ident)
+    return (Path(cache.folder) / f"{key}.json" if cache.folder is not None else None), key
+
+
+def _cached(path: Path | None, key: str, cache: EvaluationCache, cfg: EvaluationConfig,
+            require: Sequence[str] = ()) -> dict[str, dict[str, Any]] | None:
+    """The stored summary of ``key`` if usable and it carries every ``require`` metric
+    for each of ``cfg.methods`` (else None: recompute)."""
+    usable = not cache.refresh or key in cache.fresh
+    # bounded_fraction came with the noise-derived settle tolerance: older entries rerun
+    require = (*require, "bounded_fraction")
+    if path is not None and usable and path.is_file():
+        try:
+            stored = json.loads(path.read_text())["methods"]
+            if all(k in stored[m]["metrics"] for m in cfg.methods for k in require):
+                return stored
+        except (OSError, json.JSONDecodeError, KeyError):
+            pass
+    return None
+
+
+def _store(path: Path | None, key: str, cfg: EvaluationConfig, out: Mapping[str, Any],
+           cache: EvaluationCache) -> None:
+    """Write a cache entry atomically (only the driver calls this: one owner per key)."""
+    if path is not None:
+        atomic_write_text(path, json.dumps({"config": cfg.to_dict(), "methods": out},
+                                           allow_nan=True))
+        cache.fresh.add(key)
+
+
+BLOCK_FORMAT = 1
+"""Bump when a stored block's layout changes (its blocks are then recomputed)."""
+
+
+def _block_path(path: Path | None, block: Any) -> Path | None:
+    """Where a finished block of the cache entry ``path`` is kept until its whole
+    entry is stored: ``<key>.blocks/<method>.<start>-<stop>.pkl`` (None: no cache)."""
+    if path is None:
+        return None
+    return path.with_suffix(".blocks") / f"{block.method}.{block.start}-{block.stop}.pkl"
+
+
+def _store_block(path: Path | None, result: Any) -> None:
+    """Write one finished block's result atomically (the driver only, as it lands)."""
+    if path is not None:
+        import pickle
+
+        atomic_write_bytes(path, pickle.dumps({"format": BLOCK_FORMAT, "result": result},
+                                              protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _load_block(path: Path | None) -> Any:
+    """A block stored by :func:`_store_block` (None when absent or unreadable: rerun it).
+    The file is this cache's own, written by this driver (its key names the settings and
+    checkpoints), so it is trusted like the JSON entries beside it."""
+    if path is None or not path.is_file():
+        return None
+    import pickle
+
+    try:
+        stored = pickle.loads(path.read_bytes())
+    except Exception:  # noqa: BLE001  (a truncated or foreign file: recompute the block)
+        return None
+    if not isinstance(stored, dict) or stored.get("format") != BLOCK_FORMAT:
+        return None
+    return stored.get("result")
+
+
+def _drop_blocks(path: Path | None) -> None:
+    """Remove an entry's block files once its summary is stored."""
+    if path is not None:
+        import shutil
+
+        shutil.rmtree(path.with_suffix(".blocks"), ignore_errors=True)
+
+
+def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationCache,
+                  progress: bool, require: Sequence[str] = ()) -> list[dict[str, dict[str, Any]]]:
+    """:func:`evaluate` of several points at once: the uncached ones are split into
+    blocks (point x method x simulations, :func:`wncs_apps.eval.executor.split_blocks`) and handed
+    to ``cache.executor`` together (None: the local executor), then merged and cached
+    by this process. Each block is written atomically under ``<key>.blocks/`` as it
+    lands, so an interrupted run keeps its finished blocks and a rerun computes only the
+    missing ones (the block files go once the entry is stored). One progress bar counts
+    finished simulations across workers.
+    Equal settings are run once. Returns one summary per entry, in order. ``require``:
+    as :func:`evaluate`.
+    """
+    from wncs_apps.eval.executor import LocalExecutor, split_blocks
+    from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
+    from wncs_mj.loop import merge_results
+
+    cfgs = [EvaluationConfig(**s) for s in settings_list]
+    entries = [_cache_entry(c, cache) for c in cfgs]
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    todo: dict[str, EvaluationConfig] = {}
+    for cfg, (path, key) in zip(cfgs, entries):
+        if key in results or key in todo:
+            continue
+        hit = _cached(path, key, cache, cfg, require)
+        if hit is not None:
+            results[key] = hit
+            _drop_blocks(path)  # left by a run stopped between storing the entry and this
+        else:
+            todo[key] = cfg
+    if todo:
+        for cfg in todo.values():  # a missing checkpoint fails before anything runs
+            missing = registry_missing(resolve_checkpoints(cfg, cfg.plant), cfg.methods)
+            if missing:
+                prepare_evaluation(dataclasses.replace(cfg, sims=1, steps=1))
+        paths = {k: p for p, k in entries}
+        blocks = [(key, b) for key, cfg in todo.items() for b in split_blocks(cfg, cache.block_sims)]
+        parts: dict[int, Any] = {}
+        if not cache.refresh:  # blocks an interrupted run finished
+            for i, (key, b) in enumerate(blocks):
+                got = _load_block(_block_path(paths[key], b))
+                if got is not None:
+                    parts[i] = got
+        missing_idx = [i for i in range(len(blocks)) if i not in parts]
+        cache.blocks_loaded += len(parts)
+        executor = cache.executor if cache.executor is not None else LocalExecutor()
+        bar = tqdm(total=sum(blocks[i][1].sims * blocks[i][1].config.steps for i in missing_idx),
+                   unit="sim-step", desc=f"closed loop ({executor.name}, {len(missing_idx)} blocks)",
+                   disable=not progress, leave=False, dynamic_ncols=True, fine=True)
+
+        def landed(j: int, b: Any, result: Any) -> None:
+            i = missing_idx[j]
+            _store_block(_block_path(paths[blocks[i][0]], b), result)
+            parts[i] = result
+            cache.blocks_run += 1
+
+        try:
+            if missing_idx:
+                executor.run([blocks[i][1] for i in missing_idx], on_result=landed,
+                             on_done=lambda j, b: bar.update(b.sims * b.config.steps))
+        finally:
+            bar.close()
+        for key, cfg in todo.items():
+            out = {}
+            for m in cfg.methods:
+                got = [parts[i] for i, (k, b) in enumerate(blocks) if k == key and b.method == m]
+                out[m] = _summarise(merge_results(got), m, cfg)
+            results[key] = out
+            _store(paths[key], key, cfg, out, cache)
+            _drop_blocks(paths[key])
+    return [results[key] for _, key in entries]
+
+
+def mechanism_columns(out: Mapping[str, Any]) -> dict[str, float]:
+    """The CSV columns saying whether the paper's mechanisms acted in a run (``out``:
+    one method's :func:`evaluate` entry): ``error_bound_share`` (share of steps where
+    E_hat > delta forced a transmission), ``nonaffine_share`` (share of applied controls
+    outside h's affine range), see :mod:`wncs_mj.loop.metrics`, and the measured link
+    outages: ``sc_outage_rate`` = 1 - delivered / scheduled state packets and
+    ``ca_outage_rate`` = lost command packets (fading or forced) per step run, both
+    pooled over the simulations (equal to the loop's metrics of the same names)."""
+    met = out["metrics"]
+    sched, deliv = float(met["sc_scheduled"]), float(met["sc_delivered"])
+    run = float(np.sum(out["steps_run_per_sim"]))
+    return {"error_bound_share": float(met.get("error_bound_share", math.nan)),
+            "nonaffine_share": float(met.get("nonaffine_share", math.nan)),
+            "sc_outage_rate": 1.0 - deliv / sched if sched > 0 else math.nan,
+            "ca_outage_rate": float(met["ca_failures"]) * int(out["sims"]) / run if run > 0 else math.nan}
+
+
+DELTA_RULE = ("delta on the model's scale: E_hat(m, beta = V/2) of the evaluated method's own "
+              "error model, m the median closed-loop ||x - x0|| of the reference run (the paper's "
+              "delta = 0.3 at this experiment's other settings), times each multiple")
+"""The rule :func:`model_scale_deltas` applies, for notes."""
+
+
+def delta_columns(run: Mapping[str, Any], delta: float, names: Mapping[str, str]) -> dict[str, Any]:
+    """One run's quantities as side-by-side columns ``<column>@delta=<delta:.3g>``.
+
+    ``names`` maps each column name to the key it is read from in ``run``.
+    """
+    tag = f"@delta={delta:.3g}"
+    return {f"{column}{tag}": run[key] for column, key in names.items()}
+
+
+def model_scale_deltas(settings: Mapping[str, Any], method: str, multiples: Sequence[float],
+                       cache: EvaluationCache, progress: bool) -> tuple[list[float], float, float]:
+    """delta values on the error model's own scale (:data:`DELTA_RULE`).
+
+    Args:
+        settings: ``EvaluationConfig`` keywords of the reference run (one method).
+        method: the method whose error model sets the scale.
+        multiples: factors applied to the base value.
+
+    Returns:
+        (deltas (state units, one per multiple), base value E_hat(m, V/2), m).
+    """
+    from wncs_mj.control import build_controller
+    from wncs_mj.loop import controller_rng
+    from wncs_mj.plants import load_plant
+
+    cfg = EvaluationConfig(**settings)
+    ref = evaluate(settings, cache, progress)[method]
+    m = float(ref["metrics"]["x_norm_median"])
+    plant = load_plant(cfg.plant)
+    ctrl = build_controller(method, plant, resolve_checkpoints(cfg, plant.name), cfg.nc,
+                            controller_rng(cfg.seed, method), clip=cfg.clip)
+    e = float(np.asarray(ctrl.error_model.predict(np.array([m]), np.array([max(cfg.V / 2.0, 1.0)])))[0])
+    if not math.isfinite(e) or e <= 0:
+        raise ConfigError(f"model-scale delta: E_hat({m:.3g}, {cfg.V / 2:g}) = {e!r} for {method}; "
+                          "accepted is a positive finite estimate")
+    return [float(k * e) for k in multiples], e, m
+
+
+def cache_dir_for(out_dir: Path) -> Path:
+    return Path(out_dir) / "_evaluations"
+
+
+# ---------------------------------------------------------------- small helpers
+
+
+def safe_log10(x: float) -> float:
+    """log10 of a positive number; NaN for non-positive or NaN, inf stays inf."""
+    if not isinstance(x, (int, float)) or math.isnan(x) or x <= 0:
+        return float("nan")
+    return math.log10(x)
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """A number for prose: 4 significant digits, NaN/inf spelled out."""
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return str(int(x))
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(v):
+        return "nan"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.{digits}g}"
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval (low, high) of a binomial share k / n; (nan, nan) for n = 0."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def share_text(fraction: float, n: int) -> str:
+    """``k/n [low, high]``: a share of n simulations with its 95% Wilson interval."""
+    if not math.isfinite(fraction):
+        return "nan"
+    k = int(round(fraction * n))
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} [{lo:.2f}, {hi:.2f}]"
+
+
+def mean_se(values: Sequence[float]) -> tuple[float, float]:
+    """(mean, standard error of the mean) over the finite values; nan where none."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
+
+
+check_positive_int = check_int
+"""Experiments' name for :func:`wncs_mj.validation.check_int`."""
+
+
+def monotone(values: Sequence[float], increasing: bool = True) -> bool:
+    """True when the finite sequence never decreases (or never increases)."""
+    v = np.asarray(values, float)
+    if v.size < 2 or not np.all(np.isfinite(v)):
+        return False
+    d = np.diff(v)
+    return bool(np.all(d >= 0)) if increasing else bool(np.all(d <= 0))
+
+
+def root_path(checkpoints_root: str | None) -> Path | None:
+    """The checkpoints root (holding ``<plant>/<method>/``) or None for the shipped one."""
+    return Path(checkpoints_root) if checkpoints_root else None
+
+
+def plant_checkpoints_or_default(checkpoints_root: str | None, plant: str) -> Path | None:
+    """``EvaluationConfig.checkpoints`` for one plant: ``<root>/<plant>``, or None (the
+    config's default, the shipped folder) when no root is given."""
+    root = root_path(checkpoints_root)
+    return plant_checkpoints(root, plant) if root is not None else None
+
+
+def missing_checkpoints(plant: str, methods: Iterable[str],
+                        checkpoints_root: str | None) -> list[str]:
+    """Learned methods whose ``<root>/<plant>/<method>/`` folder does not exist."""
+    return registry_missing(plant_checkpoints(root_path(checkpoints_root), plant), methods)

@@ -1,0 +1,520 @@
+"""The batched closed-loop evaluation: N simulations in lockstep, one method at a time.
+
+The step itself is :class:`wncs_mj.loop.stepper.LoopStepper` (the scheduler sits between
+its two calls, so that :mod:`wncs_mj.loop.multi_loop` can put one joint scheduler over
+several loops there); this module builds the setup, runs it and merges blocks.
+
+The step's rules sit beside the code that runs them: the order of a step, CA feedback,
+error-forced transmissions and divergence in :mod:`wncs_mj.loop.stepper`; fading, packet
+delays, ``perfect_comms`` and the forced CA failures in :mod:`wncs_mj.wireless.link`;
+the battery, AoI and queue in :mod:`wncs_mj.wireless.sensor`; the actuator's policies in
+:mod:`wncs_mj.wireless.actuator`.
+
+Divergence cost (``EvaluationConfig.divergence_cost``): see :mod:`wncs_mj.loop.metrics`;
+``Trace.tail_cost`` is the stage cost of each diverged simulation's last finite true
+state (u = 0), charged per remaining step under ``hold``.
+
+Transmit powers: each link uses the channel's least power meeting the outage
+threshold (:meth:`RicianChannel.least_power_w`); one SC transmission costs p_SC J of
+battery (power x one step, the paper's convention).
+
+Randomness (common random numbers): simulation i draws everything it needs from
+``SeedSequence(seed).spawn(sims)[i]``, split into child streams (initial state,
+SC fading, CA fading, plant noise, SC delays, CA delays: ``spawn(6)``, whose first four
+are ``spawn(4)``'s, so the delay streams change no earlier draw), each drawn in one call
+for all T steps at the start; a link's delays are drawn only when its delay is non-zero
+(``Randomness.sc_delay``/``ca_delay`` are None otherwise). So the same seed gives the same run, simulation i's randomness does not depend
+on N, and every method sees the same initial states, fading and noise. A block of
+simulations [a, b) (``prepare_evaluation(config, sim_range=(a, b))``) draws exactly
+those streams, ``spawn(sims)[a:b]``; :func:`merge_results` joins block results into the
+result of the whole run, bit for bit (executors split runs this way). Anything
+random in building a controller (the oracle's error-model samples) uses
+``SeedSequence(seed, spawn_key=(CONTROLLER_KEY, method index))``.
+
+Frozen simulations: a simulation whose state leaves the plant's divergence bound (or
+turns non-finite) is frozen (not stepped again; see :mod:`wncs_mj.loop.trace`) and
+counted; the run never crashes on it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from wncs_mj.progress import progress as tqdm
+
+from wncs_mj.control import Controller, build_controller
+from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
+from wncs_mj.control.registry import METHODS, plant_checkpoints
+from wncs_mj.errors import ConfigError
+from wncs_mj.loop.config import EvaluationConfig
+from wncs_mj.loop.metrics import compute_metrics
+from wncs_mj.loop.trace import Trace
+from wncs_mj.plants import Plant, load_plant
+from wncs_mj.loop.stepper import LoopStepper, nonaffine_controls, tail_costs  # noqa: F401 (re-exported)
+from wncs_mj.wireless import LyapunovScheduler, RicianChannel, RicianChannelConfig, SchedulerConfig
+
+OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
+"""``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
+
+CONTROLLER_KEY: int = 2**31 - 1
+"""Spawn-key prefix of the controllers' construction streams (away from sim indices)."""
+
+LOOP_KEY: int = 2**31 - 2
+"""Spawn-key prefix of the simulation streams of loops k >= 1 (:func:`simulation_streams`)."""
+
+
+@dataclass(frozen=True)
+class LinkSetup:
+    """The wireless constants of one evaluation (both links share them).
+
+    Attributes:
+        sc_power_w: SC transmit power (W), also the battery energy of one SC
+            transmission (J per step).
+        ca_power_w: CA transmit power (W).
+        reference_power_w: gamma0 N0 W L (W): success iff p |h|^2 >= this.
+        noise_psd_dbm_per_hz, bandwidth_hz, los_phase_rad: channel constants used.
+    """
+
+    sc_power_w: float
+    ca_power_w: float
+    reference_power_w: float
+    noise_psd_dbm_per_hz: float
+    bandwidth_hz: float
+    los_phase_rad: float
+
+
+@dataclass(frozen=True)
+class Randomness:
+    """Pre-drawn per-simulation randomness, shared by every method.
+
+    Attributes:
+        x_init: (N, D) initial states.
+        sc_gain, ca_gain: (N, T) fading power gains |h|^2 of the SC and CA links.
+        noise: (N, T, D) plant noise, already scaled by ``noise_std`` (state units).
+        sc_delay, ca_delay: (N, T) int64 delays (steps) of the packet each link would
+            send at step t; None where the link's delay is zero (nothing drawn).
+    """
+
+    x_init: np.ndarray
+    sc_gain: np.ndarray
+    ca_gain: np.ndarray
+    noise: np.ndarray
+    sc_delay: np.ndarray | None = None
+    ca_delay: np.ndarray | None = None
+
+    def rows(self, index: slice | np.ndarray) -> "Randomness":
+        """The simulations ``index`` selects (a link without delay stays None)."""
+        return Randomness(*(None if v is None else v[index]
+                            for v in (getattr(self, f.name) for f in dataclasses.fields(self))))
+
+    @staticmethod
+    def concatenate(parts: "list[Randomness]") -> "Randomness":
+        """The simulations of ``parts`` one after the other (links without delay stay None)."""
+        return Randomness(*(None if getattr(parts[0], f.name) is None
+                            else np.concatenate([getattr(p, f.name) for p in parts], axis=0)
+                            for f in dataclasses.fields(Randomness)))
+
+
+@dataclass(frozen=True)
+class EvaluationSetup:
+    """Everything one evaluation runs on, built once by :func:`prepare_evaluation`.
+
+    :func:`run_evaluation` simulates it, :class:`wncs_mj.recording.RunRecorder`
+    records it; neither rebuilds any part.
+
+    Attributes:
+        config: the settings.
+        plant: the plant evaluated.
+        controllers: method -> ready controller, in ``config.methods`` order.
+        links: the wireless constants.
+        randomness: every simulation's initial state, fading and noise.
+        checkpoint_hashes: method -> the sha256 of the checkpoint its controller was
+            loaded from (``"<method> (no checkpoint)"`` where there is none).
+        settings: the JSON ``config`` block (:func:`settings_dict`).
+    """
+
+    config: EvaluationConfig
+    plant: Plant
+    controllers: Mapping[str, Controller]
+    links: LinkSetup
+    randomness: Randomness
+    checkpoint_hashes: Mapping[str, str]
+    settings: Mapping[str, Any]
+    sim_start: int = 0
+    """Index of the first simulation drawn (0 unless a block of :func:`prepare_evaluation`)."""
+
+    @property
+    def sims(self) -> int:
+        """Simulations run by this setup (``config.sims``, or the block's size)."""
+        return int(self.randomness.x_init.shape[0])
+
+    @property
+    def methods(self) -> tuple[str, ...]:
+        """The methods evaluated, in order."""
+        return self.config.methods
+
+    @property
+    def delta(self) -> float:
+        """The scheduler's prediction-error threshold (state units)."""
+        return float(self.config.delta)
+
+
+@dataclass
+class EvaluationResult:
+    """What :func:`run_evaluation` returns.
+
+    Attributes:
+        config: the settings.
+        dt_s: the plant's control period (s).
+        plant_name, plant_sha256: the plant evaluated.
+        links: the wireless constants used.
+        metrics: method -> {metric key: value} (see :mod:`wncs_mj.loop.metrics`).
+        traces: method -> :class:`Trace`.
+        wall_s: method -> wall-clock seconds of its closed loop (not of building it).
+        checkpoint_hashes: method -> checkpoint identity, for records.
+        settings: the JSON ``config`` block (:func:`settings_dict`).
+        sim_start: index of the first simulation (0 unless a block's result).
+        true_cost: method -> (N, T) stage cost on the true state (NaN where not run).
+        stabilised: method -> (N,) bool ``plant.is_stabilised`` of each simulation.
+        target_state: (D,) the plant's target x0 (for ``x_norm_median``).
+    """
+
+    config: EvaluationConfig
+    dt_s: float
+    plant_name: str
+    plant_sha256: str
+    links: LinkSetup
+    settings: Mapping[str, Any]
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    traces: dict[str, Trace] = field(default_factory=dict)
+    wall_s: dict[str, float] = field(default_factory=dict)
+    checkpoint_hashes: dict[str, str] = field(default_factory=dict)
+    sim_start: int = 0
+    true_cost: dict[str, np.ndarray] = field(default_factory=dict)
+    stabilised: dict[str, np.ndarray] = field(default_factory=dict)
+    target_state: np.ndarray | None = None
+
+    def config_dict(self) -> dict[str, Any]:
+        """Every setting used: the config plus dt, plant identity and link constants."""
+        return dict(self.settings)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """``{"config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
+        return {"config": self.config_dict(),
+                "methods": {m: dict(v) for m, v in self.metrics.items()}}
+
+
+def settings_dict(config: EvaluationConfig, dt_s: float, plant_name: str, plant_sha256: str,
+                  links: LinkSetup) -> dict[str, Any]:
+    """The JSON ``config`` block: ``{"dt": s, **config, plant identity, link constants}``.
+
+    Units: dt in s, powers in W, battery and sensing in J, snr_db and path_loss_db in
+    dB, noise_psd in dBm/Hz, bandwidth in Hz, noise_std in state units.
+    """
+    out: dict[str, Any] = {"dt": float(dt_s)}
+    out.update(config.to_dict())
+    out["checkpoints"] = str(resolve_checkpoints(config, plant_name))
+    out["plant_name"] = plant_name
+    out["plant_sha256"] = plant_sha256
+    out["sc_power_w"] = links.sc_power_w
+    out["ca_power_w"] = links.ca_power_w
+    out["noise_psd_dbm_per_hz"] = links.noise_psd_dbm_per_hz
+    out["bandwidth_hz"] = links.bandwidth_hz
+    out["los_phase_rad"] = links.los_phase_rad
+    if "oracle" in config.methods:  # the oracle's construction constants
+        out["oracle_error_samples"] = DEFAULT_ERROR_SAMPLES
+        out["oracle_error_max_beta"] = DEFAULT_MAX_BETA
+    return out
+
+
+def resolve_checkpoints(config: EvaluationConfig, plant_name: str) -> Path:
+    """The checkpoints folder: ``config.checkpoints`` or the registry's folder of the plant."""
+    return Path(config.checkpoints) if config.checkpoints is not None else plant_checkpoints(None, plant_name)
+
+
+def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, RicianChannel]:
+    """The channel of both links and their least powers for ``config.outage``."""
+    ch = RicianChannel(RicianChannelConfig(
+        kappa=config.kappa, snr_threshold_db=config.snr_db, path_loss_db=config.path_loss_db,
+        outage_threshold=config.outage))
+    p = ch.least_power_w()
+    c = ch.config
+    return LinkSetup(sc_power_w=p, ca_power_w=p, reference_power_w=ch.reference_power_w,
+                     noise_psd_dbm_per_hz=c.noise_psd_dbm_per_hz, bandwidth_hz=c.bandwidth_hz,
+                     los_phase_rad=c.los_phase_rad), ch
+
+
+def check_sim_range(config: EvaluationConfig, sim_range: tuple[int, int] | None) -> tuple[int, int]:
+    """``sim_range`` as (a, b) with 0 <= a < b <= config.sims; None -> (0, config.sims)."""
+    if sim_range is None:
+        return 0, config.sims
+    ok = (isinstance(sim_range, (tuple, list)) and len(sim_range) == 2
+          and all(isinstance(v, int) and not isinstance(v, bool) for v in sim_range)
+          and 0 <= sim_range[0] < sim_range[1] <= config.sims)
+    if not ok:
+        raise ConfigError(f"sim_range={sim_range!r}: expected (a, b) with 0 <= a < b <= sims = {config.sims}")
+    return int(sim_range[0]), int(sim_range[1])
+
+
+def simulation_streams(seed: int, sims: int, loop_index: int = 0) -> list[np.random.SeedSequence]:
+    """The per-simulation streams of one loop: ``SeedSequence(seed).spawn(sims)`` for loop 0
+    (the single-loop evaluation's), ``SeedSequence(seed, spawn_key=(LOOP_KEY, k)).spawn(sims)``
+    for loop k >= 1 of a multi-loop scenario, so that adding a loop changes no other loop's
+    draws and loop 0 of a scenario draws what a single-loop run draws."""
+    if loop_index == 0:
+        return np.random.SeedSequence(seed).spawn(sims)
+    return np.random.SeedSequence(seed, spawn_key=(LOOP_KEY, int(loop_index))).spawn(sims)
+
+
+def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel,
+                    sim_range: tuple[int, int] | None = None, loop_index: int = 0) -> Randomness:
+    """Draw every simulation's randomness from its own stream (see module docstring);
+    initial states from the plant's box scaled by ``config.initial_box_scale`` about x0.
+
+    ``sim_range`` (a, b): only simulations a..b-1, from ``spawn(config.sims)[a:b]``
+    (the same numbers the whole run draws for them); arrays have b - a rows.
+    ``loop_index``: which loop of a multi-loop scenario (:func:`simulation_streams`).
+    """
+    a, b = check_sim_range(config, sim_range)
+    n, t, d = b - a, config.steps, plant.state_dim
+    x_init = np.empty((n, d))
+    sc = np.empty((n, t))
+    ca = np.empty((n, t))
+    noise = np.empty((n, t, d))
+    sc_spec, ca_spec = config.sc_delay, config.ca_delay
+    sc_delay = None if sc_spec.is_zero else np.empty((n, t), dtype=np.int64)
+    ca_delay = None if ca_spec.is_zero else np.empty((n, t), dtype=np.int64)
+    scale = float(config.initial_box_scale)
+    x0 = np.asarray(plant.target_state, dtype=np.float64)
+    lo = x0 + scale * (np.asarray(plant.initial_state_low, dtype=np.float64) - x0)
+    hi = x0 + scale * (np.asarray(plant.initial_state_high, dtype=np.float64) - x0)
+    for i, ss in enumerate(simulation_streams(config.seed, config.sims, loop_index)[a:b]):
+        # spawn(6)[:4] == spawn(4): the delay streams leave the first four unchanged
+        s_init, s_sc, s_ca, s_noise, s_sc_delay, s_ca_delay = ss.spawn(6)
+        if scale == 1.0:  # the plant's own sampler (bit-identical to earlier runs)
+            x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
+        else:
+            x_init[i] = np.random.default_rng(s_init).uniform(lo, hi, size=(1, d))[0]
+        sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
+        ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
+        noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
+        if sc_delay is not None:
+            # capped at T + 1 (no later packet arrives in the run): the SC ring then needs
+            # at most T + 2 slots whatever the law's maximum
+            sc_delay[i] = sc_spec.sample(np.random.default_rng(s_sc_delay), t, cap=t + 1)
+        if ca_delay is not None:
+            # N_c or more steps late is lost either way: the cap keeps that and t + d in int64
+            ca_delay[i] = ca_spec.sample(np.random.default_rng(s_ca_delay), t, cap=max(t + 1, config.nc))
+    return Randomness(x_init, sc, ca, noise, sc_delay, ca_delay)
+
+
+def controller_rng(seed: int, method: str) -> np.random.Generator:
+    """The generator a method's controller is built with (independent of N)."""
+    k = METHODS.index(method) if method in METHODS else len(METHODS)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
+
+
+def checkpoint_label(method: str, controller: Controller) -> str:
+    """The checkpoint identity recorded for a method: its controller's
+    ``checkpoint_sha256``, or ``"<method> (no checkpoint)"`` where it has none."""
+    sha = controller.checkpoint_sha256
+    return sha if sha is not None else f"{method} (no checkpoint)"
+
+
+def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Controller] | None = None,
+                       plant: Plant | None = None,
+                       sim_range: tuple[int, int] | None = None) -> EvaluationSetup:
+    """Build everything ``config`` evaluates: plant, controllers, links, randomness.
+
+    Args:
+        config: the settings.
+        controllers: method -> a ready controller to use instead of building one
+            (tests, benches); the others are built with
+            :func:`wncs_mj.control.build_controller`.
+        plant: a loaded plant to use instead of ``load_plant(config.plant)``.
+        sim_range: (a, b): prepare only simulations a..b-1 of the ``config.sims`` (a
+            block; see :func:`merge_results`). Default: all.
+
+    Raises:
+        ConfigError: bad arguments, or a controller without an error model.
+        CheckpointError: a learned method's checkpoint is missing or belongs to another
+            plant (raised before any simulation runs).
+    """
+    if not isinstance(config, EvaluationConfig):
+        raise ConfigError(f"config={config!r}: expected an EvaluationConfig")
+    start, _ = check_sim_range(config, sim_range)
+    if plant is None:
+        plant = load_plant(config.plant)
+    links, channel = link_setup(config)
+    ckpt_root = resolve_checkpoints(config, plant.name)
+    given = dict(controllers or {})
+    built: dict[str, Controller] = {}
+    for m in config.methods:  # build all first: a missing checkpoint fails before any run
+        built[m] = given[m] if m in given else build_controller(
+            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip,
+            decode=config.decode)
+        if built[m].error_model is None:
+            raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
+    return EvaluationSetup(
+        config=config, plant=plant, controllers=built, links=links,
+        randomness=draw_randomness(config, plant, channel, sim_range),
+        checkpoint_hashes={m: checkpoint_label(m, c) for m, c in built.items()},
+        settings=settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links),
+        sim_start=start)
+
+
+def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
+                   block_steps: int = 50, progress: bool = True) -> EvaluationResult:
+    """Run every method of ``setup`` in closed loop and summarise it.
+
+    Args:
+        setup: what to run (:func:`prepare_evaluation`).
+        on_block: called as ``on_block(method, start, stop, arrays)`` after every
+            ``block_steps`` steps (and the last, shorter block), arrays being
+            :meth:`Trace.slice_steps` of the method's trace (steps [start, stop)).
+        block_steps: steps per block (>= 1).
+        progress: show a tqdm bar over steps per method.
+
+    Returns:
+        :class:`EvaluationResult` with metrics and traces per method.
+
+    Raises:
+        ConfigError: bad arguments.
+    """
+    if not isinstance(setup, EvaluationSetup):
+        raise ConfigError(f"setup={setup!r}: expected an EvaluationSetup from prepare_evaluation")
+    if isinstance(block_steps, bool) or not isinstance(block_steps, int) or block_steps < 1:
+        raise ConfigError(f"block_steps={block_steps!r}: expected an integer >= 1")
+    plant, config = setup.plant, setup.config
+    result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
+                              plant_sha256=plant.file_sha256, links=setup.links,
+                              settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
+                              sim_start=setup.sim_start,
+                              target_state=np.asarray(plant.target_state, dtype=np.float64))
+    for m in setup.controllers:
+        t0 = time.perf_counter()
+        with single_thread_torch():
+            trace = _simulate(setup, m, on_block, block_steps, progress)
+        result.wall_s[m] = time.perf_counter() - t0
+        result.traces[m] = trace
+        with np.errstate(invalid="ignore", over="ignore"):
+            true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
+        result.true_cost[m] = true_cost
+        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std), bool)
+        result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
+                                            divergence_cost=config.divergence_cost,
+                                            target=result.target_state)
+    return result
+
+
+def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
+    """Join results of simulation blocks (:func:`prepare_evaluation` ``sim_range``) into
+    the result of the whole run.
+
+    Per-simulation arrays (traces, true cost, stabilised) are concatenated in simulation
+    order and every population metric is recomputed from them with
+    :func:`compute_metrics`, so the merge equals the single-block run bit for bit.
+    ``wall_s`` sums the blocks' times. Methods: those of the first block, which every
+    block must have.
+
+    Raises:
+        ConfigError: no blocks, blocks of different runs, or blocks that do not tile
+            [0, config.sims) exactly.
+    """
+    if not blocks:
+        raise ConfigError("merge_results: no blocks to merge")
+    blocks = sorted(blocks, key=lambda r: r.sim_start)
+    first = blocks[0]
+    config = first.config
+    at = 0
+    for r in blocks:
+        if r.config != config:
+            raise ConfigError("merge_results: blocks come from different evaluation configs")
+        if r.sim_start != at:
+            raise ConfigError(f"merge_results: blocks do not tile [0, {config.sims}): a block starts "
+                              f"at {r.sim_start}, expected {at}")
+        at += next(iter(r.traces.values())).sims
+    if at != config.sims:
+        raise ConfigError(f"merge_results: blocks cover {at} simulations, expected {config.sims}")
+    out = EvaluationResult(config=config, dt_s=first.dt_s, plant_name=first.plant_name,
+                           plant_sha256=first.plant_sha256, links=first.links,
+                           settings=first.settings, checkpoint_hashes=dict(first.checkpoint_hashes),
+                           target_state=first.target_state)
+    for m in first.traces:
+        parts = [r.traces[m] for r in blocks]
+        trace = Trace(**{f.name: np.concatenate([getattr(t, f.name) for t in parts], axis=0)
+                         for f in dataclasses.fields(Trace)})
+        out.traces[m] = trace
+        out.true_cost[m] = np.concatenate([r.true_cost[m] for r in blocks], axis=0)
+        out.stabilised[m] = np.concatenate([r.stabilised[m] for r in blocks], axis=0)
+        out.wall_s[m] = float(sum(r.wall_s[m] for r in blocks))
+        out.metrics[m] = compute_metrics(trace, config.lam, out.true_cost[m], out.stabilised[m],
+                                         divergence_cost=config.divergence_cost,
+                                         target=out.target_state)
+    return out
+
+
+@contextlib.contextmanager
+def single_thread_torch() -> Iterator[None]:
+    """Run torch single-threaded inside the block (restored after), if torch is loaded.
+
+    The loop's inference batches are tiny (N x 128 per layer): intra-op threads only
+    add synchronisation, and on a busy machine they cost 100x (measured here: a
+    100 x 128 x 128 linear layer 36 us on one thread, 2.7 ms on two with the cores
+    shared).
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
+              progress: bool) -> Trace:
+    """One method's closed loop over all N simulations (see module docstring): a
+    :class:`LoopStepper` with the per-loop Lyapunov scheduler between its two calls."""
+    config, plant = setup.config, setup.plant
+    links, rnd = setup.links, setup.randomness
+    stepper = LoopStepper(config, plant, setup.controllers[method], links.sc_power_w,
+                          links.ca_power_w, links.reference_power_w, rnd.x_init, rnd.sc_gain,
+                          rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
+                          ca_delay=rnd.ca_delay)
+    scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
+    T = config.steps
+    bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
+               leave=False, dynamic_ncols=True, fine=True)
+    block_start = 0
+    try:
+        while stepper.t < T:
+            t = stepper.t
+            if not stepper.active.any():  # all frozen: the rest of the block in one write
+                stepper.skip_frozen(min(T, block_start + block_steps) if on_block is not None else T)
+            else:
+                inp = stepper.begin_step()
+                if config.perfect_comms:
+                    stepper.end_step(None, None, None)
+                else:
+                    dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
+                                             config.sensing_j, inp.error_if_skip)
+                    stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
+            bar.update(stepper.t - t)
+            if on_block is not None and (stepper.t - block_start >= block_steps or stepper.t == T):
+                on_block(method, block_start, stepper.t, stepper.trace.slice_steps(block_start, stepper.t))
+                block_start = stepper.t
+    finally:
+        bar.close()
+    return stepper.finish()

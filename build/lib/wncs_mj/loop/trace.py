@@ -1,0 +1,162 @@
+"""The per-method record of one batched closed-loop evaluation.
+
+Shapes: N simulations, T steps, D state entries, D' controls. Step t's entries describe
+what happened during control period t (from x_true[:, t] to x_true[:, t + 1]); the
+``(N, T + 1)`` arrays hold the value *before* step t at index t and the final value at
+index T.
+
+A simulation that diverges is frozen: ``diverged_at[n]`` is the first index t with
+``x_true[n, t]`` diverged (``plant.is_diverged``), steps ``t >= diverged_at`` are not
+run, ``x_true`` keeps the diverged state, float per-step arrays hold NaN, booleans
+False, and ``battery_j``/``queue`` keep their last value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+TRACE_FIELDS: tuple[str, ...] = (
+    "x_true", "x_tilde", "u_planned", "u_applied", "scheduled", "sc_delivered",
+    "ca_delivered", "aoi", "battery_j", "queue", "gamma", "sc_power_w", "cost",
+    "error_estimate", "error_true", "error_forced", "nonaffine", "diverged_at", "tail_cost",
+    "sc_delay", "sc_stale", "ca_delay",
+)
+
+
+@dataclass
+class Trace:
+    """Arrays of one method's evaluation (see module docstring for conventions).
+
+    Attributes:
+        x_true: (N, T+1, D) true plant states.
+        x_tilde: (N, T, D) the controller's belief used at step t.
+        u_planned: (N, T, D') the action the controller sent for step t (plan[:, 0]).
+        u_applied: (N, T, D') the action the actuator applied (before h).
+        scheduled: (N, T) bool a_t, the scheduler's decision.
+        sc_delivered: (N, T) bool, a state packet arrived at the controller at step t
+            and was used: a sample newer than every one received before (with SC
+            delays not necessarily the one sent at t; stale arrivals are in
+            ``sc_stale``). Without SC delay: the packet sent at t was received.
+        ca_delivered: (N, T) bool, a command packet arrived at the actuator at step t
+            and was taken: newer (by creation step) than the plan it held (with CA
+            delays not necessarily the one sent at t).
+        aoi: (N, T) float AoI beta_t after step t's delivery (1 right after one).
+        battery_j: (N, T+1) battery energy p_b in J.
+        queue: (N, T+1) virtual queue Q_a.
+        gamma: (N, T) auxiliary variable Gamma_t of the scheduler.
+        sc_power_w: (N, T) SC transmit power used at step t (a_t p_SC, W).
+        cost: (N, T) J_t on (x_tilde, u_applied).
+        error_estimate: (N, T) E_hat(||x_last - x0||, beta_{t-1} + 1): the prediction
+            error the scheduler expected if it skipped step t.
+        error_true: (N, T) ||x_tilde - x_true|| at step t.
+        error_forced: (N, T) bool, E_hat > delta forced the transmission at step t
+            (a_t = 1, and the scheduler would have chosen a_t = 0 without the error
+            constraint).
+        nonaffine: (N, T, D') bool, the applied control is where h is not affine:
+            |h(u) - h'(0) u| > 5% of |h'(0) u| (u clipped to the admissible range
+            first, as the plant does).
+        diverged_at: (N,) int, first diverged index into x_true, -1 if never.
+        tail_cost: (N,) the stage cost charged per step after divergence: the stage
+            cost of the last finite true state with u = 0 (0 if never diverged).
+        sc_delay: (N, T) int, the delay (steps) of the state packet sent at step t
+            that survived fading: it arrives at step t + sc_delay (if that step is
+            run); -1 where no packet left the sensor (not scheduled, faded, not run).
+        sc_stale: (N, T) int, state packets that arrived at step t and were
+            discarded: older than the newest sample already received, or than another
+            packet arriving in the same step (the newest wins).
+        ca_delay: (N, T) int, the delay (steps) of the command packet sent at step t
+            that survived fading and the forced-failure window and was not dropped
+            (delay >= N_c); -1 otherwise.
+    """
+
+    x_true: np.ndarray
+    x_tilde: np.ndarray
+    u_planned: np.ndarray
+    u_applied: np.ndarray
+    scheduled: np.ndarray
+    sc_delivered: np.ndarray
+    ca_delivered: np.ndarray
+    aoi: np.ndarray
+    battery_j: np.ndarray
+    queue: np.ndarray
+    gamma: np.ndarray
+    sc_power_w: np.ndarray
+    cost: np.ndarray
+    error_estimate: np.ndarray
+    error_true: np.ndarray
+    error_forced: np.ndarray
+    nonaffine: np.ndarray
+    diverged_at: np.ndarray
+    tail_cost: np.ndarray
+    sc_delay: np.ndarray
+    sc_stale: np.ndarray
+    ca_delay: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, t: int, d: int, d_u: int) -> "Trace":
+        """Allocate a trace for N=n simulations, T=t steps (floats NaN, bools False)."""
+        nan = np.nan
+        return cls(
+            x_true=np.full((n, t + 1, d), nan),
+            x_tilde=np.full((n, t, d), nan),
+            u_planned=np.full((n, t, d_u), nan),
+            u_applied=np.full((n, t, d_u), nan),
+            scheduled=np.zeros((n, t), bool),
+            sc_delivered=np.zeros((n, t), bool),
+            ca_delivered=np.zeros((n, t), bool),
+            aoi=np.full((n, t), nan),
+            battery_j=np.full((n, t + 1), nan),
+            queue=np.full((n, t + 1), nan),
+            gamma=np.full((n, t), nan),
+            sc_power_w=np.full((n, t), nan),
+            cost=np.full((n, t), nan),
+            error_estimate=np.full((n, t), nan),
+            error_true=np.full((n, t), nan),
+            error_forced=np.zeros((n, t), bool),
+            nonaffine=np.zeros((n, t, d_u), bool),
+            diverged_at=np.full(n, -1, dtype=np.int64),
+            tail_cost=np.zeros(n),
+            sc_delay=np.full((n, t), -1, dtype=np.int64),
+            sc_stale=np.zeros((n, t), dtype=np.int64),
+            ca_delay=np.full((n, t), -1, dtype=np.int64),
+        )
+
+    @property
+    def sims(self) -> int:
+        return int(self.x_true.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.x_true.shape[1] - 1)
+
+    def steps_run(self) -> np.ndarray:
+        """(N,) int: control steps each simulation ran (T unless it diverged)."""
+        return np.where(self.diverged_at < 0, self.steps, self.diverged_at).astype(np.int64)
+
+    def ran_mask(self) -> np.ndarray:
+        """(N, T) bool: step t was run for simulation n."""
+        return np.arange(self.steps)[None, :] < self.steps_run()[:, None]
+
+    def slice_steps(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """Views of every array restricted to steps [start, stop).
+
+        ``(N, T+1)`` arrays give indices [start, stop] (the state before each step and
+        after the last); the per-simulation ``diverged_at`` and ``tail_cost`` are
+        passed whole.
+        """
+        out: dict[str, np.ndarray] = {}
+        for f in fields(self):
+            a = getattr(self, f.name)
+            if a.ndim == 1:
+                out[f.name] = a
+            elif a.shape[1] == self.steps + 1:
+                out[f.name] = a[:, start:stop + 1]
+            else:
+                out[f.name] = a[:, start:stop]
+        return out
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """Every array by field name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
