@@ -13,7 +13,9 @@
 # (optimiser, RNG) is deleted: it is not shipped. fit-error's defaults are the shipped rule:
 # x_last half in the initial-state box, half out to the divergence bound with a log-uniform
 # scale in [1e-4, 1] (--box-share 0.5 --scale-min 1e-4), relative weighting, degree 1-3
-# fitted monotone in ||x|| and beta by constrained least squares (cvxpy, Clarabel).
+# fitted monotone in ||x|| and beta by constrained least squares (cvxpy, Clarabel), sampled under the
+# loop's default controller settings (--clip range --decode network, recorded in error_model.json as
+# controller_settings; the files fitted before that option clipped to the monotone branch).
 # The monotone refit of the nine (step 2 alone, same command) took about 10 min on the
 # shared 2-core machine, two jobs at a time.
 #
