@@ -17,9 +17,11 @@ from typing import Iterable
 
 from wncs_mj import CHECKPOINTS_DIR
 from wncs_mj.errors import ConfigError
+from wncs_mj.koopman.kinds import MODEL_KINDS
 
-LEARNED_METHODS: tuple[str, ...] = ("proposed", "dkac", "dkuc")
-"""Methods backed by a deep-Koopman checkpoint (latent LQR)."""
+LEARNED_METHODS: tuple[str, ...] = MODEL_KINDS
+"""Methods backed by a deep-Koopman checkpoint (latent LQR): the model kinds
+(:data:`wncs_mj.koopman.kinds.MODEL_KINDS`, the one list)."""
 
 REFERENCE_METHODS: tuple[str, ...] = ("oracle",)
 """Methods that need no checkpoint (LQR on MuJoCo's linearisation)."""

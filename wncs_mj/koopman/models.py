@@ -31,9 +31,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.koopman.kinds import MODEL_KINDS
 from wncs_mj.validation import check_choice, check_finite, check_int
-
-MODEL_KINDS: tuple[str, ...] = ("proposed", "dkuc", "dkac")
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
