@@ -69,11 +69,10 @@ import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from wncs_mj.control import build_controller  # noqa: E402
 from wncs_mj.control.registry import (REFERENCE_METHODS, checkpoint_dir, missing_checkpoints,  # noqa: E402
                                       plant_checkpoints)
 from wncs_mj.loop import EvaluationConfig, link_setup, prepare_evaluation, run_evaluation  # noqa: E402
-from wncs_mj.loop.closed_loop import controller_rng, single_thread_torch  # noqa: E402
+from wncs_mj.loop.closed_loop import build_loop_controller, single_thread_torch  # noqa: E402
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
 BENCH_CLIP = "monotone"
@@ -249,8 +248,7 @@ def timed_loop(plant, method: str, sims: int, steps: int, seed: int, progress: b
     """Run one method's closed loop with timed controller and plant (module docstring)."""
     ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=sims, steps=steps, seed=seed,
                           clip=BENCH_CLIP)
-    ctrl = _Timed(build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
-                                   controller_rng(ev.seed, method), clip=ev.clip), ("reset", "observe", "plan", "advance"))
+    ctrl = _Timed(build_loop_controller(ev, plant, method), ("reset", "observe", "plan", "advance"))
     timed_plant = _Timed(plant, ("step",))
     res = run_evaluation(prepare_evaluation(ev, plant=timed_plant, controllers={method: ctrl}), progress=progress)
     tr = res.traces[method]
@@ -316,8 +314,7 @@ class _FreezeAfter:
 
 
 def _controller(plant, method: str, ev: EvaluationConfig):
-    return build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
-                            controller_rng(ev.seed, method), clip=ev.clip)
+    return build_loop_controller(ev, plant, method)
 
 
 def frozen_ratio(plant, method: str, sims: int, steps: int, seed: int, clip: str) -> tuple[float, float]:
@@ -570,8 +567,7 @@ def main() -> None:
 
 def error_model_of(plant, method: str, ev: EvaluationConfig):
     """The error model of the benchmarked controller (rebuilt the same way)."""
-    return build_controller(method, plant, plant_checkpoints(None, plant.name), ev.nc,
-                            controller_rng(ev.seed, method)).error_model
+    return build_loop_controller(ev, plant, method).error_model
 
 
 if __name__ == "__main__":

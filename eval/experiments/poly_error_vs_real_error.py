@@ -91,9 +91,8 @@ def _as_arrays(samples: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sample, compare degrees, write the CSVs and the figure (see module docstring)."""
-    from wncs_apps.training.fit_error import sample_prediction_errors
     from wncs_mj.control.base import build_controller
-    from wncs_mj.koopman.error_model import fit_error_model
+    from wncs_mj.koopman.error_model import fit_error_model, sample_prediction_errors
     from wncs_mj.plants import load_plant
 
     plant = load_plant(config.plant)

@@ -9,6 +9,7 @@ from wncs_mj.loop.closed_loop import (
     EvaluationSetup,
     LinkSetup,
     Randomness,
+    build_loop_controller,
     checkpoint_label,
     controller_rng,
     prepare_evaluation,
@@ -16,6 +17,7 @@ from wncs_mj.loop.closed_loop import (
     draw_randomness,
     link_setup,
     merge_results,
+    loop_controller_key,
     resolve_checkpoints,
     run_evaluation,
 )
@@ -26,6 +28,6 @@ from wncs_mj.loop.trace import TRACE_FIELDS, Trace
 
 __all__ = [
     "ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DIVERGENCE_COST_MODES", "EvaluationConfig", "EvaluationResult", "EvaluationSetup", "LEARNED_METHODS", "LinkSetup",
-    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "Randomness", "checkpoint_label", "prepare_evaluation", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
-    "link_setup", "merge_results", "resolve_checkpoints", "run_evaluation",
+    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "Randomness", "build_loop_controller", "checkpoint_label", "prepare_evaluation", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
+    "link_setup", "loop_controller_key", "merge_results", "resolve_checkpoints", "run_evaluation",
 ]

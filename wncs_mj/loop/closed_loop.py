@@ -322,6 +322,29 @@ def controller_rng(seed: int, method: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
 
 
+def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str) -> Controller:
+    """The controller ``config`` runs ``method`` with on ``plant``: the one place a loop's
+    controller is built from its settings (the single loop, the many loops, the experiments
+    and the benches all call it).
+
+    It reads the checkpoints folder (:func:`resolve_checkpoints`), ``nc``, the method's
+    generator (:func:`controller_rng` of ``seed``), ``clip`` and ``decode``; a setting that
+    changes the controller joins here and in :func:`loop_controller_key`.
+
+    Raises:
+        ConfigError, CheckpointError: as :func:`wncs_mj.control.build_controller`.
+    """
+    return build_controller(method, plant, resolve_checkpoints(config, plant.name), config.nc,
+                            controller_rng(config.seed, method), clip=config.clip, decode=config.decode)
+
+
+def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) -> tuple[Any, ...]:
+    """What :func:`build_loop_controller` reads, as a hashable key: (plant, method,
+    checkpoints, N_c, seed, clip, decode). Two settings with one key get the same controller."""
+    return (plant_name, method, None if config.checkpoints is None else str(config.checkpoints), config.nc,
+            config.seed, config.clip, config.decode)
+
+
 def checkpoint_label(method: str, controller: Controller) -> str:
     """The checkpoint identity recorded for a method: its controller's
     ``checkpoint_sha256``, or ``"<method> (no checkpoint)"`` where it has none."""
@@ -337,8 +360,7 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     Args:
         config: the settings.
         controllers: method -> a ready controller to use instead of building one
-            (tests, benches); the others are built with
-            :func:`wncs_mj.control.build_controller`.
+            (tests, benches); the others are built with :func:`build_loop_controller`.
         plant: a loaded plant to use instead of ``load_plant(config.plant)``.
         sim_range: (a, b): prepare only simulations a..b-1 of the ``config.sims`` (a
             block; see :func:`merge_results`). Default: all.
@@ -354,13 +376,10 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     if plant is None:
         plant = load_plant(config.plant)
     links, channel = link_setup(config)
-    ckpt_root = resolve_checkpoints(config, plant.name)
     given = dict(controllers or {})
     built: dict[str, Controller] = {}
     for m in config.methods:  # build all first: a missing checkpoint fails before any run
-        built[m] = given[m] if m in given else build_controller(
-            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip,
-            decode=config.decode)
+        built[m] = given[m] if m in given else build_loop_controller(config, plant, m)
         if built[m].error_model is None:
             raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
     return EvaluationSetup(

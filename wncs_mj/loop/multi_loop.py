@@ -53,11 +53,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from wncs_mj.control import Controller, build_controller
+from wncs_mj.control import Controller
 from wncs_mj.control.registry import METHODS, check_method
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, checkpoint_label, controller_rng,
-                                      draw_randomness, link_setup, resolve_checkpoints,
+from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, build_loop_controller, checkpoint_label,
+                                      draw_randomness, link_setup, loop_controller_key,
                                       settings_dict, single_thread_torch)
 from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics, per_simulation, time_averages
@@ -321,12 +321,10 @@ class MultiLoopResult:
 
 
 def controller_key(config: MultiLoopConfig, spec: LoopSpec) -> tuple[Any, ...]:
-    """What a loop's controller depends on: (plant, method, checkpoints, N_c, seed, clip);
+    """What a loop's controller depends on (:func:`wncs_mj.loop.closed_loop.loop_controller_key`);
     a controller built for one key serves every scenario with that key (it is reset at the
     start of each run)."""
-    ev = config.evaluation
-    return (spec.plant, spec.method, None if ev.checkpoints is None else str(ev.checkpoints), ev.nc,
-            ev.seed, ev.clip)
+    return loop_controller_key(config.evaluation, spec.plant, spec.method)
 
 
 def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None = None,
@@ -360,8 +358,7 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
         plant = plants[plant_key]
         ckey = controller_key(config, LoopSpec(plant_key, method))
         if ckey not in controllers:
-            controllers[ckey] = build_controller(method, plant, resolve_checkpoints(ev, plant.name), ev.nc,
-                                                 controller_rng(ev.seed, method), clip=ev.clip)
+            controllers[ckey] = build_loop_controller(ev, plant, method)
         ctrl = controllers[ckey]
         if ctrl.error_model is None:
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
