@@ -46,13 +46,13 @@ from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_
 from wncs_mj.loop.config import canonical_delay
 from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, prepare_multi_loop,
                                      run_multi_loop)
+from wncs_mj.loop.trace import evaluation_bytes
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.recording.multi_loop import record_multi_loop
-from wncs_mj.validation import (check_fits_in_memory, check_output_path, check_plant_spec,
-                                evaluation_bytes)
+from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 
 EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
 """Flags that are not ``--<field-with-dashes>`` (``lambda`` is a Python keyword)."""

@@ -270,7 +270,8 @@ def sweep(grid: Mapping[str, Any], out_dir: Path, seeds: int = 1, executor: Any 
 def _check_memory(configs: Sequence[EvaluationConfig], block_sims: int | None) -> None:
     """Refuse a grid whose largest block's arrays would not fit in memory (one line)."""
     from wncs_mj.plants import load_plant
-    from wncs_mj.validation import check_fits_in_memory, evaluation_bytes
+    from wncs_mj.loop.trace import evaluation_bytes
+    from wncs_mj.validation import check_fits_in_memory
 
     dims = {name: (lambda p: (p.state_dim, p.control_dim))(load_plant(name))
             for name in sorted({c.plant for c in configs})}

@@ -144,13 +144,13 @@ def test_check_output_path_accepts_new_folders_and_leaves_nothing(tmp_path: Path
 
 
 def test_memory_estimate_counts_every_trace_array() -> None:
-    from wncs_mj.loop.trace import Trace
+    from wncs_mj.loop.trace import Trace, evaluation_bytes
 
     n, t, d, du = 3, 7, 4, 1
     tr = Trace.empty(n, t, d, du)
     trace = sum(getattr(tr, f).nbytes for f in tr.__dataclass_fields__)
     randomness = 8 * n * (d + t * (2 + d))
-    assert validation.evaluation_bytes(n, t, d, du, 2) == 2 * trace + randomness
+    assert evaluation_bytes(n, t, d, du, 2) == 2 * trace + randomness
     with pytest.raises(ConfigError, match="would need about 2 kB of memory, more than the 1 kB"):
         validation.check_fits_in_memory("--sims 1", 2000, available=1000)
     assert validation.available_memory_bytes() > 0

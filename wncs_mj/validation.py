@@ -190,24 +190,6 @@ def check_fits_in_memory(what: str, n_bytes: float, available: int | None = None
                           f"{format_bytes(limit)} available: accepted sizes whose arrays fit")
 
 
-def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
-                     n_methods: int, delayed_links: int = 0) -> int:
-    """Bytes of the arrays one evaluation allocates: a :class:`wncs_mj.loop.Trace` per
-    method (kept to the end) plus the drawn randomness (initial states, two links'
-    channel gains, plant noise, the delays of ``delayed_links`` links with non-zero
-    delay), all linear in N and T."""
-    from wncs_mj.loop.trace import Trace
-
-    def trace_bytes(t: int) -> int:
-        tr = Trace.empty(1, t, state_dim, control_dim)
-        return sum(np.asarray(getattr(tr, f)).nbytes for f in tr.__dataclass_fields__)
-
-    per_sim_step = trace_bytes(2) - trace_bytes(1)
-    per_sim_fixed = trace_bytes(1) - per_sim_step
-    randomness = 8 * (state_dim + steps * (2 + state_dim + int(delayed_links)))
-    return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + randomness)
-
-
 def dataset_bytes(trajectories: int, steps: int, state_dim: int, control_dim: int) -> int:
     """Bytes of a collected dataset: float64 states (N, T+1, D) and actions (N, T, D')."""
     return 8 * int(trajectories) * ((int(steps) + 1) * state_dim + int(steps) * control_dim)

@@ -9,7 +9,8 @@
 
 from typing import Any
 
-from wncs_mj.control.base import Controller, PredictionErrorModelLike, build_controller
+from wncs_mj.control.base import build_controller
+from wncs_mj.control.interface import Controller, PredictionErrorModelLike
 from wncs_mj.control.oracle import Linearisation, OracleController, linearise, lqr_gain
 from wncs_mj.control.registry import METHODS
 

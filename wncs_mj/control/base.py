@@ -1,74 +1,33 @@
-"""One interface for every controller, and the factory the evaluation uses.
+"""The factory the evaluation uses: a controller by method name.
 
-A controller is batched over N simulations, numpy in and out (docs/interfaces.md,
-"Controllers"). The loop calls, each step: ``observe`` (belief := delivered states; with
-SC delays ``observe_delayed``: delivered states re-predicted to now),
-``plan`` (N_c actions from the belief), ``advance`` (roll the belief one step under the
-action it sent). ``error_model`` gives the scheduler E_hat(||x_last||, beta).
+Every controller implements :class:`~wncs_mj.control.interface.Controller` (docs/interfaces.md,
+"Controllers"); :func:`build_controller` builds one and chooses its clip bounds.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
 from wncs_mj.control.bounds import ClipBounds, control_range, monotone_control_limits
+from wncs_mj.control.interface import Controller, PredictionErrorModelLike
 from wncs_mj.control.oracle import OracleController
 from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_learned, plant_checkpoints
 from wncs_mj.errors import CheckpointError, ConfigError
+from wncs_mj.koopman.kinds import DECODE_MODES
 from wncs_mj.plants import Plant
 
-@runtime_checkable
-class PredictionErrorModelLike(Protocol):
-    """E_hat: expected prediction error of a belief with AoI beta (beta - 1 prediction steps) from a last state of norm x_norm."""
-
-    def predict(self, x_norm: np.ndarray, beta: np.ndarray) -> np.ndarray:
-        """(N,) norms and (N,) AoI in, (N,) expected errors (state units) out."""
-        ...
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """A batched networked controller (see docs/interfaces.md)."""
-
-    name: str
-    error_model: Any
-    checkpoint_sha256: str | None
-    """sha256 of the checkpoint's model file as loaded (None: the method has none)."""
-
-    def reset(self, x_initial: np.ndarray) -> None:
-        """Start the belief at the true initial states, (N, D)."""
-        ...
-
-    def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
-        """Belief := x (N, D) where delivered (N,) bool; return the belief (N, D)."""
-        ...
-
-    def observe_delayed(self, x: np.ndarray, delivered: np.ndarray, lags: np.ndarray,
-                        actions: np.ndarray) -> np.ndarray:
-        """Belief := x (N, D) re-predicted lags[i] steps under actions[i, :lags[i]] where
-        delivered (N,) bool; lags (N,) int >= 0, actions (N, L, D') with L >= max lag
-        (a state sampled lags[i] steps ago and the actions the belief advanced with
-        since). Lag 0 is :meth:`observe` exactly. Returns the belief (N, D)."""
-        ...
-
-    def plan(self, horizon: int) -> np.ndarray:
-        """Planned actions (N, horizon, D') before h from the belief; [:, 0] is now."""
-        ...
-
-    def advance(self, u_sent: np.ndarray) -> None:
-        """Roll the belief one control period under the sent action (N, D')."""
-        ...
-
+__all__ = ["CLIP_CHOICES", "DECODE_CHOICES", "Controller", "PredictionErrorModelLike", "build_controller",
+           "check_checkpoint_kind", "clip_limits"]
 
 CLIP_CHOICES: tuple[str, ...] = ("range", "monotone")
 """``clip`` values :func:`build_controller` accepts (EvaluationConfig ``clip``)."""
 
-DECODE_CHOICES: tuple[str, ...] = ("network", "projection")
-"""``decode`` values :func:`build_controller` accepts (EvaluationConfig ``decode``), torch-free
-here; :data:`wncs_mj.koopman.lqr.DECODE_MODES` is the same tuple (a test keeps them equal)."""
+DECODE_CHOICES: tuple[str, ...] = DECODE_MODES
+"""``decode`` values :func:`build_controller` accepts (EvaluationConfig ``decode``): the latent
+LQR's decode modes (:data:`wncs_mj.koopman.kinds.DECODE_MODES`, torch-free)."""
 
 
 def clip_limits(plant: Plant, clip: str) -> ClipBounds:

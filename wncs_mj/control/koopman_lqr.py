@@ -26,7 +26,7 @@ while no state is delivered (``observe`` leaves z unchanged) the next plan reuse
 cached actions and rolls one new step: 2 network evaluations instead of 2 N_c. Any other
 change of z (reset, a delivery, another u_sent) drops the cache.
 
-Replanning (:data:`wncs_mj.loop.config.REPLAN_MODES`, ``EvaluationConfig.replan``, set by the loop with
+Replanning (:data:`wncs_mj.control.interface.REPLAN_MODES`, ``EvaluationConfig.replan``, set by the loop with
 :meth:`KoopmanLQRController.set_replan`): ``every-step`` (default) is the cache above,
 all-or-nothing over the batch: one delivery anywhere replans all N simulations.
 ``on-news`` keeps the cache per simulation: only the simulations whose information
@@ -46,9 +46,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wncs_mj.control.base import Controller
 from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
 from wncs_mj.control.delayed import check_delayed
+from wncs_mj.control.interface import REPLAN_MODES, Controller
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, load_checkpoint
 from wncs_mj.koopman.error_model import PredictionErrorModel
@@ -180,10 +180,8 @@ class KoopmanLQRController:
         return torch.as_tensor(x, dtype=torch.float32)
 
     def set_replan(self, mode: str) -> None:
-        """When to roll a new plan: one of :data:`wncs_mj.loop.config.REPLAN_MODES`
+        """When to roll a new plan: one of :data:`wncs_mj.control.interface.REPLAN_MODES`
         (module docstring, "Replanning")."""
-        from wncs_mj.loop.config import REPLAN_MODES  # the loop's options (no import cycle)
-
         if mode not in REPLAN_MODES:
             raise ConfigError(f"replan={mode!r}: accepted are {', '.join(REPLAN_MODES)}")
         self.replan = mode

@@ -4,7 +4,8 @@ Not a learned model: it knows the true physics to first order, so it bounds what
 learned controllers can hope for, and it lets the closed loop be built and tested
 without any checkpoint.
 
-Linearisation (:func:`linearise`): ``mujoco.mjd_transitionFD`` (centred differences) at
+Linearisation (:func:`wncs_mj.plants.linearise.linearise`, with the plants: the plant's own
+noise floor reads it too): ``mujoco.mjd_transitionFD`` (centred differences) at
 the target x0 with the holding control's force command c_hold = h(u_hold) gives one
 physics step  dx' = A_s dx + B_s dc  in MuJoCo's tangent order (qpos dofs, qvel).
 A control period holds the command over n = control_period_s / timestep sub-steps,
@@ -29,16 +30,18 @@ in u would overestimate the cubic's torque wherever the LQR saturates.)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
-import mujoco
 import numpy as np
 
 from wncs_mj.control.bounds import ClipBounds, check_clip_bounds
 from wncs_mj.control.delayed import check_delayed
-from wncs_mj.errors import ConfigError, NotStabilisableError, PlantError
+from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.plants import Plant
+from wncs_mj.plants.linearise import Linearisation, actuator_indices, linearise, lqr_gain, unreachable_states
+
+__all__ = ["DEFAULT_ERROR_SAMPLES", "DEFAULT_MAX_BETA", "Linearisation", "OracleController", "actuator_indices",
+           "closed_loop_spectral_radius", "linearise", "lqr_gain", "unreachable_states"]
 
 DEFAULT_ERROR_SAMPLES: int = 4000
 """Prediction-error samples drawn to fit the oracle's error model at construction.
@@ -51,170 +54,6 @@ Not cached: the samples depend on the generator passed in, and the fit is fast.
 
 DEFAULT_MAX_BETA: int = 30
 """Largest AoI in the error-model samples (the paper's beta <= 30)."""
-
-
-@dataclass(frozen=True)
-class Linearisation:
-    """The plant's discrete-time linear model about (x0, u_hold) over one control period.
-
-    Attributes:
-        A: (D, D) state matrix in the plant's state order.
-        B: (D, D') input matrix with respect to u (before h), B = B_force h'(u_hold).
-        B_force: (D, D') input matrix with respect to the force command c = h(u).
-        x0: (D,) target state.
-        u_hold: (D',) holding control (before h).
-        substeps: physics steps per control period.
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    x0: np.ndarray
-    u_hold: np.ndarray
-    substeps: int
-    B_force: np.ndarray | None = None
-
-
-def actuator_indices(plant: Plant) -> np.ndarray:
-    """(D',) index of each plant control in MuJoCo's ctrl vector, by actuator name."""
-    m = plant.model
-    out = []
-    for name in plant.control_names:
-        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
-        if i < 0:
-            raise PlantError(f"control {name!r} of plant {plant.name!r} is no actuator in its MJCF")
-        out.append(i)
-    return np.asarray(out, dtype=np.int64)
-
-
-_FD_INTEGRATORS = (int(mujoco.mjtIntegrator.mjINT_EULER),
-                   int(mujoco.mjtIntegrator.mjINT_IMPLICIT),
-                   int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST))
-"""Integrators ``mjd_transitionFD`` supports (MuJoCo refuses RK4)."""
-
-
-def linearise(plant: Plant, eps: float = 1e-6, method: str = "auto") -> Linearisation:
-    """Finite-difference linearisation of one control period at (x0, u_hold).
-
-    Two equivalent routes, both centred differences of MuJoCo's own step:
-
-    - ``"mjd"``: ``mujoco.mjd_transitionFD`` for one physics step, composed over the
-      period's sub-steps and mapped into the plant's state order by joint name, times
-      the transmission's derivative h'(u_hold) (Euler and implicit integrators only:
-      MuJoCo refuses RK4).
-    - ``"rollout"``: perturb each state and control entry by +-eps and run the whole
-      control period with :meth:`Plant.rollout` (any integrator, sub-steps and h
-      included as the plant applies them).
-
-    ``"auto"`` uses ``"mjd"`` when the integrator allows it, else ``"rollout"``.
-
-    Args:
-        plant: a :class:`wncs_mj.plants.Plant`.
-        eps: finite-difference step (state and control units).
-        method: ``"auto"``, ``"mjd"`` or ``"rollout"``.
-
-    Returns:
-        The :class:`Linearisation` in the plant's state order, B with respect to u.
-    """
-    if method not in ("auto", "mjd", "rollout"):
-        raise ConfigError(f"method={method!r}: accepted are auto, mjd, rollout")
-    m = plant.model
-    if m.na != 0:
-        raise PlantError(f"plant {plant.name!r} has actuator activations (na={m.na}); the oracle needs na = 0")
-    if method == "auto":
-        method = "mjd" if int(m.opt.integrator) in _FD_INTEGRATORS else "rollout"
-    if method == "mjd" and int(m.opt.integrator) not in _FD_INTEGRATORS:
-        raise ConfigError(f"plant {plant.name!r}: mjd_transitionFD does not support its integrator "
-                          f"({mujoco.mjtIntegrator(int(m.opt.integrator)).name}); use method='rollout'")
-    x0 = np.asarray(plant.target_state, dtype=np.float64)
-    u_hold = np.asarray(plant.holding_control, dtype=np.float64)
-    substeps = int(plant.n_substeps)
-    if method == "rollout":
-        A, B = _linearise_rollout(plant, x0, u_hold, eps)
-        dh = np.asarray(plant.transmission.derivative(u_hold), dtype=np.float64)
-        if np.any(dh == 0):
-            raise PlantError(f"plant {plant.name!r}: h'(u_hold) = 0, the oracle cannot act at the target")
-        return Linearisation(A=A, B=B, x0=x0.copy(), u_hold=u_hold.copy(), substeps=substeps,
-                             B_force=B / dh[None, :])
-
-    d = mujoco.MjData(m)
-    tidx = plant.tangent_indices()
-    aidx = actuator_indices(plant)
-    mujoco.mj_resetData(m, d)
-    plant.write_state(d, x0)
-    ctrl = np.zeros(m.nu)
-    ctrl[aidx] = plant.force_command(u_hold)
-    d.ctrl[:] = ctrl
-    mujoco.mj_forward(m, d)
-    n_t = 2 * m.nv + m.na
-    A_s = np.zeros((n_t, n_t))
-    B_s = np.zeros((n_t, m.nu))
-    mujoco.mjd_transitionFD(m, d, eps, True, A_s, B_s, None, None)
-    A_T = np.eye(n_t)
-    S = np.zeros((n_t, n_t))  # sum_{k<n} A_s^k
-    for _ in range(substeps):
-        S = S + A_T
-        A_T = A_s @ A_T
-    B_T = S @ B_s
-    A = A_T[np.ix_(tidx, tidx)]
-    dh = np.asarray(plant.transmission.derivative(u_hold), dtype=np.float64)
-    B_force = B_T[np.ix_(tidx, aidx)]
-    return Linearisation(A=A, B=B_force * dh[None, :], x0=x0.copy(), u_hold=u_hold.copy(),
-                         substeps=substeps, B_force=B_force)
-
-
-def _linearise_rollout(plant: Plant, x0: np.ndarray, u_hold: np.ndarray,
-                       eps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centred differences of one control period, all perturbations in one rollout."""
-    D, Du = plant.state_dim, plant.control_dim
-    n = 2 * (D + Du)
-    xs = np.tile(x0, (n, 1))
-    us = np.tile(u_hold, (n, 1))
-    for i in range(D):
-        xs[2 * i, i] += eps
-        xs[2 * i + 1, i] -= eps
-    for j in range(Du):
-        us[2 * (D + j), j] += eps
-        us[2 * (D + j) + 1, j] -= eps
-    nxt = plant.step(xs, us)
-    diff = (nxt[0::2] - nxt[1::2]) / (2.0 * eps)  # (D + Du, D)
-    return diff[:D].T.copy(), diff[D:].T.copy()
-
-
-def unreachable_states(A: np.ndarray, B: np.ndarray, names: Sequence[str], tol: float = 1e-8) -> list[str]:
-    """The state entries (by name) of the modes with |eigenvalue| >= 1 that no input
-    reaches (the PBH test: w with w^H (A - lambda I) = 0 and w^H B = 0), in state order;
-    [] when (A (D, D), B (D, D')) is stabilisable."""
-    from scipy.linalg import null_space
-
-    D = A.shape[0]
-    hit = np.zeros(D, dtype=bool)
-    for lam in np.linalg.eigvals(A):
-        if abs(lam) < 1.0 - 1e-9:
-            continue
-        M = np.vstack([(A - lam * np.eye(D)).conj().T, B.conj().T])
-        W = null_space(M, rcond=tol)
-        for w in W.T:
-            mag = np.abs(w)
-            hit |= mag > 0.1 * mag.max(initial=0.0)
-    return [names[i] for i in np.flatnonzero(hit)]
-
-
-def lqr_gain(lin: Linearisation, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """(D', D) discrete LQR gain of ``lin`` with python-control's ``dlqr``.
-
-    Raises:
-        NotStabilisableError: the pair admits no stabilising gain.
-    """
-    import control
-
-    try:
-        K, _, eig = control.dlqr(lin.A, lin.B, Q, R)
-    except Exception as exc:  # python-control raises several types here
-        raise NotStabilisableError(f"dlqr failed on the oracle's linearisation: {exc}") from exc
-    K = np.asarray(K, dtype=np.float64)
-    if not np.all(np.abs(np.asarray(eig)) < 1.0):
-        raise NotStabilisableError(f"oracle LQR closed loop not stable: |eig| = {np.abs(eig)}")
-    return K
 
 
 class OracleController:

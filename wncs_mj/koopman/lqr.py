@@ -48,13 +48,11 @@ import numpy as np
 import torch
 
 from wncs_mj.errors import ConfigError, NotStabilisableError
+from wncs_mj.koopman.kinds import DECODE_MODES  # how w* becomes u (module docstring, "Decoding")
 from wncs_mj.koopman.models import KoopmanModel
 from wncs_mj.validation import check_choice, check_finite
 
 FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
-
-DECODE_MODES: tuple[str, ...] = ("network", "projection")
-"""How the latent LQR's w* becomes a control u (module docstring, "Decoding")."""
 
 GN_MAX_ITERATIONS: int = 20
 """At most this many projected Gauss-Newton iterations per decode."""

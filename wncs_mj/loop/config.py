@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from wncs_mj.control.base import CLIP_CHOICES, DECODE_CHOICES
+from wncs_mj.control.interface import REPLAN_MODES
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
@@ -26,10 +27,6 @@ from wncs_mj.wireless.delay import DelaySpec, parse_delay
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHOICES", "DIVERGENCE_COST_MODES",
            "EvaluationConfig", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
-
-REPLAN_MODES: tuple[str, ...] = ("every-step", "on-news")
-"""When a latent-LQR controller rolls a new plan (:mod:`wncs_mj.control.koopman_lqr`,
-"Replanning"): every step, or only for the simulations whose information changed."""
 
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see

@@ -160,3 +160,19 @@ class Trace:
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every array by field name."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
+                     n_methods: int, delayed_links: int = 0) -> int:
+    """Bytes of the arrays one evaluation allocates: a :class:`Trace` per
+    method (kept to the end) plus the drawn randomness (initial states, two links'
+    channel gains, plant noise, the delays of ``delayed_links`` links with non-zero
+    delay), all linear in N and T."""
+    def trace_bytes(t: int) -> int:
+        tr = Trace.empty(1, t, state_dim, control_dim)
+        return sum(np.asarray(getattr(tr, f)).nbytes for f in tr.__dataclass_fields__)
+
+    per_sim_step = trace_bytes(2) - trace_bytes(1)
+    per_sim_fixed = trace_bytes(1) - per_sim_step
+    randomness = 8 * (state_dim + steps * (2 + state_dim + int(delayed_links)))
+    return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + randomness)

@@ -28,16 +28,12 @@ the collection's 3x widened box stays inside it too.)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Sequence
 
 import mujoco
 import numpy as np
 
 from wncs_mj.errors import PlantError
-from wncs_mj.plants.spec import side_car_path
-
-if TYPE_CHECKING:
-    from wncs_mj.plants.plant import Plant
 
 __all__ = ["EQUILIBRIUM_SEARCH_RADIUS", "JOINT_DEFAULTS", "DefaultScales", "force_balance",
            "unactuated_residual", "find_equilibrium", "default_scales"]
@@ -107,15 +103,19 @@ def _joint_types(model: mujoco.MjModel) -> list[str]:
     return [names[int(t)] for t in model.jnt_type]
 
 
-def find_equilibrium(plant: "Plant") -> tuple[np.ndarray, bool]:
+def find_equilibrium(m: mujoco.MjModel, where: str, side_car_name: str) -> tuple[np.ndarray, bool]:
     """(qpos (nq,), found): qpos0 if holdable at rest (found False), else the solution of
     r(q) = 0 nearest qpos0 that least squares reaches within the search box (found True).
+
+    Args:
+        m: the plant's model.
+        where: the plant as error messages name it (``plant 'NAME' (FILE)``).
+        side_car_name: the file name of the plant's side-car spec (the messages' way out).
 
     Raises:
         PlantError: nothing holdable within the radius (or the model has free/ball joints
             and qpos0 is not holdable), naming the radius and the two ways out.
     """
-    m = plant.model
     d = mujoco.MjData(m)
     q0 = np.array(m.qpos0, dtype=np.float64)
     needed0 = force_balance(m, d, q0)[0]
@@ -124,10 +124,10 @@ def find_equilibrium(plant: "Plant") -> tuple[np.ndarray, bool]:
     if _holdable(r0, scale):
         return q0, False
     ways_out = (f"declare target_state in <custom>, or in a side-car "
-                f"{side_car_path(plant.xml_path).name} (or --plant-spec PATH)")
+                f"{side_car_name} (or --plant-spec PATH)")
     types = _joint_types(m)
     if any(t in ("free", "ball") for t in types) or m.nq != m.nv:
-        raise PlantError(f"{plant._where}: the rest pose qpos0 cannot be held (unactuated "
+        raise PlantError(f"{where}: the rest pose qpos0 cannot be held (unactuated "
                          f"force {np.round(r0, 6).tolist()}) and free/ball joints are not "
                          f"searched: {ways_out}")
     lo = q0 - EQUILIBRIUM_SEARCH_RADIUS
@@ -162,7 +162,7 @@ def find_equilibrium(plant: "Plant") -> tuple[np.ndarray, bool]:
     r, _ = unactuated_residual(m, d, q)
     if not _holdable(r, max(scale, float(np.abs(force_balance(m, d, q)[0]).max(initial=0.0)))):
         raise PlantError(
-            f"{plant._where}: the rest pose qpos0 cannot be held (unactuated force "
+            f"{where}: the rest pose qpos0 cannot be held (unactuated force "
             f"{np.round(r0, 6).tolist()}) and no holdable rest pose lies within "
             f"{EQUILIBRIUM_SEARCH_RADIUS} (rad or m per joint) of it inside the joint ranges "
             f"(the closest tried leaves {np.round(r, 6).tolist()}): {ways_out}")
@@ -177,40 +177,48 @@ class DefaultScales:
     divergence_bound: np.ndarray
 
 
-def default_scales(plant: "Plant") -> DefaultScales:
-    """The per-joint-type defaults (module docstring) for ``plant``'s target.
+def default_scales(m: mujoco.MjModel, target_state: np.ndarray, state_names: Sequence[str],
+                   state_src: np.ndarray, undeclared: Sequence[str], where: str,
+                   side_car_name: str) -> DefaultScales:
+    """The per-joint-type defaults (module docstring) for a plant's target.
+
+    Args:
+        m: the plant's model.
+        target_state: x0 (D,).
+        state_names: the D state names.
+        state_src: (D,) int, each state entry's index into concat(qpos, qvel).
+        undeclared: the keys of the boxes and bound the plant leaves to these defaults.
+        where: the plant as error messages name it; side_car_name: its side-car's file name.
 
     Raises:
         PlantError: a free or ball joint while a box, bound or tolerance is undeclared; a
             target on or beyond the end of a limited joint's range.
     """
-    m = plant.model
     types = _joint_types(m)
-    needs = [k for k in ("initial_state_low", "initial_state_high", "divergence_bound")
-             if plant.provenance.get(k) == "default"]
+    needs = list(undeclared)
     odd = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
            for j, t in enumerate(types) if t in ("free", "ball")]
-    D = plant.state_dim
+    D = len(state_names)
     hw = np.zeros(D)
     bound = np.zeros(D)
     if odd:
         if needs:
-            raise PlantError(f"{plant._where}: free/ball joints {odd} have no default scale "
+            raise PlantError(f"{where}: free/ball joints {odd} have no default scale "
                              f"for {', '.join(needs)}: declare them in <custom> or in a "
-                             f"side-car {side_car_path(plant.xml_path).name}")
+                             f"side-car {side_car_name}")
         return DefaultScales(hw, np.ones(D))
     for j, t in enumerate(types):
         qadr, vadr = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
-        i_pos = int(np.flatnonzero(plant._src == qadr)[0])
-        i_vel = int(np.flatnonzero(plant._src == m.nq + vadr)[0])
+        i_pos = int(np.flatnonzero(state_src == qadr)[0])
+        i_vel = int(np.flatnonzero(state_src == m.nq + vadr)[0])
         hw[i_pos], bound[i_pos] = JOINT_DEFAULTS[(t, "pos")]
         hw[i_vel], bound[i_vel] = JOINT_DEFAULTS[(t, "vel")]
         if m.jnt_limited[j]:
-            target = float(plant.target_state[i_pos])
+            target = float(target_state[i_pos])
             room = min(target - float(m.jnt_range[j, 0]), float(m.jnt_range[j, 1]) - target)
             if room <= 0:
-                name = plant.state_names[i_pos]
-                raise PlantError(f"{plant._where}: target {name} = {target} is not inside the "
+                name = state_names[i_pos]
+                raise PlantError(f"{where}: target {name} = {target} is not inside the "
                                  f"joint range {m.jnt_range[j].tolist()}: declare a target "
                                  f"inside it")
             bound[i_pos] = min(bound[i_pos], room)

@@ -57,7 +57,8 @@ import numpy as np
 
 from wncs_mj.errors import ConfigError, NotStabilisableError, PlantError
 from wncs_mj.plants.equilibrium import default_scales, find_equilibrium, force_balance
-from wncs_mj.plants.spec import SPEC_KEYS, custom_numeric, custom_text, identity_sha256, load_side_car
+from wncs_mj.plants.spec import (SPEC_KEYS, custom_numeric, custom_text, identity_sha256, load_side_car,
+                                side_car_path)
 from wncs_mj.plants.transmissions import TRANSMISSIONS, Transmission
 
 __all__ = ["Plant", "force_command", "DEFAULT_CONTROL_PERIOD_S", "SETTLE_TOLERANCE_OF_HALF_WIDTH",
@@ -133,6 +134,29 @@ def _same_numeric(a: np.ndarray, b: np.ndarray) -> bool:
     return small.size ** 2 == big.size and bool(np.all(np.diag(small) == big.reshape(small.size, small.size)))
 
 
+def _load_model(path: Path) -> mujoco.MjModel:
+    """The MjModel of the MJCF at ``path``, with auto-reset off (a diverging simulation runs to
+    inf/nan, so :meth:`Plant.is_diverged` sees it instead of a silent reset to qpos0).
+
+    Raises:
+        PlantError: no such file, MuJoCo cannot load it, or it has no actuators.
+    """
+    if not path.is_file():
+        raise PlantError(f"plant file {str(path)!r} does not exist: give a registered "
+                         f"name or the path of an MJCF file")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as exc:  # mujoco raises ValueError with a multi-line message
+        first = " ".join(str(exc).split())
+        raise PlantError(f"cannot load MJCF {str(path)!r}: {first}: give a valid MJCF "
+                         f"file") from None
+    if model.nu == 0:
+        raise PlantError(f"MJCF {str(path)!r} has no actuators: give a model with at "
+                         f"least one <actuator>")
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    return model
+
+
 class Plant:
     """A MuJoCo plant with its transmission, target, weights, ranges and batched rollouts.
 
@@ -152,27 +176,40 @@ class Plant:
                  nthread: int | None = None,
                  spec: str | os.PathLike[str] | None = None) -> None:
         path = Path(xml_path)
-        if not path.is_file():
-            raise PlantError(f"plant file {str(path)!r} does not exist: give a registered "
-                             f"name or the path of an MJCF file")
-        try:
-            model = mujoco.MjModel.from_xml_path(str(path))
-        except Exception as exc:  # mujoco raises ValueError with a multi-line message
-            first = " ".join(str(exc).split())
-            raise PlantError(f"cannot load MJCF {str(path)!r}: {first}: give a valid MJCF "
-                             f"file") from None
-        if model.nu == 0:
-            raise PlantError(f"MJCF {str(path)!r} has no actuators: give a model with at "
-                             f"least one <actuator>")
-        # Let a diverging simulation run to inf/nan instead of silently resetting to qpos0,
-        # so that divergence is seen by is_diverged.
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-
+        model = _load_model(path)
         self.xml_path: Path = path.resolve()
         self.mjcf_sha256: str = hashlib.sha256(path.read_bytes()).hexdigest()
         self.model: mujoco.MjModel = model
         self.name: str = name if name is not None else path.stem
         self._where = f"plant {self.name!r} ({path.name})"
+        self._read_side_car(path, spec)
+        self.provenance: dict[str, str] = {}
+        self.equilibrium_distance: float = 0.0
+
+        self._build_state_maps()
+        self.control_names: tuple[str, ...] = tuple(
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator{i}"
+            for i in range(model.nu))
+        self.state_dim: int = len(self.state_names)
+        self.control_dim: int = int(model.nu)
+
+        # Spec resolution: each key declared (<custom>, side-car) or its default, in this
+        # order (a later default reads an earlier key: weights read the bounds and limits).
+        self._resolve_transmission()
+        self._resolve_control_period()
+        self._resolve_control_limits()
+        self._resolve_target()
+        self._resolve_state_boxes()
+        self._resolve_weights()
+        # Runtime: the batched rollout machinery, then the control that holds the target.
+        self._init_rollout(nthread)
+        self.holding_control: np.ndarray = self._solve_holding_control()
+
+    # ------------------------------------------------------------------ construction steps
+    def _read_side_car(self, path: Path, spec: str | os.PathLike[str] | None) -> None:
+        """Load the side-car spec of ``path`` (or ``spec``), refuse a key ``<custom>`` declares
+        with another value, and set the spec attributes and the identity ``file_sha256``."""
+        model = self.model
         side_car = load_side_car(path, spec)
         both: list[str] = []
         if side_car is not None:
@@ -196,19 +233,11 @@ class Plant:
         # keys <custom> declares with the same value change nothing, so not the identity either
         self.applied_spec: dict[str, Any] = {k: v for k, v in (self.spec or {}).items() if k not in both}
         self.file_sha256: str = identity_sha256(self.mjcf_sha256, self.applied_spec)
-        self.provenance: dict[str, str] = {}
-        self.equilibrium_distance: float = 0.0
 
-        self._build_state_maps()
-        self.control_names: tuple[str, ...] = tuple(
-            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator{i}"
-            for i in range(model.nu))
-        self.state_dim: int = len(self.state_names)
-        self.control_dim: int = int(model.nu)
-        D, Du = self.state_dim, self.control_dim
-
-        # Transmission.
-        tname, source = custom_text(model, "transmission"), "declared"
+    def _resolve_transmission(self) -> None:
+        """``transmission``: declared, side-car, else identity."""
+        tname, source = custom_text(self.model, "transmission"), "declared"
+        side_car = self._side_car
         if tname is None and side_car is not None and "transmission" in side_car.values:
             tname, source = side_car.values["transmission"], "side-car"
         if tname is None:
@@ -220,7 +249,9 @@ class Plant:
         self.transmission: Transmission = TRANSMISSIONS[tname]
         self.provenance["transmission"] = source
 
-        # Control period and sub-steps.
+    def _resolve_control_period(self) -> None:
+        """``control_period_s`` (a whole multiple of the timestep) and ``n_substeps``."""
+        model = self.model
         period = self._declared("control_period_s", 1)
         self.control_period_s: float = float(period[0]) if period is not None \
             else DEFAULT_CONTROL_PERIOD_S
@@ -231,7 +262,9 @@ class Plant:
                              f"k * timestep, k >= 1")
         self.n_substeps: int = int(round(ratio))
 
-        # Control limits (needed by the default control weights).
+    def _resolve_control_limits(self) -> None:
+        """``control_low/high`` (within ctrlrange) and the monotone limits inside them."""
+        model, Du = self.model, self.control_dim
         lo, hi = self._declared("control_low", Du), self._declared("control_high", Du)
         limited = np.asarray(model.actuator_ctrllimited, dtype=bool)
         rng_lo = np.where(limited, model.actuator_ctrlrange[:, 0], -1.0)
@@ -255,19 +288,26 @@ class Plant:
         self.monotone_control_high: np.ndarray = np.minimum(self.control_high,
                                                             self.transmission.monotone_high)
 
-        # Target: declared, else qpos0 at rest if holdable, else the nearest holdable pose.
-        tgt = self._declared("target_state", D)
+    def _resolve_target(self) -> None:
+        """``target_state``: declared, else qpos0 at rest if holdable, else the nearest holdable pose."""
+        model = self.model
+        tgt = self._declared("target_state", self.state_dim)
         if tgt is None:
-            qpos, found = find_equilibrium(self)
+            qpos, found = find_equilibrium(model, self._where, side_car_path(self.xml_path).name)
             tgt = self.state_from_qpos_qvel(qpos, np.zeros(model.nv))
             self.provenance["target_state"] = "found" if found else "default"
             self.equilibrium_distance = float(np.linalg.norm(qpos - model.qpos0))
         self.target_state: np.ndarray = tgt
 
-        # Initial-state box, divergence bound, settle tolerance: declared, or per joint type.
+    def _resolve_state_boxes(self) -> None:
+        """Initial-state box, divergence bound, settle tolerance: declared, or per joint type."""
+        D = self.state_dim
         lo, hi = self._declared("initial_state_low", D), self._declared("initial_state_high", D)
         bound = self._declared("divergence_bound", D)
-        scales = default_scales(self)
+        undeclared = tuple(k for k in ("initial_state_low", "initial_state_high", "divergence_bound")
+                           if self.provenance.get(k) == "default")
+        scales = default_scales(self.model, self.target_state, self.state_names, self._src, undeclared,
+                                self._where, side_car_path(self.xml_path).name)
         self.initial_state_low: np.ndarray = lo if lo is not None \
             else self.target_state - scales.initial_half_width
         self.initial_state_high: np.ndarray = hi if hi is not None \
@@ -290,14 +330,17 @@ class Plant:
                              f"is negative: declare tolerances >= 0")
         self._settle_at: dict[float, np.ndarray] = {}
 
-        # Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1.
+    def _resolve_weights(self) -> None:
+        """Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1."""
         self.state_weights: np.ndarray = self._weights(
-            "state_weights", D, np.diag(1.0 / self.divergence_bound ** 2))
+            "state_weights", self.state_dim, np.diag(1.0 / self.divergence_bound ** 2))
         half_range = 0.5 * (self.control_high - self.control_low)
         self.control_weights: np.ndarray = self._weights(
-            "control_weights", Du, np.diag(1.0 / half_range ** 2))
+            "control_weights", self.control_dim, np.diag(1.0 / half_range ** 2))
 
-        # Batched rollout machinery (one MjData per thread, persistent thread pool).
+    def _init_rollout(self, nthread: int | None) -> None:
+        """Batched rollout machinery (one MjData per thread, persistent thread pool)."""
+        model = self.model
         self.nthread: int = int(nthread) if nthread is not None else _usable_cores()
         if self.nthread < 1:
             raise ConfigError(f"nthread {nthread} is not accepted: accepted an integer >= 1")
@@ -315,8 +358,6 @@ class Plant:
         self._step_buffers: dict[int, _StepBuffers] = {}
         self._inline: mujoco.rollout.Rollout | None = None  # nthread=0: the calling thread
         self._inline_datas: list[mujoco.MjData] = []
-
-        self.holding_control: np.ndarray = self._solve_holding_control()
 
     # ------------------------------------------------------------------ parsing helpers
     def _raw(self, name: str) -> np.ndarray | None:
@@ -547,7 +588,7 @@ class Plant:
     def settle_noise_floor(self, noise_std: float) -> np.ndarray:
         """(D,) stationary std of each state entry of the oracle's linearised closed loop
         x' = (A - B K) x + n, n ~ N(0, noise_std^2 I), K the LQR gain on the plant's Q, R
-        (:func:`wncs_mj.control.oracle.linearise`, ``lqr_gain``); state units. It is the
+        (:func:`wncs_mj.plants.linearise.linearise`, ``lqr_gain``); state units. It is the
         spread the plant's own noise keeps up even under the best linear controller with
         every state delivered. Zeros for ``noise_std`` 0, or where the linearisation admits
         no stabilising gain (then nothing holds the plant and there is no floor to clear).
@@ -557,7 +598,7 @@ class Plant:
             return np.zeros(d)
         import scipy.linalg
 
-        from wncs_mj.control.oracle import linearise, lqr_gain  # control imports plants
+        from wncs_mj.plants.linearise import linearise, lqr_gain  # lazy: python-control, scipy
         try:
             lin = linearise(self)
             k = lqr_gain(lin, self.state_weights, self.control_weights)

@@ -1,0 +1,16 @@
+"""The deep-Koopman model kinds and latent-LQR decode modes, torch-free: the one list of each.
+
+:data:`wncs_mj.control.registry.LEARNED_METHODS` (the learned controller methods) is
+:data:`MODEL_KINDS` and :data:`wncs_mj.control.base.DECODE_CHOICES` is :data:`DECODE_MODES`,
+so the registry, the config and ``wncs --help`` read them without importing torch
+(:mod:`wncs_mj.koopman.models` builds the classes, :mod:`wncs_mj.koopman.lqr` the decoders).
+"""
+
+from __future__ import annotations
+
+MODEL_KINDS: tuple[str, ...] = ("proposed", "dkac", "dkuc")
+"""Every deep-Koopman model kind, in table order (the learned methods' order)."""
+
+DECODE_MODES: tuple[str, ...] = ("network", "projection")
+"""How the latent LQR's w* becomes a control u (:class:`wncs_mj.koopman.lqr.LQRConfig` ``decode``;
+:mod:`wncs_mj.koopman.lqr`, "Decoding")."""
