@@ -4,18 +4,11 @@ Not a learned model: it knows the true physics to first order, so it bounds what
 learned controllers can hope for, and it lets the closed loop be built and tested
 without any checkpoint.
 
-Linearisation (:func:`wncs_mj.plants.linearise.linearise`, with the plants: the plant's own
-noise floor reads it too): ``mujoco.mjd_transitionFD`` (centred differences) at
-the target x0 with the holding control's force command c_hold = h(u_hold) gives one
-physics step  dx' = A_s dx + B_s dc  in MuJoCo's tangent order (qpos dofs, qvel).
-A control period holds the command over n = control_period_s / timestep sub-steps,
-and x0 is at rest under c_hold, so the period's map is  A = A_s^n,
-B = (sum_k A_s^k) B_s.  It is then permuted into the plant's state order by joint name
-and multiplied by the transmission's derivative at the holding control:
-B_u = B diag(h'(u_hold)). MuJoCo's ``mjd_transitionFD`` refuses the RK4 integrator
-(which the shipped plants use), so for those the same centred differences are taken of
-the whole control period through :meth:`Plant.rollout` (sub-steps and h included); the
-tests check that both routes agree on an Euler copy of the plant.
+Linearisation: :func:`wncs_mj.plants.linearise.linearise` (its module docstring: centred
+differences of MuJoCo's step at x0 under the holding control, over one control period, B
+with respect to u through h'(u_hold)); it lives with the plants because the plant's own
+noise floor reads it too. The tests check that its two routes agree on an Euler copy of
+the plant.
 
 Control: K from python-control ``dlqr(A, B_u, Q, R)`` with the plant's Q and R;
 u = clip(u_hold - K (x - x0)) to the constructor's ``clip_bounds``
@@ -39,9 +32,6 @@ from wncs_mj.control.delayed import check_delayed
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.plants import Plant
 from wncs_mj.plants.linearise import Linearisation, actuator_indices, linearise, lqr_gain, unreachable_states
-
-__all__ = ["DEFAULT_ERROR_SAMPLES", "DEFAULT_MAX_BETA", "Linearisation", "OracleController", "actuator_indices",
-           "closed_loop_spectral_radius", "linearise", "lqr_gain", "unreachable_states"]
 
 DEFAULT_ERROR_SAMPLES: int = 4000
 """Prediction-error samples drawn to fit the oracle's error model at construction.
@@ -197,4 +187,4 @@ def closed_loop_spectral_radius(ctrl: OracleController) -> float:
 
 
 __all__ = ["Linearisation", "OracleController", "linearise", "lqr_gain", "actuator_indices",
-           "closed_loop_spectral_radius", "DEFAULT_ERROR_SAMPLES", "DEFAULT_MAX_BETA"]
+           "closed_loop_spectral_radius", "unreachable_states", "DEFAULT_ERROR_SAMPLES", "DEFAULT_MAX_BETA"]

@@ -49,6 +49,7 @@ class LinearisablePlant(Protocol):
 
     def step(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray: ...
 
+
 __all__ = ["Linearisation", "actuator_indices", "linearise", "lqr_gain", "unreachable_states"]
 
 
