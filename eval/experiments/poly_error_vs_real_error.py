@@ -3,7 +3,7 @@ and the real against the approximated prediction error for AoI beta = 5, 10, 15,
 
 Paper Sec. V-B-1: degrees 1, 2, 3 are compared by E - E_hat over AoI 1..30 on the
 double pendulum; degree 2 is "the most accurate" and is used. Here: fresh samples from
-``wncs_apps.training.fit_error.sample_prediction_errors`` with the shipped checkpoint's
+``wncs_mj.koopman.error_model.sample_prediction_errors`` with the shipped checkpoint's
 controller (open-loop prediction under the planned actions against MuJoCo), the
 held-out RMSE of each degree (``fit_error_model`` on the fresh samples), and the
 shipped error model's E_hat beside the measured E at the chosen AoI values.
