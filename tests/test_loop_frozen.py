@@ -3,7 +3,10 @@
 The captured digests below were computed with the loop as it was before frozen
 simulations stopped being re-observed every step (commit c475a8d, this machine's numpy,
 torch and MuJoCo): sha256 over every trace field, in ``Trace`` field order, of the
-shipped checkpoints' runs in which most simulations diverge early.
+shipped checkpoints' runs in which most simulations diverge early. The learned methods'
+two were re-captured when the cubic pendulum's error models were refitted under the loop's
+``--clip range`` (they had been fitted on the monotone branch), on a loop whose oracle
+digest, which no error-model file touches, stayed the same.
 """
 
 from __future__ import annotations
@@ -22,11 +25,11 @@ from wncs_mj.loop.trace import Trace  # noqa: E402
 
 CAPTURED: dict[str, tuple[dict, str, str]] = {
     # name: (config, method, digest) -- every proposed simulation diverges by step ~30
-    "default_all_proposed": (dict(sims=12, steps=120), "proposed", "94baeadb7bf0fc2b629efc3c"),
+    "default_all_proposed": (dict(sims=12, steps=120), "proposed", "fc34360ca17e53b5b67da802"),
     "default_all_oracle": (dict(sims=12, steps=120), "oracle", "d8a41410f255d5e61fc522a3"),
     # SC and CA delays, 7 of 8 diverge
     "delays_div_dkuc": (dict(sims=8, steps=100, sc_delay_steps="2", ca_delay_steps="1"), "dkuc",
-                        "084d7459ea6a8b275b25b870"),
+                        "e4af7212180ba90979c2e649"),
 }
 
 
