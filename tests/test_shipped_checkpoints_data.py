@@ -53,7 +53,7 @@ def test_collection_gives_every_checkpoints_data(plant_dir: Path) -> None:
         assert meta["plant_sha256"] == plant.file_sha256, kind
 
 
-NOT_YET_RETRAINED = {"double_pendulum_tanh/proposed", "cartpole/dkuc"}
+NOT_YET_RETRAINED = {"double_pendulum_tanh/proposed"}
 """Trained under the old fixed 60-epoch rule and stopped at their best epoch, 60 of 60
 (issue 17 item 5); strict: once training/ship.sh has retrained them the mark must go."""
 
