@@ -53,20 +53,7 @@ def test_collection_gives_every_checkpoints_data(plant_dir: Path) -> None:
         assert meta["plant_sha256"] == plant.file_sha256, kind
 
 
-NOT_YET_RETRAINED = {"double_pendulum_tanh/proposed"}
-"""Trained under the old fixed 60-epoch rule and stopped at their best epoch, 60 of 60
-(issue 17 item 5); strict: once training/ship.sh has retrained them the mark must go."""
-
-
-def _convergence_case(directory: Path) -> object:
-    name = directory.relative_to(ROOT / "checkpoints").as_posix()
-    if name in NOT_YET_RETRAINED and "stopped_early" not in json.loads((directory / "meta.json").read_text()):
-        return pytest.param(directory, id=name, marks=pytest.mark.xfail(
-            strict=True, reason="old fixed-epoch checkpoint, best epoch = last; retrain with training/ship.sh"))
-    return pytest.param(directory, id=name)
-
-
-@pytest.mark.parametrize("directory", [_convergence_case(d) for d in SHIPPED])
+@pytest.mark.parametrize("directory", SHIPPED, ids=lambda d: d.relative_to(ROOT / "checkpoints").as_posix())
 def test_checkpoint_was_trained_to_convergence_and_loads(directory: Path) -> None:
     meta = json.loads((directory / "meta.json").read_text())
     assert meta["finished"] is True
