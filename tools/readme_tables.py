@@ -5,12 +5,15 @@
 ``perfect``: perfect communication (true state every step, every command delivered), per
 plant and learned method and the oracle: bounded share (never left the divergence
 bound: the paper's "stable"), settled share (the settle test), mean stage cost on the
-true state under the equilibrium feed-forward and under the paper's plain one.
+true state, each under the equilibrium feed-forward and under the paper's plain one.
 ``default``: the paper's default setting on the cubic pendulum (``wncs evaluate
 --plant double_pendulum_cubic``, 100 sims), every metric per method.
 
 Everything runs through the same ``prepare_evaluation`` / ``run_evaluation`` as ``wncs
-evaluate``; the plain feed-forward controllers are built from the same checkpoints.
+evaluate``, the feed-forward set by EvaluationConfig ``feedforward`` (``--feedforward``).
+(Before, the plain controllers were built by hand without clip bounds, so they clipped to
+the monotone branch |u| <= 1 while the equilibrium ones clipped to the range: the plain
+column measured the clip, not the feed-forward.)
 """
 
 from __future__ import annotations
@@ -21,10 +24,9 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from wncs_mj.control.koopman_lqr import KoopmanLQRController  # noqa: E402
-from wncs_mj.control.registry import LEARNED_METHODS, checkpoint_dir  # noqa: E402
+from wncs_mj.control.base import FEEDFORWARDS  # noqa: E402
+from wncs_mj.control.registry import LEARNED_METHODS  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation  # noqa: E402
-from wncs_mj.loop.closed_loop import resolve_checkpoints  # noqa: E402
 from wncs_mj.plants import load_plant  # noqa: E402
 
 PLANTS = ("double_pendulum_tanh", "double_pendulum_cubic", "cartpole")
@@ -39,25 +41,23 @@ def _fmt(v: float) -> str:
 
 def perfect_table(sims: int, steps: int, seed: int) -> str:
     """The perfect-communication table (module doc)."""
-    lines = ["| plant | method | bounded | settled | mean true cost (equilibrium ff) | mean true cost (plain ff) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| plant | method | " + " | ".join(f"{col} ({ff} ff)" for ff in FEEDFORWARDS
+                                               for col in ("bounded", "settled", "mean true cost")) + " |",
+             "|---|---|" + "---|" * 3 * len(FEEDFORWARDS)]
     for name in PLANTS:
         plant = load_plant(name)
-        cfg = EvaluationConfig(plant=name, methods=(*LEARNED_METHODS, "oracle"), sims=sims, steps=steps,
-                               seed=seed, perfect_comms=True)
-        res = run_evaluation(prepare_evaluation(cfg, plant=plant), progress=False)
-        root = resolve_checkpoints(cfg, name)
-        plain = {m: KoopmanLQRController.from_checkpoint(checkpoint_dir(root, m), plant, nc=cfg.nc,
-                                                         feedforward="plain")
-                 for m in LEARNED_METHODS}
-        cfg_plain = EvaluationConfig(plant=name, methods=LEARNED_METHODS, sims=sims, steps=steps, seed=seed,
-                                     perfect_comms=True)
-        res_plain = run_evaluation(prepare_evaluation(cfg_plain, controllers=plain, plant=plant), progress=False)
+        res = {ff: run_evaluation(prepare_evaluation(EvaluationConfig(
+                   plant=name, methods=(*LEARNED_METHODS, "oracle") if ff == FEEDFORWARDS[0] else LEARNED_METHODS,
+                   sims=sims, steps=steps, seed=seed, perfect_comms=True, feedforward=ff), plant=plant),
+                   progress=False)
+               for ff in FEEDFORWARDS}
         for m in (*LEARNED_METHODS, "oracle"):
-            met = res.metrics[m]
-            plain_cost = _fmt(res_plain.metrics[m]["true_cost"]) if m in res_plain.metrics else ""
-            lines.append(f"| {name} | {m} | {met['bounded_fraction']:.0%} | {met['stabilised_fraction']:.0%} | "
-                         f"{_fmt(met['true_cost'])} | {plain_cost} |")
+            cells = []
+            for ff in FEEDFORWARDS:  # the oracle has no feed-forward: its cells once
+                met = res[ff].metrics.get(m)
+                cells += ([f"{met['bounded_fraction']:.0%}", f"{met['stabilised_fraction']:.0%}",
+                           _fmt(met["true_cost"])] if met else ["", "", ""])
+            lines.append(f"| {name} | {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -672,16 +672,14 @@ def model_scale_deltas(settings: Mapping[str, Any], method: str, multiples: Sequ
     Returns:
         (deltas (state units, one per multiple), base value E_hat(m, V/2), m).
     """
-    from wncs_mj.control import build_controller
-    from wncs_mj.loop import controller_rng
+    from wncs_mj.loop import config_controller
     from wncs_mj.plants import load_plant
 
     cfg = EvaluationConfig(**settings)
     ref = evaluate(settings, cache, progress)[method]
     m = float(ref["metrics"]["x_norm_median"])
     plant = load_plant(cfg.plant)
-    ctrl = build_controller(method, plant, resolve_checkpoints(cfg, plant.name), cfg.nc,
-                            controller_rng(cfg.seed, method), clip=cfg.clip)
+    ctrl = config_controller(cfg, method, plant)
     e = float(np.asarray(ctrl.error_model.predict(np.array([m]), np.array([max(cfg.V / 2.0, 1.0)])))[0])
     if not math.isfinite(e) or e <= 0:
         raise ConfigError(f"model-scale delta: E_hat({m:.3g}, {cfg.V / 2:g}) = {e!r} for {method}; "

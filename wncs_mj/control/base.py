@@ -70,6 +70,11 @@ DECODE_CHOICES: tuple[str, ...] = ("network", "projection")
 """``decode`` values :func:`build_controller` accepts (EvaluationConfig ``decode``), torch-free
 here; :data:`wncs_mj.koopman.lqr.DECODE_MODES` is the same tuple (a test keeps them equal)."""
 
+FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
+"""``feedforward`` values of the latent LQR (:mod:`wncs_mj.koopman.lqr`, "Feed-forward";
+EvaluationConfig ``feedforward``): ``equilibrium`` w = w_eq - K (z - z0), ``plain`` the
+paper's w = -K (z - z0). The one list (torch-free here; ``wncs_mj.koopman.lqr`` imports it)."""
+
 
 def clip_limits(plant: Plant, clip: str) -> ClipBounds:
     """The (low, high) bounds, each (D',), a controller clips its u to under ``clip``.
@@ -86,7 +91,7 @@ def clip_limits(plant: Plant, clip: str) -> ClipBounds:
 
 def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
                      nc: int, rng: np.random.Generator, clip: str = "range",
-                     decode: str = "network") -> Controller:
+                     decode: str = "network", feedforward: str = "equilibrium") -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
     Args:
@@ -103,6 +108,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
         decode: how a learned method turns its latent control into u: ``network``
             (default, g_rho) or ``projection`` (:mod:`wncs_mj.koopman.lqr`); the oracle
             has no latent control and ignores it.
+        feedforward: a learned method's latent-LQR feed-forward, one of
+            :data:`FEEDFORWARDS` (default ``equilibrium``); the oracle ignores it.
 
     Every controller clips its actions to the bounds chosen here (:func:`clip_limits`).
 
@@ -118,6 +125,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
     if decode not in DECODE_CHOICES:
         raise ConfigError(f"decode={decode!r}: accepted are {', '.join(DECODE_CHOICES)}")
+    if feedforward not in FEEDFORWARDS:
+        raise ConfigError(f"feedforward={feedforward!r}: accepted are {', '.join(FEEDFORWARDS)}")
     # The one place an evaluation's clip bounds are chosen (every controller clips to them).
     clip_bounds = clip_limits(plant, clip)
     if not is_learned(method):
@@ -135,7 +144,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds, decode=decode)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds, decode=decode,
+                                                feedforward=feedforward)
 
 
 def check_checkpoint_kind(ckpt: Path, method: str) -> dict[str, Any]:

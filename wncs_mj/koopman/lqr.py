@@ -47,11 +47,10 @@ import control
 import numpy as np
 import torch
 
+from wncs_mj.control.base import FEEDFORWARDS
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.models import KoopmanModel
 from wncs_mj.validation import check_choice, check_finite
-
-FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
 
 DECODE_MODES: tuple[str, ...] = ("network", "projection")
 """How the latent LQR's w* becomes a control u (module docstring, "Decoding")."""

@@ -10,6 +10,7 @@ from wncs_mj.loop.closed_loop import (
     LinkSetup,
     Randomness,
     checkpoint_label,
+    config_controller,
     controller_rng,
     prepare_evaluation,
     settings_dict,
@@ -26,6 +27,6 @@ from wncs_mj.loop.trace import TRACE_FIELDS, Trace
 
 __all__ = [
     "ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DIVERGENCE_COST_MODES", "EvaluationConfig", "EvaluationResult", "EvaluationSetup", "LEARNED_METHODS", "LinkSetup",
-    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "Randomness", "checkpoint_label", "prepare_evaluation", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
+    "METHODS", "METRIC_KEYS", "TRACE_FIELDS", "Trace", "Randomness", "checkpoint_label", "config_controller", "prepare_evaluation", "compute_metrics", "controller_rng", "settings_dict", "draw_randomness",
     "link_setup", "merge_results", "resolve_checkpoints", "run_evaluation",
 ]

@@ -51,6 +51,7 @@ import numpy as np
 from wncs_mj.progress import progress as tqdm
 
 from wncs_mj.control import Controller, build_controller
+from wncs_mj.control.base import clip_limits
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
 from wncs_mj.control.registry import METHODS, plant_checkpoints
 from wncs_mj.errors import ConfigError
@@ -185,6 +186,8 @@ class EvaluationResult:
         true_cost: method -> (N, T) stage cost on the true state (NaN where not run).
         stabilised: method -> (N,) bool ``plant.is_stabilised`` of each simulation.
         target_state: (D,) the plant's target x0 (for ``x_norm_median``).
+        clip_bounds: (low (D',), high (D',)) the controllers' clip bounds under
+            ``config.clip`` (:func:`wncs_mj.control.base.clip_limits`; for ``clip_share``).
     """
 
     config: EvaluationConfig
@@ -201,6 +204,7 @@ class EvaluationResult:
     true_cost: dict[str, np.ndarray] = field(default_factory=dict)
     stabilised: dict[str, np.ndarray] = field(default_factory=dict)
     target_state: np.ndarray | None = None
+    clip_bounds: tuple[np.ndarray, np.ndarray] | None = None
 
     def config_dict(self) -> dict[str, Any]:
         """Every setting used: the config plus dt, plant identity and link constants."""
@@ -322,6 +326,19 @@ def controller_rng(seed: int, method: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
 
 
+def config_controller(config: EvaluationConfig, method: str, plant: Plant) -> Controller:
+    """The controller ``config`` specifies for ``method`` on ``plant``: the one place an
+    EvaluationConfig's controller settings (checkpoints, N_c, clip, decode, feedforward,
+    the seeded rng of :func:`controller_rng`) reach :func:`build_controller`.
+
+    Raises:
+        CheckpointError: a learned method's checkpoint is missing or belongs to another plant.
+    """
+    return build_controller(method, plant, resolve_checkpoints(config, plant.name), config.nc,
+                            controller_rng(config.seed, method), clip=config.clip,
+                            decode=config.decode, feedforward=config.feedforward)
+
+
 def checkpoint_label(method: str, controller: Controller) -> str:
     """The checkpoint identity recorded for a method: its controller's
     ``checkpoint_sha256``, or ``"<method> (no checkpoint)"`` where it has none."""
@@ -354,13 +371,10 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     if plant is None:
         plant = load_plant(config.plant)
     links, channel = link_setup(config)
-    ckpt_root = resolve_checkpoints(config, plant.name)
     given = dict(controllers or {})
     built: dict[str, Controller] = {}
     for m in config.methods:  # build all first: a missing checkpoint fails before any run
-        built[m] = given[m] if m in given else build_controller(
-            m, plant, ckpt_root, config.nc, controller_rng(config.seed, m), clip=config.clip,
-            decode=config.decode)
+        built[m] = given[m] if m in given else config_controller(config, m, plant)
         if built[m].error_model is None:
             raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
     return EvaluationSetup(
@@ -398,7 +412,8 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
                               plant_sha256=plant.file_sha256, links=setup.links,
                               settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
                               sim_start=setup.sim_start,
-                              target_state=np.asarray(plant.target_state, dtype=np.float64))
+                              target_state=np.asarray(plant.target_state, dtype=np.float64),
+                              clip_bounds=clip_limits(plant, config.clip))
     for m in setup.controllers:
         t0 = time.perf_counter()
         with single_thread_torch():
@@ -411,7 +426,7 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std), bool)
         result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
                                             divergence_cost=config.divergence_cost,
-                                            target=result.target_state)
+                                            target=result.target_state, clip_bounds=result.clip_bounds)
     return result
 
 
@@ -447,7 +462,7 @@ def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
     out = EvaluationResult(config=config, dt_s=first.dt_s, plant_name=first.plant_name,
                            plant_sha256=first.plant_sha256, links=first.links,
                            settings=first.settings, checkpoint_hashes=dict(first.checkpoint_hashes),
-                           target_state=first.target_state)
+                           target_state=first.target_state, clip_bounds=first.clip_bounds)
     for m in first.traces:
         parts = [r.traces[m] for r in blocks]
         trace = Trace(**{f.name: np.concatenate([getattr(t, f.name) for t in parts], axis=0)
@@ -458,7 +473,7 @@ def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
         out.wall_s[m] = float(sum(r.wall_s[m] for r in blocks))
         out.metrics[m] = compute_metrics(trace, config.lam, out.true_cost[m], out.stabilised[m],
                                          divergence_cost=config.divergence_cost,
-                                         target=out.target_state)
+                                         target=out.target_state, clip_bounds=out.clip_bounds)
     return out
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wncs_mj.control.base import CLIP_CHOICES, DECODE_CHOICES
+from wncs_mj.control.base import CLIP_CHOICES, DECODE_CHOICES, FEEDFORWARDS
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
@@ -24,7 +24,7 @@ from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHOICES", "DIVERGENCE_COST_MODES",
-           "EvaluationConfig", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
+           "EvaluationConfig", "FEEDFORWARDS", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
 
 REPLAN_MODES: tuple[str, ...] = ("every-step", "on-news")
@@ -108,6 +108,11 @@ class EvaluationConfig:
             the batch) or ``on-news`` (only the simulations whose information changed
             replan, the others shift their plan and append a step; equal up to float32
             rounding, :mod:`wncs_mj.control.koopman_lqr`). The oracle plans every step.
+        feedforward: the learned controllers' latent-LQR feed-forward, one of
+            :data:`FEEDFORWARDS`: ``equilibrium`` (default; w* = w_eq - K (z - z0), w_eq
+            the least-squares latent input holding z0, DESIGN.md) or ``plain`` (the
+            paper's eq. (lqr), w* = -K (z - z0)). The paper leaves open what holds a
+            target that is no equilibrium at zero input. The oracle ignores it.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -140,6 +145,7 @@ class EvaluationConfig:
     ca_delay_steps: str = "0"
     decode: str = "network"
     replan: str = "every-step"
+    feedforward: str = "equilibrium"
 
     def __post_init__(self) -> None:
         for name in ("sc_delay_steps", "ca_delay_steps"):
@@ -160,7 +166,7 @@ class EvaluationConfig:
             )
         for name, accepted in (("clip", CLIP_CHOICES), ("ca_feedback", CA_FEEDBACK_MODES),
                                ("divergence_cost", DIVERGENCE_COST_MODES), ("decode", DECODE_CHOICES),
-                               ("replan", REPLAN_MODES)):
+                               ("replan", REPLAN_MODES), ("feedforward", FEEDFORWARDS)):
             if getattr(self, name) not in accepted:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: accepted are {', '.join(accepted)}")
         if self.checkpoints is not None:

@@ -40,6 +40,10 @@ Keys (units):
     nonaffine_share: share of all applied control entries with
         |h(u) - h'(0) u| > 5% of |h'(0) u| (``trace.nonaffine``): how often the
         control left h's affine range.
+    clip_share: share of all applied steps (steps run) on which some entry of the
+        applied control sits at its clip bound (``clip_bounds``: the controllers' clip
+        under EvaluationConfig ``clip``), i.e. the clip changed the controller's u
+        (saturation); NaN without ``clip_bounds``.
     x_norm_median: median of ||x_t - x0|| over every step run of every simulation
         (state units; NaN unless the target x0 is given): the closed loop's typical
         state size, the scale on which the error model's E_hat is read.
@@ -88,7 +92,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "total_cost", "control_cost", "true_cost", "sc_scheduled", "sc_delivered",
     "aoi_mean", "aoi_var", "peak_aoi_mean", "peak_aoi_var", "ca_failures",
     "stabilised_fraction", "bounded_fraction", "diverged", "battery_min", "sc_per_step", "error_bound_share",
-    "nonaffine_share", "x_norm_median", "sc_outage_rate", "ca_outage_rate", "ca_failures_covered",
+    "nonaffine_share", "clip_share", "x_norm_median", "sc_outage_rate", "ca_outage_rate", "ca_failures_covered",
     "sc_late_share", "sc_stale_share", "sc_delay_mean", "ca_delay_mean",
 )
 
@@ -137,6 +141,22 @@ def shares(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
     return np.where(n_run > 0, forced, np.nan), np.where(n_run > 0, nonaff, np.nan)
 
 
+CLIP_RTOL: float = 1e-6
+"""An applied entry within this relative distance of its clip bound counts as clipped
+(the controllers clip in float32; the bounds are float64)."""
+
+
+def clipped_steps(trace: Trace, clip_bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N, T) bool: the applied control ``trace.u_applied`` (N, T, D') has an entry at its
+    clip bound (low (D',) or high (D',), within :data:`CLIP_RTOL`) on a step run."""
+    low, high = (np.asarray(b, dtype=np.float64) for b in clip_bounds)
+    u = trace.u_applied
+    with np.errstate(invalid="ignore"):
+        at = ((u <= low + CLIP_RTOL * np.maximum(1.0, np.abs(low)))
+              | (u >= high - CLIP_RTOL * np.maximum(1.0, np.abs(high))))
+    return at.any(axis=2) & trace.ran_mask()
+
+
 def arrived_packets(delay: np.ndarray, steps_run: np.ndarray) -> np.ndarray:
     """(N, T) bool: the packet sent at step t (``delay`` (N, T) >= 0, -1 none sent)
     arrived at step t + delay while its simulation still ran (``steps_run`` (N,))."""
@@ -156,7 +176,8 @@ def _nanmean(a: np.ndarray) -> float:
 
 def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
                     stabilised: np.ndarray, divergence_cost: str = "hold",
-                    target: np.ndarray | None = None) -> dict[str, float]:
+                    target: np.ndarray | None = None,
+                    clip_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
     """Summarise one method's trace.
 
     Args:
@@ -167,6 +188,8 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
         stabilised: (N,) bool ``plant.is_stabilised(trace.x_true, noise_std)``.
         divergence_cost: ``hold`` (default) or ``steps_run`` (module docstring).
         target: (D,) the target state x0 for ``x_norm_median`` (None: NaN).
+        clip_bounds: (low (D',), high (D',)) the controllers' clip bounds for
+            ``clip_share`` (None: NaN).
 
     Returns:
         ``{key: value}`` for every key in :data:`METRIC_KEYS`.
@@ -230,6 +253,8 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
                               if run_total else float("nan")),
         "nonaffine_share": (float((trace.nonaffine & ran[:, :, None]).sum())
                             / (run_total * trace.nonaffine.shape[2]) if run_total else float("nan")),
+        "clip_share": (float(clipped_steps(trace, clip_bounds).sum()) / run_total
+                       if clip_bounds is not None and run_total else float("nan")),
         "x_norm_median": x_med,
         "sc_outage_rate": _share((sched & (trace.sc_delay < 0)).sum(), sched.sum()),
         "ca_outage_rate": _share((ran & (trace.ca_delay < 0)).sum(), run_total),

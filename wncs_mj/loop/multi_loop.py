@@ -53,11 +53,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from wncs_mj.control import Controller, build_controller
+from wncs_mj.control import Controller
+from wncs_mj.control.base import clip_limits
 from wncs_mj.control.registry import METHODS, check_method
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, checkpoint_label, controller_rng,
-                                      draw_randomness, link_setup, resolve_checkpoints,
+from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, checkpoint_label, config_controller,
+                                      draw_randomness, link_setup,
                                       settings_dict, single_thread_torch)
 from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics, per_simulation, time_averages
@@ -321,12 +322,13 @@ class MultiLoopResult:
 
 
 def controller_key(config: MultiLoopConfig, spec: LoopSpec) -> tuple[Any, ...]:
-    """What a loop's controller depends on: (plant, method, checkpoints, N_c, seed, clip);
+    """What a loop's controller depends on: (plant, method, checkpoints, N_c, seed, clip,
+    decode, feedforward);
     a controller built for one key serves every scenario with that key (it is reset at the
     start of each run)."""
     ev = config.evaluation
     return (spec.plant, spec.method, None if ev.checkpoints is None else str(ev.checkpoints), ev.nc,
-            ev.seed, ev.clip)
+            ev.seed, ev.clip, ev.decode, ev.feedforward)
 
 
 def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None = None,
@@ -360,8 +362,7 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
         plant = plants[plant_key]
         ckey = controller_key(config, LoopSpec(plant_key, method))
         if ckey not in controllers:
-            controllers[ckey] = build_controller(method, plant, resolve_checkpoints(ev, plant.name), ev.nc,
-                                                 controller_rng(ev.seed, method), clip=ev.clip)
+            controllers[ckey] = config_controller(ev, method, plant)
         ctrl = controllers[ckey]
         if ctrl.error_model is None:
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
@@ -462,7 +463,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
             stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std), bool)
             traces[k], true_costs[k], stabilised[k] = tr, tc, stab
             metrics[k] = compute_metrics(tr, ev.lam, tc, stab, divergence_cost=ev.divergence_cost,
-                                         target=np.asarray(g.plant.target_state, dtype=np.float64))
+                                         target=np.asarray(g.plant.target_state, dtype=np.float64),
+                                         clip_bounds=clip_limits(g.plant, ev.clip))
     loops = [{"plant": spec.plant, "method": spec.method, "metrics": metrics[k],
               "medium_access": collision_counts(grants[:, :, k], collided[:, :, k])}
              for k, spec in enumerate(config.loops)]
