@@ -71,9 +71,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # default sampling): the corner-covering retrained sets of
         # checkpoints/nonaffine_map/ are not all shipped yet (training/ship_nonaffine.sh
         # trains them; the paper preset maps all four ranges on them). x 2 boxes x 2
-        # links x 3 seeds x 2 decodes; the proposed model's projection decode costs
-        # ~100x the network's per step (bench/decode.py).
-        "nonaffine_map": {"sims": 5, "steps": 150, "seeds": 3, "u_maxes": (2.0,),
+        # links x 3 seeds x 2 decodes x 2 feed-forwards; the proposed model's projection
+        # decode costs ~100x the network's per step (bench/decode.py). 100 steps (was
+        # 150 before the feed-forward axis doubled the learned runs) keeps the map within
+        # ~1.3x of its earlier time; the cubic's failures at +-2 show within ~30 steps.
+        "nonaffine_map": {"sims": 5, "steps": 100, "seeds": 3, "u_maxes": (2.0,),
                           "plant_pattern": "double_pendulum_cubic",
                           "checkpoint_pattern": "double_pendulum_cubic"},
         "shared_channel": {"sims": 20, "steps": 300},

@@ -36,9 +36,9 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                             "least_power_w"}},
     "totalcost_k": {"totalcost_k": {"kappa", "snr_db", "total_cost", "log10_total_cost",
                                     "battery_empty_fraction"}},
-    "nonaffine_map": {"nonaffine_map": {"u_max", "initial_box_scale", "link", "decode", "method",
+    "nonaffine_map": {"nonaffine_map": {"u_max", "initial_box_scale", "link", "decode", "feedforward", "method",
                                         "bounded_share", "bounded_share_ci_low", "settled_share",
-                                        "true_cost", "total_cost", "total_cost_ci_high"}},
+                                        "true_cost", "total_cost", "total_cost_ci_high", "clip_share"}},
     "shared_channel": {"shared_channel": {"loops", "channels", "scheduler", "stabilised_share",
                                           "stabilised_share_ci_low", "total_cost", "true_cost", "aoi_mean",
                                           "worst_aoi_mean", "aoi_fairness_jain", "channel_utilisation",
@@ -48,7 +48,7 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                         "collision_share", "deferred_share", "energy_j_per_delivered"}},
 }
 TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler", "link",
-                "decode", "mac"}
+                "decode", "feedforward", "mac"}
 UNDEFINED_WITHOUT = {"medium_access": {"energy_j_per_delivered": "delivered_per_loop_step"}}
 """Ratio columns that are NaN (a ratio of nothing) exactly where their denominator column is 0."""
 

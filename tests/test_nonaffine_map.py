@@ -12,8 +12,9 @@ from wncs_mj.errors import ConfigError
 
 
 def row(u: float, method: str, total: float, lo: float, hi: float, bounded: float = 1.0,
-        link: str = "perfect", decode: str = "network") -> dict:
-    return {"u_max": u, "initial_box_scale": 1.0, "link": link, "decode": decode, "method": method,
+        link: str = "perfect", decode: str = "network", feedforward: str = "equilibrium") -> dict:
+    return {"u_max": u, "initial_box_scale": 1.0, "link": link, "decode": decode,
+            "feedforward": feedforward, "method": method,
             "bounded_share": bounded, "total_cost": total, "total_cost_ci_low": lo,
             "total_cost_ci_high": hi}
 
@@ -28,9 +29,9 @@ def test_verdict_names_cells_where_it_holds_and_fails() -> None:
     (v,) = nm.claim_verdicts(rows)
     assert v.startswith("does not hold in every cell:")
     assert "in 1 of 3 testable cells" in v
-    assert "holds in U_max 1, box x1, perfect, network" in v
-    assert "fails in U_max 2, box x1, perfect, network" in v
-    assert "not shown in U_max 3, box x1, perfect, network" in v
+    assert "holds in U_max 1, box x1, perfect, network, equilibrium" in v
+    assert "fails in U_max 2, box x1, perfect, network, equilibrium" in v
+    assert "not shown in U_max 3, box x1, perfect, network, equilibrium" in v
     paired, rest = match_verdicts("nonaffine_map", [v])
     assert paired[0][1] == [v] and rest == []
 
@@ -56,7 +57,42 @@ def test_layout_of_variants_and_checkpoints() -> None:
     assert nm.plant_for(shipped, 2.0) == "double_pendulum_cubic"
 
 
+def test_feedforward_cells_are_judged_apart() -> None:
+    """The same U_max / box / link / decode under the two feed-forwards: two cells."""
+    rows = [row(2, "proposed", 0.1, 0.09, 0.11), row(2, "dkac", 5, 4, 6), row(2, "dkuc", 7, 6, 8),
+            row(2, "proposed", 3, 2.9, 3.1, feedforward="plain"), row(2, "dkac", 5, 4, 6, feedforward="plain"),
+            row(2, "dkuc", 1, 0.9, 1.1, feedforward="plain")]
+    (v,) = nm.claim_verdicts(rows)
+    assert "in 1 of 2 testable cells" in v
+    assert "holds in U_max 2, box x1, perfect, network, equilibrium" in v
+    assert "fails in U_max 2, box x1, perfect, network, plain" in v
+
+
+def test_tiny_run_has_the_feedforward_axis(tmp_path) -> None:
+    """A tiny closed-loop map over both feed-forwards: the CSV column, a verdict cell per
+    feed-forward, the oracle once (``-``), and the figure."""
+    import csv
+
+    from wncs_mj.loop import EvaluationConfig
+
+    cfg = nm.Config(evaluation=EvaluationConfig(sims=2, steps=6, nc=2), u_maxes=(2.0,), boxes=(1.0,),
+                    decodes=("network",), links=("perfect",), seeds=2,
+                    plant_pattern="double_pendulum_cubic", checkpoint_pattern="double_pendulum_cubic")
+    res = nm.run(cfg, tmp_path, progress=False)
+    with open(tmp_path / "nonaffine_map.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    got = {(r["method"], r["feedforward"]) for r in rows}
+    assert got == {(m, f) for m in ("proposed", "dkac", "dkuc") for f in ("equilibrium", "plain")} | {
+        ("oracle", "-")}
+    assert all(0.0 <= float(r["clip_share"]) <= 1.0 for r in rows)
+    (v,) = res.verdicts
+    assert "network, equilibrium (" in v and "network, plain (" in v
+    assert (tmp_path / "nonaffine_map.png").is_file()
+    assert any(k.endswith("/plain/proposed/bounded_share") for k in res.summary)
+
+
 @pytest.mark.parametrize("bad, needle", [({"decodes": ("exact",)}, "exact"),
+                                         ({"feedforwards": ("zero",)}, "zero"),
                                          ({"links": ("wifi",)}, "wifi"),
                                          ({"u_maxes": (0.0,)}, "u_maxes"),
                                          ({"seeds": 0}, "seeds")])

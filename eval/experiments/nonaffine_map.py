@@ -13,9 +13,12 @@ So this experiment maps the claim over what decides it:
 * the initial box (``boxes``, EvaluationConfig ``initial_box_scale``);
 * the decode (``decodes``, EvaluationConfig ``decode``: ``network`` g_rho, or
   ``projection`` onto the learned action image);
+* the latent LQR's feed-forward (``feedforwards``, EvaluationConfig ``feedforward``:
+  ``equilibrium`` w_eq - K (z - z0), or the paper's ``plain`` -K (z - z0));
 * perfect communication and the default link (``links``);
 * the methods proposed, DKAC, DKUC and the oracle (LQR on MuJoCo's linearisation; it
-  has no latent decode, so it runs once per cell, under ``network``).
+  has no latent decode or feed-forward, so it runs once per cell, under ``network`` and
+  ``equilibrium``, and its rows show ``-`` for both).
 
 Every cell runs ``seeds`` root seeds (evaluation.seed, +1, ...); per cell the bounded
 share (never left the divergence bound), the settled share (the settle test) and the
@@ -40,16 +43,17 @@ from wncs_mj.control.registry import LEARNED_METHODS, METHODS, REFERENCE_METHODS
 from wncs_mj.control.registry import missing_checkpoints as registry_missing
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.loop import EvaluationConfig
-from wncs_mj.loop.config import DECODE_CHOICES
+from wncs_mj.loop.config import DECODE_CHOICES, FEEDFORWARDS
 
 NAME = "nonaffine_map"
-TITLE = "Cubic pendulum: who holds, over input range x initial box x decode x link"
+TITLE = "Cubic pendulum: who holds, over input range x initial box x decode x feed-forward x link"
 
 LINKS: tuple[str, ...] = ("perfect", "link")
 """``perfect``: every state and command delivered; ``link``: the default wireless links."""
 
-QUANTITIES: tuple[str, ...] = ("bounded_share", "settled_share", "true_cost", "total_cost")
-"""Per-cell quantities, each with ``_ci_low``/``_ci_high`` over seeds."""
+QUANTITIES: tuple[str, ...] = ("bounded_share", "settled_share", "true_cost", "total_cost", "clip_share")
+"""Per-cell quantities, each with ``_ci_low``/``_ci_high`` over seeds (``clip_share``: the
+loop's share of applied steps at the clip bound, where saturation binds)."""
 
 
 def u_tag(u_max: float) -> str:
@@ -61,11 +65,13 @@ def u_tag(u_max: float) -> str:
 class Config(base.EvaluationView):
     """Attributes:
         evaluation: every run's loop settings (:class:`EvaluationConfig`; sizes, seed,
-            V, links); plant, methods, checkpoints, perfect_comms, initial_box_scale and
-            decode are set per cell.
+            V, links); plant, methods, checkpoints, perfect_comms, initial_box_scale,
+            decode and feedforward are set per cell.
         u_maxes: admissible input ranges U_max (the plant's control limits are +-U_max).
         boxes: initial-box scales.
         decodes: decode modes of the learned methods.
+        feedforwards: latent-LQR feed-forwards of the learned methods, each in
+            :data:`FEEDFORWARDS`.
         methods: controllers (the oracle needs no checkpoint).
         links: ``perfect`` and/or ``link``.
         seeds: root seeds per cell (evaluation.seed, +1, ...); >= 2 for intervals.
@@ -79,6 +85,7 @@ class Config(base.EvaluationView):
     u_maxes: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
     boxes: tuple[float, ...] = (1.0, 2.0)
     decodes: tuple[str, ...] = DECODE_CHOICES
+    feedforwards: tuple[str, ...] = FEEDFORWARDS
     methods: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
     links: tuple[str, ...] = LINKS
     seeds: int = 3
@@ -87,7 +94,7 @@ class Config(base.EvaluationView):
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
-        for name in ("u_maxes", "boxes", "decodes", "methods", "links"):
+        for name in ("u_maxes", "boxes", "decodes", "feedforwards", "methods", "links"):
             base.check_nonempty_tuple(name, getattr(self, name))
         for u in self.u_maxes:
             base.check_finite("u_maxes entry", u, 0.0, low_open=True)
@@ -95,6 +102,8 @@ class Config(base.EvaluationView):
             base.check_finite("boxes entry", b, 0.0, low_open=True)
         for d in self.decodes:
             base.check_choice("decodes entry", d, DECODE_CHOICES)
+        for f in self.feedforwards:
+            base.check_choice("feedforwards entry", f, FEEDFORWARDS)
         for m in self.methods:
             base.check_choice("methods entry", m, METHODS)
         for link in self.links:
@@ -126,14 +135,14 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
         list(config.methods), root
 
 
-def _settings(config: Config, u_max: float, box: float, link: str, decode: str, seed: int,
-              methods: tuple[str, ...]) -> dict[str, Any]:
+def _settings(config: Config, u_max: float, box: float, link: str, decode: str, feedforward: str,
+              seed: int, methods: tuple[str, ...]) -> dict[str, Any]:
     """The ``EvaluationConfig`` keywords of one run."""
     ev = config.evaluation
     return base.run_settings(ev, plant=plant_for(config, u_max), methods=methods,
                              checkpoints=checkpoints_for(config, u_max),
                              perfect_comms=link == "perfect", initial_box_scale=float(box),
-                             decode=decode, seed=ev.seed + seed)
+                             decode=decode, feedforward=feedforward, seed=ev.seed + seed)
 
 
 def bounded_share(run: Mapping[str, Any]) -> float:
@@ -162,7 +171,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
 
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
-    jobs: list[tuple[float, float, str, str, int, tuple[str, ...]]] = []
+    jobs: list[tuple[float, float, str, str, str, int, tuple[str, ...]]] = []
+    combos = [(d, f) for d in config.decodes for f in config.feedforwards]
     for u in config.u_maxes:
         plant = plant_for(config, u)
         try:
@@ -179,31 +189,32 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         for box in config.boxes:
             for link in config.links:
                 for k in range(config.seeds):
-                    for j, d in enumerate(config.decodes):
+                    for j, (d, f) in enumerate(combos):
                         methods = learned + (refs if j == 0 else ())
                         if methods:
-                            jobs.append((u, box, link, d, k, methods))
-    settings = [_settings(config, u, b, link, d, k, ms) for u, b, link, d, k, ms in jobs]
+                            jobs.append((u, box, link, d, f, k, methods))
+    settings = [_settings(config, u, b, link, d, f, k, ms) for u, b, link, d, f, k, ms in jobs]
     try:
         outs = base.evaluate_many(settings, cache, progress)
     except CheckpointError as exc:
         raise ConfigError(f"{NAME}: {exc}") from None
-    per_cell: dict[tuple[float, float, str, str, str], list[dict[str, float]]] = {}
-    for (u, box, link, d, k, methods), out in zip(jobs, outs):
+    per_cell: dict[tuple[float, float, str, str, str, str], list[dict[str, float]]] = {}
+    for (u, box, link, d, f, k, methods), out in zip(jobs, outs):
         for m in methods:
             run_ = out[m]
             met = run_["metrics"]
-            dec = d if m in LEARNED_METHODS else "-"
-            per_cell.setdefault((u, box, link, dec, m), []).append({
+            dec, ff = (d, f) if m in LEARNED_METHODS else ("-", "-")
+            per_cell.setdefault((u, box, link, dec, ff, m), []).append({
                 "bounded_share": bounded_share(run_),
                 "settled_share": float(met["stabilised_fraction"]),
                 "true_cost": float(met["true_cost"]),
                 "total_cost": float(met["total_cost"]),
+                "clip_share": float(met.get("clip_share", math.nan)),
             })
     rows: list[base.Row] = []
-    for (u, box, link, dec, m), vals in per_cell.items():
+    for (u, box, link, dec, ff, m), vals in per_cell.items():
         row: base.Row = {"u_max": u, "initial_box_scale": box, "link": link, "decode": dec,
-                         "method": m, "seeds": len(vals)}
+                         "feedforward": ff, "method": m, "seeds": len(vals)}
         for q in QUANTITIES:
             mid, lo, hi = t_interval([v[q] for v in vals])
             if q.endswith("_share") and math.isfinite(lo):
@@ -211,7 +222,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
             row[q], row[f"{q}_ci_low"], row[f"{q}_ci_high"] = mid, lo, hi
         rows.append(row)
         for q in QUANTITIES:
-            res.summary[f"{cell_key(u, box, link, dec)}/{m}/{q}"] = row[q]
+            res.summary[f"{cell_key(u, box, link, dec, ff)}/{m}/{q}"] = row[q]
     if not rows:
         raise ConfigError(f"{NAME}: no cell could run (" + " ".join(res.notes) + ")")
     res.tables = {NAME: rows}
@@ -222,13 +233,14 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         f"(root seeds {ev.seed}..{ev.seed + config.seeds - 1}), V = {ev.V:g}, clip = {ev.clip}; "
         "intervals: 95% Student t over the seeds of the per-seed value. Bounded: never left the "
         "divergence bound over T; settled: the settle test over the last 10% of steps. The oracle "
-        "has no latent decode (decode '-').")
+        "has no latent decode or feed-forward (decode and feedforward '-'). Clip share: share of "
+        "applied steps with an input at the clip bound.")
     return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
-def cell_key(u_max: float, box: float, link: str, decode: str) -> str:
-    """Summary-key prefix of one cell: ``U=<u>/box=<b>/<link>/<decode>``."""
-    return f"U={u_max:g}/box={box:g}/{link}/{decode}"
+def cell_key(u_max: float, box: float, link: str, decode: str, feedforward: str) -> str:
+    """Summary-key prefix of one cell: ``U=<u>/box=<b>/<link>/<decode>/<feedforward>``."""
+    return f"U={u_max:g}/box={box:g}/{link}/{decode}/{feedforward}"
 
 
 def _cell_word(rows: Sequence[base.Row]) -> str | None:
@@ -264,19 +276,23 @@ def _cell_word(rows: Sequence[base.Row]) -> str | None:
 
 def claim_verdicts(rows: Sequence[base.Row]) -> list[str]:
     """The verdict on the paper's "only the proposed method maintains a low total cost"
-    on the cubic pendulum, naming the cells (U_max, box, link, decode) of each outcome."""
-    cells: dict[tuple[float, float, str, str], list[base.Row]] = {}
+    on the cubic pendulum, naming the cells (U_max, box, link, decode, feed-forward) of each
+    outcome (a row without ``feedforward``, from before the axis, counts as ``equilibrium``)."""
+    cells: dict[tuple[float, float, str, str, str], list[base.Row]] = {}
     for r in rows:
         if r["method"] in LEARNED_METHODS:
-            cells.setdefault((r["u_max"], r["initial_box_scale"], r["link"], r["decode"]), []).append(r)
+            cells.setdefault((r["u_max"], r["initial_box_scale"], r["link"], r["decode"],
+                              r.get("feedforward", FEEDFORWARDS[0])), []).append(r)
     words: dict[str, list[str]] = {}
-    for (u, box, link, dec), rs in sorted(cells.items()):
+    for (u, box, link, dec, ff), rs in sorted(cells.items()):
         w = _cell_word(rs)
         if w is not None:
             p = next(r for r in rs if r["method"] == "proposed")
+            clip = p.get("clip_share", math.nan)
+            clip_text = f", clip share {base.fmt(clip, 2)}" if isinstance(clip, float) and math.isfinite(clip) else ""
             words.setdefault(w, []).append(
-                f"U_max {u:g}, box x{box:g}, {link}, {dec} (proposed bounded {base.fmt(p['bounded_share'], 2)}, "
-                f"total cost {base.fmt(p['total_cost'], 3)})")
+                f"U_max {u:g}, box x{box:g}, {link}, {dec}, {ff} (proposed bounded "
+                f"{base.fmt(p['bounded_share'], 2)}, total cost {base.fmt(p['total_cost'], 3)}{clip_text})")
     if not words:
         return []
     n = sum(len(v) for v in words.values())
@@ -302,14 +318,17 @@ def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, 
 
 
 def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
-    """One heat map per link: rows method x decode, columns U_max x box; colour the
-    bounded share (mean over seeds), text the true-state cost (mean) and the settled
-    share."""
+    """One heat map per link: rows method x decode x feed-forward, columns U_max x box;
+    colour the bounded share (mean over seeds), text the true-state cost (mean), the
+    settled share and the clip share."""
     from wncs_apps.eval import figures as F
 
     links = [link for link in config.links if any(r["link"] == link for r in rows)]
-    row_keys = list(dict.fromkeys((r["method"], r["decode"]) for r in sorted(
-        rows, key=lambda r: (METHODS.index(r["method"]), str(r["decode"])))))
+    def key(r: base.Row) -> tuple[str, str, str]:
+        return r["method"], r["decode"], r.get("feedforward", FEEDFORWARDS[0] if r["decode"] != "-" else "-")
+
+    row_keys = list(dict.fromkeys(key(r) for r in sorted(
+        rows, key=lambda r: (METHODS.index(r["method"]), str(r["decode"]), str(key(r)[2])))))
     col_keys = sorted({(float(r["u_max"]), float(r["initial_box_scale"])) for r in rows})
     fig, axes = F.figure(len(links), width=max(4.5, 0.9 * len(col_keys) + 1.8),
                          height=max(2.6, 0.55 * len(row_keys) + 1.4))
@@ -320,21 +339,24 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
         for r in rows:
             if r["link"] != link:
                 continue
-            i = row_keys.index((r["method"], r["decode"]))
+            i = row_keys.index(key(r))
             j = col_keys.index((float(r["u_max"]), float(r["initial_box_scale"])))
             grid[i, j] = r["bounded_share"]
-            ax.text(j, i, f"{base.fmt(r['true_cost'], 2)}\ns {base.fmt(r['settled_share'], 2)}",
-                    ha="center", va="center", fontsize=6.5)
+            clip = r.get("clip_share", math.nan)
+            ax.text(j, i, f"{base.fmt(r['true_cost'], 2)}\ns {base.fmt(r['settled_share'], 2)}"
+                    f" c {base.fmt(clip, 2)}", ha="center", va="center", fontsize=6.5)
         im = ax.imshow(grid, cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
         ax.set_xticks(range(len(col_keys)))
         ax.set_xticklabels([f"U {u:g}\nbox x{b:g}" for u, b in col_keys], fontsize=7)
         ax.set_yticks(range(len(row_keys)))
-        ax.set_yticklabels([m if d == "-" else f"{m} / {d}" for m, d in row_keys], fontsize=7)
+        ax.set_yticklabels([m if d == "-" else f"{m} / {d} / {'eq' if f == 'equilibrium' else f}"
+                            for m, d, f in row_keys], fontsize=7)
         ax.set_title("perfect communication" if link == "perfect" else "default link", fontsize=9)
     if im is not None:
         cb = fig.colorbar(im, ax=list(axes), shrink=0.9)
         cb.set_label("bounded share (mean over seeds)", fontsize=8)
     ev = config.evaluation
     fig.suptitle(f"cubic pendulum, {ev.sims} sims x {ev.steps} steps x {config.seeds} seeds per cell; "
-                 "text: true-state cost (mean), s = settled share", fontsize=8.5)
+                 "text: true-state cost (mean), s = settled share, c = clip share; rows: method / decode / "
+                 "feed-forward (eq = equilibrium)", fontsize=8.5)
     return fig
