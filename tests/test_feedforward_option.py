@@ -77,3 +77,37 @@ def test_clipped_steps_counts_steps_at_the_bound() -> None:
     tr.u_applied[1, 2, 0] = 2.0            # at the bound but not run
     got = clipped_steps(tr, (np.full(2, -2.0), np.full(2, 2.0)))
     assert got.tolist() == [[True, False, True], [False, False, False]]
+
+
+def test_total_cost_judges_the_cubic_headline_under_each_feedforward() -> None:
+    """The cubic's three claims are judged on the main rows and on the @plain rows, each
+    sentence naming its feed-forward, both matched to the paper's claims."""
+    from wncs_apps.eval.experiments import base, total_cost as tc
+    from wncs_apps.eval.paper_numbers import match_verdicts
+
+    cfg = tc.Config(evaluation=EvaluationConfig(sims=4, steps=10), plants=("double_pendulum_cubic",),
+                    include_oracle=False, perfect_comms_method=None)
+    assert tc.feedforward_variants(cfg) == ["plain"]
+    assert tc.eval_settings(cfg, "double_pendulum_cubic", ("dkuc",), feedforward="plain")["feedforward"] == "plain"
+    assert tc.eval_settings(cfg, "double_pendulum_cubic", ("dkuc",))["feedforward"] == "equilibrium"
+    res = base.new_result(tc.NAME, tc.TITLE, cfg)
+    p = "double_pendulum_cubic"
+    for suffix, proposed_cost in (("", 5.0), ("@plain", 0.15)):
+        for m in ("dkac", "dkuc", "proposed"):
+            cost = proposed_cost if m == "proposed" else 4.0
+            for k, v in (("total_cost", cost), ("control_cost", cost - 0.1), ("true_cost", cost),
+                         ("sc_per_step", 0.1), ("bounded_fraction", 1.0 if m == "proposed" else 0.5),
+                         ("stabilised_fraction", 0.5), ("total_cost_std", 0.01)):
+                res.summary[f"{p}/{m}{suffix}/{k}"] = v
+    tc._assess(res, cfg)
+    cubic = [v for v in res.verdicts if "cubic pendulum the proposed" in v]
+    assert len(cubic) == 4  # lowest total cost and on the true state, per feed-forward
+    eq = [v for v in cubic if "(equilibrium feed-forward)" in v]
+    plain = [v for v in cubic if "(plain feed-forward)" in v]
+    assert len(eq) == len(plain) == 2
+    assert eq[0].startswith("does not hold") and plain[0].startswith("holds")
+    sc = [v for v in res.verdicts if v.lower().count("sc transmissions per step")]
+    assert len(sc) == 2 and all(v.startswith("holds") for v in sc)
+    paired, _ = match_verdicts(tc.NAME, res.verdicts)
+    by_test = {c.tests[0]: vs for c, vs in paired}
+    assert len(by_test["cubic pendulum the proposed"]) == 4 and len(by_test["sc transmissions per step"]) == 2

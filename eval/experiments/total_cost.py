@@ -25,6 +25,7 @@ from wncs_apps.eval.paper_numbers import COST_TOLERANCE, cost_matches, paper_val
 from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 from wncs_mj.loop import CLIP_CHOICES, EvaluationConfig
+from wncs_mj.loop.config import FEEDFORWARDS
 
 NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
@@ -54,6 +55,10 @@ class Config(base.EvaluationView):
             branch, prior knowledge of h).
         box_scale: the larger initial box run there (EvaluationConfig
             ``initial_box_scale``; None: skip), under every clip mode.
+        variant_feedforwards: the other latent-LQR feed-forwards (EvaluationConfig
+            ``feedforward``, each in :data:`FEEDFORWARDS`; the evaluation's own is the main
+            run) run there for the compared methods at the main clip and box (rows
+            ``<method>@<feedforward>``); the cubic pendulum's claims are judged under each.
     """
 
     evaluation: EvaluationConfig = EvaluationConfig()
@@ -65,9 +70,12 @@ class Config(base.EvaluationView):
     variant_plants: tuple[str, ...] = ("double_pendulum_cubic",)
     variant_clips: tuple[str, ...] = ("monotone",)
     box_scale: float | None = 2.0
+    variant_feedforwards: tuple[str, ...] = ("plain",)
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
+        for ff in self.variant_feedforwards:
+            base.check_choice("variant_feedforwards entry", ff, FEEDFORWARDS)
         for c in self.variant_clips:
             base.check_choice("variant_clips entry", c, CLIP_CHOICES)
         if self.box_scale is not None:
@@ -91,12 +99,19 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
 
 def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
                   perfect: bool = False, clip: str | None = None,
-                  box_scale: float = 1.0) -> dict[str, Any]:
-    """The ``EvaluationConfig`` keywords of one run (also used for the recording)."""
+                  box_scale: float = 1.0, feedforward: str | None = None) -> dict[str, Any]:
+    """The ``EvaluationConfig`` keywords of one run (also used for the recording);
+    ``feedforward`` None: the evaluation's own."""
     return base.run_settings(
         config.evaluation, plant=plant, methods=methods, perfect_comms=perfect,
         clip=config.clip if clip is None else clip, initial_box_scale=float(box_scale),
+        feedforward=config.evaluation.feedforward if feedforward is None else feedforward,
         checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
+
+
+def feedforward_variants(config: Config) -> list[str]:
+    """The feed-forwards run beside the evaluation's own on ``variant_plants``."""
+    return [ff for ff in dict.fromkeys(config.variant_feedforwards) if ff != config.evaluation.feedforward]
 
 
 def variants(config: Config) -> list[tuple[str, str, float]]:
@@ -117,7 +132,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
-    jobs: list[tuple[str, tuple[str, ...], bool, str, str, float]] = []
+    jobs: list[tuple[str, tuple[str, ...], bool, str, str, float, str | None]] = []
     for plant in config.plants:
         methods = tuple(config.methods) + (tuple(m for m in REFERENCE_METHODS if m not in config.methods)
                                            if config.include_oracle else ())
@@ -130,19 +145,23 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         runs = [("", config.clip, 1.0)] + (variants(config) if plant in config.variant_plants else [])
         for suffix, clip, box in runs:
             if methods:
-                jobs.append((plant, methods, False, suffix, clip, box))
+                jobs.append((plant, methods, False, suffix, clip, box, None))
             if pc_ok:
-                jobs.append((plant, (pc,), True, suffix, clip, box))
-    for plant, methods, perfect, suffix, clip, box in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+                jobs.append((plant, (pc,), True, suffix, clip, box, None))
+        learned = tuple(m for m in methods if m not in REFERENCE_METHODS)  # the oracle has no feed-forward
+        if plant in config.variant_plants and learned:
+            for ff in feedforward_variants(config):
+                jobs.append((plant, learned, False, f"@{ff}", config.clip, 1.0, ff))
+    for plant, methods, perfect, suffix, clip, box, ff in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
         try:
-            out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box), cache, progress)
+            out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box, ff), cache, progress)
         except CheckpointError:
             # One unusable checkpoint must not lose the others: run them one by one (the
             # per-simulation randomness does not depend on which methods run together).
             out = {}
             for m in methods:
                 try:
-                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect, clip, box),
+                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect, clip, box, ff),
                                              cache, progress))
                 except CheckpointError as exc:
                     res.notes.append(f"{plant}: {m} not run: {exc}")
@@ -162,6 +181,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "diverged_fraction": met["diverged"] / out[m]["sims"],
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
                 "clip": clip, "initial_box_scale": box,
+                "feedforward": "-" if m in REFERENCE_METHODS else (ff or config.evaluation.feedforward),
+                "clip_share": float(met.get("clip_share", math.nan)),
                 **base.mechanism_columns(out[m]),
                 **figures.percentile_columns("total_cost", out[m]["total_cost_per_sim"]),
                 **figures.percentile_columns("control_cost", out[m]["control_cost_per_sim"]),
@@ -170,13 +191,14 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         raise base.ConfigError("total_cost: no method could run (every checkpoint is missing)")
     res.tables = {NAME: rows}
     for plant in config.variant_plants:
-        side = side_by_side(rows, plant)
+        side = side_by_side(rows, plant, config.evaluation.feedforward)
         if side:
             res.tables[f"settings_{plant}"] = side
     s = res.summary
     for r in rows:
         for k in ("total_cost", "control_cost", "true_cost", "sc_per_step", "stabilised_fraction",
-                  "bounded_fraction", "total_cost_std", "diverged_fraction", "error_bound_share", "nonaffine_share"):
+                  "bounded_fraction", "total_cost_std", "diverged_fraction", "error_bound_share", "nonaffine_share",
+                  "clip_share"):
             s[f"{r['plant']}/{r['method']}/{k}"] = r[k]
     _assess(res, config)
     _assess_variants(res, config)
@@ -187,30 +209,40 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "paper's methods knows h; @monotone rows clip to h's monotone branch (|u| <= 1 for "
                      "u - u^3/3), prior knowledge of h; @box<s> rows draw the initial states from the "
                      "plant's box scaled by s about the target (controls leave h's affine range: see "
-                     "nonaffine_share). A diverged simulation costs, for each remaining step, the stage "
-                     "cost of its last finite state (averages over T).")
+                     "nonaffine_share). @<feed-forward> rows (e.g. @plain) run the compared methods "
+                     f"with that latent-LQR feed-forward instead of {config.evaluation.feedforward!r} "
+                     "(EvaluationConfig feedforward; plain: the paper's w* = -K (z - z0)); clip_share: "
+                     "share of applied steps with an input at the clip bound. A diverged simulation "
+                     "costs, for each remaining step, the stage cost of its last finite state (averages "
+                     "over T).")
     return base.finish(res, out_dir, figures_for(res.tables, config))
 
 
-def setting_tag(clip: str, box: float) -> str:
-    """A run's setting as a column tag: ``<clip>_x<box scale>``."""
-    return f"{clip}_x{box:g}"
+def setting_tag(clip: str, box: float, feedforward: str | None = None) -> str:
+    """A run's setting as a column tag: ``<clip>_x<box scale>``, ``_<feedforward>``
+    appended for a feed-forward variant."""
+    return f"{clip}_x{box:g}" + (f"_{feedforward}" if feedforward else "")
 
 
-def side_by_side(rows: list[base.Row], plant: str) -> list[base.Row]:
-    """One row per method on ``plant``: per setting (clip mode x initial box) the
-    stabilised fraction, the diverged fraction, ``nonaffine_share`` and
-    ``error_bound_share``, side by side (columns ``<quantity>@<clip>_x<box>``)."""
+def side_by_side(rows: list[base.Row], plant: str, main_feedforward: str = FEEDFORWARDS[0]) -> list[base.Row]:
+    """One row per method on ``plant``: per setting (clip mode x initial box x
+    feed-forward) the stabilised fraction, the diverged fraction, ``nonaffine_share`` and
+    ``error_bound_share``, side by side (columns ``<quantity>@<clip>_x<box>[_<ff>]``, the
+    feed-forward named where it is not ``main_feedforward``)."""
     sub = [r for r in rows if r["plant"] == plant]
-    tags = list(dict.fromkeys(setting_tag(r["clip"], r["initial_box_scale"]) for r in sub))
+
+    def tag_of(r: base.Row) -> str:
+        ff = r.get("feedforward", main_feedforward)
+        return setting_tag(r["clip"], r["initial_box_scale"], None if ff in ("-", main_feedforward) else ff)
+
+    tags = list(dict.fromkeys(tag_of(r) for r in sub))
     if len(tags) < 2:
         return []
     out: list[base.Row] = []
     for m in dict.fromkeys(r["method"].split("@")[0] for r in sub):
         row: base.Row = {"method": m}
         for tag in tags:
-            hit = [r for r in sub if r["method"].split("@")[0] == m
-                   and setting_tag(r["clip"], r["initial_box_scale"]) == tag]
+            hit = [r for r in sub if r["method"].split("@")[0] == m and tag_of(r) == tag]
             for q, col in (("stabilised", "stabilised_fraction"), ("diverged", "diverged_fraction"),
                            ("nonaffine", "nonaffine_share"), ("error_bound", "error_bound_share")):
                 row[f"{q}@{tag}"] = hit[0][col] if hit else math.nan
@@ -273,42 +305,13 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
             f"{'' if stable else 'do not both '}stay bounded (" + _shares(s, p, trio, n) + ").")
         guard(p, 1)
     p = "double_pendulum_cubic"
-    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
-        tc = {m: _get(s, p, m, "total_cost") for m in trio}
-        best_base = min(tc["dkac"], tc["dkuc"])
-        red = 100.0 * (1.0 - tc["proposed"] / best_base) if best_base > 0 else math.nan
-        s[f"{p}/reduction_vs_best_baseline_pct"] = red
-        base_m = "dkac" if tc["dkac"] <= tc["dkuc"] else "dkuc"
-        se = math.hypot(_get(s, p, "proposed", "total_cost_std"), _get(s, p, base_m, "total_cost_std"))
-        se /= math.sqrt(config.sims)
-        gap = best_base - tc["proposed"]
-        paper_p = paper_value(NAME, f"{p}/proposed/total_cost")
-        low = cost_matches(tc["proposed"], paper_p)
-        stable = _get(s, p, "proposed", "bounded_fraction") >= STABLE_FRACTION
-        word = ("holds" if gap > 2 * se and low and stable else
-                "not shown" if gap > 0 and low and stable else "does not hold")
-        res.verdicts.append(
-            f"{word}: on the cubic pendulum the proposed model "
-            f"{'has' if gap > 0 else 'does not have'} the lowest total cost ({f(tc['proposed'])}, paper "
-            f"{f(paper_p)}, {'' if low else 'not '}within {COST_TOLERANCE:g}x; DKAC {f(tc['dkac'])}, DKUC "
-            f"{f(tc['dkuc'])}; gap to {base_m} {f(gap)} against 2 standard errors {f(2 * se)}; reduction vs "
-            f"the better baseline {f(red, 3)}%, paper 99.9%; " + _shares(s, p, trio, n) + ").")
-        tr = {m: _get(s, p, m, "true_cost") for m in trio}
-        bd = {m: _get(s, p, m, "bounded_fraction") for m in trio}
-        ok = tr["proposed"] < min(tr["dkac"], tr["dkuc"]) and bd["proposed"] >= max(bd["dkac"], bd["dkuc"])
-        res.verdicts.append(
-            f"{'holds' if ok else 'does not hold'} on the true state: on the cubic pendulum the proposed "
-            f"model {'has' if ok else 'does not have'} both the lowest true-state cost and the largest "
-            "bounded share (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
-            + "; " + _shares(s, p, trio, n) + ").")
-        sc = {m: _get(s, p, m, "sc_per_step") for m in trio}
-        paper_sc = paper_value(NAME, f"{p}/proposed/sc_per_step")
-        ok = all(cost_matches(v, paper_sc) for v in sc.values())
-        res.verdicts.append(
-            f"{'holds' if ok else 'does not hold'}: SC transmissions per step on the cubic pendulum "
-            f"{'are' if ok else 'are not all'} within {COST_TOLERANCE:g}x of the paper's: "
-            + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + f" (paper: {f(paper_sc, 3)} for all three).")
-        guard(p, 3)
+    if p in config.plants and len(trio) == 3:
+        ffs = [("", config.evaluation.feedforward)]
+        if p in config.variant_plants:
+            ffs += [(f"@{ff}", ff) for ff in feedforward_variants(config)]
+        for suffix, ff in ffs:
+            if all(f"{p}/{m}{suffix}/total_cost" in s for m in trio):
+                _assess_cubic(res, config, trio, suffix, ff)
     shares = [(r_p, r_m, 1.0 - _get(s, r_p, r_m, "control_cost") / _get(s, r_p, r_m, "total_cost"))
               for r_p in config.plants for r_m in trio if f"{r_p}/{r_m}/total_cost" in s]
     if shares:
@@ -331,6 +334,57 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     else:
         res.verdicts.append("the cost on the true state agrees with J on the belief within 2x, and "
                             f"every method stayed bounded in >= {STABLE_FRACTION} of its simulations.")
+
+
+def _assess_cubic(res: base.ExperimentResult, config: Config, trio: list[str], suffix: str,
+                  feedforward: str) -> None:
+    """The paper's cubic-pendulum claims (lowest total cost, on the true state, SC
+    transmissions per step) on the rows ``<method><suffix>``, run with ``feedforward``
+    (each sentence names it, so the report shows the forms side by side)."""
+    s, f, n = res.summary, base.fmt, config.sims
+    p = "double_pendulum_cubic"
+    ms = [m + suffix for m in trio]
+    ffw = f"{feedforward} feed-forward"
+
+    def guard(last: int) -> None:
+        bounded = [_get(s, p, m, "bounded_fraction") for m in ms]
+        res.verdicts[-last:] = [unless_every_run_diverged(v, bounded) for v in res.verdicts[-last:]]
+
+    tc = {m: _get(s, p, m + suffix, "total_cost") for m in trio}
+    best_base = min(tc["dkac"], tc["dkuc"])
+    red = 100.0 * (1.0 - tc["proposed"] / best_base) if best_base > 0 else math.nan
+    s[f"{p}/reduction_vs_best_baseline_pct{suffix}"] = red
+    base_m = "dkac" if tc["dkac"] <= tc["dkuc"] else "dkuc"
+    se = math.hypot(_get(s, p, "proposed" + suffix, "total_cost_std"), _get(s, p, base_m + suffix, "total_cost_std"))
+    se /= math.sqrt(config.sims)
+    gap = best_base - tc["proposed"]
+    paper_p = paper_value(NAME, f"{p}/proposed/total_cost")
+    low = cost_matches(tc["proposed"], paper_p)
+    stable = _get(s, p, "proposed" + suffix, "bounded_fraction") >= STABLE_FRACTION
+    word = ("holds" if gap > 2 * se and low and stable else
+            "not shown" if gap > 0 and low and stable else "does not hold")
+    res.verdicts.append(
+        f"{word}: on the cubic pendulum the proposed model ({ffw}) "
+        f"{'has' if gap > 0 else 'does not have'} the lowest total cost ({f(tc['proposed'])}, paper "
+        f"{f(paper_p)}, {'' if low else 'not '}within {COST_TOLERANCE:g}x; DKAC {f(tc['dkac'])}, DKUC "
+        f"{f(tc['dkuc'])}; gap to {base_m} {f(gap)} against 2 standard errors {f(2 * se)}; reduction vs "
+        f"the better baseline {f(red, 3)}%, paper 99.9%; " + _shares(s, p, ms, n) + ").")
+    tr = {m: _get(s, p, m + suffix, "true_cost") for m in trio}
+    bd = {m: _get(s, p, m + suffix, "bounded_fraction") for m in trio}
+    ok = tr["proposed"] < min(tr["dkac"], tr["dkuc"]) and bd["proposed"] >= max(bd["dkac"], bd["dkuc"])
+    res.verdicts.append(
+        f"{'holds' if ok else 'does not hold'} on the true state: on the cubic pendulum the proposed "
+        f"model ({ffw}) {'has' if ok else 'does not have'} both the lowest true-state cost and the largest "
+        "bounded share (true cost " + ", ".join(f"{m} {f(v)}" for m, v in tr.items())
+        + "; " + _shares(s, p, ms, n) + ").")
+    sc = {m: _get(s, p, m + suffix, "sc_per_step") for m in trio}
+    paper_sc = paper_value(NAME, f"{p}/proposed/sc_per_step")
+    ok = all(cost_matches(v, paper_sc) for v in sc.values())
+    res.verdicts.append(
+        f"{'holds' if ok else 'does not hold'}: SC transmissions per step on the cubic pendulum ({ffw}) "
+        f"{'are' if ok else 'are not all'} within {COST_TOLERANCE:g}x of the paper's: "
+        + ", ".join(f"{m} {f(v, 3)}" for m, v in sc.items()) + f" (paper: {f(paper_sc, 3)} for all three).")
+    guard(3)
 
 
 def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
