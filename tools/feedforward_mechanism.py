@@ -2,7 +2,7 @@
 
     python tools/feedforward_mechanism.py [--sims 50] [--steps 1000] [--seed 0]
         [--plants double_pendulum_cubic,double_pendulum_tanh,cartpole]
-        [--links perfect,default] [--clips range] [--out FILE.json]
+        [--links perfect,default] [--clips range] [--feedforwards equilibrium,plain] [--out FILE.json]
 
 For each plant x link (``perfect``: perfect communication; ``default``: the paper's
 default link) x clip x feed-forward (``equilibrium``, ``plain``), runs ``wncs
@@ -64,7 +64,7 @@ def measure(plant_name: str, link: str, clip: str, feedforward: str, sims: int, 
             seed: int) -> list[dict[str, Any]]:
     """One evaluation; one dict per method (module doc)."""
     plant = load_plant(plant_name)
-    methods = LEARNED_METHODS if feedforward != FEEDFORWARDS[0] else METHODS
+    methods = LEARNED_METHODS if feedforward != FEEDFORWARDS[0] else METHODS  # the oracle once
     cfg = EvaluationConfig(plant=plant_name, methods=methods, sims=sims, steps=steps, seed=seed,
                            perfect_comms=link == "perfect", clip=clip, feedforward=feedforward)
     setup = prepare_evaluation(cfg, plant=plant)
@@ -110,6 +110,8 @@ def main() -> None:
     ap.add_argument("--plants", default=",".join(PLANTS))
     ap.add_argument("--links", default="perfect,default")
     ap.add_argument("--clips", default="range")
+    ap.add_argument("--feedforwards", default=",".join(FEEDFORWARDS),
+                    help="feed-forwards to run (the oracle runs with the first listed, equilibrium)")
     ap.add_argument("--out", default=None, help="also write every row as JSON here")
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
@@ -118,7 +120,7 @@ def main() -> None:
     for plant in args.plants.split(","):
         for link in args.links.split(","):
             for clip in args.clips.split(","):
-                for ff in FEEDFORWARDS:
+                for ff in args.feedforwards.split(","):
                     for r in measure(plant, link, clip, ff, args.sims, args.steps, args.seed):
                         rows.append(r)
                         print(row_md(r), flush=True)

@@ -632,7 +632,8 @@ def mechanism_columns(out: Mapping[str, Any]) -> dict[str, float]:
     """The CSV columns saying whether the paper's mechanisms acted in a run (``out``:
     one method's :func:`evaluate` entry): ``error_bound_share`` (share of steps where
     E_hat > delta forced a transmission), ``nonaffine_share`` (share of applied controls
-    outside h's affine range), see :mod:`wncs_mj.loop.metrics`, and the measured link
+    outside h's affine range), ``clip_share`` (share of applied steps with an input at the
+    clip bound: saturation), see :mod:`wncs_mj.loop.metrics`, and the measured link
     outages: ``sc_outage_rate`` = 1 - delivered / scheduled state packets and
     ``ca_outage_rate`` = lost command packets (fading or forced) per step run, both
     pooled over the simulations (equal to the loop's metrics of the same names)."""
@@ -641,6 +642,7 @@ def mechanism_columns(out: Mapping[str, Any]) -> dict[str, float]:
     run = float(np.sum(out["steps_run_per_sim"]))
     return {"error_bound_share": float(met.get("error_bound_share", math.nan)),
             "nonaffine_share": float(met.get("nonaffine_share", math.nan)),
+            "clip_share": float(met.get("clip_share", math.nan)),
             "sc_outage_rate": 1.0 - deliv / sched if sched > 0 else math.nan,
             "ca_outage_rate": float(met["ca_failures"]) * int(out["sims"]) / run if run > 0 else math.nan}
 
