@@ -111,3 +111,14 @@ def test_total_cost_judges_the_cubic_headline_under_each_feedforward() -> None:
     paired, _ = match_verdicts(tc.NAME, res.verdicts)
     by_test = {c.tests[0]: vs for c, vs in paired}
     assert len(by_test["cubic pendulum the proposed"]) == 4 and len(by_test["sc transmissions per step"]) == 2
+
+
+def test_sweep_grid_sweeps_the_feedforward() -> None:
+    from wncs_apps.eval.sweep import expand_grid, swept_keys
+
+    grid = {"plant": "double_pendulum_cubic", "methods": ["dkuc"], "feedforward": ["equilibrium", "plain"],
+            "sims": 2, "steps": 5}
+    assert [c.feedforward for c in expand_grid(grid)] == ["equilibrium", "plain"]
+    assert swept_keys(grid) == ["feedforward"]
+    with pytest.raises(ConfigError, match="feedforward='zero'"):
+        expand_grid({**grid, "feedforward": ["zero"]})
