@@ -342,7 +342,7 @@ def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[st
 
 def error_model_mismatches(config: EvaluationConfig, plant: Plant) -> dict[str, dict[str, Any]]:
     """Learned methods of ``config`` whose error model was fitted under other loop settings
-    (clip, decode) than ``config``'s: method -> {error_model, fitted_under, evaluated_under},
+    (clip, decode, feedforward) than ``config``'s: method -> {error_model, fitted_under, evaluated_under},
     each settings dict holding only the settings that differ. E_hat is then the error of
     plans other than the ones the loop makes, and the scheduler's bound is off by that.
     Two clip modes whose bounds coincide on ``plant`` (every monotone transmission) do not

@@ -140,8 +140,10 @@ def test_fit_error_records_the_loop_settings_and_the_loop_names_a_mismatch(tmp_p
         assert args.clip == EvaluationConfig.clip == "range"
         assert fit_error.run(args) == 0
         stored = json.loads((root / "dkuc" / "error_model.json").read_text())
-        assert stored["controller_settings"] == {"clip": "range", "decode": "network", "nc": 10}
-        assert error_model_settings(root / "dkuc") == {"clip": "range", "decode": "network"}
+        assert stored["controller_settings"] == {"clip": "range", "decode": "network",
+                                                 "feedforward": "equilibrium", "nc": 10}
+        assert error_model_settings(root / "dkuc") == {"clip": "range", "decode": "network",
+                                                       "feedforward": "equilibrium"}
         config = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="range")
         assert error_model_mismatches(config, plant) == {}
         monotone = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="monotone")

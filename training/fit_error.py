@@ -19,8 +19,8 @@ range; the model, its fitted range and the sampling rule are written to
 comparing the real and the approximated error for beta = 5, 10, 15, 20 (the paper's
 figure poly_error_vs_real_error), log ||x_last|| axis.
 
-The planned actions are the controller's as the loop will run it: ``--clip`` and
-``--decode`` (defaults: the loop's, ``range`` and ``network``) are recorded in
+The planned actions are the controller's as the loop will run it: ``--clip``, ``--decode``
+and ``--feedforward`` (defaults: the loop's, ``range``, ``network``, ``equilibrium``) are recorded in
 ``error_model.json`` as ``controller_settings``, and ``wncs evaluate`` says when it serves
 a model under other settings. (Before these options the fit clipped to the monotone
 branch, knowledge of h the paper's methods lack; such files read as ``clip: monotone``.)
@@ -38,7 +38,7 @@ import numpy as np
 
 from wncs_mj.control.base import clip_limits
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop.config import CLIP_CHOICES, DECODE_CHOICES, EvaluationConfig
+from wncs_mj.loop.config import CLIP_CHOICES, DECODE_CHOICES, FEEDFORWARDS, EvaluationConfig
 from wncs_mj.plants import Plant, load_plant, registered_plants
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, atomic_savefig, atomic_write_json, read_meta
@@ -115,7 +115,7 @@ def fit_and_store(
 
     ``sampling``: how x_last is drawn; ``weighting``: "relative" or "absolute"
     (``wncs_mj.koopman.error_model``); ``controller_settings``: the loop settings
-    ``controller`` was built with (clip, decode, nc), recorded as ``controller_settings``
+    ``controller`` was built with (clip, decode, feedforward, nc), recorded as ``controller_settings``
     so the loop can say when it serves the model under others
     (:func:`wncs_mj.control.koopman_lqr.error_model_settings`).
     """
@@ -176,6 +176,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--decode", choices=DECODE_CHOICES, default=EvaluationConfig.decode,
                         help="how the controller decodes its latent control while sampling: the loop's "
                              "--decode the model will serve (default %(default)s)")
+    parser.add_argument("--feedforward", choices=FEEDFORWARDS, default=EvaluationConfig.feedforward,
+                        help="the latent LQR's feed-forward while sampling: the loop's --feedforward the "
+                             "model will serve (default %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -226,10 +229,12 @@ def run(args: argparse.Namespace) -> int:
     meta = read_meta(args.checkpoint)
     plant = load_plant(args.plant) if args.plant else plant_of_checkpoint(meta, getattr(args, "plant_spec", None))
     controller = KoopmanLQRController.from_checkpoint(args.checkpoint, plant, nc=args.nc, require_error_model=False,
-                                                     clip_bounds=clip_limits(plant, args.clip), decode=args.decode)
+                                                     clip_bounds=clip_limits(plant, args.clip), decode=args.decode,
+                                                     feedforward=args.feedforward)
     model = fit_and_store(args.checkpoint, plant, controller, args.samples, args.max_beta, args.seed,
                           progress=not args.no_progress, sampling=sampling, weighting=args.weighting,
-                          controller_settings={"clip": args.clip, "decode": args.decode, "nc": args.nc})
+                          controller_settings={"clip": args.clip, "decode": args.decode,
+                                               "feedforward": args.feedforward, "nc": args.nc})
     rmse = ", ".join(f"deg {d}: {v:.3g}" for d, v in sorted(model.holdout_rmse.items()))
     r2 = ", ".join(f"deg {d}: {model.holdout_r2_weighted[d]:.3g} ({model.weighting}) / "
                    f"{model.holdout_r2[d]:.3g} (plain)" for d in sorted(model.holdout_r2))

@@ -16,7 +16,7 @@ from wncs_mj.control.interface import Controller, PredictionErrorModelLike
 from wncs_mj.control.oracle import OracleController
 from wncs_mj.control.registry import METHODS, check_method, checkpoint_dir, is_learned, plant_checkpoints
 from wncs_mj.errors import CheckpointError, ConfigError
-from wncs_mj.koopman.kinds import DECODE_MODES
+from wncs_mj.koopman.kinds import DECODE_MODES, FEEDFORWARDS
 from wncs_mj.plants import Plant
 
 __all__ = ["CLIP_CHOICES", "DECODE_CHOICES", "Controller", "PredictionErrorModelLike", "build_controller",
@@ -28,6 +28,7 @@ CLIP_CHOICES: tuple[str, ...] = ("range", "monotone")
 DECODE_CHOICES: tuple[str, ...] = DECODE_MODES
 """``decode`` values :func:`build_controller` accepts (EvaluationConfig ``decode``): the latent
 LQR's decode modes (:data:`wncs_mj.koopman.kinds.DECODE_MODES`, torch-free)."""
+
 
 
 def clip_limits(plant: Plant, clip: str) -> ClipBounds:
@@ -45,7 +46,7 @@ def clip_limits(plant: Plant, clip: str) -> ClipBounds:
 
 def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
                      nc: int, rng: np.random.Generator, clip: str = "range",
-                     decode: str = "network") -> Controller:
+                     decode: str = "network", feedforward: str = "equilibrium") -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
     Args:
@@ -62,6 +63,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
         decode: how a learned method turns its latent control into u: ``network``
             (default, g_rho) or ``projection`` (:mod:`wncs_mj.koopman.lqr`); the oracle
             has no latent control and ignores it.
+        feedforward: a learned method's latent-LQR feed-forward, one of
+            :data:`FEEDFORWARDS` (default ``equilibrium``); the oracle ignores it.
 
     Every controller clips its actions to the bounds chosen here (:func:`clip_limits`).
 
@@ -77,6 +80,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
         raise ConfigError(f"rng={rng!r}: expected a numpy.random.Generator")
     if decode not in DECODE_CHOICES:
         raise ConfigError(f"decode={decode!r}: accepted are {', '.join(DECODE_CHOICES)}")
+    if feedforward not in FEEDFORWARDS:
+        raise ConfigError(f"feedforward={feedforward!r}: accepted are {', '.join(FEEDFORWARDS)}")
     # The one place an evaluation's clip bounds are chosen (every controller clips to them).
     clip_bounds = clip_limits(plant, clip)
     if not is_learned(method):
@@ -94,7 +99,8 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
     # Lazy: koopman_lqr imports torch, which the oracle-only commands never load.
     from wncs_mj.control.koopman_lqr import KoopmanLQRController
 
-    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds, decode=decode)
+    return KoopmanLQRController.from_checkpoint(ckpt, plant, nc, clip_bounds=clip_bounds, decode=decode,
+                                                feedforward=feedforward)
 
 
 def check_checkpoint_kind(ckpt: Path, method: str) -> dict[str, Any]:

@@ -71,14 +71,14 @@ def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
         raise CheckpointError(f"corrupt prediction-error model {path}: {exc}") from None
 
 
-ERROR_MODEL_SETTINGS: tuple[str, ...] = ("clip", "decode")
+ERROR_MODEL_SETTINGS: tuple[str, ...] = ("clip", "decode", "feedforward")
 """The loop settings that shape the planned actions an error model is fitted on (the
 fit samples E under the controller's own plans), recorded in ``error_model.json``."""
 
-LEGACY_ERROR_MODEL_SETTINGS: dict[str, str] = {"clip": "monotone", "decode": "network"}
+LEGACY_ERROR_MODEL_SETTINGS: dict[str, str] = {"clip": "monotone", "decode": "network", "feedforward": "equilibrium"}
 """What an ``error_model.json`` without ``controller_settings`` was fitted under: before
 ``wncs fit-error --clip`` existed it built its controller with the default clip bounds of
-:class:`KoopmanLQRController`, the monotone branch."""
+:class:`KoopmanLQRController`, the monotone branch (and the default decode and feed-forward)."""
 
 
 def error_model_settings(directory: str | os.PathLike[str]) -> dict[str, str]:

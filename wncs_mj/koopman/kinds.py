@@ -1,4 +1,4 @@
-"""The deep-Koopman model kinds and latent-LQR decode modes, torch-free: the one list of each.
+"""The deep-Koopman model kinds and latent-LQR decode modes and feed-forwards, torch-free: the one list of each.
 
 :data:`wncs_mj.control.registry.LEARNED_METHODS` (the learned controller methods) is
 :data:`MODEL_KINDS` and :data:`wncs_mj.control.base.DECODE_CHOICES` is :data:`DECODE_MODES`,
@@ -14,3 +14,7 @@ MODEL_KINDS: tuple[str, ...] = ("proposed", "dkac", "dkuc")
 DECODE_MODES: tuple[str, ...] = ("network", "projection")
 """How the latent LQR's w* becomes a control u (:class:`wncs_mj.koopman.lqr.LQRConfig` ``decode``;
 :mod:`wncs_mj.koopman.lqr`, "Decoding")."""
+
+FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
+"""The latent LQR's feed-forward (:mod:`wncs_mj.koopman.lqr`, "Feed-forward"; EvaluationConfig
+``feedforward``): ``equilibrium`` w = w_eq - K (z - z0), ``plain`` the paper's w = -K (z - z0)."""

@@ -51,6 +51,7 @@ import numpy as np
 from wncs_mj.progress import progress as tqdm
 
 from wncs_mj.control import Controller, build_controller
+from wncs_mj.control.base import clip_limits
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
 from wncs_mj.control.registry import METHODS, plant_checkpoints
 from wncs_mj.errors import ConfigError
@@ -185,6 +186,8 @@ class EvaluationResult:
         true_cost: method -> (N, T) stage cost on the true state (NaN where not run).
         stabilised: method -> (N,) bool ``plant.is_stabilised`` of each simulation.
         target_state: (D,) the plant's target x0 (for ``x_norm_median``).
+        clip_bounds: (low (D',), high (D',)) the controllers' clip bounds under
+            ``config.clip`` (:func:`wncs_mj.control.base.clip_limits`; for ``clip_share``).
     """
 
     config: EvaluationConfig
@@ -201,6 +204,7 @@ class EvaluationResult:
     true_cost: dict[str, np.ndarray] = field(default_factory=dict)
     stabilised: dict[str, np.ndarray] = field(default_factory=dict)
     target_state: np.ndarray | None = None
+    clip_bounds: tuple[np.ndarray, np.ndarray] | None = None
 
     def config_dict(self) -> dict[str, Any]:
         """Every setting used: the config plus dt, plant identity and link constants."""
@@ -328,21 +332,22 @@ def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str) -
     and the benches all call it).
 
     It reads the checkpoints folder (:func:`resolve_checkpoints`), ``nc``, the method's
-    generator (:func:`controller_rng` of ``seed``), ``clip`` and ``decode``; a setting that
+    generator (:func:`controller_rng` of ``seed``), ``clip``, ``decode`` and ``feedforward``; a setting that
     changes the controller joins here and in :func:`loop_controller_key`.
 
     Raises:
         ConfigError, CheckpointError: as :func:`wncs_mj.control.build_controller`.
     """
     return build_controller(method, plant, resolve_checkpoints(config, plant.name), config.nc,
-                            controller_rng(config.seed, method), clip=config.clip, decode=config.decode)
+                            controller_rng(config.seed, method), clip=config.clip, decode=config.decode,
+                            feedforward=config.feedforward)
 
 
 def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) -> tuple[Any, ...]:
     """What :func:`build_loop_controller` reads, as a hashable key: (plant, method,
-    checkpoints, N_c, seed, clip, decode). Two settings with one key get the same controller."""
+    checkpoints, N_c, seed, clip, decode, feedforward). Two settings with one key get the same controller."""
     return (plant_name, method, None if config.checkpoints is None else str(config.checkpoints), config.nc,
-            config.seed, config.clip, config.decode)
+            config.seed, config.clip, config.decode, config.feedforward)
 
 
 def checkpoint_label(method: str, controller: Controller) -> str:
@@ -417,7 +422,8 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
                               plant_sha256=plant.file_sha256, links=setup.links,
                               settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
                               sim_start=setup.sim_start,
-                              target_state=np.asarray(plant.target_state, dtype=np.float64))
+                              target_state=np.asarray(plant.target_state, dtype=np.float64),
+                              clip_bounds=clip_limits(plant, config.clip))
     for m in setup.controllers:
         t0 = time.perf_counter()
         with single_thread_torch():
@@ -430,7 +436,7 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std), bool)
         result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
                                             divergence_cost=config.divergence_cost,
-                                            target=result.target_state)
+                                            target=result.target_state, clip_bounds=result.clip_bounds)
     return result
 
 
@@ -466,7 +472,7 @@ def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
     out = EvaluationResult(config=config, dt_s=first.dt_s, plant_name=first.plant_name,
                            plant_sha256=first.plant_sha256, links=first.links,
                            settings=first.settings, checkpoint_hashes=dict(first.checkpoint_hashes),
-                           target_state=first.target_state)
+                           target_state=first.target_state, clip_bounds=first.clip_bounds)
     for m in first.traces:
         parts = [r.traces[m] for r in blocks]
         trace = Trace(**{f.name: np.concatenate([getattr(t, f.name) for t in parts], axis=0)
@@ -477,7 +483,7 @@ def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
         out.wall_s[m] = float(sum(r.wall_s[m] for r in blocks))
         out.metrics[m] = compute_metrics(trace, config.lam, out.true_cost[m], out.stabilised[m],
                                          divergence_cost=config.divergence_cost,
-                                         target=out.target_state)
+                                         target=out.target_state, clip_bounds=out.clip_bounds)
     return out
 
 

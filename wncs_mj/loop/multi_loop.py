@@ -54,6 +54,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from wncs_mj.control import Controller
+from wncs_mj.control.base import clip_limits
 from wncs_mj.control.registry import METHODS, check_method
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, build_loop_controller, checkpoint_label,
@@ -459,7 +460,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
             stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std), bool)
             traces[k], true_costs[k], stabilised[k] = tr, tc, stab
             metrics[k] = compute_metrics(tr, ev.lam, tc, stab, divergence_cost=ev.divergence_cost,
-                                         target=np.asarray(g.plant.target_state, dtype=np.float64))
+                                         target=np.asarray(g.plant.target_state, dtype=np.float64),
+                                         clip_bounds=clip_limits(g.plant, ev.clip))
     loops = [{"plant": spec.plant, "method": spec.method, "metrics": metrics[k],
               "medium_access": collision_counts(grants[:, :, k], collided[:, :, k])}
              for k, spec in enumerate(config.loops)]
