@@ -42,7 +42,7 @@ from typing import Any
 from wncs_mj.atomic import atomic_write_text
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
+from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
 from wncs_mj.loop.config import canonical_delay
 from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, prepare_multi_loop,
                                      run_multi_loop)
@@ -232,11 +232,10 @@ def run(args: argparse.Namespace) -> int:
                          delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
 
     setup, config, failed = prepare_each(config, plant)
-    unfinished = unfinished_checkpoints(config, plant.name)
-    for m, info in unfinished.items():
-        print(f"{m}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
-              f"{info['epochs_run']}, best epoch {info['best_epoch']}): evaluated as it stands",
-              file=sys.stderr)
+    from wncs_mj.notices import say_unfinished, unfinished_checkpoints
+
+    unfinished = unfinished_checkpoints(config.methods, resolve_checkpoints(config, plant.name))
+    say_unfinished(unfinished)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
@@ -311,23 +310,6 @@ def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationC
         print(f"{m}: not evaluated: {msg}", file=sys.stderr)
     config = dataclasses.replace(config, methods=ok)
     return prepare_evaluation(config, plant=plant), config, failed
-
-
-def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[str, dict[str, Any]]:
-    """Learned methods of ``config`` whose checkpoint records ``finished: false`` (an
-    interrupted ``wncs train``): method -> {checkpoint, epochs_run, best_epoch}."""
-    from wncs_mj.control.registry import checkpoint_dir, learned
-    from wncs_mj.koopman.checkpoint import read_meta
-    from wncs_mj.loop import resolve_checkpoints
-
-    out: dict[str, dict[str, Any]] = {}
-    for m in learned(config.methods):
-        ckpt = checkpoint_dir(resolve_checkpoints(config, plant_name), m)
-        meta = read_meta(ckpt)
-        if meta.get("finished") is False:
-            out[m] = {"checkpoint": str(ckpt), "epochs_run": meta.get("epochs_run"),
-                      "best_epoch": meta.get("best_epoch")}
-    return out
 
 
 def _finish(args: argparse.Namespace, walls: str) -> int:

@@ -42,6 +42,7 @@ from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
 from wncs_mj.atomic import exclusive_lock
+from wncs_mj.notices import say_unfinished
 from wncs_mj.progress import progress as progress_bar, start_unit
 from wncs_mj.recording import RunRecorder
 from wncs_mj.validation import check_int, check_output_path
@@ -347,8 +348,12 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
     for name in bar:
         start_unit(bar, name)
         try:
-            inputs.results[name] = base.run_experiment(experiment_module(name), configs[name], out,
-                                                       progress=progress, force=force, cache=cache)
+            r = base.run_experiment(experiment_module(name), configs[name], out,
+                                    progress=progress, force=force, cache=cache)
+            if r.skipped:  # loaded: say its unfinished checkpoints as a run would have
+                say_unfinished(r.unfinished_checkpoints, cache.unfinished_said)
+                cache.unfinished.update(r.unfinished_checkpoints)
+            inputs.results[name] = r
         except WncsError as exc:
             inputs.failures[name] = str(exc)
         except Exception as exc:  # a bug in one experiment must not lose the others

@@ -38,6 +38,7 @@ from typing import Any, Mapping, Sequence
 from wncs_apps.eval.executor import add_executor_arguments, make_executor
 from wncs_apps.eval.experiments import base
 from wncs_mj.atomic import exclusive_lock
+from wncs_mj.control.registry import checkpoint_dir
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, resolve_checkpoints
 from wncs_mj.validation import check_int
@@ -205,7 +206,7 @@ def code_version() -> dict[str, str]:
 def manifest(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds: int,
              block_sims: int | None) -> dict[str, Any]:
     """The sweep's manifest: grid, points, plant and checkpoint hashes, code version."""
-    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.control.registry import learned
     from wncs_mj.plants import load_plant
 
     plants = {}
@@ -222,9 +223,13 @@ def manifest(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds
 
 
 def table_rows(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds: int,
-               summaries: Sequence[Mapping[str, Any]]) -> list[base.Row]:
+               summaries: Sequence[Mapping[str, Any]],
+               unfinished: Mapping[str, Mapping[str, Any]] | None = None) -> list[base.Row]:
     """One row per point x seed x method: point index, swept settings, seed, method and
-    every metric of :data:`wncs_mj.loop.METRIC_KEYS`."""
+    every metric of :data:`wncs_mj.loop.METRIC_KEYS`. Where some method was evaluated
+    from an unfinished checkpoint (``unfinished``: ``plant/method`` -> info, as
+    :attr:`base.EvaluationCache.unfinished`), every row also has
+    ``unfinished_checkpoint`` (1 for the rows of those checkpoints, else 0)."""
     keys = swept_keys(grid)
     rows = []
     for i, (cfg, out) in enumerate(zip(configs, summaries)):
@@ -234,6 +239,10 @@ def table_rows(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], see
             row.update({k: base._jsonable(d[k]) for k in keys})
             row.update({"plant": cfg.plant, "seed": cfg.seed, "method": m})
             row.update({k: out[m]["metrics"].get(k, float("nan")) for k in METRIC_KEYS})
+            if unfinished:
+                info = unfinished.get(f"{cfg.plant}/{m}")
+                row["unfinished_checkpoint"] = int(info is not None and info["checkpoint"] == str(
+                    checkpoint_dir(resolve_checkpoints(cfg, cfg.plant), m)))
             rows.append(row)
     return rows
 
@@ -260,10 +269,12 @@ def sweep(grid: Mapping[str, Any], out_dir: Path, seeds: int = 1, executor: Any 
         settings = [dataclasses.asdict(c) for c in configs]
         finished = sum(base._cached(*base._cache_entry(c, cache), cache, c) is not None for c in configs)
         summaries = base.evaluate_many(settings, cache, progress)
-        rows = table_rows(grid, configs, seeds, summaries)
+        rows = table_rows(grid, configs, seeds, summaries, cache.unfinished)
         base.write_csv(out / CSV_NAME, rows)
-        base.atomic_write_text(out / MANIFEST_NAME,
-                               json.dumps(manifest(grid, configs, seeds, block_sims), indent=1, allow_nan=True))
+        doc = manifest(grid, configs, seeds, block_sims)
+        if cache.unfinished:
+            doc["unfinished_checkpoints"] = base._jsonable(cache.unfinished)
+        base.atomic_write_text(out / MANIFEST_NAME, json.dumps(doc, indent=1, allow_nan=True))
     return rows, finished
 
 

@@ -1,36 +1,54 @@
 #!/usr/bin/env python3
 """Screenshot a recording in the rerun web viewer, headless (checks the layout a user sees).
 
-Serves ``RRD`` with the project's ``rerun`` on 127.0.0.1 (free ports), opens the web viewer
-in headless Chromium through Playwright, waits until the viewer has loaded the recording
-(two identical, non-blank shots 3 s apart), writes the PNG and stops the server by its PID.
+Serves the web viewer with the project's ``rerun`` (``rerun --web-viewer --bind
+127.0.0.1``, free ports) and the ``.rrd`` itself from a small HTTP server on 127.0.0.1
+(with a CORS header: the viewer page fetches it from another port), opens
+``http://127.0.0.1:<viewer>/?url=http://127.0.0.1:<files>/<name>.rrd`` in headless
+Chromium through Playwright, waits until the viewer says in its console that the data
+source has finished loading and two shots ``--every-s`` apart are identical, writes the
+PNG, and stops both servers (the viewer by its process group's PID).
 
 Needs Debian's ``chromium`` (``apt-get install chromium``) and the ``playwright`` Python
 package (``pip install playwright``; no browser download: the system Chromium is used).
 Chromium renders WebGL with ``--use-angle=swiftshader`` (``--use-gl=swiftshader`` gives a
-blank page).
+blank page). Under swiftshader the viewer draws a frame in seconds, not milliseconds, so
+a 4 MB recording takes one to three minutes to load and settle on a shared machine.
 
-    python tools/viewer_screenshot.py runs/reproduce-quick/total_cost_double_pendulum_cubic.rrd \
+Why an HTTP URL and not the viewer's own gRPC proxy: with ``rerun FILE.rrd
+--web-viewer`` and ``?url=rerun+http://127.0.0.1:<grpc>/proxy`` rerun 0.41's web viewer
+connects ("Streaming messages from gRPC endpoint") yet stays on its welcome screen with
+the file's data never shown, while ``?url=http://.../FILE.rrd`` downloads, decodes and
+shows it (the viewer's console: "Data source ... has finished").
+
+    python tools/viewer_screenshot.py runs/reproduce-quick/total_cost_double_pendulum_cubic.rrd \\
         docs/figures/viewer.png --rerun .venv/bin/rerun
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import http.server
 import os
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.parse
 import urllib.request
 from pathlib import Path
+from typing import Any
 
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--disable-quic", "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync"]
+LOADED_MARK = "has finished"
+"""What rerun 0.41's viewer logs to the console once a data source has loaded completely
+(``re_viewer::app::logic: Data source <url> has finished``)."""
 
 
 def free_port() -> int:
@@ -52,23 +70,42 @@ def wait_for_http(url: str, timeout_s: float) -> None:
     raise TimeoutError(f"{url} did not answer within {timeout_s} s")
 
 
-def settled_screenshot(page: "object", max_s: float, every_s: float = 3.0,
-                       min_bytes: int = 150_000) -> bytes:
-    """A PNG of ``page`` once the viewer has loaded: two shots ``every_s`` apart that are
-    identical and busy (a blank page, or the viewer's welcome screen before the recording
-    has streamed in, compresses below ``min_bytes``: 71 kB for the welcome screen at
-    1600x1000, about 390 kB with a recording's views).
-    Raises TimeoutError after ``max_s`` seconds without that (the viewer draws everything
-    on one canvas, so there is no DOM element to wait for)."""
+class _FileHandler(http.server.SimpleHTTPRequestHandler):
+    """Serves one folder, read-only, with ``Access-Control-Allow-Origin: *``, quietly."""
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002  (the base class's name)
+        pass
+
+
+def serve_folder(folder: Path) -> http.server.ThreadingHTTPServer:
+    """An HTTP server on 127.0.0.1 (a free port) serving ``folder`` from a daemon thread;
+    stop it with ``shutdown()``."""
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                            functools.partial(_FileHandler, directory=str(folder)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd
+
+
+def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s: float = 5.0) -> bytes:
+    """A PNG of ``page`` once the viewer has loaded the recording (``loaded`` set by the
+    console listener) and its drawing has settled: two shots ``every_s`` apart that are
+    identical. Raises TimeoutError after ``max_s`` seconds without that (the viewer draws
+    everything on one canvas, so there is no DOM element to wait for)."""
     deadline = time.monotonic() + max_s
+    if not loaded.wait(timeout=max_s):
+        raise TimeoutError(f"the viewer did not finish loading the recording within {max_s} s")
     previous = b""
     while time.monotonic() < deadline:
         time.sleep(every_s)
-        shot = page.screenshot(timeout=150_000)  # type: ignore[attr-defined]  # slow under swiftshader
-        if shot == previous and len(shot) >= min_bytes:
+        shot = page.screenshot(timeout=150_000)  # slow under swiftshader
+        if shot == previous:
             return shot
         previous = shot
-    raise TimeoutError(f"the viewer did not settle within {max_s} s (last shot {len(previous)} bytes)")
+    raise TimeoutError(f"the viewer did not settle within {max_s} s of loading")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,13 +115,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out", type=Path, help="PNG to write")
     parser.add_argument("--rerun", default=shutil.which("rerun") or "rerun", help="rerun executable")
     parser.add_argument("--chromium", default="/usr/bin/chromium", help="Chromium executable")
-    parser.add_argument("--wait-s", type=float, default=180.0,
-                        help="most seconds to wait for the viewer to load the recording and settle "
-                             "(two identical, non-blank shots 3 s apart)")
+    parser.add_argument("--wait-s", type=float, default=600.0,
+                        help="most seconds to wait for the viewer to load the recording and settle")
+    parser.add_argument("--every-s", type=float, default=5.0,
+                        help="seconds between the shots compared to tell the drawing has settled")
     parser.add_argument("--size", default="1600x1000", help="viewport WIDTHxHEIGHT in pixels")
+    parser.add_argument("--console-log", type=Path, default=None,
+                        help="also write the viewer's browser console to this file (to debug a load)")
     args = parser.parse_args(argv)
     if not args.rrd.is_file():
         parser.error(f"{args.rrd}: no such recording")
+    if shutil.which(args.rerun) is None:
+        parser.error(f"--rerun {args.rerun!r}: not an executable (give the venv's bin/rerun)")
     try:
         width, height = (int(v) for v in args.size.split("x"))
     except ValueError:
@@ -95,32 +137,48 @@ def main(argv: list[str] | None = None) -> int:
         print("needs the playwright package: pip install playwright", file=sys.stderr)
         return 2
 
+    rrd = args.rrd.resolve()
+    files = serve_folder(rrd.parent)
     web_port, grpc_port = free_port(), free_port()
-    server = subprocess.Popen([args.rerun, str(args.rrd), "--web-viewer", "--bind", "127.0.0.1",
+    server = subprocess.Popen([args.rerun, "--web-viewer", "--bind", "127.0.0.1",
                                "--web-viewer-port", str(web_port), "--port", str(grpc_port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)  # the rerun wrapper starts the viewer as a child
+    log = open(args.console_log, "w") if args.console_log is not None else None
+    t0 = time.monotonic()
     try:
         base = f"http://127.0.0.1:{web_port}"
         wait_for_http(base + "/", 30.0)
-        source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
+        rrd_url = f"http://127.0.0.1:{files.server_address[1]}/{urllib.parse.quote(rrd.name)}"
+        loaded = threading.Event()
+
+        def on_console(msg: Any) -> None:
+            if LOADED_MARK in msg.text and rrd_url in msg.text:
+                loaded.set()
+            if log is not None:
+                log.write(f"{msg.type}: {msg.text}\n")
+
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=args.chromium, headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": width, "height": height})
-            page.goto(f"{base}/?url={source}")
-            shot = settled_screenshot(page, args.wait_s)
+            page.on("console", on_console)
+            page.goto(f"{base}/?url={urllib.parse.quote(rrd_url, safe='')}")
+            shot = settled_screenshot(page, loaded, args.wait_s, args.every_s)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             tmp = args.out.with_name(f".partial-{os.getpid()}-{args.out.name}")
             tmp.write_bytes(shot)
             os.replace(tmp, args.out)
             browser.close()
     finally:
+        if log is not None:
+            log.close()
+        files.shutdown()
         os.killpg(server.pid, signal.SIGTERM)  # the whole group: wrapper and viewer
         try:
             server.wait(timeout=10)
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} ({time.monotonic() - t0:.0f} s)")
     return 0
 
 

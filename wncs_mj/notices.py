@@ -1,13 +1,57 @@
-"""One-line notices a command prints after its results, where the numbers alone would
-mislead a first-time reader (every simulation of a plant diverged at the settings run).
+"""One-line notices a command prints where the numbers alone would mislead a first-time
+reader: every simulation of a plant diverged at the settings run, or a learned method was
+evaluated from an unfinished (interrupted) checkpoint.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-from typing import Any
+import sys
+from collections.abc import Iterable, Mapping, MutableSet
+from pathlib import Path
+from typing import Any, TextIO
 
-__all__ = ["all_diverged_notice"]
+__all__ = ["all_diverged_notice", "unfinished_checkpoints", "unfinished_checkpoint_line",
+           "say_unfinished"]
+
+
+def unfinished_checkpoints(methods: Iterable[str], checkpoints: Path) -> dict[str, dict[str, Any]]:
+    """The learned ``methods`` whose checkpoint under ``checkpoints`` (a plant's folder of
+    ``<method>/`` checkpoints) records ``finished: false`` (an interrupted ``wncs train``):
+    method -> {"checkpoint": folder, "epochs_run", "best_epoch"}. A method without a
+    checkpoint there is left out (evaluating it refuses on its own)."""
+    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.koopman.checkpoint import META_FILE, read_meta
+
+    out: dict[str, dict[str, Any]] = {}
+    for m in learned(tuple(methods)):
+        ckpt = checkpoint_dir(Path(checkpoints), m)
+        if not (Path(ckpt) / META_FILE).is_file():
+            continue
+        meta = read_meta(ckpt)
+        if meta.get("finished") is False:
+            out[m] = {"checkpoint": str(ckpt), "epochs_run": meta.get("epochs_run"),
+                      "best_epoch": meta.get("best_epoch")}
+    return out
+
+
+def unfinished_checkpoint_line(label: str, info: Mapping[str, Any]) -> str:
+    """The line said for an unfinished checkpoint (``label``: the method, or
+    ``plant/method``; ``info``: an entry of :func:`unfinished_checkpoints`)."""
+    return (f"{label}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
+            f"{info['epochs_run']}, best epoch {info['best_epoch']}): evaluated as it stands")
+
+
+def say_unfinished(unfinished: Mapping[str, Mapping[str, Any]], said: MutableSet[str] | None = None,
+                   file: TextIO | None = None) -> None:
+    """Print :func:`unfinished_checkpoint_line` for each entry (label -> info) to ``file``
+    (default stderr), once per checkpoint folder: folders already in ``said`` are skipped,
+    and the ones printed are added to it."""
+    for label, info in unfinished.items():
+        if said is not None:
+            if info["checkpoint"] in said:
+                continue
+            said.add(str(info["checkpoint"]))
+        print(unfinished_checkpoint_line(label, info), file=file if file is not None else sys.stderr)
 
 
 def all_diverged_notice(rows: Iterable[Mapping[str, Any]], clip: str | None = None) -> list[str]:

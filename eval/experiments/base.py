@@ -61,6 +61,9 @@ class ExperimentResult:
         verdicts: plain sentences: does the paper's claim hold here, and why not.
         notes: settings the reader needs (path loss used, sizes, substitutions).
         elapsed_s: wall time of the computation in s.
+        unfinished_checkpoints: ``plant/method`` -> {checkpoint, epochs_run, best_epoch} of
+            every checkpoint recording ``finished: false`` that the experiment evaluated
+            (stored only when there is one, so other results keep their layout).
         skipped: True when loaded from a previous run rather than computed.
     """
 
@@ -74,11 +77,14 @@ class ExperimentResult:
     verdicts: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
+    unfinished_checkpoints: dict[str, dict[str, Any]] = field(default_factory=dict)
     skipped: bool = False
 
     def to_json_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d.pop("skipped")
+        if not d["unfinished_checkpoints"]:
+            d.pop("unfinished_checkpoints")
         d["format"] = RESULT_FORMAT
         return _jsonable(d)
 
@@ -265,7 +271,15 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
     t0 = time.perf_counter()
     if cache is None:
         cache = EvaluationCache.under(out_dir, refresh=force)
-    result: ExperimentResult = module.run(config, out_dir, progress, cache)
+    earlier, cache.unfinished = cache.unfinished, {}  # collect this experiment's own
+    try:
+        result: ExperimentResult = module.run(config, out_dir, progress, cache)
+    finally:
+        used, cache.unfinished = cache.unfinished, {**earlier, **cache.unfinished}
+    result.unfinished_checkpoints = dict(used)
+    if used:
+        result.notes.append("Unfinished checkpoints (finished: false, evaluated as they stand): "
+                            + ", ".join(f"{k} ({v['checkpoint']})" for k, v in used.items()) + ".")
     result.elapsed_s = time.perf_counter() - t0
     result.config_hash = stable_hash(experiment_fingerprint(module, config))
     result.skipped = False
@@ -424,6 +438,10 @@ class EvaluationCache:
             cache key when set, see :mod:`wncs_apps.eval.executor`).
         blocks_run, blocks_loaded: blocks :func:`evaluate_many` computed here, and
             finished blocks of an interrupted run it loaded instead.
+        unfinished: ``plant/method`` -> {checkpoint, epochs_run, best_epoch} of the
+            checkpoints recording ``finished: false`` that evaluations through this cache
+            used (:func:`note_unfinished`; each is said once, in one line).
+        unfinished_said: the checkpoint folders already said.
     """
 
     folder: Path | None
@@ -433,11 +451,25 @@ class EvaluationCache:
     block_sims: int | None = None
     blocks_run: int = 0
     blocks_loaded: int = 0
+    unfinished: dict[str, dict[str, Any]] = field(default_factory=dict)
+    unfinished_said: set[str] = field(default_factory=set)
 
     @classmethod
     def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":
         """The cache of an output folder: ``<out_dir>/_evaluations``."""
         return cls(cache_dir_for(out_dir), refresh)
+
+
+def note_unfinished(cache: EvaluationCache, plant: str, methods: Iterable[str],
+                    checkpoints: Path) -> None:
+    """Record in ``cache.unfinished`` the learned ``methods`` of ``plant`` whose checkpoint
+    (under the plant's folder ``checkpoints``) is unfinished, saying each in one line on
+    stderr the first time (:func:`wncs_mj.notices.say_unfinished`, as ``wncs evaluate``)."""
+    from wncs_mj.notices import say_unfinished, unfinished_checkpoints
+
+    found = {f"{plant}/{m}": info for m, info in unfinished_checkpoints(methods, checkpoints).items()}
+    say_unfinished(found, cache.unfinished_said)
+    cache.unfinished.update(found)
 
 
 def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
@@ -454,6 +486,7 @@ def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool
     if on_block is None and (cache.executor is not None or cache.block_sims is not None):
         return evaluate_many([settings], cache, progress, require)[0]
     cfg = EvaluationConfig(**settings)
+    note_unfinished(cache, cfg.plant, cfg.methods, resolve_checkpoints(cfg, cfg.plant))
     path, key = _cache_entry(cfg, cache)
     if on_block is None:
         hit = _cached(path, key, cache, cfg, require)
@@ -573,6 +606,9 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
     from wncs_mj.loop import merge_results
 
     cfgs = [EvaluationConfig(**s) for s in settings_list]
+    for plant, methods, folder in dict.fromkeys(
+            (c.plant, c.methods, resolve_checkpoints(c, c.plant)) for c in cfgs):
+        note_unfinished(cache, plant, methods, folder)
     entries = [_cache_entry(c, cache) for c in cfgs]
     results: dict[str, dict[str, dict[str, Any]]] = {}
     todo: dict[str, EvaluationConfig] = {}

@@ -35,7 +35,7 @@ import numpy as np
 
 from wncs_apps.eval.experiments import base
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop import EvaluationConfig
+from wncs_mj.loop import EvaluationConfig, resolve_checkpoints
 from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, parse_loops
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW
@@ -127,6 +127,10 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
     from wncs_apps.eval.executor import LocalExecutor, ScenarioBlock
     from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
 
+    for plant, method, folder in dict.fromkeys(
+            (spec.plant, spec.method, resolve_checkpoints(cfg.evaluation, spec.plant))
+            for cfg in configs for spec in cfg.loops):
+        base.note_unfinished(cache, plant, (method,), folder)
     keys, paths = [], []
     for cfg in configs:
         ident = {"scenario": cfg.to_dict(), "format": base.RESULT_FORMAT,
