@@ -90,22 +90,38 @@ def serve_folder(folder: Path) -> http.server.ThreadingHTTPServer:
     return httpd
 
 
-def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s: float = 5.0) -> bytes:
+def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s: float = 5.0,
+                       shots_dir: Path | None = None) -> bytes:
     """A PNG of ``page`` once the viewer has loaded the recording (``loaded`` set by the
     console listener) and its drawing has settled: two shots ``every_s`` apart that are
-    identical. Raises TimeoutError after ``max_s`` seconds without that (the viewer draws
-    everything on one canvas, so there is no DOM element to wait for)."""
+    identical. Raises TimeoutError when loading takes more than ``max_s`` seconds, or
+    settling ``max_s`` more (the viewer draws everything on one canvas, so there is no DOM
+    element to wait for).
+
+    Waits with ``page.wait_for_timeout``, not ``time.sleep``: Playwright's sync API
+    delivers console events (and so sets ``loaded``) only while a call into it runs.
+    ``shots_dir``: also keep every shot compared there (``shot-001.png`` ...)."""
+    t0 = time.monotonic()
+    deadline = t0 + max_s
+    while not loaded.is_set():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the viewer did not finish loading the recording within {max_s} s")
+        page.wait_for_timeout(1000)
+    print(f"the viewer loaded the recording in {time.monotonic() - t0:.0f} s; waiting for it to settle",
+          file=sys.stderr, flush=True)
     deadline = time.monotonic() + max_s
-    if not loaded.wait(timeout=max_s):
-        raise TimeoutError(f"the viewer did not finish loading the recording within {max_s} s")
     previous = b""
+    n = 0
     while time.monotonic() < deadline:
-        time.sleep(every_s)
+        page.wait_for_timeout(every_s * 1000)
         shot = page.screenshot(timeout=150_000)  # slow under swiftshader
+        n += 1
+        if shots_dir is not None:
+            (shots_dir / f"shot-{n:03d}.png").write_bytes(shot)
         if shot == previous:
             return shot
         previous = shot
-    raise TimeoutError(f"the viewer did not settle within {max_s} s of loading")
+    raise TimeoutError(f"the viewer did not settle within {max_s} s of loading ({n} shots)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,12 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rerun", default=shutil.which("rerun") or "rerun", help="rerun executable")
     parser.add_argument("--chromium", default="/usr/bin/chromium", help="Chromium executable")
     parser.add_argument("--wait-s", type=float, default=600.0,
-                        help="most seconds to wait for the viewer to load the recording and settle")
+                        help="most seconds to wait for the viewer to load the recording, and then "
+                             "as many for its drawing to settle")
     parser.add_argument("--every-s", type=float, default=5.0,
                         help="seconds between the shots compared to tell the drawing has settled")
     parser.add_argument("--size", default="1600x1000", help="viewport WIDTHxHEIGHT in pixels")
     parser.add_argument("--console-log", type=Path, default=None,
                         help="also write the viewer's browser console to this file (to debug a load)")
+    parser.add_argument("--shots-dir", type=Path, default=None,
+                        help="also keep every shot compared while waiting to settle in this folder")
     args = parser.parse_args(argv)
     if not args.rrd.is_file():
         parser.error(f"{args.rrd}: no such recording")
@@ -144,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                                "--web-viewer-port", str(web_port), "--port", str(grpc_port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)  # the rerun wrapper starts the viewer as a child
-    log = open(args.console_log, "w") if args.console_log is not None else None
+    log = open(args.console_log, "w", buffering=1) if args.console_log is not None else None
     t0 = time.monotonic()
     try:
         base = f"http://127.0.0.1:{web_port}"
@@ -163,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
             page = browser.new_page(viewport={"width": width, "height": height})
             page.on("console", on_console)
             page.goto(f"{base}/?url={urllib.parse.quote(rrd_url, safe='')}")
-            shot = settled_screenshot(page, loaded, args.wait_s, args.every_s)
+            if args.shots_dir is not None:
+                args.shots_dir.mkdir(parents=True, exist_ok=True)
+            shot = settled_screenshot(page, loaded, args.wait_s, args.every_s, args.shots_dir)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             tmp = args.out.with_name(f".partial-{os.getpid()}-{args.out.name}")
             tmp.write_bytes(shot)
