@@ -12,17 +12,21 @@ PNG, and stops both servers (the viewer by its process group's PID).
 Needs Debian's ``chromium`` (``apt-get install chromium``) and the ``playwright`` Python
 package (``pip install playwright``; no browser download: the system Chromium is used).
 Chromium renders WebGL with ``--use-angle=swiftshader`` (``--use-gl=swiftshader`` gives a
-blank page). Under swiftshader the viewer draws a frame in seconds, not milliseconds, so
-a 4 MB recording takes one to three minutes to load and settle on a shared machine.
+blank page). Under swiftshader the viewer draws a frame in seconds, not milliseconds: on
+the shared 2-core machine a 0.3 MB recording loaded in about 30 s (load average 3) and the
+4.5 MB headline one in 6 to 12 min (load average 12-15), hence the long ``--wait-s``.
 
-Why an HTTP URL and not the viewer's own gRPC proxy: with ``rerun FILE.rrd
---web-viewer`` and ``?url=rerun+http://127.0.0.1:<grpc>/proxy`` rerun 0.41's web viewer
-connects ("Streaming messages from gRPC endpoint") yet stays on its welcome screen with
-the file's data never shown, while ``?url=http://.../FILE.rrd`` downloads, decodes and
-shows it (the viewer's console: "Data source ... has finished").
+Why an HTTP URL and not the viewer's own gRPC proxy (``rerun FILE.rrd --web-viewer``,
+``?url=rerun+http://127.0.0.1:<grpc>/proxy``, what ``wncs replay`` suggests): that works
+too (a small recording shows in seconds) but gives no sign that the whole file has
+arrived, and under swiftshader on the loaded 2-core machine the 4 MB headline recording
+had not appeared after 180 s (the earlier version of this tool stayed on the welcome
+screen). Over HTTP the viewer downloads the file and logs "Data source <url> has
+finished" once it holds all of it; it then plays from the first step, so ``--when
+step@499`` sets the time cursor (the viewer URL's ``#when=`` fragment).
 
     python tools/viewer_screenshot.py runs/reproduce-quick/total_cost_double_pendulum_cubic.rrd \\
-        docs/figures/viewer.png --rerun .venv/bin/rerun
+        docs/figures/viewer.png --rerun .venv/bin/rerun --when step@499
 """
 
 from __future__ import annotations
@@ -139,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="1600x1000", help="viewport WIDTHxHEIGHT in pixels")
     parser.add_argument("--console-log", type=Path, default=None,
                         help="also write the viewer's browser console to this file (to debug a load)")
+    parser.add_argument("--when", default=None, metavar="TIMELINE@TIME",
+                        help="open the recording with the time cursor here (the viewer URL's #when= "
+                             "fragment, e.g. step@499; default: the viewer plays from the start)")
     parser.add_argument("--shots-dir", type=Path, default=None,
                         help="also keep every shot compared while waiting to settle in this folder")
     args = parser.parse_args(argv)
@@ -169,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         base = f"http://127.0.0.1:{web_port}"
         wait_for_http(base + "/", 30.0)
         rrd_url = f"http://127.0.0.1:{files.server_address[1]}/{urllib.parse.quote(rrd.name)}"
+        open_url = rrd_url + (f"#when={args.when}" if args.when else "")
         loaded = threading.Event()
 
         def on_console(msg: Any) -> None:
@@ -181,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             browser = p.chromium.launch(executable_path=args.chromium, headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": width, "height": height})
             page.on("console", on_console)
-            page.goto(f"{base}/?url={urllib.parse.quote(rrd_url, safe='')}")
+            page.goto(f"{base}/?url={urllib.parse.quote(open_url, safe='')}")
             if args.shots_dir is not None:
                 args.shots_dir.mkdir(parents=True, exist_ok=True)
             shot = settled_screenshot(page, loaded, args.wait_s, args.every_s, args.shots_dir)
