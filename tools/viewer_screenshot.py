@@ -95,7 +95,7 @@ def serve_folder(folder: Path) -> http.server.ThreadingHTTPServer:
 
 
 def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s: float = 5.0,
-                       shots_dir: Path | None = None) -> bytes:
+                       shots_dir: Path | None = None, keys: tuple[str, ...] = ()) -> bytes:
     """A PNG of ``page`` once the viewer has loaded the recording (``loaded`` set by the
     console listener) and its drawing has settled: two shots ``every_s`` apart that are
     identical. Raises TimeoutError when loading takes more than ``max_s`` seconds, or
@@ -104,7 +104,9 @@ def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s
 
     Waits with ``page.wait_for_timeout``, not ``time.sleep``: Playwright's sync API
     delivers console events (and so sets ``loaded``) only while a call into it runs.
-    ``shots_dir``: also keep every shot compared there (``shot-001.png`` ...)."""
+    ``shots_dir``: also keep every shot compared there (``shot-001.png`` ...). ``keys``:
+    pressed once loaded (Playwright key names, e.g. ``Space`` pauses the playback the
+    viewer starts), after a click on the empty left panel to give the canvas focus."""
     t0 = time.monotonic()
     deadline = t0 + max_s
     while not loaded.is_set():
@@ -113,6 +115,10 @@ def settled_screenshot(page: Any, loaded: threading.Event, max_s: float, every_s
         page.wait_for_timeout(1000)
     print(f"the viewer loaded the recording in {time.monotonic() - t0:.0f} s; waiting for it to settle",
           file=sys.stderr, flush=True)
+    if keys:
+        page.mouse.click(100, 180)  # the blank space under the sources list
+        for key in keys:
+            page.keyboard.press(key)
     deadline = time.monotonic() + max_s
     previous = b""
     n = 0
@@ -146,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--when", default=None, metavar="TIMELINE@TIME",
                         help="open the recording with the time cursor here (the viewer URL's #when= "
                              "fragment, e.g. step@499; default: the viewer plays from the start)")
+    parser.add_argument("--keys", default="", metavar="KEY,...",
+                        help="keys to press once loaded, e.g. Space,End (pause the playback the viewer "
+                             "starts, go to the last step)")
     parser.add_argument("--shots-dir", type=Path, default=None,
                         help="also keep every shot compared while waiting to settle in this folder")
     args = parser.parse_args(argv)
@@ -192,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             page.goto(f"{base}/?url={urllib.parse.quote(open_url, safe='')}")
             if args.shots_dir is not None:
                 args.shots_dir.mkdir(parents=True, exist_ok=True)
-            shot = settled_screenshot(page, loaded, args.wait_s, args.every_s, args.shots_dir)
+            shot = settled_screenshot(page, loaded, args.wait_s, args.every_s, args.shots_dir,
+                                      tuple(k for k in args.keys.split(",") if k))
             args.out.parent.mkdir(parents=True, exist_ok=True)
             tmp = args.out.with_name(f".partial-{os.getpid()}-{args.out.name}")
             tmp.write_bytes(shot)
