@@ -22,11 +22,13 @@ too (a small recording shows in seconds) but gives no sign that the whole file h
 arrived, and under swiftshader on the loaded 2-core machine the 4 MB headline recording
 had not appeared after 180 s (the earlier version of this tool stayed on the welcome
 screen). Over HTTP the viewer downloads the file and logs "Data source <url> has
-finished" once it holds all of it; it then plays from the first step, so ``--when
-step@499`` sets the time cursor (the viewer URL's ``#when=`` fragment).
+finished" once it holds all of it; it then plays from the first step (slowly under
+swiftshader), so the shot never settles: ``--keys Space`` pauses it once loaded (the
+viewer URL's ``#when=step@499`` fragment, ``--when``, was ignored for an HTTP file in
+rerun 0.41, and so was the End key).
 
     python tools/viewer_screenshot.py runs/reproduce-quick/total_cost_double_pendulum_cubic.rrd \\
-        docs/figures/viewer.png --rerun .venv/bin/rerun --when step@499
+        docs/figures/viewer.png --rerun .venv/bin/rerun --keys Space
 """
 
 from __future__ import annotations
@@ -153,8 +155,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="open the recording with the time cursor here (the viewer URL's #when= "
                              "fragment, e.g. step@499; default: the viewer plays from the start)")
     parser.add_argument("--keys", default="", metavar="KEY,...",
-                        help="keys to press once loaded, e.g. Space,End (pause the playback the viewer "
-                             "starts, go to the last step)")
+                        help="keys to press once loaded, e.g. Space (pauses the playback the viewer "
+                             "starts; in rerun 0.41 End does not jump to the last step)")
     parser.add_argument("--shots-dir", type=Path, default=None,
                         help="also keep every shot compared while waiting to settle in this folder")
     args = parser.parse_args(argv)
