@@ -42,7 +42,7 @@ from typing import Any
 from wncs_mj.atomic import atomic_write_text
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
-from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, run_evaluation
+from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
 from wncs_mj.loop.config import canonical_delay
 from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, prepare_multi_loop,
                                      run_multi_loop)
@@ -232,19 +232,13 @@ def run(args: argparse.Namespace) -> int:
                          delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
 
     setup, config, failed = prepare_each(config, plant)
-    unfinished = unfinished_checkpoints(config, plant.name)
-    for m, info in unfinished.items():
-        print(f"{m}: checkpoint {info['checkpoint']} is unfinished (finished: false, epoch "
-              f"{info['epochs_run']}, best epoch {info['best_epoch']}): evaluated as it stands",
-              file=sys.stderr)
-    mismatched = error_model_mismatches(config, plant)
-    for m, info in mismatched.items():
-        print(f"{m}: error model {info['error_model']} was fitted under "
-              + ", ".join(f"--{k} {v}" for k, v in info["fitted_under"].items())
-              + ", evaluated under " + ", ".join(f"--{k} {v}" for k, v in info["evaluated_under"].items())
-              + f": refit with `wncs fit-error --checkpoint {Path(info['error_model']).parent} "
-              + " ".join(f"--{k} {v}" for k, v in info["evaluated_under"].items()) + "`",
-              file=sys.stderr)
+    from wncs_mj.notices import error_model_mismatches, say_mismatches, say_unfinished, unfinished_checkpoints
+
+    folder = resolve_checkpoints(config, plant.name)
+    unfinished = unfinished_checkpoints(config.methods, folder)
+    say_unfinished(unfinished)
+    mismatched = error_model_mismatches(config.methods, folder, plant, config)
+    say_mismatches(mismatched)
     recorder = None
     if args.record is not None:
         recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
@@ -321,55 +315,6 @@ def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationC
         print(f"{m}: not evaluated: {msg}", file=sys.stderr)
     config = dataclasses.replace(config, methods=ok)
     return prepare_evaluation(config, plant=plant), config, failed
-
-
-def unfinished_checkpoints(config: EvaluationConfig, plant_name: str) -> dict[str, dict[str, Any]]:
-    """Learned methods of ``config`` whose checkpoint records ``finished: false`` (an
-    interrupted ``wncs train``): method -> {checkpoint, epochs_run, best_epoch}."""
-    from wncs_mj.control.registry import checkpoint_dir, learned
-    from wncs_mj.koopman.checkpoint import read_meta
-    from wncs_mj.loop import resolve_checkpoints
-
-    out: dict[str, dict[str, Any]] = {}
-    for m in learned(config.methods):
-        ckpt = checkpoint_dir(resolve_checkpoints(config, plant_name), m)
-        meta = read_meta(ckpt)
-        if meta.get("finished") is False:
-            out[m] = {"checkpoint": str(ckpt), "epochs_run": meta.get("epochs_run"),
-                      "best_epoch": meta.get("best_epoch")}
-    return out
-
-
-def error_model_mismatches(config: EvaluationConfig, plant: Plant) -> dict[str, dict[str, Any]]:
-    """Learned methods of ``config`` whose error model was fitted under other loop settings
-    (clip, decode, feedforward) than ``config``'s: method -> {error_model, fitted_under, evaluated_under},
-    each settings dict holding only the settings that differ. E_hat is then the error of
-    plans other than the ones the loop makes, and the scheduler's bound is off by that.
-    Two clip modes whose bounds coincide on ``plant`` (every monotone transmission) do not
-    differ."""
-    import numpy as np
-
-    from wncs_mj.control.base import clip_limits
-    from wncs_mj.control.koopman_lqr import ERROR_MODEL_SETTINGS, error_model_settings
-    from wncs_mj.control.registry import checkpoint_dir, learned
-    from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE
-    from wncs_mj.loop import resolve_checkpoints
-
-    def same(key: str, fitted: str, evaluated: str) -> bool:
-        if key == "clip" and fitted != evaluated:
-            return all(np.array_equal(a, b) for a, b in zip(clip_limits(plant, fitted), clip_limits(plant, evaluated)))
-        return fitted == evaluated
-
-    out: dict[str, dict[str, Any]] = {}
-    for m in learned(config.methods):
-        ckpt = checkpoint_dir(resolve_checkpoints(config, plant.name), m)
-        fitted = error_model_settings(ckpt)
-        differ = [k for k in ERROR_MODEL_SETTINGS if k in fitted and not same(k, fitted[k], str(getattr(config, k)))]
-        if differ:
-            out[m] = {"error_model": str(ckpt / ERROR_MODEL_FILE),
-                      "fitted_under": {k: fitted[k] for k in differ},
-                      "evaluated_under": {k: str(getattr(config, k)) for k in differ}}
-    return out
 
 
 def _finish(args: argparse.Namespace, walls: str) -> int:

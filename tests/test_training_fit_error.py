@@ -122,7 +122,7 @@ def test_fit_error_records_the_loop_settings_and_the_loop_names_a_mismatch(tmp_p
     clip whose bounds coincide on the plant (tanh: monotone = range) is no difference."""
     import argparse
 
-    from wncs_apps.eval.evaluate import error_model_mismatches
+    from wncs_mj.notices import error_model_mismatches, error_model_mismatch_line
     from wncs_apps.training import fit_error
     from wncs_mj.control.koopman_lqr import LEGACY_ERROR_MODEL_SETTINGS, error_model_settings
     from wncs_mj.loop import EvaluationConfig
@@ -145,12 +145,15 @@ def test_fit_error_records_the_loop_settings_and_the_loop_names_a_mismatch(tmp_p
         assert error_model_settings(root / "dkuc") == {"clip": "range", "decode": "network",
                                                        "feedforward": "equilibrium"}
         config = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="range")
-        assert error_model_mismatches(config, plant) == {}
+        assert error_model_mismatches(config.methods, root, plant, config) == {}
         monotone = EvaluationConfig(plant=name, methods=("dkuc",), checkpoints=str(root), clip="monotone")
-        found = error_model_mismatches(monotone, plant)
+        found = error_model_mismatches(monotone.methods, root, plant, monotone)
         if name == "double_pendulum_cubic":  # [-1, 1] against [-2, 2]
             assert found["dkuc"]["fitted_under"] == {"clip": "range"}
             assert found["dkuc"]["evaluated_under"] == {"clip": "monotone"}
+            line = error_model_mismatch_line("dkuc", found["dkuc"])
+            assert "fitted under --clip range, evaluated under --clip monotone" in line
+            assert line.endswith(f"wncs fit-error --checkpoint {root / 'dkuc'} --clip monotone`")
         else:  # tanh is monotone over its whole range
             assert found == {}
     del stored["controller_settings"]  # a file from before the option: fitted on the monotone branch
