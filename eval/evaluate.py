@@ -49,7 +49,7 @@ from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, 
 from wncs_mj.loop.trace import evaluation_bytes
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
-from wncs_mj.plants import Plant, load_plant
+from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.recording.multi_loop import record_multi_loop
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
