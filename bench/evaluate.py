@@ -53,6 +53,10 @@ against a 10-step run (goal <= 1.1x). Best of ``--repeats``, interleaved.
 monotone`` and the default, proposed), this tree against the source tree TREE (another
 checkout, e.g. main's), each row run in a fresh process per tree (``--table-row``),
 interleaved over ``--repeats`` and the best kept.
+
+``--frozen-table TREE`` prints, the same way (fresh processes, TREE before, this tree
+after), runs of 100 and 1000 simulations x 1000 steps with every simulation frozen after
+step 10 against 10-step runs, and their ratio (goal <= 1.1x).
 """
 
 from __future__ import annotations
@@ -433,19 +437,56 @@ TABLE_ROWS: tuple[tuple[int, int, str], ...] = ((100, 3000, "monotone"), (100, 3
 """The issue's rows: (sims, steps, clip); ``range`` is the default clip."""
 
 
-def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int) -> float:
-    """Closed-loop seconds of the proposed controller (building excluded), this process's tree."""
+def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int, frozen_after: int = 0) -> float:
+    """Closed-loop seconds of the proposed controller (building excluded), this process's tree;
+    ``frozen_after`` > 0: every simulation frozen after that step (:class:`_FreezeAfter`)."""
     plant = load_plant(plant_name)
     run_evaluation(prepare_evaluation(EvaluationConfig(plant=plant_name, methods=("proposed",), sims=2, steps=5),
                                       plant=plant), progress=False)  # warm-up
     ev = EvaluationConfig(plant=plant_name, methods=("proposed",), sims=sims, steps=steps, seed=seed, clip=clip)
-    return run_evaluation(prepare_evaluation(ev, plant=plant), progress=False).wall_s["proposed"]
+    given = {"proposed": _FreezeAfter(_controller(plant, "proposed", ev), frozen_after)} if frozen_after else None
+    return run_evaluation(prepare_evaluation(ev, plant=plant, controllers=given), progress=False).wall_s["proposed"]
+
+
+def _row_in(tree: str, row: str, cfg: "BenchConfig") -> float:
+    """Seconds of one ``--table-row`` run in a fresh process on the source tree ``tree``."""
+    import subprocess
+    import sys
+    env = {**os.environ, "PYTHONPATH": tree}
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--table-row", row, "--plant", cfg.plant,
+                          "--seed", str(cfg.seed)], env=env, cwd=tree, capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+FROZEN_ROWS: tuple[tuple[int, int], ...] = ((100, 1000), (1000, 1000))
+"""(sims, steps) of the frozen rows: every simulation frozen after step 10, against 10 steps."""
+
+
+def frozen_table(cfg: "BenchConfig", other: str, repeats: int) -> None:
+    """Print, per (sims, steps) of :data:`FROZEN_ROWS` and per tree (TREE before, this one
+    after), the seconds of a run frozen after step 10 and of a 10-step run, and their
+    ratio (goal <= 1.1x); fresh processes, interleaved, best of ``repeats``."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    trees = {"before": os.path.abspath(other), "after": here}
+    best: dict[tuple[str, int, int], float] = {}
+    print(f"load average at start {os.getloadavg()[0]:.1f}; before = {trees['before']}, after = {here}", flush=True)
+    for _ in range(repeats):
+        for n, t in FROZEN_ROWS:
+            for name, tree in trees.items():
+                for steps, row in ((t, f"{n},{t},monotone,10"), (10, f"{n},10,monotone")):
+                    s = _row_in(tree, row, cfg)
+                    best[(name, n, steps)] = min(best.get((name, n, steps), np.inf), s)
+                    print(f"  {name:6s} {n} x {steps}{' frozen after 10' if steps == t else ''}: {s:.3f} s", flush=True)
+    print("\n| run | before: frozen / 10 steps | after: frozen / 10 steps |\n|---|---|---|")
+    for n, t in FROZEN_ROWS:
+        cells = [f"{best[(k, n, t)]:.3f} s / {best[(k, n, 10)]:.3f} s = {best[(k, n, t)] / best[(k, n, 10)]:.2f}x"
+                 for k in trees]
+        print(f"| {n} sims x {t} steps, all frozen after step 10 | {cells[0]} | {cells[1]} |")
+    print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
 
 
 def table(cfg: BenchConfig, other: str, repeats: int) -> None:
     """Print the four rows, the tree TREE (before) against this one (after), interleaved."""
-    import subprocess
-    import sys
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     trees = {"before": os.path.abspath(other), "after": here}
     best: dict[tuple[str, int], float] = {}
@@ -453,11 +494,7 @@ def table(cfg: BenchConfig, other: str, repeats: int) -> None:
     for _ in range(repeats):
         for i, (n, t, clip) in enumerate(TABLE_ROWS):
             for name, tree in trees.items():
-                env = {**os.environ, "PYTHONPATH": tree}
-                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--table-row", f"{n},{t},{clip}",
-                                      "--plant", cfg.plant, "--seed", str(cfg.seed)], env=env, cwd=tree,
-                                     capture_output=True, text=True, check=True)
-                s = float(out.stdout.strip().splitlines()[-1])
+                s = _row_in(tree, f"{n},{t},{clip}", cfg)
                 best[(name, i)] = min(best.get((name, i), np.inf), s)
                 print(f"  {name:6s} {n} x {t} {clip}: {s:.2f} s", flush=True)
     print(f"\n| run | before | after | before / after |\n|---|---|---|---|")
@@ -487,15 +524,18 @@ def main() -> None:
     ap.add_argument("--clip", default=BENCH_CLIP, help="clip of the --breakdown runs")
     ap.add_argument("--table", metavar="TREE", default=None,
                     help="print the issue's four rows, TREE's code (before) against this tree's (after)")
+    ap.add_argument("--frozen-table", metavar="TREE", default=None,
+                    help="print the frozen runs (all frozen after step 10) against 10 steps, TREE's code against this tree's")
     ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--replan-diff", default=None, metavar="PLANTS",
                     help="comma-separated plants: print how far replan=on-news departs from every-step")
     args = vars(ap.parse_args())
     if args["table_row"] is not None:
-        n, t, clip = args["table_row"].split(",")
-        print(table_row(args["plant"], int(n), int(t), clip, args["seed"]))
+        n, t, clip, *after = args["table_row"].split(",")
+        print(table_row(args["plant"], int(n), int(t), clip, args["seed"], int(after[0]) if after else 0))
         return
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
+    do_frozen = args.pop("frozen_table")
     args.pop("table_row")
     diff_plants = args.pop("replan_diff")
     if diff_plants is not None:
@@ -508,6 +548,9 @@ def main() -> None:
     cfg = BenchConfig(**args)
     if do_table is not None:
         table(cfg, do_table, repeats)
+        return
+    if do_frozen is not None:
+        frozen_table(cfg, do_frozen, repeats)
         return
 
     plant = load_plant(cfg.plant)

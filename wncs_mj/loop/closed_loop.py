@@ -513,7 +513,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                     stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
             bar.update(stepper.t - t)
             if on_block is not None and (stepper.t - block_start >= block_steps or stepper.t == T):
-                on_block(method, block_start, stepper.t, stepper.trace.slice_steps(block_start, stepper.t))
+                on_block(method, block_start, stepper.t, stepper.recorded(block_start, stepper.t))
                 block_start = stepper.t
     finally:
         bar.close()

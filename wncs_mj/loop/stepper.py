@@ -126,7 +126,8 @@ class LoopStepper:
             if np.shape(arr) != (n, T):
                 raise ConfigError(f"{name} has shape {np.shape(arr)}; accepted: ({n}, {T}) fading power gains")
         self.x0 = np.asarray(plant.target_state, dtype=np.float64)
-        self.trace = Trace.empty(n, T, D, Du)
+        # every entry is written: each step's column by _record, skipped steps by skip_frozen
+        self.trace = Trace.empty(n, T, D, Du, prefilled=False)
         self.sc_link = ScLink(sc_power_w, reference_power_w, sc_gain, sc_delay, config.perfect_comms, D)
         self.ca_link = CaLink(ca_power_w, reference_power_w, ca_gain, ca_delay, config.perfect_comms,
                               (config.ca_failure_start, config.force_ca_failures), config.nc, Du)
@@ -153,6 +154,7 @@ class LoopStepper:
         self.u_low = np.asarray(plant.control_low, float)
         self.u_high = np.asarray(plant.control_high, float)
         self.t = 0
+        self._derived_to = 0  # steps [0, this) have error_true and nonaffine (:meth:`recorded`)
         self._ran: np.ndarray | None = None
         self._err_skip: np.ndarray | None = None
         if self.sc_link.delay is not None:  # the actions a late state is re-predicted under
@@ -273,8 +275,10 @@ class LoopStepper:
                 u_app: np.ndarray, sent: ScAdmission, sc: ScOutcome, ca_ok: np.ndarray,
                 ca_sent: np.ndarray, cost: np.ndarray, err_skip: np.ndarray) -> None:
         """Step t into the trace: values of simulations that no longer run are masked out
-        (fill); where every simulation runs the mask selects everything, no copy made."""
-        tr, sensor, x, nan = self.trace, self.sensor, self.x, np.nan
+        (fill); where every simulation runs the mask selects everything, no copy made.
+        ``error_true`` and ``nonaffine`` follow from recorded values and are filled per
+        block (:meth:`recorded`)."""
+        tr, sensor, nan = self.trace, self.sensor, np.nan
         everyone = bool(ran.all())
 
         def ran_only(values: np.ndarray, fill: float | bool | np.ndarray = nan) -> np.ndarray:
@@ -282,8 +286,6 @@ class LoopStepper:
                 return values
             return np.where(ran.reshape(ran.shape + (1,) * (np.ndim(values) - 1)), values, fill)
 
-        with np.errstate(over="ignore", invalid="ignore"):
-            err_true = np.linalg.norm(x_tilde - x, axis=1)
         tr.x_true[:, t + 1] = x_new
         tr.x_tilde[:, t] = ran_only(x_tilde)
         tr.u_planned[:, t] = ran_only(plan[:, 0])
@@ -299,20 +301,44 @@ class LoopStepper:
         tr.cost[:, t] = ran_only(cost)
         tr.error_estimate[:, t] = ran_only(err_skip)
         tr.error_forced[:, t] = sent.error_forced
-        tr.nonaffine[:, t] = ran_only(nonaffine_controls(u_app, self.h, self.h0, self.u_low, self.u_high), False)
-        tr.error_true[:, t] = ran_only(err_true)
         tr.sc_delay[:, t] = sc.sent_delay
         tr.ca_delay[:, t] = ca_sent
         if sc.stale is not None:
             tr.sc_stale[:, t] = sc.stale
 
+    def recorded(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """:meth:`Trace.slice_steps` of steps [start, stop) (already run), with the
+        derived per-step values filled first (:meth:`_derive`)."""
+        if not 0 <= start <= stop <= self.t:
+            raise ConfigError(f"{self.label}: recorded({start}, {stop}) at step {self.t}: expected "
+                              f"0 <= start <= stop <= {self.t}")
+        self._derive(stop)
+        return self.trace.slice_steps(start, stop)
+
+    def _derive(self, stop: int) -> None:
+        """Fill ``error_true`` (||x_tilde_t - x_t||) and ``nonaffine``
+        (:func:`nonaffine_controls` of u_applied) for the steps recorded since the last
+        call, up to ``stop``, in one vectorised pass per array: elementwise the same
+        operations on the same values as per step (NaN and False where a simulation did
+        not run: its x_tilde and u_applied are NaN there)."""
+        a, tr = self._derived_to, self.trace
+        if stop <= a:
+            return
+        with np.errstate(over="ignore", invalid="ignore"):
+            tr.error_true[:, a:stop] = np.linalg.norm(tr.x_tilde[:, a:stop] - tr.x_true[:, a:stop], axis=2)
+        u = tr.u_applied[:, a:stop]
+        tr.nonaffine[:, a:stop] = nonaffine_controls(u.reshape(-1, self.Du), self.h, self.h0, self.u_low,
+                                                     self.u_high).reshape(u.shape)
+        self._derived_to = stop
+
     def skip_frozen(self, stop: int) -> None:
         """Record steps t .. stop - 1 of a batch in which every simulation is frozen and
         move to step ``stop``: exactly the values :meth:`end_step` records for frozen
         simulations, with no scheduler, link, controller or physics run. The held ones
-        (true state, battery, queue) are written in one go; every masked one (NaN, False,
-        no delay) is already what :meth:`Trace.empty` filled in, since no step writes
-        ahead of itself.
+        (true state, battery, queue) and the masked ones (NaN, no delay:
+        :meth:`Trace.mask_steps`) are written in one go; the zero-masked ones (False, no
+        stale packet) are what :meth:`Trace.empty` allocated, since no step writes ahead
+        of itself.
 
         Raises:
             ConfigError: a simulation is still running, or ``stop`` is not in
@@ -323,11 +349,14 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: skip_frozen with {int(self.active.sum())} simulations running")
         if not t < stop <= self.T:
             raise ConfigError(f"{self.label}: skip_frozen(stop={stop}) at step {t}: expected {t} < stop <= {self.T}")
+        self._derive(t)
         tr = self.trace
         tr.x_true[:, t + 1:stop + 1] = self.x[:, None]
         tr.battery_j[:, t + 1:stop + 1] = tr.battery_j[:, t:t + 1]
         tr.queue[:, t + 1:stop + 1] = tr.queue[:, t:t + 1]
+        tr.mask_steps(t, stop)  # error_true NaN, nonaffine False: derived already
         self.t = stop
+        self._derived_to = stop
         self._ran = self._err_skip = None
 
     def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
@@ -342,6 +371,7 @@ class LoopStepper:
         """The filled trace (with the diverged simulations' tail costs), after all T steps."""
         if self.t != self.T:
             raise ConfigError(f"{self.label}: finish after {self.t} of {self.T} steps")
+        self._derive(self.T)
         self.trace.tail_cost[:] = tail_costs(self.plant, self.trace)
         return self.trace
 
@@ -375,14 +405,37 @@ def tail_costs(plant: Plant, trace: Trace) -> np.ndarray:
     div = np.flatnonzero(trace.diverged_at >= 0)
     if div.size == 0:
         return out
-    xs = trace.x_true[div]  # (k, T + 1, D)
-    upto = np.arange(xs.shape[1])[None, :] <= trace.diverged_at[div][:, None]
-    finite = np.all(np.isfinite(xs), axis=2) & upto
-    has = finite.any(axis=1)
-    last = xs.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+    last = _last_finite_state(trace.x_true, div, trace.diverged_at[div])
+    has = last >= 0
     if has.any():
+        xs = trace.x_true[div[has], last[has]]
         with np.errstate(over="ignore", invalid="ignore"):
-            c = np.asarray(plant.stage_cost(xs[has, last[has]], np.zeros((int(has.sum()), du))), dtype=np.float64)
+            c = np.asarray(plant.stage_cost(xs, np.zeros((int(has.sum()), du))), dtype=np.float64)
         out[div[has]] = np.where(np.isfinite(c), c, np.inf)
     out[div[~has]] = np.inf
     return out
+
+
+def _last_finite_state(x_true: np.ndarray, rows: np.ndarray, upto: np.ndarray, near: int = 8) -> np.ndarray:
+    """(k,) for each simulation ``rows[i]`` the largest index t <= ``upto[i]`` at which
+    ``x_true[rows[i], t]`` is finite in every entry, -1 where none is.
+
+    Looks back ``near`` steps from ``upto`` first (a diverged state is mostly finite
+    itself, or one step past a finite one), then scans the rows not resolved there in
+    full, so it reads O(k) states rather than the whole (k, T + 1, D) history."""
+    last = np.full(rows.size, -1, dtype=np.int64)
+    todo = np.arange(rows.size)
+    for back in range(near):
+        idx = upto[todo] - back
+        ok = idx >= 0
+        found = np.zeros(todo.size, dtype=bool)
+        found[ok] = np.all(np.isfinite(x_true[rows[todo[ok]], idx[ok]]), axis=1)
+        last[todo[found]] = idx[found]
+        todo = todo[~found & ok]
+        if todo.size == 0:
+            return last
+    xs = x_true[rows[todo]]  # (k', T + 1, D): the rows whose last finite state lies further back
+    finite = np.all(np.isfinite(xs), axis=2) & (np.arange(xs.shape[1])[None, :] <= upto[todo][:, None])
+    back_idx = xs.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+    last[todo] = np.where(finite.any(axis=1), back_idx, -1)
+    return last

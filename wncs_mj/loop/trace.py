@@ -24,6 +24,15 @@ TRACE_FIELDS: tuple[str, ...] = (
     "sc_delay", "sc_stale", "ca_delay",
 )
 
+MASKED: dict[str, float | bool | int] = {
+    "x_tilde": np.nan, "u_planned": np.nan, "u_applied": np.nan, "scheduled": False,
+    "sc_delivered": False, "ca_delivered": False, "aoi": np.nan, "gamma": np.nan,
+    "sc_power_w": np.nan, "cost": np.nan, "error_estimate": np.nan, "error_true": np.nan,
+    "error_forced": False, "nonaffine": False, "sc_delay": -1, "sc_stale": 0, "ca_delay": -1,
+}
+"""The value a per-step (N, T[, .]) array holds at a step the simulation did not run
+(the held ``x_true``, ``battery_j`` and ``queue`` keep their last value instead)."""
+
 
 @dataclass
 class Trace:
@@ -95,33 +104,51 @@ class Trace:
     ca_delay: np.ndarray
 
     @classmethod
-    def empty(cls, n: int, t: int, d: int, d_u: int) -> "Trace":
-        """Allocate a trace for N=n simulations, T=t steps (floats NaN, bools False)."""
+    def empty(cls, n: int, t: int, d: int, d_u: int, *, prefilled: bool = True) -> "Trace":
+        """Allocate a trace for N=n simulations, T=t steps (floats NaN, bools False).
+
+        ``prefilled=False``: the arrays whose masked value is not zero (floats NaN,
+        delays -1; :data:`MASKED`, and the held ``x_true``, ``battery_j``, ``queue``) are
+        left uninitialised, for a writer that writes every entry of them
+        (:class:`wncs_mj.loop.stepper.LoopStepper`: each step's column, and
+        :meth:`mask_steps` / the held values for the steps it skips); the zero-valued
+        ones are ``np.zeros`` either way (their pages are only touched when written).
+        """
+        alloc = (lambda shape, value, dtype=float: np.full(shape, value, dtype=dtype)) if prefilled else (
+            lambda shape, value, dtype=float: np.empty(shape, dtype=dtype))
         nan = np.nan
         return cls(
-            x_true=np.full((n, t + 1, d), nan),
-            x_tilde=np.full((n, t, d), nan),
-            u_planned=np.full((n, t, d_u), nan),
-            u_applied=np.full((n, t, d_u), nan),
+            x_true=alloc((n, t + 1, d), nan),
+            x_tilde=alloc((n, t, d), nan),
+            u_planned=alloc((n, t, d_u), nan),
+            u_applied=alloc((n, t, d_u), nan),
             scheduled=np.zeros((n, t), bool),
             sc_delivered=np.zeros((n, t), bool),
             ca_delivered=np.zeros((n, t), bool),
-            aoi=np.full((n, t), nan),
-            battery_j=np.full((n, t + 1), nan),
-            queue=np.full((n, t + 1), nan),
-            gamma=np.full((n, t), nan),
-            sc_power_w=np.full((n, t), nan),
-            cost=np.full((n, t), nan),
-            error_estimate=np.full((n, t), nan),
-            error_true=np.full((n, t), nan),
+            aoi=alloc((n, t), nan),
+            battery_j=alloc((n, t + 1), nan),
+            queue=alloc((n, t + 1), nan),
+            gamma=alloc((n, t), nan),
+            sc_power_w=alloc((n, t), nan),
+            cost=alloc((n, t), nan),
+            error_estimate=alloc((n, t), nan),
+            error_true=alloc((n, t), nan),
             error_forced=np.zeros((n, t), bool),
             nonaffine=np.zeros((n, t, d_u), bool),
             diverged_at=np.full(n, -1, dtype=np.int64),
             tail_cost=np.zeros(n),
-            sc_delay=np.full((n, t), -1, dtype=np.int64),
+            sc_delay=alloc((n, t), -1, np.int64),
             sc_stale=np.zeros((n, t), dtype=np.int64),
-            ca_delay=np.full((n, t), -1, dtype=np.int64),
+            ca_delay=alloc((n, t), -1, np.int64),
         )
+
+    def mask_steps(self, start: int, stop: int) -> None:
+        """Write the masked value (:data:`MASKED`) of every non-zero-masked per-step
+        array into steps [start, stop) of every simulation (the steps no simulation
+        ran; the zero-masked arrays, bools and ``sc_stale``, are left as allocated)."""
+        for name, value in MASKED.items():
+            if value is not False and value != 0:  # NaN and -1
+                getattr(self, name)[:, start:stop] = value
 
     @property
     def sims(self) -> int:
