@@ -57,6 +57,11 @@ interleaved over ``--repeats`` and the best kept.
 ``--frozen-table TREE`` prints, the same way (fresh processes, TREE before, this tree
 after), runs of 100 and 1000 simulations x 1000 steps with every simulation frozen after
 step 10 against 10-step runs, and their ratio (goal <= 1.1x).
+
+``--overlap`` times, per N in ``--scaling-sims`` (``--steps``, ``--clip``), the loop with
+each step's physics in a worker thread beside the controller's belief update
+(``wncs_mj.loop.stepper.OVERLAP_PHYSICS``) against the sequential loop, in one process,
+interleaved, best of ``--repeats``, and checks the traces are equal.
 """
 
 from __future__ import annotations
@@ -505,6 +510,34 @@ def table(cfg: BenchConfig, other: str, repeats: int) -> None:
     print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
 
 
+def overlap(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeats: int, clip: str) -> None:
+    """Print, per N in ``--scaling-sims``, the closed loop with the physics in a worker
+    thread beside the belief update (``stepper.OVERLAP_PHYSICS``) against without, in one
+    process, interleaved, best of ``repeats``; the traces must be equal."""
+    from wncs_mj.loop import stepper
+
+    print(f"{plant.name}, {method}, clip={clip}: {cfg.steps} steps, {os.cpu_count()} cores, "
+          f"load average at start {os.getloadavg()[0]:.1f}")
+    for n in sizes:
+        ev = EvaluationConfig(plant=plant.name, methods=(method,), sims=n, steps=cfg.steps, seed=cfg.seed, clip=clip)
+        best = {False: np.inf, True: np.inf}
+        traces = {}
+        for _ in range(repeats):
+            for on in (False, True):
+                stepper.OVERLAP_PHYSICS = on
+                try:
+                    res = run_evaluation(prepare_evaluation(ev, plant=plant), progress=False)
+                finally:
+                    stepper.OVERLAP_PHYSICS = False
+                best[on] = min(best[on], res.wall_s[method])
+                traces[on] = res.traces[method]
+        same = all(np.array_equal(getattr(traces[False], k), getattr(traces[True], k), equal_nan=True)
+                   for k in ("x_true", "u_applied", "cost"))
+        print(f"N = {n}: sequential {best[False]:.2f} s, overlapped {best[True]:.2f} s, "
+              f"sequential / overlapped {best[False] / best[True]:.2f}x, traces equal: {same}", flush=True)
+    print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     d = BenchConfig()
@@ -526,6 +559,8 @@ def main() -> None:
                     help="print the issue's four rows, TREE's code (before) against this tree's (after)")
     ap.add_argument("--frozen-table", metavar="TREE", default=None,
                     help="print the frozen runs (all frozen after step 10) against 10 steps, TREE's code against this tree's")
+    ap.add_argument("--overlap", action="store_true",
+                    help="time the loop with the physics overlapped in a thread against without, over --scaling-sims")
     ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--replan-diff", default=None, metavar="PLANTS",
                     help="comma-separated plants: print how far replan=on-news departs from every-step")
@@ -536,6 +571,7 @@ def main() -> None:
         return
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
     do_frozen = args.pop("frozen_table")
+    do_overlap = args.pop("overlap")
     args.pop("table_row")
     diff_plants = args.pop("replan_diff")
     if diff_plants is not None:
@@ -568,6 +604,9 @@ def main() -> None:
         return
     if do_breakdown:
         breakdown(cfg, plant, method, sizes, repeats, clip)
+        return
+    if do_overlap:
+        overlap(cfg, plant, method, sizes, repeats, clip)
         return
     lt = timed_loop(plant, method, cfg.sims, cfg.steps, cfg.seed, progress=True)
     loop_s, ctrl_s, step_s, u, x0 = lt.loop_s, lt.ctrl_s, lt.step_s, lt.u, lt.x0

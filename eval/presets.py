@@ -77,7 +77,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                           "plant_pattern": "double_pendulum_cubic",
                           "checkpoint_pattern": "double_pendulum_cubic"},
         "shared_channel": {"sims": 20, "steps": 300},
-        "medium_access": {"sims": 20, "steps": 300, "loop_counts": (4, 16)},
+        # K = 16 only (C = 1 scarce, C = 2 with room): the K = 4 points told nothing the
+        # K = 16, C = 2 point does not, and the K = 16 scenarios are the same as with them
+        # (a scenario's draws do not depend on the other points), so ~30% less work
+        "medium_access": {"sims": 20, "steps": 300, "loop_counts": (16,)},
         "_recording": {"sims": 2, "steps": 500},
     },
     # Tests only: the oracle controller (no checkpoint needed), minimal grids.

@@ -60,6 +60,7 @@ simulations' bits). Once every simulation is frozen nothing runs:
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -74,6 +75,24 @@ from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
 from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome
 
 __all__ = ["LoopStepper", "ScheduleInputs", "NONAFFINE_TOLERANCE", "nonaffine_controls", "tail_costs"]
+
+OVERLAP_PHYSICS: bool = False
+"""Run each step's physics in a worker thread while the stage cost is computed and the
+controller advances its belief (the only controller work that step's physics does not
+wait for: the plan that gives u_t comes first, and the next step's observation needs
+x_{t+1}). Same values either way; off by default: it can hide at most the belief update
+and the stage cost (a few % of a step) and pays a thread hand-off per step, and on the
+shared 2-core machine no gain could be told from the load's noise (bench/evaluate.py
+``--overlap`` measures both and checks the traces; README, Benchmarks)."""
+
+_POOL: list[ThreadPoolExecutor] = []
+
+
+def _physics_pool() -> ThreadPoolExecutor:
+    """The one-worker pool :data:`OVERLAP_PHYSICS` steps the physics on (made once)."""
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="wncs-physics"))
+    return _POOL[0]
 
 
 @dataclass(frozen=True)
@@ -238,9 +257,12 @@ class LoopStepper:
         ca = self.ca_link.transmit(t, plan, ran)
         u_app, ca_ok = self.actuator.apply_delayed(ca.plan, ca.arrived, ca.created)
         # plant: stage cost J_t = stage_cost(x_tilde_t, u_t), x_{t+1} = step(x_t, u_t) + n_t
+        # (OVERLAP_PHYSICS: the physics in a worker thread while the belief advances;
+        # MuJoCo's rollout releases the GIL)
+        pending = _physics_pool().submit(self._advance_plant, ran, u_app) if OVERLAP_PHYSICS else None
         with np.errstate(over="ignore", invalid="ignore"):
             cost = plant.stage_cost(x_tilde, u_app)
-        x_new = self._advance_plant(ran, u_app)
+        x_new = self._advance_plant(ran, u_app) if pending is None else None
         # the belief advances with the action it sent (ca_feedback none / piggyback) or
         # with the applied one (ack: the reverse CA link shares the command's fading block)
         u_belief = u_app if self.ack else plan[:, 0]
@@ -250,6 +272,8 @@ class LoopStepper:
         ctrl.advance(u_belief)
         if sc.age is not None:
             self._u_hist[:, t % self._u_hist.shape[1]] = u_belief
+        if pending is not None:
+            x_new = pending.result()
         newly = ran & plant.is_diverged(x_new)
         self.trace.diverged_at[newly] = t + 1
         self.active = ran & ~newly
