@@ -178,7 +178,7 @@ import sys, time
 import wncs_apps.eval.executor as ex
 run = ex.run_block
 def slow(block):
-    time.sleep(1.0)  # the parent signals between blocks even on a loaded machine
+    time.sleep(2.0)  # the parent signals between blocks even on a loaded machine
     return run(block)
 ex.run_block = slow
 from wncs_mj.cli import main
@@ -215,7 +215,8 @@ def test_interrupted_sweep_keeps_finished_blocks_and_resumes(tmp_path: Path, sig
             child.kill()
             child.wait()
     if signum == "SIGINT":
-        assert child.returncode == 130 and "interrupted" in err and "Traceback" not in err
+        assert child.returncode == 130 and "interrupted" in err and "Traceback" not in err, \
+            (child.returncode, err[-2000:], len(_block_files(out)))
     else:
         assert child.returncode == -signal.SIGKILL
     kept = len(_block_files(out))
