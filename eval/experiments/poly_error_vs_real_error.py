@@ -12,6 +12,7 @@ shipped error model's E_hat beside the measured E at the chosen AoI values.
 from __future__ import annotations
 
 import inspect
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -218,9 +219,13 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         "E_hat is wide even where the means agree; the model refitted on these samples (degree "
         f"{refit.degree}, {refit.weighting} weighting) has mean E_hat " + ", ".join(
             f"beta={r['beta']}: {base.fmt(r['refit_mean'])}" for r in beta_rows if r["group"] == "all")
-        + f" (a shipped model far below both was fitted on another controller's errors: its "
-          f"recorded fit-time mean error is {base.fmt(shipped_error_mean)}, these samples' "
-          f"{base.fmt(float(error.mean()))}).")
+        + (f" (the shipped model was fitted on other errors than these: its recorded fit-time "
+           f"mean error is {base.fmt(shipped_error_mean)}, these samples' {base.fmt(float(error.mean()))}, "
+           "so it was fitted under other controller settings or another sampling)"
+           if math.isfinite(shipped_error_mean)
+           and not 0.5 <= shipped_error_mean / max(float(error.mean()), 1e-300) <= 2.0 else
+           f" (the shipped model's recorded fit-time mean error is {base.fmt(shipped_error_mean)}, "
+           f"these samples' {base.fmt(float(error.mean()))})") + ".")
     sat_rows = [r for r in beta_rows if r["group"] == "saturated" and r["n"] > 0]
     uns_rows = {r["beta"]: r for r in beta_rows if r["group"] == "unsaturated"}
     if sat_rows:
