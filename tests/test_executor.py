@@ -174,11 +174,13 @@ RESUME_BLOCKS = 8
 """2 points x 1 method x 4 simulations in blocks of 1."""
 
 _SLOW_CHILD = """
-import sys, time
+import signal, sys, time
+# a test run started in the background (`... &`) hands its children SIGINT ignored
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import wncs_apps.eval.executor as ex
 run = ex.run_block
 def slow(block):
-    time.sleep(2.0)  # the parent signals between blocks even on a loaded machine
+    time.sleep(1.0)  # the parent signals between blocks even on a loaded machine
     return run(block)
 ex.run_block = slow
 from wncs_mj.cli import main
