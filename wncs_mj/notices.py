@@ -67,20 +67,30 @@ def error_model_mismatches(methods: Iterable[str], checkpoints: Path, plant: Any
     """The learned ``methods`` whose error model (under ``checkpoints``, a plant's folder of
     ``<method>/`` checkpoints) was fitted under other loop settings than ``settings`` (an
     :class:`~wncs_mj.loop.EvaluationConfig`, read for
-    :data:`~wncs_mj.control.koopman_lqr.ERROR_MODEL_SETTINGS`: clip, decode, feedforward):
+    :data:`~wncs_mj.koopman.kinds.ERROR_MODEL_SETTINGS`: clip, decode, feedforward):
     method -> {"error_model": file, "fitted_under", "evaluated_under"}, each holding only
     the settings that differ. E_hat is then the error of plans other than the loop's, and
     the scheduler's bound is off by that. Two clips whose bounds coincide on ``plant`` (every
-    monotone transmission) do not differ; a method without an error model is left out."""
+    monotone transmission) do not differ; a method without an error model is left out.
+    ``plant``: a :class:`~wncs_mj.plants.Plant` or its name, loaded only where two clip
+    names differ (oracle-only runs import no torch here)."""
+    from wncs_mj.control.registry import checkpoint_dir, learned
+
+    if not learned(tuple(methods)):
+        return {}
     import numpy as np
 
     from wncs_mj.control.base import clip_limits
-    from wncs_mj.control.koopman_lqr import ERROR_MODEL_SETTINGS, error_model_settings
-    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.control.koopman_lqr import error_model_settings
     from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE
+    from wncs_mj.koopman.kinds import ERROR_MODEL_SETTINGS
+    from wncs_mj.plants import load_plant
 
     def same(key: str, fitted: str, evaluated: str) -> bool:
+        nonlocal plant
         if key == "clip" and fitted != evaluated:
+            if isinstance(plant, str):
+                plant = load_plant(plant)
             return all(np.array_equal(a, b) for a, b in zip(clip_limits(plant, fitted), clip_limits(plant, evaluated)))
         return fitted == evaluated
 

@@ -473,9 +473,7 @@ def note_unfinished(cache: EvaluationCache, plant: str, methods: Iterable[str],
     say_unfinished(found, cache.unfinished_said)
     cache.unfinished.update(found)
     if settings is not None:
-        from wncs_mj.plants import load_plant
-
-        mismatched = error_model_mismatches(methods, checkpoints, load_plant(plant), settings)
+        mismatched = error_model_mismatches(methods, checkpoints, plant, settings)
         say_mismatches({f"{plant}/{m}": info for m, info in mismatched.items()}, cache.unfinished_said)
 
 
@@ -613,7 +611,7 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
     from wncs_mj.loop import merge_results
 
     cfgs = [EvaluationConfig(**s) for s in settings_list]
-    from wncs_mj.control.koopman_lqr import ERROR_MODEL_SETTINGS
+    from wncs_mj.koopman.kinds import ERROR_MODEL_SETTINGS
 
     for (plant, methods, folder, _), cfg in {
             (c.plant, c.methods, resolve_checkpoints(c, c.plant),

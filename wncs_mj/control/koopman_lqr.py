@@ -52,6 +52,7 @@ from wncs_mj.control.interface import REPLAN_MODES, Controller
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.koopman.checkpoint import ERROR_MODEL_FILE, load_checkpoint
 from wncs_mj.koopman.error_model import PredictionErrorModel
+from wncs_mj.koopman.kinds import ERROR_MODEL_SETTINGS
 from wncs_mj.koopman.lqr import LatentLQR, LQRConfig
 from wncs_mj.koopman.models import KoopmanModel
 from wncs_mj.plants import Plant
@@ -70,10 +71,6 @@ def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"corrupt prediction-error model {path}: {exc}") from None
 
-
-ERROR_MODEL_SETTINGS: tuple[str, ...] = ("clip", "decode", "feedforward")
-"""The loop settings that shape the planned actions an error model is fitted on (the
-fit samples E under the controller's own plans), recorded in ``error_model.json``."""
 
 LEGACY_ERROR_MODEL_SETTINGS: dict[str, str] = {"clip": "monotone", "decode": "network", "feedforward": "equilibrium"}
 """What an ``error_model.json`` without ``controller_settings`` was fitted under: before

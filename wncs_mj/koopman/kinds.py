@@ -18,3 +18,8 @@ DECODE_MODES: tuple[str, ...] = ("network", "projection")
 FEEDFORWARDS: tuple[str, ...] = ("equilibrium", "plain")
 """The latent LQR's feed-forward (:mod:`wncs_mj.koopman.lqr`, "Feed-forward"; EvaluationConfig
 ``feedforward``): ``equilibrium`` w = w_eq - K (z - z0), ``plain`` the paper's w = -K (z - z0)."""
+
+ERROR_MODEL_SETTINGS: tuple[str, ...] = ("clip", "decode", "feedforward")
+"""The loop settings that shape the planned actions an error model is fitted on (the fit
+samples E under the controller's own plans), recorded in ``error_model.json``
+(:func:`wncs_mj.control.koopman_lqr.error_model_settings`)."""
