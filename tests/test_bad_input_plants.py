@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import PlantError
 from wncs_mj.plants import load_plant
 

@@ -11,13 +11,13 @@ import sys
 
 import pytest
 
-from wncs_mj.cli import COMMANDS, build_parser
+from wncs_apps.cli import COMMANDS, build_parser
 
 HEAVY = ("torch", "control", "cvxpy", "matplotlib", "rerun", "dm_control", "scipy.optimize")
 
 _PROBE = """
 import json, sys
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 try:
     main({argv!r})
 except SystemExit:
@@ -39,7 +39,7 @@ def test_top_level_help_and_plants_import_nothing_heavy(argv: list[str]) -> None
 
 
 def test_a_command_help_still_registers_that_commands_options() -> None:
-    out = subprocess.run([sys.executable, "-m", "wncs_mj.cli", "evaluate", "--help"],
+    out = subprocess.run([sys.executable, "-m", "wncs_apps.cli", "evaluate", "--help"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and "--snr-db" in out.stdout and "--actuator {cache,b1,b2}" in out.stdout
 

@@ -14,7 +14,7 @@ import pytest
 
 from wncs_mj import validation
 from wncs_mj.atomic import LockHeld, exclusive_lock
-from wncs_mj.cli import build_parser, main
+from wncs_apps.cli import build_parser, main
 from wncs_mj.errors import ConfigError
 from wncs_mj.progress import progress
 
@@ -241,7 +241,7 @@ def test_help_shows_defaults_and_no_markup() -> None:
 
 
 def test_help_exits_0_from_the_console() -> None:
-    out = subprocess.run([sys.executable, "-m", "wncs_mj.cli", "reproduce", "--help"],
+    out = subprocess.run([sys.executable, "-m", "wncs_apps.cli", "reproduce", "--help"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "usage: wncs reproduce" in out.stdout
 

@@ -12,7 +12,7 @@ from wncs_apps.training.collect import (PRESETS, CollectConfig, collect, load_da
                               random_actions, save_dataset)
 from wncs_mj.errors import ConfigError, DatasetError
 from wncs_mj.plants import load_plant
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from wncs_mj import CHECKPOINTS_DIR
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.control.base import DECODE_CHOICES
 from wncs_mj.errors import ConfigError
 from wncs_mj.koopman.lqr import (DECODE_MODES, LQRConfig, box_qp, control_jacobian,

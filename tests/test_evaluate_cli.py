@@ -1,4 +1,4 @@
-"""``wncs evaluate`` through ``wncs_mj.cli.main``: output, JSON schema, bad input."""
+"""``wncs evaluate`` through ``wncs_apps.cli.main``: output, JSON schema, bad input."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig
 
 SMALL = ["--sims", "3", "--steps", "40", "--no-progress"]

@@ -14,7 +14,7 @@ from wncs_apps.eval.executor import LocalExecutor, ScenarioBlock, make_executor,
 from wncs_apps.eval.experiments import base
 from wncs_apps.eval.report import seed_section, t_interval
 from wncs_apps.eval.sweep import expand_grid, read_grid, sweep
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, run_evaluation
 from wncs_mj.loop.metrics import per_simulation
@@ -183,7 +183,7 @@ def slow(block):
     time.sleep(1.0)  # the parent signals between blocks even on a loaded machine
     return run(block)
 ex.run_block = slow
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--block-sims", "1", "--no-progress"]))
 """
 
@@ -298,7 +298,7 @@ def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
     code = ("import sys, time, types\n"
             "sys.modules['ray'] = types.SimpleNamespace(is_initialized=lambda: False, shutdown=lambda: None,\n"
             "    init=lambda **kw: (print('connecting', flush=True), time.sleep(120)))\n"
-            "from wncs_mj.cli import main\n"
+            "from wncs_apps.cli import main\n"
             f"sys.exit(main(['sweep', {str(tmp_path / 'g.json')!r}, '--out', {str(tmp_path / 'o')!r},\n"
             "                '--executor', 'ray', '--address', 'auto', '--connect-timeout', '100']))\n")
     (tmp_path / "g.json").write_text(json.dumps({"plant": "cartpole", "methods": ["oracle"], "sims": 1, "steps": 2}))

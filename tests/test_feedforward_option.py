@@ -13,7 +13,7 @@ pytest.importorskip("torch")
 
 import torch  # noqa: E402
 
-from wncs_mj.cli import main  # noqa: E402
+from wncs_apps.cli import main  # noqa: E402
 from wncs_mj.control.base import FEEDFORWARDS, build_controller  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 from wncs_mj.koopman import lqr  # noqa: E402

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.progress import progress, start_unit
 
 

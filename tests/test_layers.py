@@ -7,8 +7,8 @@ points somewhere), including those under ``if TYPE_CHECKING:``. The tests fail o
 - an import of ``wncs_apps`` (the apps sit on top of the library, never under it),
 - an import from a higher layer (:data:`LAYERS`),
 - a circle between modules (a strongly connected component of more than one module),
-- a string naming a ``wncs_apps`` module (an ``importlib`` import) anywhere but the console
-  script's dispatcher ``wncs_mj.cli`` (:data:`DISPATCHER`).
+- a string naming a ``wncs_apps`` module (an ``importlib`` import): the console script's
+  dispatcher, which loads the command modules by name, is ``wncs_apps.cli``, an app.
 """
 
 from __future__ import annotations
@@ -29,21 +29,14 @@ LAYERS: dict[str, int] = {
     "wncs_mj.control": 3, "wncs_mj.wireless": 3,
     "wncs_mj.loop": 4,
     "wncs_mj.recording": 5,
-    "wncs_mj.notices": 6, "wncs_mj.cli": 6,
+    "wncs_mj.notices": 6,
 }
 """Layer of each top-level module or package of ``wncs_mj`` (its sub-modules share it):
 plants -> koopman (and the dm-control tasks) -> control and wireless -> loop -> recording,
-over the dependency-free helpers (0), under the command helpers (6). A module may import
+over the dependency-free helpers (0), under the apps' helpers (6: the notices the commands print). A module may import
 its own layer or a lower one."""
 
 APPS = "wncs_apps"
-
-DISPATCHER = "wncs_mj.cli"
-"""The one library module that names the apps' modules (by string, importing only the
-command it runs): the installed console script's entry point ``wncs_mj.cli:main``, so that
-``wncs --help`` loads no command module. Moving it under ``wncs_apps`` would change that
-entry point and need every installed venv's ``wncs`` script rewritten (``pip install -e .``)."""
-
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
@@ -139,12 +132,12 @@ def test_the_library_never_imports_the_apps() -> None:
     assert not bad, f"wncs_mj imports wncs_apps: {bad}"
 
 
-def test_only_the_dispatcher_names_the_apps_modules() -> None:
+def test_no_library_module_names_the_apps_modules() -> None:
     named = sorted(name for name, path in _modules().items()
                    for node in ast.walk(ast.parse(path.read_text()))
                    if isinstance(node, ast.Constant) and isinstance(node.value, str)
                    and node.value.startswith(APPS + ".") and " " not in node.value)
-    assert set(named) <= {DISPATCHER}, f"modules naming wncs_apps modules: {sorted(set(named))}"
+    assert not named, f"modules naming wncs_apps modules: {sorted(set(named))}"
 
 
 def test_no_module_imports_a_higher_layer() -> None:

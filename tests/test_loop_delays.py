@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.control import build_controller
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import (EvaluationConfig, compute_metrics, draw_randomness, link_setup,

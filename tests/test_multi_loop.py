@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 from wncs_mj.loop.multi_loop import (AGGREGATE_KEYS, LoopSpec, MultiLoopConfig, jain_index, parse_loops,

@@ -14,7 +14,7 @@ import dm_control
 import numpy as np
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import CheckpointError, DatasetError, PlantError
 from wncs_mj.plants import load_plant, registered_plants
 from wncs_mj.plants.equilibrium import EQUILIBRIUM_SEARCH_RADIUS

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from wncs_mj.cli import COMMANDS, build_parser
+from wncs_apps.cli import COMMANDS, build_parser
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 PLACEHOLDER = re.compile(r"^(?:[A-Z][A-Z0-9_]*'?(?:\.[a-z]+)?|.*<[^>]+>.*|\.\.\.)$")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig
 from wncs_mj.loop.multi_loop import MultiLoopConfig, parse_loops, prepare_multi_loop, run_multi_loop

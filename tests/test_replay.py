@@ -9,7 +9,7 @@ import pytest
 import rerun as rr
 
 from wncs_apps.eval import replay as replay_cmd
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import WncsError
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RecordingError, RecordingHeader, RunRecorder

@@ -11,7 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 from wncs_apps.eval.experiments import EXPERIMENT_NAMES  # noqa: E402
 from wncs_apps.eval.reproduce import parse_only  # noqa: E402
-from wncs_mj.cli import main  # noqa: E402
+from wncs_apps.cli import main  # noqa: E402
 from wncs_mj.errors import ConfigError  # noqa: E402
 
 

@@ -11,7 +11,7 @@ import torch
 
 from wncs_apps.training.presets import TrainConfig, preset
 from wncs_apps.training.train import train, window_index
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 from wncs_mj.errors import CheckpointError, ConfigError, DatasetError
 
 A = np.array([[1.0, 0.02], [0.2, 1.0]])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from wncs_mj.cli import main
+from wncs_apps.cli import main
 
 # A single inverted pendulum on a hinge with a linear motor: nothing declared, so the
 # documented defaults apply (identity transmission, target = qpos0 at rest, unit weights).

@@ -83,7 +83,7 @@ class TrainAllConfig:
 def train_command(cfg: TrainAllConfig, plant: str, model: str) -> list[str]:
     """The ``wncs train`` command line of one pair (``--resume`` if its resume state exists)."""
     out = cfg.out / Path(plant).stem
-    cmd = [sys.executable, "-m", "wncs_mj.cli", "train", "--plant", plant, "--model", model,
+    cmd = [sys.executable, "-m", "wncs_apps.cli", "train", "--plant", plant, "--model", model,
            "--preset", cfg.preset, "--seed", str(cfg.seed), "--out", str(out), "--device", cfg.device,
            "--threads", str(cfg.threads), "--no-progress"]
     if cfg.epochs is not None:
