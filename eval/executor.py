@@ -254,43 +254,29 @@ def probe_address(address: str, form: tuple[str, str, int], timeout_s: float) ->
     try:
         socket.create_connection((host, port), timeout=timeout_s).close()
     except OSError as exc:
-        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
-        raise ConfigError(f"--address {address!r}: no Ray cluster answered within {timeout_s:g} s ({why}); "
+        why = (f"within {timeout_s:g} s (timed out)" if isinstance(exc, TimeoutError)
+               else f"({exc.strerror or type(exc).__name__})")  # refused at once: no wait to name
+        raise ConfigError(f"--address {address!r}: no Ray cluster answered {why}; "
                           f"start one there (ray start --head), raise --connect-timeout, or drop "
                           f"--address to start Ray on this machine") from None
 
 
-class _InitTimeout(Exception):
-    """ray.init ran past ``--connect-timeout``."""
-
-
 def _bounded_init(ray: Any, kw: dict[str, Any], address: str | None, timeout_s: float) -> None:
-    """``ray.init(**kw)``, joining ``address`` within ``timeout_s`` (SIGALRM in the main
-    thread; SIGTERM stops it too), every failure one ConfigError naming the address and
-    the way out."""
-    import signal
-    import threading
+    """``ray.init(**kw)``, joining ``address`` within ``timeout_s`` (SIGTERM stops the
+    wait too), every failure one ConfigError naming the address and the way out.
 
-    # a cluster is joined within the timeout; starting Ray here takes what it takes
-    main = threading.current_thread() is threading.main_thread() and address is not None
+    Joining a cluster runs in a daemon thread that this one waits on: where an address
+    takes the TCP connection and never answers, Ray's GCS client blocks inside C (no
+    Python signal handler runs there, and Ray's retry loop catches ``Exception``), so only
+    a wait outside it is bounded. A timed-out join is left blocked in its thread; the
+    process ends with it. A Ray started here (no ``address``) takes what it takes."""
     where = f"--address {address!r}" if address is not None else "--executor ray (a Ray started here)"
-
-    def expire(signum: int, frame: Any) -> None:
-        raise _InitTimeout()
-
-    def stop(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt()
-
-    old = (signal.signal(signal.SIGALRM, expire), signal.signal(signal.SIGTERM, stop)) if main else None
-    if main:
-        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+    joined = True
     try:
-        ray.init(**kw)
-    except _InitTimeout:
-        _shutdown_quietly(ray)
-        raise ConfigError(f"{where}: Ray did not connect within {timeout_s:g} s; check the cluster is up "
-                          "(ray status there), raise --connect-timeout, or drop --address to start Ray "
-                          "on this machine") from None
+        if address is None:
+            ray.init(**kw)
+        else:
+            joined = _init_within(ray, kw, timeout_s)
     except (ConnectionError, RuntimeError, ValueError, OSError) as exc:
         _shutdown_quietly(ray)
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
@@ -298,11 +284,45 @@ def _bounded_init(ray: Any, kw: dict[str, Any], address: str | None, timeout_s: 
                if address == "auto" else "check the address and the cluster, or drop --address to start "
                "Ray on this machine" if address is not None else "see Ray's logs under /tmp/ray")
         raise ConfigError(f"{where}: Ray could not connect ({type(exc).__name__}: {first[:200]}); {way}") from None
+    if not joined:
+        raise ConfigError(f"{where}: Ray did not connect within {timeout_s:g} s; check the cluster is up "
+                          "(ray status there), raise --connect-timeout, or drop --address to start Ray "
+                          "on this machine")
+
+
+def _init_within(ray: Any, kw: dict[str, Any], timeout_s: float) -> bool:
+    """Run ``ray.init(**kw)`` in a daemon thread and wait for it at most ``timeout_s``:
+    True when it returned, False when it is still running (its exception re-raised here;
+    SIGTERM during the wait raises KeyboardInterrupt in the main thread)."""
+    import signal
+    import threading
+
+    done = threading.Event()
+    failed: list[BaseException] = []
+
+    def join() -> None:
+        try:
+            ray.init(**kw)
+        except BaseException as exc:  # noqa: BLE001  (handed to the waiting thread)
+            failed.append(exc)
+        finally:
+            done.set()
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt()
+
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, stop) if main else None
+    try:
+        threading.Thread(target=join, name="ray-init", daemon=True).start()
+        if not done.wait(timeout_s):
+            return False
     finally:
         if main:
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
-            signal.signal(signal.SIGALRM, old[0])
-            signal.signal(signal.SIGTERM, old[1])
+            signal.signal(signal.SIGTERM, old)
+    if failed:
+        raise failed[0]
+    return True
 
 
 def _shutdown_quietly(ray: Any) -> None:

@@ -263,7 +263,7 @@ def _hanging_ray(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.mark.parametrize("address, says", [
-    ("127.0.0.1:1", "no Ray cluster answered within 2 s"),
+    ("127.0.0.1:1", r"no Ray cluster answered \(Connection refused\)"),
     ("foo", "accepted are auto, HOST:PORT"),
     ("http://h:1", "accepted are auto, HOST:PORT"),
     ("h:70000", "accepted are auto, HOST:PORT"),
