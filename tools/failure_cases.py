@@ -583,14 +583,35 @@ def case_grid_sim_steps(t: Path) -> Outcome:
 # ---------------------------------------------------------------------------- outside plants
 
 
-def _outside_checkpoint(t: Path) -> tuple[Path, Path] | Run:
-    """dm_control's pendulum.xml (unedited) with a tiny dkac checkpoint trained with no side-car."""
-    plant = _dm_suite("pendulum.xml")
+def _trained(plant: Path, t: Path, model: str = "dkac") -> Path | Run:
+    """``t/CK/<model>``: a tiny checkpoint of ``plant`` (collect, train, fit-error), or the
+    set-up run that failed."""
     c = _tiny_collect(str(plant), t / "d.npz", trajectories=100)
     if c.rc != 0:
         return c
-    tr = _tiny_train(str(plant), t / "d.npz", t / "CK", "dkac")
-    return tr if tr.rc != 0 else (plant, t / "CK")
+    tr = _tiny_train(str(plant), t / "d.npz", t / "CK", model)
+    if tr.rc != 0:
+        return tr
+    fe = wncs(["fit-error", "--checkpoint", t / "CK" / model, "--samples", "300", "--max-beta", "10",
+               "--no-progress"])
+    return fe if fe.rc != 0 else t / "CK"
+
+
+_SHARED: dict[str, object] = {}
+
+
+def _outside_checkpoint(t: Path) -> tuple[Path, Path] | Run:
+    """dm_control's pendulum.xml (unedited) with a tiny dkac checkpoint trained with no
+    side-car; made once per tool run (in a folder of its own) and shared by the cases."""
+    if "outside" not in _SHARED:
+        folder = Path(tempfile.mkdtemp(prefix="wncs-case-outside-"))
+        import atexit
+
+        atexit.register(shutil.rmtree, folder, True)
+        plant = _dm_suite("pendulum.xml")
+        made = _trained(plant, folder)
+        _SHARED["outside"] = made if isinstance(made, Run) else (plant, made)
+    return _SHARED["outside"]  # type: ignore[return-value]
 
 
 def case_eval_only_key(t: Path) -> Outcome:
@@ -601,8 +622,8 @@ def case_eval_only_key(t: Path) -> Outcome:
     spec = _write_json(t / "spec.json", {"settle_tolerance": [0.5, 0.5]})
     run = wncs(["evaluate", "--plant", plant, "--plant-spec", spec, "--methods", "dkac", "--checkpoints", ck,
                 *EVAL_TINY, "--json", t / "run.json"])
-    return succeeded(run, "checkpoint accepted under a settle_tolerance side-car: "
-                     + (_line_with(run.stdout, "dkac") or "ran"), ((t / "run.json").is_file(), "no JSON"))
+    return succeeded(run, "checkpoint accepted under a settle_tolerance side-car, evaluated: "
+                     + " ".join(_line_with(run.stdout, "total_cost").split()), ((t / "run.json").is_file(), "no JSON"))
 
 
 def case_mismatch_names_the_part(t: Path) -> Outcome:
@@ -657,18 +678,15 @@ def case_ctrlrange(t: Path) -> Outcome:
 def case_unactuated(t: Path) -> Outcome:
     xml = t / "reacher.xml"
     xml.write_text(REACHER)
-    c = _tiny_collect(str(xml), t / "d.npz", trajectories=100)
-    if c.rc != 0:
-        return _setup_failed(c, "collect")
-    tr = _tiny_train(str(xml), t / "d.npz", t / "CK", "dkac")
-    if tr.rc != 0:
-        return _setup_failed(tr, "train")
+    made = _trained(xml, t)
+    if isinstance(made, Run):
+        return _setup_failed(made, "collect/train/fit-error")
     out = t / "run.json"
     run = wncs(["evaluate", "--plant", xml, "--methods", "dkac,oracle", "--checkpoints", t / "CK", *EVAL_TINY,
                 "--json", out])
     doc = json.loads(out.read_text()) if out.is_file() else {}
     said = _line_with(run.stderr, "oracle: not evaluated")
-    return succeeded(run, said[:140] + ("; dkac's results kept" if "dkac" in doc.get("methods", {}) else ""),
+    return succeeded(run, said[:220] + ("; dkac's results kept" if "dkac" in doc.get("methods", {}) else ""),
                      ("target_x, target_y" in said, "the unactuated joints are not named"),
                      ("dkac" in doc.get("methods", {}), "the other method's results were lost"),
                      ("oracle" in doc.get("failed_methods", {}), "failed_methods lacks the oracle"), rc=1)
@@ -710,22 +728,48 @@ def case_reproduce_estimate(t: Path) -> Outcome:
 def case_reproduce_labelled(t: Path) -> Outcome:
     run = _reproduce(t, "stat_no_of_a")
     lines = [line for line in run.stderr.splitlines() if line.strip()]
-    bare = [line for line in lines if not line.startswith(("reproduce", "  [stat_no_of_a]", "  stat_no_of_a"))]
+    bare = [line for line in lines if not line.startswith("reproduce")
+            and not (line.startswith("  ") and line.lstrip().startswith(("[stat_no_of_a]", "stat_no_of_a")))]
     return succeeded(run, f"{len(lines)} log lines, {len(bare)} unlabelled",
                      (not bare, f"unlabelled: {bare[:2]}"), ("\r" not in run.stderr, "carriage returns"))
 
 
-def case_readme_cubic_sweep(t: Path) -> Outcome:
-    """The README's sweep grid, smaller (2 points, 4 sims x 300 steps), without its
-    ``clip monotone``: every simulation diverges at the default clip, and the sweep must say so."""
-    grid = _write_json(t / "g.json", {"plant": "double_pendulum_cubic", "methods": ["proposed", "dkac"],
-                                      "snr_db": [10, 40], "kappa": [3], "sims": 4, "steps": 300})
-    run = wncs(["sweep", grid, "--out", t / "o", "--no-progress"], timeout_s=300)
-    rows = list(csv.DictReader(io.StringIO((t / "o" / "results.csv").read_text()))) \
-        if (t / "o" / "results.csv").is_file() else []
+def _readme_grid(**smaller: object) -> dict[str, object]:
+    """The README's sweep grid (the JSON after "e.g."), with ``smaller`` settings over it."""
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r'^\s+(\{"plant": "double_pendulum_cubic".*?\})\s*$', text, re.M | re.S)
+    if m is None:
+        raise SystemExit("README.md: the sweep grid example was not found")
+    return {**json.loads(m.group(1)), **smaller}
+
+
+SMALLER_GRID = {"snr_db": [10, 40], "kappa": [3], "sims": 4, "steps": 300}
+"""The README's grid cut to 2 points x 4 simulations x 300 steps."""
+
+
+def _readme_sweep(t: Path, grid: dict[str, object]) -> tuple[Run, list[dict[str, str]]]:
+    run = wncs(["sweep", _write_json(t / "g.json", grid), "--out", t / "o", "--no-progress"], timeout_s=300)
+    table = t / "o" / "results.csv"
+    return run, list(csv.DictReader(io.StringIO(table.read_text()))) if table.is_file() else []
+
+
+def case_readme_sweep(t: Path) -> Outcome:
+    """The README's sweep grid as written (smaller): its simulations stabilise."""
+    run, rows = _readme_sweep(t, _readme_grid(**SMALLER_GRID))
+    shares = [float(r["stabilised_fraction"]) for r in rows]
+    return succeeded(run, f"{len(rows)} rows, stabilised " + ", ".join(f"{v:g}" for v in shares),
+                     (bool(rows) and min(shares) > 0, "a row with stabilised 0"))
+
+
+def case_readme_sweep_default_clip(t: Path) -> Outcome:
+    """The README's grid without its ``clip monotone``: every simulation diverges at the
+    default clip, and the sweep must say so."""
+    grid = _readme_grid(**SMALLER_GRID)
+    grid.pop("clip", None)
+    run, rows = _readme_sweep(t, grid)
     none = all(float(r["stabilised_fraction"]) == 0 for r in rows)
     said = _line_with(run.stderr, "--clip monotone")
-    return succeeded(run, said[:140] if none else "some simulations stabilised at the default clip",
+    return succeeded(run, said[:160] if none else "some simulations stabilised at the default clip",
                      (bool(rows), "no rows"), (not none or bool(said), "every run diverged, and nothing said so"))
 
 
@@ -841,8 +885,8 @@ CASES: tuple[Case, ...] = (
     Case("reproduce-estimate", "first hour", "no estimate; experiment named after it finished; tqdm \\r in log",
          case_reproduce_estimate),
     Case("reproduce-labelled", "first hour", "six unlabelled runs after stat_no_of_a", case_reproduce_labelled),
-    Case("readme-cubic-sweep", "first hour", "README's sweep: 16/16 rows stabilised 0, no warning",
-         case_readme_cubic_sweep),
+    Case("readme-sweep", "first hour", "README's cubic sweep example: 16/16 rows stabilised 0", case_readme_sweep),
+    Case("readme-sweep-default-clip", "first hour", "... and no warning", case_readme_sweep_default_clip),
     Case("help-fast", "first hour", "`wncs --help` 3.6 s (torch, control imported)", case_help_fast),
     Case("help-text", "first hour", "defaults twice, 'None means', CLIP metavars, pasted `a|b` pipe",
          case_help_text),
@@ -875,7 +919,7 @@ def run_case(case: Case, keep: Path | None = None) -> tuple[Outcome, float]:
 
 
 def _cell(text: str, width: int = 160) -> str:
-    text = " ".join(text.split())
+    text = re.sub(r"/tmp/wncs-case-[^/\s']+", "TMP", " ".join(text.split()))
     text = text if len(text) <= width else text[: width - 1] + "…"
     return text.replace("|", "\\|")
 
