@@ -316,6 +316,31 @@ def test_sigterm_stops_a_hanging_ray_connect(tmp_path: Path) -> None:
             child.wait()
 
 
+def test_an_address_that_never_answers_is_refused_within_the_timeout() -> None:
+    """A port that takes the TCP connection and never answers: Ray's GCS client blocks in
+    C there (its retry loop swallowed the old SIGALRM timeout), so the wait runs outside it.
+    In a child process: the blocked join thread must not keep the process from exiting."""
+    import socket
+    import subprocess
+    import time
+
+    pytest.importorskip("ray")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen(8)
+        address = f"127.0.0.1:{sock.getsockname()[1]}"
+        code = ("from wncs_apps.eval.executor import make_executor\n"
+                "from wncs_mj.errors import ConfigError\n"
+                f"try:\n    make_executor('ray', {address!r}, connect_timeout_s=3.0)\n"
+                "except ConfigError as e:\n    print(e)\n")
+        t0 = time.monotonic()
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        took = time.monotonic() - t0
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"--address {address!r}: Ray did not connect within 3 s" in out.stdout, (out.stdout, out.stderr[-2000:])
+    assert took < 60, took
+
+
 def test_a_huge_grid_is_refused_with_its_estimate_before_any_config(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     from wncs_apps.eval import sweep as sweep_mod

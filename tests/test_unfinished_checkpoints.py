@@ -97,3 +97,14 @@ def test_an_experiment_records_it_in_its_result_json(tmp_path: Path, capsys: pyt
     assert stored["unfinished_checkpoints"]["cartpole/proposed"]["checkpoint"] == str(ck / "proposed")
     again = base.run_experiment(module, _FakeConfig(), tmp_path, progress=False)  # type: ignore[arg-type]
     assert again.skipped and again.unfinished_checkpoints == r.unfinished_checkpoints
+
+
+def test_an_oracle_only_run_reads_no_checkpoint_and_imports_no_torch() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom wncs_mj import CHECKPOINTS_DIR\nfrom wncs_mj.notices import unfinished_checkpoints\n"
+            "assert unfinished_checkpoints(('oracle',), CHECKPOINTS_DIR / 'cartpole') == {}\n"
+            "print('torch' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "False", (out.stdout, out.stderr[-1000:])

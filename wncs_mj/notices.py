@@ -21,10 +21,14 @@ def unfinished_checkpoints(methods: Iterable[str], checkpoints: Path) -> dict[st
     method -> {"checkpoint": folder, "epochs_run", "best_epoch"}. A method without a
     checkpoint there is left out (evaluating it refuses on its own)."""
     from wncs_mj.control.registry import checkpoint_dir, learned
-    from wncs_mj.koopman.checkpoint import META_FILE, read_meta
 
     out: dict[str, dict[str, Any]] = {}
-    for m in learned(tuple(methods)):
+    methods = learned(tuple(methods))
+    if not methods:  # an oracle-only run: no checkpoint to read, and no torch import for it
+        return out
+    from wncs_mj.koopman.checkpoint import META_FILE, read_meta
+
+    for m in methods:
         ckpt = checkpoint_dir(Path(checkpoints), m)
         if not (Path(ckpt) / META_FILE).is_file():
             continue
