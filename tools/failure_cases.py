@@ -271,13 +271,37 @@ def _setup_failed(run: Run, what: str) -> Outcome:
                    [f"set-up {what}: exit {run.rc}"])
 
 
+_SHARED: dict[str, object] = {}
+"""Set-ups several cases read and none changes (a reference sweep, a trained outside
+checkpoint), made once per tool run."""
+
+
+def _shared_folder(name: str) -> Path:
+    """A temporary folder for a shared set-up, removed when the tool exits."""
+    import atexit
+
+    folder = Path(tempfile.mkdtemp(prefix=f"wncs-case-{name}-"))
+    atexit.register(shutil.rmtree, folder, True)
+    return folder
+
+
 # --------------------------------------------------------------------- work lost or wrong
+
+
+def _reference_sweep() -> Path | Run:
+    """``results.csv`` of an uninterrupted run of :data:`RESUME_GRID` (made once per tool run)."""
+    if "sweep" not in _SHARED:
+        folder = _shared_folder("sweep")
+        ref = wncs(["sweep", _write_json(folder / "grid.json", RESUME_GRID), "--out", folder / "ref",
+                    "--block-sims", "1", "--no-progress"])
+        _SHARED["sweep"] = ref if ref.rc != 0 else folder / "ref" / "results.csv"
+    return _SHARED["sweep"]  # type: ignore[return-value]
 
 
 def _interrupted_sweep(t: Path, signum: signal.Signals) -> Outcome:
     grid = _write_json(t / "grid.json", RESUME_GRID)
-    ref = wncs(["sweep", grid, "--out", t / "ref", "--block-sims", "1", "--no-progress"])
-    if ref.rc != 0:
+    ref = _reference_sweep()
+    if isinstance(ref, Run):
         return _setup_failed(ref, "reference sweep")
     out = t / "run"
     blocks = lambda: sorted((out / "_evaluations").glob("*.blocks/*.pkl"))  # noqa: E731
@@ -299,7 +323,7 @@ def _interrupted_sweep(t: Path, signum: signal.Signals) -> Outcome:
     rerun = wncs(["sweep", grid, "--out", out, "--block-sims", "1", "--no-progress"])
     said = _line_with(rerun.stdout, "finished blocks of an interrupted run loaded")
     same = (out / "results.csv").is_file() and \
-        (out / "results.csv").read_bytes() == (t / "ref" / "results.csv").read_bytes()
+        (out / "results.csv").read_bytes() == ref.read_bytes()
     expected = f"{kept} finished blocks of an interrupted run loaded, {RESUME_BLOCKS - kept} computed"
     res = succeeded(rerun, f"{signum.name} at {kept}/{RESUME_BLOCKS} blocks: exit {first.rc}; rerun: "
                            + (said.split("; ", 1)[-1].split(")")[0] if said else "(no resume line)")
@@ -597,17 +621,11 @@ def _trained(plant: Path, t: Path, model: str = "dkac") -> Path | Run:
     return fe if fe.rc != 0 else t / "CK"
 
 
-_SHARED: dict[str, object] = {}
-
-
 def _outside_checkpoint(t: Path) -> tuple[Path, Path] | Run:
     """dm_control's pendulum.xml (unedited) with a tiny dkac checkpoint trained with no
     side-car; made once per tool run (in a folder of its own) and shared by the cases."""
     if "outside" not in _SHARED:
-        folder = Path(tempfile.mkdtemp(prefix="wncs-case-outside-"))
-        import atexit
-
-        atexit.register(shutil.rmtree, folder, True)
+        folder = _shared_folder("outside")
         plant = _dm_suite("pendulum.xml")
         made = _trained(plant, folder)
         _SHARED["outside"] = made if isinstance(made, Run) else (plant, made)
@@ -718,7 +736,7 @@ def case_reproduce_estimate(t: Path) -> Outcome:
     run = _reproduce(t, "shared_channel")
     lines = run.stderr.splitlines()
     first = lines[0] if lines else ""
-    return succeeded(run, first[:120],
+    return succeeded(run, first[:170],
                      (first.startswith("reproduce tiny: estimate "), "the estimate is not the first line"),
                      (len(lines) > 1 and lines[1] == "reproduce tiny: 1/1 experiment shared_channel started",
                       "the experiment is not named as it starts"),
