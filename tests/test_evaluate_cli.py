@@ -176,15 +176,7 @@ def test_one_methods_failure_keeps_the_others_results(tmp_path: Path, capsys: py
 
 def test_unactuated_joints_are_named_where_the_oracle_cannot_stabilise(tmp_path: Path,
                                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    xml = tmp_path / "reacher.xml"
-    xml.write_text("""<mujoco model="reacher"><option timestep="0.01" gravity="0 0 0"/><worldbody>
-      <body name="arm" pos="0 0 0.1"><joint name="joint0" type="hinge" axis="0 0 1" damping="1"/>
-      <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1"/></body>
-      <body name="target" pos="0.1 0.1 0.1">
-      <joint name="target_x" type="slide" axis="1 0 0" limited="true" range="-0.27 0.27"/>
-      <joint name="target_y" type="slide" axis="0 1 0" limited="true" range="-0.27 0.27"/>
-      <geom type="sphere" size="0.01" mass="0.01" contype="0" conaffinity="0"/></body></worldbody>
-      <actuator><motor name="m0" joint="joint0" ctrllimited="true" ctrlrange="-1 1"/></actuator></mujoco>""")
+    xml = Path(__file__).resolve().parent.parent / "docs" / "outside_plants" / "reacher.xml"
     rc = main(["evaluate", "--plant", str(xml), "--methods", "oracle", "--sims", "2", "--steps", "5", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err

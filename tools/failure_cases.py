@@ -239,14 +239,7 @@ RESUME_GRID = {"plant": "cartpole", "methods": ["oracle"], "kappa": [3.0, 10.0],
 RESUME_BLOCKS = 8
 """2 points x 1 method x 4 simulations in blocks of 1: SIGINT after 2 is 25%."""
 
-REACHER = """<mujoco model="reacher"><option timestep="0.01" gravity="0 0 0"/><worldbody>
-  <body name="arm" pos="0 0 0.1"><joint name="joint0" type="hinge" axis="0 0 1" damping="1"/>
-  <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1"/></body>
-  <body name="target" pos="0.1 0.1 0.1">
-  <joint name="target_x" type="slide" axis="1 0 0" limited="true" range="-0.27 0.27"/>
-  <joint name="target_y" type="slide" axis="0 1 0" limited="true" range="-0.27 0.27"/>
-  <geom type="sphere" size="0.01" mass="0.01" contype="0" conaffinity="0"/></body></worldbody>
-  <actuator><motor name="m0" joint="joint0" ctrllimited="true" ctrlrange="-1 1"/></actuator></mujoco>"""
+REACHER = ROOT / "docs" / "outside_plants" / "reacher.xml"
 """gymnasium's reacher in small: one actuated hinge, the target on two unactuated slides."""
 
 FLOATING = """<mujoco><worldbody><body name="base" pos="0 0 1"><freejoint name="root"/>
@@ -694,8 +687,7 @@ def case_ctrlrange(t: Path) -> Outcome:
 
 
 def case_unactuated(t: Path) -> Outcome:
-    xml = t / "reacher.xml"
-    xml.write_text(REACHER)
+    xml = REACHER
     made = _trained(xml, t)
     if isinstance(made, Run):
         return _setup_failed(made, "collect/train/fit-error")
