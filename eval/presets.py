@@ -67,17 +67,13 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                             "path_loss_db": POWER_PATH_LOSS_DB},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
                         "path_loss_db": POWER_PATH_LOSS_DB},
-        # U_max = 2 only, on the shipped cubic checkpoints (trained on +-2 data with the
-        # default sampling): the corner-covering retrained sets of
-        # checkpoints/nonaffine_map/ are not all shipped yet (training/ship_nonaffine.sh
-        # trains them; the paper preset maps all four ranges on them). x 2 boxes x 2
-        # links x 3 seeds x 2 decodes x 2 feed-forwards; the proposed model's projection
-        # decode costs ~100x the network's per step (bench/decode.py). 100 steps (was
-        # 150 before the feed-forward axis doubled the learned runs) keeps the map within
-        # ~1.3x of its earlier time; the cubic's failures at +-2 show within ~30 steps.
-        "nonaffine_map": {"sims": 5, "steps": 100, "seeds": 3, "u_maxes": (2.0,),
-                          "plant_pattern": "double_pendulum_cubic",
-                          "checkpoint_pattern": "double_pendulum_cubic"},
+        # All four input ranges on their retrained, corner-covering checkpoint sets
+        # (checkpoints/nonaffine_map/u<tag>/) x 2 boxes x 2 links x 3 seeds x 2 decodes,
+        # under the default feed-forward only (the paper preset adds the plain one: at
+        # U_max = 2 it moved no cell's bounded share by more than two simulations in 15);
+        # the proposed model's projection decode costs ~100x the network's per step
+        # (bench/decode.py). The cubic's failures show within ~30 steps.
+        "nonaffine_map": {"sims": 5, "steps": 100, "seeds": 3, "feedforwards": ("equilibrium",)},
         "shared_channel": {"sims": 20, "steps": 300},
         # K = 16 only (C = 1 scarce, C = 2 with room): the K = 4 points told nothing the
         # K = 16, C = 2 point does not, and the K = 16 scenarios are the same as with them
