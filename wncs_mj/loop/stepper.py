@@ -72,7 +72,7 @@ from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant
 from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
-from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome
+from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome, StepColumns
 
 __all__ = ["LoopStepper", "ScheduleInputs", "NONAFFINE_TOLERANCE", "nonaffine_controls", "tail_costs"]
 
@@ -139,6 +139,7 @@ class LoopStepper:
                  ca_delay: np.ndarray | None = None) -> None:
         self.config, self.plant, self.ctrl, self.label = config, plant, controller, label
         self.noise = noise
+        self._noise_at = StepColumns(noise)  # noise[:, t], read step by step
         n, T, D, Du = int(x_init.shape[0]), config.steps, plant.state_dim, plant.control_dim
         self.n, self.T, self.Du = n, T, Du
         for name, arr in (("sc_gain", sc_gain), ("ca_gain", ca_gain)):
@@ -197,7 +198,10 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: all {self.T} steps already run")
         self._ran = self.active.copy()
         with np.errstate(over="ignore", invalid="ignore"):
-            x_norm = np.linalg.norm(self.x_last - self.x0, axis=1)
+            # np.linalg.norm(d, axis=1) as it computes it (sqrt of the row sums of d * d),
+            # without its argument handling
+            d = self.x_last - self.x0
+            x_norm = np.sqrt(np.add.reduce(d * d, axis=1))
         err = np.asarray(self.ctrl.error_model.predict(x_norm, self.sensor.aoi + 1.0), dtype=np.float64)
         self._err_skip = np.where(np.isnan(err), np.inf, err)
         return ScheduleInputs(queue=self.sensor.queue, battery_j=self.sensor.battery_j,
@@ -224,12 +228,17 @@ class LoopStepper:
             self.skip_frozen(self.t + 1)
             return
         plant, ctrl, sensor, t = self.plant, self.ctrl, self.sensor, self.t
-        x, x0, frozen = self.x, self.x0, ~ran
+        x, x0 = self.x, self.x0
+        # every simulation runs (the common case): the frozen rows' masks below are all
+        # False, and the arrays they would select from are used as they are
+        everyone = bool(ran.all())
+        frozen = None if everyone else ~ran
         # frozen simulations get the target as a delivered state once, at their first
         # frozen step, so the belief stays finite (none of their values is recorded);
         # after that nothing new reaches them and the controller's plan cache holds
-        reset = frozen & ~self._settled
-        self._settled |= frozen
+        if frozen is not None:
+            reset = frozen & ~self._settled
+            self._settled |= frozen
         # scheduler's decisions, as the SC link admits them (perfect comms: a = Gamma = 1)
         sent = self.sc_link.admit(a, gamma, error_forced, ran, sensor.battery_j, self.label)
         # SC link: fading, collisions, delays (module wncs_mj.wireless.link)
@@ -239,15 +248,17 @@ class LoopStepper:
         # controller: belief from the delivered state (frozen simulations get the target
         # as a delivered state so the belief stays finite; none of their values is
         # recorded), a late state re-predicted under the actions the belief advanced with
-        x_obs = np.where(frozen[:, None], x0, sc.sample)
-        # (a controller whose encoder rounds by batch encodes the frozen rows alongside)
-        extra = {"batch_with": frozen} if self._batch_with and frozen.any() else {}
-        if sc.age is None:
-            x_tilde = ctrl.observe(x_obs, sc.delivered | reset, **extra)
+        if frozen is None:
+            x_obs, told = sc.sample, sc.delivered
         else:
-            lags = np.where(frozen, 0, sc.age)
-            x_tilde = ctrl.observe_delayed(x_obs, sc.delivered | reset, lags, self._actions_since(t, lags),
-                                           **extra)
+            x_obs, told = np.where(frozen[:, None], x0, sc.sample), sc.delivered | reset
+        # (a controller whose encoder rounds by batch encodes the frozen rows alongside)
+        extra = {"batch_with": frozen} if self._batch_with and frozen is not None else {}
+        if sc.age is None:
+            x_tilde = ctrl.observe(x_obs, told, **extra)
+        else:
+            lags = sc.age if frozen is None else np.where(frozen, 0, sc.age)
+            x_tilde = ctrl.observe_delayed(x_obs, told, lags, self._actions_since(t, lags), **extra)
         self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
         plan = np.asarray(ctrl.plan(self.config.nc), dtype=np.float64)
         if plan.shape != (self.n, self.config.nc, self.Du):
@@ -259,14 +270,14 @@ class LoopStepper:
         # plant: stage cost J_t = stage_cost(x_tilde_t, u_t), x_{t+1} = step(x_t, u_t) + n_t
         # (OVERLAP_PHYSICS: the physics in a worker thread while the belief advances;
         # MuJoCo's rollout releases the GIL)
-        pending = _physics_pool().submit(self._advance_plant, ran, u_app) if OVERLAP_PHYSICS else None
+        pending = _physics_pool().submit(self._advance_plant, ran, u_app, everyone) if OVERLAP_PHYSICS else None
         with np.errstate(over="ignore", invalid="ignore"):
             cost = plant.stage_cost(x_tilde, u_app)
-        x_new = self._advance_plant(ran, u_app) if pending is None else None
+        x_new = self._advance_plant(ran, u_app, everyone) if pending is None else None
         # the belief advances with the action it sent (ca_feedback none / piggyback) or
         # with the applied one (ack: the reverse CA link shares the command's fading block)
         u_belief = u_app if self.ack else plan[:, 0]
-        if frozen.any():  # a frozen belief follows its own plan (the cache holds)
+        if frozen is not None:  # a frozen belief follows its own plan (the cache holds)
             u_belief = np.where(frozen[:, None], plan[:, 0], u_belief)
         u_belief = np.where(np.isfinite(u_belief), u_belief, 0.0)
         ctrl.advance(u_belief)
@@ -274,36 +285,41 @@ class LoopStepper:
             self._u_hist[:, t % self._u_hist.shape[1]] = u_belief
         if pending is not None:
             x_new = pending.result()
-        newly = ran & plant.is_diverged(x_new)
+        newly = plant.is_diverged(x_new)
+        if frozen is not None:
+            newly &= ran
         self.trace.diverged_at[newly] = t + 1
         self.active = ran & ~newly
-        self._record(t, ran, x_new, x_tilde, plan, u_app, sent, sc, ca_ok, ca.sent_delay, cost, err_skip)
+        self._record(t, everyone, ran, x_new, x_tilde, plan, u_app, sent, sc, ca_ok, ca.sent_delay, cost, err_skip)
         self.x = x_new
         self.t = t + 1
         self._ran = self._err_skip = None
 
-    def _advance_plant(self, ran: np.ndarray, u_app: np.ndarray) -> np.ndarray:
+    def _advance_plant(self, ran: np.ndarray, u_app: np.ndarray, everyone: bool) -> np.ndarray:
         """x_{t+1} of the simulations that run with finite actions (NaN where a
-        controller produced non-finite ones; frozen rows unchanged)."""
+        controller produced non-finite ones; frozen rows unchanged); ``everyone``: every
+        simulation runs (``ran`` all True)."""
         x, t = self.x, self.t
+        noise = self._noise_at[t]
+        if everyone and np.isfinite(u_app).all():  # the common case: every simulation steps
+            return self.plant.step(x, u_app) + noise
         step_ok = ran & np.all(np.isfinite(u_app), axis=1)
         if step_ok.all():  # the common case: every simulation steps, no masked copies
-            return self.plant.step(x, u_app) + self.noise[:, t]
+            return self.plant.step(x, u_app) + noise
         x_new = x.copy()
         if step_ok.any():
-            x_new[step_ok] = self.plant.step(x[step_ok], u_app[step_ok]) + self.noise[step_ok, t]
+            x_new[step_ok] = self.plant.step(x[step_ok], u_app[step_ok]) + noise[step_ok]
         x_new[ran & ~step_ok] = np.nan
         return x_new
 
-    def _record(self, t: int, ran: np.ndarray, x_new: np.ndarray, x_tilde: np.ndarray, plan: np.ndarray,
+    def _record(self, t: int, everyone: bool, ran: np.ndarray, x_new: np.ndarray, x_tilde: np.ndarray, plan: np.ndarray,
                 u_app: np.ndarray, sent: ScAdmission, sc: ScOutcome, ca_ok: np.ndarray,
                 ca_sent: np.ndarray, cost: np.ndarray, err_skip: np.ndarray) -> None:
         """Step t into the trace: values of simulations that no longer run are masked out
-        (fill); where every simulation runs the mask selects everything, no copy made.
+        (fill); where ``everyone`` runs the mask selects everything, no copy made.
         ``error_true`` and ``nonaffine`` follow from recorded values and are filled per
         block (:meth:`recorded`)."""
         tr, sensor, nan = self.trace, self.sensor, np.nan
-        everyone = bool(ran.all())
 
         def ran_only(values: np.ndarray, fill: float | bool | np.ndarray = nan) -> np.ndarray:
             if everyone:

@@ -64,7 +64,7 @@ comparison sees the same draws.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import Callable, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -75,8 +75,8 @@ from wncs_mj.wireless.joint_scheduler import (SCHEDULERS, JointDecision, JointSc
 
 __all__ = ["ACCESS_KEY", "AccessDraws", "AccessOutcome", "AccessRequests", "CaLink", "CaOutcome",
            "DEFAULT_BACKOFF_WINDOW", "MEDIUM_ACCESS", "MediumAccess", "MediumAccessConfig", "PacketRing",
-           "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "build_medium_access", "channel_utilisation",
-           "check_delays",
+           "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "StepColumns", "build_medium_access",
+           "channel_utilisation", "check_delays",
            "draw_access", "fading_ok", "unique_earliest_probability"]
 
 SCHEDULER_KEY: int = 2**31 - 3
@@ -105,6 +105,32 @@ def check_delays(name: str, delays: np.ndarray | None, n: int, steps: int) -> np
     return arr.astype(np.int64)
 
 
+class StepColumns:
+    """Step t's column ``f(values[:, t])`` of an (n, T, ...) array, read in order.
+
+    A column of the simulation-major array is n rows scattered a whole row of T steps
+    apart (at n = 1000 one such read costs more than the arithmetic on it); this keeps
+    ``f`` of a block of ``chunk`` steps in step-major order, made by one copy per block,
+    and hands out its rows. ``f`` is elementwise (each entry's value is what it gives
+    on that entry alone), so every column holds the bits ``f(values[:, t])`` holds.
+    """
+
+    def __init__(self, values: np.ndarray, f: Callable[[np.ndarray], np.ndarray] | None = None,
+                 chunk: int = 64) -> None:
+        self.values, self.f, self.chunk = values, f, int(chunk)
+        self._start = 0
+        self._block: np.ndarray | None = None
+
+    def __getitem__(self, t: int) -> np.ndarray:
+        """(n, ...) step t's column (a view of the block: read it, do not write it)."""
+        k = t - self._start
+        if self._block is None or not 0 <= k < self._block.shape[0]:
+            block = np.ascontiguousarray(np.moveaxis(self.values[:, t:t + self.chunk], 1, 0))
+            self._block = block if self.f is None else self.f(block)
+            self._start, k = t, 0
+        return self._block[k]
+
+
 class PacketRing:
     """In-flight packets of one link, n simulations x ``slots`` arrival slots: the packet
     arriving at step tau sits in slot tau % slots (slots = the largest delay + 1, so the
@@ -131,12 +157,13 @@ class PacketRing:
 
 class ScAdmission(NamedTuple):
     """What the SC link sends at step t, each (n,): a (bool), gamma (Gamma_t), error_forced
-    (bool), energy_j (the battery's cost of one transmission, J)."""
+    (bool), energy_j (the battery's cost of one transmission, J; one float64 for all n
+    unless under ``perfect``, where it is min(p_SC, p_b) per simulation)."""
 
     a: np.ndarray
     gamma: np.ndarray
     error_forced: np.ndarray
-    energy_j: np.ndarray
+    energy_j: np.ndarray | np.float64
 
 
 class ScOutcome(NamedTuple):
@@ -173,7 +200,9 @@ class ScLink:
         self.power_w, self.reference_power_w, self.gain, self.perfect = float(power_w), float(reference_power_w), gain, perfect
         n, T = gain.shape
         self.delay = check_delays("sc_delay", delay, n, T)
+        self._faded_ok = StepColumns(gain, lambda g: fading_ok(self.power_w, g, self.reference_power_w))
         if self.delay is not None:
+            self._delay_at = StepColumns(self.delay)
             self.ring = PacketRing(n, int(self.delay.max(initial=0)) + 1, (state_dim,))
             self._superseded = np.zeros((n, self.ring.slots), dtype=np.int64)
             self._newest = np.full(n, -1, dtype=np.int64)  # the reset state: sample of step -1
@@ -194,21 +223,22 @@ class ScLink:
                                np.minimum(self.power_w, battery_j))
         if a is None or gamma is None or error_forced is None:
             raise ConfigError(f"{label}: end_step needs a, gamma and error_forced unless perfect_comms")
-        return ScAdmission(a & ran, np.where(ran, gamma, 0.0), error_forced & ran, np.full(n, self.power_w))
+        return ScAdmission(a & ran, np.where(ran, gamma, 0.0), error_forced & ran, np.float64(self.power_w))
 
     def transmit(self, t: int, a: np.ndarray, x: np.ndarray, ran: np.ndarray,
                  lost: np.ndarray | None = None) -> ScOutcome:
         """Send x_t (n, D) where ``a`` (n,) bool, except where ``lost`` (collided); fade;
         deliver what arrives now (module doc)."""
-        survived = a if self.perfect else a & fading_ok(self.power_w, self.gain[:, t], self.reference_power_w)
+        survived = a if self.perfect else a & self._faded_ok[t]
         if lost is not None:
             survived = survived & ~lost
         if self.delay is None:
             return ScOutcome(survived, None, x, None, np.where(survived & ran, 0, -1))
         sent = survived & ran
-        sent_delay = np.where(sent, self.delay[:, t], -1)
+        delay = self._delay_at[t]
+        sent_delay = np.where(sent, delay, -1)
         ring, now = self.ring, t % self.ring.slots
-        slot = (t + self.delay[:, t]) % ring.slots
+        slot = (t + delay) % ring.slots
         # a packet already in the slot arrives with this newer one and loses to it
         rows = np.flatnonzero(sent)
         self._superseded[rows, slot[rows]] += ring.time[rows, slot[rows]] >= 0
@@ -254,7 +284,9 @@ class CaLink:
         if count > 0:
             self.forced[start:start + count] = True
         self.delay = check_delays("ca_delay", delay, n, T)
+        self._faded_ok = StepColumns(gain, lambda g: fading_ok(self.power_w, g, self.reference_power_w))
         if self.delay is not None:
+            self._delay_at = StepColumns(self.delay)
             lag = min(int(self.delay.max(initial=0)), self.nc - 1)
             self.ring = PacketRing(n, lag + 1, (self.nc, control_dim))
 
@@ -264,10 +296,10 @@ class CaLink:
         if self.perfect:
             ok = ~np.full(n, self.forced[t])
         else:
-            ok = fading_ok(self.power_w, self.gain[:, t], self.reference_power_w) & ~self.forced[t]
+            ok = self._faded_ok[t] & ~self.forced[t]
         if self.delay is None:
             return CaOutcome(ok, np.full(n, t, dtype=np.int64), plan, np.where(ok & ran, 0, -1))
-        d = self.delay[:, t]
+        d = self._delay_at[t]
         ok = ok & (d < self.nc)  # a packet N_c or more steps late is useless
         self.ring.put(ok, (t + d) % self.ring.slots, plan, t)
         created, plan_in = self.ring.take(t % self.ring.slots)
