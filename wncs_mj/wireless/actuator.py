@@ -49,11 +49,10 @@ class CachePolicy(ActuatorPolicy):
     name = "cache"
 
     def apply(self, act: "ActuatorCache", planned: np.ndarray, taken: np.ndarray, age_new: np.ndarray) -> np.ndarray:
-        act._cache[taken] = planned[taken]
+        np.copyto(act._cache, planned, where=taken[:, None, None])
         age = act.step_index - act.last_delivery_step  # 0 where delivered now
         valid = (act.last_delivery_step >= 0) & (age < act.horizon_nc)
-        idx = np.clip(age, 0, act.horizon_nc - 1)
-        from_cache = act._cache[np.arange(act.n_sims), idx]
+        from_cache = act._cache[act._rows, act._entry_index(age)]
         return np.where(valid[:, None], from_cache, 0.0)
 
 
@@ -61,8 +60,8 @@ class _EntryPolicy(ActuatorPolicy):
     """Policies that use only the taken packet's entry for now, plan[tau - t']."""
 
     def apply(self, act: "ActuatorCache", planned: np.ndarray, taken: np.ndarray, age_new: np.ndarray) -> np.ndarray:
-        now = planned[np.arange(act.n_sims), np.clip(age_new, 0, act.horizon_nc - 1)]
-        act._last_received[taken] = now[taken]
+        now = planned[act._rows, act._entry_index(age_new)]
+        np.copyto(act._last_received, now, where=taken[:, None])
         return self.without_packet(act, now, taken)
 
     def without_packet(self, act: "ActuatorCache", now: np.ndarray, taken: np.ndarray) -> np.ndarray:
@@ -118,7 +117,14 @@ class ActuatorCache:
         self.n_sims = int(n_sims)
         self.horizon_nc = int(horizon_nc)
         self.control_dim = int(control_dim)
+        self._rows = np.arange(self.n_sims)
         self.reset()
+
+    def _entry_index(self, age: np.ndarray) -> np.ndarray:
+        """(N,) int: ``age`` (steps since a plan's creation) clipped into 0 .. N_c - 1,
+        the entry of the plan that age selects."""
+        return np.minimum(np.maximum(age, 0), self.horizon_nc - 1)
+
     def reset(self) -> None:
         """Empty cache, clock t = 0."""
         self.step_index = 0
@@ -166,12 +172,12 @@ class ActuatorCache:
             raise ConfigError(f"delivered has shape {arrived.shape} dtype {arrived.dtype}; accepted: bool ({self.n_sims},)")
         t = self.step_index
         created = np.asarray(created, dtype=np.int64)
-        if created.shape != (self.n_sims,) or np.any(arrived & (created > t)):
+        if created.shape != (self.n_sims,) or (arrived & (created > t)).any():
             raise ConfigError(f"created has shape {created.shape} or lies after step {t}; "
                               f"accepted: ({self.n_sims},) steps <= {t}")
         age_new = t - created
         d = arrived & (created > self.last_delivery_step) & (age_new < self.horizon_nc)
-        self.last_delivery_step[d] = created[d]
+        np.copyto(self.last_delivery_step, created, where=d)
         u = self._policy.apply(self, planned, d, age_new)
         self.step_index = t + 1
         return u, d

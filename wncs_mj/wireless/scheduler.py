@@ -243,7 +243,7 @@ class LyapunovScheduler:
         err = np.asarray(error_if_skip, dtype=float)
         if err.shape != (n,):
             raise ConfigError(f"error_if_skip has shape {err.shape}; accepted: ({n},)")
-        if np.any(np.isnan(err)):
+        if np.isnan(err).any():
             raise ConfigError("error_if_skip has NaN entries; accepted: numbers or +inf")
         t = decision_terms(q, pb, beta, p_sc, p_s, err, self.config)
         prefer1 = t.gain > 0.0  # f0 - f1 > 0, exactly (module doc)

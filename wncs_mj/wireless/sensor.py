@@ -59,7 +59,15 @@ def _bool_vec(name: str, value: np.ndarray, n: int) -> np.ndarray:
     return arr
 
 
-def _float_vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+def _float_vec(name: str, value: np.ndarray | float, n: int) -> np.ndarray | np.float64:
+    """``value`` checked finite: an (N,) float array, or a numpy float64 scalar for a Python
+    or numpy scalar (it broadcasts in the arithmetic to the values a broadcast array gives;
+    the loop passes the SC energy as one)."""
+    if isinstance(value, (float, int, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        v = np.float64(value)
+        if not math.isfinite(v):
+            raise ConfigError(f"{name} has non-finite entries; accepted: finite numbers")
+        return v
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         arr = np.broadcast_to(arr, (n,))
@@ -130,21 +138,21 @@ class Sensor:
         delivered = _bool_vec("delivered", delivered, n)
         g = _float_vec("gamma", gamma, n)
         p_sc = _float_vec("sc_power_w", sc_power_w, n)
-        if np.any(p_sc < 0):
+        if (p_sc < 0).any():
             raise ConfigError("sc_power_w has negative entries; accepted: energies >= 0 J")
         if age is not None:
             age = np.asarray(age)
-            if age.shape != (n,) or not np.issubdtype(age.dtype, np.integer) or np.any(age < 0):
+            if age.shape != (n,) or not np.issubdtype(age.dtype, np.integer) or (age < 0).any():
                 raise ConfigError(f"age has shape {age.shape} dtype {age.dtype}; accepted: ({n},) integers >= 0")
         now = delivered if age is None else delivered & (age == 0)
-        if np.any(now & ~a):
+        if (now & ~a).any():
             idx = np.flatnonzero(now & ~a)[:5].tolist()
             raise ConfigError(f"delivered without a scheduled transmission in sims {idx}")
-        if np.any((g > 1.0) | (g < a)):
+        if ((g > 1.0) | (g < a)).any():
             idx = np.flatnonzero((g > 1.0) | (g < a))[:5].tolist()
             raise ConfigError(f"gamma outside [a, 1] in sims {idx}; accepted: a <= gamma <= 1")
         broke = a & (p_sc > self.battery_j)
-        if np.any(broke):
+        if broke.any():
             idx = np.flatnonzero(broke)[:5].tolist()
             raise ConfigError(f"transmission scheduled that the battery cannot pay for in sims {idx}")
 
