@@ -123,18 +123,23 @@ def _feature_matrix(r: np.ndarray, b: np.ndarray, exps: tuple[tuple[int, int], .
     """:func:`polynomial_features` on 1-D float arrays of equal length, the same bits: every
     column is ``r**i * b**j`` as there, each distinct power computed once (the same
     operation on the same input gives the same value), filled into a C-ordered (N, F)
-    array as ``np.stack(..., axis=1)`` builds it. No checks (the caller's)."""
+    array as ``np.stack(..., axis=1)`` builds it. A pure power (j = 0 or i = 0) is copied
+    as it is: its other factor, x**0, is 1.0 for every x, and times 1.0 is exact. No
+    checks (the caller's)."""
     out = np.empty((r.shape[0], len(exps)))
     pr: dict[int, np.ndarray] = {}
     pb: dict[int, np.ndarray] = {}
     for k, (i, j) in enumerate(exps):
         ri = pr.get(i)
-        if ri is None:
+        if ri is None and i:
             ri = pr[i] = r**i
         bj = pb.get(j)
-        if bj is None:
+        if bj is None and j:
             bj = pb[j] = b**j
-        np.multiply(ri, bj, out=out[:, k])
+        if ri is None or bj is None:
+            out[:, k] = 1.0 if ri is None and bj is None else (ri if bj is None else bj)
+        else:
+            np.multiply(ri, bj, out=out[:, k])
     return out
 
 
@@ -237,13 +242,16 @@ class PredictionErrorModel:
         scalar = r.ndim == 0 and b.ndim == 0
         if r.ndim != 1 or b.shape != r.shape:
             r, b = np.broadcast_arrays(np.atleast_1d(r), np.atleast_1d(b))
-        bad = ~(np.isfinite(r) & np.isfinite(b))
-        if bad.any():
+        finite = np.isfinite(r)
+        finite &= np.isfinite(b)
+        bad = None if finite.all() else ~finite
+        if bad is not None:
             r, b = np.where(bad, 0.0, r), np.where(bad, 1.0, b)
         r_c, b_c = self.clamp(r, b)
         with np.errstate(over="ignore", invalid="ignore"):
             out = _feature_matrix(r_c, b_c, self.exponents) @ self._coefficient_array
-        out = np.where(np.isnan(out) | bad, np.inf, np.maximum(out, 0.0))
+        unusable = np.isnan(out) if bad is None else np.isnan(out) | bad
+        out = np.where(unusable, np.inf, np.maximum(out, 0.0))
         return out[0] if scalar else out
 
     @property

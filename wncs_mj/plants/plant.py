@@ -582,8 +582,9 @@ class Plant:
         # finite bound), so ~all(within) is any(beyond | non-finite) without the isfinite
         # pass (the closed loop calls this every step).
         with np.errstate(invalid="ignore", over="ignore"):
-            within = np.abs(states - self.target_state) <= self.divergence_bound
-        return ~np.all(within, axis=-1)
+            dev = states - self.target_state
+            within = np.abs(dev, out=dev) <= self.divergence_bound
+        return ~within.all(axis=-1)
 
     def settle_noise_floor(self, noise_std: float) -> np.ndarray:
         """(D,) stationary std of each state entry of the oracle's linearised closed loop
