@@ -146,6 +146,7 @@ class LoopStepper:
             if np.shape(arr) != (n, T):
                 raise ConfigError(f"{name} has shape {np.shape(arr)}; accepted: ({n}, {T}) fading power gains")
         self.x0 = np.asarray(plant.target_state, dtype=np.float64)
+        self._x0_rows = np.tile(self.x0, (n, 1))  # (n, D): numpy's loop over (n, D) - (D,) runs row by row
         # every entry is written: each step's column by _record, skipped steps by skip_frozen
         self.trace = Trace.empty(n, T, D, Du, prefilled=False)
         self.sc_link = ScLink(sc_power_w, reference_power_w, sc_gain, sc_delay, config.perfect_comms, D)
@@ -200,7 +201,7 @@ class LoopStepper:
         with np.errstate(over="ignore", invalid="ignore"):
             # np.linalg.norm(d, axis=1) as it computes it (sqrt of the row sums of d * d),
             # without its argument handling
-            d = self.x_last - self.x0
+            d = self.x_last - self._x0_rows
             x_norm = np.sqrt(np.add.reduce(d * d, axis=1))
         err = np.asarray(self.ctrl.error_model.predict(x_norm, self.sensor.aoi + 1.0), dtype=np.float64)
         self._err_skip = np.where(np.isnan(err), np.inf, err)

@@ -329,6 +329,7 @@ class Plant:
             raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
                              f"is negative: declare tolerances >= 0")
         self._settle_at: dict[float, np.ndarray] = {}
+        self._rows_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # _per_row
 
     def _resolve_weights(self) -> None:
         """Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1."""
@@ -580,11 +581,26 @@ class Plant:
         states = np.asarray(states, dtype=np.float64)
         # "within" is False for a NaN entry and for an infinite one (|inf - x0| = inf > any
         # finite bound), so ~all(within) is any(beyond | non-finite) without the isfinite
-        # pass (the closed loop calls this every step).
+        # pass (the closed loop calls this every step). The all() over the D entries is
+        # D - 1 ands of whole columns: a reduction along a short last axis pays per row.
+        x0, bound = self._per_row(states.shape[0]) if states.ndim == 2 else (self.target_state,
+                                                                           self.divergence_bound)
         with np.errstate(invalid="ignore", over="ignore"):
-            dev = states - self.target_state
-            within = np.abs(dev, out=dev) <= self.divergence_bound
-        return ~within.all(axis=-1)
+            dev = states - x0
+            within = np.abs(dev, out=dev) <= bound
+        ok = within[..., 0].copy()
+        for k in range(1, within.shape[-1]):
+            ok &= within[..., k]
+        return ~ok
+
+    def _per_row(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n, D) rows of the target state and of the divergence bound, made once per n:
+        an (n, D) operand where a (D,) one would make numpy's elementwise loop run row by
+        row (the same values either way)."""
+        rows = self._rows_cache.get(n)
+        if rows is None:
+            rows = self._rows_cache[n] = (np.tile(self.target_state, (n, 1)), np.tile(self.divergence_bound, (n, 1)))
+        return rows
 
     def settle_noise_floor(self, noise_std: float) -> np.ndarray:
         """(D,) stationary std of each state entry of the oracle's linearised closed loop
