@@ -165,3 +165,14 @@ def test_cli_records_the_mac_and_refuses_a_bad_one(tmp_path: Path, capsys) -> No
     rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--mac", "csma", "--sims", "2",
                "--steps", "5", "--no-progress"])
     assert rc == 2 and "--loops" in capsys.readouterr().err
+
+
+def test_the_decide_alone_group_is_read_from_the_link_registry() -> None:
+    """The experiment's decide-alone MACs are the link's random-access classes, no list kept twice."""
+    from wncs_apps.eval.experiments import medium_access as ma
+    from wncs_mj.wireless.link import MEDIUM_ACCESS, RANDOM_ACCESS, MediumAccessConfig, build_medium_access
+
+    contenders = tuple(n for n in MEDIUM_ACCESS
+                       if build_medium_access(MediumAccessConfig(name=n, channels=1), 3).random_access)
+    assert RANDOM_ACCESS == contenders == ("slotted-aloha", "csma")
+    assert ma.DECIDE_ALONE == RANDOM_ACCESS

@@ -37,13 +37,13 @@ import numpy as np
 from wncs_apps.eval.experiments import base
 from wncs_apps.eval.experiments import shared_channel as sc
 from wncs_mj.loop import EvaluationConfig
-from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
+from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS, RANDOM_ACCESS
 
 NAME = "medium_access"
 TITLE = "Medium access on a shared channel: central scheduling against TDMA, slotted ALOHA and CSMA"
 
-DECIDE_ALONE: tuple[str, ...] = ("slotted-aloha", "csma")
-"""The MACs whose loops decide alone (no central knowledge)."""
+DECIDE_ALONE: tuple[str, ...] = RANDOM_ACCESS
+"""The MACs whose loops decide alone (no central knowledge): the link's random-access ones."""
 
 
 @dataclass(frozen=True)

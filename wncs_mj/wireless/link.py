@@ -75,7 +75,8 @@ from wncs_mj.wireless.joint_scheduler import (SCHEDULERS, JointDecision, JointSc
 
 __all__ = ["ACCESS_KEY", "AccessDraws", "AccessOutcome", "AccessRequests", "CaLink", "CaOutcome",
            "DEFAULT_BACKOFF_WINDOW", "MEDIUM_ACCESS", "MediumAccess", "MediumAccessConfig", "PacketRing",
-           "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "StepColumns", "build_medium_access",
+           "RANDOM_ACCESS", "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "StepColumns",
+           "build_medium_access",
            "channel_utilisation", "check_delays",
            "draw_access", "fading_ok", "unique_earliest_probability"]
 
@@ -551,6 +552,9 @@ class CsmaAccess(_DecideAlone):
 _CLASSES: dict[str, type[MediumAccess]] = {
     cls.name: cls for cls in (ScheduledAccess, TdmaAccess, SlottedAlohaAccess, CsmaAccess)}
 assert tuple(_CLASSES) == MEDIUM_ACCESS
+
+RANDOM_ACCESS: tuple[str, ...] = tuple(n for n, cls in _CLASSES.items() if cls.random_access)
+"""The medium accesses whose loops decide alone and contend (no central knowledge)."""
 
 
 def build_medium_access(config: MediumAccessConfig, loops: int) -> MediumAccess:
