@@ -329,7 +329,7 @@ class Plant:
             raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
                              f"is negative: declare tolerances >= 0")
         self._settle_at: dict[float, np.ndarray] = {}
-        self._rows_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # _per_row
+        self._rows_cache: tuple[int, np.ndarray, np.ndarray] | None = None  # _per_row's last n
 
     def _resolve_weights(self) -> None:
         """Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1."""
@@ -594,13 +594,15 @@ class Plant:
         return ~ok
 
     def _per_row(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """(n, D) rows of the target state and of the divergence bound, made once per n:
-        an (n, D) operand where a (D,) one would make numpy's elementwise loop run row by
-        row (the same values either way)."""
-        rows = self._rows_cache.get(n)
-        if rows is None:
-            rows = self._rows_cache[n] = (np.tile(self.target_state, (n, 1)), np.tile(self.divergence_bound, (n, 1)))
-        return rows
+        """(n, D) rows of the target state and of the divergence bound, kept for the last n
+        asked (a loop asks for one n every step; one entry keeps the memory bounded when a
+        plant serves batches of many sizes): an (n, D) operand where a (D,) one would make
+        numpy's elementwise loop run row by row (the same values either way)."""
+        cached = self._rows_cache
+        if cached is None or cached[0] != n:
+            cached = self._rows_cache = (n, np.tile(self.target_state, (n, 1)),
+                                         np.tile(self.divergence_bound, (n, 1)))
+        return cached[1], cached[2]
 
     def settle_noise_floor(self, noise_std: float) -> np.ndarray:
         """(D,) stationary std of each state entry of the oracle's linearised closed loop
