@@ -307,6 +307,22 @@ def verdict_status(verdict: str) -> str | None:
     return None
 
 
+_VERDICT_WORDS: tuple[str, ...] = (EVERY_RUN_DIVERGED, NOT_TESTABLE, "does not hold", "not shown", HOLDS)
+"""Leading words of a verdict, longest first."""
+
+
+def label_verdict(verdict: str, label: str) -> str:
+    """``verdict`` naming what it was measured on, right after its leading verdict words
+    (so :func:`verdict_status` and the claim's test words still read it):
+    ``holds: x`` -> ``holds (U_max = 3): x``; a statement (no verdict word) gets
+    ``(label)`` in front."""
+    low = verdict.lower()
+    for word in _VERDICT_WORDS:
+        if low.startswith(word):
+            return f"{verdict[:len(word)]} ({label}){verdict[len(word):]}"
+    return f"({label}) {verdict}"
+
+
 def claim_status(verdicts: "list[str] | tuple[str, ...]") -> str:
     """One paper claim's status from the verdicts testing it: ``fails`` if any fails;
     ``holds`` only if every verdict on it holds; otherwise (none, or some not testable)

@@ -31,6 +31,8 @@ PRESET_NAMES: tuple[str, ...] = ("quick", "paper", "tiny")
 """Accepted by ``wncs reproduce --preset`` (``tiny`` is for tests)."""
 
 _SNR_FULL = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+_POWER_U_MAXES_PAPER = (1.0, 1.5, 3.0)
+"""Input ranges the paper preset's power sweeps map besides the shipped cubic's +-2."""
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # The paper's sizes: 100 simulations of 1000 steps (T = 200 for the CA experiment),
@@ -42,11 +44,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                                    "failures": (0, 5, 10, 15, 20, 25)},
         "stat_no_of_a": {"sims": 100, "steps": 1000},
         "battery_usage_snr": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                              "path_loss_db": POWER_PATH_LOSS_DB},
+                              "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
         "battery_usage_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                            "path_loss_db": POWER_PATH_LOSS_DB},
+                            "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
         "totalcost_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                        "path_loss_db": POWER_PATH_LOSS_DB},
+                        "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
         "nonaffine_map": {"sims": 100, "steps": 1000, "seeds": 3},
         "shared_channel": {"sims": 100, "steps": 1000},
         "medium_access": {"sims": 100, "steps": 1000},
@@ -61,12 +63,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "total_cost": {"sims": 50, "steps": 1000},
         "consecutive_ca_failure": {"sims": 50, "steps": 200, "failures": (0, 5, 10, 15, 20, 25)},
         "stat_no_of_a": {"sims": 50, "steps": 1000, "delta_multiples": (1.0,)},
+        # the shipped cubic (+-2, where every run diverges) and U_max = 3, where the
+        # proposed model holds (nonaffine_map); the paper preset adds 1 and 1.5
         "battery_usage_snr": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                              "path_loss_db": POWER_PATH_LOSS_DB, "delta_multiples": (1.0,)},
+                              "path_loss_db": POWER_PATH_LOSS_DB, "delta_multiples": (1.0,),
+                              "u_maxes": (3.0,)},
         "battery_usage_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                            "path_loss_db": POWER_PATH_LOSS_DB},
+                            "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                        "path_loss_db": POWER_PATH_LOSS_DB},
+                        "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         # All four input ranges on their retrained, corner-covering checkpoint sets
         # (checkpoints/nonaffine_map/u<tag>/) x 2 boxes x 2 links x 3 seeds x 2 decodes,
         # under the default feed-forward only (the paper preset adds the plain one: at
@@ -97,9 +102,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                               "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB,
                               "delta_multiples": (1.0,)},
         "battery_usage_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
-                            "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+                            "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
-                        "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB},
+                        "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         # the shipped cubic checkpoints stand in for U_max = 2 (their plant's range)
         "nonaffine_map": {"u_maxes": (2.0,), "boxes": (1.0,), "methods": ("proposed", "dkac", "dkuc", "oracle"),
                           "plant_pattern": "double_pendulum_cubic",

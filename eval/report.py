@@ -246,7 +246,11 @@ def render(inputs: ReportInputs) -> str:
             continue
         r = inputs.results[name]
         lines += [f"*{r.title}.*", ""]
-        for label in EXPERIMENT_FIGURES.get(name, (name,)):
+        labels = EXPERIMENT_FIGURES.get(name, (name,))
+        # then the figures an experiment adds per mapped subject (``<name>_u<tag>``)
+        labels += tuple(k.removeprefix("png:") for k in r.files
+                        if k.startswith(f"png:{name}_") and k.removeprefix("png:") not in labels)
+        for label in labels:
             png = r.files.get(f"png:{label}")
             if label != name:
                 lines += [f"### {label}", ""]

@@ -285,6 +285,41 @@ def test_shared_channel_recording_is_complete_and_in_the_report(tiny_run) -> Non
     assert not list(out.glob(".partial-*"))
 
 
+def test_power_sweeps_map_the_input_range(tiny_run) -> None:
+    """``u_maxes`` repeats the sweep on nonaffine_map's plant variant of each range: its
+    rows, figure, summary keys and verdicts are its own, named by U_max after the verdict
+    word (so the report still reads each verdict's status), and the fingerprint reads its
+    checkpoint set."""
+    from wncs_apps.eval.experiments import power_sweep
+    from wncs_apps.eval.paper_numbers import verdict_status
+
+    out, inputs = tiny_run
+    for name in ("battery_usage_k", "totalcost_k"):
+        r = inputs.results[name]
+        cfg = experiment_config("tiny", name)
+        assert cfg.u_maxes == (3.0,)
+        rows = r.tables[name]
+        plants = {(row["plant"], row["u_max"]) for row in rows}
+        assert plants == {("double_pendulum_cubic", 2.0), ("double_pendulum_cubic_u3", 3.0)}
+        per_plant = len(cfg.kappas) * len(cfg.snr_dbs)
+        assert len(rows) == 2 * per_plant
+        assert r.files[f"png:{name}_u3"] == f"{name}_u3.png" and (out / f"{name}_u3.png").is_file()
+        assert any(k.startswith("u3/") for k in r.summary) and r.summary["u3/plant"] == "double_pendulum_cubic_u3"
+        ranged = [v for v in r.verdicts if verdict_status(v) is not None]
+        assert ranged and len(ranged) % 2 == 0
+        assert {v.split(")")[0].split("(")[-1] for v in ranged} == {
+            "U_max = 2, double_pendulum_cubic", "U_max = 3, double_pendulum_cubic_u3"}
+        assert f"### {name}_u3" in (out / "report.md").read_text()
+    folders, methods, root = power_sweep.checkpoints_read(experiment_config("tiny", "battery_usage_k"))
+    assert folders == ["double_pendulum_cubic", "nonaffine_map/u3"] and root is None
+
+
+@pytest.mark.parametrize("u_maxes,needle", [((0.0,), "u_maxes entry"), ((3.0, 3.0), "at most once")])
+def test_power_sweep_input_ranges_are_validated(u_maxes, needle) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        experiment_config("tiny", "battery_usage_k", u_maxes=u_maxes)
+
+
 def test_changed_experiment_code_invalidates_stored_results(tiny_run, monkeypatch) -> None:
     out, inputs = tiny_run
     module = experiment_module("battery_usage_k")

@@ -103,4 +103,4 @@ def test_bad_config_is_refused(bad: dict, needle: str) -> None:
 
 def test_a_plant_whose_range_is_not_u_max_is_refused() -> None:
     with pytest.raises(ConfigError, match="not \\+-1"):
-        nm._check_plant_range("double_pendulum_cubic", 1.0)
+        nm.check_plant_range("double_pendulum_cubic", 1.0)

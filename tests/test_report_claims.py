@@ -164,3 +164,15 @@ def test_stat_no_of_a_judges_the_trend_on_size() -> None:
     fallen = verdicts(_stat_rows([50.0, 53.0, 103.0, 450.0], [19.9, 18.5, 9.6, 2.2], bounded=0.0))
     paired, _ = match_verdicts("stat_no_of_a", fallen)
     assert [claim_status(vs) for _, vs in paired] == ["not testable here", "not testable here"]
+
+
+def test_label_verdict_keeps_the_verdict_word_first() -> None:
+    from wncs_apps.eval.paper_numbers import EVERY_RUN_DIVERGED, label_verdict, verdict_status
+
+    assert label_verdict("holds: x grows", "U_max = 3") == "holds (U_max = 3): x grows"
+    assert label_verdict("does not hold: no", "L") == "does not hold (L): no"
+    diverged = f"{EVERY_RUN_DIVERGED} (bounded share 0 in all 4 runs it rests on), so ..."
+    assert label_verdict(diverged, "L").startswith(f"{EVERY_RUN_DIVERGED} (L) (bounded")
+    assert label_verdict("the battery ran empty", "L") == "(L) the battery ran empty"
+    for v in ("holds: a", "does not hold: b", "not shown: c", diverged, "a statement"):
+        assert verdict_status(label_verdict(v, "L")) == verdict_status(v)

@@ -38,9 +38,15 @@ checkpoints_read = power_sweep.checkpoints_read
 
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
-    """Sweep SNR x kappa; write the CSV and the figure."""
-    res = base.new_result(NAME, TITLE, config)
-    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
+    """Sweep SNR x kappa on the plant and each mapped input range; write the CSV and the
+    figures."""
+    return power_sweep.run_mapped(NAME, TITLE, config, out_dir, progress, cache, _analyse, _figure)
+
+
+def _analyse(res: base.ExperimentResult, config: Config, subject: power_sweep.Subject,
+             cache: base.EvaluationCache, progress: bool) -> None:
+    """Sweep one subject and fill ``res`` (:data:`power_sweep.Analyse`)."""
+    rows = power_sweep.sweep(config, "kappa", config.kappas, subject, progress, NAME, cache)
     res.tables = {NAME: rows}
     f = base.fmt
     s = res.summary
@@ -80,13 +86,16 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         res.verdicts.append(caveat)
     guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     res.notes.append(power_sweep.path_loss_note(config))
-    res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, delta {config.delta:g}, "
+    res.notes.append(f"{config.method} on {subject.name}, outage {config.outage:g}, delta {config.delta:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+def _figure(rows: list[base.Row], config: Config, plant: str) -> "plt.Figure":
+    """The figure of one subject's rows."""
+    return power_sweep.power_figure(rows, config, "kappa", tuple(config.kappas), r"$\kappa$", plant)
 
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
     """Every figure of this experiment from its stored tables (no closed loop runs)."""
-    return {NAME: power_sweep.power_figure(tables[NAME], config, "kappa", tuple(config.kappas), r"$\kappa$")}
+    return power_sweep.figures_per_subject(NAME, tables[NAME], config, _figure)

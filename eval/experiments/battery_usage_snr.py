@@ -54,7 +54,7 @@ def _side_by_side(rows: list[base.Row], deltas: tuple[float, ...]) -> list[base.
     model-scale ones), side by side (columns ``<quantity>@delta=<value>``)."""
     out: list[base.Row] = []
     for snr in sorted({r["snr_db"] for r in rows}):
-        row: base.Row = {"snr_db": snr}
+        row: base.Row = {"plant": rows[0]["plant"], "u_max": rows[0]["u_max"], "snr_db": snr}
         for d in deltas:
             r = next(x for x in rows if x["snr_db"] == snr and x["delta"] == d)
             row.update(base.delta_columns(r, d, {"sc_energy_j": "sc_energy_j", "sc_tx": "sc_transmissions",
@@ -66,12 +66,17 @@ def _side_by_side(rows: list[base.Row], deltas: tuple[float, ...]) -> list[base.
 
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
-    """Sweep SNR x delta; write the CSV and the figure."""
-    res = base.new_result(NAME, TITLE, config)
-    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
+    """Sweep SNR x delta on the plant and each mapped input range; write the CSV and the
+    figures."""
+    return power_sweep.run_mapped(NAME, TITLE, config, out_dir, progress, cache, _analyse, _figure)
+
+
+def _analyse(res: base.ExperimentResult, config: Config, subject: power_sweep.Subject,
+             cache: base.EvaluationCache, progress: bool) -> None:
+    """Sweep one subject and fill ``res`` (:data:`power_sweep.Analyse`)."""
     deltas = tuple(config.deltas)
     if config.delta_multiples:
-        ref = power_sweep.settings(config, 20.0, config.kappa, config.delta)
+        ref = power_sweep.settings(config, 20.0, config.kappa, config.delta, subject)
         model, e, xm = base.model_scale_deltas(ref, config.method, config.delta_multiples, cache, progress)
         deltas += tuple(d for d in model if d not in deltas)
         res.summary["model_delta/base"] = e
@@ -80,7 +85,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                          f"{base.fmt(xm, 3)}, E_hat = {base.fmt(e, 3)}; model-scale deltas "
                          + ", ".join(base.fmt(d, 3) for d in model) + " (in the CSV and the verdicts; the "
                          "figure keeps the paper's deltas).")
-    rows = power_sweep.sweep(config, "delta", deltas, out_dir, progress, NAME, cache)
+    rows = power_sweep.sweep(config, "delta", deltas, subject, progress, NAME, cache)
     res.tables = {NAME: rows, "delta_side_by_side": _side_by_side(rows, deltas)}
     if config.delta_multiples:
         for d in model:
@@ -157,13 +162,16 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         res.verdicts.append(caveat)
     guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     res.notes.append(power_sweep.path_loss_note(config))
-    res.notes.append(f"{config.method} on {config.plant}, outage {config.outage:g}, kappa {config.kappa:g}, "
+    res.notes.append(f"{config.method} on {subject.name}, outage {config.outage:g}, kappa {config.kappa:g}, "
                      f"V = {config.V}, {config.sims} sims x {config.steps} steps, battery "
                      f"{config.battery_j:g} J, no recharge.")
 
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+
+def _figure(rows: list[base.Row], config: Config, plant: str) -> "plt.Figure":
+    """The figure of one subject's rows."""
+    return power_sweep.power_figure(rows, config, "delta", tuple(config.deltas), r"$\delta$", plant)
 
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
     """Every figure of this experiment from its stored tables (no closed loop runs)."""
-    return {NAME: power_sweep.power_figure(tables[NAME], config, "delta", tuple(config.deltas), r"$\delta$")}
+    return power_sweep.figures_per_subject(NAME, tables[NAME], config, _figure)

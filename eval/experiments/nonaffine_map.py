@@ -56,6 +56,12 @@ QUANTITIES: tuple[str, ...] = ("bounded_share", "settled_share", "true_cost", "t
 loop's share of applied steps at the clip bound, where saturation binds)."""
 
 
+PLANT_PATTERN: str = "nonaffine_map/double_pendulum_cubic_u{tag}.xml"
+"""The cubic plant variant of an input range (only its control limits changed), under ``models/``."""
+CHECKPOINT_PATTERN: str = "nonaffine_map/u{tag}"
+"""The checkpoint set trained on data covering that range, under ``checkpoints/``."""
+
+
 def u_tag(u_max: float) -> str:
     """The file tag of an input range: 1 -> ``1``, 1.5 -> ``1p5``."""
     return f"{u_max:g}".replace(".", "p")
@@ -89,8 +95,8 @@ class Config(base.EvaluationView):
     methods: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
     links: tuple[str, ...] = LINKS
     seeds: int = 3
-    plant_pattern: str = "nonaffine_map/double_pendulum_cubic_u{tag}.xml"
-    checkpoint_pattern: str = "nonaffine_map/u{tag}"
+    plant_pattern: str = PLANT_PATTERN
+    checkpoint_pattern: str = CHECKPOINT_PATTERN
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
@@ -112,19 +118,31 @@ class Config(base.EvaluationView):
             raise ConfigError(f"seeds={self.seeds!r}: expected an integer >= 1")
 
 
-def plant_for(config: Config, u_max: float) -> str:
-    """The plant (path or registered name) of one input range."""
-    text = config.plant_pattern.format(tag=u_tag(u_max))
+def variant_plant(u_max: float, pattern: str = PLANT_PATTERN) -> str:
+    """The plant (path or registered name) of one input range under ``pattern``
+    (``{tag}`` is :func:`u_tag`; a relative ``.xml`` path is under ``models/``)."""
+    text = pattern.format(tag=u_tag(u_max))
     if text.lower().endswith(".xml"):
         p = Path(text)
         return str(p if p.is_absolute() else MODELS_DIR / p)
     return text
 
 
+def variant_checkpoints(u_max: float, pattern: str = CHECKPOINT_PATTERN) -> Path:
+    """The folder holding ``<method>/`` for one input range under ``pattern`` (relative
+    to ``checkpoints/``)."""
+    p = Path(pattern.format(tag=u_tag(u_max)))
+    return p if p.is_absolute() else CHECKPOINTS_DIR / p
+
+
+def plant_for(config: Config, u_max: float) -> str:
+    """The plant (path or registered name) of one input range."""
+    return variant_plant(u_max, config.plant_pattern)
+
+
 def checkpoints_for(config: Config, u_max: float) -> Path:
     """The folder holding ``<method>/`` for one input range."""
-    p = Path(config.checkpoint_pattern.format(tag=u_tag(u_max)))
-    return p if p.is_absolute() else CHECKPOINTS_DIR / p
+    return variant_checkpoints(u_max, config.checkpoint_pattern)
 
 
 def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
@@ -154,7 +172,7 @@ def bounded_share(run: Mapping[str, Any]) -> float:
     return 1.0 - float(np.mean(np.asarray(run["diverged_per_sim"], bool)))
 
 
-def _check_plant_range(plant: str, u_max: float) -> None:
+def check_plant_range(plant: str, u_max: float) -> None:
     """ConfigError unless the plant's control limits are +-u_max."""
     from wncs_mj.plants import load_plant
 
@@ -176,7 +194,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     for u in config.u_maxes:
         plant = plant_for(config, u)
         try:
-            _check_plant_range(plant, u)
+            check_plant_range(plant, u)
         except Exception as exc:  # a missing variant must not lose the others
             res.notes.append(f"U_max = {u:g}: not run ({exc}).")
             continue

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
 from wncs_apps.eval import figures
-from wncs_apps.eval.experiments import base
+from wncs_apps.eval.experiments import base, nonaffine_map
+from wncs_apps.eval.paper_numbers import label_verdict
+from wncs_mj import CHECKPOINTS_DIR
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import EvaluationConfig
 
@@ -43,6 +45,14 @@ class SweepConfig(base.EvaluationView):
         plant, method: paper: cubic double pendulum, proposed.
         snr_dbs: SNR thresholds gamma0 (dB).
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+        u_maxes: input ranges U_max of the cubic pendulum to repeat the whole sweep on,
+            besides ``plant``: the paper gives none, and at the shipped +-2 every run of
+            these sweeps diverges (the cubic headline, nonaffine_map), so a verdict on
+            the power claims hangs on it. Each runs on nonaffine_map's plant variant and
+            checkpoint set of that range (:func:`nonaffine_map.variant_plant`,
+            :func:`nonaffine_map.variant_checkpoints`) and gets its own verdicts, figure
+            (``<name>_u<tag>.png``), summary keys (``u<tag>/...``) and rows (``plant``,
+            ``u_max`` columns). Empty: ``plant`` only.
     """
 
     SWEEP: ClassVar[str] = ""
@@ -54,6 +64,7 @@ class SweepConfig(base.EvaluationView):
     method: str = "proposed"
     snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
     checkpoints_root: str | None = None
+    u_maxes: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
@@ -65,11 +76,71 @@ class SweepConfig(base.EvaluationView):
         base.check_nonempty_tuple("snr_dbs", self.snr_dbs)
         for v in self.snr_dbs:
             base.check_finite("snr_dbs entry", v)
+        for u in self.u_maxes:
+            base.check_finite("u_maxes entry", u, 0.0, low_open=True)
+        if len(set(self.u_maxes)) != len(self.u_maxes):
+            raise base.ConfigError(f"u_maxes={self.u_maxes!r}: every input range at most once")
+
+
+@dataclass(frozen=True)
+class Subject:
+    """One plant a power sweep runs on.
+
+    Attributes:
+        key: ``""`` for the configured ``plant``, else ``u<tag>`` (prefix of its summary
+            keys, suffix of its figure).
+        label: how its verdicts name it (``""``: not named, the sweep has one subject).
+        plant: registered plant name or MJCF path.
+        name: the plant's short name (the ``plant`` column: the file's stem for a path).
+        checkpoints: ``EvaluationConfig.checkpoints`` (None: the shipped folder of ``plant``).
+        u_max: the plant's input range (largest |control limit|).
+    """
+
+    key: str
+    label: str
+    plant: str
+    name: str
+    checkpoints: Path | None
+    u_max: float
+
+
+def _input_range(plant: str) -> float:
+    """The largest |control limit| of a plant."""
+    from wncs_mj.plants import load_plant
+
+    p = load_plant(plant)
+    return float(np.max(np.abs(np.concatenate([p.control_low, p.control_high]))))
+
+
+def subjects(config: SweepConfig) -> list[Subject]:
+    """The configured plant, then one variant per ``config.u_maxes`` entry (each checked
+    to have the control limits +-U_max: ConfigError naming the file otherwise)."""
+    def short(plant: str) -> str:
+        return Path(plant).stem if plant.lower().endswith(".xml") else plant
+
+    mapped = bool(config.u_maxes)
+    u0 = _input_range(config.plant)
+    out = [Subject("", f"U_max = {u0:g}, {short(config.plant)}" if mapped else "", config.plant,
+                   short(config.plant),
+                   base.plant_checkpoints_or_default(config.checkpoints_root, config.plant), u0)]
+    for u in config.u_maxes:
+        plant = nonaffine_map.variant_plant(u)
+        nonaffine_map.check_plant_range(plant, u)
+        out.append(Subject(f"u{nonaffine_map.u_tag(u)}", f"U_max = {u:g}, {short(plant)}", plant, short(plant),
+                           nonaffine_map.variant_checkpoints(u), u))
+    return out
 
 
 def checkpoints_read(config: SweepConfig) -> tuple[list[str], list[str], Path | None]:
-    """(plants, methods, checkpoints root) a power experiment reads, for its fingerprint."""
-    return [config.plant], [config.method], base.root_path(config.checkpoints_root)
+    """(plant folders under the root, methods, checkpoints root) a power experiment reads,
+    for its fingerprint: the plant's, then each input range's set."""
+    root = base.root_path(config.checkpoints_root)
+    folders = [config.plant]
+    for u in config.u_maxes:
+        f = nonaffine_map.variant_checkpoints(u)
+        folders.append(str(f.relative_to(CHECKPOINTS_DIR)) if root is None and f.is_relative_to(CHECKPOINTS_DIR)
+                       else str(f))
+    return folders, [config.method], root
 
 
 def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: float) -> float:
@@ -81,30 +152,30 @@ def least_power_w(snr_db: float, kappa: float, outage: float, path_loss_db: floa
                                              outage_threshold=outage)).least_power_w()
 
 
-def settings(config: Any, snr: float, kappa: float, delta: float) -> dict[str, Any]:
-    """The EvaluationConfig keywords of one power-sweep run."""
+def settings(config: Any, snr: float, kappa: float, delta: float, subject: Subject) -> dict[str, Any]:
+    """The EvaluationConfig keywords of one power-sweep run on ``subject``."""
     return base.run_settings(
-        config.evaluation, plant=config.plant, methods=(config.method,), snr_db=float(snr),
-        kappa=float(kappa), delta=float(delta),
-        checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
+        config.evaluation, plant=subject.plant, methods=(config.method,), snr_db=float(snr),
+        kappa=float(kappa), delta=float(delta), checkpoints=subject.checkpoints)
 
 
-def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, progress: bool,
-          desc: str, cache: base.EvaluationCache | None = None) -> list[base.Row]:
-    """One row per (param value, SNR). ``config`` has plant, method, snr_dbs, outage,
-    path_loss_db, kappa, delta, V, battery_j, sims, steps, seed, checkpoints_root."""
+def sweep(config: Any, param: str, values: tuple[float, ...], subject: Subject, progress: bool,
+          desc: str, cache: base.EvaluationCache) -> list[base.Row]:
+    """One row per (param value, SNR) on ``subject``. ``config`` has method, snr_dbs,
+    outage, path_loss_db, kappa, delta, V, battery_j, sims, steps, seed."""
     from wncs_mj.progress import progress as tqdm
 
-    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(v, snr) for v in values for snr in config.snr_dbs]
-    for v, snr in tqdm(jobs, desc=desc, disable=not progress, leave=False):
+    for v, snr in tqdm(jobs, desc=desc + (f" ({subject.label})" if subject.label else ""),
+                       disable=not progress, leave=False):
         kappa = float(v) if param == "kappa" else float(config.kappa)
         delta = float(v) if param == "delta" else float(config.delta)
-        out = base.evaluate(settings(config, snr, kappa, delta), cache, progress)[config.method]
+        out = base.evaluate(settings(config, snr, kappa, delta, subject), cache, progress)[config.method]
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)
         rows.append({
+            "plant": subject.name, "u_max": subject.u_max,
             param: float(v), "snr_db": float(snr),
             "sc_packet_power_w": out["sc_packet_power_w"],
             "least_power_w": least_power_w(snr, kappa, config.outage, config.path_loss_db),
@@ -126,6 +197,56 @@ def sweep(config: Any, param: str, values: tuple[float, ...], out_dir: Path, pro
             **figures.percentile_columns("total_cost", out["total_cost_per_sim"]),
         })
     return rows
+
+
+Analyse = Callable[[base.ExperimentResult, Any, Subject, base.EvaluationCache, bool], None]
+"""One subject's analysis: sweep it and fill the (scratch) result's tables, summary,
+verdicts and notes as if it were the only subject."""
+
+
+def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool,
+               cache: base.EvaluationCache | None, analyse: Analyse,
+               figure: Callable[[list[base.Row], Any, str], "Any"]) -> base.ExperimentResult:
+    """Run ``analyse`` on every :func:`subjects` entry and merge: tables concatenated (their
+    rows carry ``plant`` and ``u_max``), summary keys of a variant under ``u<tag>/``,
+    verdicts named by the subject's label (after the verdict word, so the report still
+    reads their status), notes too unless every subject has them, one figure per subject
+    (``figure(rows, config, plant)``)."""
+    res = base.new_result(name, title, config)
+    cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
+    notes: list[tuple[Subject, list[str]]] = []
+    for subject in subjects(config):
+        part = base.new_result(name, title, config)
+        analyse(part, config, subject, cache, progress)
+        notes.append((subject, part.notes))
+        for table, rows in part.tables.items():
+            res.tables.setdefault(table, []).extend(rows)
+        prefix = f"{subject.key}/" if subject.key else ""
+        res.summary.update({prefix + k: v for k, v in part.summary.items()})
+        if subject.key:
+            res.summary[prefix + "plant"] = subject.name
+        res.verdicts += [label_verdict(v, subject.label) if subject.label else v for v in part.verdicts]
+    # a note every subject has (the path loss) once, unlabelled; the others named
+    common = [n for n in notes[0][1] if all(n in ns for _, ns in notes)]
+    res.notes += common
+    res.notes += [f"({subject.label}) {n}" if subject.label else n
+                  for subject, ns in notes for n in ns if n not in common]
+    return base.finish(res, out_dir, figures_per_subject(name, res.tables[name], config, figure))
+
+
+def figures_per_subject(name: str, rows: list[base.Row], config: Any,
+                        figure: Callable[[list[base.Row], Any, str], "Any"]) -> dict[str, "Any"]:
+    """``{name: figure of the configured plant, name_u<tag>: figure of each variant}`` from
+    the stored rows (split by their ``plant`` column; rows without one are the plant's)."""
+    figs: dict[str, Any] = {}
+    names = [config.plant if not config.plant.lower().endswith(".xml") else Path(config.plant).stem]
+    names += [Path(nonaffine_map.variant_plant(u)).stem for u in config.u_maxes]
+    keys = [name] + [f"{name}_u{nonaffine_map.u_tag(u)}" for u in config.u_maxes]
+    for key, plant in zip(keys, names):
+        sub = [r for r in rows if r.get("plant", names[0]) == plant]
+        if sub:
+            figs[key] = figure(sub, config, plant)
+    return figs
 
 
 def stability_caveat(rows: list[base.Row], config: Any) -> str | None:
@@ -163,7 +284,7 @@ def path_loss_note(config: Any) -> str:
 
 
 def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[float, ...],
-                 symbol: str) -> "Any":
+                 symbol: str, plant: str | None = None) -> "Any":
     """The figure of battery_usage_snr (param delta) and battery_usage_k (param kappa).
 
     (a) per-packet SC power p_SC (W, log): the channel formula (line), the loop's
@@ -174,8 +295,9 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
     Series that coincide get offset markers and a note saying by how much they differ.
 
     Args:
-        rows: the sweep's rows (:func:`sweep`); param: ``"delta"`` or ``"kappa"``;
-        values: the swept values in legend order; symbol: mathtext of the parameter.
+        rows: the sweep's rows (:func:`sweep`) of one plant; param: ``"delta"`` or ``"kappa"``;
+        values: the swept values in legend order; symbol: mathtext of the parameter;
+        plant: the plant the title names (default ``config.plant``).
     """
     from wncs_apps.eval import figures as F
 
@@ -228,7 +350,7 @@ def power_figure(rows: list[base.Row], config: Any, param: str, values: tuple[fl
                        f"markers offset by up to {0.35 * step / 2:.2g} dB to show each", "lower right")
     F.outcome_panel(ax3, snr_all, outcomes, "SNR threshold $\\gamma_0$ (dB)")
     ax3.set_title("(c) " + ax3.get_title(), fontsize=9)
-    fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, {config.sims} sims x "
+    fig.suptitle(f"{config.method} on {plant or config.plant}, outage {config.outage:g}, {config.sims} sims x "
                  f"{config.steps} steps, no recharge; one packet draws $p_{{SC}}$ x 1 step from the battery",
                  fontsize=9)
     return fig

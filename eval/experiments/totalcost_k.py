@@ -35,10 +35,16 @@ checkpoints_read = power_sweep.checkpoints_read
 
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
-    """Sweep SNR x kappa (shared with battery_usage_k); write the CSV and the figure."""
-    res = base.new_result(NAME, TITLE, config)
-    rows = power_sweep.sweep(config, "kappa", config.kappas, out_dir, progress, NAME, cache)
-    rows = [{k: r[k] for k in ("kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
+    """Sweep SNR x kappa (shared with battery_usage_k) on the plant and each mapped input
+    range; write the CSV and the figures."""
+    return power_sweep.run_mapped(NAME, TITLE, config, out_dir, progress, cache, _analyse, _figure)
+
+
+def _analyse(res: base.ExperimentResult, config: Config, subject: power_sweep.Subject,
+             cache: base.EvaluationCache, progress: bool) -> None:
+    """Sweep one subject and fill ``res`` (:data:`power_sweep.Analyse`)."""
+    rows = power_sweep.sweep(config, "kappa", config.kappas, subject, progress, NAME, cache)
+    rows = [{k: r[k] for k in ("plant", "u_max", "kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
                                "bounded_fraction", "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
                                "battery_min_j", "least_power_w", "diverged_fraction", "nonaffine_share",
                                *figures.pcols("total_cost"))} for r in rows]
@@ -100,18 +106,16 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      + " This loss was chosen so that the per-packet power at the lowest kappa and "
                        "highest SNR equals the battery, so the paper's battery mechanism can show.")
 
-    return base.finish(res, out_dir, figures_for(res.tables, config))
-
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:
     """Every figure of this experiment from its stored tables (no closed loop runs)."""
-    return {NAME: _figure(tables[NAME], config)}
+    return power_sweep.figures_per_subject(NAME, tables[NAME], config, _figure)
 
 
-def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
+def _figure(rows: list[base.Row], config: Config, plant: str) -> "plt.Figure":
     """(a) the paper's total cost (J on the belief + lambda a_t; log): mean and 10th-90th
     percentile band; (b) the cost on the true state (mean, log); (c) the stabilised,
-    battery-empty and diverged fractions as steps, per Rician factor."""
+    battery-empty and diverged fractions as steps, per Rician factor; of one plant's rows."""
     from wncs_apps.eval import figures as F
 
     fig, axes = F.figure(3, width=5.2, height=3.6)
@@ -153,7 +157,7 @@ def _figure(rows: list[base.Row], config: Config) -> "plt.Figure":
         cost_note = ("\n(a), (b): " + ("every simulation diverged, so these costs are what divergence costs"
                                        if every else "some simulations diverged; their costs are what divergence costs")
                      + f" (divergence_cost {config.evaluation.divergence_cost}: {how})")
-    fig.suptitle(f"{config.method} on {config.plant}, outage {config.outage:g}, path loss "
+    fig.suptitle(f"{config.method} on {plant}, outage {config.outage:g}, path loss "
                  f"{config.path_loss_db:g} dB, battery {config.battery_j:g} J, {config.sims} sims x "
                  f"{config.steps} steps" + cost_note, fontsize=9)
     return fig
