@@ -312,27 +312,75 @@ _VERDICT_WORDS: tuple[str, ...] = (EVERY_RUN_DIVERGED, NOT_TESTABLE, "does not h
 
 
 def label_verdict(verdict: str, label: str) -> str:
-    """``verdict`` naming what it was measured on, right after its leading verdict words
-    (so :func:`verdict_status` and the claim's test words still read it):
-    ``holds: x`` -> ``holds (U_max = 3): x``; a statement (no verdict word) gets
-    ``(label)`` in front."""
+    """``verdict`` naming the setting it was measured at, in square brackets right after
+    its leading verdict words (so :func:`verdict_status` and the claim's test words still
+    read it): ``holds: x`` -> ``holds [U_max = 3]: x``; a statement (no verdict word) gets
+    ``[label]`` in front. :func:`verdict_label` reads it back."""
     low = verdict.lower()
     for word in _VERDICT_WORDS:
         if low.startswith(word):
-            return f"{verdict[:len(word)]} ({label}){verdict[len(word):]}"
-    return f"({label}) {verdict}"
+            return f"{verdict[:len(word)]} [{label}]{verdict[len(word):]}"
+    return f"[{label}] {verdict}"
+
+
+def verdict_label(verdict: str) -> str | None:
+    """The setting :func:`label_verdict` put in a verdict; None for an unlabelled one."""
+    low = verdict.lower()
+    rest = verdict
+    for word in _VERDICT_WORDS:
+        if low.startswith(word):
+            rest = verdict[len(word):]
+            break
+    rest = rest.lstrip()
+    if rest.startswith("[") and "]" in rest:
+        return rest[1:rest.index("]")]
+    return None
 
 
 def claim_status(verdicts: "list[str] | tuple[str, ...]") -> str:
-    """One paper claim's status from the verdicts testing it: ``fails`` if any fails;
-    ``holds`` only if every verdict on it holds; otherwise (none, or some not testable)
-    ``not testable here``."""
+    """One paper claim's status from the verdicts testing it.
+
+    Unlabelled verdicts: ``fails`` if any fails; ``holds`` only if every verdict on it
+    holds; otherwise (none, or some not testable) ``not testable here``.
+
+    Verdicts labelled by the setting they were measured at (:func:`label_verdict`: the
+    claim mapped over a choice the paper leaves open) are judged per setting as above,
+    then together: ``fails`` if it fails at any setting, ``holds`` if it holds at every
+    setting that can test it (at least one), otherwise ``not testable here``;
+    :func:`claim_status_per_setting` gives the map.
+    """
+    per = claim_status_per_setting(verdicts)
+    if per:
+        st = list(per.values())
+        if FAILS in st:
+            return FAILS
+        if HOLDS in st and all(s in (HOLDS, NOT_TESTABLE) for s in st):
+            return HOLDS
+        return NOT_TESTABLE
     st = [s for s in (verdict_status(v) for v in verdicts) if s is not None]
     if FAILS in st:
         return FAILS
     if st and all(s == HOLDS for s in st):
         return HOLDS
     return NOT_TESTABLE
+
+
+def claim_status_per_setting(verdicts: "list[str] | tuple[str, ...]") -> dict[str | None, str]:
+    """``{setting label (None: unlabelled): status}`` of a claim's verdicts, each setting's
+    status by the unlabelled rule of :func:`claim_status`; empty when no verdict is
+    labelled."""
+    groups: dict[str | None, list[str]] = {}
+    for v in verdicts:
+        groups.setdefault(verdict_label(v), []).append(v)
+    if set(groups) == {None}:
+        return {}
+    return {label: claim_status([_unlabel(v) for v in vs]) for label, vs in groups.items()}
+
+
+def _unlabel(verdict: str) -> str:
+    """A labelled verdict without its ``[label]``."""
+    label = verdict_label(verdict)
+    return verdict.replace(f" [{label}]", "", 1).replace(f"[{label}] ", "", 1) if label else verdict
 
 
 def unless_every_run_diverged(verdict: str, bounded_fractions: "list[float] | tuple[float, ...]") -> str:

@@ -100,7 +100,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                          "first_steps": 10, "delta_multiples": (1.0,), "feedback_outage": 0.1},
         "battery_usage_snr": {"method": "oracle", "sims": 2, "steps": 20, "deltas": (0.05, 0.4),
                               "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB,
-                              "delta_multiples": (1.0,)},
+                              "delta_multiples": (1.0,), "u_maxes": (3.0,)},
         "battery_usage_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
                             "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),

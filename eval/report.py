@@ -17,7 +17,7 @@ from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text,
 from wncs_apps.eval.paper_numbers import (CLAIM_STATUSES, COST_TOLERANCE, FAILS, HOLDS, NOT_TESTABLE,
                                 PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
-                                TREND_SIZE_TOLERANCE, claim_status, match_verdicts,
+                                TREND_SIZE_TOLERANCE, claim_status, claim_status_per_setting, match_verdicts,
                                 paper_citation, paper_numbers_for, verdict_status)
 
 MAX_TABLE_ROWS = 40
@@ -97,7 +97,11 @@ SUMMARY_RULES = (
     f"and the cost beside the paper's number (within {COST_TOLERANCE:g}x); the settle test "
     "(stabilised share) is reported beside it. A trend the paper prints at both ends holds "
     "only if ours moves the same way by a comparable amount: our log change end/start within "
-    f"{TREND_SIZE_TOLERANCE:g}x of the paper's. Checks beyond the paper's sentences are counted "
+    f"{TREND_SIZE_TOLERANCE:g}x of the paper's. A claim mapped over a choice the paper leaves "
+    "open (the power claims over the cubic's input range U_max, each verdict naming its "
+    "setting in brackets) is judged at each setting by these rules, then counts as **fails** "
+    "if it fails at any, **holds** if it holds at every setting that can test it (at least "
+    "one), otherwise not testable here; its status line gives the map. Checks beyond the paper's sentences are counted "
     "in their own column and never in the claims."
 )
 
@@ -125,8 +129,11 @@ def _claims_and_verdicts(result: ExperimentResult) -> list[str]:
     paired, rest = match_verdicts(result.name, result.verdicts)
     out: list[str] = []
     for claim, verdicts in paired:
+        per = claim_status_per_setting(verdicts)
+        where = (" (" + "; ".join(f"{label or 'unlabelled'}: {st}" for label, st in per.items()) + ")"
+                 if per else "")
         out += [f"> **The paper ({claim.section}):** \"{claim.quote}\"", "",
-                f"**Status here: {claim_status(verdicts)}.**", ""]
+                f"**Status here: {claim_status(verdicts)}{where}.**", ""]
         if verdicts:
             out += ["**Ours:**", ""] + [f"- {v}" for v in verdicts] + [""]
         else:

@@ -291,23 +291,30 @@ def test_power_sweeps_map_the_input_range(tiny_run) -> None:
     word (so the report still reads each verdict's status), and the fingerprint reads its
     checkpoint set."""
     from wncs_apps.eval.experiments import power_sweep
-    from wncs_apps.eval.paper_numbers import verdict_status
+    from wncs_apps.eval.paper_numbers import verdict_label, verdict_status
 
     out, inputs = tiny_run
-    for name in ("battery_usage_k", "totalcost_k"):
+    for name in ("battery_usage_snr", "battery_usage_k", "totalcost_k"):
         r = inputs.results[name]
         cfg = experiment_config("tiny", name)
         assert cfg.u_maxes == (3.0,)
         rows = r.tables[name]
         plants = {(row["plant"], row["u_max"]) for row in rows}
         assert plants == {("double_pendulum_cubic", 2.0), ("double_pendulum_cubic_u3", 3.0)}
-        per_plant = len(cfg.kappas) * len(cfg.snr_dbs)
-        assert len(rows) == 2 * per_plant
+        param = "delta" if name == "battery_usage_snr" else "kappa"
+        for u in (2.0, 3.0):
+            mine = [row for row in rows if row["u_max"] == u]
+            values = {row[param] for row in mine}
+            assert len(mine) == len(values) * len(cfg.snr_dbs)
+            if param == "kappa":
+                assert values == set(cfg.kappas)
+        if name == "battery_usage_snr":  # its side-by-side table: one per input range
+            assert {"delta_side_by_side", "delta_side_by_side_u3"} <= set(r.tables)
         assert r.files[f"png:{name}_u3"] == f"{name}_u3.png" and (out / f"{name}_u3.png").is_file()
         assert any(k.startswith("u3/") for k in r.summary) and r.summary["u3/plant"] == "double_pendulum_cubic_u3"
         ranged = [v for v in r.verdicts if verdict_status(v) is not None]
         assert ranged and len(ranged) % 2 == 0
-        assert {v.split(")")[0].split("(")[-1] for v in ranged} == {
+        assert {verdict_label(v) for v in ranged} == {
             "U_max = 2, double_pendulum_cubic", "U_max = 3, double_pendulum_cubic_u3"}
         assert f"### {name}_u3" in (out / "report.md").read_text()
     folders, methods, root = power_sweep.checkpoints_read(experiment_config("tiny", "battery_usage_k"))
@@ -399,3 +406,25 @@ def test_medium_access_compares_every_mac_on_the_same_draws(tiny_run) -> None:
         if row["mac"] == "scheduled" and key in shared:
             assert row["true_cost"] == shared[key]["true_cost"]
     assert r.verdicts[0].startswith("When does central knowledge of the errors beat loops that decide alone?")
+
+
+def test_power_stability_caveat_reads_the_bounded_share_and_the_battery() -> None:
+    """The power sweeps' stability sentence is in the paper's terms (bounded share), and
+    tells runs that fell because their battery emptied (the paper's mechanism) from runs
+    that fell with a charged battery."""
+    from types import SimpleNamespace
+
+    from wncs_apps.eval.experiments.power_sweep import stability_caveat
+
+    cfg = SimpleNamespace(sims=20, clip="range")
+
+    def row(snr: float, bounded: float, empty: float) -> dict:
+        return {"snr_db": snr, "bounded_fraction": bounded, "stabilised_fraction": 0.0,
+                "battery_empty_fraction": empty, "nonaffine_share": 0.3}
+
+    held = [row(5.0, 1.0, 0.0), row(40.0, 0.95, 0.0)]
+    assert stability_caveat(held, cfg) is None  # settled 0, yet bounded: no caution
+    emptied = stability_caveat(held + [row(35.0, 0.0, 1.0)], cfg)
+    assert emptied and not emptied.startswith("caution") and "from 35 dB" in emptied
+    fell = stability_caveat(held + [row(10.0, 0.5, 0.0), row(35.0, 0.0, 1.0)], cfg)
+    assert fell and fell.startswith("caution") and "1 of 4 runs" in fell and "0.5 to 0.5" in fell

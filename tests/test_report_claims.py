@@ -167,12 +167,35 @@ def test_stat_no_of_a_judges_the_trend_on_size() -> None:
 
 
 def test_label_verdict_keeps_the_verdict_word_first() -> None:
-    from wncs_apps.eval.paper_numbers import EVERY_RUN_DIVERGED, label_verdict, verdict_status
+    from wncs_apps.eval.paper_numbers import EVERY_RUN_DIVERGED, label_verdict, verdict_label, verdict_status
 
-    assert label_verdict("holds: x grows", "U_max = 3") == "holds (U_max = 3): x grows"
-    assert label_verdict("does not hold: no", "L") == "does not hold (L): no"
+    assert label_verdict("holds: x grows", "U_max = 3") == "holds [U_max = 3]: x grows"
+    assert label_verdict("does not hold: no", "L") == "does not hold [L]: no"
     diverged = f"{EVERY_RUN_DIVERGED} (bounded share 0 in all 4 runs it rests on), so ..."
-    assert label_verdict(diverged, "L").startswith(f"{EVERY_RUN_DIVERGED} (L) (bounded")
-    assert label_verdict("the battery ran empty", "L") == "(L) the battery ran empty"
+    assert label_verdict(diverged, "L").startswith(f"{EVERY_RUN_DIVERGED} [L] (bounded")
+    assert label_verdict("the battery ran empty", "L") == "[L] the battery ran empty"
     for v in ("holds: a", "does not hold: b", "not shown: c", diverged, "a statement"):
         assert verdict_status(label_verdict(v, "L")) == verdict_status(v)
+        assert verdict_label(label_verdict(v, "U_max = 1.5, p")) == "U_max = 1.5, p"
+        assert verdict_label(v) is None
+
+
+def test_a_mapped_claim_is_judged_per_setting() -> None:
+    """A claim mapped over an open choice: fails if it fails anywhere, holds if it holds
+    wherever it can be tested, and the map says which setting gave what."""
+    from wncs_apps.eval.paper_numbers import (EVERY_RUN_DIVERGED, FAILS, HOLDS, NOT_TESTABLE,
+                                              claim_status, claim_status_per_setting, label_verdict)
+
+    diverged = f"{EVERY_RUN_DIVERGED} (bounded share 0 in all 4 runs it rests on), so ..."
+    held, failed = "holds: power grows", "does not hold: power flat"
+    mapped = [label_verdict(diverged, "U_max = 2"), label_verdict(held, "U_max = 3")]
+    assert claim_status(mapped) == HOLDS
+    assert claim_status_per_setting(mapped) == {"U_max = 2": NOT_TESTABLE, "U_max = 3": HOLDS}
+    assert claim_status(mapped + [label_verdict(failed, "U_max = 1")]) == FAILS
+    assert claim_status([label_verdict(diverged, "a"), label_verdict(diverged, "b")]) == NOT_TESTABLE
+    # two verdicts at one setting: both must hold there
+    assert claim_status([label_verdict(held, "a"), label_verdict(failed, "a"),
+                         label_verdict(held, "b")]) == FAILS
+    # unlabelled verdicts keep the strict rule: one untestable makes the claim untestable
+    assert claim_status([diverged, held]) == NOT_TESTABLE
+    assert claim_status_per_setting([diverged, held]) == {}

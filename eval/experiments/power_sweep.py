@@ -207,8 +207,9 @@ verdicts and notes as if it were the only subject."""
 def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool,
                cache: base.EvaluationCache | None, analyse: Analyse,
                figure: Callable[[list[base.Row], Any, str], "Any"]) -> base.ExperimentResult:
-    """Run ``analyse`` on every :func:`subjects` entry and merge: tables concatenated (their
-    rows carry ``plant`` and ``u_max``), summary keys of a variant under ``u<tag>/``,
+    """Run ``analyse`` on every :func:`subjects` entry and merge: the ``name`` table
+    concatenated (its rows carry ``plant`` and ``u_max``), other tables one per subject
+    (``<table>_u<tag>`` for a variant), summary keys of a variant under ``u<tag>/``,
     verdicts named by the subject's label (after the verdict word, so the report still
     reads their status), notes too unless every subject has them, one figure per subject
     (``figure(rows, config, plant)``)."""
@@ -220,7 +221,11 @@ def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool
         analyse(part, config, subject, cache, progress)
         notes.append((subject, part.notes))
         for table, rows in part.tables.items():
-            res.tables.setdefault(table, []).extend(rows)
+            # the sweep's own table gathers every subject (its rows carry plant and
+            # u_max); any other (columns that may differ per subject: the model-scale
+            # deltas) stays one table per subject, ``<table>_u<tag>`` for a variant
+            key = table if table == name or not subject.key else f"{table}_{subject.key}"
+            res.tables.setdefault(key, []).extend(rows)
         prefix = f"{subject.key}/" if subject.key else ""
         res.summary.update({prefix + k: v for k, v in part.summary.items()})
         if subject.key:
@@ -229,7 +234,7 @@ def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool
     # a note every subject has (the path loss) once, unlabelled; the others named
     common = [n for n in notes[0][1] if all(n in ns for _, ns in notes)]
     res.notes += common
-    res.notes += [f"({subject.label}) {n}" if subject.label else n
+    res.notes += [f"[{subject.label}] {n}" if subject.label else n
                   for subject, ns in notes for n in ns if n not in common]
     return base.finish(res, out_dir, figures_per_subject(name, res.tables[name], config, figure))
 
@@ -250,20 +255,36 @@ def figures_per_subject(name: str, rows: list[base.Row], config: Any,
 
 
 def stability_caveat(rows: list[base.Row], config: Any) -> str | None:
-    """A verdict sentence when the plant is not stabilised across the sweep (below 90% of
-    simulations somewhere): the transmissions, energies and the model-scale delta then
-    describe a falling plant, not the scheduler's steady state. None when it is."""
-    worst = min(rows, key=lambda r: r["stabilised_fraction"])
-    if worst["stabilised_fraction"] >= 0.9:
+    """A sentence on whether the plant stays bounded across the sweep, in the paper's terms
+    (the bounded share: never left the divergence bound; the settle test beside it).
+
+    Runs whose battery ran empty are told apart: there the plant falling is the paper's
+    own mechanism (no transmissions left), not the controller. None when every run is
+    bounded (>= 90% of simulations); a "caution" when some run with a charged battery is
+    not: the transmissions, energies and the model-scale delta then describe a falling
+    plant, not the scheduler's steady state.
+    """
+    def span(key: str, rs: list[base.Row]) -> str:
+        return f"{base.fmt(min(r[key] for r in rs), 3)} to {base.fmt(max(r[key] for r in rs), 3)}"
+
+    charged = [r for r in rows if r["battery_empty_fraction"] == 0]
+    emptied = [r for r in rows if r["battery_empty_fraction"] > 0]
+    if all(r["bounded_fraction"] >= 0.9 for r in rows):
         return None
-    best = max(r["stabilised_fraction"] for r in rows)
-    div = [r["diverged_fraction"] for r in rows]
-    return (f"caution, the plant falls in this sweep: stabilised {base.fmt(worst['stabilised_fraction'], 3)} to "
-            f"{base.fmt(best, 3)} of {config.sims} simulations, diverged {base.fmt(min(div), 3)} to "
-            f"{base.fmt(max(div), 3)} (clip {config.clip}, nonaffine_share up to "
-            f"{base.fmt(max(r['nonaffine_share'] for r in rows), 3)}); the SNR shape of the per-packet power "
-            "is the channel formula's, but transmission counts, energies and the model-scale delta come "
-            "from diverging runs.")
+    if charged and all(r["bounded_fraction"] >= 0.9 for r in charged):
+        return (f"the plant stays bounded wherever the battery lasts: bounded share {span('bounded_fraction', charged)} "
+                f"of {config.sims} simulations in the {len(charged)} runs with no battery emptied (settled "
+                f"{span('stabilised_fraction', charged)}, the settle test); in the {len(emptied)} runs where "
+                f"batteries ran empty (from {base.fmt(min(r['snr_db'] for r in emptied), 3)} dB) bounded "
+                f"{span('bounded_fraction', emptied)}: the paper's mechanism (no transmissions left, the "
+                "belief is pure prediction).")
+    bad = [r for r in charged if r["bounded_fraction"] < 0.9] or rows
+    return (f"caution, the plant leaves the divergence bound in this sweep with batteries charged: bounded share "
+            f"{span('bounded_fraction', bad)} of {config.sims} simulations in {len(bad)} of {len(rows)} runs "
+            f"(settled {span('stabilised_fraction', rows)} over the sweep, the settle test; clip {config.clip}, "
+            f"nonaffine_share up to {base.fmt(max(r['nonaffine_share'] for r in rows), 3)}); the SNR shape of the "
+            "per-packet power is the channel formula's, but transmission counts, energies and the model-scale "
+            "delta come from diverging runs.")
 
 
 def series(rows: list[base.Row], param: str, value: float, key: str) -> tuple[list[float], list[float]]:
