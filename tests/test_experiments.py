@@ -428,3 +428,9 @@ def test_power_stability_caveat_reads_the_bounded_share_and_the_battery() -> Non
     assert emptied and not emptied.startswith("caution") and "from 35 dB" in emptied
     fell = stability_caveat(held + [row(10.0, 0.5, 0.0), row(35.0, 0.0, 1.0)], cfg)
     assert fell and fell.startswith("caution") and "1 of 4 runs" in fell and "0.5 to 0.5" in fell
+
+
+def test_plant_label_names_a_file_by_its_stem() -> None:
+    assert base.plant_label("double_pendulum_cubic") == "double_pendulum_cubic"
+    assert base.plant_label("/a/b/double_pendulum_cubic_u3.xml") == "double_pendulum_cubic_u3"
+    assert base.plant_label("rel/Plant.XML") == "Plant"

@@ -474,7 +474,9 @@ def note_unfinished(cache: EvaluationCache, plant: str, methods: Iterable[str],
     cache.unfinished.update(found)
     if settings is not None:
         mismatched = error_model_mismatches(methods, checkpoints, plant, settings)
-        say_mismatches({f"{plant}/{m}": info for m, info in mismatched.items()}, cache.unfinished_said)
+        # named by the plant's stem (the error model's own path follows in the line)
+        say_mismatches({f"{plant_label(plant)}/{m}": info for m, info in mismatched.items()},
+                       cache.unfinished_said)
 
 
 def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
@@ -801,6 +803,12 @@ def monotone(values: Sequence[float], increasing: bool = True) -> bool:
         return False
     d = np.diff(v)
     return bool(np.all(d >= 0)) if increasing else bool(np.all(d <= 0))
+
+
+def plant_label(plant: str) -> str:
+    """How outputs name a plant: a registered name as it is, an MJCF file by its stem
+    (``/x/double_pendulum_cubic_u3.xml`` -> ``double_pendulum_cubic_u3``)."""
+    return Path(plant).stem if plant.lower().endswith(".xml") else plant
 
 
 def root_path(checkpoints_root: str | None) -> Path | None:

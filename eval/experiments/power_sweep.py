@@ -115,18 +115,15 @@ def _input_range(plant: str) -> float:
 def subjects(config: SweepConfig) -> list[Subject]:
     """The configured plant, then one variant per ``config.u_maxes`` entry (each checked
     to have the control limits +-U_max: ConfigError naming the file otherwise)."""
-    def short(plant: str) -> str:
-        return Path(plant).stem if plant.lower().endswith(".xml") else plant
-
     mapped = bool(config.u_maxes)
     u0 = _input_range(config.plant)
-    out = [Subject("", f"U_max = {u0:g}, {short(config.plant)}" if mapped else "", config.plant,
-                   short(config.plant),
+    out = [Subject("", f"U_max = {u0:g}, {base.plant_label(config.plant)}" if mapped else "", config.plant,
+                   base.plant_label(config.plant),
                    base.plant_checkpoints_or_default(config.checkpoints_root, config.plant), u0)]
     for u in config.u_maxes:
         plant = nonaffine_map.variant_plant(u)
         nonaffine_map.check_plant_range(plant, u)
-        out.append(Subject(f"u{nonaffine_map.u_tag(u)}", f"U_max = {u:g}, {short(plant)}", plant, short(plant),
+        out.append(Subject(f"u{nonaffine_map.u_tag(u)}", f"U_max = {u:g}, {base.plant_label(plant)}", plant, base.plant_label(plant),
                            nonaffine_map.variant_checkpoints(u), u))
     return out
 
@@ -244,7 +241,7 @@ def figures_per_subject(name: str, rows: list[base.Row], config: Any,
     """``{name: figure of the configured plant, name_u<tag>: figure of each variant}`` from
     the stored rows (split by their ``plant`` column; rows without one are the plant's)."""
     figs: dict[str, Any] = {}
-    names = [config.plant if not config.plant.lower().endswith(".xml") else Path(config.plant).stem]
+    names = [base.plant_label(config.plant)]
     names += [Path(nonaffine_map.variant_plant(u)).stem for u in config.u_maxes]
     keys = [name] + [f"{name}_u{nonaffine_map.u_tag(u)}" for u in config.u_maxes]
     for key, plant in zip(keys, names):
