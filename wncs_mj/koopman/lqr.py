@@ -38,6 +38,7 @@ controller's belief does when that action is sent.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -170,6 +171,20 @@ def quadratic_form(r: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
     return ((r @ H) * r).sum(dim=-1)
 
 
+@functools.lru_cache(maxsize=None)
+def _active_sets(n: int) -> tuple[torch.Tensor, ...]:
+    """The 3^n active sets of an n-dimensional box, made once per n (box_qp runs per
+    Gauss-Newton iteration): (at_low, at_high, free) (P, n) bool masks, the fixed mask as
+    float64 (P, n), the both-free mask (P, n, n) and diag(fixed) (P, n, n), float64.
+    Read-only: callers must not write into them."""
+    p = torch.tensor(list(itertools.product((0, 1, 2), repeat=n)), dtype=torch.long)
+    fixed = p > 0
+    free = ~fixed
+    fixed_d = fixed.double()
+    both_free = (free[:, :, None] & free[:, None, :]).double()
+    return p == 1, p == 2, free, fixed_d, both_free, torch.diag_embed(fixed_d)
+
+
 def box_qp(A: torch.Tensor, c: torch.Tensor, H: torch.Tensor, low: torch.Tensor,
            high: torch.Tensor) -> torch.Tensor:
     """Exact argmin over low <= u <= high of (A u - c)' H (A u - c), batched.
@@ -194,15 +209,10 @@ def box_qp(A: torch.Tensor, c: torch.Tensor, H: torch.Tensor, low: torch.Tensor,
     lo, hi = low.double(), high.double()
     M = A.transpose(1, 2) @ H @ A                                  # (N, n, n)
     b = (A.transpose(1, 2) @ (H @ c.unsqueeze(-1))).squeeze(-1)    # (N, n)
-    # Every active set at once: p (P, n), 0 free, 1 at low, 2 at high.
-    p = torch.tensor(list(itertools.product((0, 1, 2), repeat=n)), dtype=torch.long)
-    fixed = p > 0
-    free = ~fixed
-    u_fix = torch.where(p == 1, lo, torch.where(p == 2, hi, torch.zeros_like(lo)))  # (P, n)
-    fixed_d = fixed.double()
+    at_low, at_high, free, fixed_d, both_free, fixed_diag = _active_sets(n)
+    u_fix = torch.where(at_low, lo, torch.where(at_high, hi, torch.zeros_like(lo)))  # (P, n)
     # Free rows: M_FF u_F = b_F - M_F,fixed u_fixed; fixed rows: u_i = u_fix_i.
-    both_free = (free[:, :, None] & free[:, None, :]).double()    # (P, n, n)
-    Mr = M[:, None] * both_free[None] + torch.diag_embed(fixed_d)[None]  # (N, P, n, n)
+    Mr = M[:, None] * both_free[None] + fixed_diag[None]          # (N, P, n, n)
     rhs = torch.where(free[None], b[:, None] - (M[:, None] @ (fixed_d * u_fix)[None, :, :, None]).squeeze(-1),
                       u_fix[None])                                # (N, P, n)
     u = torch.linalg.solve(Mr, rhs)
