@@ -60,12 +60,15 @@ RECORDED_S: dict[str, dict[str, float]] = {
     "tiny": {"poly_error_vs_real_error": 41.2, "total_cost": 81.6, "consecutive_ca_failure": 40.9,
              "stat_no_of_a": 49.6, "battery_usage_snr": 65.9, "battery_usage_k": 41.4,
              "totalcost_k": 6.3, "shared_channel": 32.0},
-    # partial: the experiments that finished before this was committed
-    "quick": {"poly_error_vs_real_error": 481.6, "total_cost": 2216.2, "consecutive_ca_failure": 197.0},
+    "quick": {"poly_error_vs_real_error": 13.9, "total_cost": 95.4, "consecutive_ca_failure": 22.6,
+              "stat_no_of_a": 44.4, "battery_usage_snr": 111.1, "battery_usage_k": 31.8, "totalcost_k": 2.0,
+              "nonaffine_map": 473.7, "shared_channel": 132.3, "medium_access": 32.3},
 }
 """Measured wall seconds per experiment, per preset, of a fresh run (nothing cached): the
 estimate's fallback where this output folder has no timing of its own."""
-RECORDED_WHERE = "fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8"
+RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
+                  "fresh run (969 s in all), commit 43dbf46, 2-core machine beside one training process, "
+                  "load average 2")
 """Where and how :data:`RECORDED_S` was measured."""
 
 
