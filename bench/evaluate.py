@@ -52,7 +52,10 @@ against a 10-step run (goal <= 1.1x). Best of ``--repeats``, interleaved.
 ``--table TREE`` prints the issue's four rows (100 x 3000 and 1000 x 200, ``--clip
 monotone`` and the default, proposed), this tree against the source tree TREE (another
 checkout, e.g. main's), each row run in a fresh process per tree (``--table-row``),
-interleaved over ``--repeats`` and the best kept.
+interleaved over ``--repeats`` and the best kept. ``--table-checkpoints DIR`` makes both
+trees evaluate the same checkpoint folder (the code's speed alone): each tree's shipped
+error model sets how often the sensor sends off the common beat, and a send anywhere
+replans the whole batch (``--replan every-step``).
 
 ``--frozen-table TREE`` prints, the same way (fresh processes, TREE before, this tree
 after), runs of 100 and 1000 simulations x 1000 steps with every simulation frozen after
@@ -70,6 +73,7 @@ import argparse
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -81,7 +85,12 @@ from tqdm import tqdm  # noqa: E402
 from wncs_mj.control.registry import (REFERENCE_METHODS, checkpoint_dir, missing_checkpoints,  # noqa: E402
                                       plant_checkpoints)
 from wncs_mj.loop import EvaluationConfig, link_setup, prepare_evaluation, run_evaluation  # noqa: E402
-from wncs_mj.loop.closed_loop import build_loop_controller, single_thread_torch  # noqa: E402
+from wncs_mj.loop.closed_loop import single_thread_torch  # noqa: E402
+
+try:  # absent in older trees, which --table / --frozen-table run this file on
+    from wncs_mj.loop.closed_loop import build_loop_controller  # noqa: E402
+except ImportError:
+    build_loop_controller = None
 from wncs_mj.plants import force_command, load_plant  # noqa: E402
 
 BENCH_CLIP = "monotone"
@@ -323,6 +332,8 @@ class _FreezeAfter:
 
 
 def _controller(plant, method: str, ev: EvaluationConfig):
+    if build_loop_controller is None:  # an older tree: the controller prepare_evaluation builds
+        return prepare_evaluation(ev, plant=plant).controllers[method]
     return build_loop_controller(ev, plant, method)
 
 
@@ -439,24 +450,31 @@ TABLE_ROWS: tuple[tuple[int, int, str], ...] = ((100, 3000, "monotone"), (100, 3
 """The issue's rows: (sims, steps, clip); ``range`` is the default clip."""
 
 
-def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int, frozen_after: int = 0) -> float:
+def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int, frozen_after: int = 0,
+              checkpoints: str | None = None) -> float:
     """Closed-loop seconds of the proposed controller (building excluded), this process's tree;
-    ``frozen_after`` > 0: every simulation frozen after that step (:class:`_FreezeAfter`)."""
+    ``frozen_after`` > 0: every simulation frozen after that step (:class:`_FreezeAfter`);
+    ``checkpoints``: the plant's folder of ``<method>/`` checkpoints (None: the tree's shipped)."""
     plant = load_plant(plant_name)
-    run_evaluation(prepare_evaluation(EvaluationConfig(plant=plant_name, methods=("proposed",), sims=2, steps=5),
-                                      plant=plant), progress=False)  # warm-up
-    ev = EvaluationConfig(plant=plant_name, methods=("proposed",), sims=sims, steps=steps, seed=seed, clip=clip)
+    kw = {"checkpoints": Path(checkpoints)} if checkpoints else {}
+    run_evaluation(prepare_evaluation(EvaluationConfig(plant=plant_name, methods=("proposed",), sims=2, steps=5,
+                                                       **kw), plant=plant), progress=False)  # warm-up
+    ev = EvaluationConfig(plant=plant_name, methods=("proposed",), sims=sims, steps=steps, seed=seed, clip=clip,
+                          **kw)
     given = {"proposed": _FreezeAfter(_controller(plant, "proposed", ev), frozen_after)} if frozen_after else None
     return run_evaluation(prepare_evaluation(ev, plant=plant, controllers=given), progress=False).wall_s["proposed"]
 
 
-def _row_in(tree: str, row: str, cfg: "BenchConfig") -> float:
-    """Seconds of one ``--table-row`` run in a fresh process on the source tree ``tree``."""
+def _row_in(tree: str, row: str, cfg: "BenchConfig", checkpoints: str | None = None) -> float:
+    """Seconds of one ``--table-row`` run in a fresh process on the source tree ``tree``
+    (``checkpoints``: the same checkpoint folder for every tree; None: each tree's shipped)."""
     import subprocess
     import sys
     env = {**os.environ, "PYTHONPATH": tree}
+    extra = ["--table-checkpoints", os.path.abspath(checkpoints)] if checkpoints else []
     out = subprocess.run([sys.executable, os.path.abspath(__file__), "--table-row", row, "--plant", cfg.plant,
-                          "--seed", str(cfg.seed)], env=env, cwd=tree, capture_output=True, text=True, check=True)
+                          "--seed", str(cfg.seed), *extra], env=env, cwd=tree, capture_output=True, text=True,
+                         check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -464,7 +482,7 @@ FROZEN_ROWS: tuple[tuple[int, int], ...] = ((100, 1000), (1000, 1000))
 """(sims, steps) of the frozen rows: every simulation frozen after step 10, against 10 steps."""
 
 
-def frozen_table(cfg: "BenchConfig", other: str, repeats: int) -> None:
+def frozen_table(cfg: "BenchConfig", other: str, repeats: int, checkpoints: str | None = None) -> None:
     """Print, per (sims, steps) of :data:`FROZEN_ROWS` and per tree (TREE before, this one
     after), the seconds of a run frozen after step 10 and of a 10-step run, and their
     ratio (goal <= 1.1x); fresh processes, interleaved, best of ``repeats``."""
@@ -476,7 +494,7 @@ def frozen_table(cfg: "BenchConfig", other: str, repeats: int) -> None:
         for n, t in FROZEN_ROWS:
             for name, tree in trees.items():
                 for steps, row in ((t, f"{n},{t},monotone,10"), (10, f"{n},10,monotone")):
-                    s = _row_in(tree, row, cfg)
+                    s = _row_in(tree, row, cfg, checkpoints)
                     best[(name, n, steps)] = min(best.get((name, n, steps), np.inf), s)
                     print(f"  {name:6s} {n} x {steps}{' frozen after 10' if steps == t else ''}: {s:.3f} s", flush=True)
     print("\n| run | before: frozen / 10 steps | after: frozen / 10 steps |\n|---|---|---|")
@@ -487,8 +505,9 @@ def frozen_table(cfg: "BenchConfig", other: str, repeats: int) -> None:
     print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
 
 
-def table(cfg: BenchConfig, other: str, repeats: int) -> None:
-    """Print the four rows, the tree TREE (before) against this one (after), interleaved."""
+def table(cfg: BenchConfig, other: str, repeats: int, checkpoints: str | None = None) -> None:
+    """Print the four rows, the tree TREE (before) against this one (after), interleaved
+    (``checkpoints``: one checkpoint folder both trees evaluate; None: each its shipped)."""
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     trees = {"before": os.path.abspath(other), "after": here}
     best: dict[tuple[str, int], float] = {}
@@ -496,7 +515,7 @@ def table(cfg: BenchConfig, other: str, repeats: int) -> None:
     for _ in range(repeats):
         for i, (n, t, clip) in enumerate(TABLE_ROWS):
             for name, tree in trees.items():
-                s = _row_in(tree, f"{n},{t},{clip}", cfg)
+                s = _row_in(tree, f"{n},{t},{clip}", cfg, checkpoints)
                 best[(name, i)] = min(best.get((name, i), np.inf), s)
                 print(f"  {name:6s} {n} x {t} {clip}: {s:.2f} s", flush=True)
     print(f"\n| run | before | after | before / after |\n|---|---|---|---|")
@@ -559,17 +578,23 @@ def main() -> None:
     ap.add_argument("--overlap", action="store_true",
                     help="time the loop with the physics overlapped in a thread against without, over --scaling-sims")
     ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--table-checkpoints", metavar="DIR", default=None,
+                    help="with --table / --frozen-table: the plant's checkpoint folder both trees evaluate "
+                         "(default: each tree's shipped; their error models can differ, and with them how "
+                         "often the plan cache replans)")
     ap.add_argument("--replan-diff", default=None, metavar="PLANTS",
                     help="comma-separated plants: print how far replan=on-news departs from every-step")
     args = vars(ap.parse_args())
     if args["table_row"] is not None:
         n, t, clip, *after = args["table_row"].split(",")
-        print(table_row(args["plant"], int(n), int(t), clip, args["seed"], int(after[0]) if after else 0))
+        print(table_row(args["plant"], int(n), int(t), clip, args["seed"], int(after[0]) if after else 0,
+                        args["table_checkpoints"]))
         return
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
     do_frozen = args.pop("frozen_table")
     do_overlap = args.pop("overlap")
     args.pop("table_row")
+    table_checkpoints = args.pop("table_checkpoints")
     diff_plants = args.pop("replan_diff")
     if diff_plants is not None:
         replan_diff(tuple(diff_plants.split(",")), args["sims"], args["steps"], args["seed"], clip)
@@ -580,10 +605,10 @@ def main() -> None:
     repeats, raw_max_sims = args.pop("repeats"), args.pop("raw_max_sims")
     cfg = BenchConfig(**args)
     if do_table is not None:
-        table(cfg, do_table, repeats)
+        table(cfg, do_table, repeats, table_checkpoints)
         return
     if do_frozen is not None:
-        frozen_table(cfg, do_frozen, repeats)
+        frozen_table(cfg, do_frozen, repeats, table_checkpoints)
         return
 
     plant = load_plant(cfg.plant)
