@@ -7,6 +7,13 @@ shipped checkpoints' runs in which most simulations diverge early. The learned m
 two were re-captured when the cubic pendulum's error models were refitted under the loop's
 ``--clip range`` (they had been fitted on the monotone branch), on a loop whose oracle
 digest, which no error-model file touches, stayed the same.
+
+Those runs are of the cubic pendulum, whose ``u**3`` numpy computes with SVML on an
+AVX512 machine and with the C library elsewhere (:mod:`wncs_mj.numerics`), so each digest
+is kept per machine kind: the ``avx512`` ones are the captures above, the ``no-avx512``
+ones were captured on an AMD EPYC (AVX2) machine on 2026-12-22 with the loop the avx512
+digests had last passed on (no loop change since). A kind with no capture skips, naming
+itself.
 """
 
 from __future__ import annotations
@@ -22,14 +29,17 @@ pytest.importorskip("torch")
 from wncs_mj.errors import ConfigError  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation  # noqa: E402
 from wncs_mj.loop.trace import Trace  # noqa: E402
+from wncs_mj.numerics import AVX512_KIND, BASELINE_KIND, float64_ufunc_kind  # noqa: E402
 
-CAPTURED: dict[str, tuple[dict, str, str]] = {
-    # name: (config, method, digest) -- every proposed simulation diverges by step ~30
-    "default_all_proposed": (dict(sims=12, steps=120), "proposed", "fc34360ca17e53b5b67da802"),
-    "default_all_oracle": (dict(sims=12, steps=120), "oracle", "d8a41410f255d5e61fc522a3"),
+CAPTURED: dict[str, tuple[dict, str, dict[str, str]]] = {
+    # name: (config, method, {machine kind: digest}) -- every proposed simulation diverges by step ~30
+    "default_all_proposed": (dict(sims=12, steps=120), "proposed",
+                             {AVX512_KIND: "fc34360ca17e53b5b67da802", BASELINE_KIND: "1de41f791544736827159c8a"}),
+    "default_all_oracle": (dict(sims=12, steps=120), "oracle",
+                           {AVX512_KIND: "d8a41410f255d5e61fc522a3", BASELINE_KIND: "b934756878a48ec289b5e0b2"}),
     # SC and CA delays, 7 of 8 diverge
     "delays_div_dkuc": (dict(sims=8, steps=100, sc_delay_steps="2", ca_delay_steps="1"), "dkuc",
-                        "e4af7212180ba90979c2e649"),
+                        {AVX512_KIND: "e4af7212180ba90979c2e649", BASELINE_KIND: "19bbed1c40db1f8c74ec9531"}),
 }
 
 
@@ -42,7 +52,11 @@ def trace_digest(tr: Trace) -> str:
 
 @pytest.mark.parametrize("name", sorted(CAPTURED))
 def test_many_early_divergences_leave_the_live_traces_bit_identical(name: str) -> None:
-    kw, method, digest = CAPTURED[name]
+    kw, method, digests = CAPTURED[name]
+    kind = float64_ufunc_kind()
+    if kind not in digests:
+        pytest.skip(f"no digest captured on a {kind!r} machine (captured: {', '.join(digests)})")
+    digest = digests[kind]
     res = run_evaluation(prepare_evaluation(EvaluationConfig(methods=(method,), **kw)), progress=False)
     tr = res.traces[method]
     assert (tr.diverged_at >= 0).sum() >= kw["sims"] // 2  # the case under test: many frozen
