@@ -140,3 +140,14 @@ def test_corner_fraction_is_recorded_and_validated(cubic):
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(ConfigError, match="corner_fraction"):
             CollectConfig(corner_fraction=bad)
+
+
+def test_the_dataset_records_which_float64_ufuncs_made_it() -> None:
+    """The cubic plants' bytes depend on numpy's float64 ``power`` (SVML on AVX512, libm
+    elsewhere), so every dataset says which one this machine ran."""
+    from wncs_apps.training.collect import collect
+    from wncs_mj.numerics import AVX512_KIND, BASELINE_KIND, float64_ufunc_kind
+    from wncs_mj.plants import load_plant
+
+    ds = collect(load_plant("double_pendulum_cubic"), 4, 5, seed=0, progress=False)
+    assert ds.meta["float64_ufunc_kind"] == float64_ufunc_kind() in (AVX512_KIND, BASELINE_KIND)

@@ -56,6 +56,7 @@ from wncs_mj.atomic import atomic_write_bytes
 from wncs_mj.validation import (check_fits_in_memory, check_int, check_output_path,
                                 check_plant_spec, dataset_bytes)
 from wncs_mj.errors import ConfigError, DatasetError
+from wncs_mj.numerics import float64_ufunc_kind
 from wncs_mj.plants import Plant, load_plant
 
 __all__ = ["CollectConfig", "PRESETS", "Dataset", "collect", "collect_with_config",
@@ -330,6 +331,8 @@ def collect_with_config(plant: Plant, config: CollectConfig,
                if config.corner_fraction > 0.0 else "")),
         "config": {k: (None if isinstance(v, float) and math.isinf(v) else v)
                    for k, v in dataclasses.asdict(config).items()},
+        # the bytes depend on it for the cubic transmission (u**3): wncs_mj.numerics
+        "float64_ufunc_kind": float64_ufunc_kind(),
     }
     states = np.concatenate(kept_x)
     actions = np.concatenate(kept_u)
