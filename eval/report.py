@@ -17,8 +17,8 @@ from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text,
 from wncs_apps.eval.paper_numbers import (CLAIM_STATUSES, COST_TOLERANCE, FAILS, HOLDS, NOT_TESTABLE,
                                 PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
-                                TREND_SIZE_TOLERANCE, claim_status, claim_status_per_setting, match_verdicts,
-                                paper_citation, paper_numbers_for, verdict_status)
+                                TREND_SIZE_TOLERANCE, claim_status, claim_status_per_setting,
+                                match_verdicts, paper_citation, paper_numbers_for, verdict_status)
 
 MAX_TABLE_ROWS = 40
 """Tables with more rows are linked (CSV) rather than printed."""
@@ -101,8 +101,8 @@ SUMMARY_RULES = (
     "open (the power claims over the cubic's input range U_max, each verdict naming its "
     "setting in brackets) is judged at each setting by these rules, then counts as **fails** "
     "if it fails at any, **holds** if it holds at every setting that can test it (at least "
-    "one), otherwise not testable here; its status line gives the map. Checks beyond the paper's sentences are counted "
-    "in their own column and never in the claims."
+    "one), otherwise not testable here; its status line gives the map. Checks beyond the "
+    "paper's sentences are counted in their own column and never in the claims."
 )
 
 
