@@ -159,16 +159,22 @@ def settings(config: Any, snr: float, kappa: float, delta: float, subject: Subje
 def sweep(config: Any, param: str, values: tuple[float, ...], subject: Subject, progress: bool,
           desc: str, cache: base.EvaluationCache) -> list[base.Row]:
     """One row per (param value, SNR) on ``subject``. ``config`` has method, snr_dbs,
-    outage, path_loss_db, kappa, delta, V, battery_j, sims, steps, seed."""
-    from wncs_mj.progress import progress as tqdm
+    outage, path_loss_db, kappa, delta, V, battery_j, sims, steps, seed.
 
+    Every point goes to :func:`base.evaluate_many` at once, so ``--executor ray`` runs
+    them side by side (the same results as one by one: cached per point, blocks merged
+    bit for bit)."""
     rows: list[base.Row] = []
-    jobs = [(v, snr) for v in values for snr in config.snr_dbs]
-    for v, snr in tqdm(jobs, desc=desc + (f" ({subject.label})" if subject.label else ""),
-                       disable=not progress, leave=False):
-        kappa = float(v) if param == "kappa" else float(config.kappa)
-        delta = float(v) if param == "delta" else float(config.delta)
-        out = base.evaluate(settings(config, snr, kappa, delta, subject), cache, progress)[config.method]
+    jobs = [(float(v), float(snr), float(v) if param == "kappa" else float(config.kappa),
+             float(v) if param == "delta" else float(config.delta))
+            for v in values for snr in config.snr_dbs]
+    if progress:
+        print(f"  {desc}" + (f" ({subject.label})" if subject.label else "") + f": {len(jobs)} points",
+              flush=True)
+    outs = base.evaluate_many([settings(config, snr, kappa, delta, subject) for _, snr, kappa, delta in jobs],
+                              cache, progress)
+    for (v, snr, kappa, delta), res in zip(jobs, outs):
+        out = res[config.method]
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)
         rows.append({
