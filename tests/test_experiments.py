@@ -434,3 +434,14 @@ def test_plant_label_names_a_file_by_its_stem() -> None:
     assert base.plant_label("double_pendulum_cubic") == "double_pendulum_cubic"
     assert base.plant_label("/a/b/double_pendulum_cubic_u3.xml") == "double_pendulum_cubic_u3"
     assert base.plant_label("rel/Plant.XML") == "Plant"
+
+
+def test_power_stability_caveat_does_not_call_emptied_batteries_charged() -> None:
+    from types import SimpleNamespace
+
+    from wncs_apps.eval.experiments.power_sweep import stability_caveat
+
+    rows = [{"snr_db": s, "bounded_fraction": 0.0, "stabilised_fraction": 0.0,
+             "battery_empty_fraction": 1.0, "nonaffine_share": 0.3} for s in (35.0, 40.0)]
+    said = stability_caveat(rows, SimpleNamespace(sims=20, clip="range"))
+    assert said and said.startswith("caution") and "charged" not in said and "2 of 2 runs" in said

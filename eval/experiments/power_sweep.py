@@ -112,19 +112,24 @@ def _input_range(plant: str) -> float:
     return float(np.max(np.abs(np.concatenate([p.control_low, p.control_high]))))
 
 
+def subject_names(config: SweepConfig) -> list[tuple[str, str, str]]:
+    """(key, plant, name) of every subject, the configured plant first (see
+    :class:`Subject`); loads no plant, so figures can be redrawn from stored rows."""
+    plants = [config.plant] + [nonaffine_map.variant_plant(u) for u in config.u_maxes]
+    keys = [""] + [f"u{nonaffine_map.u_tag(u)}" for u in config.u_maxes]
+    return [(k, p, base.plant_label(p)) for k, p in zip(keys, plants)]
+
+
 def subjects(config: SweepConfig) -> list[Subject]:
     """The configured plant, then one variant per ``config.u_maxes`` entry (each checked
     to have the control limits +-U_max: ConfigError naming the file otherwise)."""
-    mapped = bool(config.u_maxes)
-    u0 = _input_range(config.plant)
-    out = [Subject("", f"U_max = {u0:g}, {base.plant_label(config.plant)}" if mapped else "", config.plant,
-                   base.plant_label(config.plant),
-                   base.plant_checkpoints_or_default(config.checkpoints_root, config.plant), u0)]
-    for u in config.u_maxes:
-        plant = nonaffine_map.variant_plant(u)
+    (_, plant0, name0), *variants = subject_names(config)
+    u0 = _input_range(plant0)
+    out = [Subject("", f"U_max = {u0:g}, {name0}" if variants else "", plant0, name0,
+                   base.plant_checkpoints_or_default(config.checkpoints_root, plant0), u0)]
+    for u, (key, plant, name) in zip(config.u_maxes, variants):
         nonaffine_map.check_plant_range(plant, u)
-        out.append(Subject(f"u{nonaffine_map.u_tag(u)}", f"U_max = {u:g}, {base.plant_label(plant)}", plant, base.plant_label(plant),
-                           nonaffine_map.variant_checkpoints(u), u))
+        out.append(Subject(key, f"U_max = {u:g}, {name}", plant, name, nonaffine_map.variant_checkpoints(u), u))
     return out
 
 
@@ -247,13 +252,11 @@ def figures_per_subject(name: str, rows: list[base.Row], config: Any,
     """``{name: figure of the configured plant, name_u<tag>: figure of each variant}`` from
     the stored rows (split by their ``plant`` column; rows without one are the plant's)."""
     figs: dict[str, Any] = {}
-    names = [base.plant_label(config.plant)]
-    names += [Path(nonaffine_map.variant_plant(u)).stem for u in config.u_maxes]
-    keys = [name] + [f"{name}_u{nonaffine_map.u_tag(u)}" for u in config.u_maxes]
-    for key, plant in zip(keys, names):
-        sub = [r for r in rows if r.get("plant", names[0]) == plant]
+    named = subject_names(config)
+    for key, _, plant in named:
+        sub = [r for r in rows if r.get("plant", named[0][2]) == plant]
         if sub:
-            figs[key] = figure(sub, config, plant)
+            figs[f"{name}_{key}" if key else name] = figure(sub, config, plant)
     return figs
 
 
@@ -282,7 +285,8 @@ def stability_caveat(rows: list[base.Row], config: Any) -> str | None:
                 f"{span('bounded_fraction', emptied)}: the paper's mechanism (no transmissions left, the "
                 "belief is pure prediction).")
     bad = [r for r in charged if r["bounded_fraction"] < 0.9] or rows
-    return (f"caution, the plant leaves the divergence bound in this sweep with batteries charged: bounded share "
+    when = "with batteries charged" if charged else "(every run had batteries run empty)"
+    return (f"caution, the plant leaves the divergence bound in this sweep {when}: bounded share "
             f"{span('bounded_fraction', bad)} of {config.sims} simulations in {len(bad)} of {len(rows)} runs "
             f"(settled {span('stabilised_fraction', rows)} over the sweep, the settle test; clip {config.clip}, "
             f"nonaffine_share up to {base.fmt(max(r['nonaffine_share'] for r in rows), 3)}); the SNR shape of the "
