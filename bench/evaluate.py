@@ -362,12 +362,19 @@ def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -
     phys = time.perf_counter() - t0
     ctrl = _controller(plant, method, ev)
     delivered = tr.sc_delivered
+    horizons = [ev.nc] * T  # the entries the loop asked for (wncs_mj.loop.stepper, "Plans")
+    from wncs_mj.wireless import ActuatorCache
+
+    if getattr(ctrl, "plans_prefix_stable", False) and hasattr(ActuatorCache, "entries_read") \
+            and ev.ca_delay_steps == "0":
+        horizons = ActuatorCache(ev.actuator, tr.sims, ev.nc, plant.control_dim).entries_read(
+            tr.ca_delivered, T).tolist()
     with single_thread_torch():
         t0 = time.perf_counter()
         ctrl.reset(xs[:, 0])
         for t in range(T):
             ctrl.observe(xs[:, t], delivered[:, t])
-            ctrl.plan(ev.nc)
+            ctrl.plan(horizons[t])
             ctrl.advance(us[:, t])
         ctl = time.perf_counter() - t0
     links, _ = link_setup(ev)

@@ -97,6 +97,34 @@ _CONTROLLERS: dict[Any, Any] = {}
 """Controllers built by this process's scenario blocks
 (:func:`wncs_mj.loop.multi_loop.controller_key`)."""
 
+_LOOP_CONTROLLERS: dict[Any, Any] = {}
+"""Controllers built by this process's single-loop blocks (:func:`block_controller`)."""
+
+
+def block_controller(cfg: EvaluationConfig, plant: Any, method: str) -> Any:
+    """The controller of a block's (settings, method): built once per
+    :func:`wncs_mj.loop.loop_controller_key` and state of the checkpoint's files (name,
+    size, modification time) in this process, and reused by every later block with that
+    key. A controller is reset at the start of each run, so a reused one runs the bits a
+    fresh one does (a test checks); a sweep's points that differ only in the links, the
+    box or the scheduler then share one model load, LQR design and (the oracle's)
+    error-model fit."""
+    from wncs_mj.control.registry import checkpoint_dir, learned
+    from wncs_mj.loop import build_loop_controller, loop_controller_key, resolve_checkpoints
+
+    stamp: tuple[Any, ...] = ()
+    if learned((method,)):
+        folder = checkpoint_dir(resolve_checkpoints(cfg, plant.name), method)
+        try:
+            stamp = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns)
+                          for f in sorted(folder.iterdir()) if f.is_file())
+        except OSError:  # missing: building it raises the error that names it
+            return build_loop_controller(cfg, plant, method)
+    key = (loop_controller_key(cfg, plant.name, method), stamp)
+    if key not in _LOOP_CONTROLLERS:
+        _LOOP_CONTROLLERS[key] = build_loop_controller(cfg, plant, method)
+    return _LOOP_CONTROLLERS[key]
+
 
 def run_block(block: Block | ScenarioBlock) -> Any:
     """Run one block here (a worker's task; also the local executor's).
@@ -116,7 +144,8 @@ def run_block(block: Block | ScenarioBlock) -> Any:
     plant = _PLANTS.get(cfg.plant)
     if plant is None:
         plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
-    setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop))
+    setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop),
+                               controllers={block.method: block_controller(cfg, plant, block.method)})
     return run_evaluation(setup, progress=False)
 
 

@@ -74,6 +74,34 @@ def test_local_executor_gives_todays_numbers(tmp_path: Path) -> None:
     assert len(list(tmp_path.glob("*.json"))) == 1  # the driver wrote the one cache file
 
 
+def test_a_reused_block_controller_runs_the_bits_of_a_fresh_one(tmp_path: Path) -> None:
+    import shutil
+    import time
+
+    from wncs_apps.eval.executor import Block, block_controller, run_block
+    from wncs_mj.plants import load_plant
+
+    for method in ("oracle", "proposed"):
+        cfg = EvaluationConfig(**{**TINY, "methods": (method,)})
+        fresh = run_evaluation(prepare_evaluation(cfg), progress=False).traces[method]
+        block = Block(cfg, method, 0, cfg.sims)
+        first, again = run_block(block), run_block(block)  # the second reuses the controller
+        for got in (first, again):
+            for name, a in fresh.as_dict().items():
+                assert np.array_equal(a, getattr(got.traces[method], name), equal_nan=a.dtype.kind == "f"), name
+    # a checkpoint rewritten in place is not served from the cache
+    plant = load_plant(TINY["plant"])
+    ckpts = tmp_path / "ck"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "checkpoints" / TINY["plant"] / "proposed",
+                    ckpts / "proposed")
+    cfg = EvaluationConfig(**{**TINY, "methods": ("proposed",), "checkpoints": str(ckpts)})
+    c1 = block_controller(cfg, plant, "proposed")
+    assert block_controller(cfg, plant, "proposed") is c1
+    time.sleep(0.01)
+    (ckpts / "proposed" / "meta.json").write_text((ckpts / "proposed" / "meta.json").read_text())
+    assert block_controller(cfg, plant, "proposed") is not c1
+
+
 def test_ray_missing_is_a_one_line_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigError, match=r"pip install -e '\.\[ray\]'") as e:

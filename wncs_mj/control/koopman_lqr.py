@@ -227,6 +227,10 @@ class KoopmanLQRController:
 
     accepts_batch_with: bool = True
     """``observe``/``observe_delayed`` take ``batch_with`` (the loop's frozen simulations)."""
+    plans_prefix_stable: bool = True
+    """``plan(h)`` is the first h entries of ``plan(h')`` for h <= h', bit for bit (the policy
+    rolled forward through the belief), so the loop asks only for the entries an actuator
+    can apply (:mod:`wncs_mj.loop.stepper`, "Plans")."""
 
     @torch.no_grad()
     def observe(self, x: np.ndarray, delivered: np.ndarray, *,

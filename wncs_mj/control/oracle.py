@@ -61,6 +61,10 @@ class OracleController:
     name = "oracle"
     checkpoint_sha256: str | None = None
     """The oracle reads no checkpoint."""
+    plans_prefix_stable: bool = True
+    """``plan(h)`` is the first h entries of ``plan(h')`` for h <= h', bit for bit (the policy
+    rolled forward through the belief), so the loop asks only for the entries an actuator
+    can apply (:mod:`wncs_mj.loop.stepper`, "Plans")."""
 
     def __init__(self, plant: Plant, error_model: Any = None, lin: Linearisation | None = None,
                  clip_bounds: ClipBounds | None = None) -> None:

@@ -47,6 +47,19 @@ Error-forced transmissions: ``Trace.error_forced`` marks steps where the schedul
 (a_t = 1) but, solved again with the error constraint removed (E_hat := 0), would not
 have: the constraint (1 - a) E_hat <= delta forced the transmission.
 
+Plans: a packet carries N_c planned actions, but an actuator applies entry k of the plan
+sent at t only at step t + k, when the k packets after it are all lost (``cache``; ``b1``
+and ``b2`` apply entry 0 only). The CA link's fading and forced window are drawn before
+the run, so :meth:`wncs_mj.wireless.ActuatorCache.entries_read` knows, per step, how many
+leading entries any simulation can apply (N_c on a link with delays). A controller that
+says ``plans_prefix_stable`` (its ``plan(h)`` is the first h entries of ``plan(N_c)`` bit
+for bit: the latent LQR and the oracle roll a feedback policy forward) is asked for those
+entries only and the rest of the packet is NaN; the applied actions and every trace value
+are the same bits as planning all N_c (a test checks), and under perfect communication or
+a reliable CA link the controller computes one entry per step instead of N_c. A controller
+without the flag (e.g. a receding-horizon one, whose first action depends on the horizon)
+is asked for N_c.
+
 Divergence: a simulation whose state leaves the plant's divergence bound (or turns
 non-finite, e.g. from non-finite actions) is frozen: not stepped again, its values
 masked in the trace, its tail cost charged (:func:`tail_costs`). A frozen simulation
@@ -155,6 +168,11 @@ class LoopStepper:
         self.sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
                                           recharge_steps=config.recharge_steps), n)
         self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)
+        # a controller whose plan(h) is the first h entries of plan(N_c) (a feedback
+        # policy rolled forward) is asked only for the entries an actuator can apply:
+        # the rest of the N_c in the packet are NaN and never read (module doc, "Plans")
+        self._plan_entries = (self.actuator.entries_read(self.ca_link.arrivals(), T)
+                              if getattr(controller, "plans_prefix_stable", False) else None)
         self.x = np.array(x_init, dtype=np.float64, copy=True)
         self._batch_with = bool(getattr(controller, "accepts_batch_with", False))
         set_replan = getattr(controller, "set_replan", None)  # latent LQR: EvaluationConfig.replan
@@ -261,10 +279,14 @@ class LoopStepper:
             lags = sc.age if frozen is None else np.where(frozen, 0, sc.age)
             x_tilde = ctrl.observe_delayed(x_obs, told, lags, self._actions_since(t, lags), **extra)
         self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
-        plan = np.asarray(ctrl.plan(self.config.nc), dtype=np.float64)
-        if plan.shape != (self.n, self.config.nc, self.Du):
+        nc = self.config.nc
+        h = nc if self._plan_entries is None else int(self._plan_entries[t])
+        plan = np.asarray(ctrl.plan(h), dtype=np.float64)
+        if plan.shape != (self.n, h, self.Du):
             raise ConfigError(f"controller {self.label!r} planned shape {plan.shape}: expected "
-                              f"({self.n}, {self.config.nc}, {self.Du})")
+                              f"({self.n}, {h}, {self.Du})")
+        if h < nc:  # entries no actuator applies (never read: NaN would show if they were)
+            plan = np.concatenate([plan, np.full((self.n, nc - h, self.Du), np.nan)], axis=1)
         # CA link, then the actuator (non-finite actions diverge the simulation below)
         ca = self.ca_link.transmit(t, plan, ran)
         u_app, ca_ok = self.actuator.apply_delayed(ca.plan, ca.arrived, ca.created)
