@@ -35,6 +35,27 @@ def test_entries_read_counts_the_lost_packets_after_each_arrival() -> None:
     assert ActuatorCache("cache", 3000, 10, 1).entries_read(many, 6).tolist() == [1, 5, 1, 1, 1, 1]
 
 
+def _entries_by_hand(ok: np.ndarray, nc: int) -> list[int]:
+    """Per step, the most entries any row's actuator applies from the packet sent then."""
+    n, T = ok.shape
+    out = [1] * T
+    for i in range(n):
+        for t in range(T):
+            if ok[i, t]:
+                k = 1
+                while k < nc and t + k < T and not ok[i, t + k]:
+                    k += 1
+                out[t] = max(out[t], k)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_entries_read_equals_a_step_by_step_count(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    ok = rng.random((7, 30)) > rng.random()
+    assert ActuatorCache("cache", 7, 4, 1).entries_read(ok, 30).tolist() == _entries_by_hand(ok, 4)
+
+
 class FullPlans:
     """The controller with ``plans_prefix_stable`` hidden: the loop asks it for N_c."""
 

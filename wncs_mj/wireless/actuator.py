@@ -144,11 +144,23 @@ class ActuatorCache:
         with)."""
         if arrivals is None:
             return np.full(int(steps), self.horizon_nc, dtype=np.int64)
-        arrivals = np.asarray(arrivals, dtype=bool)
-        T = arrivals.shape[1]
+        lost = ~np.asarray(arrivals, dtype=bool)
+        T = lost.shape[1]
         out = np.ones(T, dtype=np.int64)
-        if self.policy != "cache" or self.horizon_nc == 1:
+        if self.policy != "cache" or self.horizon_nc == 1 or not lost.any():
             return out
+        # runs of lost packets, per row: [first, last]; the packet before a run (step
+        # first - 1, arrived) has its entries 1 .. run length applied (at most N_c - 1)
+        starts = lost.copy()
+        starts[:, 1:] &= ~lost[:, :-1]
+        ends = lost.copy()
+        ends[:, :-1] &= ~lost[:, 1:]
+        first = np.flatnonzero(starts) % T  # row-major: the k-th start and k-th end are one run
+        last = np.flatnonzero(ends) % T
+        before = first - 1
+        keep = before >= 0  # a run from step 0 follows no packet
+        np.maximum.at(out, before[keep], 1 + np.minimum(last[keep] - first[keep] + 1, self.horizon_nc - 1))
+        return out
         steps_t = np.arange(T)
         for start in range(0, arrivals.shape[0], 1024):  # rows in chunks: (chunk, T) temporaries
             ok = arrivals[start:start + 1024]
