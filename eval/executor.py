@@ -36,8 +36,11 @@ from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, EvaluationResult, prepare_evaluation, run_evaluation
 from wncs_mj.validation import check_choice, check_finite, check_int
 
-EXECUTORS: tuple[str, ...] = ("local", "ray")
-"""Accepted by ``--executor``."""
+EXECUTORS: tuple[str, ...] = ("auto", "local", "ray")
+"""Accepted by ``--executor``. ``auto`` (``wncs reproduce``'s default): Ray on every CPU of
+this machine where Ray is installed, the machine has two or more and the work is not
+small (the ``tiny`` preset runs here), else this process; a Ray that fails to start is
+said in one line and the runs go on in this process (:func:`make_executor`)."""
 
 RAY_INSTALL = "pip install -e '.[ray]'"
 CONNECT_TIMEOUT_S = 30.0
@@ -363,10 +366,17 @@ def _shutdown_quietly(ray: Any) -> None:
 
 
 def make_executor(name: str = "local", address: str | None = None,
-                  workers: int | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Executor:
-    """The executor ``--executor name`` (``--address`` only with ray; a Ray that does
-    not connect within ``connect_timeout_s`` is refused in one line)."""
+                  workers: int | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
+                  small: bool = False) -> Executor:
+    """The executor ``--executor name`` (``--address`` only with ray or auto, which it
+    makes ray; a Ray that does not connect within ``connect_timeout_s`` is refused in one
+    line). ``auto``: :data:`EXECUTORS`; ``small``: the work is too small to pay for
+    starting Ray (auto runs it here)."""
     check_choice("--executor", name, EXECUTORS)
+    if name == "auto":
+        if address is not None:
+            return RayExecutor(address, workers, connect_timeout_s)
+        return _auto_executor(workers, connect_timeout_s, small)
     if name == "local":
         if address is not None:
             raise ConfigError(f"--address {address!r}: only with --executor ray")
@@ -374,11 +384,28 @@ def make_executor(name: str = "local", address: str | None = None,
     return RayExecutor(address, workers, connect_timeout_s)
 
 
-def add_executor_arguments(parser: Any) -> None:
+def _auto_executor(workers: int | None, connect_timeout_s: float, small: bool) -> Executor:
+    """``--executor auto`` without an address (:data:`EXECUTORS`)."""
+    import importlib.util
+
+    cpus = workers if workers is not None else (os.cpu_count() or 1)
+    if small or cpus < 2 or importlib.util.find_spec("ray") is None:
+        return LocalExecutor()
+    try:
+        return RayExecutor(None, workers, connect_timeout_s)
+    except ConfigError as exc:
+        import sys
+
+        print(f"--executor auto: Ray did not start ({exc}); running in this process", file=sys.stderr)
+        return LocalExecutor()
+
+
+def add_executor_arguments(parser: Any, default: str = "local") -> None:
     """``--executor``, ``--address``, ``--workers``, ``--block-sims`` (reproduce, sweep)."""
-    parser.add_argument("--executor", default="local", metavar="local|ray",
-                        help="where closed-loop runs execute: local (default, this process) or ray "
-                             f"(Ray tasks; needs {RAY_INSTALL})")
+    parser.add_argument("--executor", default=default, metavar="|".join(EXECUTORS),
+                        help="where closed-loop runs execute: local (this process), ray (Ray tasks; "
+                             f"needs {RAY_INSTALL}) or auto (Ray on every CPU where it is installed and "
+                             f"the machine has two or more, else this process); default {default}")
     parser.add_argument("--address", default=None, metavar="ADDR",
                         help=f"join this Ray cluster: {ADDRESS_FORMS}; default: start Ray here")
     parser.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",

@@ -2,7 +2,7 @@
 ``report.md``.
 
     wncs reproduce [--preset quick|paper] [--out DIR] [--only NAME,...] [--force]
-                   [--no-recording] [--checkpoints DIR] [--executor local|ray]
+                   [--no-recording] [--checkpoints DIR] [--executor auto|local|ray]
                    [--address ADDR] [--seeds R]
 
 Writes under DIR (default ``runs/reproduce-<preset>/``): per experiment
@@ -14,7 +14,9 @@ unless ``--force``); ``_evaluations/`` (cached closed-loop runs);
 a couple of simulations per method); and ``report.md``. While it runs, the folder holds
 ``.reproduce.lock``: a second run into the same folder refuses in one line (exit 2).
 
-``--executor ray`` runs the closed-loop runs as Ray tasks (:mod:`wncs_apps.eval.executor`; same
+``--executor`` (default ``auto``: Ray on every CPU where Ray is installed and the machine
+has two or more, except for the ``tiny`` preset; else this process) ``ray`` runs the
+closed-loop runs as Ray tasks (:mod:`wncs_apps.eval.executor`; same
 numbers as ``local``). ``--seeds R`` runs every experiment at seeds s, s+1, ..., s+R-1
 (s the preset's seed): the first in DIR itself, as with R = 1, the others in
 ``DIR/seeds/seed-<k>/`` (sharing ``_evaluations/``); the report adds mean and 95%
@@ -137,7 +139,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "95%% t-intervals across them (default 1)")
     from wncs_apps.eval.executor import add_executor_arguments
 
-    add_executor_arguments(parser)
+    add_executor_arguments(parser, default="auto")
 
 
 def parse_only(text: str | None) -> tuple[str, ...]:
@@ -370,9 +372,14 @@ def run(args: argparse.Namespace) -> int:
     from wncs_apps.eval.executor import make_executor
 
     check_int("--seeds", args.seeds, 1)
-    executor = make_executor(args.executor, args.address, args.workers, args.connect_timeout) if args.executor != "local" else None
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)  # refuses --address without ray
+    executor = make_executor(args.executor, args.address, args.workers, args.connect_timeout,
+                             small=args.preset == "tiny") if args.executor != "local" else None
+    if executor is not None and executor.name == "local":
+        executor = None  # auto chose this process: the in-process path
+    print(f"reproduce {args.preset}: closed loops " + (
+        "in this process" if executor is None else f"on Ray, {executor.workers} CPUs"), file=sys.stderr)
     try:
         inputs = reproduce(args.preset, args.out, names, force=args.force,
                            recording=not args.no_recording, checkpoints=args.checkpoints,

@@ -102,6 +102,30 @@ def test_a_reused_block_controller_runs_the_bits_of_a_fresh_one(tmp_path: Path) 
     assert block_controller(cfg, plant, "proposed") is not c1
 
 
+def test_auto_runs_here_when_ray_cannot_pay_off_or_start(monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib.util
+
+    import wncs_apps.eval.executor as ex
+
+    assert make_executor("auto", small=True).name == "local"  # the tiny preset
+    assert make_executor("auto", workers=1).name == "local"  # one CPU
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n, *a: None if n == "ray" else real(n, *a))
+    assert make_executor("auto", workers=2).name == "local"  # Ray not installed
+    monkeypatch.setattr(importlib.util, "find_spec", real)
+
+    def refuse(*a, **k):
+        raise ConfigError("no room for Ray here")
+
+    monkeypatch.setattr(ex, "RayExecutor", refuse)
+    assert make_executor("auto", workers=2).name == "local"
+    err = capsys.readouterr().err
+    assert "Ray did not start (no room for Ray here); running in this process" in err
+    with pytest.raises(ConfigError, match="only with --executor ray"):
+        make_executor("local", "10.0.0.5:6379")
+
+
 def test_ray_missing_is_a_one_line_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigError, match=r"pip install -e '\.\[ray\]'") as e:

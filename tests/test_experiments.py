@@ -445,3 +445,20 @@ def test_power_stability_caveat_does_not_call_emptied_batteries_charged() -> Non
              "battery_empty_fraction": 1.0, "nonaffine_share": 0.3} for s in (35.0, 40.0)]
     said = stability_caveat(rows, SimpleNamespace(sims=20, clip="range"))
     assert said and said.startswith("caution") and "charged" not in said and "2 of 2 runs" in said
+
+
+@pytest.mark.parametrize("name", ["total_cost", "stat_no_of_a", "consecutive_ca_failure"])
+def test_prefetching_through_an_executor_writes_the_same_csvs(tiny_run, tmp_path: Path, name: str) -> None:
+    """base.prefetch hands an experiment's points to the executor together; its rows, read
+    back from the cache one by one, are the in-process run's byte for byte."""
+    from wncs_apps.eval.executor import LocalExecutor
+
+    out, inputs = tiny_run
+    module = experiment_module(name)
+    cache = base.EvaluationCache.under(tmp_path)
+    cache.executor = LocalExecutor()
+    result = base.run_experiment(module, experiment_config("tiny", name), tmp_path, progress=False, cache=cache)
+    assert cache.blocks_run > 0
+    for key, file in inputs.results[name].files.items():
+        if key.startswith("csv:"):
+            assert (tmp_path / result.files[key]).read_bytes() == (out / file).read_bytes(), key

@@ -86,6 +86,7 @@ def _run(cfg: EvaluationConfig, wrapper: type) -> tuple[Trace, list[int]]:
 
 CASES = {
     "oracle_cache": dict(methods=("oracle",)),
+    "oracle_cache_past_chunks": dict(methods=("oracle",), steps=150),  # entries worked out 64 steps at a time
     "oracle_b1": dict(methods=("oracle",), actuator="b1"),
     "oracle_b2": dict(methods=("oracle",), actuator="b2"),
     "oracle_perfect_forced": dict(methods=("oracle",), perfect_comms=True, force_ca_failures=4,

@@ -33,7 +33,7 @@ from wncs_mj.validation import check_choice, check_finite, check_int, check_none
 
 from wncs_mj.control.registry import checkpoint_dir, learned, plant_checkpoints  # noqa: E402
 from wncs_mj.control.registry import missing_checkpoints as registry_missing  # noqa: E402
-from wncs_mj.errors import ConfigError  # noqa: E402
+from wncs_mj.errors import CheckpointError, ConfigError  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation  # noqa: E402
 from wncs_mj.loop.metrics import per_simulation  # noqa: E402
 
@@ -672,6 +672,22 @@ def evaluate_many(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationC
             _store(paths[key], key, cfg, out, cache)
             _drop_blocks(paths[key])
     return [results[key] for _, key in entries]
+
+
+def prefetch(settings_list: Sequence[Mapping[str, Any]], cache: EvaluationCache, progress: bool,
+             require: Sequence[str] = ()) -> None:
+    """Run the uncached ``settings_list`` together (:func:`evaluate_many`: under Ray their
+    blocks spread over the workers) so that an experiment's :func:`evaluate` calls, made
+    one by one as it builds its rows, load them from the cache. Only where the cache has a
+    folder and an executor (without one the in-process path runs each as it is asked for);
+    a point that cannot run (e.g. a missing checkpoint) is left for its own call, which
+    says so where the experiment expects it."""
+    if cache.folder is None or cache.executor is None or not settings_list:
+        return
+    try:
+        evaluate_many(settings_list, cache, progress, require)
+    except CheckpointError:
+        pass
 
 
 def mechanism_columns(out: Mapping[str, Any]) -> dict[str, float]:

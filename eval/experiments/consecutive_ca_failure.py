@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -77,12 +78,17 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
     jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
-    for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
-        out = base.evaluate(base.run_settings(
+
+    def settings(pol: str, k: int) -> dict[str, Any]:
+        return base.run_settings(
             config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
             force_ca_failures=int(k),
-            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)),
-            cache, progress, require=("ca_failures_covered",))[config.method]
+            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
+
+    require = ("ca_failures_covered",)
+    base.prefetch([settings(pol, k) for pol, k in jobs], cache, progress, require)
+    for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+        out = base.evaluate(settings(pol, k), cache, progress, require=require)[config.method]
         per_sim = np.asarray(out["control_cost_per_sim"], float)
         rows.append({"policy": pol, "failures": int(k),
                      "control_cost_mean": float(np.nanmean(per_sim)),

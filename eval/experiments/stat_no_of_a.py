@@ -95,6 +95,10 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     table: list[base.Row] = []
     per_step: list[base.Row] = []
     window: list[base.Row] = []
+    base.prefetch([_settings(config, float(o), config.delta) for o in config.outages]
+                  + ([_settings(config, config.feedback_outage, config.delta, ca_feedback=mode)
+                      for mode in CA_FEEDBACK_MODES] if config.feedback_outage is not None else []),
+                  cache, progress)
     for o in tqdm(config.outages, desc=NAME, disable=not progress, leave=False):
         out = base.evaluate(_settings(config, float(o), config.delta), cache, progress)[config.method]
         met = out["metrics"]
@@ -144,6 +148,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         res.summary["model_delta/base"] = e
         res.summary["model_delta/x_norm_median"] = xm
         rows_d: list[base.Row] = []
+        base.prefetch([_settings(config, float(o), d) for d in deltas for o in config.outages], cache, progress)
         for k, d in zip(config.delta_multiples, deltas):
             for o in config.outages:
                 out = base.evaluate(_settings(config, float(o), d), cache, progress)[config.method]

@@ -152,6 +152,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         if plant in config.variant_plants and learned:
             for ff in feedforward_variants(config):
                 jobs.append((plant, learned, False, f"@{ff}", config.clip, 1.0, ff))
+    base.prefetch([eval_settings(config, plant, methods, perfect, clip, box, ff)
+                   for plant, methods, perfect, suffix, clip, box, ff in jobs], cache, progress)
     for plant, methods, perfect, suffix, clip, box, ff in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
         try:
             out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box, ff), cache, progress)

@@ -171,8 +171,8 @@ class LoopStepper:
         # a controller whose plan(h) is the first h entries of plan(N_c) (a feedback
         # policy rolled forward) is asked only for the entries an actuator can apply:
         # the rest of the N_c in the packet are NaN and never read (module doc, "Plans")
-        self._plan_entries = (self.actuator.entries_read(self.ca_link.arrivals(), T)
-                              if getattr(controller, "plans_prefix_stable", False) else None)
+        self._prefix_plans = bool(getattr(controller, "plans_prefix_stable", False))
+        self._entries_from, self._entries = 0, np.zeros(0, dtype=np.int64)
         self.x = np.array(x_init, dtype=np.float64, copy=True)
         self._batch_with = bool(getattr(controller, "accepts_batch_with", False))
         set_replan = getattr(controller, "set_replan", None)  # latent LQR: EvaluationConfig.replan
@@ -280,7 +280,7 @@ class LoopStepper:
             x_tilde = ctrl.observe_delayed(x_obs, told, lags, self._actions_since(t, lags), **extra)
         self.x_last = np.where(sc.delivered[:, None], sc.sample, self.x_last)
         nc = self.config.nc
-        h = nc if self._plan_entries is None else int(self._plan_entries[t])
+        h = self._plan_entries(t) if self._prefix_plans else nc
         plan = np.asarray(ctrl.plan(h), dtype=np.float64)
         if plan.shape != (self.n, h, self.Du):
             raise ConfigError(f"controller {self.label!r} planned shape {plan.shape}: expected "
@@ -317,6 +317,19 @@ class LoopStepper:
         self.x = x_new
         self.t = t + 1
         self._ran = self._err_skip = None
+
+    def _plan_entries(self, t: int, chunk: int = 64) -> int:
+        """How many leading entries of the plan sent at step t an actuator can apply
+        (:meth:`wncs_mj.wireless.ActuatorCache.entries_read`), worked out for ``chunk``
+        steps at a time from the CA arrivals of those steps and the N_c - 1 after them (a
+        run stopped early never reads the rest)."""
+        k = t - self._entries_from
+        if not 0 <= k < self._entries.shape[0]:
+            stop = min(self.T, t + chunk)
+            window = self.ca_link.arrivals(t, min(self.T, stop + self.config.nc - 1))
+            self._entries = self.actuator.entries_read(window, stop - t)[: stop - t]
+            self._entries_from, k = t, 0
+        return int(self._entries[k])
 
     def _advance_plant(self, ran: np.ndarray, u_app: np.ndarray, everyone: bool) -> np.ndarray:
         """x_{t+1} of the simulations that run with finite actions (NaN where a

@@ -291,14 +291,16 @@ class CaLink:
             lag = min(int(self.delay.max(initial=0)), self.nc - 1)
             self.ring = PacketRing(n, lag + 1, (self.nc, control_dim))
 
-    def arrivals(self) -> np.ndarray | None:
-        """(n, T) bool: the packet sent at step t arrives at once (what :meth:`transmit`
-        finds: fading and the forced window, both drawn before the run); None where the
-        link has delays (a packet may arrive later, out of order)."""
+    def arrivals(self, start: int = 0, stop: int | None = None) -> np.ndarray | None:
+        """(n, stop - start) bool: the packet sent at step t (start <= t < stop, default
+        every step) arrives at once (what :meth:`transmit` finds: fading and the forced
+        window, both drawn before the run); None where the link has delays (a packet may
+        arrive later, out of order)."""
         if self.delay is not None:
             return None
-        ok = ~np.broadcast_to(self.forced, self.gain.shape)
-        return ok if self.perfect else ok & fading_ok(self.power_w, self.gain, self.reference_power_w)
+        gain = self.gain[:, start:stop]
+        ok = ~np.broadcast_to(self.forced[start:stop], gain.shape)
+        return ok if self.perfect else ok & fading_ok(self.power_w, gain, self.reference_power_w)
 
     def transmit(self, t: int, plan: np.ndarray, ran: np.ndarray) -> CaOutcome:
         """Send ``plan`` (n, N_c, D') created at t; return the packet arriving now."""
