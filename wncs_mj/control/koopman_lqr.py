@@ -247,7 +247,10 @@ class KoopmanLQRController:
         d = np.asarray(delivered, dtype=bool)
         if d.shape != (z.shape[0],):
             raise ConfigError(f"delivered has shape {d.shape}; accepted ({z.shape[0]},)")
-        if d.any():
+        if batch_with is None and d.all():  # every row delivered: the batch is all of them
+            z = self.model.encode_state(xt)
+            self._rebase(z, d)
+        elif d.any():
             rows = np.flatnonzero(d if batch_with is None else d | batch_with)
             enc = self.model.encode_state(xt[torch.as_tensor(rows)])
             keep = d[rows]
