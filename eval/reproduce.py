@@ -62,26 +62,37 @@ RECORDED_S: dict[str, dict[str, float]] = {
     "tiny": {"poly_error_vs_real_error": 41.2, "total_cost": 81.6, "consecutive_ca_failure": 40.9,
              "stat_no_of_a": 49.6, "battery_usage_snr": 65.9, "battery_usage_k": 41.4,
              "totalcost_k": 6.3, "shared_channel": 32.0},
-    "quick": {"poly_error_vs_real_error": 13.9, "total_cost": 95.4, "consecutive_ca_failure": 22.6,
-              "stat_no_of_a": 44.4, "battery_usage_snr": 111.1, "battery_usage_k": 31.8, "totalcost_k": 2.0,
-              "nonaffine_map": 473.7, "shared_channel": 132.3, "medium_access": 32.3},
+    "quick": {"poly_error_vs_real_error": 13.7, "total_cost": 56.3, "consecutive_ca_failure": 12.7,
+              "stat_no_of_a": 24.3, "battery_usage_snr": 66.4, "battery_usage_k": 37.1, "totalcost_k": 2.7,
+              "nonaffine_map": 130.5, "shared_channel": 92.9, "medium_access": 20.0},
 }
-"""Measured wall seconds per experiment, per preset, of a fresh run (nothing cached): the
-estimate's fallback where this output folder has no timing of its own."""
+"""Measured wall seconds per experiment, per preset, of a fresh run (nothing cached) with
+the closed loops in this process: the estimate's fallback where this output folder has no
+timing of its own."""
+RECORDED_RAY_S: dict[str, dict[str, float]] = {
+    "quick": {"poly_error_vs_real_error": 12.3, "total_cost": 31.8, "consecutive_ca_failure": 5.4,
+              "stat_no_of_a": 15.5, "battery_usage_snr": 35.3, "battery_usage_k": 13.6, "totalcost_k": 2.3,
+              "nonaffine_map": 60.2, "shared_channel": 39.0, "medium_access": 10.9},
+}
+"""As :data:`RECORDED_S`, with the closed loops on Ray with 2 CPUs (what ``--executor auto``
+picks on the 2-core machine)."""
 RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
-                  "fresh run (969 s in all), commit 43dbf46, 2-core machine beside one training process, "
-                  "load average 2")
-"""Where and how :data:`RECORDED_S` was measured."""
+                  "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22: in this process "
+                  "7 min 45 s in all, through Ray on 2 CPUs 3 min 58 s")
+"""Where and how :data:`RECORDED_S` and :data:`RECORDED_RAY_S` were measured."""
 
 
-def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) -> str:
+def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool,
+             ray_cpus: int | None = None) -> str:
     """One line: the expected wall time of running ``configs`` into ``out``, and what it
     is based on. Per experiment: 0 where a finished, unchanged result will be loaded
     (unless ``force``); else the time this folder's last run of it took (its
-    ``<name>.result.json``); else :data:`RECORDED_S`. The measured work of an
+    ``<name>.result.json``); else :data:`RECORDED_RAY_S` where the loops run on Ray with
+    ``ray_cpus`` = 2 CPUs (what it was measured with), :data:`RECORDED_S` otherwise. The measured work of an
     experiment is dominated by per-evaluation set-up (model loading, LQR, error model)
     as much as by simulation-steps, so whole-experiment timings are what is recorded."""
     loaded, here, recorded, unknown = [], {}, {}, []
+    recorded_s = RECORDED_RAY_S if ray_cpus == 2 else RECORDED_S
     for name, cfg in configs.items():
         module = experiment_module(name)
         if not force and base.load_finished(module, cfg, out) is not None:
@@ -93,8 +104,8 @@ def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) 
             elapsed = None
         if isinstance(elapsed, (int, float)) and elapsed > 0:
             here[name] = float(elapsed)
-        elif name in RECORDED_S.get(preset_name, {}):
-            recorded[name] = RECORDED_S[preset_name][name]
+        elif name in recorded_s.get(preset_name, {}):
+            recorded[name] = recorded_s[preset_name][name]
         else:
             unknown.append(name)
     total = sum(here.values()) + sum(recorded.values())
@@ -104,7 +115,9 @@ def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) 
     if here:
         basis.append(f"{len(here)} timed by the last run in {out}")
     if recorded:
-        basis.append(f"{len(recorded)} by the recorded {preset_name} run ({RECORDED_WHERE})")
+        how = ("through Ray on 2 CPUs" if ray_cpus == 2 else "in this process"
+               + (f"; Ray on {ray_cpus} CPUs takes less" if ray_cpus else ""))
+        basis.append(f"{len(recorded)} by the recorded {preset_name} run {how} ({RECORDED_WHERE})")
     if unknown:
         basis.append(f"{len(unknown)} with no recorded time ({', '.join(unknown)}), not counted")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
@@ -114,7 +127,8 @@ def estimate(preset_name: str, configs: dict[str, Any], out: Path, force: bool) 
         return (f"reproduce {preset_name}: no time estimate: no recorded time for "
                 f"{', '.join(unknown)}" + (f" ({len(loaded)} finished, loaded)" if loaded else "") + busy)
     span = f"{total / 60:.1f} min" if total >= 60 else f"{total:.0f} s"
-    return (f"reproduce {preset_name}: estimate {span} for {len(configs)} experiment(s) "
+    where = f"closed loops on Ray, {ray_cpus} CPUs" if ray_cpus else "closed loops in this process"
+    return (f"reproduce {preset_name}: estimate {span} for {len(configs)} experiment(s), {where} "
             f"({'; '.join(basis)}){busy}")
 
 
@@ -295,7 +309,8 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                       block_sims: int | None = None) -> ReportInputs:
     t0 = time.perf_counter()
     if progress:
-        print(estimate(preset_name, configs, out, force), file=sys.stderr, flush=True)
+        ray_cpus = int(executor.workers) if executor is not None and executor.name == "ray" else None
+        print(estimate(preset_name, configs, out, force, ray_cpus), file=sys.stderr, flush=True)
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
@@ -374,12 +389,13 @@ def run(args: argparse.Namespace) -> int:
     check_int("--seeds", args.seeds, 1)
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)  # refuses --address without ray
+    build_configs(args.preset, names, args.checkpoints)  # bad settings refused before Ray starts
+    check_output_path("--out", args.out if args.out is not None else Path("runs") / f"reproduce-{args.preset}",
+                      directory=True)
     executor = make_executor(args.executor, args.address, args.workers, args.connect_timeout,
                              small=args.preset == "tiny") if args.executor != "local" else None
     if executor is not None and executor.name == "local":
         executor = None  # auto chose this process: the in-process path
-    print(f"reproduce {args.preset}: closed loops " + (
-        "in this process" if executor is None else f"on Ray, {executor.workers} CPUs"), file=sys.stderr)
     try:
         inputs = reproduce(args.preset, args.out, names, force=args.force,
                            recording=not args.no_recording, checkpoints=args.checkpoints,

@@ -448,17 +448,20 @@ def test_power_stability_caveat_does_not_call_emptied_batteries_charged() -> Non
 
 
 @pytest.mark.parametrize("name", ["total_cost", "stat_no_of_a", "consecutive_ca_failure"])
-def test_prefetching_through_an_executor_writes_the_same_csvs(tiny_run, tmp_path: Path, name: str) -> None:
+def test_prefetching_through_an_executor_writes_the_same_csvs(tmp_path: Path, name: str) -> None:
     """base.prefetch hands an experiment's points to the executor together; its rows, read
     back from the cache one by one, are the in-process run's byte for byte."""
     from wncs_apps.eval.executor import LocalExecutor
 
-    out, inputs = tiny_run
     module = experiment_module(name)
-    cache = base.EvaluationCache.under(tmp_path)
+    config = experiment_config("tiny", name)
+    here = base.run_experiment(module, config, tmp_path / "here", progress=False)
+    cache = base.EvaluationCache.under(tmp_path / "executor")
     cache.executor = LocalExecutor()
-    result = base.run_experiment(module, experiment_config("tiny", name), tmp_path, progress=False, cache=cache)
+    result = base.run_experiment(module, config, tmp_path / "executor", progress=False, cache=cache)
     assert cache.blocks_run > 0
-    for key, file in inputs.results[name].files.items():
-        if key.startswith("csv:"):
-            assert (tmp_path / result.files[key]).read_bytes() == (out / file).read_bytes(), key
+    csvs = [k for k in here.files if k.startswith("csv:")]
+    assert csvs and csvs == [k for k in result.files if k.startswith("csv:")]
+    for key in csvs:
+        assert (tmp_path / "executor" / result.files[key]).read_bytes() == \
+            (tmp_path / "here" / here.files[key]).read_bytes(), key

@@ -136,8 +136,9 @@ class ActuatorCache:
     def entries_read(self, arrivals: np.ndarray | None, steps: int) -> np.ndarray:
         """(T,) int in 1 .. N_c: of the plan sent at step t, how many leading entries any
         of the N actuators can ever apply. ``arrivals`` (N, T) bool: which packets arrive
-        at once (:meth:`wncs_mj.wireless.link.CaLink.arrivals`); None (a link with
-        delays): N_c at every one of the ``steps`` steps. ``cache`` applies entry k of
+        at once over T consecutive steps (:meth:`wncs_mj.wireless.link.CaLink.arrivals`;
+        a window's packets are counted against the later packets inside it only); None
+        (a link with delays): N_c at every one of the ``steps`` steps. ``cache`` applies entry k of
         the packet delivered at t at step t + k when the k packets after it are all lost
         (k < N_c); ``b1`` and ``b2`` apply a packet's entry for now only. At least 1:
         entry 0 is the sent action (recorded, and what a belief without acks advances
@@ -160,16 +161,6 @@ class ActuatorCache:
         before = first - 1
         keep = before >= 0  # a run from step 0 follows no packet
         np.maximum.at(out, before[keep], 1 + np.minimum(last[keep] - first[keep] + 1, self.horizon_nc - 1))
-        return out
-        steps_t = np.arange(T)
-        for start in range(0, arrivals.shape[0], 1024):  # rows in chunks: (chunk, T) temporaries
-            ok = arrivals[start:start + 1024]
-            # next_ok[:, t]: the first step s > t whose packet arrives (T: none)
-            first_from = np.minimum.accumulate(np.where(ok, steps_t, T)[:, ::-1], axis=1)[:, ::-1]
-            next_ok = np.concatenate([first_from[:, 1:], np.full((ok.shape[0], 1), T)], axis=1)
-            lost_after = next_ok - steps_t - 1  # packets lost in a row after t's
-            reads = np.where(ok, 1 + np.minimum(lost_after, self.horizon_nc - 1), 1)
-            np.maximum(out, reads.max(axis=0), out=out)
         return out
 
     def apply(self, planned: np.ndarray, delivered: np.ndarray) -> np.ndarray:
