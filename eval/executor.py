@@ -152,6 +152,12 @@ def run_block(block: Block | ScenarioBlock) -> Any:
     return run_evaluation(setup, progress=False)
 
 
+def block_size(block: Block | ScenarioBlock) -> int:
+    """Simulation-steps of a block (loop-simulation-steps of a scenario): its work, roughly."""
+    steps = block.steps if isinstance(block, ScenarioBlock) else block.config.steps
+    return int(block.sims) * int(steps)
+
+
 OnDone = Callable[[int, Block], None]
 OnResult = Callable[[int, Block, Any], None]
 """``on_result(i, block, result)``: called with each block's result as it lands (the
@@ -229,9 +235,13 @@ class RayExecutor:
         """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
         ``on_done(i, block)`` as each finishes."""
         ray = self._ray
-        refs = [self._task.remote(b) for b in blocks]
+        # the largest first (simulation-steps), so that the last to finish is a small one
+        # and no worker idles long at the end; the results are the same in any order
+        order = sorted(range(len(blocks)), key=lambda i: -block_size(blocks[i]))
+        submitted = {i: self._task.remote(blocks[i]) for i in order}
+        refs = [submitted[i] for i in range(len(blocks))]
         index = {r: i for i, r in enumerate(refs)}
-        pending = list(refs)
+        pending = [submitted[i] for i in order]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for r in done:

@@ -153,22 +153,23 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
     if todo:
         blocks = [(key, ScenarioBlock(cfg)) for key, cfg in todo.items()]
         executor = cache.executor if cache.executor is not None else LocalExecutor()
-        # Handed over in rounds of twice the workers, each round cached when it ends, so
-        # an interrupted run keeps what finished and every worker still has work queued.
-        per_round = max(1, 2 * int(getattr(executor, "workers", 1)))
+        # Handed over all at once; each scenario is cached as it lands (on_result), so an
+        # interrupted run keeps what finished and no worker waits for a round to end.
         bar = tqdm(total=sum(b.sims * b.steps for _, b in blocks), unit="loop-step",
                    desc=f"{NAME} ({executor.name}, {len(blocks)} scenarios)", disable=not progress,
                    leave=False, dynamic_ncols=True, fine=True)
+
+        def landed(i: int, block: Any, summary: dict[str, Any]) -> None:
+            key = blocks[i][0]
+            out[key] = summary
+            path = paths[keys.index(key)]
+            if path is not None:  # the driver writes every cache file: one owner per key
+                base.atomic_write_text(path, json.dumps(summary, allow_nan=True))
+                cache.fresh.add(key)
+
         try:
-            for at in range(0, len(blocks), per_round):
-                chunk = blocks[at:at + per_round]
-                done = executor.run([b for _, b in chunk], on_done=lambda i, b: bar.update(b.sims * b.steps))
-                for (key, _), summary in zip(chunk, done):
-                    out[key] = summary
-                    path = paths[keys.index(key)]
-                    if path is not None:  # the driver writes every cache file: one owner per key
-                        base.atomic_write_text(path, json.dumps(summary, allow_nan=True))
-                        cache.fresh.add(key)
+            executor.run([b for _, b in blocks], on_result=landed,
+                         on_done=lambda i, b: bar.update(b.sims * b.steps))
         finally:
             bar.close()
     return [out[k] for k in keys]
