@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import os
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,8 @@ class ReportInputs:
     """(file name or None, a sentence for the report) of each further recording."""
     seed_results: dict[str, list[ExperimentResult]] = field(default_factory=dict)
     """name -> its result at every seed (``--seeds R`` > 1; empty otherwise)."""
+    loops_ran: str = "in this process"
+    """Where the closed loops ran (``on Ray, <W> CPUs`` or ``in this process``)."""
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
@@ -163,7 +166,8 @@ def time_line(inputs: ReportInputs) -> str:
     parts = []
     if ran:
         parts.append(f"Computed now: {', '.join(ran)} in {fmt(inputs.wall_s, 3)} s of wall time "
-                     f"on {platform.machine()} (closed-loop runs cached by an earlier run are reused)")
+                     f"on {platform.machine()}, {os.cpu_count() or 1} CPUs, closed loops {inputs.loops_ran} "
+                     "(closed-loop runs cached by an earlier run are reused)")
     else:
         parts.append(f"Computed now: nothing ({fmt(inputs.wall_s, 3)} s to load and write)")
     if reused:

@@ -311,7 +311,9 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
     if progress:
         ray_cpus = int(executor.workers) if executor is not None and executor.name == "ray" else None
         print(estimate(preset_name, configs, out, force, ray_cpus), file=sys.stderr, flush=True)
-    inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names)
+    inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names,
+                          loops_ran=(f"on Ray, {int(executor.workers)} CPUs" if executor is not None
+                                     and executor.name == "ray" else "in this process"))
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
     bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
@@ -389,11 +391,14 @@ def run(args: argparse.Namespace) -> int:
     check_int("--seeds", args.seeds, 1)
     if args.executor == "local" and args.address is not None:
         make_executor("local", args.address)  # refuses --address without ray
-    build_configs(args.preset, names, args.checkpoints)  # bad settings refused before Ray starts
-    check_output_path("--out", args.out if args.out is not None else Path("runs") / f"reproduce-{args.preset}",
-                      directory=True)
+    configs = build_configs(args.preset, names, args.checkpoints)  # bad settings refused before Ray starts
+    out = args.out if args.out is not None else Path("runs") / f"reproduce-{args.preset}"
+    check_output_path("--out", out, directory=True)
+    # auto starts no Ray for a rerun that only loads finished results
+    finished = (not args.force and args.seeds == 1 and out.is_dir()
+                and all(base.load_finished(experiment_module(n), c, out) is not None for n, c in configs.items()))
     executor = make_executor(args.executor, args.address, args.workers, args.connect_timeout,
-                             small=args.preset == "tiny") if args.executor != "local" else None
+                             small=args.preset == "tiny" or finished) if args.executor != "local" else None
     if executor is not None and executor.name == "local":
         executor = None  # auto chose this process: the in-process path
     try:

@@ -52,6 +52,7 @@ def test_only_runs_the_named_experiment(tmp_path: Path, capsys) -> None:
     assert not (out / "total_cost.csv").exists()
     text = (out / "report.md").read_text()
     assert "## battery_usage_k" in text and "## total_cost" not in text
+    assert "closed loops in this process" in text  # --executor auto: the tiny preset runs here
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
 
 
