@@ -308,12 +308,11 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                       progress: bool, executor: Any = None, extra: Sequence[dict[str, Any]] = (),
                       block_sims: int | None = None) -> ReportInputs:
     t0 = time.perf_counter()
+    ray_cpus = int(executor.workers) if executor is not None and executor.name == "ray" else None
     if progress:
-        ray_cpus = int(executor.workers) if executor is not None and executor.name == "ray" else None
         print(estimate(preset_name, configs, out, force, ray_cpus), file=sys.stderr, flush=True)
     inputs = ReportInputs(preset=preset_name, out_dir=out, results={}, requested=names,
-                          loops_ran=(f"on Ray, {int(executor.workers)} CPUs" if executor is not None
-                                     and executor.name == "ray" else "in this process"))
+                          loops_ran=f"on Ray, {ray_cpus} CPUs" if ray_cpus else "in this process")
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
     bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
