@@ -119,8 +119,8 @@ def block_controller(cfg: EvaluationConfig, plant: Any, method: str) -> Any:
     if learned((method,)):
         folder = checkpoint_dir(resolve_checkpoints(cfg, plant.name), method)
         try:
-            stamp = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns)
-                          for f in sorted(folder.iterdir()) if f.is_file())
+            stats = [(f.name, f.stat()) for f in sorted(folder.iterdir()) if f.is_file()]
+            stamp = tuple((name, st.st_size, st.st_mtime_ns) for name, st in stats)
         except OSError:  # missing: building it raises the error that names it
             return build_loop_controller(cfg, plant, method)
     key = (loop_controller_key(cfg, plant.name, method), stamp)
