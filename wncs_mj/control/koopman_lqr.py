@@ -222,7 +222,7 @@ class KoopmanLQRController:
     @torch.no_grad()
     def reset(self, x_initial: np.ndarray) -> None:
         """Start the belief at the true initial states (N, D)."""
-        self._z = self.model.encode_state(self._check_states(x_initial, None))
+        self._z = self.model.encode_belief(self._check_states(x_initial, None))
         self._zs, self._us, self._news = [], [], None
 
     accepts_batch_with: bool = True
@@ -248,11 +248,11 @@ class KoopmanLQRController:
         if d.shape != (z.shape[0],):
             raise ConfigError(f"delivered has shape {d.shape}; accepted ({z.shape[0]},)")
         if batch_with is None and d.all():  # every row delivered: the batch is all of them
-            z = self.model.encode_state(xt)
+            z = self.model.encode_belief(xt)
             self._rebase(z, d)
         elif d.any():
             rows = np.flatnonzero(d if batch_with is None else d | batch_with)
-            enc = self.model.encode_state(xt[torch.as_tensor(rows)])
+            enc = self.model.encode_belief(xt[torch.as_tensor(rows)])
             keep = d[rows]
             z = z.clone()
             z[torch.as_tensor(rows[keep])] = enc[torch.as_tensor(keep)]

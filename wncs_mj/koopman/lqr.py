@@ -227,19 +227,28 @@ def box_qp(A: torch.Tensor, c: torch.Tensor, H: torch.Tensor, low: torch.Tensor,
 
 
 def control_jacobian(encode: Callable[[torch.Tensor], torch.Tensor], u: torch.Tensor) -> torch.Tensor:
-    """d encode(u) / du per row by reverse-mode autograd: u (N, n) -> (N, m, n).
+    """d encode(u) / du per row by reverse-mode autograd: u (N, n) -> (N, m, n)
+    (:func:`control_jacobian_and_value` without the value).
 
     ``encode`` maps (N, n) -> (N, m) row by row (row i of the output depends only on row
     i of the input), so row i of the gradient of sum_rows encode(u)[:, k] is row i's
     k-th Jacobian row: one forward pass and m backward passes (measured faster here than
     forward-mode JVPs or vmap(jacfwd) for g_mu's 2 -> 128 -> 128 -> 128 -> 2 MLP).
     """
+    return control_jacobian_and_value(encode, u)[0]
+
+
+def control_jacobian_and_value(encode: Callable[[torch.Tensor], torch.Tensor],
+                               u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(d encode(u) / du (N, m, n), encode(u) (N, m), detached): the forward pass the
+    Jacobian is taken through is the value (the same kernels as a pass without grad, the
+    same bits), so the Gauss-Newton residual needs no second pass."""
     with torch.enable_grad():
         uu = u.detach().requires_grad_(True)
         y = encode(uu)
         m = y.shape[-1]
         rows = [torch.autograd.grad(y[:, k].sum(), uu, retain_graph=k < m - 1)[0] for k in range(m)]
-    return torch.stack(rows, dim=1)
+    return torch.stack(rows, dim=1), y.detach()
 
 
 def project_gauss_newton(encode: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], w_star: torch.Tensor,
@@ -282,9 +291,9 @@ def project_gauss_newton(encode: Callable[[torch.Tensor, torch.Tensor], torch.Te
         def enc(v: torch.Tensor, rows: torch.Tensor = idx) -> torch.Tensor:
             return encode(v, rows)
 
-        J = control_jacobian(enc, ur)                        # (k, m, n)
+        J, y = control_jacobian_and_value(enc, ur)           # (k, m, n), (k, m)
         with torch.no_grad():
-            r = enc(ur) - wr
+            r = y - wr
             M = J.transpose(1, 2) @ H @ J
             damp = GN_DAMPING * (torch.diagonal(M, dim1=1, dim2=2).mean(-1) + 1e-12)
             sq = damp.sqrt()[:, None, None]
@@ -395,7 +404,7 @@ class LatentLQR:
             return box_qp(A, w, self._H, self._low, self._high)
 
         def encode(u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-            return self.model.encode_control(u, None if x is None else x[rows])
+            return self.model.encode_control_fast(u, None if x is None else x[rows])
 
         return project_gauss_newton(encode, w, self._H, self._low, self._high, self._u_hold)
 

@@ -159,12 +159,13 @@ def mlp_ops(net: nn.Module | None) -> MlpOps | None:
 
 
 def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
-    """``net(x)`` from ``mlp_ops(net)`` without the nn.Module call machinery (no grad only).
+    """``net(x)`` from ``mlp_ops(net)`` without the nn.Module call machinery.
 
     Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls: the same kernel,
     the same bits) and each ReLU runs in place on the preceding Linear's fresh output
     (elementwise max(0, x): the same values). Saves ~25 us of a ~100 us latent-LQR step at
-    N = 100 here.
+    N = 100 here. Under autograd the in-place ReLU is safe too: the Linear before it does
+    not read its own output in backward, and ReLU's backward reads the result.
     """
     for op in ops:
         x = x.relu_() if op is None else F.linear(x, op[0], op[1])
@@ -276,13 +277,14 @@ class KoopmanModel(nn.Module):
 
     # ------------------------------------------------------------------ the kind's control maps
     def capture_fast_path(self) -> None:
-        """Capture the control MLPs as :data:`MlpOps` for the ``fast`` maps.
+        """Capture the state encoder and the control MLPs as :data:`MlpOps` for the ``fast``
+        maps (:meth:`encode_belief` and the latent LQR's loop).
 
         The ops hold the Parameters themselves, so in-place updates (training,
         ``load_state_dict``) reach them; call this again after replacing a network.
         """
         self._fast = {name: mlp_ops(getattr(self, name))
-                      for name in ("control_encoder", "control_decoder", "gain_net")}
+                      for name in ("state_encoder", "control_encoder", "control_decoder", "gain_net")}
 
     def _net(self, name: str, x: torch.Tensor, fast: bool) -> torch.Tensor:
         """The control network ``name`` at x: module call, or its captured ops when ``fast``."""
@@ -313,6 +315,14 @@ class KoopmanModel(nn.Module):
             return x_n
         return torch.cat([x_n, self.state_encoder(x_n)], dim=-1)
 
+    def encode_belief(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`encode_state` on the captured ops (the same bits): what the
+        latent LQR's belief encodes a delivered state with."""
+        x_n = self.normalise(x)
+        if self.state_encoder is None:
+            return x_n
+        return torch.cat([x_n, self._net("state_encoder", x_n, True)], dim=-1)
+
     def decode_state(self, z: torch.Tensor) -> torch.Tensor:
         """(..., q) latent -> (..., D) raw state (the x part of z, de-normalised)."""
         return self.denormalise(z[..., : self.state_dim])
@@ -342,6 +352,12 @@ class KoopmanModel(nn.Module):
     def _latent_step_fast(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         """:meth:`latent_step` as ``F.linear`` on the weights (the same kernel, the same bits)."""
         return F.linear(z, self.K_x.weight) + F.linear(w, self.K_u.weight)
+
+    def encode_control_fast(self, u: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`encode_control` on the captured ops (the same bits; autograd flows through
+        them: each in-place ReLU acts on a Linear's fresh output, which that Linear's
+        backward does not read). The projection decode's Gauss-Newton calls it."""
+        return self._encode(u, x, True)
 
     def decode_control_at(self, w: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """decode_control(w, x(z)): w (N, q'), z (N, q) -> u (N, D'), before any clipping."""
