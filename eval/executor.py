@@ -183,6 +183,10 @@ class LocalExecutor:
                 on_done(i, b)
         return out
 
+    def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """``[function(*args) for args in calls]``, here."""
+        return [function(*args) for args in calls]
+
     def close(self) -> None:
         """Nothing to release."""
 
@@ -229,6 +233,7 @@ class RayExecutor:
             self._started = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         self._task = ray.remote(num_cpus=1)(run_block)
+        self._remote: dict[Callable[..., Any], Any] = {}  # map's tasks, one per function
 
     def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
             on_result: OnResult | None = None) -> list[EvaluationResult]:
@@ -251,6 +256,14 @@ class RayExecutor:
                 if on_done is not None:
                     on_done(index[r], blocks[index[r]])
         return list(ray.get(refs))
+
+    def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """``[function(*args) for args in calls]``, one Ray task (one CPU) per call, in order
+        (``function`` must be importable by the workers: a module-level function)."""
+        remote = self._remote.get(function)
+        if remote is None:
+            remote = self._remote[function] = self._ray.remote(num_cpus=1)(function)
+        return list(self._ray.get([remote.remote(*args) for args in calls]))
 
     def close(self) -> None:
         """Shut down a Ray this executor started (not a cluster it joined)."""

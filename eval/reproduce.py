@@ -285,11 +285,14 @@ def record_shared_channel(config: Any, out_dir: Path, progress: bool,
 def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
               only: Sequence[str] | None = None, force: bool = False, recording: bool = True,
               checkpoints: Path | None = None, progress: bool = True,
-              executor: Any = None, seeds: int = 1, block_sims: int | None = None) -> ReportInputs:
+              executor: Any = None, seeds: int = 1, block_sims: int | None = None,
+              background_figures: bool = False) -> ReportInputs:
     """Run (or load) the experiments and write the report; returns what the report shows.
 
     ``executor`` (:mod:`wncs_apps.eval.executor`; None: in this process) runs the closed-loop
-    runs; ``seeds`` R >= 1 runs each experiment at R consecutive seeds (module docstring).
+    runs; ``seeds`` R >= 1 runs each experiment at R consecutive seeds (module docstring);
+    ``background_figures``: draw the figures in a background process
+    (:class:`wncs_apps.eval.experiments.base.FigureRenderer`) while the next experiment runs.
     """
     check_int("--seeds", seeds, 1)
     names = tuple(only) if only is not None else EXPERIMENT_NAMES
@@ -300,13 +303,13 @@ def reproduce(preset_name: str = "quick", out_dir: Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}: another wncs reproduce is writing there"):
         return _reproduce_locked(preset_name, names, configs, out, force, recording, checkpoints,
-                                 progress, executor, extra, block_sims)
+                                 progress, executor, extra, block_sims, background_figures)
 
 
 def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
                       force: bool, recording: bool, checkpoints: Path | None,
                       progress: bool, executor: Any = None, extra: Sequence[dict[str, Any]] = (),
-                      block_sims: int | None = None) -> ReportInputs:
+                      block_sims: int | None = None, background_figures: bool = False) -> ReportInputs:
     t0 = time.perf_counter()
     ray_cpus = int(executor.workers) if executor is not None and executor.name == "ray" else None
     if progress:
@@ -315,6 +318,53 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                           loops_ran=f"on Ray, {ray_cpus} CPUs" if ray_cpus else "in this process")
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
+    headline = None
+    if background_figures:  # the last experiments' figures are drawn beside the recordings
+        cache.renderer = base.FigureRenderer()
+        if recording and "total_cost" in names:  # needs no result: recorded while the experiments run
+            headline = cache.renderer.call(record_headline, preset_name, configs["total_cost"], out, False, force)
+    try:
+        _run_experiments(preset_name, names, configs, out, inputs, progress, force, cache, extra)
+        _record(preset_name, names, configs, out, inputs, progress, force, recording, headline)
+    finally:
+        if cache.renderer is not None:
+            cache.renderer.close()  # every figure and finished marker written
+    if cache.renderer is not None:
+        for name, why in cache.renderer.failures.items():
+            inputs.failures[name] = why
+            inputs.results.pop(name, None)
+    _add_finished_others(preset_name, names, checkpoints, out, inputs)
+    inputs.wall_s = time.perf_counter() - t0
+    write_report(inputs)
+    return inputs
+
+
+def _record(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
+            inputs: ReportInputs, progress: bool, force: bool, recording: bool,
+            headline: Any = None) -> None:
+    """The headline and shared-channel recordings (or the note that they were skipped);
+    ``headline``: a future of the headline's :func:`record_headline` already running."""
+    if recording and "total_cost" in names:
+        try:
+            inputs.recording, inputs.recording_note = (
+                headline.result() if headline is not None
+                else record_headline(preset_name, configs["total_cost"], out, progress, force))
+        except WncsError as exc:
+            inputs.recording_note = f"Recording failed: {exc}"
+    elif not recording:
+        inputs.recording_note = "Recording skipped (--no-recording)."
+    if recording and "shared_channel" in names and "shared_channel" in inputs.results:
+        try:
+            name, note = record_shared_channel(configs["shared_channel"], out, progress, force)
+            inputs.more_recordings.append((name, note))
+        except WncsError as exc:
+            inputs.more_recordings.append((None, f"Shared-channel recording failed: {exc}"))
+
+
+def _run_experiments(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
+                     inputs: ReportInputs, progress: bool, force: bool, cache: base.EvaluationCache,
+                     extra: Sequence[dict[str, Any]]) -> None:
+    """Every experiment of ``configs`` into ``inputs``, then those of the ``extra`` seeds."""
     bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
     _run_all(bar, configs, out, inputs, progress, force, cache)
     if extra:
@@ -331,24 +381,6 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                     inputs.seed_results[n].append(r)
             for n, why in sub.failures.items():
                 inputs.failures.setdefault(n, f"seed {cfgs[n].seed}: {why}")
-    if recording and "total_cost" in names:
-        try:
-            inputs.recording, inputs.recording_note = record_headline(
-                preset_name, configs["total_cost"], out, progress, force)
-        except WncsError as exc:
-            inputs.recording_note = f"Recording failed: {exc}"
-    elif not recording:
-        inputs.recording_note = "Recording skipped (--no-recording)."
-    if recording and "shared_channel" in names and "shared_channel" in inputs.results:
-        try:
-            name, note = record_shared_channel(configs["shared_channel"], out, progress, force)
-            inputs.more_recordings.append((name, note))
-        except WncsError as exc:
-            inputs.more_recordings.append((None, f"Shared-channel recording failed: {exc}"))
-    _add_finished_others(preset_name, names, checkpoints, out, inputs)
-    inputs.wall_s = time.perf_counter() - t0
-    write_report(inputs)
-    return inputs
 
 
 def _add_finished_others(preset_name: str, names: Sequence[str], checkpoints: Path | None,
@@ -368,6 +400,8 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
              force: bool, cache: base.EvaluationCache) -> None:
     for name in bar:
         start_unit(bar, name)
+        if cache.renderer is not None:  # the figures that have landed, and their markers
+            cache.renderer.poll()
         try:
             r = base.run_experiment(experiment_module(name), configs[name], out,
                                     progress=progress, force=force, cache=cache)
@@ -404,7 +438,9 @@ def run(args: argparse.Namespace) -> int:
         inputs = reproduce(args.preset, args.out, names, force=args.force,
                            recording=not args.no_recording, checkpoints=args.checkpoints,
                            progress=not args.no_progress, executor=executor, seeds=args.seeds,
-                           block_sims=args.block_sims)
+                           block_sims=args.block_sims,
+                           # the tiny preset's few figures would not pay for the process
+                           background_figures=args.preset != "tiny" and not finished)
     finally:
         if executor is not None:
             executor.close()

@@ -150,8 +150,17 @@ def test_local_and_ray_give_identical_metrics_for_a_tiny_grid(tmp_path: Path) ->
         scenario = ScenarioBlock(MultiLoopConfig(loops=parse_loops("cartpole:oracle*2,double_pendulum_tanh:proposed"),
                                                  evaluation=EvaluationConfig(sims=3, steps=15, outage=0.1)))
         ray_scenario = ex.run([scenario])[0]
+        # map: independent calls on the workers, in order, the bits of calling them here
+        from wncs_apps.eval.experiments.poly_error_vs_real_error import _fit_split
+        rng = np.random.default_rng(0)
+        r, b = rng.uniform(0.0, 2.0, 400), rng.integers(1, 20, 400).astype(float)
+        calls = [(r, b, 0.1 * r * b + rng.normal(0.0, 0.01, 400), (1, 2), seed, 0.2) for seed in (1, 2, 3)]
+        ray_fits = ex.map(_fit_split, calls)
     finally:
         ex.close()
+    local_fits = LocalExecutor().map(_fit_split, calls)
+    assert [f.holdout_rmse for f in ray_fits] == [f.holdout_rmse for f in local_fits]
+    assert len({f.holdout_rmse[2] for f in local_fits}) == 3  # three different splits
     assert _same(ray_scenario, LocalExecutor().run([scenario])[0])
     assert len(ray_scenario["loops"]) == 3
     assert Path(where).resolve().parent == Path(base.__file__).resolve().parents[2] / "wncs_mj"

@@ -177,21 +177,132 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def save_figure(fig: "plt.Figure", path: Path) -> None:
-    """Save a matplotlib figure as PNG atomically and close it."""
+def figure_png(fig: "plt.Figure") -> bytes:
+    """The PNG every figure is saved as (120 dpi, tight bounding box)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def save_figure(fig: "plt.Figure", path: Path) -> None:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    png = figure_png(fig)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, png)
 
 
-def finish(result: ExperimentResult, out_dir: Path,
-           figures: Mapping[str, "plt.Figure"]) -> ExperimentResult:
+def _draw_pickled(data: bytes, rc: Mapping[str, Any]) -> bytes:
+    """:func:`figure_png` of a pickled figure under the rcParams ``rc`` (the renderer
+    process's task)."""
+    import pickle
+
+    matplotlib.rcParams.update(rc)
+    fig = pickle.loads(data)
+    try:
+        return figure_png(fig)
+    finally:
+        plt.close(fig)
+
+
+class FigureRenderer:
+    """Draws PNGs (and runs :meth:`call`) in one background process, so that ``wncs reproduce`` goes on with the
+    next experiment's closed loops while the last one's figures are drawn (a figure takes
+    about a second to draw here, and the quick preset draws 17: 20 s of the driver's
+    time, during which the Ray workers had nothing to run).
+
+    :meth:`submit` pickles the figure (matplotlib figures pickle whole) and the process
+    draws it as :func:`save_figure` does, under this process's rcParams; the PNG is the
+    same bytes (a test checks). A figure that does not pickle, or whose drawing fails
+    there, is drawn in this process instead, where its error shows as it would without a
+    renderer. :meth:`after` runs a callback (an experiment's result file, its finished
+    marker) once all its PNGs are written: :meth:`poll` writes what has landed,
+    :meth:`drain` waits for the rest. Files are written by this process, atomically.
+    """
+
+    def __init__(self) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        self._waiting: list[tuple[list[tuple[Any, bytes, Path]], str, Any]] = []
+        self._batch: list[tuple[Any, bytes, Path]] = []
+        self.failures: dict[str, str] = {}
+        """label -> the error of a figure that could not be drawn (its result not marked finished)."""
+
+    def submit(self, fig: "plt.Figure", path: Path) -> None:
+        """Draw ``fig`` to ``path`` (PNG) in the background and close it here."""
+        import pickle
+
+        try:
+            data = pickle.dumps(fig)
+        except Exception:  # e.g. a lambda formatter: draw it here
+            save_figure(fig, path)
+            return
+        plt.close(fig)
+        rc = {k: v for k, v in matplotlib.rcParams.items()
+              if not k.startswith("backend") and matplotlib.rcParamsDefault.get(k) != v}
+        self._batch.append((self._pool.submit(_draw_pickled, data, rc), data, Path(path)))
+
+    def call(self, function: Any, *args: Any) -> Any:
+        """A future of ``function(*args)`` run in the renderer's process, before the figures
+        submitted after it (work of the driver's own that needs nothing of this run, e.g.
+        a recording)."""
+        return self._pool.submit(function, *args)
+
+    def after(self, label: str, done: Any) -> None:
+        """Call ``done()`` once every figure submitted since the last call is written; a
+        figure that cannot be drawn anywhere records its error under ``label`` in
+        :attr:`failures` instead (and ``done`` is not called)."""
+        self._waiting.append((self._batch, label, done))
+        self._batch = []
+
+    def poll(self, wait: bool = False) -> None:
+        """Write the PNGs that have landed and run the callbacks whose figures are all
+        written, in submission order (``wait``: wait for all of them)."""
+        while self._waiting:
+            figs, label, done = self._waiting[0]
+            if not wait and not all(f.done() for f, _, _ in figs):
+                return
+            self._waiting.pop(0)
+            try:
+                for fut, data, path in figs:
+                    try:
+                        png = fut.result()
+                    except Exception:  # drawn here instead, so a figure's own error shows here
+                        import pickle
+
+                        fig = pickle.loads(data)
+                        try:
+                            png = figure_png(fig)
+                        finally:
+                            plt.close(fig)
+                    atomic_write_bytes(path, png)
+            except Exception as exc:
+                self.failures[label] = f"figure {path.name}: {type(exc).__name__}: {exc}"
+                continue
+            done()
+
+    def drain(self) -> None:
+        """Wait for every figure and callback (:meth:`poll` with ``wait``)."""
+        self.poll(wait=True)
+
+    def close(self) -> None:
+        """Finish what is queued and stop the process."""
+        try:
+            self.drain()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def finish(result: ExperimentResult, out_dir: Path, figures: Mapping[str, "plt.Figure"],
+           cache: "EvaluationCache | None" = None) -> ExperimentResult:
     """Write every table as CSV and every figure as PNG under ``out_dir``.
 
     The main table (named like the experiment) is ``<name>.csv``, others
     ``<name>_<table>.csv``; figures likewise (``<figure>.png``). The result JSON is
-    written last by :func:`run_experiment`, so a crash leaves no finished marker.
+    written last by :func:`run_experiment`, so a crash leaves no finished marker. Where
+    ``cache.renderer`` is set the figures are drawn by it (:class:`FigureRenderer`) and
+    the result JSON waits for them.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -199,9 +310,13 @@ def finish(result: ExperimentResult, out_dir: Path,
         fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
         write_csv(out_dir / fname, rows)
         result.files[f"csv:{table}"] = fname
+    renderer = cache.renderer if cache is not None else None
     for fig_name, fig in figures.items():
         fname = f"{fig_name}.png"
-        save_figure(fig, out_dir / fname)
+        if renderer is not None:
+            renderer.submit(fig, out_dir / fname)
+        else:
+            save_figure(fig, out_dir / fname)
         result.files[f"png:{fig_name}"] = fname
     return result
 
@@ -274,6 +389,10 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
     earlier, cache.unfinished = cache.unfinished, {}  # collect this experiment's own
     try:
         result: ExperimentResult = module.run(config, out_dir, progress, cache)
+    except BaseException:
+        if cache.renderer is not None:  # its figures, if any, are not another's
+            cache.renderer.after(module.NAME, lambda: None)
+        raise
     finally:
         used, cache.unfinished = cache.unfinished, {**earlier, **cache.unfinished}
     result.unfinished_checkpoints = dict(used)
@@ -283,8 +402,15 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
     result.elapsed_s = time.perf_counter() - t0
     result.config_hash = stable_hash(experiment_fingerprint(module, config))
     result.skipped = False
-    atomic_write_text(result_path(out_dir, module.NAME),
-                      json.dumps(result.to_json_dict(), indent=1, allow_nan=True))
+
+    def mark_finished() -> None:
+        atomic_write_text(result_path(out_dir, module.NAME),
+                          json.dumps(result.to_json_dict(), indent=1, allow_nan=True))
+
+    if cache.renderer is not None:  # after its figures (the result is complete already)
+        cache.renderer.after(module.NAME, mark_finished)
+    else:
+        mark_finished()
     return result
 
 
@@ -442,6 +568,9 @@ class EvaluationCache:
             checkpoints recording ``finished: false`` that evaluations through this cache
             used (:func:`note_unfinished`; each is said once, in one line).
         unfinished_said: the checkpoint folders already said.
+        renderer: draws the figures in the background (:class:`FigureRenderer`; None:
+            each is drawn where :func:`finish` is called). Whoever sets it drains it
+            before reading the files.
     """
 
     folder: Path | None
@@ -453,6 +582,7 @@ class EvaluationCache:
     blocks_loaded: int = 0
     unfinished: dict[str, dict[str, Any]] = field(default_factory=dict)
     unfinished_said: set[str] = field(default_factory=set)
+    renderer: FigureRenderer | None = None
 
     @classmethod
     def under(cls, out_dir: Path, refresh: bool = False) -> "EvaluationCache":

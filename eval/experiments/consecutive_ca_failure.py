@@ -120,7 +120,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res.notes.append(f"{config.method} controller on {config.plant}, N_c = {config.nc}, "
                      f"{config.sims} sims x {config.steps} steps, failures forced from step "
                      f"{config.ca_failure_start}.")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def _series(rows: list[base.Row], pol: str, key: str) -> list[float]:

@@ -145,7 +145,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         "and csma loops send by their own single-loop Lyapunov decision. Bounded = never diverged; settled = "
         "stabilised at the end. Intervals: 95% Student t over simulations of the per-simulation mean over the "
         "K loops.")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def _separated(a: base.Row, b: base.Row, metric: str, higher: bool) -> bool:

@@ -253,7 +253,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         "divergence bound over T; settled: the settle test over the last 10% of steps. The oracle "
         "has no latent decode or feed-forward (decode and feedforward '-'). Clip share: share of "
         "applied steps with an input at the clip bound.")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def cell_key(u_max: float, box: float, link: str, decode: str, feedforward: str) -> str:

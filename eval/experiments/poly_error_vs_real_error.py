@@ -89,6 +89,16 @@ def _as_arrays(samples: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(x_norm, float), np.asarray(beta, float), np.asarray(error, float)
 
 
+def _fit_split(x_norm: np.ndarray, beta: np.ndarray, error: np.ndarray, degrees: tuple[int, ...],
+               seed: int, holdout_fraction: float) -> Any:
+    """:func:`wncs_mj.koopman.error_model.fit_error_model` on the fit/held-out split drawn
+    with ``seed`` (one executor task)."""
+    from wncs_mj.koopman.error_model import fit_error_model
+
+    return fit_error_model(x_norm, beta, error, degrees=degrees, rng=np.random.default_rng(seed),
+                           holdout_fraction=holdout_fraction)
+
+
 def run(config: Config, out_dir: Path, progress: bool = True,
         cache: base.EvaluationCache | None = None) -> base.ExperimentResult:
     """Sample, compare degrees, write the CSVs and the figure (see module docstring)."""
@@ -111,16 +121,17 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                  else np.zeros(x_norm.shape, bool))
     ok = np.isfinite(x_norm) & np.isfinite(beta) & np.isfinite(error)
     x_norm, beta, error, saturated = x_norm[ok], beta[ok], error[ok], saturated[ok]
-    refit = fit_error_model(x_norm, beta, error, degrees=config.degrees,
-                            rng=np.random.default_rng(config.seed + 1),
-                            holdout_fraction=config.holdout_fraction)
-    # The verdict rests on one split; the spread of the RMSE gap over SPLITS other random
-    # splits shows whether a gap of a few percent is more than the split's luck.
+    # The verdict rests on one split (seed + 1); the spread of the RMSE gap over SPLITS other
+    # random splits shows whether a gap of a few percent is more than the split's luck. The
+    # fits are independent: through the run's executor (under Ray, on its workers).
+    from wncs_apps.eval.executor import LocalExecutor
+
+    executor = cache.executor if cache is not None and cache.executor is not None else LocalExecutor()
+    split_seeds = [config.seed + 1] + [config.seed + 100 + i for i in range(SPLITS)]
+    refit, *others = executor.map(_fit_split, [(x_norm, beta, error, tuple(config.degrees), s,
+                                                 config.holdout_fraction) for s in split_seeds])
     gaps: dict[int, list[float]] = {int(d): [] for d in refit.holdout_rmse}
-    for i in range(SPLITS):
-        other = fit_error_model(x_norm, beta, error, degrees=config.degrees,
-                                rng=np.random.default_rng(config.seed + 100 + i),
-                                holdout_fraction=config.holdout_fraction)
+    for other in others:
         best_i = min(other.holdout_rmse.values())
         for d, v in other.holdout_rmse.items():
             gaps[int(d)].append(100.0 * (v / best_i - 1.0))
@@ -250,7 +261,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "of the inputs (share at each AoI: " + ", ".join(
                          f"beta={b}: {base.fmt(100 * v['plan_saturated_share'], 3)}%"
                          for b, v in sorted(per_beta.items())) + ").")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def _fit_time_error_mean(plant_folder: Path, method: str) -> float:

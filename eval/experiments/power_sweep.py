@@ -244,7 +244,7 @@ def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool
     res.notes += common
     res.notes += [f"[{subject.label}] {n}" if subject.label else n
                   for subject, ns in notes for n in ns if n not in common]
-    return base.finish(res, out_dir, figures_per_subject(name, res.tables[name], config, figure))
+    return base.finish(res, out_dir, figures_per_subject(name, res.tables[name], config, figure), cache)
 
 
 def figures_per_subject(name: str, rows: list[base.Row], config: Any,

@@ -242,7 +242,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         f"scenario; outage {ev.outage:g}, SNR {ev.snr_db:g} dB, V = {ev.V:g}, delta = {ev.delta:g}, "
         f"clip {ev.clip} (the same for every loop and scheduler), battery {ev.battery_j:g} J. Intervals: "
         "95% Student t over simulations of the per-simulation mean over the K loops.")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def _ahead(rows: Sequence[base.Row], metric: str, higher: bool) -> tuple[str, bool, str]:

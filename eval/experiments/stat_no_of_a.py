@@ -200,7 +200,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
                      "SC transmissions: scheduled a_t = 1 per simulation, and the rate per 1000 steps run.")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def _settings(config: Config, outage: float, delta: float, **extra: object) -> dict[str, object]:

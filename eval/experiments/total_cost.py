@@ -216,7 +216,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                      "share of applied steps with an input at the clip bound. A diverged simulation "
                      "costs, for each remaining step, the stage cost of its last finite state (averages "
                      "over T).")
-    return base.finish(res, out_dir, figures_for(res.tables, config))
+    return base.finish(res, out_dir, figures_for(res.tables, config), cache)
 
 
 def setting_tag(clip: str, box: float, feedforward: str | None = None) -> str:
