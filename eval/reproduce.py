@@ -326,9 +326,11 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
     try:
         _run_experiments(preset_name, names, configs, out, inputs, progress, force, cache, extra)
         _record(preset_name, names, configs, out, inputs, progress, force, recording, headline)
+        if cache.renderer is not None:
+            cache.renderer.drain()  # every figure and finished marker written
     finally:
         if cache.renderer is not None:
-            cache.renderer.close()  # every figure and finished marker written
+            cache.renderer.close()
     if cache.renderer is not None:
         for name, why in cache.renderer.failures.items():
             inputs.failures[name] = why

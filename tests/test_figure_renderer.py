@@ -53,6 +53,7 @@ def test_a_figure_that_cannot_be_drawn_fails_its_experiment_only(tmp_path: Path)
         renderer.after("broken", lambda: marks.append("broken"))
         renderer.submit(_figure("fine"), tmp_path / "good.png")
         renderer.after("fine", lambda: marks.append("fine"))
+        renderer.drain()
     finally:
         renderer.close()
     assert marks == ["fine"] and (tmp_path / "good.png").is_file()
@@ -73,3 +74,15 @@ def test_reproduce_with_background_figures_writes_the_same_files(tmp_path: Path)
                      if p.suffix in (".csv", ".png")}
         assert base.result_path(out, "consecutive_ca_failure").is_file()
     assert files[True] == files[False] and any(n.endswith(".png") for n in files[True])
+
+
+def test_close_drops_what_is_still_queued(tmp_path: Path) -> None:
+    renderer = base.FigureRenderer()
+    marks: list[str] = []
+    try:
+        for i in range(3):
+            renderer.submit(_figure(str(i)), tmp_path / f"f{i}.png")
+        renderer.after("late", lambda: marks.append("late"))
+    finally:
+        renderer.close()  # an interrupted run: no finished marker for work not written
+    assert marks == []

@@ -287,11 +287,10 @@ class FigureRenderer:
         self.poll(wait=True)
 
     def close(self) -> None:
-        """Finish what is queued and stop the process."""
-        try:
-            self.drain()
-        finally:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the process; what is still queued is dropped (call :meth:`drain` first to
+        keep it): an interrupted run leaves those experiments without their finished
+        marker, and a rerun redraws them from the cached closed loops."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def finish(result: ExperimentResult, out_dir: Path, figures: Mapping[str, "plt.Figure"],
