@@ -33,7 +33,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from wncs_apps.eval.experiments import EXPERIMENT_NAMES, experiment_module
 from wncs_apps.eval.experiments import base
@@ -318,14 +318,20 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
                           loops_ran=f"on Ray, {ray_cpus} CPUs" if ray_cpus else "in this process")
     cache = base.EvaluationCache.under(out, refresh=force)
     cache.executor, cache.block_sims = executor, block_sims
-    headline = None
+    early: dict[str, Any] = {}  # recordings made in the renderer's process while experiments run
     if background_figures:  # the last experiments' figures are drawn beside the recordings
         cache.renderer = base.FigureRenderer()
-        if recording and "total_cost" in names:  # needs no result: recorded while the experiments run
-            headline = cache.renderer.call(record_headline, preset_name, configs["total_cost"], out, False, force)
+        if recording and "total_cost" in names:  # needs no result: recorded from the start
+            early["total_cost"] = cache.renderer.call(record_headline, preset_name, configs["total_cost"], out,
+                                                      False, force)
+
+    def ran(name: str) -> None:  # the shared-channel recording needs its experiment to have run
+        if cache.renderer is not None and recording and name == "shared_channel" and name in inputs.results:
+            early[name] = cache.renderer.call(record_shared_channel, configs[name], out, False, force)
+
     try:
-        _run_experiments(preset_name, names, configs, out, inputs, progress, force, cache, extra)
-        _record(preset_name, names, configs, out, inputs, progress, force, recording, headline)
+        _run_experiments(preset_name, names, configs, out, inputs, progress, force, cache, extra, ran)
+        _record(preset_name, names, configs, out, inputs, progress, force, recording, early)
         if cache.renderer is not None:
             cache.renderer.drain()  # every figure and finished marker written
     finally:
@@ -343,13 +349,14 @@ def _reproduce_locked(preset_name: str, names: Sequence[str], configs: dict[str,
 
 def _record(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
             inputs: ReportInputs, progress: bool, force: bool, recording: bool,
-            headline: Any = None) -> None:
+            early: Mapping[str, Any] | None = None) -> None:
     """The headline and shared-channel recordings (or the note that they were skipped);
-    ``headline``: a future of the headline's :func:`record_headline` already running."""
+    ``early``: experiment name -> a future of its recording, already running."""
+    early = early or {}
     if recording and "total_cost" in names:
         try:
             inputs.recording, inputs.recording_note = (
-                headline.result() if headline is not None
+                early["total_cost"].result() if "total_cost" in early
                 else record_headline(preset_name, configs["total_cost"], out, progress, force))
         except WncsError as exc:
             inputs.recording_note = f"Recording failed: {exc}"
@@ -357,7 +364,8 @@ def _record(preset_name: str, names: Sequence[str], configs: dict[str, Any], out
         inputs.recording_note = "Recording skipped (--no-recording)."
     if recording and "shared_channel" in names and "shared_channel" in inputs.results:
         try:
-            name, note = record_shared_channel(configs["shared_channel"], out, progress, force)
+            name, note = (early["shared_channel"].result() if "shared_channel" in early
+                          else record_shared_channel(configs["shared_channel"], out, progress, force))
             inputs.more_recordings.append((name, note))
         except WncsError as exc:
             inputs.more_recordings.append((None, f"Shared-channel recording failed: {exc}"))
@@ -365,10 +373,11 @@ def _record(preset_name: str, names: Sequence[str], configs: dict[str, Any], out
 
 def _run_experiments(preset_name: str, names: Sequence[str], configs: dict[str, Any], out: Path,
                      inputs: ReportInputs, progress: bool, force: bool, cache: base.EvaluationCache,
-                     extra: Sequence[dict[str, Any]]) -> None:
-    """Every experiment of ``configs`` into ``inputs``, then those of the ``extra`` seeds."""
+                     extra: Sequence[dict[str, Any]], ran: Callable[[str], None] | None = None) -> None:
+    """Every experiment of ``configs`` into ``inputs``, then those of the ``extra`` seeds
+    (``ran(name)`` after each of the first)."""
     bar = progress_bar(names, desc=f"reproduce {preset_name}", unit="experiment", disable=not progress)
-    _run_all(bar, configs, out, inputs, progress, force, cache)
+    _run_all(bar, configs, out, inputs, progress, force, cache, ran)
     if extra:
         inputs.seed_results = {n: [inputs.results[n]] for n in names if n in inputs.results}
         for cfgs in extra:
@@ -399,7 +408,7 @@ def _add_finished_others(preset_name: str, names: Sequence[str], checkpoints: Pa
 
 
 def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs, progress: bool,
-             force: bool, cache: base.EvaluationCache) -> None:
+             force: bool, cache: base.EvaluationCache, ran: Callable[[str], None] | None = None) -> None:
     for name in bar:
         start_unit(bar, name)
         if cache.renderer is not None:  # the figures that have landed, and their markers
@@ -416,6 +425,8 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
         except Exception as exc:  # a bug in one experiment must not lose the others
             traceback.print_exc(file=sys.stderr)
             inputs.failures[name] = f"{type(exc).__name__}: {exc}"
+        if ran is not None:
+            ran(name)
 
 
 def run(args: argparse.Namespace) -> int:

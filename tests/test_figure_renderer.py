@@ -86,3 +86,17 @@ def test_close_drops_what_is_still_queued(tmp_path: Path) -> None:
     finally:
         renderer.close()  # an interrupted run: no finished marker for work not written
     assert marks == []
+
+
+def test_reproduce_makes_the_shared_channel_recording_in_the_background(tmp_path: Path) -> None:
+    from wncs_apps.eval.reproduce import SHARED_RECORDING_NAME, reproduce
+    from wncs_mj.recording import summarize_recording
+
+    inputs = reproduce("tiny", tmp_path, only=("shared_channel",), recording=True, progress=False,
+                       background_figures=True)
+    assert not inputs.failures
+    (name, note), = inputs.more_recordings
+    assert name == SHARED_RECORDING_NAME and f"]({name})" in note
+    assert summarize_recording(tmp_path / name).complete
+    assert not list(tmp_path.glob(".partial-*"))
+    assert base.result_path(tmp_path, "shared_channel").is_file()
