@@ -53,7 +53,7 @@ from wncs_mj.progress import progress as tqdm
 from wncs_mj.control import Controller, build_controller
 from wncs_mj.control.base import clip_limits
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
-from wncs_mj.control.registry import METHODS, plant_checkpoints
+from wncs_mj.control.registry import METHODS, learned, plant_checkpoints
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import compute_metrics
@@ -345,7 +345,14 @@ def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str) -
 
 def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) -> tuple[Any, ...]:
     """What :func:`build_loop_controller` reads, as a hashable key: (plant, method,
-    checkpoints, N_c, seed, clip, decode, feedforward). Two settings with one key get the same controller."""
+    checkpoints, N_c, seed, clip, decode, feedforward). Two settings with one key get the same controller.
+
+    A reference method (the oracle: LQR on the plant's linearisation) is built from the
+    plant, its generator (the seed) and the clip bounds only, so its key is (plant, method,
+    seed, clip): settings that differ in what it ignores (checkpoints, N_c, decode,
+    feed-forward) share one build and its error-model fit."""
+    if not learned((method,)):
+        return (plant_name, method, config.seed, config.clip)
     return (plant_name, method, None if config.checkpoints is None else str(config.checkpoints), config.nc,
             config.seed, config.clip, config.decode, config.feedforward)
 
