@@ -62,23 +62,24 @@ RECORDED_S: dict[str, dict[str, float]] = {
     "tiny": {"poly_error_vs_real_error": 41.2, "total_cost": 81.6, "consecutive_ca_failure": 40.9,
              "stat_no_of_a": 49.6, "battery_usage_snr": 65.9, "battery_usage_k": 41.4,
              "totalcost_k": 6.3, "shared_channel": 32.0},
-    "quick": {"poly_error_vs_real_error": 13.7, "total_cost": 56.3, "consecutive_ca_failure": 12.7,
-              "stat_no_of_a": 24.3, "battery_usage_snr": 66.4, "battery_usage_k": 37.1, "totalcost_k": 2.7,
-              "nonaffine_map": 130.5, "shared_channel": 92.9, "medium_access": 20.0},
+    "quick": {"poly_error_vs_real_error": 11.7, "total_cost": 40.9, "consecutive_ca_failure": 5.9,
+              "stat_no_of_a": 17.1, "battery_usage_snr": 52.5, "battery_usage_k": 21.2, "totalcost_k": 0.4,
+              "nonaffine_map": 69.0, "shared_channel": 57.8, "medium_access": 14.1},
 }
 """Measured wall seconds per experiment, per preset, of a fresh run (nothing cached) with
 the closed loops in this process: the estimate's fallback where this output folder has no
 timing of its own."""
 RECORDED_RAY_S: dict[str, dict[str, float]] = {
-    "quick": {"poly_error_vs_real_error": 12.3, "total_cost": 31.8, "consecutive_ca_failure": 5.4,
-              "stat_no_of_a": 15.5, "battery_usage_snr": 35.3, "battery_usage_k": 13.6, "totalcost_k": 2.3,
-              "nonaffine_map": 60.2, "shared_channel": 39.0, "medium_access": 10.9},
+    "quick": {"poly_error_vs_real_error": 11.5, "total_cost": 26.9, "consecutive_ca_failure": 4.0,
+              "stat_no_of_a": 10.2, "battery_usage_snr": 24.8, "battery_usage_k": 11.7, "totalcost_k": 0.4,
+              "nonaffine_map": 47.6, "shared_channel": 29.1, "medium_access": 7.9},
 }
 """As :data:`RECORDED_S`, with the closed loops on Ray with 2 CPUs (what ``--executor auto``
 picks on the 2-core machine)."""
 RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
-                  "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22: in this process "
-                  "7 min 45 s in all, through Ray on 2 CPUs 3 min 58 s")
+                  "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22, figures drawn "
+                  "in the background (not in elapsed_s): in this process 4 min 57 s in all, through Ray on "
+                  "2 CPUs 3 min 4 s")
 """Where and how :data:`RECORDED_S` and :data:`RECORDED_RAY_S` were measured."""
 
 
