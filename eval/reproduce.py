@@ -354,19 +354,32 @@ def _record(preset_name: str, names: Sequence[str], configs: dict[str, Any], out
     """The headline and shared-channel recordings (or the note that they were skipped);
     ``early``: experiment name -> a future of its recording, already running."""
     early = early or {}
+
+    def made(name: str, here: Callable[[], tuple[str | None, str]]) -> tuple[str | None, str]:
+        """The recording's early future's result, or ``here()`` where there is none or its
+        process failed (not the recording itself: a WncsError is the recording's)."""
+        future = early.get(name)
+        if future is not None:
+            try:
+                return future.result()
+            except WncsError:
+                raise
+            except Exception:  # the background process died (BrokenProcessPool): record here
+                pass
+        return here()
+
     if recording and "total_cost" in names:
         try:
-            inputs.recording, inputs.recording_note = (
-                early["total_cost"].result() if "total_cost" in early
-                else record_headline(preset_name, configs["total_cost"], out, progress, force))
+            inputs.recording, inputs.recording_note = made(
+                "total_cost", lambda: record_headline(preset_name, configs["total_cost"], out, progress, force))
         except WncsError as exc:
             inputs.recording_note = f"Recording failed: {exc}"
     elif not recording:
         inputs.recording_note = "Recording skipped (--no-recording)."
     if recording and "shared_channel" in names and "shared_channel" in inputs.results:
         try:
-            name, note = (early["shared_channel"].result() if "shared_channel" in early
-                          else record_shared_channel(configs["shared_channel"], out, progress, force))
+            name, note = made("shared_channel",
+                              lambda: record_shared_channel(configs["shared_channel"], out, progress, force))
             inputs.more_recordings.append((name, note))
         except WncsError as exc:
             inputs.more_recordings.append((None, f"Shared-channel recording failed: {exc}"))

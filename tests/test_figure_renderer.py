@@ -100,3 +100,10 @@ def test_reproduce_makes_the_shared_channel_recording_in_the_background(tmp_path
     assert summarize_recording(tmp_path / name).complete
     assert not list(tmp_path.glob(".partial-*"))
     assert base.result_path(tmp_path, "shared_channel").is_file()
+
+
+def test_a_figure_submitted_after_the_process_is_gone_is_drawn_here(tmp_path: Path) -> None:
+    renderer = base.FigureRenderer()
+    renderer.close()  # as if the process had died: submit cannot schedule any more
+    renderer.submit(_figure("late"), tmp_path / "late.png")
+    assert (tmp_path / "late.png").is_file()

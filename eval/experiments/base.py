@@ -205,10 +205,10 @@ def _draw_pickled(data: bytes, rc: Mapping[str, Any]) -> bytes:
 
 
 class FigureRenderer:
-    """Draws PNGs (and runs :meth:`call`) in one background process, so that ``wncs reproduce`` goes on with the
-    next experiment's closed loops while the last one's figures are drawn (a figure takes
-    about a second to draw here, and the quick preset draws 17: 20 s of the driver's
-    time, during which the Ray workers had nothing to run).
+    """Draws PNGs (and runs :meth:`call`) in one background process, so that ``wncs
+    reproduce`` goes on with the next experiment's closed loops while the last one's
+    figures are drawn (a figure takes about a second to draw here, and the quick preset
+    draws 14: 20 s of the driver's time, during which the Ray workers had nothing to run).
 
     :meth:`submit` pickles the figure (matplotlib figures pickle whole) and the process
     draws it as :func:`save_figure` does, under this process's rcParams; the PNG is the
@@ -238,10 +238,15 @@ class FigureRenderer:
         except Exception:  # e.g. a lambda formatter: draw it here
             save_figure(fig, path)
             return
-        plt.close(fig)
         rc = {k: v for k, v in matplotlib.rcParams.items()
               if not k.startswith("backend") and matplotlib.rcParamsDefault.get(k) != v}
-        self._batch.append((self._pool.submit(_draw_pickled, data, rc), data, Path(path)))
+        try:
+            future = self._pool.submit(_draw_pickled, data, rc)
+        except RuntimeError:  # the process died (BrokenProcessPool) or was shut down: draw it here
+            save_figure(fig, path)
+            return
+        plt.close(fig)
+        self._batch.append((future, data, Path(path)))
 
     def call(self, function: Any, *args: Any) -> Any:
         """A future of ``function(*args)`` run in the renderer's process, before the figures
