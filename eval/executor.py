@@ -57,6 +57,10 @@ class Block:
     method: str
     start: int
     stop: int
+    error_model: Any = None
+    """A reference method's (the oracle's) fitted prediction-error model, fitted once for
+    every block of its setting (:func:`fit_reference_error_model`); None: the block's
+    controller fits its own."""
 
     @property
     def sims(self) -> int:
@@ -104,14 +108,14 @@ _LOOP_CONTROLLERS: dict[Any, Any] = {}
 """Controllers built by this process's single-loop blocks (:func:`block_controller`)."""
 
 
-def block_controller(cfg: EvaluationConfig, plant: Any, method: str) -> Any:
+def block_controller(cfg: EvaluationConfig, plant: Any, method: str, error_model: Any = None) -> Any:
     """The controller of a block's (settings, method): built once per
     :func:`wncs_mj.loop.loop_controller_key` and state of the checkpoint's files (name,
     size, modification time) in this process, and reused by every later block with that
     key. A controller is reset at the start of each run, so a reused one runs the bits a
     fresh one does (a test checks); a sweep's points that differ only in the links, the
     box or the scheduler then share one model load, LQR design and (the oracle's)
-    error-model fit."""
+    error-model fit. ``error_model``: the oracle's, already fitted (:attr:`Block.error_model`)."""
     from wncs_mj.control.registry import checkpoint_dir, learned
     from wncs_mj.loop import build_loop_controller, loop_controller_key, resolve_checkpoints
 
@@ -125,8 +129,22 @@ def block_controller(cfg: EvaluationConfig, plant: Any, method: str) -> Any:
             return build_loop_controller(cfg, plant, method)
     key = (loop_controller_key(cfg, plant.name, method), stamp)
     if key not in _LOOP_CONTROLLERS:
-        _LOOP_CONTROLLERS[key] = build_loop_controller(cfg, plant, method)
+        _LOOP_CONTROLLERS[key] = build_loop_controller(cfg, plant, method, error_model=error_model)
     return _LOOP_CONTROLLERS[key]
+
+
+def fit_reference_error_model(cfg: EvaluationConfig, method: str) -> Any:
+    """The prediction-error model a reference method's (the oracle's) controller fits for
+    ``cfg``: one executor task, so that the blocks of one setting spread over several
+    workers share one fit instead of each worker fitting it (the same bits: the same
+    build, :func:`wncs_mj.loop.build_loop_controller`)."""
+    from wncs_mj.loop import build_loop_controller
+    from wncs_mj.plants import load_plant
+
+    plant = _PLANTS.get(cfg.plant)
+    if plant is None:
+        plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
+    return build_loop_controller(cfg, plant, method).error_model
 
 
 def run_block(block: Block | ScenarioBlock) -> Any:
@@ -147,8 +165,8 @@ def run_block(block: Block | ScenarioBlock) -> Any:
     plant = _PLANTS.get(cfg.plant)
     if plant is None:
         plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
-    setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop),
-                               controllers={block.method: block_controller(cfg, plant, block.method)})
+    ctrl = block_controller(cfg, plant, block.method, block.error_model)
+    setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop), controllers={block.method: ctrl})
     return run_evaluation(setup, progress=False)
 
 
@@ -240,10 +258,11 @@ class RayExecutor:
         """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
         ``on_done(i, block)`` as each finishes."""
         ray = self._ray
+        sent = self._with_reference_fits(blocks)
         # the largest first (simulation-steps), so that the last to finish is a small one
         # and no worker idles long at the end; the results are the same in any order
         order = sorted(range(len(blocks)), key=lambda i: -block_size(blocks[i]))
-        submitted = {i: self._task.remote(blocks[i]) for i in order}
+        submitted = {i: self._task.remote(sent[i]) for i in order}
         refs = [submitted[i] for i in range(len(blocks))]
         index = {r: i for i, r in enumerate(refs)}
         pending = [submitted[i] for i in order]
@@ -256,6 +275,24 @@ class RayExecutor:
                 if on_done is not None:
                     on_done(index[r], blocks[index[r]])
         return list(ray.get(refs))
+
+    def _with_reference_fits(self, blocks: Sequence[Any]) -> list[Any]:
+        """``blocks`` with the reference methods' error models fitted first, one task per
+        setting (:func:`fit_reference_error_model`): every worker that runs a block of a
+        setting would otherwise fit it again (here each oracle fit took about 1 s)."""
+        from wncs_mj.control.registry import learned
+        from wncs_mj.loop import loop_controller_key
+
+        keys: dict[Any, tuple[EvaluationConfig, str]] = {}
+        for b in blocks:
+            if isinstance(b, Block) and b.error_model is None and not learned((b.method,)):
+                keys.setdefault(loop_controller_key(b.config, b.config.plant, b.method), (b.config, b.method))
+        if not keys:
+            return list(blocks)
+        fits = dict(zip(keys, self.map(fit_reference_error_model, list(keys.values()))))
+        return [dataclasses.replace(b, error_model=fits[loop_controller_key(b.config, b.config.plant, b.method)])
+                if isinstance(b, Block) and b.error_model is None and not learned((b.method,)) else b
+                for b in blocks]
 
     def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
         """``[function(*args) for args in calls]``, one Ray task (one CPU) per call, in order

@@ -102,6 +102,23 @@ def test_a_reused_block_controller_runs_the_bits_of_a_fresh_one(tmp_path: Path) 
     assert block_controller(cfg, plant, "proposed") is not c1
 
 
+def test_a_block_carrying_the_oracles_fit_runs_the_bits_of_one_that_fits_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    import wncs_apps.eval.executor as ex
+    from wncs_mj.koopman import error_model as em
+
+    cfg = EvaluationConfig(**{**TINY, "methods": ("oracle",), "seed": 11})
+    fresh = run_evaluation(prepare_evaluation(cfg), progress=False).traces["oracle"]
+    fit = ex.fit_reference_error_model(cfg, "oracle")
+    monkeypatch.setattr(ex, "_LOOP_CONTROLLERS", {})  # no controller built yet in this process
+    calls: list[int] = []
+    real = em.fit_error_model
+    monkeypatch.setattr(em, "fit_error_model", lambda *a, **k: calls.append(1) or real(*a, **k))
+    got = ex.run_block(ex.Block(cfg, "oracle", 0, cfg.sims, error_model=fit)).traces["oracle"]
+    assert calls == []  # the block's controller did not fit again
+    for name, a in fresh.as_dict().items():
+        assert np.array_equal(a, getattr(got, name), equal_nan=a.dtype.kind == "f"), name
+
+
 def test_auto_runs_here_when_ray_cannot_pay_off_or_start(monkeypatch: pytest.MonkeyPatch,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     import importlib.util

@@ -46,7 +46,8 @@ def clip_limits(plant: Plant, clip: str) -> ClipBounds:
 
 def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | None,
                      nc: int, rng: np.random.Generator, clip: str = "range",
-                     decode: str = "network", feedforward: str = "equilibrium") -> Controller:
+                     decode: str = "network", feedforward: str = "equilibrium",
+                     error_model: Any = None) -> Controller:
     """Build the controller called ``method`` for ``plant``.
 
     Args:
@@ -65,6 +66,9 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
             has no latent control and ignores it.
         feedforward: a learned method's latent-LQR feed-forward, one of
             :data:`FEEDFORWARDS` (default ``equilibrium``); the oracle ignores it.
+        error_model: the oracle's prediction-error model as an earlier build with the
+            same plant, ``rng`` seed and ``clip`` fitted it (skips the fit; None: fitted
+            here); a learned method's comes with its checkpoint, so it ignores this.
 
     Every controller clips its actions to the bounds chosen here (:func:`clip_limits`).
 
@@ -85,7 +89,7 @@ def build_controller(method: str, plant: Plant, checkpoints_dir: str | Path | No
     # The one place an evaluation's clip bounds are chosen (every controller clips to them).
     clip_bounds = clip_limits(plant, clip)
     if not is_learned(method):
-        return OracleController.build(plant, rng=rng, clip_bounds=clip_bounds)
+        return OracleController.build(plant, rng=rng, clip_bounds=clip_bounds, error_model=error_model)
 
     root = Path(checkpoints_dir) if checkpoints_dir is not None else plant_checkpoints(None, plant.name)
     ckpt = checkpoint_dir(root, method)

@@ -95,17 +95,23 @@ class OracleController:
 
     @classmethod
     def build(cls, plant: Plant, rng: np.random.Generator, n_samples: int = DEFAULT_ERROR_SAMPLES,
-              max_beta: int = DEFAULT_MAX_BETA, clip_bounds: ClipBounds | None = None) -> "OracleController":
+              max_beta: int = DEFAULT_MAX_BETA, clip_bounds: ClipBounds | None = None,
+              error_model: Any = None) -> "OracleController":
         """Linearise, design the LQR, and fit its prediction-error model.
 
         The error model is fitted exactly as the Koopman models' (
         ``wncs_mj.koopman.error_model.sample_prediction_errors`` then
         ``wncs_mj.koopman.error_model.fit_error_model``) on ``n_samples`` samples drawn
-        with ``rng``.
+        with ``rng``. ``error_model``: that fit, already made by an earlier build with the
+        same plant, ``rng`` seed and clip bounds (an executor fits it once for all the
+        blocks that need it); ``rng`` is then not drawn from.
         """
         from wncs_mj.koopman.error_model import fit_error_model, sample_prediction_errors
 
         ctrl = cls(plant, clip_bounds=clip_bounds)
+        if error_model is not None:
+            ctrl.error_model = error_model
+            return ctrl
         x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
         ctrl.error_model = fit_error_model(x_norm, beta, error, rng=rng)
         return ctrl

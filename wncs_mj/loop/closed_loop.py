@@ -326,21 +326,23 @@ def controller_rng(seed: int, method: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
 
 
-def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str) -> Controller:
+def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str,
+                          error_model: Any = None) -> Controller:
     """The controller ``config`` runs ``method`` with on ``plant``: the one place a loop's
     controller is built from its settings (the single loop, the many loops, the experiments
     and the benches all call it).
 
     It reads the checkpoints folder (:func:`resolve_checkpoints`), ``nc``, the method's
     generator (:func:`controller_rng` of ``seed``), ``clip``, ``decode`` and ``feedforward``; a setting that
-    changes the controller joins here and in :func:`loop_controller_key`.
+    changes the controller joins here and in :func:`loop_controller_key`. ``error_model``: the
+    oracle's, fitted by an earlier build with the same key (:func:`wncs_mj.control.build_controller`).
 
     Raises:
         ConfigError, CheckpointError: as :func:`wncs_mj.control.build_controller`.
     """
     return build_controller(method, plant, resolve_checkpoints(config, plant.name), config.nc,
                             controller_rng(config.seed, method), clip=config.clip, decode=config.decode,
-                            feedforward=config.feedforward)
+                            feedforward=config.feedforward, error_model=error_model)
 
 
 def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) -> tuple[Any, ...]:
