@@ -70,16 +70,16 @@ RECORDED_S: dict[str, dict[str, float]] = {
 the closed loops in this process: the estimate's fallback where this output folder has no
 timing of its own."""
 RECORDED_RAY_S: dict[str, dict[str, float]] = {
-    "quick": {"poly_error_vs_real_error": 11.5, "total_cost": 26.9, "consecutive_ca_failure": 4.0,
-              "stat_no_of_a": 10.2, "battery_usage_snr": 24.8, "battery_usage_k": 11.7, "totalcost_k": 0.4,
-              "nonaffine_map": 47.6, "shared_channel": 29.1, "medium_access": 7.9},
+    "quick": {"poly_error_vs_real_error": 11.0, "total_cost": 25.2, "consecutive_ca_failure": 4.0,
+              "stat_no_of_a": 9.7, "battery_usage_snr": 24.9, "battery_usage_k": 11.5, "totalcost_k": 0.5,
+              "nonaffine_map": 41.1, "shared_channel": 30.5, "medium_access": 9.8},
 }
 """As :data:`RECORDED_S`, with the closed loops on Ray with 2 CPUs (what ``--executor auto``
 picks on the 2-core machine)."""
 RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
                   "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22, figures drawn "
                   "in the background (not in elapsed_s): in this process 4 min 57 s in all, through Ray on "
-                  "2 CPUs 3 min 4 s")
+                  "2 CPUs 3 min 0 s")
 """Where and how :data:`RECORDED_S` and :data:`RECORDED_RAY_S` were measured."""
 
 
