@@ -283,16 +283,17 @@ class RayExecutor:
         from wncs_mj.control.registry import learned
         from wncs_mj.loop import loop_controller_key
 
-        keys: dict[Any, tuple[EvaluationConfig, str]] = {}
-        for b in blocks:
+        def key(b: Any) -> Any:  # the setting a block's reference controller is built for; None: none
             if isinstance(b, Block) and b.error_model is None and not learned((b.method,)):
-                keys.setdefault(loop_controller_key(b.config, b.config.plant, b.method), (b.config, b.method))
-        if not keys:
+                return loop_controller_key(b.config, b.config.plant, b.method)
+            return None
+
+        keyed = [(key(b), b) for b in blocks]
+        todo = {k: (b.config, b.method) for k, b in keyed if k is not None}
+        if not todo:
             return list(blocks)
-        fits = dict(zip(keys, self.map(fit_reference_error_model, list(keys.values()))))
-        return [dataclasses.replace(b, error_model=fits[loop_controller_key(b.config, b.config.plant, b.method)])
-                if isinstance(b, Block) and b.error_model is None and not learned((b.method,)) else b
-                for b in blocks]
+        fits = dict(zip(todo, self.map(fit_reference_error_model, list(todo.values()))))
+        return [b if k is None else dataclasses.replace(b, error_model=fits[k]) for k, b in keyed]
 
     def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
         """``[function(*args) for args in calls]``, one Ray task (one CPU) per call, in order

@@ -107,3 +107,4 @@ def test_a_figure_submitted_after_the_process_is_gone_is_drawn_here(tmp_path: Pa
     renderer.close()  # as if the process had died: submit cannot schedule any more
     renderer.submit(_figure("late"), tmp_path / "late.png")
     assert (tmp_path / "late.png").is_file()
+    assert renderer.call(print, "never") is None  # the caller runs it itself

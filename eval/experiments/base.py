@@ -251,8 +251,11 @@ class FigureRenderer:
     def call(self, function: Any, *args: Any) -> Any:
         """A future of ``function(*args)`` run in the renderer's process, before the figures
         submitted after it (work of the driver's own that needs nothing of this run, e.g.
-        a recording)."""
-        return self._pool.submit(function, *args)
+        a recording); None where the process is gone (the caller runs it itself)."""
+        try:
+            return self._pool.submit(function, *args)
+        except RuntimeError:  # BrokenProcessPool, or shut down
+            return None
 
     def after(self, label: str, done: Any) -> None:
         """Call ``done()`` once every figure submitted since the last call is written; a
