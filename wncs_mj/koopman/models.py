@@ -287,7 +287,7 @@ class KoopmanModel(nn.Module):
                       for name in ("state_encoder", "control_encoder", "control_decoder", "gain_net")}
 
     def _net(self, name: str, x: torch.Tensor, fast: bool) -> torch.Tensor:
-        """The control network ``name`` at x: module call, or its captured ops when ``fast``."""
+        """The network ``name`` at x: module call, or its captured ops when ``fast``."""
         ops = self._fast.get(name) if fast else None
         return getattr(self, name)(x) if ops is None else run_mlp_ops(ops, x)
 
@@ -310,18 +310,18 @@ class KoopmanModel(nn.Module):
     # ------------------------------------------------------------------ maps
     def encode_state(self, x: torch.Tensor) -> torch.Tensor:
         """g_x: (..., D) raw state -> (..., q) latent state [x_n, g_phi(x_n)]."""
-        x_n = self.normalise(x)
-        if self.state_encoder is None:
-            return x_n
-        return torch.cat([x_n, self.state_encoder(x_n)], dim=-1)
+        return self._encode_state(x, False)
 
     def encode_belief(self, x: torch.Tensor) -> torch.Tensor:
         """:meth:`encode_state` on the captured ops (the same bits): what the
         latent LQR's belief encodes a delivered state with."""
+        return self._encode_state(x, True)
+
+    def _encode_state(self, x: torch.Tensor, fast: bool) -> torch.Tensor:
         x_n = self.normalise(x)
         if self.state_encoder is None:
             return x_n
-        return torch.cat([x_n, self._net("state_encoder", x_n, True)], dim=-1)
+        return torch.cat([x_n, self._net("state_encoder", x_n, fast)], dim=-1)
 
     def decode_state(self, z: torch.Tensor) -> torch.Tensor:
         """(..., q) latent -> (..., D) raw state (the x part of z, de-normalised)."""
