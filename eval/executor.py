@@ -139,12 +139,17 @@ def fit_reference_error_model(cfg: EvaluationConfig, method: str) -> Any:
     workers share one fit instead of each worker fitting it (the same bits: the same
     build, :func:`wncs_mj.loop.build_loop_controller`)."""
     from wncs_mj.loop import build_loop_controller
+
+    return build_loop_controller(cfg, _plant(cfg.plant), method).error_model
+
+
+def _plant(spec: str) -> Any:
+    """The plant ``spec`` names, loaded once per process (:data:`_PLANTS`)."""
     from wncs_mj.plants import load_plant
 
-    plant = _PLANTS.get(cfg.plant)
-    if plant is None:
-        plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
-    return build_loop_controller(cfg, plant, method).error_model
+    if spec not in _PLANTS:
+        _PLANTS[spec] = load_plant(spec)
+    return _PLANTS[spec]
 
 
 def run_block(block: Block | ScenarioBlock) -> Any:
@@ -153,8 +158,6 @@ def run_block(block: Block | ScenarioBlock) -> Any:
     Returns the block's :class:`EvaluationResult` (one method, ``block.sims`` rows), or
     for a :class:`ScenarioBlock` the scenario's summary dict.
     """
-    from wncs_mj.plants import load_plant
-
     if isinstance(block, ScenarioBlock):
         from wncs_mj.loop.multi_loop import prepare_multi_loop, run_multi_loop
 
@@ -162,9 +165,7 @@ def run_block(block: Block | ScenarioBlock) -> Any:
         return run_multi_loop(setup, progress=False).summary()
 
     cfg = dataclasses.replace(block.config, methods=(block.method,))
-    plant = _PLANTS.get(cfg.plant)
-    if plant is None:
-        plant = _PLANTS[cfg.plant] = load_plant(cfg.plant)
+    plant = _plant(cfg.plant)
     ctrl = block_controller(cfg, plant, block.method, block.error_model)
     setup = prepare_evaluation(cfg, plant=plant, sim_range=(block.start, block.stop), controllers={block.method: ctrl})
     return run_evaluation(setup, progress=False)
