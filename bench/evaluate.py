@@ -439,7 +439,7 @@ def replan_diff(plants: tuple[str, ...], sims: int, steps: int, seed: int, clip:
             runs[mode] = run_evaluation(prepare_evaluation(ev, plant=plant), progress=False)
         a, b = runs["every-step"], runs["on-news"]
         for m in a.traces:
-            ta, tb = a.traces[m], b.traces[m]
+            ta, tb = a.traces[m].padded(), b.traces[m].padded()  # the same T steps
             both = ta.ran_mask() & tb.ran_mask()
             with np.errstate(invalid="ignore"):
                 du = np.abs(ta.u_applied - tb.u_applied)[both]
@@ -458,8 +458,9 @@ TABLE_ROWS: tuple[tuple[int, int, str], ...] = ((100, 3000, "monotone"), (100, 3
 
 
 def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int, frozen_after: int = 0,
-              checkpoints: str | None = None) -> float:
-    """Closed-loop seconds of the proposed controller (building excluded), this process's tree;
+              checkpoints: str | None = None) -> tuple[float, float]:
+    """(closed-loop seconds of the proposed controller, seconds of the whole
+    ``run_evaluation``: the loop and its metrics), building excluded, this process's tree;
     ``frozen_after`` > 0: every simulation frozen after that step (:class:`_FreezeAfter`);
     ``checkpoints``: the plant's folder of ``<method>/`` checkpoints (None: the tree's shipped)."""
     plant = load_plant(plant_name)
@@ -469,11 +470,14 @@ def table_row(plant_name: str, sims: int, steps: int, clip: str, seed: int, froz
     ev = EvaluationConfig(plant=plant_name, methods=("proposed",), sims=sims, steps=steps, seed=seed, clip=clip,
                           **kw)
     given = {"proposed": _FreezeAfter(_controller(plant, "proposed", ev), frozen_after)} if frozen_after else None
-    return run_evaluation(prepare_evaluation(ev, plant=plant, controllers=given), progress=False).wall_s["proposed"]
+    setup = prepare_evaluation(ev, plant=plant, controllers=given)
+    t0 = time.perf_counter()
+    res = run_evaluation(setup, progress=False)
+    return res.wall_s["proposed"], time.perf_counter() - t0
 
 
-def _row_in(tree: str, row: str, cfg: "BenchConfig", checkpoints: str | None = None) -> float:
-    """Seconds of one ``--table-row`` run in a fresh process on the source tree ``tree``
+def _row_in(tree: str, row: str, cfg: "BenchConfig", checkpoints: str | None = None) -> tuple[float, float]:
+    """(loop, whole run_evaluation) seconds of one ``--table-row`` run in a fresh process on the source tree ``tree``
     (``checkpoints``: the same checkpoint folder for every tree; None: each tree's shipped)."""
     import subprocess
     import sys
@@ -482,7 +486,8 @@ def _row_in(tree: str, row: str, cfg: "BenchConfig", checkpoints: str | None = N
     out = subprocess.run([sys.executable, os.path.abspath(__file__), "--table-row", row, "--plant", cfg.plant,
                           "--seed", str(cfg.seed), *extra], env=env, cwd=tree, capture_output=True, text=True,
                          check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    loop_s, whole_s = out.stdout.strip().splitlines()[-1].split()
+    return float(loop_s), float(whole_s)
 
 
 FROZEN_ROWS: tuple[tuple[int, int], ...] = ((100, 1000), (1000, 1000))
@@ -492,23 +497,27 @@ FROZEN_ROWS: tuple[tuple[int, int], ...] = ((100, 1000), (1000, 1000))
 def frozen_table(cfg: "BenchConfig", other: str, repeats: int, checkpoints: str | None = None) -> None:
     """Print, per (sims, steps) of :data:`FROZEN_ROWS` and per tree (TREE before, this one
     after), the seconds of a run frozen after step 10 and of a 10-step run, and their
-    ratio (goal <= 1.1x); fresh processes, interleaved, best of ``repeats``."""
+    ratio (goal <= 1.1x), for the closed loop and for the whole ``run_evaluation`` (the
+    loop and its metrics); fresh processes, interleaved, best of ``repeats``."""
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     trees = {"before": os.path.abspath(other), "after": here}
-    best: dict[tuple[str, int, int], float] = {}
+    best: dict[tuple[str, int, int, int], float] = {}
     print(f"load average at start {os.getloadavg()[0]:.1f}; before = {trees['before']}, after = {here}", flush=True)
     for _ in range(repeats):
         for n, t in FROZEN_ROWS:
             for name, tree in trees.items():
                 for steps, row in ((t, f"{n},{t},monotone,10"), (10, f"{n},10,monotone")):
-                    s = _row_in(tree, row, cfg, checkpoints)
-                    best[(name, n, steps)] = min(best.get((name, n, steps), np.inf), s)
-                    print(f"  {name:6s} {n} x {steps}{' frozen after 10' if steps == t else ''}: {s:.3f} s", flush=True)
-    print("\n| run | before: frozen / 10 steps | after: frozen / 10 steps |\n|---|---|---|")
+                    both = _row_in(tree, row, cfg, checkpoints)
+                    for j, s in enumerate(both):
+                        best[(name, n, steps, j)] = min(best.get((name, n, steps, j), np.inf), s)
+                    print(f"  {name:6s} {n} x {steps}{' frozen after 10' if steps == t else ''}: loop {both[0]:.3f} s, "
+                          f"with metrics {both[1]:.3f} s", flush=True)
+    print("\n| run | part | before: frozen / 10 steps | after: frozen / 10 steps |\n|---|---|---|---|")
     for n, t in FROZEN_ROWS:
-        cells = [f"{best[(k, n, t)]:.3f} s / {best[(k, n, 10)]:.3f} s = {best[(k, n, t)] / best[(k, n, 10)]:.2f}x"
-                 for k in trees]
-        print(f"| {n} sims x {t} steps, all frozen after step 10 | {cells[0]} | {cells[1]} |")
+        for j, part in enumerate(("loop", "loop and metrics")):
+            cells = [f"{best[(k, n, t, j)]:.3f} s / {best[(k, n, 10, j)]:.3f} s = "
+                     f"{best[(k, n, t, j)] / best[(k, n, 10, j)]:.2f}x" for k in trees]
+            print(f"| {n} sims x {t} steps, all frozen after step 10 | {part} | {cells[0]} | {cells[1]} |")
     print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
 
 
@@ -522,7 +531,7 @@ def table(cfg: BenchConfig, other: str, repeats: int, checkpoints: str | None = 
     for _ in range(repeats):
         for i, (n, t, clip) in enumerate(TABLE_ROWS):
             for name, tree in trees.items():
-                s = _row_in(tree, f"{n},{t},{clip}", cfg, checkpoints)
+                s = _row_in(tree, f"{n},{t},{clip}", cfg, checkpoints)[0]
                 best[(name, i)] = min(best.get((name, i), np.inf), s)
                 print(f"  {name:6s} {n} x {t} {clip}: {s:.2f} s", flush=True)
     print(f"\n| run | before | after | before / after |\n|---|---|---|---|")
@@ -594,8 +603,8 @@ def main() -> None:
     args = vars(ap.parse_args())
     if args["table_row"] is not None:
         n, t, clip, *after = args["table_row"].split(",")
-        print(table_row(args["plant"], int(n), int(t), clip, args["seed"], int(after[0]) if after else 0,
-                        args["table_checkpoints"]))
+        print(*table_row(args["plant"], int(n), int(t), clip, args["seed"], int(after[0]) if after else 0,
+                         args["table_checkpoints"]))
         return
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
     do_frozen = args.pop("frozen_table")

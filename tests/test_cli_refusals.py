@@ -144,13 +144,19 @@ def test_check_output_path_accepts_new_folders_and_leaves_nothing(tmp_path: Path
 
 
 def test_memory_estimate_counts_every_trace_array() -> None:
-    from wncs_mj.loop.trace import Trace, evaluation_bytes
+    from wncs_mj.loop.trace import TRACE_FIELDS, Trace, evaluation_bytes
 
     n, t, d, du = 3, 7, 4, 1
     tr = Trace.empty(n, t, d, du)
-    trace = sum(getattr(tr, f).nbytes for f in tr.__dataclass_fields__)
+    trace = sum(getattr(tr, f).nbytes for f in TRACE_FIELDS)
     randomness = 8 * n * (d + t * (2 + d))
-    assert evaluation_bytes(n, t, d, du, 2) == 2 * trace + randomness
+    assert evaluation_bytes(n, t, d, du, 2) == 2 * trace + randomness  # stored at once: no growth
+    # 1000 steps: the loop's trace grows from 64 steps (storage_steps), both held at once
+    grown = Trace.empty(n, 1000, d, du)
+    per_step = (sum(getattr(Trace.empty(n, 2, d, du), f).nbytes for f in TRACE_FIELDS)
+                - sum(getattr(Trace.empty(n, 1, d, du), f).nbytes for f in TRACE_FIELDS))
+    assert evaluation_bytes(n, 1000, d, du, 2) == (2 * sum(getattr(grown, f).nbytes for f in TRACE_FIELDS)
+                                                  + 64 * per_step + 8 * n * (d + 1000 * (2 + d)))
     with pytest.raises(ConfigError, match="would need about 2 kB of memory, more than the 1 kB"):
         validation.check_fits_in_memory("--sims 1", 2000, available=1000)
     assert validation.available_memory_bytes() > 0

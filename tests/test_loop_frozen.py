@@ -18,8 +18,9 @@ itself.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
+import json
+import warnings
 
 import numpy as np
 import pytest
@@ -27,8 +28,10 @@ import pytest
 pytest.importorskip("torch")
 
 from wncs_mj.errors import ConfigError  # noqa: E402
-from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation  # noqa: E402
-from wncs_mj.loop.trace import Trace  # noqa: E402
+from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, run_evaluation  # noqa: E402
+from wncs_mj.loop.metrics import compute_metrics, per_simulation, summed_steps  # noqa: E402
+from wncs_mj.loop import trace as trace_module  # noqa: E402
+from wncs_mj.loop.trace import TRACE_FIELDS, Trace, storage_steps  # noqa: E402
 from wncs_mj.numerics import AVX512_KIND, BASELINE_KIND, float64_ufunc_kind  # noqa: E402
 
 CAPTURED: dict[str, tuple[dict, str, dict[str, str]]] = {
@@ -44,9 +47,11 @@ CAPTURED: dict[str, tuple[dict, str, dict[str, str]]] = {
 
 
 def trace_digest(tr: Trace) -> str:
-    """sha256 over the per-field sha256 prefixes of every trace array (field order)."""
-    parts = [hashlib.sha256(np.ascontiguousarray(getattr(tr, f.name)).tobytes()).hexdigest()[:16]
-             for f in dataclasses.fields(Trace)]
+    """sha256 over the per-field sha256 prefixes of every trace array (field order), all
+    T steps written out (:meth:`Trace.padded`)."""
+    tr = tr.padded()
+    parts = [hashlib.sha256(np.ascontiguousarray(getattr(tr, name)).tobytes()).hexdigest()[:16]
+             for name in TRACE_FIELDS]
     return hashlib.sha256("".join(parts).encode()).hexdigest()[:24]
 
 
@@ -63,7 +68,7 @@ def test_many_early_divergences_leave_the_live_traces_bit_identical(name: str) -
     assert trace_digest(tr) == digest
 
 
-def test_all_frozen_blocks_are_recorded_in_bulk_with_every_block_reported() -> None:
+def test_all_frozen_blocks_are_skipped_with_every_block_reported() -> None:
     cfg = EvaluationConfig(methods=("proposed",), sims=6, steps=90)
     blocks: list[tuple[int, int, dict]] = []
     res = run_evaluation(prepare_evaluation(cfg), progress=False, block_steps=7,
@@ -75,7 +80,9 @@ def test_all_frozen_blocks_are_recorded_in_bulk_with_every_block_reported() -> N
         joined = np.concatenate([arr[key] for _, _, arr in blocks], axis=1)
         want = tr.slice_steps(0, 90)[key]
         assert np.array_equal(joined, want, equal_nan=joined.dtype.kind == "f")
-    last = int(tr.diverged_at.max())
+    last = int(tr.diverged_at.max())  # every simulation frozen from here: nothing more stored
+    assert (tr.stored_steps, tr.steps, tr.horizon_steps, tr.cost.shape[1]) == (last, 90, 90, last)
+    tr = tr.padded()
     assert np.isnan(tr.cost[:, last:]).all() and (tr.sc_delay[:, last:] == -1).all()
     held = tr.x_true[:, last:]
     assert np.array_equal(held, np.broadcast_to(held[:, :1], held.shape), equal_nan=True)
@@ -125,3 +132,56 @@ def test_on_news_replans_only_the_simulations_with_news(monkeypatch: pytest.Monk
 def test_replan_rejects_an_unknown_mode() -> None:
     with pytest.raises(ConfigError, match="replan='sometimes': accepted are every-step, on-news"):
         EvaluationConfig(replan="sometimes")
+
+
+@pytest.mark.parametrize("horizon", [9, 128, 129, 1000, 3001])
+def test_summed_steps_give_numpys_full_row_sums(horizon: int) -> None:
+    rng = np.random.default_rng(horizon)
+    for stored in sorted({0, 1, 7, 8, 9, 17, 120, 121, 500, horizon // 2, horizon - 1} & set(range(horizon))):
+        full = np.zeros((5, horizon))
+        full[:, :stored] = rng.random((5, stored)) * 10.0 ** rng.uniform(-3, 3, (5, stored))
+        cut = np.ascontiguousarray(full[:, :summed_steps(stored, horizon)])
+        assert np.array_equal(full.sum(axis=1), cut.sum(axis=1)), stored
+        nan_full, nan_cut = np.where(full == 0, np.nan, full), np.where(cut == 0, np.nan, cut)
+        with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for f in (np.nanmean, np.nanvar):
+                assert np.array_equal(f(nan_full, axis=1), f(nan_cut, axis=1), equal_nan=True), (stored, f)
+
+
+def test_an_all_frozen_run_stores_its_steps_only_with_the_metrics_of_all_t() -> None:
+    cfg = EvaluationConfig(methods=("proposed",), sims=6, steps=300)
+    res = run_evaluation(prepare_evaluation(cfg), progress=False)
+    tr = res.traces["proposed"]
+    assert (tr.diverged_at >= 0).all() and tr.stored_steps == tr.diverged_at.max() < 100 and tr.steps == 300
+    full, true_cost = tr.padded(), res.true_cost["proposed"]
+    true_full = np.concatenate([true_cost, np.full((6, 300 - tr.stored_steps), np.nan)], axis=1)
+    want = compute_metrics(full, cfg.lam, true_full, res.stabilised["proposed"], target=res.target_state,
+                           clip_bounds=res.clip_bounds)
+    got = res.metrics["proposed"]
+    assert got.keys() == want.keys()
+    for k in want:
+        assert np.array_equal(got[k], want[k], equal_nan=True), (k, got[k], want[k])
+    assert json.dumps(per_simulation(tr, cfg.lam)) == json.dumps(per_simulation(full, cfg.lam))  # NaN-aware
+    # blocks that store different numbers of steps merge into the metrics of all T
+    blocks = [run_evaluation(prepare_evaluation(cfg, sim_range=r), progress=False) for r in ((0, 2), (2, 6))]
+    assert len({b.traces["proposed"].stored_steps for b in blocks}) == 2
+    merged = merge_results(blocks)
+    whole = Trace.concatenate([b.traces["proposed"].padded() for b in blocks])
+    true_whole = np.concatenate([np.pad(b.true_cost["proposed"], ((0, 0), (0, 300 - b.traces["proposed"].stored_steps)),
+                                        constant_values=np.nan) for b in blocks])
+    want = compute_metrics(whole, cfg.lam, true_whole, np.concatenate([b.stabilised["proposed"] for b in blocks]),
+                           target=res.target_state, clip_bounds=res.clip_bounds)
+    for k in want:
+        assert np.array_equal(merged.metrics["proposed"][k], want[k], equal_nan=True), k
+
+
+def test_the_growing_trace_stores_the_same_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = EvaluationConfig(methods=("proposed",), sims=5, steps=40, clip="monotone")
+    want = run_evaluation(prepare_evaluation(cfg), progress=False).traces["proposed"]
+    monkeypatch.setattr(trace_module, "TRACE_FIRST_STEPS", 3)
+    monkeypatch.setattr(trace_module, "TRACE_GROWTH", 2)
+    assert [storage_steps(40)] + [storage_steps(40, s) for s in (3, 6, 12)] == [3, 6, 12, 40]
+    got = run_evaluation(prepare_evaluation(cfg), progress=False).traces["proposed"]
+    assert (got.stored_steps, want.stored_steps) == (40, 40)
+    assert trace_digest(got) == trace_digest(want)

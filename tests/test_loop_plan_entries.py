@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
-from wncs_mj.loop.trace import Trace
+from wncs_mj.loop.trace import TRACE_FIELDS, Trace
 from wncs_mj.wireless import ActuatorCache
 
 
@@ -107,9 +107,10 @@ def test_shortened_plans_leave_every_trace_value_bit_identical(name: str) -> Non
     full, asked_full = _run(cfg, FullPlans)
     short, asked = _run(cfg, Counting)
     assert set(asked_full) == {cfg.nc}
-    for f in dataclasses.fields(Trace):
-        a, b = getattr(full, f.name), getattr(short, f.name)
-        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), f.name
+    assert full.horizon_steps == short.horizon_steps
+    for name in TRACE_FIELDS:
+        a, b = getattr(full, name), getattr(short, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
     ran = int(full.steps_run().max())
     assert len(asked) == ran
     if cfg.ca_delay_steps != "0":

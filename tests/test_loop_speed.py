@@ -10,7 +10,7 @@ import pytest
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation, stepper
 from wncs_mj.loop.stepper import _last_finite_state
-from wncs_mj.loop.trace import MASKED, Trace
+from wncs_mj.loop.trace import HELD, TRACE_FIELDS, Trace
 from wncs_mj.wireless import Sensor, SensorConfig
 from wncs_mj.wireless.link import StepColumns, fading_ok
 
@@ -36,13 +36,32 @@ def test_last_finite_state_near_and_far() -> None:
     assert got.tolist() == [19, 2, -1, 25]
 
 
-def test_unfilled_trace_is_completed_by_mask_steps() -> None:
-    tr = Trace.empty(3, 6, 2, 1, prefilled=False)
-    ref = Trace.empty(3, 6, 2, 1)
-    tr.mask_steps(0, 6)
-    for name in MASKED:
-        a, b = getattr(tr, name), getattr(ref, name)
+def test_stored_trace_pads_and_slices_to_the_masked_and_held_values() -> None:
+    rng = np.random.default_rng(0)
+    full = Trace.empty(3, 9, 2, 1)
+    for name in TRACE_FIELDS:  # every simulation frozen from step 4 on: steps 4.. masked or held
+        a = getattr(full, name)
+        if a.ndim > 1:
+            a[:, :5 if name in HELD else 4] = rng.integers(0, 3, a[:, :5 if name in HELD else 4].shape)
+            if name in HELD:
+                a[:, 5:] = a[:, 4:5]
+    full.diverged_at[:] = [2, 4, 3]
+    stored = full.resized(4, horizon_steps=9)
+    assert (stored.steps, stored.stored_steps, stored.x_true.shape, stored.aoi.shape) == (9, 4, (3, 5, 2), (3, 4))
+    assert stored.ran_mask().shape == (3, 4) and stored.steps_run().tolist() == [2, 4, 3]
+    padded = stored.padded()
+    assert padded.horizon_steps is None and padded.stored_steps == 9
+    for name in TRACE_FIELDS:
+        a, b = getattr(full, name), getattr(padded, name)
         assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
+        for start, stop in ((0, 9), (2, 6), (5, 9), (7, 7)):
+            got, want = stored.slice_steps(start, stop)[name], full.slice_steps(start, stop)[name]
+            assert np.array_equal(got, want, equal_nan=a.dtype.kind == "f"), (name, start, stop)
+    assert stored.padded(6).stored_steps == 6 and stored.padded(6).steps == 9
+    with pytest.raises(ValueError, match="padded"):
+        stored.padded(3)
+    with pytest.raises(ValueError, match="horizon_steps"):
+        full.resized(9, horizon_steps=5)
 
 
 def test_step_columns_hand_out_each_steps_column_in_and_out_of_order() -> None:

@@ -183,7 +183,8 @@ class EvaluationResult:
         checkpoint_hashes: method -> checkpoint identity, for records.
         settings: the JSON ``config`` block (:func:`settings_dict`).
         sim_start: index of the first simulation (0 unless a block's result).
-        true_cost: method -> (N, T) stage cost on the true state (NaN where not run).
+        true_cost: method -> (N, S) stage cost on the true state over the trace's S
+            stored steps (NaN where not run).
         stabilised: method -> (N,) bool ``plant.is_stabilised`` of each simulation.
         target_state: (D,) the plant's target x0 (for ``x_norm_median``).
         clip_bounds: (low (D',), high (D',)) the controllers' clip bounds under
@@ -483,11 +484,13 @@ def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
                            settings=first.settings, checkpoint_hashes=dict(first.checkpoint_hashes),
                            target_state=first.target_state, clip_bounds=first.clip_bounds)
     for m in first.traces:
-        parts = [r.traces[m] for r in blocks]
-        trace = Trace(**{f.name: np.concatenate([getattr(t, f.name) for t in parts], axis=0)
-                         for f in dataclasses.fields(Trace)})
+        trace = Trace.concatenate([r.traces[m] for r in blocks])
         out.traces[m] = trace
-        out.true_cost[m] = np.concatenate([r.true_cost[m] for r in blocks], axis=0)
+        # a block that stores fewer steps: its true cost of the steps no simulation ran is NaN
+        s = trace.stored_steps
+        out.true_cost[m] = np.concatenate(
+            [np.pad(r.true_cost[m], ((0, 0), (0, s - r.true_cost[m].shape[1])), constant_values=np.nan)
+             for r in blocks], axis=0)
         out.stabilised[m] = np.concatenate([r.stabilised[m] for r in blocks], axis=0)
         out.wall_s[m] = float(sum(r.wall_s[m] for r in blocks))
         out.metrics[m] = compute_metrics(trace, config.lam, out.true_cost[m], out.stabilised[m],
@@ -535,7 +538,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     try:
         while stepper.t < T:
             t = stepper.t
-            if not stepper.active.any():  # all frozen: the rest of the block in one write
+            if not stepper.active.any():  # all frozen: on to the block's end, nothing written
                 stepper.skip_frozen(min(T, block_start + block_steps) if on_block is not None else T)
             else:
                 inp = stepper.begin_step()

@@ -107,12 +107,44 @@ def _check_mode(divergence_cost: str) -> None:
                           f"{', '.join(DIVERGENCE_COST_MODES)}")
 
 
+def summed_steps(stored: int, horizon: int) -> int:
+    """The L, ``stored`` <= L <= ``horizon``, for which numpy's row sum of L steps is the
+    row sum of all ``horizon`` bit for bit where the steps past ``stored`` hold zeros.
+
+    numpy sums a contiguous row pairwise: a row of n > 128 entries is split at
+    n // 2 rounded down to a multiple of 8 and the halves are summed apart. The leading
+    block that holds the first ``stored`` entries sums alone, and every block after it
+    adds an exact zero. (A test checks this against the full sums, so a numpy that sums
+    otherwise shows.)"""
+    n = int(horizon)
+    while n > 128:
+        half = n // 2
+        half -= half % 8
+        if stored > half:
+            break
+        n = half
+    return n
+
+
+def over_horizon(trace: Trace, per_step: np.ndarray, fill: float) -> np.ndarray:
+    """(N, L, ...) ``per_step`` (N, S, ...) of a trace storing S < T steps, ``fill``
+    appended to :func:`summed_steps` L steps: its row sums, means and variances over the
+    steps (NaN ``fill`` for the nan* ones) are those of the T-step trace bit for bit.
+    ``per_step`` itself where all T are stored."""
+    s, t = trace.stored_steps, trace.steps
+    if s == t:
+        return per_step
+    per_step = np.asarray(per_step)
+    extra = np.full((per_step.shape[0], summed_steps(s, t) - s) + per_step.shape[2:], fill, dtype=per_step.dtype)
+    return np.concatenate([per_step, extra], axis=1)
+
+
 def time_averages(trace: Trace, per_step: np.ndarray, divergence_cost: str) -> tuple[np.ndarray, np.ndarray]:
     """Per-simulation time average of a per-step cost and which simulations count.
 
     Args:
         trace: the trace (its ``diverged_at``, ``tail_cost``).
-        per_step: (N, T) cost per step (NaN where not run).
+        per_step: (N, S) cost per step over the S stored steps (NaN where not run).
         divergence_cost: ``hold`` or ``steps_run`` (module docstring).
 
     Returns:
@@ -121,7 +153,7 @@ def time_averages(trace: Trace, per_step: np.ndarray, divergence_cost: str) -> t
     _check_mode(divergence_cost)
     ran = trace.ran_mask()
     n_run = trace.steps_run()
-    run_sum = np.where(ran, per_step, 0.0).sum(axis=1)
+    run_sum = over_horizon(trace, np.where(ran, per_step, 0.0), 0.0).sum(axis=1)
     if divergence_cost == "steps_run":
         return run_sum / np.maximum(n_run, 1), n_run > 0
     tail = np.where(n_run < trace.steps, np.asarray(trace.tail_cost, float) * (trace.steps - n_run), 0.0)
@@ -183,8 +215,8 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
     Args:
         trace: the method's arrays.
         lam: lambda, the weight of the transmission count in the total cost.
-        stage_cost_true: (N, T) stage cost on (x_true[:, :T], u_applied), NaN where
-            not run.
+        stage_cost_true: (N, S) stage cost on (x_true[:, :S], u_applied) over the S
+            stored steps (S = T unless every simulation froze early), NaN where not run.
         stabilised: (N,) bool ``plant.is_stabilised(trace.x_true, noise_std)``.
         divergence_cost: ``hold`` (default) or ``steps_run`` (module docstring).
         target: (D,) the target state x0 for ``x_norm_median`` (None: NaN).
@@ -192,7 +224,9 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
             ``clip_share`` (None: NaN).
 
     Returns:
-        ``{key: value}`` for every key in :data:`METRIC_KEYS`.
+        ``{key: value}`` for every key in :data:`METRIC_KEYS`: on a trace that stores
+        S < T steps (:mod:`wncs_mj.loop.trace`, "Stored steps") the same numbers bit for
+        bit as on its :meth:`Trace.padded` T steps, read from the S (:func:`over_horizon`).
     """
     ran = trace.ran_mask()
     n_run = trace.steps_run()
@@ -210,9 +244,10 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
     run_total = float(n_run.sum())
 
     aoi = np.where(ran, trace.aoi, np.nan)
+    aoi_rows = over_horizon(trace, np.where(has[:, None], aoi, 0.0), np.nan)  # (a ran-less row: 0s)
     with np.errstate(invalid="ignore"):
-        aoi_mean = np.nanmean(np.where(has[:, None], aoi, 0.0), axis=1)
-        aoi_var = np.nanvar(np.where(has[:, None], aoi, 0.0), axis=1)
+        aoi_mean = np.nanmean(aoi_rows, axis=1)
+        aoi_var = np.nanvar(aoi_rows, axis=1)
     # AoI just before each delivery: beta_{t-1}, with beta_{-1} = 1 (the sensor's start).
     prev = np.concatenate([np.ones((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)
     peak_means, peak_vars = [], []
@@ -293,7 +328,11 @@ def per_simulation(trace: Trace, lam: float, first_steps: int = 30,
         ``window_scheduled`` (a_t, 0/1), ``window_delivered`` (SC packet delivered,
         0/1), ``window_aoi`` (beta_t, steps) and ``window_diverged_at`` (its
         divergence step, -1 if none).
+
+    A trace that stores fewer than T steps is written out to T first (:meth:`Trace.padded`:
+    the windows and the whole-array AoI moments read all T).
     """
+    trace = trace.padded()
     cost = np.asarray(trace.cost, float)
     sched = np.asarray(trace.scheduled, bool)
     n, t = sched.shape

@@ -451,10 +451,9 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     stabilised: list[np.ndarray | None] = [None] * K
     metrics: list[dict[str, float] | None] = [None] * K
     for g, st in zip(setup.groups, steppers):
-        whole = st.finish()
+        whole = st.finish().padded()  # all T steps: the loops' summaries and recordings read them
         for j, k in enumerate(g.loop_indices):
-            rows = slice(j * n, (j + 1) * n)
-            tr = Trace(**{f.name: getattr(whole, f.name)[rows] for f in dataclasses.fields(Trace)})
+            tr = whole.select_sims(slice(j * n, (j + 1) * n))
             with np.errstate(invalid="ignore", over="ignore"):
                 tc = g.plant.stage_cost(tr.x_true[:, :-1], tr.u_applied)
             stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std), bool)

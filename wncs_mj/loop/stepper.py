@@ -67,8 +67,13 @@ costs no physics; its belief is set to the target once (a delivered x0, keeping 
 finite) and then follows its own plan, so it no longer invalidates the controller's plan cache
 (a latent-LQR controller still encodes the frozen rows beside each step's delivered
 ones: its encoder's float32 rounding depends on the batch, and this keeps the live
-simulations' bits). Once every simulation is frozen nothing runs:
-:meth:`LoopStepper.skip_frozen` writes the held values of the remaining steps at once.
+simulations' bits). Once every simulation is frozen nothing runs and nothing more is
+written: :meth:`LoopStepper.skip_frozen` moves to a later step, and the finished trace
+stores only the steps before it (:mod:`wncs_mj.loop.trace`, "Stored steps").
+
+Trace storage: the trace grows with the run (:func:`wncs_mj.loop.trace.storage_steps`),
+so a run whose simulations all freeze early touches memory for the steps it ran only, not
+for T (a step's column of an (N, T) array would touch one page in every row).
 """
 
 from __future__ import annotations
@@ -82,7 +87,7 @@ import numpy as np
 from wncs_mj.control import Controller
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.config import EvaluationConfig
-from wncs_mj.loop.trace import Trace
+from wncs_mj.loop.trace import Trace, storage_steps
 from wncs_mj.plants import Plant
 from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
 from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome, StepColumns
@@ -99,6 +104,7 @@ shared 2-core machine no gain could be told from the load's noise (bench/evaluat
 ``--overlap`` measures both and checks the traces; README, Benchmarks)."""
 
 _POOL: list[ThreadPoolExecutor] = []
+
 
 
 def _physics_pool() -> ThreadPoolExecutor:
@@ -160,8 +166,10 @@ class LoopStepper:
                 raise ConfigError(f"{name} has shape {np.shape(arr)}; accepted: ({n}, {T}) fading power gains")
         self.x0 = np.asarray(plant.target_state, dtype=np.float64)
         self._x0_rows = np.tile(self.x0, (n, 1))  # (n, D): numpy's loop over (n, D) - (D,) runs row by row
-        # every entry is written: each step's column by _record, skipped steps by skip_frozen
-        self.trace = Trace.empty(n, T, D, Du, prefilled=False)
+        # every entry of a stored step is written (its column, by _record); the trace grows
+        # as the run goes on (module docstring, "Trace storage")
+        self.trace = Trace.empty(n, storage_steps(T), D, Du, prefilled=False)
+        self._stored: int | None = None  # steps stored, once every simulation froze (skip_frozen)
         self.sc_link = ScLink(sc_power_w, reference_power_w, sc_gain, sc_delay, config.perfect_comms, D)
         self.ca_link = CaLink(ca_power_w, reference_power_w, ca_gain, ca_delay, config.perfect_comms,
                               (config.ca_failure_start, config.force_ca_failures), config.nc, Du)
@@ -355,6 +363,8 @@ class LoopStepper:
         (fill); where ``everyone`` runs the mask selects everything, no copy made.
         ``error_true`` and ``nonaffine`` follow from recorded values and are filled per
         block (:meth:`recorded`)."""
+        if t >= self.trace.stored_steps:  # full: grow (module docstring, "Trace storage")
+            self.trace = self.trace.resized(storage_steps(self.T, self.trace.stored_steps))
         tr, sensor, nan = self.trace, self.sensor, np.nan
 
         def ran_only(values: np.ndarray, fill: float | bool | np.ndarray = nan) -> np.ndarray:
@@ -389,7 +399,14 @@ class LoopStepper:
             raise ConfigError(f"{self.label}: recorded({start}, {stop}) at step {self.t}: expected "
                               f"0 <= start <= stop <= {self.t}")
         self._derive(stop)
-        return self.trace.slice_steps(start, stop)
+        return self._stored_trace().slice_steps(start, stop)
+
+    def _stored_trace(self) -> Trace:
+        """The trace of the steps run so far: the steps stored (all up to the current
+        one, or, once every simulation froze, those before it, with horizon T)."""
+        if self._stored is not None:
+            return self.trace.resized(self._stored, horizon_steps=self.T)
+        return self.trace.resized(self.t, horizon_steps=self.T if self.t < self.T else None)
 
     def _derive(self, stop: int) -> None:
         """Fill ``error_true`` (||x_tilde_t - x_t||) and ``nonaffine``
@@ -398,6 +415,8 @@ class LoopStepper:
         operations on the same values as per step (NaN and False where a simulation did
         not run: its x_tilde and u_applied are NaN there)."""
         a, tr = self._derived_to, self.trace
+        if self._stored is not None:
+            stop = min(stop, self._stored)
         if stop <= a:
             return
         with np.errstate(over="ignore", invalid="ignore"):
@@ -408,13 +427,12 @@ class LoopStepper:
         self._derived_to = stop
 
     def skip_frozen(self, stop: int) -> None:
-        """Record steps t .. stop - 1 of a batch in which every simulation is frozen and
-        move to step ``stop``: exactly the values :meth:`end_step` records for frozen
-        simulations, with no scheduler, link, controller or physics run. The held ones
-        (true state, battery, queue) and the masked ones (NaN, no delay:
-        :meth:`Trace.mask_steps`) are written in one go; the zero-masked ones (False, no
-        stale packet) are what :meth:`Trace.empty` allocated, since no step writes ahead
-        of itself.
+        """Move over steps t .. stop - 1 of a batch in which every simulation is frozen,
+        to step ``stop``, with no scheduler, link, controller or physics run and nothing
+        written: the trace stores the steps before the first skipped one, and the
+        skipped steps hold exactly the masked and held values :meth:`end_step` would
+        record for frozen simulations (:meth:`Trace.padded` writes them out;
+        :mod:`wncs_mj.loop.trace`, "Stored steps").
 
         Raises:
             ConfigError: a simulation is still running, or ``stop`` is not in
@@ -426,13 +444,9 @@ class LoopStepper:
         if not t < stop <= self.T:
             raise ConfigError(f"{self.label}: skip_frozen(stop={stop}) at step {t}: expected {t} < stop <= {self.T}")
         self._derive(t)
-        tr = self.trace
-        tr.x_true[:, t + 1:stop + 1] = self.x[:, None]
-        tr.battery_j[:, t + 1:stop + 1] = tr.battery_j[:, t:t + 1]
-        tr.queue[:, t + 1:stop + 1] = tr.queue[:, t:t + 1]
-        tr.mask_steps(t, stop)  # error_true NaN, nonaffine False: derived already
+        if self._stored is None:
+            self._stored = t
         self.t = stop
-        self._derived_to = stop
         self._ran = self._err_skip = None
 
     def _actions_since(self, t: int, lags: np.ndarray) -> np.ndarray:
@@ -444,12 +458,15 @@ class LoopStepper:
         return hist[np.arange(self.n)[:, None], idx]
 
     def finish(self) -> Trace:
-        """The filled trace (with the diverged simulations' tail costs), after all T steps."""
+        """The filled trace (with the diverged simulations' tail costs), after all T steps:
+        all T steps stored, or, where every simulation froze at step S < T, the S before
+        it (horizon T; :mod:`wncs_mj.loop.trace`, "Stored steps")."""
         if self.t != self.T:
             raise ConfigError(f"{self.label}: finish after {self.t} of {self.T} steps")
         self._derive(self.T)
-        self.trace.tail_cost[:] = tail_costs(self.plant, self.trace)
-        return self.trace
+        trace = self._stored_trace()
+        trace.tail_cost[:] = tail_costs(self.plant, trace)
+        return trace
 
 
 NONAFFINE_TOLERANCE: float = 0.05

@@ -8,14 +8,24 @@ index T.
 A simulation that diverges is frozen: ``diverged_at[n]`` is the first index t with
 ``x_true[n, t]`` diverged (``plant.is_diverged``), steps ``t >= diverged_at`` are not
 run, ``x_true`` keeps the diverged state, float per-step arrays hold NaN, booleans
-False, and ``battery_j``/``queue`` keep their last value.
+False, and ``battery_j``/``queue`` keep their last value (:data:`MASKED`, :data:`HELD`).
+
+Stored steps: once every simulation is frozen, no step after it holds anything but those
+masked and held values, and the loop does not write them: a trace whose simulations were
+all frozen from step S < T on stores S steps (``(N, S)`` and ``(N, S + 1)`` arrays,
+``stored_steps`` = S) and says its horizon (``horizon_steps`` = T; ``steps`` is T either
+way). :meth:`Trace.padded` writes the rest out, :meth:`Trace.slice_steps` fills the
+steps it is asked for past S, and :func:`wncs_mj.loop.metrics.compute_metrics` reads a
+stored trace as it stands, with the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
+
+from wncs_mj.errors import ConfigError
 
 TRACE_FIELDS: tuple[str, ...] = (
     "x_true", "x_tilde", "u_planned", "u_applied", "scheduled", "sc_delivered",
@@ -32,6 +42,9 @@ MASKED: dict[str, float | bool | int] = {
 }
 """The value a per-step (N, T[, .]) array holds at a step the simulation did not run
 (the held ``x_true``, ``battery_j`` and ``queue`` keep their last value instead)."""
+
+HELD: tuple[str, ...] = ("x_true", "battery_j", "queue")
+"""The ``(N, T + 1)`` arrays, which keep their last value where a simulation does not run."""
 
 
 @dataclass
@@ -78,6 +91,9 @@ class Trace:
         ca_delay: (N, T) int, the delay (steps) of the command packet sent at step t
             that survived fading and the forced-failure window and was not dropped
             (delay >= N_c); -1 otherwise.
+        horizon_steps: T where the arrays stop before it (every simulation frozen from
+            step ``stored_steps`` on; module docstring, "Stored steps"); None: they
+            hold all T steps.
     """
 
     x_true: np.ndarray
@@ -102,6 +118,12 @@ class Trace:
     sc_delay: np.ndarray
     sc_stale: np.ndarray
     ca_delay: np.ndarray
+    horizon_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps is not None and not self.stored_steps <= self.horizon_steps:
+            raise ConfigError(f"horizon_steps={self.horizon_steps!r}: expected an int >= the "
+                             f"{self.stored_steps} steps stored")
 
     @classmethod
     def empty(cls, n: int, t: int, d: int, d_u: int, *, prefilled: bool = True) -> "Trace":
@@ -110,8 +132,7 @@ class Trace:
         ``prefilled=False``: the arrays whose masked value is not zero (floats NaN,
         delays -1; :data:`MASKED`, and the held ``x_true``, ``battery_j``, ``queue``) are
         left uninitialised, for a writer that writes every entry of them
-        (:class:`wncs_mj.loop.stepper.LoopStepper`: each step's column, and
-        :meth:`mask_steps` / the held values for the steps it skips); the zero-valued
+        (:class:`wncs_mj.loop.stepper.LoopStepper`: each step's column); the zero-valued
         ones are ``np.zeros`` either way (their pages are only touched when written).
         """
         alloc = (lambda shape, value, dtype=float: np.full(shape, value, dtype=dtype)) if prefilled else (
@@ -142,20 +163,18 @@ class Trace:
             ca_delay=alloc((n, t), -1, np.int64),
         )
 
-    def mask_steps(self, start: int, stop: int) -> None:
-        """Write the masked value (:data:`MASKED`) of every non-zero-masked per-step
-        array into steps [start, stop) of every simulation (the steps no simulation
-        ran; the zero-masked arrays, bools and ``sc_stale``, are left as allocated)."""
-        for name, value in MASKED.items():
-            if value is not False and value != 0:  # NaN and -1
-                getattr(self, name)[:, start:stop] = value
-
     @property
     def sims(self) -> int:
         return int(self.x_true.shape[0])
 
     @property
     def steps(self) -> int:
+        """T, the run's steps (stored or not)."""
+        return self.stored_steps if self.horizon_steps is None else int(self.horizon_steps)
+
+    @property
+    def stored_steps(self) -> int:
+        """S <= T: the steps the per-step arrays hold (module docstring, "Stored steps")."""
         return int(self.x_true.shape[1] - 1)
 
     def steps_run(self) -> np.ndarray:
@@ -163,43 +182,122 @@ class Trace:
         return np.where(self.diverged_at < 0, self.steps, self.diverged_at).astype(np.int64)
 
     def ran_mask(self) -> np.ndarray:
-        """(N, T) bool: step t was run for simulation n."""
-        return np.arange(self.steps)[None, :] < self.steps_run()[:, None]
+        """(N, S) bool: step t was run for simulation n, over the S stored steps (no
+        simulation ran a step past them)."""
+        return np.arange(self.stored_steps)[None, :] < self.steps_run()[:, None]
+
+    def _steps_of(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Field ``name``'s steps [start, stop) ([start, stop] for :data:`HELD`), the
+        ones past the stored steps filled with their masked or held value (a view where
+        every step asked for is stored)."""
+        a = getattr(self, name)
+        end = stop + 1 if name in HELD else stop
+        if end <= a.shape[1]:
+            return a[:, start:end]
+        fill = a[:, -1:] if name in HELD else np.full((1, 1) + a.shape[2:], MASKED.get(name, 0), dtype=a.dtype)
+        rest = np.broadcast_to(fill, (a.shape[0], end - max(start, a.shape[1])) + a.shape[2:])
+        return np.concatenate([a[:, start:], rest], axis=1)
+
+    def padded(self, steps: int | None = None) -> "Trace":
+        """This trace with its per-step arrays written out to ``steps`` stored steps
+        (default T; at least the ones stored, at most T): the masked and held values
+        past the stored ones. Itself where nothing is missing."""
+        steps = self.steps if steps is None else int(steps)
+        if not self.stored_steps <= steps <= self.steps:
+            raise ConfigError(f"padded(steps={steps!r}): expected {self.stored_steps} <= steps <= {self.steps}")
+        if steps == self.stored_steps:
+            return self
+        return Trace(**{name: (getattr(self, name) if getattr(self, name).ndim == 1
+                               else self._steps_of(name, 0, steps)) for name in TRACE_FIELDS},
+                     horizon_steps=None if steps == self.steps else self.steps)
 
     def slice_steps(self, start: int, stop: int) -> dict[str, np.ndarray]:
-        """Views of every array restricted to steps [start, stop).
+        """Every array restricted to steps [start, stop) (0 <= start <= stop <= T):
+        views of the stored steps, the masked and held values past them.
 
         ``(N, T+1)`` arrays give indices [start, stop] (the state before each step and
         after the last); the per-simulation ``diverged_at`` and ``tail_cost`` are
         passed whole.
         """
-        out: dict[str, np.ndarray] = {}
-        for f in fields(self):
-            a = getattr(self, f.name)
+        if not 0 <= start <= stop <= self.steps:
+            raise ConfigError(f"slice_steps({start}, {stop}): expected 0 <= start <= stop <= {self.steps}")
+        return {name: (getattr(self, name) if getattr(self, name).ndim == 1 else self._steps_of(name, start, stop))
+                for name in TRACE_FIELDS}
+
+    def resized(self, steps: int, horizon_steps: int | None = None) -> "Trace":
+        """This trace storing ``steps`` steps (horizon ``horizon_steps``; None: ``steps``):
+        views of the first ones where ``steps`` is fewer than stored, else new arrays with
+        the stored steps copied in and the rest as :meth:`empty` ``prefilled=False``
+        leaves them (uninitialised, or zero where the masked value is zero), for a writer
+        that writes every step it adds (:class:`wncs_mj.loop.stepper.LoopStepper` grows
+        its trace this way as the run goes on)."""
+        s = self.stored_steps
+        if steps <= s:
+            return Trace(**{name: (a if a.ndim == 1 else a[:, :steps + 1] if name in HELD else a[:, :steps])
+                            for name, a in self.as_dict().items()}, horizon_steps=horizon_steps)
+        x, u = self.x_true, self.u_applied
+        out = Trace.empty(x.shape[0], steps, x.shape[2], u.shape[2], prefilled=False)
+        for name, a in self.as_dict().items():
             if a.ndim == 1:
-                out[f.name] = a
-            elif a.shape[1] == self.steps + 1:
-                out[f.name] = a[:, start:stop + 1]
+                setattr(out, name, a)
             else:
-                out[f.name] = a[:, start:stop]
+                getattr(out, name)[:, :a.shape[1]] = a
+        out.horizon_steps = horizon_steps
         return out
 
+    def select_sims(self, rows: slice | np.ndarray) -> "Trace":
+        """The trace of simulations ``rows`` (a slice or index array into N)."""
+        return Trace(**{name: a[rows] for name, a in self.as_dict().items()}, horizon_steps=self.horizon_steps)
+
+    @classmethod
+    def concatenate(cls, parts: "list[Trace]") -> "Trace":
+        """The traces of consecutive simulation blocks of one run joined in block order
+        (each padded to the most steps any of them stores first)."""
+        stored = max(p.stored_steps for p in parts)
+        parts = [p.padded(stored) for p in parts]
+        return cls(**{name: np.concatenate([getattr(p, name) for p in parts], axis=0) for name in TRACE_FIELDS},
+                   horizon_steps=parts[0].horizon_steps)
+
     def as_dict(self) -> dict[str, np.ndarray]:
-        """Every array by field name."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every array by field name (the stored steps)."""
+        return {name: getattr(self, name) for name in TRACE_FIELDS}
+
+
+TRACE_FIRST_STEPS: int = 64
+"""Steps a growing trace stores at first (T if fewer; :func:`storage_steps`)."""
+
+TRACE_GROWTH: int = 8
+"""How many times its steps a growing trace stores each time it fills up (:func:`storage_steps`)."""
+
+
+def storage_steps(horizon: int, stored: int | None = None) -> int:
+    """Steps a trace of ``horizon`` T that grows with its run stores (the loop's,
+    :class:`wncs_mj.loop.stepper.LoopStepper`): at first (``stored`` None)
+    min(T, :data:`TRACE_FIRST_STEPS`); once ``stored`` steps are full, :data:`TRACE_GROWTH`
+    times as many, or T where that many again would reach it, so the growth to T copies
+    at most T / :data:`TRACE_GROWTH` steps (or the first ones)."""
+    if stored is None:
+        return min(int(horizon), TRACE_FIRST_STEPS)
+    grown = TRACE_GROWTH * int(stored)
+    return int(horizon) if TRACE_GROWTH * grown >= horizon else grown
 
 
 def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
                      n_methods: int, delayed_links: int = 0) -> int:
     """Bytes of the arrays one evaluation allocates: a :class:`Trace` per
-    method (kept to the end) plus the drawn randomness (initial states, two links'
-    channel gains, plant noise, the delays of ``delayed_links`` links with non-zero
-    delay), all linear in N and T."""
+    method (kept to the end), the steps of the trace the running loop grew from (its last
+    growth holds both, :func:`storage_steps`), and the drawn randomness (initial states,
+    two links' channel gains, plant noise, the delays of ``delayed_links`` links with
+    non-zero delay), all linear in N and T."""
     def trace_bytes(t: int) -> int:
         tr = Trace.empty(1, t, state_dim, control_dim)
-        return sum(np.asarray(getattr(tr, f)).nbytes for f in tr.__dataclass_fields__)
+        return sum(np.asarray(getattr(tr, f)).nbytes for f in TRACE_FIELDS)
 
     per_sim_step = trace_bytes(2) - trace_bytes(1)
     per_sim_fixed = trace_bytes(1) - per_sim_step
     randomness = 8 * (state_dim + steps * (2 + state_dim + int(delayed_links)))
-    return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + randomness)
+    grown_from, stored = 0, storage_steps(steps)
+    while stored < steps:
+        grown_from, stored = stored, storage_steps(steps, stored)
+    return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + per_sim_step * grown_from
+                        + randomness)
