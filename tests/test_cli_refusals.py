@@ -151,12 +151,12 @@ def test_memory_estimate_counts_every_trace_array() -> None:
     trace = sum(getattr(tr, f).nbytes for f in TRACE_FIELDS)
     randomness = 8 * n * (d + t * (2 + d))
     assert evaluation_bytes(n, t, d, du, 2) == 2 * trace + randomness  # stored at once: no growth
-    # 1000 steps: the loop's trace grows from 64 steps (storage_steps), both held at once
+    # 1000 steps: the loop's trace grows from 16 steps (storage_steps), both held at once
     grown = Trace.empty(n, 1000, d, du)
     per_step = (sum(getattr(Trace.empty(n, 2, d, du), f).nbytes for f in TRACE_FIELDS)
                 - sum(getattr(Trace.empty(n, 1, d, du), f).nbytes for f in TRACE_FIELDS))
     assert evaluation_bytes(n, 1000, d, du, 2) == (2 * sum(getattr(grown, f).nbytes for f in TRACE_FIELDS)
-                                                  + 64 * per_step + 8 * n * (d + 1000 * (2 + d)))
+                                                  + 16 * per_step + 8 * n * (d + 1000 * (2 + d)))
     with pytest.raises(ConfigError, match="would need about 2 kB of memory, more than the 1 kB"):
         validation.check_fits_in_memory("--sims 1", 2000, available=1000)
     assert validation.available_memory_bytes() > 0

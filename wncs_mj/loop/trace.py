@@ -263,7 +263,7 @@ class Trace:
         return {name: getattr(self, name) for name in TRACE_FIELDS}
 
 
-TRACE_FIRST_STEPS: int = 64
+TRACE_FIRST_STEPS: int = 16
 """Steps a growing trace stores at first (T if fewer; :func:`storage_steps`)."""
 
 TRACE_GROWTH: int = 8
