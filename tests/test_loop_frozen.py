@@ -185,3 +185,19 @@ def test_the_growing_trace_stores_the_same_bits(monkeypatch: pytest.MonkeyPatch)
     got = run_evaluation(prepare_evaluation(cfg), progress=False).traces["proposed"]
     assert (got.stored_steps, want.stored_steps) == (40, 40)
     assert trace_digest(got) == trace_digest(want)
+
+
+def test_a_run_diverged_from_the_start_stores_no_step() -> None:
+    cfg = EvaluationConfig(methods=("oracle",), sims=3, steps=50)
+    setup = prepare_evaluation(cfg)
+    setup.randomness.x_init[:] = 1e9  # beyond the divergence bound before the first step
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no mean of an empty slice
+        res = run_evaluation(setup, progress=False)
+    tr = res.traces["oracle"]
+    assert (tr.stored_steps, tr.steps, tr.diverged_at.tolist()) == (0, 50, [0, 0, 0])
+    full = tr.padded()
+    want = compute_metrics(full, cfg.lam, np.full((3, 50), np.nan), res.stabilised["oracle"],
+                           target=res.target_state, clip_bounds=res.clip_bounds)
+    for k, v in want.items():
+        assert np.array_equal(res.metrics["oracle"][k], v, equal_nan=True), k

@@ -126,16 +126,17 @@ def summed_steps(stored: int, horizon: int) -> int:
     return n
 
 
-def over_horizon(trace: Trace, per_step: np.ndarray, fill: float) -> np.ndarray:
-    """(N, L, ...) ``per_step`` (N, S, ...) of a trace storing S < T steps, ``fill``
-    appended to :func:`summed_steps` L steps: its row sums, means and variances over the
-    steps (NaN ``fill`` for the nan* ones) are those of the T-step trace bit for bit.
-    ``per_step`` itself where all T are stored."""
+def over_horizon(trace: Trace, per_step: np.ndarray, fill: float | np.ndarray) -> np.ndarray:
+    """(N, L, ...) ``per_step`` (N, S, ...) of a trace storing S < T steps, ``fill`` (a
+    scalar, or (N,) one per simulation) appended to :func:`summed_steps` L steps: its row
+    sums, means and variances over the steps (NaN ``fill`` for the nan* ones) are those of
+    the T-step trace bit for bit. ``per_step`` itself where all T are stored."""
     s, t = trace.stored_steps, trace.steps
     if s == t:
         return per_step
     per_step = np.asarray(per_step)
-    extra = np.full((per_step.shape[0], summed_steps(s, t) - s) + per_step.shape[2:], fill, dtype=per_step.dtype)
+    fill = np.asarray(fill, dtype=per_step.dtype).reshape((-1, 1) + (1,) * (per_step.ndim - 2))
+    extra = np.broadcast_to(fill, (per_step.shape[0], summed_steps(s, t) - s) + per_step.shape[2:])
     return np.concatenate([per_step, extra], axis=1)
 
 
@@ -244,12 +245,12 @@ def compute_metrics(trace: Trace, lam: float, stage_cost_true: np.ndarray,
     run_total = float(n_run.sum())
 
     aoi = np.where(ran, trace.aoi, np.nan)
-    aoi_rows = over_horizon(trace, np.where(has[:, None], aoi, 0.0), np.nan)  # (a ran-less row: 0s)
+    aoi_rows = over_horizon(trace, np.where(has[:, None], aoi, 0.0), np.where(has, np.nan, 0.0))
     with np.errstate(invalid="ignore"):
         aoi_mean = np.nanmean(aoi_rows, axis=1)
         aoi_var = np.nanvar(aoi_rows, axis=1)
     # AoI just before each delivery: beta_{t-1}, with beta_{-1} = 1 (the sensor's start).
-    prev = np.concatenate([np.ones((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)
+    prev = np.concatenate([np.ones((trace.sims, 1)), trace.aoi[:, :-1]], axis=1)[:, :trace.stored_steps]
     peak_means, peak_vars = [], []
     for n in range(trace.sims):
         vals = prev[n][deliv[n]]
