@@ -106,7 +106,6 @@ shared 2-core machine no gain could be told from the load's noise (bench/evaluat
 _POOL: list[ThreadPoolExecutor] = []
 
 
-
 def _physics_pool() -> ThreadPoolExecutor:
     """The one-worker pool :data:`OVERLAP_PHYSICS` steps the physics on (made once)."""
     if not _POOL:
@@ -402,11 +401,12 @@ class LoopStepper:
         return self._stored_trace().slice_steps(start, stop)
 
     def _stored_trace(self) -> Trace:
-        """The trace of the steps run so far: the steps stored (all up to the current
-        one, or, once every simulation froze, those before it, with horizon T)."""
+        """Once every simulation froze, the trace of the steps before that (horizon T:
+        the steps after hold the masked and held values); else the trace being filled
+        (its steps up to the current one written, all T once the run is over)."""
         if self._stored is not None:
             return self.trace.resized(self._stored, horizon_steps=self.T)
-        return self.trace.resized(self.t, horizon_steps=self.T if self.t < self.T else None)
+        return self.trace
 
     def _derive(self, stop: int) -> None:
         """Fill ``error_true`` (||x_tilde_t - x_t||) and ``nonaffine``
