@@ -276,14 +276,8 @@ class FigureRenderer:
                 for fut, data, path in figs:
                     try:
                         png = fut.result()
-                    except Exception:  # drawn here instead, so a figure's own error shows here
-                        import pickle
-
-                        fig = pickle.loads(data)
-                        try:
-                            png = figure_png(fig)
-                        finally:
-                            plt.close(fig)
+                    except Exception:  # drawn here instead (this process's rcParams already), so a
+                        png = _draw_pickled(data, {})  # figure's own error shows here
                     atomic_write_bytes(path, png)
             except Exception as exc:
                 self.failures[label] = f"figure {path.name}: {type(exc).__name__}: {exc}"

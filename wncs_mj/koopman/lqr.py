@@ -257,8 +257,8 @@ def project_gauss_newton(encode: Callable[[torch.Tensor, torch.Tensor], torch.Te
     """Local argmin over low <= u <= high of (encode(u) - w*)' H (encode(u) - w*), batched.
 
     Projected Gauss-Newton from u0. Per iteration: the Jacobian J at u (autograd,
-    :func:`control_jacobian`) and the residual r; the Gauss-Newton model
-    (r + J du)' H (r + J du) + lambda |du|^2 (damped normal equations, lambda =
+    :func:`control_jacobian_and_value`) and the residual r from the same forward pass;
+    the Gauss-Newton model (r + J du)' H (r + J du) + lambda |du|^2 (damped normal equations, lambda =
     GN_DAMPING times the mean diagonal of J'HJ) minimised exactly over the box
     (:func:`box_qp`: every face's normal equations), giving v; then backtracking along
     u + alpha (v - u), alpha = 1, 1/2, ... (inside the box: it is convex) until the
