@@ -331,6 +331,50 @@ def test_is_diverged_and_is_stabilised_semantics(plants):
     assert p.stage_cost(x, np.array([[1.0, 0.0]]))[0] == pytest.approx(20 * 0.01 + 0.001)
 
 
+def _einsum_stage_cost(p, x, u):
+    """The stage cost as the einsum writes it (what ``Plant.stage_cost`` must equal bit for bit)."""
+    e = np.asarray(x, float) - p.target_state
+    with np.errstate(all="ignore"):
+        return (np.einsum("...i,ij,...j->...", e, p.state_weights, e)
+                + np.einsum("...i,ij,...j->...", u, p.control_weights, u))
+
+
+@pytest.mark.parametrize("name", ["double_pendulum_cubic", "cartpole"])
+def test_stage_cost_is_the_einsum_bit_for_bit(plants, name):
+    """The column-wise path for diagonal weights gives the einsum's bits (NaN sign bits
+    included) over batch shapes, memory layouts, magnitudes and non-finite entries, and
+    a full (non-diagonal) Q goes through the einsum."""
+    p = plants[name]
+    rng = np.random.default_rng(3)
+    d, du = p.state_dim, p.control_dim
+    for shape in [(1,), (7,), (100,), (1000,), (13, 50)]:
+        for scale in [1e-300, 1e-3, 1.0, 1e3, 1e160]:
+            x = rng.standard_normal(shape + (d,)) * scale * rng.uniform(0, 1, shape + (1,)) ** 3
+            u = rng.standard_normal(shape + (du,)) * scale
+            variants = [(x, u), (np.asfortranarray(x), np.asfortranarray(u)), (x[::-1], u[::-1]),
+                        (np.repeat(x, 2, axis=-1)[..., ::2], np.repeat(u, 3, axis=0)[::3])]
+            xb, ub = x.copy(), u.copy()
+            xb[rng.uniform(size=xb.shape) < 0.05] = np.inf
+            xb[rng.uniform(size=xb.shape) < 0.05] = np.nan
+            ub[rng.uniform(size=ub.shape) < 0.05] = -np.inf
+            variants.append((xb, ub))
+            for xv, uv in variants:
+                with np.errstate(all="ignore"):
+                    got = np.asarray(p.stage_cost(xv, uv))
+                want = np.asarray(_einsum_stage_cost(p, xv, uv))
+                np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+    x = rng.standard_normal((500, d))  # a batch the column-wise path takes
+    u = rng.standard_normal((500, du))
+    assert p.stage_cost(x[0], u[0]) == _einsum_stage_cost(p, x[0], u[0])  # one state: the einsum
+    saved = p.state_weights
+    try:
+        p.state_weights = saved + 0.01 * np.ones((d, d))  # full Q (values changed: worked out again)
+        np.testing.assert_array_equal(p.stage_cost(x, u), _einsum_stage_cost(p, x, u))
+    finally:
+        p.state_weights = saved
+    np.testing.assert_array_equal(p.stage_cost(x, u), _einsum_stage_cost(p, x, u))
+
+
 def test_sampler_is_seeded_and_in_box(plants):
     p = plants["double_pendulum_cubic"]
     a = p.sample_initial_states(np.random.default_rng(7), 1000)

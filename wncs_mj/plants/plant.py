@@ -106,6 +106,23 @@ def force_command(plant: "Plant", u: np.ndarray) -> np.ndarray:
     return plant.transmission.apply(np.clip(u, plant.control_low, plant.control_high))
 
 
+_COLUMN_COST_MIN_ROWS = 200
+"""Batches of at least this many states take :meth:`Plant.stage_cost`'s column-wise path."""
+
+
+def _diagonal_quadratic(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(...,) sum over i = 0 .. n-1, in that order, of (v_i w_i) v_i for v (..., n) and
+    weights w (n,): ``np.einsum("...i,ij,...j->...", v, np.diag(w), v)`` for w >= 0 (the
+    order it adds the products in; :meth:`Plant.stage_cost`)."""
+    out = v[..., 0] * w[0]
+    out *= v[..., 0]
+    for i in range(1, w.shape[0]):
+        term = v[..., i] * w[i]
+        term *= v[..., i]
+        out += term
+    return out
+
+
 def _usable_cores() -> int:
     """CPU cores this process may run on (affinity-aware), at least 1."""
     try:
@@ -330,6 +347,7 @@ class Plant:
                              f"is negative: declare tolerances >= 0")
         self._settle_at: dict[float, np.ndarray] = {}
         self._rows_cache: tuple[int, np.ndarray, np.ndarray] | None = None  # _per_row's last n
+        self._diagonals_cache: tuple[tuple[bytes, bytes], tuple[np.ndarray, np.ndarray] | None] | None = None
 
     def _resolve_weights(self) -> None:
         """Weights: declared, else each entry's bound (state) or half ctrlrange (control) costs 1."""
@@ -668,11 +686,48 @@ class Plant:
         return never & settled
 
     def stage_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """(x - x0)' Q (x - x0) + u' R u for x (..., D), u (..., D') -> (...)."""
-        e = np.asarray(x, dtype=np.float64) - self.target_state
+        """(x - x0)' Q (x - x0) + u' R u for x (..., D), u (..., D') -> (...).
+
+        The value is ``np.einsum("...i,ij,...j->...", e, Q, e)`` plus the same for u, bit
+        for bit. For batches of at least :data:`_COLUMN_COST_MIN_ROWS` states (x 2-D or
+        more, x and u of the same leading shape) with diagonal, non-negative Q and R
+        (every shipped plant's), it is computed as that einsum adds it up, sum over i in
+        order of (e_i Q_ii) e_i (the off-diagonal products are zeros, and adding a zero
+        leaves a sum as it is), in whole-column operations: the three-operand einsum
+        loops per element (measured at N = 1000: 117 us -> 33; the two are even at about
+        150 states, and below that the einsum's one call wins). Where any entry comes out non-finite
+        the einsum computes the whole batch again (an inf times a zero weight is NaN there,
+        and NaN's sign bit follows its operations; a test compares the two over shapes,
+        layouts and non-finite inputs).
+        """
+        x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
+        batch = x.ndim >= 2 and x.shape[:-1] == u.shape[:-1] and x.size >= _COLUMN_COST_MIN_ROWS * x.shape[-1]
+        diagonals = self._cost_diagonals() if batch else None
+        if diagonals is not None:
+            e = x - (self._per_row(x.shape[0])[0] if x.ndim == 2 else self.target_state)
+            with np.errstate(over="ignore", invalid="ignore"):
+                cost = _diagonal_quadratic(e, diagonals[0])
+                cost += _diagonal_quadratic(u, diagonals[1])
+            if np.isfinite(cost).all():
+                return cost
+        e = x - self.target_state
         return (np.einsum("...i,ij,...j->...", e, self.state_weights, e)
                 + np.einsum("...i,ij,...j->...", u, self.control_weights, u))
+
+    def _cost_diagonals(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(diag Q, diag R) where both weight matrices are diagonal with entries >= 0, else
+        None; worked out again whenever either matrix's values change."""
+        key = (self.state_weights.tobytes(), self.control_weights.tobytes())
+        cached = self._diagonals_cache
+        if cached is None or cached[0] != key:
+            diagonals = []
+            for w in (self.state_weights, self.control_weights):
+                d = np.diag(w).copy()
+                diagonals.append(d if np.array_equal(w, np.diag(d)) and bool(np.all(d >= 0)) else None)
+            pair = None if any(d is None for d in diagonals) else (diagonals[0], diagonals[1])
+            cached = self._diagonals_cache = (key, pair)
+        return cached[1]
 
     # ------------------------------------------------------------------ simulation
     def force_command(self, u: np.ndarray) -> np.ndarray:
