@@ -99,9 +99,12 @@ OVERLAP_PHYSICS: bool = False
 controller advances its belief (the only controller work that step's physics does not
 wait for: the plan that gives u_t comes first, and the next step's observation needs
 x_{t+1}). Same values either way; off by default: it can hide at most the belief update
-and the stage cost (a few % of a step) and pays a thread hand-off per step, and on the
-shared 2-core machine no gain could be told from the load's noise (bench/evaluate.py
-``--overlap`` measures both and checks the traces; README, Benchmarks)."""
+and the stage cost (about 100 us a step at N = 100), and the hand-off costs more: the
+worker needs the GIL to start and to finish the step, measured on the quiet 2-core
+machine at about 160 us a step even with the interpreter's switch interval cut to 20 us,
+and under the default 5 ms interval the physics waited for the main thread's GIL
+(bench/evaluate.py ``--overlap`` measures the loop both ways and checks the traces;
+README, Benchmarks, "Sixth pass")."""
 
 _POOL: list[ThreadPoolExecutor] = []
 
