@@ -42,14 +42,14 @@ Targets: loop / rollout <= 2 at N = 1000, loop / raw <= 3 at N = 100.
 ``--breakdown`` prints, per N in ``--scaling-sims`` (``--steps`` steps, ``--clip``): the
 whole loop (``run_evaluation``), physics alone (``plant.step`` over the loop's states and
 applied controls, batch N), controller alone (the loop's observe / plan / advance calls
-replayed on its delivered states and applied actions), the controller beside physics
-(``ctrl|ph``: the same replay with each step's ``plant.step`` run between its plan and its
-advance, as in the loop, only the controller's calls timed: MuJoCo's step leaves the
-caches cold for the controller's next calls), the scheduler alone (replayed on
+replayed on its delivered states and applied actions), the two beside each other
+(``ctrl|ph`` and ``ph|ctrl``: the same replay with each step's ``plant.step`` run between
+its plan and its advance, as in the loop, the controller's calls and the physics timed
+apart: each leaves the caches cold for the other), the scheduler alone (replayed on
 the loop's queue, battery, AoI and error estimates) and the rest inside the loop (links,
 sensor, actuator, trace: loop - its controller calls - its plant.step calls - scheduler);
-the ratio loop / (physics + controller) (goal <= 1.25), the same with the controller
-beside physics; and a frozen run: every
+the ratio loop / (physics + controller) (goal <= 1.25), the same with the two beside each
+other (``loop/(beside)``: loop / (ph|ctrl + ctrl|ph)); and a frozen run: every
 simulation frozen after step 10 (its actions turned non-finite) over ``--steps`` steps
 against a 10-step run (goal <= 1.1x). Best of ``--repeats``, interleaved.
 
@@ -354,11 +354,11 @@ def frozen_ratio(plant, method: str, sims: int, steps: int, seed: int, clip: str
     return out[0], out[1]
 
 
-def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -> tuple[float, float, float, float]:
-    """(physics alone, controller alone, controller beside physics, scheduler alone)
-    seconds, replayed on a loop's trace; "beside physics": the same controller calls with
-    each step's ``plant.step`` run between its plan and its advance, as in the loop, and
-    only the controller's calls timed (what MuJoCo's step costs the controller in caches)."""
+def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -> tuple[float, ...]:
+    """(physics alone, controller alone, controller beside physics, physics beside the
+    controller, scheduler alone) seconds, replayed on a loop's trace; "beside": the same
+    controller calls with each step's ``plant.step`` run between its plan and its
+    advance, as in the loop, the two timed apart (what each costs the other in caches)."""
     from wncs_mj.wireless import LyapunovScheduler, SchedulerConfig
 
     T = tr.u_applied.shape[1]
@@ -385,11 +385,12 @@ def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -
             ctrl.advance(us[:, t])
         ctl = time.perf_counter() - t0
         beside = _Timed(_controller(plant, method, ev), ("reset", "observe", "plan", "advance"))
+        stepped = _Timed(plant, ("step",))
         beside.reset(xs[:, 0])
         for t in range(T):
             beside.observe(xs[:, t], delivered[:, t])
             beside.plan(horizons[t])
-            plant.step(xs[:, t], us[:, t])
+            stepped.step(xs[:, t], us[:, t])
             beside.advance(us[:, t])
     links, _ = link_setup(ev)
     sch = LyapunovScheduler(SchedulerConfig(V=ev.V, delta=ev.delta))
@@ -398,15 +399,15 @@ def replay_parts(plant, method: str, lt: LoopTiming, tr, ev: EvaluationConfig) -
     t0 = time.perf_counter()
     for t in range(T):
         sch.schedule(tr.queue[:, t], tr.battery_j[:, t], aoi_prev[:, t], links.sc_power_w, ev.sensing_j, err[:, t])
-    return phys, ctl, beside.seconds, time.perf_counter() - t0
+    return phys, ctl, beside.seconds, stepped.seconds, time.perf_counter() - t0
 
 
 def breakdown(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeats: int, clip: str) -> None:
     """Print the breakdown table (module docstring)."""
     print(f"{plant.name}, {method}, clip={clip}: {cfg.steps} steps, {os.cpu_count()} cores, "
           f"load average at start {os.getloadavg()[0]:.1f}")
-    print(f"{'N':>6}  {'loop':>7}  {'physics':>7}  {'ctrl':>7}  {'ctrl|ph':>7}  {'sched':>7}  {'links+':>7}  "
-          f"{'loop/(phys+ctrl)':>16}  {'loop/(phys+ctrl|ph)':>19}  {'frozen/10':>9}   "
+    print(f"{'N':>6}  {'loop':>7}  {'physics':>7}  {'ctrl':>7}  {'ctrl|ph':>7}  {'ph|ctrl':>7}  {'sched':>7}  "
+          f"{'links+':>7}  {'loop/(phys+ctrl)':>16}  {'loop/(beside)':>19}  {'frozen/10':>9}   "
           f"(us per simulation-step; frozen: ratio)")
     for n in sizes:
         best: dict[str, float] = {}
@@ -420,17 +421,19 @@ def breakdown(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repe
             tr = res.traces[method]
             lt = LoopTiming(res.wall_s[method], ctrl.seconds, timed_plant.seconds, tr.u_applied, tr.x_true[:, 0],
                             int((tr.diverged_at >= 0).sum()))
-            phys, ctl, beside, sched = replay_parts(plant, method, lt, tr, ev)
+            phys, ctl, beside, phys_beside, sched = replay_parts(plant, method, lt, tr, ev)
             fz, ten = frozen_ratio(plant, method, n, cfg.steps, cfg.seed, clip)
             for k, v in (("loop", lt.loop_s), ("in_ctrl", lt.ctrl_s), ("in_step", lt.step_s), ("phys", phys),
-                         ("ctrl", ctl), ("beside", beside), ("sched", sched), ("frozen", fz / ten)):
+                         ("ctrl", ctl), ("beside", beside), ("phys_beside", phys_beside), ("sched", sched),
+                         ("frozen", fz / ten)):
                 best[k] = min(best.get(k, np.inf), v)
         per = 1e6 / (n * cfg.steps)
         rest = best["loop"] - best["in_ctrl"] - best["in_step"] - best["sched"]
         print(f"{n:>6}  {best['loop'] * per:7.2f}  {best['phys'] * per:7.2f}  {best['ctrl'] * per:7.2f}  "
-              f"{best['beside'] * per:7.2f}  {best['sched'] * per:7.2f}  {rest * per:7.2f}  "
+              f"{best['beside'] * per:7.2f}  {best['phys_beside'] * per:7.2f}  {best['sched'] * per:7.2f}  "
+              f"{rest * per:7.2f}  "
               f"{best['loop'] / (best['phys'] + best['ctrl']):15.2f}x  "
-              f"{best['loop'] / (best['phys'] + best['beside']):18.2f}x  {best['frozen']:8.2f}x", flush=True)
+              f"{best['loop'] / (best['phys_beside'] + best['beside']):18.2f}x  {best['frozen']:8.2f}x", flush=True)
     print(f"(best of {repeats}; load average at end {os.getloadavg()[0]:.1f}; goals: loop/(phys+ctrl) <= 1.25x, "
           f"frozen/10 <= 1.1x)")
 
