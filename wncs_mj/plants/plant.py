@@ -695,10 +695,10 @@ class Plant:
         order of (e_i Q_ii) e_i (the off-diagonal products are zeros, and adding a zero
         leaves a sum as it is), in whole-column operations: the three-operand einsum
         loops per element (measured at N = 1000: 117 us -> 33; the two are even at about
-        150 states, and below that the einsum's one call wins). Where any entry comes out non-finite
-        the einsum computes the whole batch again (an inf times a zero weight is NaN there,
-        and NaN's sign bit follows its operations; a test compares the two over shapes,
-        layouts and non-finite inputs).
+        150 states, and below that the einsum's one call wins). Where any entry comes out
+        non-finite the einsum computes the whole batch again (an inf times a zero weight
+        is NaN there, and NaN's sign bit follows its operations; a test compares the two
+        over shapes, layouts, magnitudes and non-finite inputs).
         """
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
