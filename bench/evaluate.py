@@ -69,6 +69,14 @@ step 10 against 10-step runs, and their ratio (goal <= 1.1x).
 each step's physics in a worker thread beside the controller's belief update
 (``wncs_mj.loop.stepper.OVERLAP_PHYSICS``) against the sequential loop, in one process,
 interleaved, best of ``--repeats``, and checks the traces are equal.
+
+``--idle-core`` times, per N in ``--scaling-sims``, one ``plant.step`` after the calling
+thread has been busy in Python for a gap of 0, 0.5, 1 and 3 ms (the loop's other work
+between two steps is about 1.3 ms at N = 100): inline on the calling thread, inline on a
+worker thread woken after the gap (the other core, idle for the gap; its wake-up time
+printed apart, not counted), and on MuJoCo's thread pool (``plant.nthread`` threads).
+Each way 100 calls in a row, the ways interleaved ``--repeats`` times; medians, and the
+ratios to the calling thread's.
 """
 
 from __future__ import annotations
@@ -589,6 +597,81 @@ def overlap(cfg: BenchConfig, plant, method: str, sizes: tuple[int, ...], repeat
     print(f"(best of {repeats}, interleaved; load average at end {os.getloadavg()[0]:.1f})")
 
 
+def idle_core(plant, sizes: tuple[int, ...], repeats: int, seed: int) -> None:
+    """Print the ``--idle-core`` table (module docstring)."""
+    import threading
+
+    import wncs_mj.plants.plant as plant_module
+
+    def busy(gap_s: float) -> None:  # the calling thread in Python, holding the GIL
+        t = time.perf_counter()
+        while time.perf_counter() - t < gap_s:
+            pass
+
+    inline_max = plant_module._INLINE_STEP_MAX
+    go, done = threading.Semaphore(0), threading.Semaphore(0)
+    job: dict = {}
+
+    def worker() -> None:  # waits on a semaphore (asleep, its core idle), then one inline step
+        while True:
+            go.acquire()
+            if "x" not in job:
+                return
+            t0 = time.perf_counter()
+            plant.step(job["x"], job["u"])
+            job["start"], job["end"] = t0, time.perf_counter()
+            done.release()
+
+    def on_caller(x, u) -> float:
+        plant_module._INLINE_STEP_MAX = 1 << 62
+        t0 = time.perf_counter()
+        plant.step(x, u)
+        return time.perf_counter() - t0
+
+    def on_worker(x, u) -> float:
+        plant_module._INLINE_STEP_MAX = 1 << 62
+        job.update(x=x, u=u)
+        t0 = time.perf_counter()
+        go.release()
+        done.acquire()
+        wake.append(job["start"] - t0)
+        return job["end"] - job["start"]
+
+    def on_pool(x, u) -> float:
+        plant_module._INLINE_STEP_MAX = 1
+        t0 = time.perf_counter()
+        plant.step(x, u)
+        return time.perf_counter() - t0
+
+    print(f"{plant.name}: {plant.n_substeps} physics step(s) a call, plant.nthread = {plant.nthread}, "
+          f"{os.cpu_count()} cores, load average at start {os.getloadavg()[0]:.1f}")
+    print(f"{'N':>6}  {'gap ms':>6}  {'caller':>8}  {'thread':>8}  {'wake':>6}  {'pool':>8}  "
+          f"{'thread/caller':>13}  {'pool/caller':>11}   (us per call, medians)")
+    rng = np.random.default_rng(seed)
+    thread = threading.Thread(target=worker, name="idle-core-bench", daemon=True)
+    thread.start()
+    try:
+        for n in sizes:
+            x = 0.1 * rng.standard_normal((n, plant.state_dim))
+            u = 0.1 * rng.standard_normal((n, plant.control_dim))
+            for gap_ms in (0.0, 0.5, 1.0, 3.0):
+                times: dict = {way: [] for way in (on_caller, on_worker, on_pool)}
+                wake: list[float] = []
+                for _ in range(repeats):  # each way 100 calls in a row, the ways interleaved
+                    for way, out in times.items():
+                        for _ in range(100):
+                            busy(gap_ms / 1e3)
+                            out.append(way(x, u))
+                c, w, p = (float(np.median(v)) * 1e6 for v in times.values())
+                print(f"{n:>6}  {gap_ms:6.1f}  {c:8.0f}  {w:8.0f}  {float(np.median(wake)) * 1e6:6.0f}  {p:8.0f}  "
+                      f"{w / c:12.2f}x  {p / c:10.2f}x", flush=True)
+    finally:
+        plant_module._INLINE_STEP_MAX = inline_max
+        job.clear()
+        go.release()
+        thread.join()
+    print(f"(load average at end {os.getloadavg()[0]:.1f})")
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     d = BenchConfig()
@@ -612,6 +695,8 @@ def main() -> None:
                     help="print the frozen runs (all frozen after step 10) against 10 steps, TREE's code against this tree's")
     ap.add_argument("--overlap", action="store_true",
                     help="time the loop with the physics overlapped in a thread against without, over --scaling-sims")
+    ap.add_argument("--idle-core", action="store_true",
+                    help="time plant.step after idle gaps: calling thread, a woken thread, the pool (over --scaling-sims)")
     ap.add_argument("--table-row", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--table-checkpoints", metavar="DIR", default=None,
                     help="with --table / --frozen-table: the plant's checkpoint folder both trees evaluate "
@@ -628,6 +713,7 @@ def main() -> None:
     do_table, do_breakdown, clip = args.pop("table"), args.pop("breakdown"), args.pop("clip")
     do_frozen = args.pop("frozen_table")
     do_overlap = args.pop("overlap")
+    do_idle_core = args.pop("idle_core")
     args.pop("table_row")
     table_checkpoints = args.pop("table_checkpoints")
     diff_plants = args.pop("replan_diff")
@@ -664,6 +750,9 @@ def main() -> None:
         return
     if do_overlap:
         overlap(cfg, plant, method, sizes, repeats, clip)
+        return
+    if do_idle_core:
+        idle_core(plant, sizes, repeats, cfg.seed)
         return
     lt = timed_loop(plant, method, cfg.sims, cfg.steps, cfg.seed, progress=True)
     loop_s, ctrl_s, step_s, u, x0 = lt.loop_s, lt.ctrl_s, lt.step_s, lt.u, lt.x0

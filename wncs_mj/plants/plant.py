@@ -81,9 +81,11 @@ _MAX_ROLLOUT_FLOATS = 20_000_000
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 # Plant.step batches with fewer physics steps (N x n_substeps) than this run in the calling
-# thread: waking the pool costs more than it saves for such tiny jobs (measured here in the
-# closed loop, 100 x 1 RK4 steps on the cubic pendulum, 2 shared cores: 0.69 ms inline
-# against 0.84-0.97 ms on the 2-thread pool).
+# thread: in the closed loop the pool's other core has been idle since the last step and
+# comes back slow, and the pool's one chunk a thread waits for it (measured on 2 cores,
+# 100 x 1 RK4 steps on the cubic pendulum: 0.83 ms inline against 0.98 ms on the pool
+# after 1 ms idle, 0.73 ms back to back; bench/evaluate.py --idle-core, README Benchmarks,
+# "Seventh pass", which also says why smaller chunks were not taken).
 _INLINE_STEP_MAX = 1000
 
 
