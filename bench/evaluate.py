@@ -73,8 +73,8 @@ interleaved, best of ``--repeats``, and checks the traces are equal.
 ``--idle-core`` times, per N in ``--scaling-sims``, one ``plant.step`` after the calling
 thread has been busy in Python for a gap of 0, 0.5, 1 and 3 ms (the loop's other work
 between two steps is about 1.3 ms at N = 100): inline on the calling thread, inline on a
-worker thread woken after the gap (the other core, idle for the gap; its wake-up time
-printed apart, not counted), and on MuJoCo's thread pool (``plant.nthread`` threads).
+worker thread woken after the gap (asleep for the gap, a core left idle; its wake-up
+time printed apart, not counted), and on MuJoCo's thread pool (``plant.nthread`` threads).
 Each way 100 calls in a row, the ways interleaved ``--repeats`` times; medians, and the
 ratios to the calling thread's.
 """
@@ -561,7 +561,7 @@ def table(cfg: BenchConfig, other: str, repeats: int, checkpoints: str | None = 
                 s = _row_in(tree, f"{n},{t},{clip}", cfg, checkpoints)[0]
                 best[(name, i)] = min(best.get((name, i), np.inf), s)
                 print(f"  {name:6s} {n} x {t} {clip}: {s:.2f} s", flush=True)
-    print(f"\n| run | before | after | before / after |\n|---|---|---|---|")
+    print("\n| run | before | after | before / after |\n|---|---|---|---|")
     for i, (n, t, clip) in enumerate(TABLE_ROWS):
         b, a = best[("before", i)], best[("after", i)]
         label = "`--clip monotone`" if clip == "monotone" else "default"
@@ -611,6 +611,7 @@ def idle_core(plant, sizes: tuple[int, ...], repeats: int, seed: int) -> None:
     inline_max = plant_module._INLINE_STEP_MAX
     go, done = threading.Semaphore(0), threading.Semaphore(0)
     job: dict = {}
+    wake: list[float] = []  # the woken thread's wake-up times (s), per gap
 
     def worker() -> None:  # waits on a semaphore (asleep, its core idle), then one inline step
         while True:
@@ -656,7 +657,7 @@ def idle_core(plant, sizes: tuple[int, ...], repeats: int, seed: int) -> None:
             u = 0.1 * rng.standard_normal((n, plant.control_dim))
             for gap_ms in (0.0, 0.5, 1.0, 3.0):
                 times: dict = {way: [] for way in (on_caller, on_worker, on_pool)}
-                wake: list[float] = []
+                wake.clear()
                 for _ in range(repeats):  # each way 100 calls in a row, the ways interleaved
                     for way, out in times.items():
                         for _ in range(100):
@@ -671,6 +672,7 @@ def idle_core(plant, sizes: tuple[int, ...], repeats: int, seed: int) -> None:
         go.release()
         thread.join()
     print(f"(load average at end {os.getloadavg()[0]:.1f})")
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
