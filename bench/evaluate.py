@@ -94,7 +94,7 @@ import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from wncs_mj.control.registry import (REFERENCE_METHODS, checkpoint_dir, missing_checkpoints,  # noqa: E402
+from wncs_mj.control.registry import (LEARNED_METHODS, REFERENCE_METHODS, checkpoint_dir, missing_checkpoints,  # noqa: E402
                                       plant_checkpoints)
 from wncs_mj.loop import EvaluationConfig, link_setup, prepare_evaluation, run_evaluation  # noqa: E402
 from wncs_mj.loop.closed_loop import single_thread_torch  # noqa: E402
@@ -461,7 +461,7 @@ def replan_diff(plants: tuple[str, ...], sims: int, steps: int, seed: int, clip:
         plant = load_plant(name)
         runs = {}
         for mode in ("every-step", "on-news"):
-            ev = EvaluationConfig(plant=name, methods=("proposed", "dkac", "dkuc"), sims=sims, steps=steps,
+            ev = EvaluationConfig(plant=name, methods=LEARNED_METHODS, sims=sims, steps=steps,
                                   seed=seed, clip=clip, replan=mode)
             runs[mode] = run_evaluation(prepare_evaluation(ev, plant=plant), progress=False)
         a, b = runs["every-step"], runs["on-news"]

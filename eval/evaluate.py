@@ -27,6 +27,10 @@ Examples::
     wncs evaluate --plant double_pendulum_tanh --methods proposed --delay-steps 'geometric(0.5)'
     wncs evaluate --loops cartpole:oracle*2,double_pendulum_tanh:proposed --channels 1
     wncs evaluate --loops cartpole:oracle*8 --channels 2 --mac csma --backoff-window 8
+    wncs evaluate --plugin examples/aoi_threshold_policy.py --sensor-policy aoi-threshold \
+        --plant cartpole --methods oracle
+    wncs evaluate --plant cartpole --methods oracle --channel gilbert-elliott --power fixed \
+        --tx-power-w 1e-7 --plugin-option channel.p_good_to_bad=0.05
 """
 
 from __future__ import annotations
@@ -59,10 +63,37 @@ EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
 
 EVALUATION_METAVARS: dict[str, str] = {"checkpoints": "DIR", "recharge_steps": "T'",
                                        "force_ca_failures": "K", "sc_delay_steps": "DIST",
-                                       "ca_delay_steps": "DIST"}
+                                       "ca_delay_steps": "DIST",
+                                       # built-ins or a plug-in's name (the help lists the built-ins)
+                                       "sensor_policy": "NAME", "channel": "NAME"}
 
 DELAY_FIELDS: tuple[str, ...] = ("sc_delay_steps", "ca_delay_steps")
 """The per-link delay settings ``--delay-steps`` sets together."""
+
+PLUGIN_FIELDS: tuple[str, ...] = ("plugins", "plugin_options")
+"""The fields set by the repeatable ``--plugin`` and ``--plugin-option`` (:func:`add_plugin_arguments`)."""
+
+
+def add_plugin_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--plugin MODULE_OR_FILE`` and ``--plugin-option KIND.KEY=VALUE``, both repeatable
+    (``wncs evaluate``, ``wncs sweep``; :mod:`wncs_mj.plugins`), into ``plugins`` and
+    ``plugin_options`` (help: the fields' docstring entries)."""
+    from wncs_mj.config_args import field_docs
+
+    docs = field_docs(EvaluationConfig)
+    parser.add_argument("--plugin", action="append", default=None, metavar="MODULE_OR_FILE", dest="plugins",
+                        help=docs["plugins"].replace("%", "%%"))
+    parser.add_argument("--plugin-option", action="append", default=None, metavar="KIND.KEY=VALUE",
+                        dest="plugin_options", help=docs["plugin_options"].replace("%", "%%"))
+
+
+def plugin_values(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[tuple[str, Any], ...]]:
+    """(plugins, plugin_options) of ``--plugin`` / ``--plugin-option``, the plug-ins
+    imported (so that the names they register are known from here on)."""
+    from wncs_mj.plugins import canonical_options, load_plugins
+
+    plugins = tuple(load_plugins(getattr(args, "plugins", None) or ()))
+    return plugins, canonical_options(getattr(args, "plugin_options", None) or ())
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,7 +101,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     :class:`EvaluationConfig` field (:func:`wncs_mj.config_args.add_dataclass_arguments`,
     help from the field's docstring entry), then the output options."""
     add_dataclass_arguments(parser, EvaluationConfig, flags=EVALUATION_FLAGS, metavars=EVALUATION_METAVARS,
-                            tell_given=DELAY_FIELDS)
+                            tell_given=DELAY_FIELDS, skip=PLUGIN_FIELDS)
+    add_plugin_arguments(parser)
     # --plant and --methods: None = not given (--plant is required unless --loops is given).
     parser.set_defaults(plant=None, methods=None)
     for action in parser._actions:
@@ -113,6 +145,7 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
         ConfigError: ``--delay-steps`` disagrees with a per-link delay flag given too.
     """
     values = vars(args).copy()
+    values["plugins"], values["plugin_options"] = plugin_values(args)
     both = values.pop("delay_steps", None)
     if both is not None:
         spec = canonical_delay("--delay-steps", both)

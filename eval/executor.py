@@ -139,7 +139,9 @@ def fit_reference_error_model(cfg: EvaluationConfig, method: str) -> Any:
     workers share one fit instead of each worker fitting it (the same bits: the same
     build, :func:`wncs_mj.loop.build_loop_controller`)."""
     from wncs_mj.loop import build_loop_controller
+    from wncs_mj.plugins import load_plugins
 
+    load_plugins(cfg.plugins)
     return build_loop_controller(cfg, _plant(cfg.plant), method).error_model
 
 
@@ -157,7 +159,13 @@ def run_block(block: Block | ScenarioBlock) -> Any:
 
     Returns the block's :class:`EvaluationResult` (one method, ``block.sims`` rows), or
     for a :class:`ScenarioBlock` the scenario's summary dict.
+
+    The config's plug-ins (``EvaluationConfig.plugins``) are imported first, so that a Ray
+    worker knows the names they register (a config arrives unpickled, not re-validated).
     """
+    from wncs_mj.plugins import load_plugins
+
+    load_plugins((block.config.evaluation if isinstance(block, ScenarioBlock) else block.config).plugins)
     if isinstance(block, ScenarioBlock):
         from wncs_mj.loop.multi_loop import prepare_multi_loop, run_multi_loop
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from wncs_mj.control.registry import METHODS
 from wncs_mj.errors import ConfigError
 
 POWER_PATH_LOSS_DB: float = 41.12
@@ -106,7 +107,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
                         "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
         # the shipped cubic checkpoints stand in for U_max = 2 (their plant's range)
-        "nonaffine_map": {"u_maxes": (2.0,), "boxes": (1.0,), "methods": ("proposed", "dkac", "dkuc", "oracle"),
+        "nonaffine_map": {"u_maxes": (2.0,), "boxes": (1.0,), "methods": METHODS,
                           "plant_pattern": "double_pendulum_cubic",
                           "checkpoint_pattern": "double_pendulum_cubic", "seeds": 2, "sims": 2,
                           "steps": 6, "nc": 2},

@@ -1,7 +1,7 @@
 """``wncs sweep``: the cartesian product of ``wncs evaluate`` settings, on an executor.
 
     wncs sweep GRID.json|GRID.toml --out DIR [--seeds R] [--executor local|ray]
-               [--address ADDR] [--workers N] [--block-sims B] [--no-progress]
+               [--address ADDR] [--workers N] [--block-sims B] [--plugin FILE] [--no-progress]
 
 The grid maps :class:`wncs_mj.loop.EvaluationConfig` field names to a value or a list of
 values (swept); ``methods`` is a list of method names run at every point (not swept),
@@ -13,6 +13,14 @@ e.g.::
 Every point is built as an ``EvaluationConfig`` before anything runs, so an unknown key,
 a bad value or a missing checkpoint is refused in one line. ``--seeds R`` runs each point
 at seeds s, s+1, ..., s+R-1 (s the grid's seed, default 0).
+
+Plug-ins (:mod:`wncs_mj.plugins`): the grid's ``plugins`` key (a list of modules or
+``.py`` files, relative to the grid file's folder) and ``--plugin`` are imported before
+the grid is checked and in every Ray worker, so their names are accepted as ``methods``,
+``sensor_policy`` and ``channel``; ``plugin_options`` (``KIND.KEY`` -> value; a list of
+such tables sweeps them) passes options to them. Each plug-in's identity (module,
+version, source sha256) is in the manifest and in the cache keys: an edited plug-in
+reruns its points.
 
 Writes under DIR: ``results.csv`` (one row per point x seed x method: ``point``, the
 swept settings, ``seed``, ``method`` and every metric of ``wncs evaluate --json``),
@@ -50,7 +58,7 @@ MAX_POINTS = 100_000
 """Point x seed runs a sweep starts without ``--yes``."""
 MAX_SIM_STEPS = 10**9
 """Simulated steps (points x seeds x methods x sims x steps) a sweep starts without ``--yes``."""
-NOT_SWEPT = ("methods",)
+NOT_SWEPT = ("methods", "plugins")
 """Grid keys whose list value is one setting, not a list of points."""
 
 
@@ -62,6 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=1, metavar="R",
                         help="seeds per point: s, s+1, ..., s+R-1 (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--plugin", action="append", default=None, metavar="MODULE_OR_FILE", dest="plugins",
+                        help="import a plug-in before the grid is read (added to the grid's plugins key; "
+                             "imported in every Ray worker too); repeatable")
     parser.add_argument("--yes", action="store_true",
                         help=f"start a grid over {MAX_POINTS:,} point x seed runs or {MAX_SIM_STEPS:.0e} "
                              "sim-steps (default: refused, with the estimate)")
@@ -86,6 +97,28 @@ def read_grid(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"grid {path}: expected a non-empty table of EvaluationConfig fields")
     return data
+
+
+def with_plugins(grid: dict[str, Any], grid_path: Path, extra: Sequence[str] | None) -> dict[str, Any]:
+    """``grid`` with its ``plugins`` key's files resolved against the grid file's folder
+    (where such a file exists there) and ``extra`` (``--plugin``) appended.
+
+    Raises:
+        ConfigError: ``plugins`` is not a list of strings.
+    """
+    plugins = grid.get("plugins", [])
+    if isinstance(plugins, str):
+        plugins = [plugins]
+    if not isinstance(plugins, list) or not all(isinstance(p, str) for p in plugins):
+        raise ConfigError(f"grid: plugins={plugins!r}; accepted a list of module names or .py paths")
+    here = Path(grid_path).resolve().parent
+    resolved = [str(here / p) if p.endswith(".py") and not Path(p).is_absolute() and (here / p).is_file() else p
+                for p in plugins]
+    resolved += [p for p in (extra or ()) if p not in resolved]
+    out = dict(grid)
+    if resolved:
+        out["plugins"] = resolved
+    return out
 
 
 def expand_grid(grid: Mapping[str, Any], seeds: int = 1) -> list[EvaluationConfig]:
@@ -217,9 +250,15 @@ def manifest(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds
         folder = resolve_checkpoints(c, c.plant)
         for m in learned(c.methods):
             ckpts[f"{c.plant}/{m}"] = base.folder_hash(checkpoint_dir(folder, m))
+    from wncs_mj.plugins import plugin_identity
+
+    identity: dict[str, Any] = {}
+    for c in configs:
+        for kind, parts in plugin_identity(c).items():
+            identity.setdefault(kind, {}).update(parts)
     return {"grid": base._jsonable(dict(grid)), "seeds": seeds, "block_sims": block_sims,
             "points": [c.to_dict() for c in configs], "plants": plants, "checkpoints": ckpts,
-            "code": code_version()}
+            "plugin_identity": identity, "code": code_version()}
 
 
 def table_rows(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds: int,
@@ -300,7 +339,7 @@ def _check_memory(configs: Sequence[EvaluationConfig], block_sims: int | None) -
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``wncs sweep``."""
-    grid = read_grid(args.grid)
+    grid = with_plugins(read_grid(args.grid), args.grid, getattr(args, "plugins", None))
     check_int("--seeds", args.seeds, 1)
     estimate = check_grid_size(grid, args.seeds, getattr(args, "yes", False))  # before any config
     configs = expand_grid(grid, args.seeds)  # refuse a bad grid before starting Ray

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -173,8 +174,21 @@ def test_local_and_ray_give_identical_metrics_for_a_tiny_grid(tmp_path: Path) ->
         r, b = rng.uniform(0.0, 2.0, 400), rng.integers(1, 20, 400).astype(float)
         calls = [(r, b, 0.1 * r * b + rng.normal(0.0, 0.01, 400), (1, 2), seed, 0.2) for seed in (1, 2, 3)]
         ray_fits = ex.map(_fit_split, calls)
+        # a user's sensor policy from a file outside the repository, imported by every worker
+        plugin = tmp_path / "policy" / "aoi_threshold_policy.py"
+        plugin.parent.mkdir()
+        shutil.copy(Path(base.__file__).resolve().parents[2] / "examples" / plugin.name, plugin)
+        pgrid = {"plant": "cartpole", "methods": ["oracle"], "sims": 4, "steps": 80, "plugins": [str(plugin)],
+                 "sensor_policy": ["lyapunov", "aoi-threshold"]}
+        ray_plugin_rows, _ = sweep(pgrid, tmp_path / "plugin_ray", executor=ex, block_sims=2, progress=False)
     finally:
         ex.close()
+    local_plugin_rows, _ = sweep(pgrid, tmp_path / "plugin_local", block_sims=2, progress=False)
+    assert [r["sensor_policy"] for r in local_plugin_rows] == ["lyapunov", "aoi-threshold"]
+    assert local_plugin_rows[0]["sc_scheduled"] != local_plugin_rows[1]["sc_scheduled"]
+    assert _same(local_plugin_rows, ray_plugin_rows)
+    assert ((tmp_path / "plugin_local" / "results.csv").read_bytes()
+            == (tmp_path / "plugin_ray" / "results.csv").read_bytes())
     local_fits = LocalExecutor().map(_fit_split, calls)
     assert [f.holdout_rmse for f in ray_fits] == [f.holdout_rmse for f in local_fits]
     assert len({f.holdout_rmse[2] for f in local_fits}) == 3  # three different splits

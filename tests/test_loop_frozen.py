@@ -9,11 +9,16 @@ two were re-captured when the cubic pendulum's error models were refitted under 
 digest, which no error-model file touches, stayed the same.
 
 Those runs are of the cubic pendulum, whose ``u**3`` numpy computes with SVML on an
-AVX512 machine and with the C library elsewhere (:mod:`wncs_mj.numerics`), so each digest
-is kept per machine kind: the ``avx512`` ones are the captures above, the ``no-avx512``
-ones were captured on an AMD EPYC (AVX2) machine on 2026-12-22 with the loop the avx512
-digests had last passed on (no loop change since). A kind with no capture skips, naming
-itself.
+AVX512 machine and with the C library elsewhere, and they go through BLAS (OpenBLAS under
+numpy, MKL inside torch), which picks its kernels by CPU vendor too
+(:func:`wncs_mj.numerics.machine_kind`), so each digest is kept per machine kind: the
+``avx512-intel`` ones are the captures above; the ``no-avx512-amd`` ones were captured on an
+AMD EPYC (AVX2) machine on 2026-12-22 with the loop the avx512 digests had last passed on;
+the ``avx512-amd`` ones on an AMD EPYC with AVX512 on 2026-12-25, at the commit the other
+two pass on (the same digests from numpy 2.0.2 to 2.4.6 and at the commit of the learned
+captures; forcing OpenBLAS's SkylakeX kernels and MKL's Intel path there gives the
+``avx512-intel`` digests, which shows the vendor is the whole difference). A kind with no
+capture skips, naming itself.
 """
 
 from __future__ import annotations
@@ -32,17 +37,22 @@ from wncs_mj.loop import EvaluationConfig, merge_results, prepare_evaluation, ru
 from wncs_mj.loop.metrics import compute_metrics, per_simulation, summed_steps  # noqa: E402
 from wncs_mj.loop import trace as trace_module  # noqa: E402
 from wncs_mj.loop.trace import TRACE_FIELDS, Trace, storage_steps  # noqa: E402
-from wncs_mj.numerics import AVX512_KIND, BASELINE_KIND, float64_ufunc_kind  # noqa: E402
+from wncs_mj.numerics import machine_kind  # noqa: E402
+
+INTEL, AMD, AMD_AVX2 = "avx512-intel", "avx512-amd", "no-avx512-amd"
 
 CAPTURED: dict[str, tuple[dict, str, dict[str, str]]] = {
     # name: (config, method, {machine kind: digest}) -- every proposed simulation diverges by step ~30
     "default_all_proposed": (dict(sims=12, steps=120), "proposed",
-                             {AVX512_KIND: "fc34360ca17e53b5b67da802", BASELINE_KIND: "1de41f791544736827159c8a"}),
+                             {INTEL: "fc34360ca17e53b5b67da802", AMD_AVX2: "1de41f791544736827159c8a",
+                              AMD: "d2b693976c80d0e85b8f355c"}),
     "default_all_oracle": (dict(sims=12, steps=120), "oracle",
-                           {AVX512_KIND: "d8a41410f255d5e61fc522a3", BASELINE_KIND: "b934756878a48ec289b5e0b2"}),
+                           {INTEL: "d8a41410f255d5e61fc522a3", AMD_AVX2: "b934756878a48ec289b5e0b2",
+                            AMD: "aa3f2f0c39b2e92e5a6ba234"}),
     # SC and CA delays, 7 of 8 diverge
     "delays_div_dkuc": (dict(sims=8, steps=100, sc_delay_steps="2", ca_delay_steps="1"), "dkuc",
-                        {AVX512_KIND: "e4af7212180ba90979c2e649", BASELINE_KIND: "19bbed1c40db1f8c74ec9531"}),
+                        {INTEL: "e4af7212180ba90979c2e649", AMD_AVX2: "19bbed1c40db1f8c74ec9531",
+                         AMD: "5ca6df23b03ee8578804b1ce"}),
 }
 
 
@@ -58,7 +68,7 @@ def trace_digest(tr: Trace) -> str:
 @pytest.mark.parametrize("name", sorted(CAPTURED))
 def test_many_early_divergences_leave_the_live_traces_bit_identical(name: str) -> None:
     kw, method, digests = CAPTURED[name]
-    kind = float64_ufunc_kind()
+    kind = machine_kind()
     if kind not in digests:
         pytest.skip(f"no digest captured on a {kind!r} machine (captured: {', '.join(digests)})")
     digest = digests[kind]

@@ -133,7 +133,8 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
                             flags: Mapping[str, str] | None = None,
                             required: tuple[str, ...] = (),
                             metavars: Mapping[str, str] | None = None,
-                            tell_given: tuple[str, ...] = ()) -> None:
+                            tell_given: tuple[str, ...] = (),
+                            skip: tuple[str, ...] = ()) -> None:
     """Register one flag per field of the dataclass ``cls`` on ``parser`` (dest = field name).
 
     Args:
@@ -143,12 +144,15 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type,
         tell_given: fields whose flag, when not given, leaves no attribute in the
             namespace (``argparse.SUPPRESS``), so that a caller can tell a given flag
             from the default; :func:`dataclass_from_args` uses the field's default.
+        skip: fields the caller registers its own flags for (e.g. a repeatable one).
     """
     flags, metavars = dict(flags or {}), dict(metavars or {})
     docs = field_docs(cls)
     choices = field_choices(cls)
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
         flag = flags.get(f.name, "--" + f.name.replace("_", "-"))
         help_text = docs[f.name].replace("%", "%%")
         tp = hints[f.name]

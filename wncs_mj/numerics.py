@@ -25,4 +25,33 @@ def float64_ufunc_kind() -> str:
     return AVX512_KIND if features.get("AVX512_SKX", False) else BASELINE_KIND
 
 
-__all__ = ["AVX512_KIND", "BASELINE_KIND", "float64_ufunc_kind"]
+def cpu_vendor() -> str:
+    """``intel``, ``amd`` or ``other``: the CPU's vendor (``vendor_id`` of /proc/cpuinfo,
+    else :func:`platform.processor`). The BLAS libraries under numpy, scipy and torch pick
+    their kernels by it too (OpenBLAS: Haswell kernels on an AMD AVX512 machine where an
+    Intel one gets SkylakeX; torch's MKL: its non-Intel path on AMD), so the last bits of
+    a matrix product, and of every closed loop through one, differ by vendor as well."""
+    import platform
+
+    text = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            text = next((line for line in f if line.startswith("vendor_id")), "")
+    except OSError:
+        pass
+    text = (text or platform.processor() or "").lower()
+    if "intel" in text:
+        return "intel"
+    if "amd" in text:
+        return "amd"
+    return "other"
+
+
+def machine_kind() -> str:
+    """``<float64 ufunc kind>-<cpu vendor>`` (e.g. ``avx512-intel``): the key of the
+    bit-exact references that go through BLAS (closed-loop trace digests). References of
+    element-wise numpy only (dataset collections) key on :func:`float64_ufunc_kind`."""
+    return f"{float64_ufunc_kind()}-{cpu_vendor()}"
+
+
+__all__ = ["AVX512_KIND", "BASELINE_KIND", "cpu_vendor", "float64_ufunc_kind", "machine_kind"]

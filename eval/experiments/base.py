@@ -36,6 +36,7 @@ from wncs_mj.control.registry import missing_checkpoints as registry_missing  # 
 from wncs_mj.errors import CheckpointError, ConfigError  # noqa: E402
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation  # noqa: E402
 from wncs_mj.loop.metrics import per_simulation  # noqa: E402
+from wncs_mj.plugins import plugin_identity  # noqa: E402
 
 RESULT_SUFFIX = ".result.json"
 RESULT_FORMAT = 3
@@ -649,6 +650,9 @@ def _cache_entry(cfg: EvaluationConfig, cache: EvaluationCache) -> tuple[Path | 
     ident: dict[str, Any] = {"evaluation": cfg.to_dict(), "format": RESULT_FORMAT,
                              "checkpoints": {m: folder_hash(checkpoint_dir(folder, m))
                                              for m in learned(cfg.methods)}}
+    plugins = plugin_identity(cfg, builtins=False)  # an edited plug-in (or its data file) is a new key
+    if plugins:
+        ident["plugins"] = plugins
     if cache.block_sims is not None and cache.block_sims < cfg.sims:
         ident["block_sims"] = int(cache.block_sims)
     key = stable_hash(ident)

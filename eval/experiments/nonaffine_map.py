@@ -39,7 +39,7 @@ import numpy as np
 
 from wncs_apps.eval.experiments import base
 from wncs_mj import CHECKPOINTS_DIR, MODELS_DIR
-from wncs_mj.control.registry import LEARNED_METHODS, METHODS, REFERENCE_METHODS
+from wncs_mj.control.registry import BASELINE_METHODS, LEARNED_METHODS, METHODS, PROPOSED_METHOD, REFERENCE_METHODS
 from wncs_mj.control.registry import missing_checkpoints as registry_missing
 from wncs_mj.errors import CheckpointError, ConfigError
 from wncs_mj.loop import EvaluationConfig
@@ -92,7 +92,7 @@ class Config(base.EvaluationView):
     boxes: tuple[float, ...] = (1.0, 2.0)
     decodes: tuple[str, ...] = DECODE_CHOICES
     feedforwards: tuple[str, ...] = FEEDFORWARDS
-    methods: tuple[str, ...] = ("proposed", "dkac", "dkuc", "oracle")
+    methods: tuple[str, ...] = METHODS
     links: tuple[str, ...] = LINKS
     seeds: int = 3
     plant_pattern: str = PLANT_PATTERN
@@ -271,17 +271,17 @@ def _cell_word(rows: Sequence[base.Row]) -> str | None:
     model is bounded in under half of its simulations. Not testable: every run of every
     method diverged."""
     by = {r["method"]: r for r in rows}
-    if "proposed" not in by or not all(m in by for m in ("dkac", "dkuc")):
+    if PROPOSED_METHOD not in by or not all(m in by for m in BASELINE_METHODS):
         return None
-    if all(by[m]["bounded_share"] == 0.0 for m in ("proposed", "dkac", "dkuc")):
+    if all(by[m]["bounded_share"] == 0.0 for m in LEARNED_METHODS):
         return "not testable"
-    p = by["proposed"]
+    p = by[PROPOSED_METHOD]
     p_hi, p_lo = p["total_cost_ci_high"], p["total_cost_ci_low"]
     if not math.isfinite(p_hi):  # one seed: compare means
         p_hi = p_lo = p["total_cost"]
     below = []
     above = []
-    for m in ("dkac", "dkuc"):
+    for m in BASELINE_METHODS:
         b_lo, b_hi = by[m]["total_cost_ci_low"], by[m]["total_cost_ci_high"]
         if not math.isfinite(b_lo):
             b_lo = b_hi = by[m]["total_cost"]

@@ -36,7 +36,7 @@ import numpy as np
 from wncs_apps.eval.experiments import base
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, resolve_checkpoints
-from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, parse_loops
+from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, parse_loops, scenario_plugin_identity
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW
 
@@ -136,6 +136,9 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
         ident = {"scenario": cfg.to_dict(), "format": base.RESULT_FORMAT,
                  "checkpoints": base.checkpoint_fingerprint([s.plant for s in cfg.loops],
                                                             [s.method for s in cfg.loops])}
+        plugins = scenario_plugin_identity(cfg, builtins=False)  # an edited plug-in is a new key
+        if plugins:
+            ident["plugins"] = plugins
         key = "shared-" + base.stable_hash(ident)
         keys.append(key)
         paths.append(Path(cache.folder) / f"{key}.json" if cache.folder is not None else None)

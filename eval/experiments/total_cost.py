@@ -22,7 +22,7 @@ import numpy as np
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base
 from wncs_apps.eval.paper_numbers import COST_TOLERANCE, cost_matches, paper_value, unless_every_run_diverged
-from wncs_mj.control.registry import METHODS, REFERENCE_METHODS
+from wncs_mj.control.registry import BASELINE_METHODS, LEARNED_METHODS, METHODS, PROPOSED_METHOD, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 from wncs_mj.loop import CLIP_CHOICES, EvaluationConfig
 from wncs_mj.loop.config import FEEDFORWARDS
@@ -63,7 +63,7 @@ class Config(base.EvaluationView):
 
     evaluation: EvaluationConfig = EvaluationConfig()
     plants: tuple[str, ...] = PLANTS
-    methods: tuple[str, ...] = ("dkac", "dkuc", "proposed")
+    methods: tuple[str, ...] = BASELINE_METHODS + (PROPOSED_METHOD,)
     perfect_comms_method: str | None = "proposed"
     include_oracle: bool = True
     checkpoints_root: str | None = None
@@ -267,7 +267,7 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     value; the settle test beside it. A plant whose compared runs all diverged gives "not
     testable here: every run diverged" (paper_numbers.unless_every_run_diverged)."""
     s, f, n = res.summary, base.fmt, config.sims
-    trio = [m for m in ("dkac", "dkuc", "proposed") if m in config.methods]
+    trio = [m for m in BASELINE_METHODS + (PROPOSED_METHOD,) if m in config.methods]
 
     def guard(p: str, last: int) -> None:  # the last verdicts, which rest on plant p's runs
         bounded = [_get(s, p, m, "bounded_fraction") for m in trio]
@@ -397,7 +397,7 @@ def _assess_variants(res: base.ExperimentResult, config: Config) -> None:
         parts = []
         for suffix, clip, box in labels:
             cells = []
-            for m in ("oracle", "proposed", "dkac", "dkuc", "proposed_perfect_comms"):
+            for m in REFERENCE_METHODS + LEARNED_METHODS + (f"{PROPOSED_METHOD}_perfect_comms",):
                 key = f"{p}/{m}{suffix}/stabilised_fraction"
                 if key in s:
                     cells.append(f"{m} {base.share_text(s[key], n)} (nonaffine "

@@ -64,3 +64,35 @@ class Controller(Protocol):
     def advance(self, u_sent: np.ndarray) -> None:
         """Roll the belief one control period under the sent action (N, D')."""
         ...
+
+
+CONTROLLER_METHODS: tuple[str, ...] = ("reset", "observe", "plan", "advance")
+"""The methods every controller has (``observe_delayed`` too where the SC link delays)."""
+
+CONTROLLER_ATTRIBUTES: tuple[str, ...] = ("error_model",)
+"""The attributes every controller has (``error_model`` may be None: then only a sensor
+policy that does not read the predicted error can run it)."""
+
+
+def check_controller(controller: Any, name: str, delayed: bool = False) -> None:
+    """Refuse, in one line, a controller that lacks a method or attribute the loop calls
+    (:data:`CONTROLLER_METHODS`, ``observe_delayed`` where ``delayed``,
+    :data:`CONTROLLER_ATTRIBUTES`), before any simulation runs.
+
+    Raises:
+        ConfigError: naming the controller, what is missing and what is accepted.
+    """
+    from wncs_mj.errors import ConfigError
+
+    methods = CONTROLLER_METHODS + (("observe_delayed",) if delayed else ())
+    missing = [m for m in methods if not callable(getattr(controller, m, None))]
+    missing += [a for a in CONTROLLER_ATTRIBUTES if not hasattr(controller, a)]
+    if missing:
+        why = " (the SC link delays packets)" if "observe_delayed" in missing else ""
+        raise ConfigError(f"controller {name!r} ({type(controller).__name__}) has no {', '.join(missing)}{why}; "
+                          f"accepted: an object with methods {', '.join(methods)} and attribute "
+                          f"{', '.join(CONTROLLER_ATTRIBUTES)} (wncs_mj.control.Controller)")
+    model = controller.error_model
+    if model is not None and not callable(getattr(model, "predict", None)):
+        raise ConfigError(f"controller {name!r}: its error_model {type(model).__name__} has no predict(x_norm, "
+                          "beta); accepted None or an object with that method")

@@ -1,4 +1,8 @@
-"""The one list of controller methods and where their checkpoints live.
+"""The one list of the built-in controller methods and where their checkpoints live.
+
+The built-ins are registered from here in the controller registry
+(:data:`wncs_mj.plugins.CONTROLLERS`), which also holds the users' controllers; a user's
+controller is never learned here (it reads no checkpoint through this layout).
 
 Every other module (the controller factory, the evaluation config, the experiments,
 ``wncs reproduce``, the benches) asks here which methods exist, which of them are
@@ -23,6 +27,12 @@ LEARNED_METHODS: tuple[str, ...] = MODEL_KINDS
 """Methods backed by a deep-Koopman checkpoint (latent LQR): the model kinds
 (:data:`wncs_mj.koopman.kinds.MODEL_KINDS`, the one list)."""
 
+PROPOSED_METHOD: str = "proposed"
+"""The paper's model (the one its claims compare with the baselines)."""
+
+BASELINE_METHODS: tuple[str, ...] = tuple(m for m in LEARNED_METHODS if m != PROPOSED_METHOD)
+"""The paper's learned baselines (DKAC, DKUC), in table order."""
+
 REFERENCE_METHODS: tuple[str, ...] = ("oracle",)
 """Methods that need no checkpoint (LQR on MuJoCo's linearisation)."""
 
@@ -40,10 +50,21 @@ def is_learned(method: str) -> bool:
 
 
 def check_method(method: str, field: str = "method") -> str:
-    """``method`` if it is in :data:`METHODS`, else ConfigError naming the accepted ones."""
-    if method not in METHODS:
-        raise ConfigError(f"unknown {field} {method!r}: accepted are {', '.join(METHODS)}")
+    """``method`` if it is a registered controller (:data:`METHODS` or a plug-in's,
+    :data:`wncs_mj.plugins.CONTROLLERS`), else ConfigError naming the accepted ones."""
+    if method in METHODS:
+        return method
+    from wncs_mj.plugins import CONTROLLERS
+
+    CONTROLLERS.entry(method, field)
     return method
+
+
+def registered_methods() -> tuple[str, ...]:
+    """Every controller name accepted now: :data:`METHODS`, then the plug-ins' names."""
+    from wncs_mj.plugins import CONTROLLERS
+
+    return CONTROLLERS.names()
 
 
 def learned(methods: Iterable[str]) -> tuple[str, ...]:

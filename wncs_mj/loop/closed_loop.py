@@ -14,9 +14,15 @@ Divergence cost (``EvaluationConfig.divergence_cost``): see :mod:`wncs_mj.loop.m
 ``Trace.tail_cost`` is the stage cost of each diverged simulation's last finite true
 state (u = 0), charged per remaining step under ``hold``.
 
-Transmit powers: each link uses the channel's least power meeting the outage
-threshold (:meth:`RicianChannel.least_power_w`); one SC transmission costs p_SC J of
-battery (power x one step, the paper's convention).
+Parts by name (:mod:`wncs_mj.plugins`): the controllers (``config.methods``), the
+sensor policy (``config.sensor_policy``) and the channel (``config.channel``) come from
+their registries, built-ins and plug-ins alike; a controller is checked against the
+:class:`~wncs_mj.control.Controller` protocol when the setup is prepared.
+
+Transmit powers (``config.power``): each link uses the channel's least power meeting the
+outage threshold (``least``, :func:`wncs_mj.wireless.channel.transmit_power_w`) or
+``tx_power_w`` (``fixed``); one SC transmission costs p_SC J of battery (power x one
+step, the paper's convention).
 
 Randomness (common random numbers): simulation i draws everything it needs from
 ``SeedSequence(seed).spawn(sims)[i]``, split into child streams (initial state,
@@ -40,8 +46,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import sys
 import time
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,17 +58,23 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from wncs_mj.progress import progress as tqdm
 
-from wncs_mj.control import Controller, build_controller
-from wncs_mj.control.base import clip_limits
+from wncs_mj.control import Controller
+from wncs_mj.control.base import build_controller, clip_limits
+from wncs_mj.control.interface import check_controller
 from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
-from wncs_mj.control.registry import METHODS, learned, plant_checkpoints
+from wncs_mj.control.registry import LEARNED_METHODS, METHODS, learned, plant_checkpoints
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.config import EvaluationConfig
 from wncs_mj.loop.metrics import compute_metrics
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
 from wncs_mj.loop.stepper import LoopStepper, nonaffine_controls, tail_costs  # noqa: F401 (re-exported)
-from wncs_mj.wireless import LyapunovScheduler, RicianChannel, RicianChannelConfig, SchedulerConfig
+from wncs_mj.plugins import CHANNELS as CHANNEL_REGISTRY
+from wncs_mj.plugins import CONTROLLERS as CONTROLLER_REGISTRY
+from wncs_mj.plugins import SENSOR_POLICIES as SENSOR_POLICY_REGISTRY
+from wncs_mj.plugins import plugin_identity
+from wncs_mj.wireless.channel import draw_link_gains, reference_power_w, transmit_power_w
+from wncs_mj.wireless.sensor_policy import as_send_decision
 
 OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
 """``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
@@ -81,7 +95,9 @@ class LinkSetup:
             transmission (J per step).
         ca_power_w: CA transmit power (W).
         reference_power_w: gamma0 N0 W L (W): success iff p |h|^2 >= this.
-        noise_psd_dbm_per_hz, bandwidth_hz, los_phase_rad: channel constants used.
+        noise_psd_dbm_per_hz, bandwidth_hz: channel constants used.
+        los_phase_rad: the Rician LOS phase (None for a channel without one).
+        channel: the channel's registered name. power: the power mode (least | fixed).
     """
 
     sc_power_w: float
@@ -89,7 +105,9 @@ class LinkSetup:
     reference_power_w: float
     noise_psd_dbm_per_hz: float
     bandwidth_hz: float
-    los_phase_rad: float
+    los_phase_rad: float | None
+    channel: str = "rician"
+    power: str = "least"
 
 
 @dataclass(frozen=True)
@@ -135,6 +153,8 @@ class EvaluationSetup:
         config: the settings.
         plant: the plant evaluated.
         controllers: method -> ready controller, in ``config.methods`` order.
+        policies: method -> its sensor policy (``config.sensor_policy``, one instance per
+            method; reset at the start of each run where it has ``reset``).
         links: the wireless constants.
         randomness: every simulation's initial state, fading and noise.
         checkpoint_hashes: method -> the sha256 of the checkpoint its controller was
@@ -151,6 +171,7 @@ class EvaluationSetup:
     settings: Mapping[str, Any]
     sim_start: int = 0
     """Index of the first simulation drawn (0 unless a block of :func:`prepare_evaluation`)."""
+    policies: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def sims(self) -> int:
@@ -237,6 +258,7 @@ def settings_dict(config: EvaluationConfig, dt_s: float, plant_name: str, plant_
     if "oracle" in config.methods:  # the oracle's construction constants
         out["oracle_error_samples"] = DEFAULT_ERROR_SAMPLES
         out["oracle_error_max_beta"] = DEFAULT_MAX_BETA
+    out["plugin_identity"] = plugin_identity(config)
     return out
 
 
@@ -245,16 +267,37 @@ def resolve_checkpoints(config: EvaluationConfig, plant_name: str) -> Path:
     return Path(config.checkpoints) if config.checkpoints is not None else plant_checkpoints(None, plant_name)
 
 
-def link_setup(config: EvaluationConfig) -> tuple[LinkSetup, RicianChannel]:
-    """The channel of both links and their least powers for ``config.outage``."""
-    ch = RicianChannel(RicianChannelConfig(
-        kappa=config.kappa, snr_threshold_db=config.snr_db, path_loss_db=config.path_loss_db,
-        outage_threshold=config.outage))
-    p = ch.least_power_w()
-    c = ch.config
-    return LinkSetup(sc_power_w=p, ca_power_w=p, reference_power_w=ch.reference_power_w,
-                     noise_psd_dbm_per_hz=c.noise_psd_dbm_per_hz, bandwidth_hz=c.bandwidth_hz,
-                     los_phase_rad=c.los_phase_rad), ch
+def builtin_controller(plant: Plant, config: EvaluationConfig, *, name: str, rng: np.random.Generator,
+                       error_model: Any = None) -> Controller:
+    """Factory of the shipped controllers (:func:`wncs_mj.control.build_controller`) with
+    ``config``'s checkpoints, N_c, clip, decode and feed-forward."""
+    return build_controller(name, plant, resolve_checkpoints(config, plant.name), config.nc, rng,
+                            clip=config.clip, decode=config.decode, feedforward=config.feedforward,
+                            error_model=error_model)
+
+
+for _method in METHODS:  # the built-ins, through the registry users register with
+    CONTROLLER_REGISTRY.register(_method, builtin_controller, builtin=True, learned=_method in LEARNED_METHODS)
+
+
+def link_setup(config: EvaluationConfig, plant: Plant | None = None) -> tuple[LinkSetup, Any]:
+    """The channel of both links (``config.channel``, from the channel registry, built for
+    ``plant``) and their transmit power (``config.power``: the least power meeting
+    ``config.outage``, or ``config.tx_power_w``).
+
+    Raises:
+        ConfigError: the channel cannot give the power mode (no outage inverse), or its
+            factory refuses its options.
+    """
+    ch = CHANNEL_REGISTRY.build(config.channel, plant, config)
+    reference = reference_power_w(config.snr_db, config.noise_psd_dbm_per_hz, config.bandwidth_hz,
+                                  config.path_loss_db)
+    p = transmit_power_w(ch, reference, config.power, config.outage, config.tx_power_w, config.channel)
+    phase = getattr(ch, "los_phase_rad", None)
+    return LinkSetup(sc_power_w=p, ca_power_w=p, reference_power_w=reference,
+                     noise_psd_dbm_per_hz=float(config.noise_psd_dbm_per_hz), bandwidth_hz=float(config.bandwidth_hz),
+                     los_phase_rad=None if phase is None else float(phase), channel=config.channel,
+                     power=config.power), ch
 
 
 def check_sim_range(config: EvaluationConfig, sim_range: tuple[int, int] | None) -> tuple[int, int]:
@@ -279,7 +322,7 @@ def simulation_streams(seed: int, sims: int, loop_index: int = 0) -> list[np.ran
     return np.random.SeedSequence(seed, spawn_key=(LOOP_KEY, int(loop_index))).spawn(sims)
 
 
-def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChannel,
+def draw_randomness(config: EvaluationConfig, plant: Plant, channel: Any,
                     sim_range: tuple[int, int] | None = None, loop_index: int = 0) -> Randomness:
     """Draw every simulation's randomness from its own stream (see module docstring);
     initial states from the plant's box scaled by ``config.initial_box_scale`` about x0.
@@ -308,8 +351,8 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
             x_init[i] = plant.sample_initial_states(np.random.default_rng(s_init), 1)[0]
         else:
             x_init[i] = np.random.default_rng(s_init).uniform(lo, hi, size=(1, d))[0]
-        sc[i] = channel.draw_gains(np.random.default_rng(s_sc), t)
-        ca[i] = channel.draw_gains(np.random.default_rng(s_ca), t)
+        sc[i] = draw_link_gains(channel, np.random.default_rng(s_sc), t, config.channel)
+        ca[i] = draw_link_gains(channel, np.random.default_rng(s_ca), t, config.channel)
         noise[i] = np.random.default_rng(s_noise).standard_normal((t, d)) * config.noise_std
         if sc_delay is not None:
             # capped at T + 1 (no later packet arrives in the run): the SC ring then needs
@@ -322,8 +365,13 @@ def draw_randomness(config: EvaluationConfig, plant: Plant, channel: RicianChann
 
 
 def controller_rng(seed: int, method: str) -> np.random.Generator:
-    """The generator a method's controller is built with (independent of N)."""
-    k = METHODS.index(method) if method in METHODS else len(METHODS)
+    """The generator a method's controller is built with (independent of N): spawn key
+    (CONTROLLER_KEY, k), k the built-in's index in :data:`METHODS`, or for a plug-in
+    len(METHODS) + a 31-bit CRC of its name (so two plug-ins draw different streams)."""
+    if method in METHODS:
+        k = METHODS.index(method)
+    else:
+        k = len(METHODS) + (zlib.crc32(method.encode()) & 0x7FFFFFFF)
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CONTROLLER_KEY, k)))
 
 
@@ -338,12 +386,20 @@ def build_loop_controller(config: EvaluationConfig, plant: Plant, method: str,
     changes the controller joins here and in :func:`loop_controller_key`. ``error_model``: the
     oracle's, fitted by an earlier build with the same key (:func:`wncs_mj.control.build_controller`).
 
+    The controller comes from the controller registry (:data:`wncs_mj.plugins.CONTROLLERS`):
+    a built-in through :func:`wncs_mj.control.build_controller`, a plug-in through its own
+    factory (called with ``rng``, ``error_model`` and its ``options`` where it takes them).
+    Either is checked against the Controller protocol
+    (:func:`wncs_mj.control.interface.check_controller`).
+
     Raises:
-        ConfigError, CheckpointError: as :func:`wncs_mj.control.build_controller`.
+        ConfigError, CheckpointError: as :func:`wncs_mj.control.build_controller`, or a
+            controller that lacks a method or attribute the loop calls.
     """
-    return build_controller(method, plant, resolve_checkpoints(config, plant.name), config.nc,
-                            controller_rng(config.seed, method), clip=config.clip, decode=config.decode,
-                            feedforward=config.feedforward, error_model=error_model)
+    ctrl = CONTROLLER_REGISTRY.build(method, plant, config, rng=controller_rng(config.seed, method),
+                                     error_model=error_model)
+    check_controller(ctrl, method, delayed=not config.sc_delay.is_zero)
+    return ctrl
 
 
 def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) -> tuple[Any, ...]:
@@ -353,7 +409,11 @@ def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) 
     A reference method (the oracle: LQR on the plant's linearisation) is built from the
     plant, its generator (the seed) and the clip bounds only, so its key is (plant, method,
     seed, clip): settings that differ in what it ignores (checkpoints, N_c, decode,
-    feed-forward) share one build and its error-model fit."""
+    feed-forward) share one build and its error-model fit. A plug-in controller may read any
+    setting, so its key is every setting but the run's size (sims, steps)."""
+    if method not in METHODS:
+        settings = {k: v for k, v in config.to_dict().items() if k not in ("sims", "steps", "methods")}
+        return (plant_name, method, json.dumps(settings, sort_keys=True, default=str))
     if not learned((method,)):
         return (plant_name, method, config.seed, config.clip)
     return (plant_name, method, None if config.checkpoints is None else str(config.checkpoints), config.nc,
@@ -363,7 +423,7 @@ def loop_controller_key(config: EvaluationConfig, plant_name: str, method: str) 
 def checkpoint_label(method: str, controller: Controller) -> str:
     """The checkpoint identity recorded for a method: its controller's
     ``checkpoint_sha256``, or ``"<method> (no checkpoint)"`` where it has none."""
-    sha = controller.checkpoint_sha256
+    sha = getattr(controller, "checkpoint_sha256", None)
     return sha if sha is not None else f"{method} (no checkpoint)"
 
 
@@ -375,13 +435,16 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     Args:
         config: the settings.
         controllers: method -> a ready controller to use instead of building one
-            (tests, benches); the others are built with :func:`build_loop_controller`.
+            (tests, benches; checked against the Controller protocol too); the others
+            are built with :func:`build_loop_controller`.
         plant: a loaded plant to use instead of ``load_plant(config.plant)``.
         sim_range: (a, b): prepare only simulations a..b-1 of the ``config.sims`` (a
             block; see :func:`merge_results`). Default: all.
 
     Raises:
-        ConfigError: bad arguments, or a controller without an error model.
+        ConfigError: bad arguments, a controller that lacks a method or attribute the
+            loop calls, or one without an error model where the sensor policy reads
+            the predicted error (each in one line, before any simulation runs).
         CheckpointError: a learned method's checkpoint is missing or belongs to another
             plant (raised before any simulation runs).
     """
@@ -390,19 +453,41 @@ def prepare_evaluation(config: EvaluationConfig, controllers: Mapping[str, Contr
     start, _ = check_sim_range(config, sim_range)
     if plant is None:
         plant = load_plant(config.plant)
-    links, channel = link_setup(config)
+    links, channel = link_setup(config, plant)
     given = dict(controllers or {})
     built: dict[str, Controller] = {}
+    policies: dict[str, Any] = {}
     for m in config.methods:  # build all first: a missing checkpoint fails before any run
-        built[m] = given[m] if m in given else build_loop_controller(config, plant, m)
-        if built[m].error_model is None:
-            raise ConfigError(f"controller for {m!r} has no error_model: the scheduler needs one")
+        if m in given:
+            built[m] = given[m]
+            check_controller(built[m], m, delayed=not config.sc_delay.is_zero)
+        else:
+            built[m] = build_loop_controller(config, plant, m)
+        policies[m] = build_sensor_policy(config, plant)
+        if built[m].error_model is None and getattr(policies[m], "needs_error_model", False):
+            raise ConfigError(f"controller {m!r} has no error_model and sensor policy {config.sensor_policy!r} "
+                              "reads the predicted error; accepted: a controller with an error model, or a "
+                              "policy that does not read predicted_error (--sensor-policy)")
     return EvaluationSetup(
         config=config, plant=plant, controllers=built, links=links,
         randomness=draw_randomness(config, plant, channel, sim_range),
         checkpoint_hashes={m: checkpoint_label(m, c) for m, c in built.items()},
         settings=settings_dict(config, plant.control_period_s, plant.name, plant.file_sha256, links),
-        sim_start=start)
+        sim_start=start, policies=policies)
+
+
+def build_sensor_policy(config: EvaluationConfig, plant: Plant) -> Any:
+    """A fresh sensor policy ``config.sensor_policy`` for ``plant`` (the sensor-policy
+    registry, :mod:`wncs_mj.wireless.sensor_policy`).
+
+    Raises:
+        ConfigError: its factory refuses, or the policy has no ``decide``.
+    """
+    policy = SENSOR_POLICY_REGISTRY.build(config.sensor_policy, plant, config)
+    if not callable(getattr(policy, "decide", None)):
+        raise ConfigError(f"sensor policy {config.sensor_policy!r} ({type(policy).__name__}) has no decide(view); "
+                          "accepted: an object with decide(view) -> bool array (N,)")
+    return policy
 
 
 def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
@@ -523,14 +608,23 @@ def single_thread_torch() -> Iterator[None]:
 def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
               progress: bool) -> Trace:
     """One method's closed loop over all N simulations (see module docstring): a
-    :class:`LoopStepper` with the per-loop Lyapunov scheduler between its two calls."""
+    :class:`LoopStepper` with the sensor policy (``config.sensor_policy``) between its
+    two calls."""
     config, plant = setup.config, setup.plant
     links, rnd = setup.links, setup.randomness
     stepper = LoopStepper(config, plant, setup.controllers[method], links.sc_power_w,
                           links.ca_power_w, links.reference_power_w, rnd.x_init, rnd.sc_gain,
                           rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
                           ca_delay=rnd.ca_delay)
-    scheduler = LyapunovScheduler(SchedulerConfig(V=config.V, delta=config.delta))
+    policy = setup.policies.get(method)
+    if policy is None:  # a setup made by hand without policies
+        policy = build_sensor_policy(config, plant)
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset(stepper.n)
+    label = config.sensor_policy
+    sc_power = np.full(stepper.n, links.sc_power_w)
+    sc_power.flags.writeable = False
     T = config.steps
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,
                leave=False, dynamic_ncols=True, fine=True)
@@ -545,9 +639,9 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
                 if config.perfect_comms:
                     stepper.end_step(None, None, None)
                 else:
-                    dec = scheduler.schedule(inp.queue, inp.battery_j, inp.aoi_prev, links.sc_power_w,
-                                             config.sensing_j, inp.error_if_skip)
-                    stepper.end_step(dec.a, dec.gamma, dec.a & ~dec.unbounded_a)
+                    view = stepper.sensor_view(inp, sc_power)
+                    dec = as_send_decision(policy.decide(view), stepper.n, label)
+                    stepper.end_step(dec.send, dec.gamma, dec.error_forced)
             bar.update(stepper.t - t)
             if on_block is not None and (stepper.t - block_start >= block_steps or stepper.t == T):
                 on_block(method, block_start, stepper.t, stepper.recorded(block_start, stepper.t))

@@ -18,6 +18,10 @@ from typing import Any
 from wncs_mj.control.base import CLIP_CHOICES, DECODE_CHOICES, FEEDFORWARDS
 from wncs_mj.control.interface import REPLAN_MODES
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, check_method
+from wncs_mj.plugins import CHANNELS as CHANNEL_REGISTRY
+from wncs_mj.plugins import SENSOR_POLICIES as SENSOR_POLICY_REGISTRY
+from wncs_mj.plugins import canonical_options, load_plugins
+from wncs_mj.wireless.channel import BUILTIN_CHANNELS, POWER_MODES
 from wncs_mj.loop.metrics import DIVERGENCE_COST_MODES
 from wncs_mj.validation import check_finite, check_int
 from wncs_mj.errors import ConfigError
@@ -25,8 +29,14 @@ from wncs_mj.wireless.actuator import ACTUATOR_POLICIES
 from wncs_mj.wireless.delay import DelaySpec, parse_delay
 
 __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHOICES", "DIVERGENCE_COST_MODES",
-           "EvaluationConfig", "FEEDFORWARDS", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
+           "CHANNELS", "EvaluationConfig", "FEEDFORWARDS", "POWER_MODES", "SENSOR_POLICIES", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
+
+SENSOR_POLICIES: tuple[str, ...] = ("lyapunov",)
+"""The built-in sensor policies (:mod:`wncs_mj.wireless.sensor_policy`; plug-ins add theirs)."""
+
+CHANNELS: tuple[str, ...] = tuple(BUILTIN_CHANNELS)
+"""The built-in channels (:mod:`wncs_mj.wireless.channel`; plug-ins add theirs)."""
 
 CA_FEEDBACK_MODES: tuple[str, ...] = ("none", "piggyback", "ack")
 """What the controller learns of the actions the actuator applied (see
@@ -110,6 +120,29 @@ class EvaluationConfig:
             the least-squares latent input holding z0, DESIGN.md) or ``plain`` (the
             paper's eq. (lqr), w* = -K (z - z0)). The paper leaves open what holds a
             target that is no equilibrium at zero input. The oracle ignores it.
+        sensor_policy: each loop's send decision, a registered sensor policy (built
+            in: :data:`SENSOR_POLICIES`, default ``lyapunov``, the paper's
+            drift-plus-penalty rule), or a plug-in's name once ``plugins`` registers it
+            (:mod:`wncs_mj.plugins`).
+        channel: the fading of both links, a registered channel (built in:
+            :data:`CHANNELS`: ``rician`` (default, the paper's i.i.d. Rician block
+            fading), ``gilbert-elliott`` (bursty two-state), ``trace`` (gains read from
+            a file, ``channel.path``)), or a plug-in's name.
+        power: how the links choose their transmit power, one of :data:`POWER_MODES`:
+            ``least`` (default) the least power meeting ``outage`` (needs the channel's
+            outage inverse; losses stay at the target whatever the SNR) or ``fixed``
+            (``tx_power_w`` on both links; losses follow the SNR, kappa, path loss and
+            the channel).
+        tx_power_w: the transmit power (W, > 0) of both links under ``power = fixed``,
+            also the battery energy of one SC transmission (J); None under ``least``.
+        noise_psd_dbm_per_hz: noise power spectral density N0 (dBm/Hz; paper -168).
+        bandwidth_hz: bandwidth W (Hz, > 0; paper 2.4e9).
+        plugins: plug-in modules or ``.py`` files imported before the names are checked
+            (and in every Ray worker before a block runs): what they register is then
+            accepted by name (``--plugin``, repeatable).
+        plugin_options: options of the plug-ins, ``KIND.KEY`` -> JSON value (KIND one of
+            sensor_policy, controller, channel, medium_access; ``--plugin-option
+            KIND.KEY=VALUE``, repeatable); each factory gets its kind's as ``options``.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -143,8 +176,34 @@ class EvaluationConfig:
     decode: str = "network"
     replan: str = "every-step"
     feedforward: str = "equilibrium"
+    sensor_policy: str = "lyapunov"
+    channel: str = "rician"
+    power: str = "least"
+    tx_power_w: float | None = None
+    noise_psd_dbm_per_hz: float = -168.0
+    bandwidth_hz: float = 2.4e9
+    plugins: tuple[str, ...] = ()
+    plugin_options: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
+        # the plug-ins first: the names below may be theirs
+        if isinstance(self.plugins, str) or not all(isinstance(p, str) for p in tuple(self.plugins)):
+            raise ConfigError(f"plugins={self.plugins!r}: expected a list of module names or .py paths")
+        object.__setattr__(self, "plugins", tuple(load_plugins(tuple(self.plugins))))
+        object.__setattr__(self, "plugin_options", canonical_options(self.plugin_options))
+        SENSOR_POLICY_REGISTRY.entry(self.sensor_policy, "sensor_policy")
+        CHANNEL_REGISTRY.entry(self.channel, "channel")
+        if self.power not in POWER_MODES:
+            raise ConfigError(f"power={self.power!r}: accepted are {', '.join(POWER_MODES)}")
+        if self.power == "fixed":
+            if self.tx_power_w is None:
+                raise ConfigError("power='fixed' needs tx_power_w (W): give --tx-power-w P, or --power least")
+            check_finite("tx_power_w", self.tx_power_w, low=0.0, high=1e12, low_open=True)
+        elif self.tx_power_w is not None:
+            raise ConfigError(f"tx_power_w={self.tx_power_w!r} with power='least': the least power is "
+                              "computed from the outage target; drop tx_power_w or give --power fixed")
+        check_finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz, low=-300.0, high=300.0)
+        check_finite("bandwidth_hz", self.bandwidth_hz, low=0.0, high=1e15, low_open=True)
         for name in ("sc_delay_steps", "ca_delay_steps"):
             object.__setattr__(self, name, canonical_delay(name, getattr(self, name)))
         if not isinstance(self.plant, str) or not self.plant:
@@ -212,6 +271,8 @@ class EvaluationConfig:
             v = getattr(self, f.name)
             if isinstance(v, Path):
                 v = str(v)
+            elif f.name == "plugin_options":
+                v = {k: list(x) if isinstance(x, tuple) else x for k, x in v}
             elif isinstance(v, tuple):
                 v = list(v)
             out[f.name] = v

@@ -55,7 +55,7 @@ import numpy as np
 
 from wncs_mj.control import Controller
 from wncs_mj.control.base import clip_limits
-from wncs_mj.control.registry import METHODS, check_method
+from wncs_mj.control.registry import check_method, registered_methods
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, build_loop_controller, checkpoint_label,
                                       draw_randomness, link_setup, loop_controller_key,
@@ -68,9 +68,10 @@ from wncs_mj.plants import Plant, load_plant
 from wncs_mj.progress import progress as tqdm
 from wncs_mj.validation import check_int
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
-from wncs_mj.wireless.link import (DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS, SCHEDULER_KEY, AccessDraws,
-                                   AccessRequests, MediumAccessConfig, build_medium_access, channel_utilisation,
-                                   draw_access)
+from wncs_mj.plugins import MEDIUM_ACCESS as MEDIUM_ACCESS_REGISTRY
+from wncs_mj.plugins import entry_identity, plugin_identity
+from wncs_mj.wireless.link import (DEFAULT_BACKOFF_WINDOW, SCHEDULER_KEY, AccessDraws, AccessOutcome,
+                                   AccessRequests, MediumAccessConfig, channel_utilisation, draw_access)
 
 __all__ = ["AGGREGATE_KEYS", "LoopSpec", "MultiLoopConfig", "MultiLoopResult", "MultiLoopSetup",
            "SCHEDULER_KEY", "aggregate_metrics", "jain_index", "parse_loops", "prepare_multi_loop",
@@ -112,13 +113,14 @@ def parse_loops(text: str) -> tuple[LoopSpec, ...]:
         m = _ENTRY.match(entry)
         if m is None:
             raise ConfigError(f"--loops entry {entry!r}: expected PLANT:METHOD[*COUNT] with METHOD one of "
-                              f"{', '.join(METHODS)}")
+                              f"{', '.join(registered_methods())}")
         count = int(m.group("count") or 1)
         if count < 1:
             raise ConfigError(f"--loops entry {entry!r}: COUNT must be >= 1")
         method = m.group("method")
-        if method not in METHODS:
-            raise ConfigError(f"--loops entry {entry!r}: method {method!r} is not one of {', '.join(METHODS)}")
+        if method not in registered_methods():
+            raise ConfigError(f"--loops entry {entry!r}: method {method!r} is not one of "
+                              f"{', '.join(registered_methods())} (a plug-in's controller: --plugin FILE)")
         loops.extend([LoopSpec(m.group("plant").strip(), method)] * count)
     return tuple(loops)
 
@@ -139,7 +141,8 @@ class MultiLoopConfig:
         scheduler: one of :data:`wncs_mj.wireless.joint_scheduler.SCHEDULERS`, the joint
             scheduler of ``mac = scheduled``; the other MACs take ``lyapunov`` (each
             loop's own rule).
-        mac: the medium access, one of :data:`wncs_mj.wireless.link.MEDIUM_ACCESS`:
+        mac: the medium access, a registered one (:data:`wncs_mj.plugins.MEDIUM_ACCESS`;
+            built in :data:`wncs_mj.wireless.link.MEDIUM_ACCESS`):
             ``scheduled`` (default: a central joint scheduler grants at most C loops,
             collision-free), ``tdma`` (fixed slots, loop (t C + j) mod K), ``slotted-aloha``
             (each loop decides alone, picks one of C sub-channels; two or more senders
@@ -165,10 +168,13 @@ class MultiLoopConfig:
         check_int("channels", self.channels, 1)
         if self.scheduler not in SCHEDULERS:
             raise ConfigError(f"scheduler={self.scheduler!r}: accepted are {', '.join(SCHEDULERS)}")
-        if self.mac not in MEDIUM_ACCESS:
-            raise ConfigError(f"mac={self.mac!r}: accepted are {', '.join(MEDIUM_ACCESS)}")
+        MEDIUM_ACCESS_REGISTRY.entry(self.mac, "mac")  # a built-in or a registered plug-in
         _ = self.access_config  # validates the combination (a joint scheduler only under scheduled)
         ev = self.evaluation
+        if ev.sensor_policy != "lyapunov":
+            raise ConfigError(f"sensor_policy={ev.sensor_policy!r} with loops: on a shared channel the medium "
+                              "access decides who sends (--mac; the random accesses use each loop's Lyapunov "
+                              "rule); accepted: the default lyapunov, or a medium-access plug-in")
         if ev.perfect_comms:
             raise ConfigError("perfect_comms=True with loops: a shared channel with every packet "
                               "delivered is not a scenario; drop one of them")
@@ -341,12 +347,13 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
     if not isinstance(config, MultiLoopConfig):
         raise ConfigError(f"config={config!r}: expected a MultiLoopConfig")
     ev = config.evaluation
-    links, channel = link_setup(ev)
     plants = {} if plants is None else plants
     controllers = {} if controllers is None else controllers
     for spec in config.loops:
         if spec.plant not in plants:
             plants[spec.plant] = load_plant(spec.plant)
+    links, channel = link_setup(ev, plants[config.loops[0].plant])
+    mac = build_access(config, plants[config.loops[0].plant])
     dts = {plants[spec.plant].control_period_s for spec in config.loops}  # this scenario's plants only
     if len(dts) != 1:
         raise ConfigError(f"loops run in lockstep but their plants' control periods differ: "
@@ -368,7 +375,8 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
         rnd = Randomness.concatenate(parts)
         groups.append(LoopGroup(plant=plant, method=method, controller=ctrl, loop_indices=tuple(ks),
                                 randomness=rnd, checkpoint_hash=checkpoint_label(method, ctrl)))
-    draws = draw_access(config.access_config, ev.seed, ev.sims, ev.steps, config.n_loops)
+    draws = draw_access(config.access_config, ev.seed, ev.sims, ev.steps, config.n_loops,
+                        random_access=bool(getattr(mac, "random_access", False)))
     settings: dict[str, Any] = {"dt": None}
     settings.update(config.to_dict())
     settings["dt"] = float(dts.pop())
@@ -380,6 +388,7 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
                         plants[config.loops[0].plant].file_sha256, links)
     for key in ("sc_power_w", "ca_power_w", "noise_psd_dbm_per_hz", "bandwidth_hz", "los_phase_rad"):
         settings[key] = one[key]
+    settings["plugin_identity"] = scenario_plugin_identity(config)
     return MultiLoopSetup(config=config, groups=tuple(groups), links=links, draws=draws, settings=settings)
 
 
@@ -396,7 +405,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
         raise ConfigError(f"setup={setup!r}: expected a MultiLoopSetup from prepare_multi_loop")
     config, ev, links = setup.config, setup.config.evaluation, setup.links
     n, T, K = ev.sims, ev.steps, config.n_loops
-    mac = build_medium_access(config.access_config, K)
+    mac = build_access(config, setup.groups[0].plant)
     steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
                             links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
                             g.randomness.ca_gain, g.randomness.noise,
@@ -418,6 +427,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
         return values[:, c].T.reshape(-1)  # [i, c_j] -> row j N + i
 
     what = config.scheduler if config.mac == "scheduled" else config.mac
+    random_access = bool(getattr(mac, "random_access", False))
+    trusted = MEDIUM_ACCESS_REGISTRY.entry(config.mac).builtin  # a plug-in's steps are checked
     bar = tqdm(total=T, desc=f"{K} loops / {what} / C={config.channels}", unit="step",
                disable=not progress, leave=False, dynamic_ncols=True, fine=True)
     t0 = time.perf_counter()
@@ -433,6 +444,8 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                     active[:, c] = to_cols(inp.active, c)
                 out = mac.access(AccessRequests(queue, battery, aoi, err, active, links.sc_power_w,
                                                 ev.sensing_j), t, setup.draws)
+                if not trusted:
+                    check_access(out, (n, K), config.mac)
                 grants[:, t] = out.sent & active
                 unserved[:, t] = out.unserved & active
                 collided[:, t] = out.collided & active
@@ -440,7 +453,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                 capacity_bound[:, t] = out.demand.sum(axis=1) > config.channels
                 for st, c in zip(steppers, cols):
                     st.end_step(to_rows(out.sent, c), to_rows(out.gamma, c), to_rows(out.error_forced, c),
-                                collided=to_rows(out.collided, c) if mac.random_access else None)
+                                collided=to_rows(out.collided, c) if random_access else None)
                 bar.update(1)
     finally:
         bar.close()
@@ -472,6 +485,52 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                            stabilised=[s for s in stabilised if s is not None],
                            grants=grants, unserved=unserved, aggregate=agg, wall_s=wall,
                            collided=collided, deferred=deferred)
+
+
+def scenario_plugin_identity(config: MultiLoopConfig, builtins: bool = True) -> dict[str, Any]:
+    """:func:`wncs_mj.plugins.plugin_identity` of a scenario: its loops' controllers, the
+    channel, and the medium access (``builtins=False``: the plug-ins only, for cache keys)."""
+    ev = config.evaluation
+    identity = plugin_identity(dataclasses.replace(ev, methods=tuple(dict.fromkeys(s.method for s in config.loops))),
+                               builtins=builtins)
+    entry = MEDIUM_ACCESS_REGISTRY.entry(config.mac)
+    if builtins or not entry.builtin:
+        identity["medium_access"] = {config.mac: entry_identity(entry)}
+    return identity
+
+
+def build_access(config: MultiLoopConfig, plant: Plant) -> Any:
+    """The medium access ``config.mac`` from the medium-access registry (built-in or
+    plug-in), called as ``factory(plant, config, loops=K, access_config=...)``.
+
+    Raises:
+        ConfigError: its factory refuses, or the object has no ``access``.
+    """
+    mac = MEDIUM_ACCESS_REGISTRY.build(config.mac, plant, config, loops=config.n_loops,
+                                       access_config=config.access_config)
+    if not callable(getattr(mac, "access", None)):
+        raise ConfigError(f"medium access {config.mac!r} ({type(mac).__name__}) has no access(requests, t, draws); "
+                          "accepted: an object with that method returning an AccessOutcome")
+    return mac
+
+
+def check_access(out: Any, shape: tuple[int, int], name: str) -> AccessOutcome:
+    """A medium access's step checked: an :class:`AccessOutcome` whose sent, collided,
+    deferred, error_forced, unserved and demand are (N, K) bool and gamma (N, K) floats.
+
+    Raises:
+        ConfigError: naming the medium access and the bad field.
+    """
+    if not isinstance(out, AccessOutcome):
+        raise ConfigError(f"medium access {name!r}: access returned {type(out).__name__}; accepted an "
+                          "AccessOutcome (wncs_mj.wireless.link)")
+    for f in AccessOutcome._fields:
+        v = np.asarray(getattr(out, f))
+        want_bool = f != "gamma"
+        if v.shape != shape or (want_bool and v.dtype != np.bool_):
+            raise ConfigError(f"medium access {name!r}: AccessOutcome.{f} has shape {v.shape} dtype {v.dtype}; "
+                              f"accepted {shape} {'bool' if want_bool else 'floats'}")
+    return out
 
 
 def collision_counts(sent: np.ndarray, collided: np.ndarray) -> dict[str, float]:

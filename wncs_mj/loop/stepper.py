@@ -91,6 +91,7 @@ from wncs_mj.loop.trace import Trace, storage_steps
 from wncs_mj.plants import Plant
 from wncs_mj.wireless import ActuatorCache, Sensor, SensorConfig
 from wncs_mj.wireless.link import CaLink, ScAdmission, ScLink, ScOutcome, StepColumns
+from wncs_mj.wireless.sensor_policy import SensorView, read_only
 
 __all__ = ["LoopStepper", "ScheduleInputs", "NONAFFINE_TOLERANCE", "nonaffine_controls", "tail_costs"]
 
@@ -123,8 +124,11 @@ class ScheduleInputs:
     Attributes:
         queue: Q_t. battery_j: p_b,t (J). aoi_prev: beta_{t-1} (steps).
         error_if_skip: E_hat(||x_last - x0||, beta_{t-1} + 1) (state units; +inf where
-            the error model gave NaN, which forces a transmission).
+            the error model gave NaN, which forces a transmission; NaN everywhere where
+            the controller has no error model).
         active: the simulation is still running (not diverged and frozen).
+        x_last_norm: ||x_last - x0||, the newest received state's deviation.
+        has_error_model: False where the controller has no error model.
     """
 
     queue: np.ndarray
@@ -132,6 +136,8 @@ class ScheduleInputs:
     aoi_prev: np.ndarray
     error_if_skip: np.ndarray
     active: np.ndarray
+    x_last_norm: np.ndarray | None = None
+    has_error_model: bool = True
 
 
 class LoopStepper:
@@ -231,11 +237,28 @@ class LoopStepper:
             # without its argument handling
             d = self.x_last - self._x0_rows
             x_norm = np.sqrt(np.add.reduce(d * d, axis=1))
-        err = np.asarray(self.ctrl.error_model.predict(x_norm, self.sensor.aoi + 1.0), dtype=np.float64)
-        self._err_skip = np.where(np.isnan(err), np.inf, err)
+        model = self.ctrl.error_model
+        if model is None:  # a controller without one: only a policy that does not read it
+            self._err_skip = np.full(self.n, np.nan)
+        else:
+            err = np.asarray(model.predict(x_norm, self.sensor.aoi + 1.0), dtype=np.float64)
+            if err.shape != (self.n,):
+                raise ConfigError(f"{self.label}: error_model.predict returned shape {err.shape}; accepted "
+                                  f"({self.n},) errors (state units)")
+            self._err_skip = np.where(np.isnan(err), np.inf, err)
         return ScheduleInputs(queue=self.sensor.queue, battery_j=self.sensor.battery_j,
                               aoi_prev=self.sensor.aoi.copy(), error_if_skip=self._err_skip,
-                              active=self._ran)
+                              active=self._ran, x_last_norm=x_norm, has_error_model=model is not None)
+
+    def sensor_view(self, inp: ScheduleInputs, sc_power_w: np.ndarray) -> SensorView:
+        """The read-only :class:`wncs_mj.wireless.sensor_policy.SensorView` of step t
+        (after :meth:`begin_step`; ``sc_power_w`` (n,) the SC power of each simulation)."""
+        return SensorView(step=self.t, aoi=read_only(inp.aoi_prev.astype(np.int64)),
+                          battery_j=read_only(inp.battery_j), sc_power_w=sc_power_w,
+                          predicted_error=read_only(inp.error_if_skip) if inp.has_error_model else None,
+                          delta=float(self.config.delta), x_last_norm=read_only(inp.x_last_norm),
+                          queue=read_only(inp.queue), sensing_j=float(self.config.sensing_j),
+                          active=read_only(inp.active))
 
     def end_step(self, a: np.ndarray | None, gamma: np.ndarray | None,
                  error_forced: np.ndarray | None, *, collided: np.ndarray | None = None) -> None:

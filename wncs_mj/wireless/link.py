@@ -69,13 +69,14 @@ from typing import Callable, ClassVar, NamedTuple
 import numpy as np
 
 from wncs_mj.errors import ConfigError
+from wncs_mj.plugins import MEDIUM_ACCESS as MEDIUM_ACCESS_REGISTRY
 from wncs_mj.validation import check_choice, check_int
 from wncs_mj.wireless.joint_scheduler import (SCHEDULERS, JointDecision, JointSchedulerConfig,
                                               build_joint_scheduler)
 
 __all__ = ["ACCESS_KEY", "AccessDraws", "AccessOutcome", "AccessRequests", "CaLink", "CaOutcome",
            "DEFAULT_BACKOFF_WINDOW", "MEDIUM_ACCESS", "MediumAccess", "MediumAccessConfig", "PacketRing",
-           "RANDOM_ACCESS", "SCHEDULER_KEY", "ScAdmission", "ScLink", "ScOutcome", "StepColumns",
+           "RANDOM_ACCESS", "SCHEDULER_KEY", "BUILTIN_MEDIUM_ACCESS", "builtin_medium_access", "ScAdmission", "ScLink", "ScOutcome", "StepColumns",
            "build_medium_access",
            "channel_utilisation", "check_delays",
            "draw_access", "fading_ok", "unique_earliest_probability"]
@@ -348,7 +349,7 @@ class MediumAccessConfig:
     backoff_window: int = DEFAULT_BACKOFF_WINDOW
 
     def __post_init__(self) -> None:
-        check_choice("mac", self.name, MEDIUM_ACCESS)
+        MEDIUM_ACCESS_REGISTRY.entry(self.name, "mac")  # a built-in or a registered plug-in
         check_int("channels", self.channels, 1)
         check_choice("scheduler", self.scheduler, SCHEDULERS)
         check_int("backoff_window", self.backoff_window, 1)
@@ -406,19 +407,23 @@ class AccessOutcome(NamedTuple):
     demand: np.ndarray
 
 
-def draw_access(config: MediumAccessConfig, seed: int, sims: int, steps: int, loops: int) -> AccessDraws:
+def draw_access(config: MediumAccessConfig, seed: int, sims: int, steps: int, loops: int,
+                random_access: bool | None = None) -> AccessDraws:
     """Every loop's and simulation's draws (module doc, "Randomness"); only what
-    ``config`` uses is drawn (the rest is zeros)."""
+    ``config`` uses is drawn (the rest is zeros). ``random_access``: whether the medium
+    access draws sub-channels and back-offs (default: the built-in's
+    :attr:`MediumAccess.random_access`; a plug-in's attribute of that name)."""
     shape = (sims, steps, loops)
     priority, channel_u = np.zeros(shape), np.zeros(shape)
     backoff = np.zeros(shape, dtype=np.int64)
-    cls = _CLASSES[config.name]
+    if random_access is None:
+        random_access = _CLASSES[config.name].random_access if config.name in _CLASSES else False
     if config.name == "scheduled" and build_joint_scheduler(config.scheduler_config(config.scheduler, 1)).needs_priority:
         for k in range(loops):
             for i in range(sims):
                 ss = np.random.SeedSequence(seed, spawn_key=(SCHEDULER_KEY, k, i))
                 priority[i, :, k] = np.random.default_rng(ss).random(steps)
-    if cls.random_access:
+    if random_access:
         W = config.backoff_window
         for k in range(loops):
             for i in range(sims):
@@ -568,12 +573,31 @@ RANDOM_ACCESS: tuple[str, ...] = tuple(n for n, cls in _CLASSES.items() if cls.r
 """The medium accesses whose loops decide alone and contend (no central knowledge)."""
 
 
+BUILTIN_MEDIUM_ACCESS: tuple[str, ...] = MEDIUM_ACCESS
+"""The shipped medium accesses, registered below in :data:`wncs_mj.plugins.MEDIUM_ACCESS` (:func:`builtin_medium_access`)."""
+
+
 def build_medium_access(config: MediumAccessConfig, loops: int) -> MediumAccess:
-    """The medium access ``config.name`` names, for K = ``loops`` loops."""
+    """The built-in medium access ``config.name`` names, for K = ``loops`` loops."""
     if not isinstance(config, MediumAccessConfig):
         raise ConfigError(f"config={config!r} is not a MediumAccessConfig")
     check_int("loops", loops, 1)
+    if config.name not in _CLASSES:
+        raise ConfigError(f"mac={config.name!r} is not built in: build a plug-in through "
+                          "wncs_mj.plugins.MEDIUM_ACCESS")
     return _CLASSES[config.name](config, loops)
+
+
+def builtin_medium_access(plant: object, config: object, *, name: str, loops: int,
+                          access_config: MediumAccessConfig) -> MediumAccess:
+    """Factory of the shipped medium accesses (the plug-in contract: ``factory(plant,
+    config, loops=K, access_config=...)`` returns an object with ``access(requests, t,
+    draws) -> AccessOutcome`` and a ``random_access`` flag)."""
+    return build_medium_access(access_config, loops)
+
+
+for _name in BUILTIN_MEDIUM_ACCESS:
+    MEDIUM_ACCESS_REGISTRY.register(_name, builtin_medium_access, builtin=True)
 
 
 def channel_utilisation(sent: np.ndarray, collided: np.ndarray | None, channels: int) -> float:
