@@ -270,7 +270,8 @@ def record_shared_channel(config: Any, out_dir: Path, progress: bool,
     scenario = dataclasses.replace(scenario, evaluation=dataclasses.replace(ev, sims=sims))
     final = Path(out_dir) / SHARED_RECORDING_NAME
     key = base.stable_hash({"scenario": scenario.to_dict(), "checkpoints": base.checkpoint_fingerprint(
-        [s.plant for s in scenario.loops], [s.method for s in scenario.loops])})
+        [s.plant for s in scenario.loops], [s.method for s in scenario.loops],
+        base.root_path(scenario.checkpoints_root))})
     note = (f"The shared_channel scenario K = {k}, C = {c}, lyapunov ({sims} simulation(s) x "
             f"{ev.steps} steps) is recorded in [{final.name}]({final.name}): every loop's plant side by "
             "side, the channel's grants as one timeline.")

@@ -98,3 +98,27 @@ def test_headline_recording_holds_every_learned_methods_real_checkpoint_hash(
         sha = json.loads((CHECKPOINTS_DIR / reproduce_mod.RECORDING_PLANT / m / "meta.json").read_text())
         assert f"| {m} | `{sha['model_sha256']}` |" in doc
     assert "unknown" not in doc
+
+
+def test_checkpoints_dir_reads_every_experiment_from_a_copy(tmp_path: Path, capsys) -> None:
+    """``--checkpoints DIR`` (a copy of the shipped checkpoints) gives the same CSVs as the
+    shipped ones, for an experiment of one plant per input range and one of mixed plants."""
+    import shutil
+
+    from wncs_mj import CHECKPOINTS_DIR
+
+    copy = tmp_path / "my checkpoints"
+    shutil.copytree(CHECKPOINTS_DIR, copy)
+    only = "nonaffine_map,shared_channel"
+    for name, extra in (("copy", ["--checkpoints", str(copy)]), ("shipped", [])):
+        rc = main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / name), "--only", only,
+                   "--no-progress", "--no-recording", *extra])
+        assert rc == 0, capsys.readouterr().err
+    for csv in ("nonaffine_map.csv", "shared_channel.csv"):
+        assert (tmp_path / "copy" / csv).read_bytes() == (tmp_path / "shipped" / csv).read_bytes()
+    capsys.readouterr()
+    shutil.rmtree(copy / "double_pendulum_cubic" / "dkuc")  # the copy is what is read (tiny: the cubic set)
+    rc = main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "gone"), "--only", "nonaffine_map",
+               "--no-progress", "--no-recording", "--checkpoints", str(copy)])
+    said = capsys.readouterr()
+    assert str(copy / "double_pendulum_cubic") in said.out + said.err

@@ -84,7 +84,9 @@ class Config(base.EvaluationView):
         plant_pattern: the plant of U_max: ``{tag}`` is :func:`u_tag`; a relative
             ``.xml`` path is under ``models/``, anything else a registered plant name.
         checkpoint_pattern: the folder holding ``<method>/`` for U_max, ``{tag}`` as
-            above; relative to ``checkpoints/``.
+            above; relative to ``checkpoints_root``.
+        checkpoints_root: the folder of checkpoint sets (``wncs reproduce
+            --checkpoints DIR``; None: the shipped ``checkpoints/``).
     """
 
     evaluation: EvaluationConfig = EvaluationConfig(sims=20, steps=500)
@@ -97,6 +99,7 @@ class Config(base.EvaluationView):
     seeds: int = 3
     plant_pattern: str = PLANT_PATTERN
     checkpoint_pattern: str = CHECKPOINT_PATTERN
+    checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
@@ -128,11 +131,11 @@ def variant_plant(u_max: float, pattern: str = PLANT_PATTERN) -> str:
     return text
 
 
-def variant_checkpoints(u_max: float, pattern: str = CHECKPOINT_PATTERN) -> Path:
+def variant_checkpoints(u_max: float, pattern: str = CHECKPOINT_PATTERN, root: str | Path | None = None) -> Path:
     """The folder holding ``<method>/`` for one input range under ``pattern`` (relative
-    to ``checkpoints/``)."""
+    to ``root``, default the shipped ``checkpoints/``)."""
     p = Path(pattern.format(tag=u_tag(u_max)))
-    return p if p.is_absolute() else CHECKPOINTS_DIR / p
+    return p if p.is_absolute() else (Path(root) if root else CHECKPOINTS_DIR) / p
 
 
 def plant_for(config: Config, u_max: float) -> str:
@@ -142,7 +145,7 @@ def plant_for(config: Config, u_max: float) -> str:
 
 def checkpoints_for(config: Config, u_max: float) -> Path:
     """The folder holding ``<method>/`` for one input range."""
-    return variant_checkpoints(u_max, config.checkpoint_pattern)
+    return variant_checkpoints(u_max, config.checkpoint_pattern, config.checkpoints_root)
 
 
 def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:

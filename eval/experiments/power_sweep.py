@@ -129,7 +129,7 @@ def subjects(config: SweepConfig) -> list[Subject]:
                    base.plant_checkpoints_or_default(config.checkpoints_root, plant0), u0)]
     for u, (key, plant, name) in zip(config.u_maxes, variants):
         nonaffine_map.check_plant_range(plant, u)
-        out.append(Subject(key, f"U_max = {u:g}, {name}", plant, name, nonaffine_map.variant_checkpoints(u), u))
+        out.append(Subject(key, f"U_max = {u:g}, {name}", plant, name, nonaffine_map.variant_checkpoints(u, root=config.checkpoints_root), u))
     return out
 
 
@@ -139,9 +139,9 @@ def checkpoints_read(config: SweepConfig) -> tuple[list[str], list[str], Path | 
     root = base.root_path(config.checkpoints_root)
     folders = [config.plant]
     for u in config.u_maxes:
-        f = nonaffine_map.variant_checkpoints(u)
-        folders.append(str(f.relative_to(CHECKPOINTS_DIR)) if root is None and f.is_relative_to(CHECKPOINTS_DIR)
-                       else str(f))
+        f = nonaffine_map.variant_checkpoints(u, root=root)
+        top = root if root is not None else CHECKPOINTS_DIR
+        folders.append(str(f.relative_to(top)) if f.is_relative_to(top) else str(f))
     return folders, [config.method], root
 
 

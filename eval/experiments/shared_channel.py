@@ -23,7 +23,6 @@ separates from every other scheduler's.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -34,9 +33,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from wncs_apps.eval.experiments import base
-from wncs_mj.errors import ConfigError
 from wncs_mj.loop import EvaluationConfig, resolve_checkpoints
-from wncs_mj.loop.multi_loop import LoopSpec, MultiLoopConfig, parse_loops, scenario_plugin_identity
+from wncs_mj.loop.multi_loop import (LoopSpec, MultiLoopConfig, loop_evaluation, parse_loops,
+                                     scenario_plugin_identity)
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW
 
@@ -106,17 +105,9 @@ def scenario(config: Config, k: int, c: int, scheduler: str, mac: str = "schedul
     ``evaluation``, ``mix`` and ``checkpoints_root``; ``mac`` and ``backoff_window``: the
     medium access, :mod:`wncs_mj.wireless.link`)."""
     loops = loops_of(config, k)
-    ev = config.evaluation
-    if config.checkpoints_root is not None:
-        plants = {s.plant for s in loops}
-        if len(plants) > 1:
-            raise ConfigError(f"checkpoints_root={config.checkpoints_root!r}: this experiment mixes "
-                              f"{len(plants)} plants; the shared-channel scenarios read each plant's "
-                              "registry folder (leave checkpoints_root out)")
-        ev = dataclasses.replace(ev, checkpoints=base.plant_checkpoints_or_default(
-            config.checkpoints_root, loops[0].plant))
-    return MultiLoopConfig(loops=loops, evaluation=ev, channels=c, scheduler=scheduler, mac=mac,
-                           backoff_window=backoff_window)
+    return MultiLoopConfig(loops=loops, evaluation=config.evaluation, channels=c, scheduler=scheduler, mac=mac,
+                           backoff_window=backoff_window,
+                           checkpoints_root=None if config.checkpoints_root is None else str(config.checkpoints_root))
 
 
 def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCache,
@@ -128,14 +119,15 @@ def run_scenarios(configs: Sequence[MultiLoopConfig], cache: base.EvaluationCach
     from wncs_mj.progress import progress as tqdm  # one line per unit off a terminal
 
     for plant, method, folder in dict.fromkeys(
-            (spec.plant, spec.method, resolve_checkpoints(cfg.evaluation, spec.plant))
+            (spec.plant, spec.method, resolve_checkpoints(loop_evaluation(cfg, spec.plant), spec.plant))
             for cfg in configs for spec in cfg.loops):
         base.note_unfinished(cache, plant, (method,), folder)
     keys, paths = [], []
     for cfg in configs:
         ident = {"scenario": cfg.to_dict(), "format": base.RESULT_FORMAT,
                  "checkpoints": base.checkpoint_fingerprint([s.plant for s in cfg.loops],
-                                                            [s.method for s in cfg.loops])}
+                                                            [s.method for s in cfg.loops],
+                                                            base.root_path(cfg.checkpoints_root))}
         plugins = scenario_plugin_identity(cfg, builtins=False)  # an edited plug-in is a new key
         if plugins:
             ident["plugins"] = plugins

@@ -55,7 +55,7 @@ import numpy as np
 
 from wncs_mj.control import Controller
 from wncs_mj.control.base import clip_limits
-from wncs_mj.control.registry import check_method, registered_methods
+from wncs_mj.control.registry import check_method, plant_checkpoints, registered_methods
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, build_loop_controller, checkpoint_label,
                                       draw_randomness, link_setup, loop_controller_key,
@@ -136,7 +136,7 @@ class MultiLoopConfig:
             loops. Its ``plant`` and ``methods`` are set to loop 0's, so loop 0 of the
             scenario is the single-loop evaluation of this config. ``perfect_comms``
             is refused (a shared channel is the point); ``checkpoints`` only with a
-            single distinct plant (otherwise each plant's registry folder is used).
+            single distinct plant (several plants: ``checkpoints_root``).
         channels: C >= 1, SC packets the channel carries per step.
         scheduler: one of :data:`wncs_mj.wireless.joint_scheduler.SCHEDULERS`, the joint
             scheduler of ``mac = scheduled``; the other MACs take ``lyapunov`` (each
@@ -149,6 +149,9 @@ class MultiLoopConfig:
             collide) or ``csma`` (as ALOHA plus a back-off in W mini-slots: the earliest
             sends, ties collide, the rest defer).
         backoff_window: W >= 1, the mini-slots of a CSMA back-off (default 8).
+        checkpoints_root: a folder holding ``<plant>/<method>/`` for every plant of the
+            scenario (``wncs reproduce --checkpoints DIR``); None: the shipped
+            checkpoints (or ``evaluation.checkpoints`` for a single plant).
     """
 
     loops: tuple[LoopSpec, ...]
@@ -157,6 +160,7 @@ class MultiLoopConfig:
     scheduler: str = "lyapunov"
     mac: str = "scheduled"
     backoff_window: int = DEFAULT_BACKOFF_WINDOW
+    checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
         loops = tuple(self.loops)
@@ -181,7 +185,12 @@ class MultiLoopConfig:
         if ev.checkpoints is not None and len({s.plant for s in loops}) > 1:
             raise ConfigError(f"checkpoints={str(ev.checkpoints)!r} with {len({s.plant for s in loops})} "
                               "different plants: one folder cannot hold every plant's checkpoints; "
-                              "leave it out to use each plant's registry folder")
+                              "accepted: checkpoints_root (a folder of <plant>/<method>/), or neither")
+        if self.checkpoints_root is not None:
+            if ev.checkpoints is not None:
+                raise ConfigError("checkpoints and checkpoints_root both given: accepted one of them")
+            if not isinstance(self.checkpoints_root, str) or not self.checkpoints_root:
+                raise ConfigError(f"checkpoints_root={self.checkpoints_root!r}: expected a folder path")
         object.__setattr__(self, "evaluation", dataclasses.replace(
             ev, plant=loops[0].plant, methods=(loops[0].method,)))
 
@@ -207,6 +216,8 @@ class MultiLoopConfig:
         out["scheduler"] = self.scheduler
         out["mac"] = self.mac
         out["backoff_window"] = self.backoff_window
+        if self.checkpoints_root is not None:
+            out["checkpoints_root"] = self.checkpoints_root
         return out
 
 
@@ -331,7 +342,18 @@ def controller_key(config: MultiLoopConfig, spec: LoopSpec) -> tuple[Any, ...]:
     """What a loop's controller depends on (:func:`wncs_mj.loop.closed_loop.loop_controller_key`);
     a controller built for one key serves every scenario with that key (it is reset at the
     start of each run)."""
-    return loop_controller_key(config.evaluation, spec.plant, spec.method)
+    return loop_controller_key(loop_evaluation(config, spec.plant), spec.plant, spec.method)
+
+
+def loop_evaluation(config: MultiLoopConfig, plant_spec: str, plant_name: str | None = None) -> EvaluationConfig:
+    """The evaluation settings a loop of ``plant_spec`` runs under: the scenario's, with
+    the checkpoints of its plant (``<checkpoints_root>/<plant name>``) where
+    ``checkpoints_root`` is set."""
+    ev = config.evaluation
+    if config.checkpoints_root is None:
+        return ev
+    name = plant_name if plant_name is not None else load_plant(plant_spec).name
+    return dataclasses.replace(ev, checkpoints=plant_checkpoints(config.checkpoints_root, name))
 
 
 def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None = None,
@@ -364,9 +386,10 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
     groups: list[LoopGroup] = []
     for (plant_key, method), ks in members.items():
         plant = plants[plant_key]
-        ckey = controller_key(config, LoopSpec(plant_key, method))
+        loop_ev = loop_evaluation(config, plant_key, plant.name)
+        ckey = loop_controller_key(loop_ev, plant_key, method)
         if ckey not in controllers:
-            controllers[ckey] = build_loop_controller(ev, plant, method)
+            controllers[ckey] = build_loop_controller(loop_ev, plant, method)
         ctrl = controllers[ckey]
         if ctrl.error_model is None:
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
