@@ -36,6 +36,28 @@ def test_verdict_names_cells_where_it_holds_and_fails() -> None:
     assert paired[0][1] == [v] and rest == []
 
 
+def test_the_mechanism_statement_says_whether_the_baselines_diverge_or_pay_in_transmissions() -> None:
+    def mech(r: dict, bounded: float, control: float, sc: float, forced: float) -> dict:
+        return {**r, "bounded_share": bounded, "control_cost": control, "sc_per_step": sc,
+                "error_bound_share": forced, "clip_share": 0.6}
+
+    paying = [mech(row(3, "proposed", 0.1, 0.09, 0.11), 1.0, 0.002, 0.1, 0.0),
+              mech(row(3, "dkac", 0.9, 0.85, 0.95), 1.0, 0.012, 0.9, 0.88),
+              mech(row(3, "dkuc", 0.88, 0.8, 0.9), 1.0, 0.010, 0.94, 0.94),
+              mech(row(2, "proposed", 3, 2.9, 3.1), 1.0, 0.0, 0.1, 0.0),  # a cell where it fails: left out
+              mech(row(2, "dkac", 1, 0.9, 1.1), 0.0, 900.0, 1.0, 1.0),
+              mech(row(2, "dkuc", 1, 0.9, 1.1), 0.0, 900.0, 1.0, 1.0)]
+    (s,) = nm.mechanism_statement(paying)
+    assert s.startswith("mechanism: in the 1 cell(s) where only the proposed method is low, the baselines stay "
+                        "bounded and pay in transmissions")
+    assert "dkac: bounded 1, control cost 0.012 (paper 114.04), 0.9 transmissions per step, 88% of steps" in s
+    assert nm.claim_verdicts(paying)[0].startswith("does not hold in every cell")
+    diverging = [dict(r, bounded_share=0.1 if r["method"] != "proposed" else 1.0) for r in paying[:3]]
+    (s,) = nm.mechanism_statement(diverging)
+    assert "the baselines diverge, as in the paper" in s
+    assert nm.mechanism_statement(paying[3:]) == []  # no cell holds: nothing to explain
+
+
 def test_unbounded_proposed_fails_and_all_diverged_is_not_testable() -> None:
     rows = [row(1, "proposed", 0.1, 0.09, 0.11, bounded=0.2), row(1, "dkac", 5, 4, 6),
             row(1, "dkuc", 7, 6, 8)]

@@ -158,6 +158,7 @@ def test_stat_no_of_a_judges_the_trend_on_size() -> None:
     paired, _ = match_verdicts("stat_no_of_a", small)
     assert [claim_status(vs) for _, vs in paired] == ["fails", "fails"]
     assert "not by the paper size" in small[0]
+    assert "reason: the paper's own scheduler predicts 50 -> 55.25 here (V = 20" in small[0]
     like = verdicts(_stat_rows([50.0, 53.0, 103.0, 450.0], [19.9, 18.5, 9.6, 2.2]))
     paired, _ = match_verdicts("stat_no_of_a", like)
     assert [claim_status(vs) for _, vs in paired] == ["holds", "holds"]

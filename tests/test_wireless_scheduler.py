@@ -252,3 +252,34 @@ def test_wireless_loop_keeps_the_error_bound() -> None:
         poor.step(dec.a, dec.a.copy(), dec.gamma, 4e-4)
         assert np.all(poor.battery_j >= 0)
     assert flagged and poor.aoi.max() > 10
+
+
+@pytest.mark.parametrize("outage", [1e-4, 1e-3, 1e-2, 1e-1, 0.3])
+def test_the_scheduler_with_independent_losses_matches_the_slack_bound_closed_form(outage: float) -> None:
+    """Table stat_no_of_a's setting (V = 20, a slack error bound, a 1 J battery, the tiny
+    SC power): the exact scheduler sends once beta reaches V and every step until a
+    packet arrives, so transmissions per 1000 steps and the AoI before a delivery are
+    :func:`slack_bound_prediction`'s (renewal-reward), whatever the outage -- about 50 to
+    55 over the paper's thresholds, not its 50 to 454."""
+    from wncs_mj.wireless.scheduler import slack_bound_prediction
+
+    n, T, V, p_sc = 4000, 5000, 20.0, 3.4e-8
+    rng = np.random.default_rng(11)
+    sched = LyapunovScheduler(SchedulerConfig(V=V, delta=0.3))
+    q, battery, aoi = np.zeros(n), np.ones(n), np.ones(n)
+    sends, peaks = np.zeros(n), []
+    for _ in range(T):
+        dec = sched.schedule(q, battery, aoi, p_sc, 0.0, np.zeros(n))
+        delivered = dec.a & (rng.random(n) >= outage)
+        peaks.append(aoi[delivered])
+        sends += dec.a
+        aoi = np.where(delivered, 1.0, aoi + 1.0)
+        q = np.maximum(q - dec.gamma, 0.0) + dec.a
+        assert q.max() <= 1.0  # the queue never exceeds 1: it drops out of the choice
+    pred = slack_bound_prediction(V, outage, battery_times_power=1.0 * p_sc)
+    rate = 1000.0 * sends / T
+    se = rate.std(ddof=1) / np.sqrt(n)
+    assert abs(rate.mean() - 1000.0 * pred.sends_per_step) < 4 * se + 0.2  # 0.2: the first period's edge
+    peak = np.concatenate(peaks)
+    assert peak.mean() == pytest.approx(pred.peak_aoi_mean, abs=4 * peak.std() / np.sqrt(peak.size) + 1e-9)
+    assert peak.var() == pytest.approx(pred.peak_aoi_var, rel=0.1, abs=1e-3)

@@ -51,9 +51,13 @@ TITLE = "Cubic pendulum: who holds, over input range x initial box x decode x fe
 LINKS: tuple[str, ...] = ("perfect", "link")
 """``perfect``: every state and command delivered; ``link``: the default wireless links."""
 
-QUANTITIES: tuple[str, ...] = ("bounded_share", "settled_share", "true_cost", "total_cost", "clip_share")
+QUANTITIES: tuple[str, ...] = ("bounded_share", "settled_share", "true_cost", "total_cost", "clip_share",
+                               "control_cost", "sc_per_step", "error_bound_share")
 """Per-cell quantities, each with ``_ci_low``/``_ci_high`` over seeds (``clip_share``: the
-loop's share of applied steps at the clip bound, where saturation binds)."""
+loop's share of applied steps at the clip bound, where saturation binds; ``control_cost``:
+the cost on the controller's belief, the paper's "control cost"; ``sc_per_step``: SC
+transmissions per step; ``error_bound_share``: share of steps where E_hat > delta forced a
+transmission)."""
 
 
 PLANT_PATTERN: str = "nonaffine_map/double_pendulum_cubic_u{tag}.xml"
@@ -231,6 +235,9 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "true_cost": float(met["true_cost"]),
                 "total_cost": float(met["total_cost"]),
                 "clip_share": float(met.get("clip_share", math.nan)),
+                "control_cost": float(met["control_cost"]),
+                "sc_per_step": float(met["sc_per_step"]),
+                "error_bound_share": float(met.get("error_bound_share", math.nan)),
             })
     rows: list[base.Row] = []
     for (u, box, link, dec, ff, m), vals in per_cell.items():
@@ -248,6 +255,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         raise ConfigError(f"{NAME}: no cell could run (" + " ".join(res.notes) + ")")
     res.tables = {NAME: rows}
     res.verdicts += claim_verdicts(rows)
+    res.verdicts += mechanism_statement(rows)
     ev = config.evaluation
     res.notes.append(
         f"{ev.sims} simulations x {ev.steps} steps per run, {config.seeds} seeds per cell "
@@ -331,6 +339,45 @@ def claim_verdicts(rows: Sequence[base.Row]) -> list[str]:
     return [f"{head}: on the cubic pendulum only the proposed method maintains a low total cost "
             f"in {held} of {testable} testable cells (intervals over seeds must separate; the "
             f"proposed model must stay bounded in >= half its simulations). " + "; ".join(parts) + "."]
+
+
+def mechanism_statement(rows: Sequence[base.Row]) -> list[str]:
+    """Which mechanism carries the verdict, from the cells where it holds: the paper's
+    (the baselines diverge: its control costs 114.04 and 217.93) or another (the baselines
+    stay bounded and pay in transmissions their error models force). A statement, not a
+    verdict: one line naming each baseline's bounded share, control cost, transmissions
+    per step and forced-send and clip shares over those cells, beside the proposed model's."""
+    from wncs_apps.eval.paper_numbers import paper_value
+
+    cells: dict[tuple[Any, ...], list[base.Row]] = {}
+    for r in rows:
+        if r["method"] in LEARNED_METHODS:
+            cells.setdefault((r["u_max"], r["initial_box_scale"], r["link"], r["decode"],
+                              r.get("feedforward", FEEDFORWARDS[0])), []).append(r)
+    held = [rs for rs in cells.values() if _cell_word(rs) == "holds" and all("control_cost" in r for r in rs)]
+    if not held:
+        return []
+    f = base.fmt
+
+    def span(method: str, q: str, scale: float = 1.0) -> str:
+        vals = [scale * r[q] for rs in held for r in rs if r["method"] == method and math.isfinite(r[q])]
+        if not vals:
+            return "-"
+        lo, hi = min(vals), max(vals)
+        return f(lo, 3) if lo == hi else f"{f(lo, 3)}-{f(hi, 3)}"
+
+    bounded = {m: [r["bounded_share"] for rs in held for r in rs if r["method"] == m] for m in BASELINE_METHODS}
+    diverge = all(v and max(v) < 0.5 for v in bounded.values())
+    parts = [f"{m}: bounded {span(m, 'bounded_share')}, control cost {span(m, 'control_cost')} (paper "
+             f"{f(paper_value('total_cost', f'double_pendulum_cubic/{m}/control_cost'), 5)}), "
+             f"{span(m, 'sc_per_step')} transmissions per step, {span(m, 'error_bound_share', 100)}% of steps "
+             f"forced by the error bound, clip share {span(m, 'clip_share')}"
+             for m in (PROPOSED_METHOD,) + BASELINE_METHODS]
+    how = ("the baselines diverge, as in the paper" if diverge else
+           "the baselines stay bounded and pay in transmissions (their error models exceed delta and force "
+           "sends), not by diverging as in the paper")
+    return [f"mechanism: in the {len(held)} cell(s) where only the proposed method is low, {how}. "
+            + "; ".join(parts) + "."]
 
 
 def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, "plt.Figure"]:

@@ -11,6 +11,15 @@ Which AoI statistic: the paper's mean AoI (~20 with ~50 transmissions in 1000 st
 (``peak_aoi_mean``/``peak_aoi_var`` of the loop's metrics); the time average of beta_t
 (``aoi_mean``) would be about half of it. Both are in the CSV; the table compares the
 peak statistics.
+
+What the paper's own scheduler implies (:func:`wncs_mj.wireless.scheduler.slack_bound_prediction`):
+sending needs Gamma = 1, so the virtual queue never exceeds 1 and drops out; with the
+error bound slack the sensor sends once the AoI reaches about V and every step until a
+packet arrives, so N ~ T (1/(1 - O)) / (V - 1 + 1/(1 - O)): 50 -> 55 per 1000 steps over
+the paper's thresholds at V = 20, against its printed 50.07 -> 454.38. Every row carries
+that prediction (``sc_per_1000_slack_bound``, ``peak_aoi_slack_bound``); only the error
+bound can force more sends, so the experiment maps delta (``delta_multiples``) and the
+plant noise (``noise_stds``) and states the largest rise any mapped setting reaches.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from wncs_apps.eval.experiments import base
 from wncs_apps.eval.paper_numbers import guard_every_run_diverged, trend_matches
 from wncs_mj.control.registry import METHODS
 from wncs_mj.loop import CA_FEEDBACK_MODES, EvaluationConfig
+from wncs_mj.wireless.scheduler import slack_bound_prediction
 
 NAME = "stat_no_of_a"
 TITLE = "SC transmissions and AoI against the outage threshold (+ Fig. a_vs_time)"
@@ -51,6 +61,9 @@ class Config(base.EvaluationView):
             ``deltas``); empty: none.
         feedback_outage: outage at which every CA-feedback mode is run (table
             ``ca_feedback``; None: skip).
+        noise_stds: plant noise stds (state units per step) also swept over every
+            outage (table ``noise``; the paper gives none, ours 1e-4): more noise, larger
+            prediction errors, more sends the error bound forces. Empty: none.
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
     """
 
@@ -61,6 +74,7 @@ class Config(base.EvaluationView):
     first_steps: int = 30
     delta_multiples: tuple[float, ...] = (1.0, 4.0)
     feedback_outage: float | None = 0.1
+    noise_stds: tuple[float, ...] = (1e-3,)
     checkpoints_root: str | None = None
 
     def __post_init__(self) -> None:
@@ -74,6 +88,8 @@ class Config(base.EvaluationView):
             base.check_finite("delta_multiples entry", k, 0.0, low_open=True)
         if self.feedback_outage is not None:
             base.check_finite("feedback_outage", self.feedback_outage, 0.0, 0.999999, low_open=True)
+        for s in self.noise_stds:
+            base.check_finite("noise_stds entry", s, 0.0)
 
 
 def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]:
@@ -115,7 +131,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                       "bounded_fraction": met["bounded_fraction"],
                       "stabilised_fraction": met["stabilised_fraction"],
                       "total_cost": met["total_cost"], "delta": config.delta,
-                      **base.mechanism_columns(out)})
+                      **base.mechanism_columns(out), **_slack_columns(config, float(o))})
         first = out["scheduled_first"][: config.first_steps]
         cum = np.cumsum(first)
         for t, (a, c) in enumerate(zip(first, cum)):
@@ -135,7 +151,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res.tables = {NAME: table, FIGURE_A_VS_TIME: per_step}
     if window:
         res.tables[WINDOW] = window
-    _assess(res, table)
+    _assess(res, table, V=config.V)
     res.verdicts.append("measured SC outage per threshold (scheduled packets that faded; the link is "
                         "powered to meet the threshold): "
                         + ", ".join(f"{r['outage']:g}: {base.fmt(r['sc_outage_rate'], 3)}" for r in table)
@@ -152,7 +168,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         for k, d in zip(config.delta_multiples, deltas):
             for o in config.outages:
                 out = base.evaluate(_settings(config, float(o), d), cache, progress)[config.method]
-                rows_d.append(_row(float(o), d, k, out))
+                rows_d.append(_row(float(o), d, k, out, config))
         res.tables["deltas"] = rows_d
         res.notes.append(f"{base.DELTA_RULE}; reference run at outage {ref_outage:g}: median ||x|| "
                          f"{base.fmt(xm, 3)}, E_hat = {base.fmt(e, 3)}; multiples "
@@ -160,7 +176,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                          + ".")
         for k, d in zip(config.delta_multiples, deltas):
             sub = [r for r in rows_d if r["delta_multiple"] == k]
-            _assess(res, sub, f"delta = {base.fmt(d, 3)} ({k:g} x the model-scale value): ")
+            _assess(res, sub, f"delta = {base.fmt(d, 3)} ({k:g} x the model-scale value): ", V=config.V)
             binds = [r for r in sub if r["error_bound_share"] > 0]
             res.verdicts.append(
                 f"{'holds' if len(binds) == len(sub) else 'does not hold'}: at delta = {base.fmt(d, 3)} the "
@@ -176,7 +192,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         for mode in CA_FEEDBACK_MODES:
             out = base.evaluate(_settings(config, config.feedback_outage, config.delta, ca_feedback=mode),
                                 cache, progress)[config.method]
-            rows_f.append({"ca_feedback": mode, **_row(config.feedback_outage, config.delta, 1.0, out)})
+            rows_f.append({"ca_feedback": mode, **_row(config.feedback_outage, config.delta, 1.0, out, config)})
         res.tables["ca_feedback"] = rows_f
         n = config.sims
         for r in rows_f:
@@ -196,6 +212,17 @@ def run(config: Config, out_dir: Path, progress: bool = True,
             res.verdicts.append(f"{word}: with the default ack at most 10% of simulations diverge at outage "
                                 f"{config.feedback_outage:g} ({base.share_text(ack['diverged_fraction'], n)}; "
                                 "'holds' needs the interval's upper end <= 0.1).")
+    rows_n: list[base.Row] = []
+    if config.noise_stds:
+        base.prefetch([_settings(config, float(o), config.delta, noise_std=float(s))
+                       for s in config.noise_stds for o in config.outages], cache, progress)
+        for s in config.noise_stds:
+            for o in config.outages:
+                out = base.evaluate(_settings(config, float(o), config.delta, noise_std=float(s)),
+                                    cache, progress)[config.method]
+                rows_n.append({"noise_std": float(s), **_row(float(o), config.delta, 1.0, out, config)})
+        res.tables["noise"] = rows_n
+    _own_equations(res, config, table, res.tables.get("deltas", []), rows_n)
     res.notes.append(f"{config.method} on {config.plant}, V = {config.V}, SNR threshold "
                      f"{config.snr_db} dB, {config.sims} sims x {config.steps} steps. "
                      "AoI mean/variance: the AoI just before each delivery (see module doc); "
@@ -231,7 +258,51 @@ def _side_by_side(table: list[base.Row], rows_d: list[base.Row], paper_delta: fl
     return out
 
 
-def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
+def _slack_columns(config: Config, outage: float) -> base.Row:
+    """What the paper's own scheduler gives at this outage with the error bound slack."""
+    p = slack_bound_prediction(config.V, outage)
+    return {"sc_per_1000_slack_bound": 1000.0 * p.sends_per_step, "peak_aoi_slack_bound": p.peak_aoi_mean}
+
+
+def _rise(rows: list[base.Row]) -> float:
+    """Transmissions per 1000 steps at the loosest threshold over the strictest."""
+    rows = sorted(rows, key=lambda r: r["outage"])
+    lo, hi = rows[0]["sc_per_1000_steps"], rows[-1]["sc_per_1000_steps"]
+    return hi / lo if lo > 0 else math.nan
+
+
+def _own_equations(res: base.ExperimentResult, config: Config, table: list[base.Row],
+                   rows_d: list[base.Row], rows_n: list[base.Row]) -> None:
+    """The statement beside the verdicts: the paper's own scheduler's prediction, ours and
+    the paper's rise, and the largest rise any mapped setting (delta, noise) reaches."""
+    f = base.fmt
+    rows = sorted(table, key=lambda r: r["outage"])
+    lo, hi = rows[0], rows[-1]
+    pred = (lo["sc_per_1000_slack_bound"], hi["sc_per_1000_slack_bound"])
+    paper = (_paper(lo["outage"]), _paper(hi["outage"]))
+    mapped = [(f"the paper's delta {config.delta:g}", _rise(table))]
+    for k in sorted({r["delta_multiple"] for r in rows_d}):
+        sub = [r for r in rows_d if r["delta_multiple"] == k]
+        mapped.append((f"delta {f(sub[0]['delta'], 3)}", _rise(sub)))
+    for s in sorted({r["noise_std"] for r in rows_n}):
+        mapped.append((f"noise {s:g}", _rise([r for r in rows_n if r["noise_std"] == s])))
+    finite = [(label, r) for label, r in mapped if math.isfinite(r)]
+    best = max(finite, key=lambda x: x[1]) if finite else ("none", math.nan)
+    res.summary["slack_bound/rise"] = pred[1] / pred[0]
+    res.summary["mapped/largest_rise"] = best[1]
+    res.verdicts.append(
+        f"the paper's own equations: with the error bound slack its scheduler (eq. final_problem; the "
+        f"queue never exceeds 1) sends once the AoI reaches V = {config.V:g} and then every step until a "
+        f"packet arrives, N ~ T/(1 - O)/(V - 1 + 1/(1 - O)): {f(pred[0])} -> {f(pred[1])} per 1000 steps "
+        f"from outage {lo['outage']:g} to {hi['outage']:g} (x{f(pred[1] / pred[0], 3)}); ours "
+        f"{f(lo['sc_per_1000_steps'])} -> {f(hi['sc_per_1000_steps'])} (x{f(_rise(table), 3)}); the paper "
+        f"prints {f(paper[0])} -> {f(paper[1])} (x{f(paper[1] / paper[0], 3)}). Only the error bound can force "
+        "more sends; the largest rise over the mapped settings ("
+        + ", ".join(f"{label}: x{f(r, 3)}" for label, r in mapped)
+        + f") is x{f(best[1], 3)} at {best[0]}.")
+
+
+def _row(outage: float, delta: float, multiple: float, out: dict, config: Config) -> base.Row:
     met = out["metrics"]
     return {"outage": outage, "delta": float(delta), "delta_multiple": float(multiple),
             "peak_aoi_mean": met["peak_aoi_mean"], "peak_aoi_var": met["peak_aoi_var"],
@@ -242,18 +313,18 @@ def _row(outage: float, delta: float, multiple: float, out: dict) -> base.Row:
             "diverged_fraction": met["diverged"] / out["sims"],
             "bounded_fraction": met["bounded_fraction"],
             "stabilised_fraction": met["stabilised_fraction"], "total_cost": met["total_cost"],
-            **base.mechanism_columns(out)}
+            **base.mechanism_columns(out), **_slack_columns(config, outage)}
 
 
-def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
+def _assess(res: base.ExperimentResult, table: list[base.Row], prefix: str = "", V: float = 20.0) -> None:
     first = len(res.verdicts)
-    _judge(res, table, prefix)
+    _judge(res, table, prefix, V)
     tail = res.verdicts[first:]
     guard_every_run_diverged(tail, [r.get("bounded_fraction", 1.0) for r in table])
     res.verdicts[first:] = tail
 
 
-def _judge(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") -> None:
+def _judge(res: base.ExperimentResult, table: list[base.Row], prefix: str = "", V: float = 20.0) -> None:
     f = base.fmt
     rows = sorted(table, key=lambda r: r["outage"])
     sc = [r["sc_per_1000_steps"] for r in rows]
@@ -278,7 +349,14 @@ def _judge(res: base.ExperimentResult, table: list[base.Row], prefix: str = "") 
                         + "; paper: " + ", ".join(f"{r['outage']:g}: {f(_paper(r['outage']))}" for r in rows)
                         + "; E_hat > delta forced "
                         + ", ".join(f"{f(100 * r['error_bound_share'], 3)}%" for r in rows)
-                        + " of steps).")
+                        + " of steps)"
+                        + ("" if word == "holds" else
+                           f"; reason: the paper's own scheduler predicts "
+                           f"{f(1000 * slack_bound_prediction(V, lo['outage']).sends_per_step)} -> "
+                           f"{f(1000 * slack_bound_prediction(V, hi['outage']).sends_per_step)} here "
+                           f"(V = {V:g}, error bound slack), so the "
+                           "paper's rise needs the error bound to force sends")
+                        + ".")
     falls = base.monotone(aoi, increasing=False) and aoi[-1] < aoi[0]
     sized, size_text = trend_matches((aoi[0], aoi[-1]), (_paper(lo["outage"], "aoi_mean"),
                                                           _paper(hi["outage"], "aoi_mean")))
@@ -321,7 +399,8 @@ def figures_for(tables: dict[str, list[base.Row]], config: Config) -> dict[str, 
 def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
     """The table as four panels against the outage threshold (log axis): peak AoI mean
     (steps) and variance (steps^2), SC transmissions per 1000 steps, and the diverged and
-    stabilised fractions; the paper's printed values as hollow markers."""
+    stabilised fractions; the paper's printed values as hollow markers, what the paper's
+    own scheduler gives with the error bound slack as a dotted line."""
     from wncs_apps.eval import figures as F
 
     rows = sorted(table, key=lambda r: r["outage"])
@@ -337,6 +416,12 @@ def _table_figure(table: list[base.Row], config: Config) -> "plt.Figure":
         paper = [_paper(v, paper_key) for v in o]
         if any(np.isfinite(paper)):
             ax.plot(o, paper, marker="s", mfc="none", ls="--", color="k", label="paper (its table)")
+        own = {"sc_per_1000_steps": lambda p: 1000.0 * p.sends_per_step, "peak_aoi_mean": lambda p: p.peak_aoi_mean,
+               "peak_aoi_var": lambda p: p.peak_aoi_var}.get(key)
+        if own is not None:
+            grid = np.geomspace(o.min(), o.max(), 60)
+            ax.plot(grid, [own(slack_bound_prediction(config.V, float(v))) for v in grid], ls=":", color="C3",
+                    label="paper's own scheduler,\nerror bound slack (closed form)")
         ax.set_xscale("log")
         if key == "sc_per_1000_steps":
             ax.set_yscale("log")

@@ -83,6 +83,8 @@ __all__ = [
     "SchedulerConfig",
     "decision_terms",
     "error_constraint_coefficients",
+    "SlackBoundPrediction",
+    "slack_bound_prediction",
 ]
 
 
@@ -200,6 +202,55 @@ def decision_terms(
     f1 = V - pb * (p_sc + p_s)
     gain = (np.minimum(slope, 0.0) + beta - V) + pb * p_sc  # f0 - f1, exactly (module doc)
     return DecisionTerms(gamma0=gamma0, f0=f0, f1=f1, gain=gain, ok0=error_if_skip <= config.delta, ok1=p_sc <= pb)
+
+
+class SlackBoundPrediction(NamedTuple):
+    """What eq. final_problem implies where the error bound never binds
+    (:func:`slack_bound_prediction`).
+
+    send_age: k, the AoI beta_{t-1} at which the sensor sends (steps). period_steps: the
+    mean steps between deliveries, k - 1 + 1/(1 - O). peak_aoi_mean, peak_aoi_var: the AoI
+    just before a delivery (steps, steps^2): the period's mean and variance
+    O / (1 - O)^2. sends_per_step: transmissions per step, (1/(1 - O)) / period.
+    """
+
+    send_age: int
+    period_steps: float
+    peak_aoi_mean: float
+    peak_aoi_var: float
+    sends_per_step: float
+
+
+def slack_bound_prediction(V: float, loss: float, battery_times_power: float = 0.0) -> SlackBoundPrediction:
+    """The paper's scheduler in closed form with the error bound slack (E_hat <= delta).
+
+    Sending needs Gamma = 1, so the queue Q_{t+1} = max(Q_t - Gamma_t, 0) + a_t never
+    exceeds 1 and, for V >= 1, drops out (min(0, V - Q) = 0). The choice is then a = 1
+    iff f0 - f1 = beta_{t-1} - V + p_b p_SC > 0 (module doc): the sensor sends once the AoI
+    reaches k, the least integer above V - p_b p_SC, and again every step until a packet
+    arrives. With each packet lost independently with probability O, a period between
+    deliveries is k - 1 + G steps, G ~ Geometric(1 - O) sends (renewal-reward gives the
+    rate). So N ~ T (1/(1 - O)) / (k - 1 + 1/(1 - O)): V = 20, T = 1000 gives 50 at O -> 0
+    and 55.2 at O = 0.1, the AoI just before a delivery ~ k - 1 + 1/(1 - O).
+
+    Args:
+        V: penalty weight (>= 1).
+        loss: O in [0, 1), the probability a sent packet is lost.
+        battery_times_power: p_b p_SC in [0, 1] (the battery term, J x W). 0 (default)
+            stands for the limit p_b p_SC -> 0+ of the paper's tiny SC power: the send age
+            is then V for an integer V (beta > V - eps), floor(V) + 1 otherwise.
+    """
+    V = check_finite("V", V, 1.0)
+    O = check_finite("loss", loss, 0.0, 1.0, high_open=True)
+    c = check_finite("battery_times_power", battery_times_power, 0.0, 1.0)
+    threshold = V - c
+    k = int(math.floor(threshold)) + 1
+    if c == 0.0 and float(threshold).is_integer():
+        k = int(threshold)  # p_b p_SC -> 0+: beta > V - eps, so beta = V sends
+    sends = 1.0 / (1.0 - O)
+    period = k - 1 + sends
+    return SlackBoundPrediction(send_age=k, period_steps=period, peak_aoi_mean=period,
+                                peak_aoi_var=O / (1.0 - O) ** 2, sends_per_step=sends / period)
 
 
 class LyapunovScheduler:
