@@ -106,7 +106,7 @@ def test_recovers_known_monotone_polynomial_with_negative_terms() -> None:
     b = rng.integers(2, 31, r.size).astype(float)
     clean = polynomial_features(r, b, 2) @ true
     err = clean * (1.0 + 1e-4 * rng.standard_normal(r.size))
-    for weighting in ("relative", "absolute"):
+    for weighting in ("relative", "plain"):
         fit = fit_error_model(r, b, err, degrees=(2,), rng=np.random.default_rng(0), weighting=weighting)
         np.testing.assert_allclose(fit.coefficients, true, atol=2e-4)
         assert fit.x_norm_range == (0.0, float(r.max())) and fit.beta_range == (1.0, 30.0)
@@ -213,10 +213,10 @@ def test_chosen_fit_beats_the_best_constant_under_its_own_weighting(plant_name: 
     rng = np.random.default_rng(0)
     ctrl = build_controller("proposed", plant, None, 10, rng)
     r, b, e = sample_prediction_errors(ctrl, plant, 4000, 30, rng)
-    for weighting in ("relative", "absolute"):
+    for weighting in ("relative", "plain"):
         fit = fit_error_model(r, b, e, rng=np.random.default_rng(1), weighting=weighting)
         assert fit.holdout_r2_weighted[fit.degree] >= 0.0, (weighting, fit.holdout_r2_weighted)
-        if weighting == "absolute":
+        if weighting == "plain":
             assert fit.holdout_r2_weighted == fit.holdout_r2
         back = PredictionErrorModel.from_dict(json.loads(json.dumps(fit.to_dict())))
         assert back.holdout_r2_weighted == fit.holdout_r2_weighted

@@ -205,6 +205,15 @@ def test_poly_degrees_are_compared_on_held_out_samples(tiny_run) -> None:
     assert {row["beta"] for row in r.tables["poly_error_vs_real_error"]} <= {3, 6}
     assert all(row["real_error"] >= 0 and row["approx_error"] >= 0
                for row in r.tables["poly_error_vs_real_error"])
+    # the fit weighting is mapped: both claims judged under each, labelled; the gaps recomputable
+    fits = r.tables["fit_weightings"]
+    assert {row["fit_weighting"] for row in fits} == {"relative", "plain"}
+    for row in fits:
+        assert row["mean_gap_rel"] == pytest.approx(abs(row["real_mean"] - row["refit_mean"]) / row["real_mean"])
+    for w in ("relative", "plain"):
+        labelled = [v for v in r.verdicts if f"[fit weighting {w}]" in v]
+        assert len(labelled) == 2 and any("held-out RMSE" in v for v in labelled)
+    assert r.config["fit_weightings"] == ["relative", "plain"]
 
 
 def test_summarise_trace_matches_loop_metrics() -> None:

@@ -142,7 +142,8 @@ def test_stat_no_of_a_is_a_plot_with_the_papers_values() -> None:
     assert not any(ax.tables for ax in fig.axes)
     assert all(ax.get_xscale() == "log" for ax in fig.axes)
     assert "peak AoI" in fig.axes[0].get_ylabel() and "steps" in fig.axes[0].get_ylabel()
-    assert _series(fig.axes[0]) == 2  # ours and the paper's
+    assert _series(fig.axes[0]) == 3  # ours, the paper's and what its own scheduler gives (closed form)
+    assert [line.get_label() for line in fig.axes[2].get_lines()][-1].startswith("paper's own scheduler")
     assert len(_stabilised(fig)) == 1
     for f in figs.values():
         plt.close(f)

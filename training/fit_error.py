@@ -113,7 +113,7 @@ def fit_and_store(
 ) -> PredictionErrorModel:
     """Sample, fit (degrees 1-3), write ``error_model.json`` + ``error_fit.png``; return the model.
 
-    ``sampling``: how x_last is drawn; ``weighting``: "relative" or "absolute"
+    ``sampling``: how x_last is drawn; ``weighting``: "relative" or "plain"
     (``wncs_mj.koopman.error_model``); ``controller_settings``: the loop settings
     ``controller`` was built with (clip, decode, feedforward, nc), recorded as ``controller_settings``
     so the loop can say when it serves the model under others
@@ -165,8 +165,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="share of x_last drawn in the initial-state box (the rest out to the divergence bound)")
     parser.add_argument("--scale-min", type=float, default=ErrorSamplingConfig.scale_min,
                         help="smallest log-uniform scale of x_last relative to the divergence bound")
-    parser.add_argument("--weighting", choices=WEIGHTINGS, default="relative",
-                        help="least-squares weights: relative (1/(||x||+floor)^2) or absolute")
+    parser.add_argument("--fit-weighting", "--weighting", dest="weighting", choices=WEIGHTINGS, default="relative",
+                        help="least-squares weights: relative (each sample by 1 / its ||x|| bin's mean squared "
+                             "error, the default: the fit follows the small errors near the target as well as "
+                             "the large ones near the bound) or plain (the paper's unweighted least squares); "
+                             "recorded in error_model.json (--weighting: the old spelling)")
     parser.add_argument("--plant", default=None, help="plant name or MJCF path (default: the one in meta.json)")
     parser.add_argument("--nc", type=int, default=10, help="planning horizon N_c of the controller")
     parser.add_argument("--clip", choices=CLIP_CHOICES, default=EvaluationConfig.clip,

@@ -7,6 +7,14 @@ double pendulum; degree 2 is "the most accurate" and is used. Here: fresh sample
 controller (open-loop prediction under the planned actions against MuJoCo), the
 held-out RMSE of each degree (``fit_error_model`` on the fresh samples), and the
 shipped error model's E_hat beside the measured E at the chosen AoI values.
+
+The fit's weighting is an open choice (the paper fits by plain least squares; ours weights
+each sample by its ||x|| bin's inverse mean squared error by default, so that E_hat
+follows the small errors near the target that the scheduler compares with delta as well as
+the large ones near the divergence bound): the degree claim and the "significantly low"
+claim are judged under each of ``fit_weightings`` on a model refitted on these samples
+(the paper's procedure), each verdict labelled by its weighting; the shipped model's
+comparison stays beside them as a statement.
 """
 
 from __future__ import annotations
@@ -22,7 +30,9 @@ import numpy as np
 
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base
+from wncs_apps.eval.paper_numbers import label_verdict
 from wncs_mj.control.registry import METHODS
+from wncs_mj.koopman.error_model import WEIGHTINGS
 
 NAME = "poly_error_vs_real_error"
 TITLE = "Prediction-error polynomial: degree selection and real vs approximated error"
@@ -43,6 +53,10 @@ class Config:
         seed: root seed of the sampling and the split.
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: the shipped
             ``checkpoints/``).
+        fit_weightings: the error-fit weightings the claims are judged under
+            (:data:`wncs_mj.koopman.error_model.WEIGHTINGS`: ``relative``, ours, and
+            ``plain``, the paper's least squares); the first is the one the degree table
+            and the figure show.
     """
 
     plant: str = "double_pendulum_cubic"
@@ -55,9 +69,13 @@ class Config:
     nc: int = 10
     seed: int = 0
     checkpoints_root: str | None = None
+    fit_weightings: tuple[str, ...] = WEIGHTINGS
 
     def __post_init__(self) -> None:
         base.check_choice("method", self.method, METHODS)
+        base.check_nonempty_tuple("fit_weightings", self.fit_weightings)
+        for w in self.fit_weightings:
+            base.check_choice("fit_weightings entry", w, WEIGHTINGS)
         base.check_positive_int("samples", self.samples, 10)
         base.check_positive_int("max_beta", self.max_beta, 1)
         base.check_positive_int("nc", self.nc, 1)
@@ -90,13 +108,13 @@ def _as_arrays(samples: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _fit_split(x_norm: np.ndarray, beta: np.ndarray, error: np.ndarray, degrees: tuple[int, ...],
-               seed: int, holdout_fraction: float) -> Any:
+               seed: int, holdout_fraction: float, weighting: str = "relative") -> Any:
     """:func:`wncs_mj.koopman.error_model.fit_error_model` on the fit/held-out split drawn
-    with ``seed`` (one executor task)."""
+    with ``seed`` under ``weighting`` (one executor task)."""
     from wncs_mj.koopman.error_model import fit_error_model
 
     return fit_error_model(x_norm, beta, error, degrees=degrees, rng=np.random.default_rng(seed),
-                           holdout_fraction=holdout_fraction)
+                           holdout_fraction=holdout_fraction, weighting=weighting)
 
 
 def run(config: Config, out_dir: Path, progress: bool = True,
@@ -128,8 +146,11 @@ def run(config: Config, out_dir: Path, progress: bool = True,
 
     executor = cache.executor if cache is not None and cache.executor is not None else LocalExecutor()
     split_seeds = [config.seed + 1] + [config.seed + 100 + i for i in range(SPLITS)]
-    refit, *others = executor.map(_fit_split, [(x_norm, beta, error, tuple(config.degrees), s,
-                                                 config.holdout_fraction) for s in split_seeds])
+    fitted = executor.map(_fit_split, [(x_norm, beta, error, tuple(config.degrees), s, config.holdout_fraction, w)
+                                       for w in config.fit_weightings for s in split_seeds])
+    by_weighting = {w: fitted[i * len(split_seeds):(i + 1) * len(split_seeds)]
+                    for i, w in enumerate(config.fit_weightings)}
+    refit, *others = by_weighting[config.fit_weightings[0]]
     gaps: dict[int, list[float]] = {int(d): [] for d in refit.holdout_rmse}
     for other in others:
         best_i = min(other.holdout_rmse.values())
@@ -192,18 +213,43 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     r2_text = ("held-out R^2 under the fit's " + refit.weighting + " weighting / plain squared error: "
                + ", ".join(f"degree {d}: {base.fmt(refit.holdout_r2_weighted.get(d, float('nan')), 3)} / "
                            f"{base.fmt(refit.holdout_r2[d], 3)}" for d in sorted(refit.holdout_r2)))
-    rmse = refit.holdout_rmse
-    if 2 in rmse:
-        rel = (rmse[2] - min(rmse.values())) / max(min(rmse.values()), 1e-300)
-        if best == 2:
-            res.verdicts.append(f"holds: degree 2 has the lowest held-out RMSE ({base.fmt(rmse[2])}; "
-                                + ", ".join(f"degree {d}: {base.fmt(v)}" for d, v in sorted(rmse.items()))
-                                + f"; {r2_text}).")
-        else:
-            res.verdicts.append(
-                f"does not hold: degree {best} has the lowest held-out RMSE ({base.fmt(rmse[best])}), "
-                f"degree 2 is {100 * rel:.1f}% worse ({base.fmt(rmse[2])}); fit_error_model keeps the "
-                f"lowest degree within 1% of the best, here degree {refit.degree} ({r2_text}).")
+    fit_rows: list[base.Row] = []
+    for w, (fit_w, *_) in by_weighting.items():
+        label = f"fit weighting {w}"
+        rmse = fit_w.holdout_rmse
+        best_w = min(rmse, key=rmse.get)
+        r2_w = ("held-out R^2 under the fit's weighting / plain squared error: "
+                + ", ".join(f"degree {d}: {base.fmt(fit_w.holdout_r2_weighted.get(d, float('nan')), 3)} / "
+                            f"{base.fmt(fit_w.holdout_r2[d], 3)}" for d in sorted(fit_w.holdout_r2)))
+        for d in sorted(rmse):
+            s[f"{w}/degree={d}/holdout_rmse"] = float(rmse[d])
+        if 2 in rmse:
+            rel = (rmse[2] - min(rmse.values())) / max(min(rmse.values()), 1e-300)
+            if best_w == 2:
+                v = (f"holds: degree 2 has the lowest held-out RMSE ({base.fmt(rmse[2])}; "
+                     + ", ".join(f"degree {d}: {base.fmt(x)}" for d, x in sorted(rmse.items())) + f"; {r2_w}).")
+            else:
+                v = (f"does not hold: degree {best_w} has the lowest held-out RMSE ({base.fmt(rmse[best_w])}), "
+                     f"degree 2 is {100 * rel:.1f}% worse ({base.fmt(rmse[2])}); fit_error_model keeps the "
+                     f"lowest degree within 1% of the best, here degree {fit_w.degree} ({r2_w}).")
+            res.verdicts.append(label_verdict(v, label))
+        refit_w = np.asarray(fit_w.predict(x_norm, beta), float)
+        gaps_w = {}
+        for b in sorted(per_beta):
+            sel = np.rint(beta) == b
+            real, ap = float(error[sel].mean()), float(refit_w[sel].mean())
+            gaps_w[b] = abs(real - ap) / max(real, 1e-300)
+            fit_rows.append({"fit_weighting": w, "beta": int(b), "degree": int(fit_w.degree), "real_mean": real,
+                             "refit_mean": ap, "mean_gap_rel": gaps_w[b]})
+            s[f"{w}/beta={b}/mean_gap_rel"] = gaps_w[b]
+        worst_w = max(gaps_w.values())
+        word = "holds" if worst_w < LOW_DIFFERENCE else "does not hold"
+        res.verdicts.append(label_verdict(
+            f"{word}: per AoI the mean E_hat of the model fitted on these samples (degree {fit_w.degree}) is "
+            f"within {100 * worst_w:.1f}% of the mean real error |E - E_hat| (the paper's figure; we call "
+            f"'significantly low' below {100 * LOW_DIFFERENCE:.0f}%): "
+            + ", ".join(f"beta={b}: {100 * g:.1f}%" for b, g in gaps_w.items()) + ".", label))
+    res.tables["fit_weightings"] = fit_rows
     real_means = [per_beta[b]["real_mean"] for b in sorted(per_beta)]
     if base.monotone(real_means):
         res.verdicts.append("holds: the mean real prediction error grows with AoI ("
@@ -217,11 +263,10 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     gaps = {b: abs(v["real_mean"] - v["approx_mean"]) / max(v["real_mean"], 1e-300)
             for b, v in sorted(per_beta.items())}
     worst = max(gaps.values())
-    word = "holds" if worst < LOW_DIFFERENCE else "does not hold"
     res.verdicts.append(
-        f"{word}: per AoI the shipped model's mean E_hat is within {100 * worst:.0f}% of the mean real "
-        f"error |E - E_hat| (the paper's figure; we call 'significantly low' below "
-        f"{100 * LOW_DIFFERENCE:.0f}%): " + ", ".join(
+        f"the shipped model (the loop's; {getattr(shipped, 'weighting', '') or 'unrecorded'} weighting, fitted "
+        f"under its own sampling): per AoI its mean E_hat is within {100 * worst:.0f}% of the mean real "
+        f"error: " + ", ".join(
             f"beta={b}: E {base.fmt(v['real_mean'])}, E_hat {base.fmt(v['approx_mean'])}"
             for b, v in sorted(per_beta.items())) + ".")
     res.verdicts.append(

@@ -45,7 +45,7 @@ and every decade out to the bound, along the box's directions, get samples).
 quantile bins of r and each sample weighted by the inverse of its bin's mean squared
 error (:func:`relative_weights`), so the fit minimises the error relative to the local
 error scale and every bin (with log-uniform sampling: every decade of r) counts alike,
-instead of the largest errors (near the divergence bound) dominating. ``"absolute"`` is
+instead of the largest errors (near the divergence bound) dominating. ``"plain"`` (formerly ``"absolute"``, still read) is
 plain least squares. The degree is selected by the held-out RMSE under the same weights
 (``holdout_score``); ``holdout_rmse`` is the plain held-out RMSE.
 
@@ -84,7 +84,10 @@ __all__ = [
 ]
 
 _SUPPORTED_DEGREES = (1, 2, 3)
-WEIGHTINGS = ("relative", "absolute")
+WEIGHTINGS = ("relative", "plain")
+"""How the error fit weights its samples (module docstring, "Weighting"); ``--fit-weighting``."""
+WEIGHTING_ALIASES = {"absolute": "plain"}
+"""Older names of a weighting, read as the current one."""
 _WEIGHT_BINS = 20  # relative weighting: quantile bins of ||x||
 _GRID_R = 48  # monotonicity grid: log-spaced and evenly spaced r points each
 _GRID_BETA_PER_STEP = 4  # monotonicity grid: beta points per unit of AoI
@@ -174,15 +177,15 @@ class PredictionErrorModel:
         holdout_rmse: degree -> held-out RMSE of that degree's fit (error units).
         holdout_r2: degree -> held-out coefficient of determination.
         holdout_score: degree -> held-out weighted RMSE, the degree-selection score
-            (equal to ``holdout_rmse`` for ``weighting="absolute"``).
+            (equal to ``holdout_rmse`` for ``weighting="plain"``).
         holdout_r2_weighted: degree -> held-out coefficient of determination under the
             fit's own weights (against the best weighted constant); equal to
-            ``holdout_r2`` for ``weighting="absolute"``.
+            ``holdout_r2`` for ``weighting="plain"``.
         n_samples: number of samples the model was fitted on (0 if built by hand).
         x_norm_range: (0, r_max), the range of ||x_last|| the fit is constrained
             monotone on; r is clamped into it (None: no clamping).
         beta_range: (1, beta_max), likewise for the AoI (steps).
-        weighting: "relative" or "absolute" (module docstring); "" if built by hand.
+        weighting: "relative" or "plain" (module docstring); "" if built by hand.
     """
 
     degree: int
@@ -207,6 +210,7 @@ class PredictionErrorModel:
         for k, c in enumerate(coeffs):
             check_finite(f"coefficients[{k}]", c)
         check_int("n_samples", self.n_samples, low=0)
+        object.__setattr__(self, "weighting", WEIGHTING_ALIASES.get(self.weighting, self.weighting))
         check_choice("weighting", self.weighting, ("",) + WEIGHTINGS)
         object.__setattr__(self, "coefficients", coeffs)
         object.__setattr__(self, "x_norm_range", _range_pair("x_norm_range", self.x_norm_range, 0.0))
@@ -442,7 +446,7 @@ def fit_error_model(
         rng: generator for the split (required: same seed, same split).
         holdout_fraction: in (0, 1).
         rmse_tolerance: >= 0, relative.
-        weighting: "relative" (:func:`relative_weights`) or "absolute" (1).
+        weighting: "relative" (:func:`relative_weights`) or "plain" (1; "absolute" is read as it).
     """
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng={rng!r}: accepted a numpy.random.Generator, passed explicitly")
@@ -465,6 +469,7 @@ def fit_error_model(
     if holdout_fraction >= 1.0:
         raise ConfigError(f"holdout_fraction={holdout_fraction!r}: accepted a number in (0, 1)")
     check_finite("rmse_tolerance", rmse_tolerance, low=0.0)
+    weighting = WEIGHTING_ALIASES.get(weighting, weighting)
     check_choice("weighting", weighting, WEIGHTINGS)
     n = r.shape[0]
     n_hold = int(round(holdout_fraction * n))
