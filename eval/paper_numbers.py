@@ -277,7 +277,10 @@ def match_verdicts(experiment: str, verdicts: "list[str] | tuple[str, ...]"
 HOLDS: str = "holds"
 FAILS: str = "fails"
 NOT_TESTABLE: str = "not testable here"
-CLAIM_STATUSES: tuple[str, ...] = (HOLDS, FAILS, NOT_TESTABLE)
+DEPENDS: str = "depends on an open choice"
+"""A claim mapped over a choice the paper leaves open that holds at some setting and
+fails at another: reported as its map, never as a plain fail."""
+CLAIM_STATUSES: tuple[str, ...] = (HOLDS, FAILS, DEPENDS, NOT_TESTABLE)
 """What the report's summary counts per paper claim."""
 
 EVERY_RUN_DIVERGED: str = "not testable here: every run diverged"
@@ -345,18 +348,21 @@ def claim_status(verdicts: "list[str] | tuple[str, ...]") -> str:
 
     Verdicts labelled by the setting they were measured at (:func:`label_verdict`: the
     claim mapped over a choice the paper leaves open) are judged per setting as above,
-    then together: ``fails`` if it fails at any setting, ``holds`` if it holds at every
-    setting that can test it (at least one), otherwise ``not testable here``;
+    then together over the settings that can test it: ``holds`` if it holds at every one,
+    ``fails`` if it fails at every one, :data:`DEPENDS` (``depends on an open choice``) if
+    it holds at some and fails at others, ``not testable here`` if none can test it;
     :func:`claim_status_per_setting` gives the map.
     """
     per = claim_status_per_setting(verdicts)
     if per:
-        st = list(per.values())
-        if FAILS in st:
-            return FAILS
-        if HOLDS in st and all(s in (HOLDS, NOT_TESTABLE) for s in st):
+        st = [s for s in per.values() if s in (HOLDS, FAILS)]
+        if not st:
+            return NOT_TESTABLE
+        if all(s == HOLDS for s in st):
             return HOLDS
-        return NOT_TESTABLE
+        if all(s == FAILS for s in st):
+            return FAILS
+        return DEPENDS
     st = [s for s in (verdict_status(v) for v in verdicts) if s is not None]
     if FAILS in st:
         return FAILS

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from wncs_apps.eval.experiments import BEYOND_PAPER, EXPERIMENT_FIGURES, EXPERIMENT_NAMES
 from wncs_apps.eval.experiments.base import ExperimentResult, atomic_write_text, fmt
-from wncs_apps.eval.paper_numbers import (CLAIM_STATUSES, COST_TOLERANCE, FAILS, HOLDS, NOT_TESTABLE,
+from wncs_apps.eval.paper_numbers import (CLAIM_STATUSES, COST_TOLERANCE, DEPENDS, FAILS, HOLDS, NOT_TESTABLE,
                                 PAPER_BANDWIDTH_HZ, PAPER_KAPPA, PAPER_MAX_POWER_W,
                                 PAPER_NOISE_DBM_PER_HZ, PAPER_OUTAGE, PAPER_SNR_DB,
                                 TREND_SIZE_TOLERANCE, claim_status, claim_status_per_setting,
@@ -101,10 +101,11 @@ SUMMARY_RULES = (
     "(stabilised share) is reported beside it. A trend the paper prints at both ends holds "
     "only if ours moves the same way by a comparable amount: our log change end/start within "
     f"{TREND_SIZE_TOLERANCE:g}x of the paper's. A claim mapped over a choice the paper leaves "
-    "open (the power claims over the cubic's input range U_max, each verdict naming its "
-    "setting in brackets) is judged at each setting by these rules, then counts as **fails** "
-    "if it fails at any, **holds** if it holds at every setting that can test it (at least "
-    "one), otherwise not testable here; its status line gives the map. Checks beyond the "
+    "open (the cubic's input range U_max, the error fit's weighting, ...; each verdict naming "
+    "its setting in brackets) is judged at each setting by these rules, then counts over the "
+    "settings that can test it as **holds** if it holds at every one, **fails** if it fails at "
+    "every one, **depends on an open choice** if it holds at some and fails at others, "
+    "otherwise not testable here; its status line gives the map. Checks beyond the "
     "paper's sentences are counted in their own column and never in the claims."
 )
 
@@ -234,16 +235,17 @@ def render(inputs: ReportInputs) -> str:
                 totals[k] += c[k]
             status = (f"reused (unchanged config; computed {_computed_at(inputs.out_dir, name)})"
                       if r.skipped else "computed now")
-            paper = (["-", "-", "-"] if name in BEYOND_PAPER
-                     else [str(c[HOLDS]), str(c[FAILS]), str(c[NOT_TESTABLE])])
+            paper = (["-", "-", "-", "-"] if name in BEYOND_PAPER
+                     else [str(c[HOLDS]), str(c[FAILS]), str(c[DEPENDS]), str(c[NOT_TESTABLE])])
             rows.append([f"[{name}](#{name})", status, *paper,
                          f"{c['beyond_holds']} of {c['beyond']} hold", fmt(r.elapsed_s, 3)])
         elif name in inputs.failures:
-            rows.append([f"[{name}](#{name})", "failed", "-", "-", "-", "-", "-"])
+            rows.append([f"[{name}](#{name})", "failed", "-", "-", "-", "-", "-", "-"])
     if rows:
-        rows.append(["**all**", "", str(totals[HOLDS]), str(totals[FAILS]), str(totals[NOT_TESTABLE]),
-                     f"{totals['beyond_holds']} of {totals['beyond']} hold", ""])
-    lines += _md_table(["experiment", "status", "paper's claims: holds", "fails", "not testable here",
+        rows.append(["**all**", "", str(totals[HOLDS]), str(totals[FAILS]), str(totals[DEPENDS]),
+                     str(totals[NOT_TESTABLE]), f"{totals['beyond_holds']} of {totals['beyond']} hold", ""])
+    lines += _md_table(["experiment", "status", "paper's claims: holds", "fails", "depends on an open choice",
+                        "not testable here",
                         "checks beyond the paper",
                         "compute time when computed (s; cached closed-loop runs reused)"], rows) + [""]
     lines += [SUMMARY_RULES, ""]

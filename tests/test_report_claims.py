@@ -91,7 +91,7 @@ def test_summary_counts_only_the_papers_claims(tmp_path: Path) -> None:
                                results={"total_cost": _result("total_cost", verdicts, False)},
                                requested=("total_cost",)))
     row = next(line for line in text.splitlines() if line.startswith("| [total_cost]"))
-    assert "| 0 | 2 | 2 | 2 of 2 hold |" in row
+    assert "| 0 | 2 | 0 | 2 | 2 of 2 hold |" in row  # holds, fails, depends on an open choice, not testable
     beyond = claim_counts("shared_channel", ["holds: x", "a statement"])
     assert (beyond["holds"], beyond["beyond"], beyond["beyond_holds"]) == (0, 1, 1)
 
@@ -182,9 +182,10 @@ def test_label_verdict_keeps_the_verdict_word_first() -> None:
 
 
 def test_a_mapped_claim_is_judged_per_setting() -> None:
-    """A claim mapped over an open choice: fails if it fails anywhere, holds if it holds
-    wherever it can be tested, and the map says which setting gave what."""
-    from wncs_apps.eval.paper_numbers import (EVERY_RUN_DIVERGED, FAILS, HOLDS, NOT_TESTABLE,
+    """A claim mapped over an open choice: holds if it holds wherever it can be tested,
+    fails if it fails wherever it can, depends on the choice otherwise, and the map says
+    which setting gave what."""
+    from wncs_apps.eval.paper_numbers import (DEPENDS, EVERY_RUN_DIVERGED, FAILS, HOLDS, NOT_TESTABLE,
                                               claim_status, claim_status_per_setting, label_verdict)
 
     diverged = f"{EVERY_RUN_DIVERGED} (bounded share 0 in all 4 runs it rests on), so ..."
@@ -192,11 +193,31 @@ def test_a_mapped_claim_is_judged_per_setting() -> None:
     mapped = [label_verdict(diverged, "U_max = 2"), label_verdict(held, "U_max = 3")]
     assert claim_status(mapped) == HOLDS
     assert claim_status_per_setting(mapped) == {"U_max = 2": NOT_TESTABLE, "U_max = 3": HOLDS}
-    assert claim_status(mapped + [label_verdict(failed, "U_max = 1")]) == FAILS
+    assert claim_status(mapped + [label_verdict(failed, "U_max = 1")]) == DEPENDS  # holds at 3, fails at 1
+    assert claim_status([label_verdict(failed, "U_max = 1"), label_verdict(failed, "U_max = 3")]) == FAILS
     assert claim_status([label_verdict(diverged, "a"), label_verdict(diverged, "b")]) == NOT_TESTABLE
-    # two verdicts at one setting: both must hold there
+    # two verdicts at one setting: both must hold there (a fails, b holds: the choice decides)
     assert claim_status([label_verdict(held, "a"), label_verdict(failed, "a"),
-                         label_verdict(held, "b")]) == FAILS
+                         label_verdict(held, "b")]) == DEPENDS
+    assert claim_status([label_verdict(held, "a"), label_verdict(failed, "a")]) == FAILS
     # unlabelled verdicts keep the strict rule: one untestable makes the claim untestable
     assert claim_status([diverged, held]) == NOT_TESTABLE
     assert claim_status_per_setting([diverged, held]) == {}
+
+def test_ca_failure_comparisons_leave_out_k_zero() -> None:
+    """At K = 0 no command is lost, the three actuator policies run the same loop, and a
+    comparison there says nothing: the B2-vs-B1 and cache-lowest verdicts count K > 0 only."""
+    from wncs_apps.eval.experiments import consecutive_ca_failure as cf
+
+    def rows(costs: dict[str, list[float]]) -> list[dict]:
+        return [{"policy": p, "failures": k, "control_cost_mean": c, "control_cost_std": 0.1 * c,
+                 "true_cost": c, "stabilised_fraction": 1.0}
+                for p, cs in costs.items() for k, c in zip((0, 5, 10), cs)]
+
+    cfg = cf.Config(failures=(0, 5, 10))
+    res = ExperimentResult(name=cf.NAME, title="t", config={}, config_hash="h")
+    cf._assess(res, rows({"b1": [1.0, 3.0, 9.0], "b2": [1.0, 2.0, 4.0], "cache": [1.0, 1.5, 2.0]}), cfg)
+    b2 = next(v for v in res.verdicts if "B2 is below B1" in v)
+    assert b2.startswith("holds: B2 is below B1 at 2 of 2 K values (K = 0 left out")
+    cache = next(v for v in res.verdicts if "lowest control cost" in v)
+    assert cache.startswith("holds: the proposed cache has the lowest control cost at 2 of 2 K values")

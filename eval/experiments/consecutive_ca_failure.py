@@ -136,13 +136,20 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
         res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B1's control cost "
                             f"{'rises' if ok else 'does not rise'} markedly with K "
                             f"({f(b1[0])} at K={ks[0]} to {f(b1[-1])} at K={ks[-1]}; 'markedly' = over 2x).")
-    better = sum(x < y for x, y in zip(b2, b1))
-    ok = better == len(ks)
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B2 is below B1 at {better} of {len(ks)} K values.")
-    lowest = sum(p <= min(x, y) for p, x, y in zip(pr, b1, b2))
-    ok = lowest == len(ks)
+    # the policies differ only where a command is lost: K = 0 compares three identical runs
+    lossy = [i for i, k in enumerate(ks) if k > 0]
+    left_out = " (K = 0 left out: no command is lost there, so the policies cannot differ)" if 0 in ks else ""
+    if not lossy:
+        res.verdicts.append("not testable here: no K > 0, so no CA failure separates the actuator policies.")
+        return
+    better = sum(b2[i] < b1[i] for i in lossy)
+    ok = better == len(lossy)
+    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B2 is below B1 at {better} of {len(lossy)} "
+                        f"K values{left_out}.")
+    lowest = sum(pr[i] <= min(b1[i], b2[i]) for i in lossy)
+    ok = lowest == len(lossy)
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the proposed cache has the lowest control "
-                        f"cost at {lowest} of {len(ks)} K values (at K={ks[-1]}: cache {f(pr[-1])}, "
+                        f"cost at {lowest} of {len(lossy)} K values{left_out} (at K={ks[-1]}: cache {f(pr[-1])}, "
                         f"B1 {f(b1[-1])}, B2 {f(b2[-1])}).")
     sd = {p: _series(rows, p, "control_cost_std")[-1] for p in ("b1", "b2", "cache")}
     ok = sd["cache"] <= min(sd["b1"], sd["b2"])
