@@ -374,13 +374,15 @@ def claim_status(verdicts: "list[str] | tuple[str, ...]") -> str:
 def claim_status_per_setting(verdicts: "list[str] | tuple[str, ...]") -> dict[str | None, str]:
     """``{setting label (None: unlabelled): status}`` of a claim's verdicts, each setting's
     status by the unlabelled rule of :func:`claim_status`; empty when no verdict is
-    labelled."""
+    labelled. A group of statements only (no verdict word: a number shown beside the
+    verdicts) is no setting and is left out."""
     groups: dict[str | None, list[str]] = {}
     for v in verdicts:
         groups.setdefault(verdict_label(v), []).append(v)
     if set(groups) == {None}:
         return {}
-    return {label: claim_status([_unlabel(v) for v in vs]) for label, vs in groups.items()}
+    return {label: claim_status([_unlabel(v) for v in vs]) for label, vs in groups.items()
+            if any(verdict_status(_unlabel(v)) is not None for v in vs)}
 
 
 def _unlabel(verdict: str) -> str:

@@ -28,6 +28,11 @@ from wncs_mj.errors import ConfigError
 POWER_PATH_LOSS_DB: float = 41.12
 """Extra path loss (dB) of the power experiments; see the module docstring."""
 
+POWER_PATH_LOSSES_MAPPED: tuple[float, ...] = (0.0, 32.0)
+"""The other path losses the power sweeps are repeated at (``path_loss_dbs``): 0 dB, the
+paper's own parameters (no loss stated), and 32 dB, where both totalcost_k claims hold
+but the largest packet costs ~0.22 W, not the paper's "up to 1 W"."""
+
 PRESET_NAMES: tuple[str, ...] = ("quick", "paper", "tiny")
 """Accepted by ``wncs reproduce --preset`` (``tiny`` is for tests)."""
 
@@ -45,11 +50,14 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                                    "failures": (0, 5, 10, 15, 20, 25)},
         "stat_no_of_a": {"sims": 100, "steps": 1000},
         "battery_usage_snr": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                              "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
+                              "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                              "u_maxes": _POWER_U_MAXES_PAPER},
         "battery_usage_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                            "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
+                            "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                            "u_maxes": _POWER_U_MAXES_PAPER},
         "totalcost_k": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
-                        "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": _POWER_U_MAXES_PAPER},
+                        "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                        "u_maxes": _POWER_U_MAXES_PAPER},
         "nonaffine_map": {"sims": 100, "steps": 1000, "seeds": 3},
         "shared_channel": {"sims": 100, "steps": 1000},
         "medium_access": {"sims": 100, "steps": 1000},
@@ -67,12 +75,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # the shipped cubic (+-2, where every run diverges) and U_max = 3, where the
         # proposed model holds (nonaffine_map); the paper preset adds 1 and 1.5
         "battery_usage_snr": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                              "path_loss_db": POWER_PATH_LOSS_DB, "delta_multiples": (1.0,),
+                              "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                              "delta_multiples": (1.0,),
                               "u_maxes": (3.0,)},
         "battery_usage_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                            "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
+                            "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                            "u_maxes": (3.0,)},
         "totalcost_k": {"sims": 20, "steps": 1000, "snr_dbs": _SNR_FULL,
-                        "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
+                        "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
+                        "u_maxes": (3.0,)},
         # All four input ranges on their retrained, corner-covering checkpoint sets
         # (checkpoints/nonaffine_map/u<tag>/) x 2 boxes x 2 links x 3 seeds x 2 decodes,
         # under the default feed-forward only (the paper preset adds the plain one: at
@@ -103,9 +114,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                               "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB,
                               "delta_multiples": (1.0,), "u_maxes": (3.0,)},
         "battery_usage_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
-                            "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
+                            "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": (0.0,),
+                            "u_maxes": (3.0,)},
         "totalcost_k": {"method": "oracle", "sims": 2, "steps": 20, "kappas": (3.0, 10.0),
-                        "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "u_maxes": (3.0,)},
+                        "snr_dbs": (20.0, 40.0), "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": (0.0,),
+                        "u_maxes": (3.0,)},
         # the shipped cubic checkpoints stand in for U_max = 2 (their plant's range)
         "nonaffine_map": {"u_maxes": (2.0,), "boxes": (1.0,), "methods": METHODS,
                           "plant_pattern": "double_pendulum_cubic",

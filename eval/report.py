@@ -212,6 +212,58 @@ def transmit_power_finding() -> list[str]:
     ]
 
 
+def path_loss_finding(results: dict[str, ExperimentResult]) -> list[str]:
+    """Which of the power claims hold at each mapped path loss, and the sentence naming
+    those that no single path loss satisfies together. A claim holds at a path loss where
+    its verdicts labelled with it (over every input range) hold; empty where no power
+    experiment mapped the path loss."""
+    import re
+
+    at: dict[float, dict[str, str]] = {}
+    names: list[str] = []
+    for exp in POWER_EXPERIMENTS:
+        if exp not in results:
+            continue
+        paired, _ = match_verdicts(exp, results[exp].verdicts)
+        for i, (claim, vs) in enumerate(paired):
+            quote = claim.quote if len(claim.quote) <= 70 else claim.quote[:67].rstrip() + "..."
+            label = f"{exp}: \"{quote}\""
+            by_pl: dict[float, list[str]] = {}
+            for v in vs:
+                m = re.search(r"path loss ([0-9.eE+-]+) dB", v.split(":", 1)[0])
+                if m:
+                    by_pl.setdefault(float(m.group(1)), []).append(v)
+            if not by_pl:
+                continue
+            names.append(label)
+            for pl, group in by_pl.items():
+                at.setdefault(pl, {})[label] = claim_status(group)
+    if len(at) < 2:
+        return []
+    lines = ["## The power claims over the path loss", "",
+             "The paper states no path loss (its own N0, W and SNR give packets far below its ~1 W); each power "
+             "sweep ran at every path loss below, its verdicts labelled with it. Status of each claim per path loss:", ""]
+    rows = [[n] + [at[pl].get(n, "-") for pl in sorted(at)] for n in names]
+    lines += _md_table(["claim"] + [f"{fmt(pl)} dB" for pl in sorted(at)], rows) + [""]
+    held = {pl: {n for n, st in claims.items() if st == HOLDS} for pl, claims in at.items()}
+    somewhere = sorted(set().union(*held.values()))
+    best = max(sorted(at), key=lambda pl: len(held[pl]))
+    missing = [n for n in somewhere if n not in held[best]]
+    if not somewhere:
+        lines += ["No power claim holds at any mapped path loss.", ""]
+    elif all(set(somewhere) <= held[pl] for pl in at):
+        lines += [f"Every power claim that holds anywhere holds at every mapped path loss ({', '.join(somewhere)}).", ""]
+    elif any(set(somewhere) <= held[pl] for pl in at):
+        pl = next(p for p in sorted(at) if set(somewhere) <= held[p])
+        lines += [f"One path loss satisfies every claim that holds anywhere: {fmt(pl)} dB.", ""]
+    else:
+        lines += [f"No single path loss satisfies together the claims that hold somewhere: the most at one path "
+                  f"loss hold at {fmt(best)} dB ({len(held[best])} of {len(somewhere)}), without "
+                  + ", ".join(f"{n} (holds at {', '.join(fmt(p) + ' dB' for p in sorted(at) if n in held[p])})"
+                              for n in missing) + ".", ""]
+    return lines
+
+
 def render(inputs: ReportInputs) -> str:
     """The report as markdown text."""
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -280,7 +332,10 @@ def render(inputs: ReportInputs) -> str:
             lines += ["Settings: " + " ".join(r.notes), ""]
         if name in POWER_EXPERIMENTS:
             pl = _setting(r, "path_loss_db")
-            lines += [f"Path loss used: **{fmt(pl)} dB**.", ""]
+            more = [p for p in (_setting(r, "path_loss_dbs") or []) if p != pl]
+            lines += [f"Path loss used: **{fmt(pl)} dB**"
+                      + (f" (the sweep repeated at {', '.join(fmt(p) + ' dB' for p in more)})" if more else "")
+                      + ".", ""]
         lines += _tables(r)
 
     lines += seed_section(inputs.seed_results)
@@ -289,6 +344,7 @@ def render(inputs: ReportInputs) -> str:
             for n in POWER_EXPERIMENTS if n in inputs.results]
     if used:
         lines += ["Path loss per power experiment: " + "; ".join(used) + ".", ""]
+    lines += path_loss_finding(inputs.results)
     lines += ["## Recording", ""]
     if inputs.recording:
         lines += [f"The headline comparison (total_cost on the cubic pendulum) is recorded in "

@@ -138,13 +138,14 @@ def test_power_sweep_matches_channel_formula(tiny_run) -> None:
     for r in rows:
         # the loop's per-packet power is the least power meeting the outage threshold
         assert r["sc_packet_power_w"] == pytest.approx(r["least_power_w"], rel=1e-9)
-        # the path loss multiplies the power by 10^(L/10)
+        # the path loss multiplies the power by 10^(L/10) (the row's own: the sweep maps it)
+        assert r["path_loss_db"] in (POWER_PATH_LOSS_DB, 0.0)
         assert r["least_power_w"] / r["least_power_w_no_path_loss"] == pytest.approx(
-            10 ** (POWER_PATH_LOSS_DB / 10), rel=1e-9)
+            10 ** (r["path_loss_db"] / 10), rel=1e-9)
         # energy spent on SC transmissions cannot exceed the battery
         assert r["sc_energy_j"] <= 1.0 + 1e-12
         assert r["sc_energy_j"] == pytest.approx(r["sc_packet_power_w"] * r["sc_transmissions"], rel=1e-9)
-    by = {(r["kappa"], r["snr_db"]): r["least_power_w"] for r in rows}
+    by = {(r["kappa"], r["snr_db"]): r["least_power_w"] for r in rows if r["path_loss_db"] == POWER_PATH_LOSS_DB}
     assert by[(3.0, 40.0)] > by[(10.0, 40.0)]  # weaker LOS needs more power
     assert by[(3.0, 40.0)] / by[(3.0, 20.0)] == pytest.approx(100.0, rel=1e-9)  # p ~ gamma0
     # the chosen path loss makes the paper's most demanding packet cost the whole 1 J battery
@@ -311,8 +312,10 @@ def test_power_sweeps_map_the_input_range(tiny_run) -> None:
         plants = {(row["plant"], row["u_max"]) for row in rows}
         assert plants == {("double_pendulum_cubic", 2.0), ("double_pendulum_cubic_u3", 3.0)}
         param = "delta" if name == "battery_usage_snr" else "kappa"
-        for u in (2.0, 3.0):
-            mine = [row for row in rows if row["u_max"] == u]
+        losses = (cfg.path_loss_db,) + cfg.path_loss_dbs
+        assert {row["path_loss_db"] for row in rows} == set(losses)
+        for u, pl in [(u, pl) for u in (2.0, 3.0) for pl in losses]:
+            mine = [row for row in rows if row["u_max"] == u and row["path_loss_db"] == pl]
             values = {row[param] for row in mine}
             assert len(mine) == len(values) * len(cfg.snr_dbs)
             if param == "kappa":
@@ -323,8 +326,9 @@ def test_power_sweeps_map_the_input_range(tiny_run) -> None:
         assert any(k.startswith("u3/") for k in r.summary) and r.summary["u3/plant"] == "double_pendulum_cubic_u3"
         ranged = [v for v in r.verdicts if verdict_status(v) is not None]
         assert ranged and len(ranged) % 2 == 0
-        assert {verdict_label(v) for v in ranged} == {
-            "U_max = 2, double_pendulum_cubic", "U_max = 3, double_pendulum_cubic_u3"}
+        ranges = ("U_max = 2, double_pendulum_cubic", "U_max = 3, double_pendulum_cubic_u3")
+        assert {verdict_label(v) for v in ranged} == (
+            {f"{u}, path loss {pl:g} dB" for u in ranges for pl in losses} if cfg.path_loss_dbs else set(ranges))
         assert f"### {name}_u3" in (out / "report.md").read_text()
     folders, methods, root = power_sweep.checkpoints_read(experiment_config("tiny", "battery_usage_k"))
     assert folders == ["double_pendulum_cubic", "nonaffine_map/u3"] and root is None

@@ -26,14 +26,21 @@ def test_verdict_names_cells_where_it_holds_and_fails() -> None:
         row(3, "proposed", 1, 0.5, 1.5), row(3, "dkac", 1.2, 0.8, 1.6), row(3, "dkuc", 5, 4, 6),
         row(1, "oracle", 0.05, 0.04, 0.06),
     ]
-    (v,) = nm.claim_verdicts(rows)
+    (v,) = nm._range_verdicts(rows)  # every range pooled
     assert v.startswith("does not hold in every cell:")
     assert "in 1 of 3 testable cells" in v
     assert "holds in U_max 1, box x1, perfect, network, equilibrium" in v
     assert "fails in U_max 2, box x1, perfect, network, equilibrium" in v
     assert "not shown in U_max 3, box x1, perfect, network, equilibrium" in v
-    paired, rest = match_verdicts("nonaffine_map", [v])
-    assert paired[0][1] == [v] and rest == []
+    # the claim mapped over the input range: one verdict per U_max, and the map decides
+    mapped = nm.claim_verdicts(rows)
+    assert [m.split(":")[0] for m in mapped] == ["holds [U_max = 1]", "does not hold [U_max = 2]",
+                                                 "does not hold [U_max = 3]"]
+    paired, rest = match_verdicts("nonaffine_map", mapped)
+    assert paired[0][1] == mapped and rest == []
+    from wncs_apps.eval.paper_numbers import DEPENDS, claim_status
+
+    assert claim_status(mapped) == DEPENDS
 
 
 def test_the_mechanism_statement_says_whether_the_baselines_diverge_or_pay_in_transmissions() -> None:
@@ -51,7 +58,7 @@ def test_the_mechanism_statement_says_whether_the_baselines_diverge_or_pay_in_tr
     assert s.startswith("mechanism: in the 1 cell(s) where only the proposed method is low, the baselines stay "
                         "bounded and pay in transmissions")
     assert "dkac: bounded 1, control cost 0.012 (paper 114.04), 0.9 transmissions per step, 88% of steps" in s
-    assert nm.claim_verdicts(paying)[0].startswith("does not hold in every cell")
+    assert [v.split(":")[0] for v in nm.claim_verdicts(paying)] == ["does not hold [U_max = 2]", "holds [U_max = 3]"]
     diverging = [dict(r, bounded_share=0.1 if r["method"] != "proposed" else 1.0) for r in paying[:3]]
     (s,) = nm.mechanism_statement(diverging)
     assert "the baselines diverge, as in the paper" in s

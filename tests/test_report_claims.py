@@ -221,3 +221,22 @@ def test_ca_failure_comparisons_leave_out_k_zero() -> None:
     assert b2.startswith("holds: B2 is below B1 at 2 of 2 K values (K = 0 left out")
     cache = next(v for v in res.verdicts if "lowest control cost" in v)
     assert cache.startswith("holds: the proposed cache has the lowest control cost at 2 of 2 K values")
+
+
+def test_the_report_names_the_power_claims_no_single_path_loss_satisfies() -> None:
+    from wncs_apps.eval.paper_numbers import label_verdict
+    from wncs_apps.eval.report import path_loss_finding
+
+    res = ExperimentResult(name="totalcost_k", title="t", config={}, config_hash="h")
+    res.verdicts = [label_verdict("holds: the total cost is flat up to 25 dB", "path loss 32 dB"),
+                    label_verdict("does not hold: the total cost is flat up to 25 dB", "path loss 41.12 dB"),
+                    label_verdict("does not hold: the total cost rises at high SNR", "path loss 32 dB"),
+                    label_verdict("holds: the total cost rises at high SNR", "path loss 41.12 dB")]
+    text = "\n".join(path_loss_finding({"totalcost_k": res}))
+    assert "| 32 dB | 41.12 dB |" in text
+    assert "No single path loss satisfies together the claims that hold somewhere" in text
+    both = ExperimentResult(name="totalcost_k", title="t", config={}, config_hash="h")
+    both.verdicts = [label_verdict("holds: the total cost is flat", f"path loss {p} dB") for p in ("0", "32")]
+    assert "holds at every mapped path loss" in "\n".join(path_loss_finding({"totalcost_k": both}))
+    assert path_loss_finding({"totalcost_k": ExperimentResult(name="totalcost_k", title="t", config={},
+                                                              config_hash="h")}) == []

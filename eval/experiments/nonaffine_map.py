@@ -304,9 +304,25 @@ def _cell_word(rows: Sequence[base.Row]) -> str | None:
 
 
 def claim_verdicts(rows: Sequence[base.Row]) -> list[str]:
-    """The verdict on the paper's "only the proposed method maintains a low total cost"
-    on the cubic pendulum, naming the cells (U_max, box, link, decode, feed-forward) of each
-    outcome (a row without ``feedforward``, from before the axis, counts as ``equilibrium``)."""
+    """The verdicts on the paper's "only the proposed method maintains a low total cost"
+    on the cubic pendulum: one per input range U_max, labelled ``U_max = u``
+    (:func:`~wncs_apps.eval.paper_numbers.label_verdict`: the claim mapped over the choice
+    the paper leaves open), unlabelled where the rows hold one range; each names the cells
+    (U_max, box, link, decode, feed-forward) of each outcome (a row without
+    ``feedforward``, from before the axis, counts as ``equilibrium``)."""
+    from wncs_apps.eval.paper_numbers import label_verdict
+
+    ranges = sorted({r["u_max"] for r in rows if r["method"] in LEARNED_METHODS})
+    if len(ranges) <= 1:
+        return _range_verdicts(rows)
+    out = []
+    for u in ranges:
+        out += [label_verdict(v, f"U_max = {u:g}") for v in _range_verdicts([r for r in rows if r["u_max"] == u])]
+    return out
+
+
+def _range_verdicts(rows: Sequence[base.Row]) -> list[str]:
+    """:func:`claim_verdicts` over the cells of ``rows`` pooled (one verdict or none)."""
     cells: dict[tuple[float, float, str, str, str], list[base.Row]] = {}
     for r in rows:
         if r["method"] in LEARNED_METHODS:

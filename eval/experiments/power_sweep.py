@@ -53,6 +53,11 @@ class SweepConfig(base.EvaluationView):
             :func:`nonaffine_map.variant_checkpoints`) and gets its own verdicts, figure
             (``<name>_u<tag>.png``), summary keys (``u<tag>/...``) and rows (``plant``,
             ``u_max`` columns). Empty: ``plant`` only.
+        path_loss_dbs: path losses (dB) to repeat every subject's sweep at besides
+            ``evaluation.path_loss_db``: the paper states none (its own parameters mean
+            0 dB), and which power claims hold hangs on it. Each gets its own verdicts
+            (labelled ``path loss X dB``), figure (``..._pl<tag>.png``), summary keys
+            (``pl<tag>/...``) and rows (``path_loss_db`` column). Empty: the one path loss.
     """
 
     SWEEP: ClassVar[str] = ""
@@ -65,6 +70,7 @@ class SweepConfig(base.EvaluationView):
     snr_dbs: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
     checkpoints_root: str | None = None
     u_maxes: tuple[float, ...] = ()
+    path_loss_dbs: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
@@ -80,6 +86,10 @@ class SweepConfig(base.EvaluationView):
             base.check_finite("u_maxes entry", u, 0.0, low_open=True)
         if len(set(self.u_maxes)) != len(self.u_maxes):
             raise base.ConfigError(f"u_maxes={self.u_maxes!r}: every input range at most once")
+        for p in self.path_loss_dbs:
+            base.check_finite("path_loss_dbs entry (dB)", p, 0.0)
+        if len(set(self.path_loss_dbs)) != len(self.path_loss_dbs):
+            raise base.ConfigError(f"path_loss_dbs={self.path_loss_dbs!r}: every path loss at most once")
 
 
 @dataclass(frozen=True)
@@ -94,6 +104,7 @@ class Subject:
         name: the plant's short name (the ``plant`` column: the file's stem for a path).
         checkpoints: ``EvaluationConfig.checkpoints`` (None: the shipped folder of ``plant``).
         u_max: the plant's input range (largest |control limit|).
+        path_loss_db: the path loss it runs at (dB).
     """
 
     key: str
@@ -102,6 +113,7 @@ class Subject:
     name: str
     checkpoints: Path | None
     u_max: float
+    path_loss_db: float = 0.0
 
 
 def _input_range(plant: str) -> float:
@@ -120,16 +132,47 @@ def subject_names(config: SweepConfig) -> list[tuple[str, str, str]]:
     return [(k, p, base.plant_label(p)) for k, p in zip(keys, plants)]
 
 
+def path_losses(config: SweepConfig) -> tuple[float, ...]:
+    """The path losses (dB) the sweeps run at: ``evaluation.path_loss_db``, then each other
+    entry of ``path_loss_dbs``."""
+    base_db = float(config.path_loss_db)
+    return (base_db,) + tuple(float(p) for p in config.path_loss_dbs if float(p) != base_db)
+
+
+def path_loss_key(config: SweepConfig, path_loss_db: float) -> str:
+    """``""`` for the evaluation's own path loss, else ``pl<tag>`` (41.12 -> ``pl41p12``)."""
+    return "" if path_loss_db == float(config.path_loss_db) else "pl" + f"{path_loss_db:g}".replace(".", "p")
+
+
+def with_path_loss(config: Any, path_loss_db: float) -> Any:
+    """``config`` with its evaluation's path loss set (the view one subject's analysis reads)."""
+    import dataclasses
+
+    if float(config.path_loss_db) == float(path_loss_db):
+        return config
+    return dataclasses.replace(config, evaluation=dataclasses.replace(config.evaluation,
+                                                                      path_loss_db=float(path_loss_db)))
+
+
 def subjects(config: SweepConfig) -> list[Subject]:
     """The configured plant, then one variant per ``config.u_maxes`` entry (each checked
-    to have the control limits +-U_max: ConfigError naming the file otherwise)."""
+    to have the control limits +-U_max: ConfigError naming the file otherwise), each at
+    every path loss of :func:`path_losses` (labelled by it where there are several)."""
     (_, plant0, name0), *variants = subject_names(config)
     u0 = _input_range(plant0)
-    out = [Subject("", f"U_max = {u0:g}, {name0}" if variants else "", plant0, name0,
-                   base.plant_checkpoints_or_default(config.checkpoints_root, plant0), u0)]
+    plants = [Subject("", f"U_max = {u0:g}, {name0}" if variants else "", plant0, name0,
+                      base.plant_checkpoints_or_default(config.checkpoints_root, plant0), u0)]
     for u, (key, plant, name) in zip(config.u_maxes, variants):
         nonaffine_map.check_plant_range(plant, u)
-        out.append(Subject(key, f"U_max = {u:g}, {name}", plant, name, nonaffine_map.variant_checkpoints(u, root=config.checkpoints_root), u))
+        plants.append(Subject(key, f"U_max = {u:g}, {name}", plant, name,
+                              nonaffine_map.variant_checkpoints(u, root=config.checkpoints_root), u))
+    losses = path_losses(config)
+    out = []
+    for s in plants:
+        for pl in losses:
+            key = "_".join(k for k in (s.key, path_loss_key(config, pl)) if k)
+            label = ", ".join(x for x in (s.label, f"path loss {pl:g} dB" if len(losses) > 1 else "") if x)
+            out.append(Subject(key, label, s.plant, s.name, s.checkpoints, s.u_max, pl))
     return out
 
 
@@ -183,7 +226,7 @@ def sweep(config: Any, param: str, values: tuple[float, ...], subject: Subject, 
         met = out["metrics"]
         energy = np.asarray(out["sc_energy_j_per_sim"], float)
         rows.append({
-            "plant": subject.name, "u_max": subject.u_max,
+            "plant": subject.name, "u_max": subject.u_max, "path_loss_db": float(config.path_loss_db),
             param: float(v), "snr_db": float(snr),
             "sc_packet_power_w": out["sc_packet_power_w"],
             "least_power_w": least_power_w(snr, kappa, config.outage, config.path_loss_db),
@@ -226,7 +269,7 @@ def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool
     notes: list[tuple[Subject, list[str]]] = []
     for subject in subjects(config):
         part = base.new_result(name, title, config)
-        analyse(part, config, subject, cache, progress)
+        analyse(part, with_path_loss(config, subject.path_loss_db), subject, cache, progress)
         notes.append((subject, part.notes))
         for table, rows in part.tables.items():
             # the sweep's own table gathers every subject (its rows carry plant and
@@ -249,14 +292,19 @@ def run_mapped(name: str, title: str, config: Any, out_dir: Path, progress: bool
 
 def figures_per_subject(name: str, rows: list[base.Row], config: Any,
                         figure: Callable[[list[base.Row], Any, str], "Any"]) -> dict[str, "Any"]:
-    """``{name: figure of the configured plant, name_u<tag>: figure of each variant}`` from
-    the stored rows (split by their ``plant`` column; rows without one are the plant's)."""
+    """``{name: figure of the configured plant, name_u<tag>: figure of each variant,
+    ..._pl<tag>: at each other path loss}`` from the stored rows (split by their ``plant``
+    and ``path_loss_db`` columns; rows without one are the plant's, at the evaluation's)."""
     figs: dict[str, Any] = {}
     named = subject_names(config)
+    own = float(config.path_loss_db)
     for key, _, plant in named:
-        sub = [r for r in rows if r.get("plant", named[0][2]) == plant]
-        if sub:
-            figs[f"{name}_{key}" if key else name] = figure(sub, config, plant)
+        for pl in path_losses(config):
+            sub = [r for r in rows if r.get("plant", named[0][2]) == plant
+                   and float(r.get("path_loss_db", own)) == pl]
+            k = "_".join(x for x in (key, path_loss_key(config, pl)) if x)
+            if sub:
+                figs[f"{name}_{k}" if k else name] = figure(sub, with_path_loss(config, pl), plant)
     return figs
 
 

@@ -44,7 +44,7 @@ def _analyse(res: base.ExperimentResult, config: Config, subject: power_sweep.Su
              cache: base.EvaluationCache, progress: bool) -> None:
     """Sweep one subject and fill ``res`` (:data:`power_sweep.Analyse`)."""
     rows = power_sweep.sweep(config, "kappa", config.kappas, subject, progress, NAME, cache)
-    rows = [{k: r[k] for k in ("plant", "u_max", "kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
+    rows = [{k: r[k] for k in ("plant", "u_max", "path_loss_db", "kappa", "snr_db", "total_cost", "log10_total_cost", "true_cost",
                                "bounded_fraction", "stabilised_fraction", "sc_transmissions", "battery_empty_fraction",
                                "battery_min_j", "least_power_w", "diverged_fraction", "nonaffine_share",
                                *figures.pcols("total_cost"))} for r in rows]
