@@ -36,6 +36,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -43,7 +44,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from wncs_mj.atomic import atomic_write_text
+from wncs_mj.atomic import atomic_write_text, output_lock, replaced_when_complete
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
@@ -242,7 +243,12 @@ def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the evaluation the arguments describe; print the table; exit code 0."""
+    """Run the evaluation the arguments describe; print the table; exit code 0.
+
+    Outputs: ``--json`` is written atomically; ``--record`` to a temporary file renamed
+    over the target when the recording is complete (an earlier complete file stays until
+    then); each target is locked for the run, so a second command writing it is refused
+    in one line; one file named by both is refused before any work."""
     config = config_from_args(args)
     if isinstance(args.record_sims, bool) or args.record_sims < 1:
         raise ConfigError(f"--record-sims {args.record_sims}: expected an integer >= 1")
@@ -250,11 +256,23 @@ def run(args: argparse.Namespace) -> int:
         check_output_path("--json", args.json, create_parents=False)
     if args.record is not None:
         check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
+    if args.json is not None and args.record is not None and Path(args.json).resolve() == Path(args.record).resolve():
+        raise ConfigError(f"--json {str(args.json)!r} and --record {str(args.record)!r} name one file: accepted "
+                          "two different files (the JSON would replace the recording)")
     if args.connect and args.record is None:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
     multi = multi_loop_config_from_args(args)
-    if multi is not None:
-        return run_multi(args, multi)
+    with contextlib.ExitStack() as held:
+        for flag, target in (("--json", args.json), ("--record", args.record)):
+            if target is not None:
+                held.enter_context(output_lock(target, f"wncs evaluate {flag} {target}"))
+        if multi is not None:
+            return run_multi(args, multi)
+        return _run_single(args, config)
+
+
+def _run_single(args: argparse.Namespace, config: EvaluationConfig) -> int:
+    """One loop per simulation (no ``--loops``): the body of :func:`run`."""
     check_plant_spec("--plant", config.plant)
     plant = load_plant(config.plant)
     check_fits_in_memory(
@@ -273,17 +291,16 @@ def run(args: argparse.Namespace) -> int:
     mismatched = error_model_mismatches(config.methods, folder, plant, config)
     say_mismatches(mismatched)
     recorder = None
-    if args.record is not None:
-        recorder = RunRecorder(args.record, setup, range(min(args.record_sims, config.sims)),
-                               connect=bool(args.connect))
-    try:
+    with contextlib.ExitStack() as stack:
+        if args.record is not None:
+            partial = stack.enter_context(replaced_when_complete(args.record))
+            recorder = RunRecorder(partial, setup, range(min(args.record_sims, config.sims)),
+                                   connect=bool(args.connect))
+            stack.callback(recorder.close)  # closed before the rename (callbacks run last-in first)
         result = run_evaluation(setup, on_block=recorder.on_block if recorder else None,
                                 progress=not args.no_progress)
         if recorder is not None:
             recorder.finish()  # the completion marker, written last
-    finally:
-        if recorder is not None:
-            recorder.close()
     plant = setup.plant
 
     payload = result.to_json_dict()
@@ -380,7 +397,8 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
     if args.json is not None:
         write_json_atomic(args.json, result.to_json_dict())
     if args.record is not None:
-        record_multi_loop(args.record, setup, result, range(min(args.record_sims, ev.sims)))
+        with replaced_when_complete(args.record) as partial:
+            record_multi_loop(partial, setup, result, range(min(args.record_sims, ev.sims)))
     print(f"{config.n_loops} loops sharing {config.channels} channel(s), scheduler {config.scheduler}: "
           f"{ev.sims} sims x {ev.steps} steps, SC/CA power {result.settings['sc_power_w']:.3g} W")
     print(format_multi_loop_table(result.loops, result.aggregate))

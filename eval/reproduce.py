@@ -43,7 +43,7 @@ from wncs_apps.eval.report import ReportInputs, write_report
 from wncs_mj.control.registry import REFERENCE_METHODS, checkpoint_dir, learned
 from wncs_mj.errors import ConfigError, WncsError
 from wncs_mj.loop import EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
-from wncs_mj.atomic import exclusive_lock
+from wncs_mj.atomic import exclusive_lock, replaced_when_complete
 from wncs_mj.notices import say_unfinished
 from wncs_mj.progress import progress as progress_bar, start_unit
 from wncs_mj.recording import RunRecorder
@@ -240,13 +240,8 @@ def _record_once(final: Path, key: str, force: bool, write: Callable[[Path], Non
                 return False
         except (OSError, json.JSONDecodeError):
             pass
-    tmp = final.parent / f".partial-{os.getpid()}-{final.name}"
-    try:
+    with replaced_when_complete(final) as tmp:
         write(tmp)
-        os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     base.atomic_write_text(stamp, json.dumps({"key": key}))
     return True
 

@@ -181,3 +181,49 @@ def test_unactuated_joints_are_named_where_the_oracle_cannot_stabilise(tmp_path:
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err
     assert "no actuator reaches joint(s) target_x, target_y of plant 'reacher'" in err
+
+
+def test_one_file_named_twice_is_refused_before_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    both = tmp_path / "x.rrd"
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--json", str(both),
+               "--record", str(both)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "name one file" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_second_writer_of_one_output_is_refused_in_one_line(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from wncs_mj.atomic import output_lock
+
+    out = tmp_path / "run.json"
+    with output_lock(out, "another wncs evaluate"):
+        rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--json", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "another process" in err and "run.json" in err
+    assert not out.exists()
+    assert main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--json", str(out)]) == 0
+    assert [p.name for p in tmp_path.iterdir()] == ["run.json"]  # the lock file is gone with the run
+
+
+def test_an_interrupted_recording_keeps_the_complete_one_before_it(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    from wncs_apps.eval import evaluate
+
+    rec = tmp_path / "run.rrd"
+    assert main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--record", str(rec)]) == 0
+    before = rec.read_bytes()
+    real = evaluate.run_evaluation
+
+    def interrupted(setup, on_block=None, **kw):
+        def half(*a):  # the recorder gets the first block, then the run is cut off
+            on_block(*a)
+            raise KeyboardInterrupt
+        return real(setup, on_block=half, **kw)
+
+    monkeypatch.setattr(evaluate, "run_evaluation", interrupted)
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "3", "--steps", "400",
+               "--no-progress", "--record", str(rec), "--seed", "5"])
+    assert rc == 130  # the console script's Ctrl-C exit
+    assert rec.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]  # no partial file, no lock left

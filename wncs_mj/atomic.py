@@ -114,3 +114,27 @@ def exclusive_lock(path: str | os.PathLike[str], what: str) -> Iterator[Path]:
         except FileNotFoundError:
             pass
         os.close(fd)
+
+
+@contextlib.contextmanager
+def replaced_when_complete(final: str | os.PathLike[str]) -> Iterator[Path]:
+    """For a file written piece by piece (a rerun recording): yield a temporary path in
+    ``final``'s folder (``.partial-<pid>-<name>``) to write, renamed over ``final`` when the
+    ``with`` block ends normally, removed if it raises; so a complete earlier ``final``
+    stays until the new one is complete, and an interrupted write leaves nothing."""
+    final = Path(final)
+    tmp = final.parent / f".partial-{os.getpid()}-{final.name}"
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def output_lock(target: str | os.PathLike[str], what: str) -> contextlib.AbstractContextManager[Path]:
+    """:func:`exclusive_lock` on ``.<name>.lock`` beside an output file ``target``: two
+    commands writing one file at once are refused in one line (:class:`LockHeld`)."""
+    target = Path(target)
+    return exclusive_lock(target.parent / f".{target.name}.lock", what)
+
