@@ -12,6 +12,7 @@ import torch
 from wncs_apps.training.presets import TrainConfig, preset
 from wncs_apps.training.train import train, window_index
 from wncs_apps.cli import main
+from wncs_mj import CHECKPOINTS_DIR as CHECKPOINTS
 from wncs_mj.errors import CheckpointError, ConfigError, DatasetError
 
 A = np.array([[1.0, 0.02], [0.2, 1.0]])
@@ -343,3 +344,28 @@ def test_quick_preset_stops_by_patience_not_by_its_cap() -> None:
     q = preset("quick")
     # the cap is a generous maximum: far beyond where the shipped runs stop (best epoch + patience)
     assert q.epochs >= 300 and q.patience == 15
+
+
+def test_a_finished_checkpoint_is_replaced_only_with_force_and_its_error_model_goes_with_it(tmp_path) -> None:
+    from wncs_mj.control.koopman_lqr import load_error_model
+
+    x, u = data()
+    first = train(plant2(), "dkuc", TINY, tmp_path, x, u, "e" * 64, progress=False)
+    meta = json.loads((first.directory / "meta.json").read_text())
+    old_model = (first.directory / "model.pt").read_bytes()
+    shipped = json.loads((CHECKPOINTS / "double_pendulum_tanh" / "dkuc" / "error_model.json").read_text())
+    (first.directory / "error_model.json").write_text(json.dumps({**shipped, "model_sha256": meta["model_sha256"]}))
+    (first.directory / "error_fit.png").write_bytes(b"png")
+    with pytest.raises(ConfigError, match=r"holds a finished checkpoint .*accepted --force") as err:
+        train(plant2(), "dkuc", TINY, tmp_path, x, u, "e" * 64, progress=False)
+    assert "\n" not in str(err.value)
+    assert (first.directory / "model.pt").read_bytes() == old_model  # refused before any write
+    load_error_model(first.directory, meta["model_sha256"])  # fitted for this model: read
+    with pytest.raises(CheckpointError, match=r"fitted for another model.pt .*refit with `wncs fit-error"):
+        load_error_model(first.directory, "0" * 64)
+    other = TrainConfig(**{**TINY.to_dict(), "seed": 7})
+    train(plant2(), "dkuc", other, tmp_path, x, u, "e" * 64, progress=False, force=True)
+    assert (first.directory / "model.pt").read_bytes() != old_model
+    assert not (first.directory / "error_model.json").exists() and not (first.directory / "error_fit.png").exists()
+    with pytest.raises(ConfigError, match="--resume and --force together"):
+        train(plant2(), "dkuc", TINY, tmp_path, x, u, "e" * 64, progress=False, force=True, resume=True)

@@ -134,6 +134,9 @@ def fit_and_store(
     atomic_write_json(checkpoint / ERROR_MODEL_FILE, {
         "model": model.to_dict(),
         "controller": getattr(controller, "name", type(controller).__name__),
+        # the model.pt it was fitted for: a retrained model beside it is refused, not served
+        **({"model_sha256": controller.checkpoint_sha256}
+           if getattr(controller, "checkpoint_sha256", None) else {}),
         **({"controller_settings": dict(controller_settings)} if controller_settings else {}),
         "samples_requested": int(samples),
         "samples_finite": int(x_norm.size),

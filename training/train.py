@@ -489,6 +489,7 @@ def train(
     progress: bool = True,
     on_epoch: Callable[[int, KoopmanModel, float], None] | None = None,
     device: str | torch.device = "cpu",
+    force: bool = False,
 ) -> TrainResult:
     """Train one model on (states (N, T+1, D), actions (N, T, D')) and write ``out_dir/<kind>/``.
 
@@ -498,6 +499,9 @@ def train(
     epoch budget may differ). ``device`` is ``auto``, ``cpu`` or ``cuda`` (see
     :func:`resolve_device`); the checkpoint is written with CPU tensors either way, and a
     resume may continue on another device (then not bit-identical to an uninterrupted run).
+    A finished checkpoint in ``out_dir/<kind>/`` is refused unless ``force``
+    (:func:`check_checkpoint_target`); with it, the files of the old model
+    (:data:`STALE_WITH_NEW_MODEL`) are removed before the first epoch writes.
     """
     if kind not in MODEL_KINDS:
         raise ConfigError(f"model kind {kind!r} is not one of {', '.join(MODEL_KINDS)}")
@@ -508,6 +512,7 @@ def train(
     directory = Path(out_dir) / kind
     if directory.exists() and not directory.is_dir():
         raise ConfigError(f"--out {out_dir}: {directory} exists and is not a directory")
+    check_checkpoint_target(directory, resume, force)
 
     with deterministic_on(dev):
         windows = prepare_windows(states, actions, config, dev)
@@ -528,6 +533,9 @@ def train(
         }
         if resume:
             load_resume(directory / RESUME_FILE, run_key, state)
+        elif force:
+            for name in STALE_WITH_NEW_MODEL:
+                (directory / name).unlink(missing_ok=True)
         meta_base = {
             "plant": plant.name,
             "plant_sha256": plant.file_sha256,
@@ -578,6 +586,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="collection only (no --data): share of trajectories with actions uniform "
                              "over the whole input box, corners included (default 0: the default draws)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT/<model>/")
+    parser.add_argument("--force", action="store_true",
+                        help="replace a finished checkpoint in OUT/<model>/ (its error model and error figure, "
+                             "which belong to the old model, are removed); without it a finished one is refused")
     parser.add_argument("--device", default="auto", choices=DEVICES,
                         help="auto: CUDA when torch sees it, else the CPU (default auto)")
     parser.add_argument("--threads", type=int, default=None,
@@ -587,6 +598,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--strict", action="store_true",
                         help="refuse data with NaN/Inf windows (default: drop them and say how many)")
+
+
+STALE_WITH_NEW_MODEL: tuple[str, ...] = ("error_model.json", "error_fit.png")
+"""What a checkpoint folder holds that belongs to one model.pt: removed when ``--force``
+retrains it (``wncs fit-error`` writes them anew for the new model)."""
+
+
+def check_checkpoint_target(directory: Path, resume: bool, force: bool) -> None:
+    """Refuse to train into a finished checkpoint unless ``force`` (or ``resume``).
+
+    Raises:
+        ConfigError: ``directory`` holds a finished checkpoint (one line naming it, its
+            held-out error and the two ways on), or both ``resume`` and ``force``.
+    """
+    if resume and force:
+        raise ConfigError("--resume and --force together: accepted one (--resume continues the run, "
+                          "--force starts it again over a finished checkpoint)")
+    meta_path = directory / META_FILE
+    if resume or force or not meta_path.is_file():
+        return
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        return  # not a readable checkpoint: the run replaces it as before
+    if isinstance(meta, dict) and meta.get("finished"):
+        raise ConfigError(f"{directory} holds a finished checkpoint (best epoch {meta.get('best_epoch')}, held-out "
+                          f"error {meta.get('best_val_error', float('nan')):.4g}): accepted --force to replace it "
+                          "(its error model goes with it), or another --out")
 
 
 def _positive(name: str, value: int | None) -> None:
@@ -625,6 +664,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed={args.seed}: must be >= 0")
     check_output_path("--out", Path(args.out) / args.model, directory=True)
+    check_checkpoint_target(Path(args.out) / args.model, args.resume, getattr(args, "force", False))
     if args.save_data:
         check_output_path("--save-data", args.save_data, suffix=".npz", create_parents=False)
     check_plant_spec("--plant", args.plant)
@@ -671,7 +711,8 @@ def _run(args: argparse.Namespace) -> int:
                                "to train on the finite windows")
         print(f"{line}: dropped", file=sys.stderr)
     res = train(plant, args.model, config, args.out, ds.states, ds.actions, data_sha, meta,
-                resume=args.resume, progress=not args.no_progress, device=device)
+                resume=args.resume, progress=not args.no_progress, device=device,
+                force=getattr(args, "force", False))
     print(f"{plant.name}/{args.model}: best epoch {res.best_epoch}/{res.epochs_run}, "
           f"held-out state MSE {res.best_val:.4g} on {device.type} ({torch.get_num_threads()} CPU threads) "
           f"-> {res.directory}")

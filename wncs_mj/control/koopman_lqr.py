@@ -58,8 +58,17 @@ from wncs_mj.koopman.models import KoopmanModel
 from wncs_mj.plants import Plant
 
 
-def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
-    """Read ``error_model.json`` from a checkpoint directory (CheckpointError if bad)."""
+def load_error_model(directory: str | os.PathLike[str], model_sha256: str | None = None) -> PredictionErrorModel:
+    """Read ``error_model.json`` from a checkpoint directory.
+
+    ``model_sha256``: the sha256 of the checkpoint's ``model.pt``; an error model that
+    records the model it was fitted for (``model_sha256``, written by ``wncs fit-error``)
+    and names another is refused (a retrained model beside an old error model). One
+    without the field (fitted before it existed) is read as it is.
+
+    Raises:
+        CheckpointError: missing, corrupt, or fitted for another model (one line naming the fix).
+    """
     path = Path(directory) / ERROR_MODEL_FILE
     if not path.is_file():
         raise CheckpointError(
@@ -67,9 +76,14 @@ def load_error_model(directory: str | os.PathLike[str]) -> PredictionErrorModel:
         )
     try:
         data = json.loads(path.read_text())
-        return PredictionErrorModel.from_dict(data["model"] if "model" in data else data)
+        model = PredictionErrorModel.from_dict(data["model"] if "model" in data else data)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"corrupt prediction-error model {path}: {exc}") from None
+    fitted_for = data.get("model_sha256") if isinstance(data, dict) else None
+    if model_sha256 is not None and fitted_for is not None and fitted_for != model_sha256:
+        raise CheckpointError(f"{path} was fitted for another model.pt (sha256 {str(fitted_for)[:12]}..., this "
+                              f"one {model_sha256[:12]}...): refit with `wncs fit-error --checkpoint {directory}`")
+    return model
 
 
 LEGACY_ERROR_MODEL_SETTINGS: dict[str, str] = {"clip": "monotone", "decode": "network", "feedforward": "equilibrium"}
@@ -168,9 +182,13 @@ class KoopmanLQRController:
     ) -> "KoopmanLQRController":
         """Load model (+ ``error_model.json``) from a checkpoint directory for ``plant``."""
         model, meta = load_checkpoint(directory, plant)
-        error_model = load_error_model(directory) if require_error_model else None
+        sha = str(meta["model_sha256"])
+        error_model = load_error_model(directory, sha) if require_error_model else None
         if error_model is None and (Path(directory) / ERROR_MODEL_FILE).is_file():
-            error_model = load_error_model(directory)
+            try:
+                error_model = load_error_model(directory, sha)
+            except CheckpointError:  # optional (fit-error): a stale or corrupt one is what it replaces
+                error_model = None
         # load_checkpoint verified meta's model_sha256 against model.pt's bytes.
         return cls(model, plant, error_model, nc=nc, feedforward=feedforward,
                    checkpoint_sha256=str(meta["model_sha256"]), clip_bounds=clip_bounds,
