@@ -47,7 +47,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "poly_error_vs_real_error": {"samples": 100_000},
         "total_cost": {"sims": 100, "steps": 1000},
         "consecutive_ca_failure": {"sims": 100, "steps": 200,
-                                   "failures": (0, 5, 10, 15, 20, 25)},
+                                   "failures": (0, 5, 10, 15, 20, 25), "failure_starts": (5, 150), "boxes": (3.0,)},
         "stat_no_of_a": {"sims": 100, "steps": 1000},
         "battery_usage_snr": {"sims": 100, "steps": 1000, "snr_dbs": _SNR_FULL,
                               "path_loss_db": POWER_PATH_LOSS_DB, "path_loss_dbs": POWER_PATH_LOSSES_MAPPED,
@@ -70,7 +70,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "quick": {
         "poly_error_vs_real_error": {"samples": 50_000},
         "total_cost": {"sims": 50, "steps": 1000},
-        "consecutive_ca_failure": {"sims": 50, "steps": 200, "failures": (0, 5, 10, 15, 20, 25)},
+        "consecutive_ca_failure": {"sims": 50, "steps": 200, "failures": (0, 5, 10, 15, 20, 25),
+                                   "failure_starts": (5, 150), "boxes": (3.0,)},
         "stat_no_of_a": {"sims": 50, "steps": 1000, "delta_multiples": (1.0,)},
         # the shipped cubic (+-2, where every run diverges) and U_max = 3, where the
         # proposed model holds (nonaffine_map); the paper preset adds 1 and 1.5
@@ -107,7 +108,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                        "sims": 2, "steps": 20, "variant_plants": ("double_pendulum_cubic",),
                        "box_scale": 2.0},
         "consecutive_ca_failure": {"method": "oracle", "sims": 2, "steps": 30, "nc": 5,
-                                   "failures": (0, 6), "ca_failure_start": 10},
+                                   "failures": (0, 6), "ca_failure_start": 10, "failure_starts": (5,)},
         "stat_no_of_a": {"method": "oracle", "sims": 2, "steps": 30, "outages": (1e-3, 1e-1),
                          "first_steps": 10, "delta_multiples": (1.0,), "feedback_outage": 0.1},
         "battery_usage_snr": {"method": "oracle", "sims": 2, "steps": 20, "deltas": (0.05, 0.4),

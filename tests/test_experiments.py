@@ -176,6 +176,18 @@ def test_consecutive_failures_policies_agree_without_failures(tiny_run) -> None:
         assert len({r["control_cost_mean"] for r in k0}) == 1
     forced = [r for r in rows if r["failures"] > 0]
     assert all(r["ca_failures"] >= r["failures"] for r in forced)
+    # B2 against B1 mapped over the failure start (tiny: 10, the evaluation's, and 5), K = 0 left out
+    res = inputs.results["consecutive_ca_failure"]
+    grid = res.tables["b1_b2_map"]
+    assert {(r["failure_start"], r["initial_box_scale"]) for r in grid} == {(10, 1.0), (5, 1.0)}
+    assert all(r["failures"] > 0 and r["held_action_norm"] >= 0 for r in grid)
+    base_rows = {r["failures"]: r for r in rows if r["policy"] == "b1"}
+    for r in grid:
+        if r["failure_start"] == 10:  # the evaluation's own setting: the same runs as the main sweep
+            assert r["b1_control_cost"] == pytest.approx(base_rows[r["failures"]]["control_cost_mean"])
+    labels = [v for v in res.verdicts if "B2 is below B1" in v]
+    assert [v.split(":")[0].split(" [")[1] for v in labels] == ["failures from step 10, box x1]",
+                                                                "failures from step 5, box x1]"]
 
 
 def test_a_vs_time_is_cumulative(tiny_run) -> None:

@@ -44,6 +44,13 @@ class Config(base.EvaluationView):
         failures: the K values (consecutive CA failures) on the x-axis (K <= nc is where
             the cache can cover).
         checkpoints_root: folder holding ``<plant>/<method>/`` (None: shipped).
+        failure_starts, boxes: the B1/B2 comparison mapped over two choices the paper
+            leaves open, the step the failures start at and the initial-box scale: the
+            whole K sweep of B1 and B2 is repeated at every (start, box) pair of these
+            (with the evaluation's own start and box 1 among them), each pair's "B2 is
+            below B1" verdict labelled by it (table ``b1_b2_map``), with the mechanism
+            measured at the largest K the cache covers: the action B2 holds against the
+            one the controller planned for those steps. Empty: no map.
     """
 
     evaluation: EvaluationConfig = EvaluationConfig(nc=25, steps=200, ca_failure_start=50)
@@ -51,6 +58,8 @@ class Config(base.EvaluationView):
     method: str = "proposed"
     failures: tuple[int, ...] = (0, 5, 10, 15, 20, 25)
     checkpoints_root: str | None = None
+    failure_starts: tuple[int, ...] = ()
+    boxes: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
@@ -58,6 +67,13 @@ class Config(base.EvaluationView):
         base.check_nonempty_tuple("failures", self.failures)
         for k in self.failures:
             base.check_positive_int("failures entry", k, 0)
+        for s in self.failure_starts:
+            base.check_positive_int("failure_starts entry", s, 1)
+            if s + max(self.failures) > self.steps:
+                raise base.ConfigError(f"failure_starts entry {s}: failures up to {max(self.failures)} do not fit "
+                                       f"in steps={self.steps}; accepted: start + max(failures) <= steps")
+        for b in self.boxes:
+            base.check_finite("boxes entry", b, 0.0, low_open=True)
         if self.ca_failure_start + max(self.failures) > self.steps:
             raise base.ConfigError(
                 f"failures up to {max(self.failures)} from step {self.ca_failure_start} do not fit "
@@ -108,6 +124,8 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
     _assess(res, rows, config)
     _assess_cache_use(res, rows, config)
+    if config.failure_starts or config.boxes:
+        _b1_b2_map(res, config, cache, progress)
     guard_every_run_diverged(res.verdicts, [r["bounded_fraction"] for r in rows])
     base_rows = [r for r in rows if r["failures"] == min(config.failures)]
     worst = min(base_rows, key=lambda r: r["bounded_fraction"])
@@ -164,6 +182,77 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
                         f"B1 {f(st['b1'], 3)}, B2 {f(st['b2'], 3)}.")
     if any(k > config.nc for k in ks):
         res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
+
+
+def map_settings(config: Config) -> list[tuple[int, float]]:
+    """The (failure start, box scale) pairs of the B1/B2 map, the evaluation's own first."""
+    starts = list(dict.fromkeys((config.ca_failure_start, *config.failure_starts)))
+    boxes = list(dict.fromkeys((float(config.evaluation.initial_box_scale), *(float(b) for b in config.boxes))))
+    return [(s, b) for s in starts for b in boxes]
+
+
+def _b1_b2_map(res: base.ExperimentResult, config: Config, cache: base.EvaluationCache, progress: bool) -> None:
+    """B2 against B1 at every :func:`map_settings` pair (labelled verdicts replacing the
+    unlabelled one), and the mechanism at the largest K the cache covers."""
+    from wncs_apps.eval.paper_numbers import label_verdict
+    from wncs_mj.loop import EvaluationConfig
+
+    f = base.fmt
+    ks = [k for k in sorted(config.failures) if k > 0]
+    covered = [k for k in ks if k < config.nc]
+    k_star = max(covered) if covered else (max(ks) if ks else 0)
+    folder = base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)
+
+    def settings(pol: str, k: int, start: int, box: float) -> dict[str, Any]:
+        return base.run_settings(config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
+                                 force_ca_failures=int(k), ca_failure_start=int(start),
+                                 initial_box_scale=float(box), checkpoints=folder)
+
+    pairs = map_settings(config)
+    jobs = [(pol, k, s, b) for s, b in pairs for pol in ("b1", "b2") for k in ks]
+    outs = base.evaluate_many([settings(*j) for j in jobs], cache, progress)
+    by = {j: o[config.method] for j, o in zip(jobs, outs)}
+    rows: list[base.Row] = []
+    res.verdicts[:] = [v for v in res.verdicts if "B2 is below B1" not in v]
+    for s, b in pairs:
+        label = f"failures from step {s}, box x{b:g}"
+        better = 0
+        for k in ks:
+            c1 = float(np.nanmean(by[("b1", k, s, b)]["control_cost_per_sim"]))
+            c2 = float(np.nanmean(by[("b2", k, s, b)]["control_cost_per_sim"]))
+            better += c2 < c1
+            rows.append({"failure_start": s, "initial_box_scale": b, "failures": k, "b1_control_cost": c1,
+                         "b2_control_cost": c2,
+                         "b1_bounded_fraction": by[("b1", k, s, b)]["metrics"]["bounded_fraction"],
+                         "b2_bounded_fraction": by[("b2", k, s, b)]["metrics"]["bounded_fraction"]})
+        held, planned, gap = _held_against_planned(
+            EvaluationConfig(**settings("b2", k_star, s, b)), config.method, s, k_star) if k_star else (np.nan,) * 3
+        for r in rows[-len(ks):]:
+            r.update(held_action_norm=held, planned_action_norm=planned, held_minus_planned_norm=gap,
+                     mechanism_failures=k_star)
+        word = "holds" if better == len(ks) else "does not hold"
+        res.verdicts.append(label_verdict(
+            f"{word}: B2 is below B1 at {better} of {len(ks)} K values (K = 0 left out); at K = {k_star} B2 holds "
+            f"an action of mean size {f(held, 3)} where the controller planned {f(planned, 3)} (mean "
+            f"|held - planned| {f(gap, 3)}).", label))
+    res.tables["b1_b2_map"] = rows
+
+
+def _held_against_planned(cfg: Any, method: str, start: int, k: int) -> tuple[float, float, float]:
+    """B2's mechanism over its failure window [start, start + k): mean ||u_applied|| (the
+    held action), mean ||u_planned|| (what the controller planned for those steps) and
+    mean ||u_applied - u_planned||, over the simulations still running there."""
+    from wncs_mj.loop import prepare_evaluation, run_evaluation
+
+    tr = run_evaluation(prepare_evaluation(cfg), progress=False).traces[method].padded()
+    window = slice(start, start + k)
+    held, planned = tr.u_applied[:, window], tr.u_planned[:, window]
+    ok = np.isfinite(held).all(axis=(1, 2)) & np.isfinite(planned).all(axis=(1, 2))
+    if not ok.any():
+        return (float("nan"),) * 3
+    h, p = held[ok], planned[ok]
+    return (float(np.linalg.norm(h, axis=-1).mean()), float(np.linalg.norm(p, axis=-1).mean()),
+            float(np.linalg.norm(h - p, axis=-1).mean()))
 
 
 def _assess_cache_use(res: base.ExperimentResult, rows: list[base.Row], config: Config) -> None:
