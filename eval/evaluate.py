@@ -310,12 +310,12 @@ def _run_single(args: argparse.Namespace, config: EvaluationConfig) -> int:
         payload["unfinished_checkpoints"] = unfinished
     if mismatched:
         payload["error_model_mismatches"] = mismatched
-    if args.json is not None:
-        write_json_atomic(args.json, payload)
     print(f"{plant.name}: {config.sims} sims x {config.steps} steps, dt {plant.control_period_s} s, "
           f"actuator {config.actuator}, SC/CA power {result.links.sc_power_w:.3g} W"
           + (", perfect comms" if config.perfect_comms else ""))
-    print(format_table(result.metrics))
+    print(format_table(result.metrics), flush=True)  # the results are seen even if the JSON cannot be written
+    if args.json is not None:
+        write_json_atomic(args.json, payload)
     from wncs_mj.notices import all_diverged_notice
 
     for line in all_diverged_notice([{"plant": plant.name, "method": m, **v}

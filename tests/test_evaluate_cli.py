@@ -38,6 +38,14 @@ def test_oracle_run_prints_a_table_and_writes_the_json(tmp_path: Path, capsys: p
     [
         (["--outage", "0"], "outage"),
         (["--outage", "1.5"], "outage"),
+        (["--outage", "1e-320"], "--outage"),
+        (["--snr-db", "1e308"], "--snr-db"),
+        (["--snr-db", "-1e308"], "--snr-db"),  # a negative exponent number is a value, not an option
+        (["--path-loss-db", "1e308"], "--path-loss-db"),
+        (["--kappa", "1e308"], "--kappa"),
+        (["--noise-std", "1e308"], "--noise-std"),
+        (["--lambda", "1e308"], "--lambda"),
+        (["--nc", "1000000000"], "--nc"),
         (["--sims", "-1"], "sims"),
         (["--steps", "0"], "steps"),
         (["--battery-j", "-1"], "battery_j"),
@@ -227,3 +235,32 @@ def test_an_interrupted_recording_keeps_the_complete_one_before_it(tmp_path: Pat
     assert rc == 130  # the console script's Ctrl-C exit
     assert rec.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]  # no partial file, no lock left
+
+
+def test_an_unknown_mujoco_gl_is_set_aside_in_one_line(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "wncs_apps.cli", "plants"], capture_output=True, text=True,
+                         env={**os.environ, "MUJOCO_GL": "bogus"})
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.count("\n") == 1 and "MUJOCO_GL='bogus'" in res.stderr and "disable" in res.stderr
+    assert "cartpole" in res.stdout
+
+
+def test_a_full_disk_is_one_line_after_the_results_are_printed(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from wncs_apps.eval import evaluate
+
+    def full(path, payload):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(evaluate, "write_json_atomic", full)
+    rc = main(["evaluate", "--plant", "cartpole", "--methods", "oracle", *SMALL, "--json", str(tmp_path / "r.json")])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "total_cost" in out  # the table was printed before the write
+    assert err.strip().count("\n") == 0 and "no space left writing" in err and "r.json" in err
+

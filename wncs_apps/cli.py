@@ -8,11 +8,23 @@ from :class:`wncs_mj.errors.WncsError` are printed as one line and exit non-zero
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
+import re
 import sys
 
 os.environ.setdefault("MUJOCO_GL", "disable")
+
+MUJOCO_GL_VALUES: tuple[str, ...] = ("disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true",
+                                     "1", "glfw", "", "glx", "egl", "osmesa", "wgl", "cgl")
+"""What MuJoCo's import accepts for MUJOCO_GL (any other value makes ``import mujoco``
+raise). No wncs command renders with OpenGL (recordings carry geometry, the viewer draws
+it), so an unknown value is set aside for this process with one line instead of failing."""
+if os.environ["MUJOCO_GL"].lower().strip() not in MUJOCO_GL_VALUES:
+    print(f"wncs: MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not one MuJoCo accepts ({', '.join(v for v in MUJOCO_GL_VALUES if v)}); "
+          "no wncs command renders, so it runs with MUJOCO_GL=disable", file=sys.stderr)
+    os.environ["MUJOCO_GL"] = "disable"
 
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -57,6 +69,11 @@ def _command_of(argv: list[str]) -> str | None:
     return None
 
 
+NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$|^-inf(?:inity)?$", re.IGNORECASE)
+"""What argparse reads as a negative number rather than an option (its own pattern
+leaves out exponents: ``--snr-db -1e3`` was "expected one argument")."""
+
+
 def build_parser(only: str | None | tuple[()] = ()) -> argparse.ArgumentParser:
     """The ``wncs`` parser.
 
@@ -72,6 +89,7 @@ def build_parser(only: str | None | tuple[()] = ()) -> argparse.ArgumentParser:
     for name, (module_name, help_text) in COMMANDS.items():
         cmd = sub.add_parser(name, help=help_text, description=help_text,
                              formatter_class=HelpFormatter)
+        cmd._negative_number_matcher = NEGATIVE_NUMBER  # --snr-db -1e3 is a value, not an option
         if only != () and name != only:
             continue
         module = importlib.import_module(module_name)
@@ -104,6 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"wncs {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        where = exc.filename or "the output"
+        print(f"wncs {args.command}: error: no space left writing {where} ({exc.strerror}); what was finished "
+              "before it is kept: free space, or write elsewhere, and run again", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -133,8 +133,9 @@ def replaced_when_complete(final: str | os.PathLike[str]) -> Iterator[Path]:
 
 
 def output_lock(target: str | os.PathLike[str], what: str) -> contextlib.AbstractContextManager[Path]:
-    """:func:`exclusive_lock` on ``.<name>.lock`` beside an output file ``target``: two
-    commands writing one file at once are refused in one line (:class:`LockHeld`)."""
+    """:func:`exclusive_lock` on ``.<name>.lock`` beside an output file ``target`` (the
+    name shortened as :func:`temporary_prefix` does, so it fits wherever ``target`` does):
+    two commands writing one file at once are refused in one line (:class:`LockHeld`)."""
     target = Path(target)
-    return exclusive_lock(target.parent / f".{target.name}.lock", what)
+    return exclusive_lock(target.parent / f"{temporary_prefix(target)}lock", what)
 

@@ -32,6 +32,26 @@ __all__ = ["ACTUATOR_POLICIES", "CA_FEEDBACK_MODES", "CLIP_CHOICES", "DECODE_CHO
            "CHANNELS", "EvaluationConfig", "FEEDFORWARDS", "POWER_MODES", "SENSOR_POLICIES", "REPLAN_MODES", "LEARNED_METHODS", "METHODS", "canonical_delay"]
 
 
+VALUE_RANGES: dict[str, tuple[float, float, str]] = {
+    "snr_db": (-100.0, 200.0, "dB"),
+    "path_loss_db": (0.0, 300.0, "dB"),
+    "kappa": (0.0, 1e6, "(K-factor, linear)"),
+    "noise_std": (0.0, 1e3, "state units per step"),
+    "V": (0.0, 1e12, "(penalty weight)"),
+    "lam": (0.0, 1e12, "(cost weight)"),
+    "delta": (0.0, 1e12, "state units"),
+    "battery_j": (0.0, 1e12, "J"),
+    "sensing_j": (0.0, 1e12, "J"),
+    "initial_box_scale": (0.0, 1e6, "x the plant's initial box"),
+    "nc": (1, 100_000, "steps"),
+}
+"""The range of each numeric setting, beyond which its derived quantities (10^(dB/10),
+the least power, the plan's memory) overflow or mean nothing: a value outside is refused
+in one line naming the flag and its unit, before any work."""
+
+MIN_OUTAGE: float = 1e-12
+"""The smallest outage threshold accepted (the Rician quantile's least power stays finite)."""
+
 SENSOR_POLICIES: tuple[str, ...] = ("lyapunov",)
 """The built-in sensor policies (:mod:`wncs_mj.wireless.sensor_policy`; plug-ins add theirs)."""
 
@@ -238,6 +258,9 @@ class EvaluationConfig:
         check_finite("outage", self.outage)
         if not 0.0 < self.outage < 1.0:
             raise ConfigError(f"outage={self.outage!r}: the outage threshold must lie in (0, 1)")
+        if self.outage < MIN_OUTAGE:
+            raise ConfigError(f"outage={self.outage!r}: accepted {MIN_OUTAGE:g} .. 1 (--outage; below it the least "
+                              "power that meets it leaves the range of a float)")
         for name in ("snr_db", "kappa", "V", "lam", "delta", "path_loss_db", "battery_j",
                      "sensing_j", "noise_std", "initial_box_scale"):
             check_finite(name, getattr(self, name))
@@ -247,6 +270,11 @@ class EvaluationConfig:
         for name in ("delta", "battery_j", "initial_box_scale"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r}: must be > 0")
+        for name, (low, high, unit) in VALUE_RANGES.items():
+            v = getattr(self, name)
+            if not low <= v <= high:
+                flag = {"lam": "lambda"}.get(name, name).replace("_", "-")
+                raise ConfigError(f"{name}={v!r}: accepted {low:g} .. {high:g} {unit} (--{flag})")
         if self.force_ca_failures > 0 and self.ca_failure_start + self.force_ca_failures > self.steps:
             raise ConfigError(
                 f"force_ca_failures={self.force_ca_failures}: steps {self.ca_failure_start}.."
