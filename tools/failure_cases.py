@@ -846,6 +846,84 @@ class Case:
     check: Callable[[Path], Outcome]
 
 
+# ------------------------------------------------ issue "No result lost, overwritten or silently stale"
+
+
+def case_json_record_same_file(t: Path) -> Outcome:
+    return refused(wncs([*ORACLE_CARTPOLE, "--json", t / "x.rrd", "--record", t / "x.rrd"]), "name one file",
+                   max_s=60, untouched=[t / "x.rrd"])
+
+
+def case_record_interrupted_keeps_old(t: Path) -> Outcome:
+    rec = t / "run.rrd"
+    first = wncs([*ORACLE_CARTPOLE, "--record", rec])
+    if first.rc != 0:
+        return _setup_failed(first, "first recording")
+    before = rec.read_bytes()
+    code = ("import signal, sys\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from wncs_apps.cli import main\nsys.exit(main(sys.argv[1:]))\n")
+    start = time.perf_counter()
+    child = _start(["-c", code, "evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "50",
+                    "--steps", "20000", "--no-progress", "--record", rec, "--seed", "3"])
+    partial = lambda: any(p.name.startswith(".partial-") for p in t.iterdir())  # noqa: E731
+    started = _wait_for(partial, child, TIMEOUT_S)
+    if child.poll() is None:
+        child.send_signal(signal.SIGINT)
+    run = _finish(child, start)
+    left = sorted(p.name for p in t.iterdir() if p.name != "run.rrd")
+    return succeeded(run, f"SIGINT mid-recording: exit {run.rc}; the earlier recording "
+                          + ("kept byte for byte" if rec.read_bytes() == before else "CHANGED")
+                          + (f"; left {left}" if left else "; nothing else left"),
+                     (started, "the recording never started"), (rec.read_bytes() == before, "recording replaced"),
+                     (not left, f"left {left}"), rc=130)
+
+
+def case_train_finished_needs_force(t: Path) -> Outcome:
+    ck = t / "CK"
+    _copy_checkpoint("cartpole", "dkac", ck / "dkac")
+    before = (ck / "dkac" / "model.pt").read_bytes()
+    run = wncs(["train", "--plant", "cartpole", "--model", "dkac", "--out", ck, "--epochs", "1", "--no-progress"])
+    res = refused(run, "finished checkpoint", "--force", max_s=60)
+    if (ck / "dkac" / "model.pt").read_bytes() != before:
+        res.why.append("model.pt changed")
+        res.ok = False
+    return res
+
+
+def case_error_model_for_other_model(t: Path) -> Outcome:
+    folder = t / "cartpole"
+    _copy_checkpoint("cartpole", "dkac", folder / "dkac")
+    em = json.loads((folder / "dkac" / "error_model.json").read_text())
+    _write_json(folder / "dkac" / "error_model.json", {**em, "model_sha256": "0" * 64})
+    return refused(wncs(["evaluate", "--plant", "cartpole", "--methods", "dkac", "--checkpoints", folder,
+                         *EVAL_TINY]), "fitted for another model.pt", "wncs fit-error", max_s=60)
+
+
+def case_reproduce_checkpoints_dir(t: Path) -> Outcome:
+    shutil.copytree(CHECKPOINTS, t / "ck")
+    run = wncs(["reproduce", "--preset", "tiny", "--only", "nonaffine_map,shared_channel", "--checkpoints",
+                t / "ck", "--out", t / "out", "--no-progress", "--no-recording"], timeout_s=TIMEOUT_S)
+    ok = (t / "out" / "report.md").is_file() and (t / "out" / "shared_channel.csv").is_file()
+    return succeeded(run, _line_with(run.stdout, "report:") or "ran", (ok, "no report or shared_channel.csv"))
+
+
+def _huge(flag: str, value: str, needle: str) -> Callable[[Path], Outcome]:
+    def check(t: Path) -> Outcome:
+        return refused(wncs([*ORACLE_CARTPOLE, flag, value, "--json", t / "run.json"]), needle, max_s=60,
+                       untouched=[t / "run.json"])
+    return check
+
+
+def case_mujoco_gl_bogus(t: Path) -> Outcome:
+    env = {**_env(), "MUJOCO_GL": "bogus"}
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "wncs_apps.cli", "plants"], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=TIMEOUT_S)
+    run = Run(["plants"], proc.returncode, time.perf_counter() - start, proc.stdout, proc.stderr)
+    return succeeded(run, run.stderr.strip()[:120], (run.stderr.count("\n") == 1, "not one stderr line"),
+                     ("cartpole" in run.stdout, "no plant listed"))
+
+
 CASES: tuple[Case, ...] = (
     Case("sweep-sigint-resume", "work lost", "SIGINT at 25% kept nothing; the rerun recomputed everything",
          case_sweep_sigint),
@@ -902,6 +980,29 @@ CASES: tuple[Case, ...] = (
          case_help_text),
     Case("replay-multi-loop", "first hour", "replay listed loops as methods, lexicographic, no plants",
          case_replay_loops),
+    Case("json-record-same-file", "stale results", "`--json x.rrd --record x.rrd` ran; the JSON replaced the recording",
+         case_json_record_same_file),
+    Case("record-interrupted", "stale results", "an interrupted --record replaced a complete earlier recording",
+         case_record_interrupted_keeps_old),
+    Case("train-finished-no-force", "stale results", "train over a finished checkpoint replaced it without --force",
+         case_train_finished_needs_force),
+    Case("error-model-other-model", "stale results", "an error model of another model.pt served with no word",
+         case_error_model_for_other_model),
+    Case("reproduce-checkpoints-dir", "stale results", "`reproduce --checkpoints DIR` failed for every DIR",
+         case_reproduce_checkpoints_dir),
+    Case("snr-db-1e308", "numbers", "--snr-db 1e308: OverflowError traceback", _huge("--snr-db", "1e308", "--snr-db")),
+    Case("path-loss-1e308", "numbers", "--path-loss-db 1e308: OverflowError traceback",
+         _huge("--path-loss-db", "1e308", "--path-loss-db")),
+    Case("noise-std-1e308", "numbers", "--noise-std 1e308: overflow warnings, NaN costs, exit 0",
+         _huge("--noise-std", "1e308", "--noise-std")),
+    Case("kappa-1e308", "numbers", "--kappa 1e308: a message about sc_power_w naming no flag",
+         _huge("--kappa", "1e308", "--kappa")),
+    Case("outage-1e-320", "numbers", "--outage 1e-320: a message about sc_power_w naming no flag",
+         _huge("--outage", "1e-320", "--outage")),
+    Case("snr-db-negative-exponent", "numbers", "--snr-db -1e308: argparse 'expected one argument'",
+         _huge("--snr-db", "-1e308", "--snr-db")),
+    Case("mujoco-gl-bogus", "numbers", "MUJOCO_GL=bogus: a traceback at import for commands that never render",
+         case_mujoco_gl_bogus),
 )
 
 
