@@ -49,6 +49,8 @@ class ReportInputs:
     requested: Sequence[str] = EXPERIMENT_NAMES
     wall_s: float = 0.0
     recording: str | None = None
+    mismatched: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Runs that served an error model under settings other than its fit's (label -> info)."""
     recording_note: str = ""
     more_recordings: list[tuple[str | None, str]] = field(default_factory=list)
     """(file name or None, a sentence for the report) of each further recording."""
@@ -212,6 +214,28 @@ def transmit_power_finding() -> list[str]:
     ]
 
 
+def claims_at_a_glance(results: dict[str, ExperimentResult], width: int = 90) -> list[str]:
+    """A markdown table of every paper claim the results test: experiment, the claim
+    (shortened to ``width`` characters), and its status here with the map of a mapped
+    claim (what the README's "claims at a glance" shows, from the latest report)."""
+    rows = []
+    for name in EXPERIMENT_NAMES:
+        if name not in results or name in BEYOND_PAPER:
+            continue
+        paired, _ = match_verdicts(name, results[name].verdicts)
+        for claim, vs in paired:
+            quote = " ".join(claim.quote.split())
+            quote = quote if len(quote) <= width else quote[: width - 3].rstrip() + "..."
+            per = claim_status_per_setting(vs)
+            held = [label for label, st in per.items() if label and st == HOLDS]
+            failed = [label for label, st in per.items() if label and st == FAILS]
+            where = f"holds at {', '.join(held)}; fails at {', '.join(failed)}" if held and failed else ""
+            status = claim_status(vs)
+            rows.append([name, quote.replace("|", "\\|"), f"**{status}**" + (f" ({where})" if where and status == DEPENDS
+                                                                           else "")])
+    return _md_table(["experiment", "the paper's claim", "here"], rows) if rows else []
+
+
 def path_loss_finding(results: dict[str, ExperimentResult]) -> list[str]:
     """Which of the power claims hold at each mapped path loss, and the sentence naming
     those that no single path loss satisfies together. A claim holds at a path loss where
@@ -301,6 +325,9 @@ def render(inputs: ReportInputs) -> str:
                         "checks beyond the paper",
                         "compute time when computed (s; cached closed-loop runs reused)"], rows) + [""]
     lines += [SUMMARY_RULES, ""]
+    glance = claims_at_a_glance(inputs.results)
+    if glance:
+        lines += ["## The paper's claims at a glance", ""] + glance + [""]
 
     for name in inputs.requested:
         lines += [f"## {name}", ""]
@@ -345,6 +372,16 @@ def render(inputs: ReportInputs) -> str:
     if used:
         lines += ["Path loss per power experiment: " + "; ".join(used) + ".", ""]
     lines += path_loss_finding(inputs.results)
+    mismatched = dict(inputs.mismatched)
+    for r in inputs.results.values():
+        mismatched.update(getattr(r, "error_model_mismatches", {}) or {})
+    if mismatched:
+        lines += ["## Error models served under other settings than their fit", "",
+                  "These cells run a checkpoint's error model under loop settings other than those it was "
+                  "fitted under (the mapped choices: their E_hat is the fit's, not refitted per cell):", ""]
+        lines += [f"- {label}: fitted under "
+                  + ", ".join(f"{k} {v}" for k, v in info.get("fitted_under", {}).items()) for label, info in
+                  sorted(mismatched.items())] + [""]
     lines += ["## Recording", ""]
     if inputs.recording:
         lines += [f"The headline comparison (total_cost on the cubic pendulum) is recorded in "

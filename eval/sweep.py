@@ -313,6 +313,8 @@ def sweep(grid: Mapping[str, Any], out_dir: Path, seeds: int = 1, executor: Any 
         doc = manifest(grid, configs, seeds, block_sims)
         if cache.unfinished:
             doc["unfinished_checkpoints"] = base._jsonable(cache.unfinished)
+        if cache.mismatched:
+            doc["error_model_mismatches"] = base._jsonable(cache.mismatched)
         base.atomic_write_text(out / MANIFEST_NAME, json.dumps(doc, indent=1, allow_nan=True))
     return rows, finished
 

@@ -1,4 +1,7 @@
-"""A medium access of your own: age-threshold ALOHA on C shared sub-channels.
+"""Your own medium access: age-threshold ALOHA
+===========================================
+
+A medium access of your own: age-threshold ALOHA on C shared sub-channels.
 
 Once its age of information reaches a threshold (and its battery can pay), each loop
 sends with probability 1/W per step (W the back-off window: it sends when its drawn
@@ -50,10 +53,11 @@ register_medium_access("aoi-aloha", make_mac)
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Compare slotted ALOHA, CSMA and age-threshold ALOHA on one sub-channel and print the table."""
     from wncs_mj.loop import EvaluationConfig
     from wncs_mj.loop.multi_loop import MultiLoopConfig, parse_loops, prepare_multi_loop, run_multi_loop
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--sims", type=int, default=10)
     ap.add_argument("--steps", type=int, default=500)
     args = ap.parse_args(argv)

@@ -1,4 +1,7 @@
-"""A sensor policy of your own: send whenever the age of information reaches a threshold.
+"""Your own sensor policy: send at an AoI threshold
+================================================
+
+A sensor policy of your own: send whenever the age of information reaches a threshold.
 
 The policy sees only the documented, read-only view of each step (``view.aoi``,
 ``view.battery_j``, ``view.sc_power_w``, ...; :mod:`wncs_mj.wireless.sensor_policy`) and
@@ -40,9 +43,10 @@ register_sensor_policy("aoi-threshold", make_policy)
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Compare the AoI-threshold policy with the paper's Lyapunov policy and print the table."""
     from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--sims", type=int, default=20)
     ap.add_argument("--steps", type=int, default=500)
     args = ap.parse_args(argv)

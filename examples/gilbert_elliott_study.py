@@ -1,4 +1,7 @@
-"""A channel study: i.i.d. Rician fading against a bursty Gilbert–Elliott channel at fixed power.
+"""Your own channel: a Gilbert-Elliott study at fixed power
+========================================================
+
+A channel study: i.i.d. Rician fading against a bursty Gilbert–Elliott channel at fixed power.
 
 Under ``power = fixed`` the links send at ``tx_power_w`` whatever the channel, so the
 packet losses follow the SNR threshold (and kappa, the path loss, the channel's law)
@@ -33,9 +36,10 @@ TX_POWER_W = 1e-7
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Sweep the SNR threshold for i.i.d. Rician fading and the bursty channel and print the losses."""
     from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--sims", type=int, default=20)
     ap.add_argument("--steps", type=int, default=500)
     args = ap.parse_args(argv)

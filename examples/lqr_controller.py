@@ -1,4 +1,7 @@
-"""A controller of your own: LQR with its own Q and R on MuJoCo's linearisation.
+"""Your own controller: LQR with its own Q and R
+=============================================
+
+A controller of your own: LQR with its own Q and R on MuJoCo's linearisation.
 
 It implements the Controller protocol (:class:`wncs_mj.control.Controller`: ``reset``,
 ``observe``, ``plan``, ``advance`` and an ``error_model``), predicts its belief between
@@ -67,9 +70,10 @@ register_controller("my-lqr", make_controller)
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the oracle and my-lqr on the cart-pole and print their costs."""
     from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--sims", type=int, default=20)
     ap.add_argument("--steps", type=int, default=500)
     args = ap.parse_args(argv)

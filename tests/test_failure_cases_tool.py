@@ -65,7 +65,8 @@ def test_the_verdicts_fail_what_the_issue_forbids(fc, tmp_path: Path) -> None:
 def test_every_case_is_named_once_and_only_filters(fc, capsys) -> None:
     names = [c.name for c in fc.CASES]
     assert len(names) == len(set(names)) >= 30
-    assert {c.group for c in fc.CASES} == {"work lost", "hangs", "outside plants", "first hour"}
+    assert {c.group for c in fc.CASES} == {"work lost", "hangs", "outside plants", "first hour", "stale results",
+                                          "numbers"}
     assert fc.main(["--only", "no-such-case"]) == 2
     assert fc.main(["--list", "--only", "delay"]) == 0
     listed = capsys.readouterr().out.splitlines()

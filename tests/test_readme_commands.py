@@ -1,4 +1,5 @@
-"""The README's ``wncs`` commands parse as written (argparse level; nothing runs).
+"""The README's and the documentation pages' ``wncs`` commands parse as written (argparse
+level; nothing runs).
 
 Every ``wncs ...`` line of a README code block (indented or fenced; ``\\`` continuations
 and synopsis lines that go on with ``[`` joined; ``&&`` chains split; ``# comments``
@@ -24,7 +25,10 @@ import pytest
 
 from wncs_apps.cli import COMMANDS, build_parser
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+PAGES = (README, *sorted((ROOT / "docs").glob("*.md")))
+"""The README and every Markdown page of the documentation site."""
 PLACEHOLDER = re.compile(r"^(?:[A-Z][A-Z0-9_]*'?(?:\.[a-z]+)?|.*<[^>]+>.*|\.\.\.)$")
 """A placeholder value: ``P``, ``DIR``, ``FILE.npz``, ``T'``, ``DIR/<model>``, ``...``."""
 TEMPLATE_MARK = re.compile(r"[\[\]{}|]|<[^>]+>|\.\.\.|(?:^|[\s/])[A-Z][A-Z0-9_]*'?(?:\.[a-z]+)?(?=\s|$|/)")
@@ -73,9 +77,8 @@ def _parsers() -> dict[str, argparse.ArgumentParser]:
 
 
 PARSERS = _parsers()
-TEXT = README.read_text()
-BLOCKS = code_block_commands(TEXT)
-INLINE = inline_commands(TEXT)
+BLOCKS = [(f"{p.relative_to(ROOT)}:{n}", c) for p in PAGES for n, c in code_block_commands(p.read_text())]
+INLINE = [(f"{p.relative_to(ROOT)}:{n}", c) for p in PAGES for n, c in inline_commands(p.read_text())]
 
 
 def _listed_choices(action: argparse.Action) -> list[str] | None:
@@ -169,14 +172,14 @@ def test_the_readme_has_commands_to_check() -> None:
     assert any(not is_template(c) for _, c in BLOCKS) and any(is_template(c) for _, c in BLOCKS)
 
 
-@pytest.mark.parametrize("line,command", BLOCKS, ids=[f"L{n}" for n, _ in BLOCKS])
-def test_code_block_command_parses(line: int, command: str) -> None:
+@pytest.mark.parametrize("line,command", BLOCKS, ids=[n for n, _ in BLOCKS])
+def test_code_block_command_parses(line: str, command: str) -> None:
     problems = check_template(command) if is_template(command) else check_literal(command)
-    assert not problems, f"README.md:{line}: {command}\n" + "\n".join(problems)
+    assert not problems, f"{line}: {command}\n" + "\n".join(problems)
 
 
 def test_inline_commands_name_real_options_and_values() -> None:
-    problems = [f"README.md:{n}: `{c}`: {p}" for n, c in INLINE for p in check_template(c)]
+    problems = [f"{n}: `{c}`: {p}" for n, c in INLINE for p in check_template(c)]
     assert not problems, "\n".join(problems)
 
 

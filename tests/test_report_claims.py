@@ -40,6 +40,8 @@ def test_verdicts_follow_the_claim_they_test(tmp_path: Path) -> None:
     text = render(ReportInputs(preset="tiny", out_dir=tmp_path,
                                results={"total_cost": _result("total_cost", verdicts, False)},
                                requested=("total_cost",), wall_s=7.0))
+    assert "## The paper's claims at a glance" in text  # the short table first, then each claim in full
+    text = text.split("## total_cost", 1)[1]
     tanh_quote = text.index("0.1116, 0.1040 and 0.1052")
     assert tanh_quote < text.index(verdicts[1]) < text.index("for the cartpole system, only") < text.index(verdicts[0])
     assert text.index("Further checks") < text.index(verdicts[2])

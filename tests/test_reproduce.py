@@ -122,3 +122,16 @@ def test_checkpoints_dir_reads_every_experiment_from_a_copy(tmp_path: Path, caps
                "--no-progress", "--no-recording", "--checkpoints", str(copy)])
     said = capsys.readouterr()
     assert str(copy / "double_pendulum_cubic") in said.out + said.err
+
+
+def test_reproduce_gives_no_refit_advice_and_the_report_lists_the_cells_once(tmp_path: Path, capsys) -> None:
+    """The mapped cells serve the shipped error models under other decodes on purpose: no
+    advice to rewrite shipped files on the console; the report says once which ones."""
+    rc = main(["reproduce", "--preset", "tiny", "--only", "nonaffine_map", "--out", str(tmp_path / "r"),
+               "--no-progress", "--no-recording"])
+    said = capsys.readouterr()
+    assert rc == 0
+    assert "refit with" not in said.out + said.err
+    report = (tmp_path / "r" / "report.md").read_text()
+    section = report.split("## Error models served under other settings than their fit", 1)[1].split("\n## ", 1)[0]
+    assert "double_pendulum_cubic/proposed (decode projection): fitted under decode network" in section

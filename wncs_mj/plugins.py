@@ -3,19 +3,19 @@
 Four kinds of part plug into the closed loop by name, each behind one registry that the
 built-ins go through too (so the built-ins prove the contract):
 
-=================  ===========================================  ==============================
-kind               contract (documented where it is defined)    built-ins
-=================  ===========================================  ==============================
-sensor policy      ``decide(view) -> bool (N,)``                ``lyapunov`` (the paper's)
+=================  ==============================================  ==================================
+kind               contract (documented where it is defined)       built-ins
+=================  ==============================================  ==================================
+sensor policy      ``decide(view) -> bool (N,)``                   ``lyapunov`` (the paper's)
                    (:mod:`wncs_mj.wireless.sensor_policy`)
-controller         :class:`wncs_mj.control.Controller`          ``proposed``, ``dkac``,
-                   (checked when a setup is prepared)            ``dkuc``, ``oracle``
-channel            ``draw_gains(rng, steps)``, optionally        ``rician``, ``gilbert-elliott``,
-                   ``gain_quantile(p)`` (:mod:`wncs_mj.wireless.  ``trace``
-                   channel`, "Channel plug-ins")
-medium access      ``access(requests, t, draws)``                ``scheduled``, ``tdma``,
-                   (:mod:`wncs_mj.wireless.link`)                ``slotted-aloha``, ``csma``
-=================  ===========================================  ==============================
+controller         :class:`wncs_mj.control.Controller`             ``proposed``, ``dkac``,
+                   (checked when a setup is prepared)              ``dkuc``, ``oracle``
+channel            ``draw_gains(rng, steps)``, optionally          ``rician``, ``gilbert-elliott``,
+                   ``gain_quantile(p)``                            ``trace``
+                   (:mod:`wncs_mj.wireless.channel`)
+medium access      ``access(requests, t, draws)``                  ``scheduled``, ``tdma``,
+                   (:mod:`wncs_mj.wireless.link`)                  ``slotted-aloha``, ``csma``
+=================  ==============================================  ==================================
 
 Registering (like gymnasium's ``register``)::
 

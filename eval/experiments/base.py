@@ -65,6 +65,9 @@ class ExperimentResult:
         unfinished_checkpoints: ``plant/method`` -> {checkpoint, epochs_run, best_epoch} of
             every checkpoint recording ``finished: false`` that the experiment evaluated
             (stored only when there is one, so other results keep their layout).
+        error_model_mismatches: label -> info of the runs that served an error model
+            under loop settings other than its fit's (:attr:`EvaluationCache.mismatched`;
+            stored only when there is one).
         skipped: True when loaded from a previous run rather than computed.
     """
 
@@ -79,13 +82,15 @@ class ExperimentResult:
     notes: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     unfinished_checkpoints: dict[str, dict[str, Any]] = field(default_factory=dict)
+    error_model_mismatches: dict[str, dict[str, Any]] = field(default_factory=dict)
     skipped: bool = False
 
     def to_json_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d.pop("skipped")
-        if not d["unfinished_checkpoints"]:
-            d.pop("unfinished_checkpoints")
+        for optional in ("unfinished_checkpoints", "error_model_mismatches"):
+            if not d[optional]:
+                d.pop(optional)
         d["format"] = RESULT_FORMAT
         return _jsonable(d)
 
@@ -389,6 +394,7 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
     if cache is None:
         cache = EvaluationCache.under(out_dir, refresh=force)
     earlier, cache.unfinished = cache.unfinished, {}  # collect this experiment's own
+    earlier_mismatched, cache.mismatched = cache.mismatched, {}
     try:
         result: ExperimentResult = module.run(config, out_dir, progress, cache)
     except BaseException:
@@ -397,7 +403,9 @@ def run_experiment(module: ModuleType, config: Any, out_dir: Path, progress: boo
         raise
     finally:
         used, cache.unfinished = cache.unfinished, {**earlier, **cache.unfinished}
+        mismatched, cache.mismatched = cache.mismatched, {**earlier_mismatched, **cache.mismatched}
     result.unfinished_checkpoints = dict(used)
+    result.error_model_mismatches = dict(mismatched)
     if used:
         result.notes.append("Unfinished checkpoints (finished: false, evaluated as they stand): "
                             + ", ".join(f"{k} ({v['checkpoint']})" for k, v in used.items()) + ".")
@@ -570,6 +578,10 @@ class EvaluationCache:
             checkpoints recording ``finished: false`` that evaluations through this cache
             used (:func:`note_unfinished`; each is said once, in one line).
         unfinished_said: the checkpoint folders already said.
+        mismatched: ``plant/method`` -> {error_model, fitted_under, evaluated_under, ...}
+            per distinct setting: runs that serve an error model under loop settings
+            other than its fit's (deliberately, in the mapped cells); listed once in the
+            report and the sweep's manifest, never printed as advice to refit shipped files.
         renderer: draws the figures in the background (:class:`FigureRenderer`; None:
             each is drawn where :func:`finish` is called). Whoever sets it drains it
             before reading the files.
@@ -584,6 +596,7 @@ class EvaluationCache:
     blocks_loaded: int = 0
     unfinished: dict[str, dict[str, Any]] = field(default_factory=dict)
     unfinished_said: set[str] = field(default_factory=set)
+    mismatched: dict[str, dict[str, Any]] = field(default_factory=dict)
     renderer: FigureRenderer | None = None
 
     @classmethod
@@ -597,18 +610,18 @@ def note_unfinished(cache: EvaluationCache, plant: str, methods: Iterable[str],
     """Record in ``cache.unfinished`` the learned ``methods`` of ``plant`` whose checkpoint
     (under the plant's folder ``checkpoints``) is unfinished, saying each in one line on
     stderr the first time (:func:`wncs_mj.notices.say_unfinished`, as ``wncs evaluate``).
-    With the run's ``settings``, an error model fitted under other loop settings is said
-    the same way (:func:`wncs_mj.notices.say_mismatches`)."""
-    from wncs_mj.notices import error_model_mismatches, say_mismatches, say_unfinished, unfinished_checkpoints
+    With the run's ``settings``, an error model fitted under other loop settings is
+    recorded in ``cache.mismatched`` (the report lists them once)."""
+    from wncs_mj.notices import error_model_mismatches, say_unfinished, unfinished_checkpoints
 
     found = {f"{plant}/{m}": info for m, info in unfinished_checkpoints(methods, checkpoints).items()}
     say_unfinished(found, cache.unfinished_said)
     cache.unfinished.update(found)
     if settings is not None:
         mismatched = error_model_mismatches(methods, checkpoints, plant, settings)
-        # named by the plant's stem (the error model's own path follows in the line)
-        say_mismatches({f"{plant_label(plant)}/{m}": info for m, info in mismatched.items()},
-                       cache.unfinished_said)
+        for m, info in mismatched.items():  # named by the plant's stem, one entry per setting
+            evaluated = ", ".join(f"{k} {v}" for k, v in info["evaluated_under"].items())
+            cache.mismatched.setdefault(f"{plant_label(plant)}/{m} ({evaluated})", dict(info))
 
 
 def evaluate(settings: Mapping[str, Any], cache: EvaluationCache, progress: bool,
