@@ -52,7 +52,11 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_ivar = True
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # gallery_argv
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # gallery_argv, schema_page
+
+import schema_page  # noqa: E402
+
+schema_page.write(Path(__file__).resolve().parent / "schema.md")  # generated from the code's own lists
 
 sphinx_gallery_conf = {
     "examples_dirs": str(ROOT / "examples"),

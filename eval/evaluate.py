@@ -131,6 +131,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--ca-delay-steps; refused if either is given with another value)")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
+    parser.add_argument("--per-sim", type=Path, default=None, metavar="FILE.csv",
+                        help="write one row per simulation and method (or loop) as CSV: "
+                             + ", ".join(PER_SIM_COLUMNS) + " (columns: docs/schema)")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
                         help="record the first K simulations of each method (default %(default)s)")
     parser.add_argument("--connect", action="store_true", help="also stream the recording to a running rerun viewer")
@@ -237,6 +240,37 @@ def _strict(obj: Any) -> Any:
     return obj
 
 
+PER_SIM_COLUMNS: tuple[str, ...] = ("total_cost", "control_cost", "sc_count", "steps_run", "sc_rate",
+                                     "sc_energy_j", "error_bound_share", "nonaffine_share", "diverged")
+"""The per-simulation quantities of ``--per-sim`` (:func:`wncs_mj.loop.metrics.per_simulation`'s
+``<name>_per_sim`` lists), after the ``schema_version``, ``method`` (or ``loop``, ``plant``)
+and ``sim`` columns."""
+
+
+def per_sim_rows(per: dict[str, Any], first: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per simulation of one method's :func:`~wncs_mj.loop.metrics.per_simulation`
+    (``first``: the leading columns, e.g. the method)."""
+    from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+    return [{"schema_version": OUTPUT_SCHEMA_VERSION, **first, "sim": i,
+             **{c: (float(per[f"{c}_per_sim"][i]) if c != "diverged" else int(bool(per[f"{c}_per_sim"][i])))
+                for c in PER_SIM_COLUMNS}}
+            for i in range(int(per["sims"]))]
+
+
+def write_per_sim(path: Path, rows: list[dict[str, Any]]) -> None:
+    """The ``--per-sim`` CSV, atomically (NaN written empty)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
     """Write ``payload`` as strict JSON (NaN -> null) to ``path`` atomically."""
     atomic_write_text(path, json.dumps(_strict(payload), indent=2, sort_keys=False, allow_nan=False) + "\n")
@@ -256,6 +290,14 @@ def run(args: argparse.Namespace) -> int:
         check_output_path("--json", args.json, create_parents=False)
     if args.record is not None:
         check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
+    if getattr(args, "per_sim", None) is not None:
+        check_output_path("--per-sim", args.per_sim, suffix=".csv", create_parents=False)
+    outputs = [(f, p) for f, p in (("--json", args.json), ("--record", args.record),
+                                   ("--per-sim", getattr(args, "per_sim", None))) if p is not None]
+    resolved = [Path(p).resolve() for _, p in outputs]
+    if len(set(resolved)) < len(resolved):
+        raise ConfigError("two outputs name one file (" + ", ".join(f"{f} {str(p)!r}" for f, p in outputs)
+                          + "): accepted a different file for each")
     if args.json is not None and args.record is not None and Path(args.json).resolve() == Path(args.record).resolve():
         raise ConfigError(f"--json {str(args.json)!r} and --record {str(args.record)!r} name one file: accepted "
                           "two different files (the JSON would replace the recording)")
@@ -263,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--connect streams a recording: give --record FILE.rrd too")
     multi = multi_loop_config_from_args(args)
     with contextlib.ExitStack() as held:
-        for flag, target in (("--json", args.json), ("--record", args.record)):
+        for flag, target in outputs:
             if target is not None:
                 held.enter_context(output_lock(target, f"wncs evaluate {flag} {target}"))
         if multi is not None:
@@ -316,6 +358,11 @@ def _run_single(args: argparse.Namespace, config: EvaluationConfig) -> int:
     print(format_table(result.metrics), flush=True)  # the results are seen even if the JSON cannot be written
     if args.json is not None:
         write_json_atomic(args.json, payload)
+    if getattr(args, "per_sim", None) is not None:
+        from wncs_mj.loop.metrics import per_simulation
+
+        write_per_sim(args.per_sim, [row for m in config.methods for row in per_sim_rows(
+            per_simulation(result.traces[m], config.lam, divergence_cost=config.divergence_cost), {"method": m})])
     from wncs_mj.notices import all_diverged_notice
 
     for line in all_diverged_notice([{"plant": plant.name, "method": m, **v}
@@ -370,7 +417,7 @@ def prepare_each(config: EvaluationConfig, plant: Any) -> tuple[Any, EvaluationC
 def _finish(args: argparse.Namespace, walls: str) -> int:
     """The closing lines of a run: wall time (stderr), the files written; exit code 0."""
     print(f"wall time: {walls}", file=sys.stderr)
-    for path in (args.json, args.record):
+    for path in (args.json, args.record, getattr(args, "per_sim", None)):
         if path is not None:
             print(f"wrote {path}")
     return 0
@@ -396,6 +443,14 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
     result = run_multi_loop(setup, progress=not args.no_progress)
     if args.json is not None:
         write_json_atomic(args.json, result.to_json_dict())
+    if getattr(args, "per_sim", None) is not None:
+        from wncs_mj.loop.metrics import per_simulation
+
+        write_per_sim(args.per_sim, [row for k, (spec, tr) in enumerate(zip(config.loops, result.traces))
+                                     for row in per_sim_rows(per_simulation(tr, ev.lam,
+                                                                            divergence_cost=ev.divergence_cost),
+                                                             {"loop": k, "plant": spec.plant,
+                                                              "method": spec.method})])
     if args.record is not None:
         with replaced_when_complete(args.record) as partial:
             record_multi_loop(partial, setup, result, range(min(args.record_sims, ev.sims)))

@@ -238,7 +238,8 @@ def code_version() -> dict[str, str]:
 
 def manifest(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds: int,
              block_sims: int | None) -> dict[str, Any]:
-    """The sweep's manifest: grid, points, plant and checkpoint hashes, code version."""
+    """The sweep's manifest: schema version, grid, points, plant and checkpoint hashes,
+    code version."""
     from wncs_mj.control.registry import learned
     from wncs_mj.plants import load_plant
 
@@ -256,7 +257,10 @@ def manifest(grid: Mapping[str, Any], configs: Sequence[EvaluationConfig], seeds
     for c in configs:
         for kind, parts in plugin_identity(c).items():
             identity.setdefault(kind, {}).update(parts)
-    return {"grid": base._jsonable(dict(grid)), "seeds": seeds, "block_sims": block_sims,
+    from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+    return {"schema_version": OUTPUT_SCHEMA_VERSION, "grid": base._jsonable(dict(grid)), "seeds": seeds,
+            "block_sims": block_sims,
             "points": [c.to_dict() for c in configs], "plants": plants, "checkpoints": ckpts,
             "plugin_identity": identity, "code": code_version()}
 

@@ -22,7 +22,7 @@ def test_oracle_run_prints_a_table_and_writes_the_json(tmp_path: Path, capsys: p
     text = capsys.readouterr().out
     assert "oracle" in text and "total_cost" in text and "stabilised_fraction" in text
     doc = json.loads(out.read_text())
-    assert set(doc) == {"config", "methods"}
+    assert set(doc) == {"schema_version", "config", "methods"}
     cfg = doc["config"]
     assert cfg["dt"] == pytest.approx(0.02)
     for f in fields(EvaluationConfig):
@@ -264,3 +264,29 @@ def test_a_full_disk_is_one_line_after_the_results_are_printed(tmp_path: Path, c
     assert rc == 2 and "total_cost" in out  # the table was printed before the write
     assert err.strip().count("\n") == 0 and "no space left writing" in err and "r.json" in err
 
+
+
+def test_every_output_reads_into_pandas_with_no_arguments_and_carries_its_schema_version(
+        tmp_path: Path) -> None:
+    pd = pytest.importorskip("pandas")
+    from wncs_apps.eval.evaluate import PER_SIM_COLUMNS
+    from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+    j, per = tmp_path / "run.json", tmp_path / "per_sim.csv"
+    assert main(["evaluate", "--plant", "cartpole", "--methods", "oracle,proposed", *SMALL, "--json", str(j),
+                 "--per-sim", str(per)]) == 0
+    doc = pd.read_json(j)
+    assert set(doc["schema_version"]) == {OUTPUT_SCHEMA_VERSION}
+    assert "total_cost" in doc.loc["oracle", "methods"] and doc.loc["sims", "config"] == 3
+    rows = pd.read_csv(per)
+    assert list(rows.columns) == ["schema_version", "method", "sim", *PER_SIM_COLUMNS]
+    assert len(rows) == 2 * 3 and set(rows["method"]) == {"oracle", "proposed"}
+    # the per-simulation costs average to the metrics the JSON reports
+    metrics = json.loads(j.read_text())["methods"]
+    for m in ("oracle", "proposed"):
+        assert rows[rows["method"] == m]["total_cost"].mean() == pytest.approx(metrics[m]["total_cost"])
+    loops = tmp_path / "loops.csv"
+    assert main(["evaluate", "--loops", "cartpole:oracle*2", *SMALL, "--per-sim", str(loops),
+                 "--json", str(tmp_path / "loops.json")]) == 0
+    assert list(pd.read_csv(loops).columns)[:5] == ["schema_version", "loop", "plant", "method", "sim"]
+    assert json.loads((tmp_path / "loops.json").read_text())["schema_version"] == OUTPUT_SCHEMA_VERSION

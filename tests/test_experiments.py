@@ -490,3 +490,20 @@ def test_prefetching_through_an_executor_writes_the_same_csvs(tmp_path: Path, na
     for key in csvs:
         assert (tmp_path / "executor" / result.files[key]).read_bytes() == \
             (tmp_path / "here" / here.files[key]).read_bytes(), key
+
+
+def test_every_reproduce_csv_and_result_reads_into_pandas(tiny_run) -> None:
+    pd = pytest.importorskip("pandas")
+    import json as _json
+
+    from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+    out, inputs = tiny_run
+    csvs = sorted(out.glob("*.csv"))
+    assert len(csvs) >= 10
+    for path in csvs:
+        assert len(pd.read_csv(path).columns) >= 2, path.name
+    for name in inputs.results:
+        doc = _json.loads((out / f"{name}.result.json").read_text())
+        assert doc["schema_version"] == OUTPUT_SCHEMA_VERSION, name
+

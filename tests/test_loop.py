@@ -193,7 +193,7 @@ def test_on_block_streams_contiguous_blocks() -> None:
 def test_json_schema() -> None:
     cfg, res = _run(plant="cartpole", sims=2, steps=20)
     doc = json.loads(json.dumps(res.to_json_dict()))
-    assert set(doc) == {"config", "methods"}
+    assert set(doc) == {"schema_version", "config", "methods"}
     assert doc["config"]["dt"] == pytest.approx(0.02)
     for f in fields(EvaluationConfig):
         assert f.name in doc["config"], f.name
@@ -237,3 +237,13 @@ def test_metrics_by_hand() -> None:
     unsettled = compute_metrics(tr, lam=2.0, stage_cost_true=true, stabilised=np.array([False, False]))
     assert unsettled["stabilised_fraction"] == 0.0 and unsettled["bounded_fraction"] == 0.5
     assert m["battery_min"] == pytest.approx((0.8 + 0.2) / 2)
+
+
+def test_every_metric_is_described_once_for_the_schema_page() -> None:
+    from wncs_mj.loop.metrics import METRIC_KEYS, metric_descriptions
+
+    d = metric_descriptions()
+    assert list(d) == list(METRIC_KEYS)
+    assert all(len(v) > 10 for v in d.values())
+    assert d["stabilised_fraction"].endswith("stricter than the paper's \"stable\".")
+    assert d["aoi_mean"] == d["aoi_var"]  # one shared entry

@@ -89,7 +89,7 @@ def test_json_schema_and_per_loop_metrics(tmp_path: Path, capsys) -> None:
                "--sims", "3", "--steps", "20", "--json", str(out), "--no-progress"])
     assert rc == 0
     d = json.loads(out.read_text())
-    assert list(d) == ["config", "loops", "aggregate"]
+    assert list(d) == ["schema_version", "config", "loops", "aggregate"]
     assert [(x["plant"], x["method"]) for x in d["loops"]] == [("cartpole", "oracle"),
                                                                 ("double_pendulum_tanh", "oracle")]
     assert set(d["loops"][0]["metrics"]) == set(METRIC_KEYS)

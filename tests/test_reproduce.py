@@ -120,8 +120,8 @@ def test_checkpoints_dir_reads_every_experiment_from_a_copy(tmp_path: Path, caps
     shutil.rmtree(copy / "double_pendulum_cubic" / "dkuc")  # the copy is what is read (tiny: the cubic set)
     rc = main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "gone"), "--only", "nonaffine_map",
                "--no-progress", "--no-recording", "--checkpoints", str(copy)])
-    said = capsys.readouterr()
-    assert str(copy / "double_pendulum_cubic") in said.out + said.err
+    assert rc == 0
+    assert str(copy / "double_pendulum_cubic") in (tmp_path / "gone" / "report.md").read_text()  # its note
 
 
 def test_reproduce_gives_no_refit_advice_and_the_report_lists_the_cells_once(tmp_path: Path, capsys) -> None:

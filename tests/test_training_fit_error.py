@@ -159,3 +159,21 @@ def test_fit_error_records_the_loop_settings_and_the_loop_names_a_mismatch(tmp_p
     del stored["controller_settings"]  # a file from before the option: fitted on the monotone branch
     (root / "dkuc" / "error_model.json").write_text(json.dumps(stored))
     assert error_model_settings(root / "dkuc") == LEGACY_ERROR_MODEL_SETTINGS
+
+
+def test_checkpoints_record_repository_relative_plant_paths() -> None:
+    """A checkpoint of a shipped plant records ``models/<plant>.xml`` (no machine's absolute
+    path), and the fit finds that file from the record."""
+    import json
+
+    from wncs_apps.training.fit_error import plant_of_checkpoint
+    from wncs_apps.training.train import repo_relative
+    from wncs_mj import CHECKPOINTS_DIR, MODELS_DIR
+
+    assert repo_relative(MODELS_DIR / "cartpole.xml") == "models/cartpole.xml"
+    assert repo_relative("/elsewhere/p.xml") == "/elsewhere/p.xml" and repo_relative("") == ""
+    for meta_path in sorted(CHECKPOINTS_DIR.glob("**/meta.json")):
+        xml = json.loads(meta_path.read_text())["plant_xml"]
+        assert xml.startswith("models/"), (meta_path, xml)
+    meta = json.loads((CHECKPOINTS_DIR / "nonaffine_map" / "u3" / "dkac" / "meta.json").read_text())
+    assert plant_of_checkpoint(meta).xml_path == MODELS_DIR / "nonaffine_map" / "double_pendulum_cubic_u3.xml"

@@ -196,7 +196,11 @@ def plant_of_checkpoint(meta: dict, spec: str | os.PathLike[str] | None = None) 
     registered plant's name (dm_control's ``cartpole.xml``): the identity decides.
     ``spec``: the ``--plant-spec`` side-car to load it with (None: its default).
     """
+    from wncs_mj import REPO_ROOT
+
     xml = meta.get("plant_xml")
+    if xml and not Path(xml).is_absolute():  # recorded relative to the repository
+        xml = str(REPO_ROOT / xml)
     if xml and Path(xml).is_file():
         plant = load_plant(xml, spec=spec)
         if plant.file_sha256 == meta.get("plant_sha256") or spec is not None:

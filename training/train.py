@@ -539,7 +539,7 @@ def train(
         meta_base = {
             "plant": plant.name,
             "plant_sha256": plant.file_sha256,
-            "plant_xml": str(getattr(plant, "xml_path", "")),
+            "plant_xml": repo_relative(getattr(plant, "xml_path", "")),
             "data_sha256": data_sha256,
             "data_meta": data_meta or {},
             "n_trajectories": int(states.shape[0]),
@@ -598,6 +598,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--strict", action="store_true",
                         help="refuse data with NaN/Inf windows (default: drop them and say how many)")
+
+
+def repo_relative(path: str | os.PathLike[str]) -> str:
+    """``path`` relative to the repository (``models/cartpole.xml``) where it lies inside
+    it, else as given: a checkpoint records no machine's absolute path for a shipped plant."""
+    from wncs_mj import REPO_ROOT
+
+    if not str(path):
+        return ""
+    p = Path(path)
+    try:
+        return p.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(p)
 
 
 STALE_WITH_NEW_MODEL: tuple[str, ...] = ("error_model.json", "error_fit.png")

@@ -92,6 +92,9 @@ class ExperimentResult:
             if not d[optional]:
                 d.pop(optional)
         d["format"] = RESULT_FORMAT
+        from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+        d["schema_version"] = OUTPUT_SCHEMA_VERSION
         return _jsonable(d)
 
     @classmethod

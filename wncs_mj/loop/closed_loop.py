@@ -233,8 +233,10 @@ class EvaluationResult:
         return dict(self.settings)
 
     def to_json_dict(self) -> dict[str, Any]:
-        """``{"config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
-        return {"config": self.config_dict(),
+        """``{"schema_version": 1, "config": {"dt": ..., ...}, "methods": {name: {metric: value}}}``."""
+        from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+        return {"schema_version": OUTPUT_SCHEMA_VERSION, "config": self.config_dict(),
                 "methods": {m: dict(v) for m, v in self.metrics.items()}}
 
 

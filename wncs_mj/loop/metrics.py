@@ -96,6 +96,26 @@ METRIC_KEYS: tuple[str, ...] = (
     "sc_late_share", "sc_stale_share", "sc_delay_mean", "ca_delay_mean",
 )
 
+def metric_descriptions() -> dict[str, str]:
+    """``{metric key: its description}`` for every key of :data:`METRIC_KEYS`, read from
+    this module's docstring ("Keys (units)", the one place each metric is described; the
+    documentation's metrics table is generated from it). A key sharing an entry with
+    another (``aoi_mean, aoi_var: ...``) gets that entry."""
+    import re
+
+    text = (__doc__ or "").split("Keys (units):", 1)[1].split("\n\n", 1)[0]
+    out: dict[str, str] = {}
+    key = r"[a-z][a-z0-9_]*(?:, [a-z][a-z0-9_]*)*"
+    for m in re.finditer(rf"^    ({key}): (.*?)(?=^    {key}: |\Z)", text, re.S | re.M):
+        desc = " ".join(m.group(2).split())
+        for key in (k.strip() for k in m.group(1).split(",")):
+            out[key] = desc
+    missing = [k for k in METRIC_KEYS if k not in out]
+    if missing:  # pragma: no cover  (tests/test_loop.py keeps the docstring complete)
+        raise RuntimeError(f"metrics without a description in wncs_mj.loop.metrics: {missing}")
+    return {k: out[k] for k in METRIC_KEYS}
+
+
 DIVERGENCE_COST_MODES: tuple[str, ...] = ("hold", "steps_run")
 """Accepted ``divergence_cost`` values (see the module docstring)."""
 

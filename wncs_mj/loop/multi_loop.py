@@ -331,7 +331,9 @@ class MultiLoopResult:
         "aggregate": {...}}`` (``medium_access``: the loop's ``collisions``, packets sent
         that collided, summed over simulations, and ``collision_share`` of its packets
         sent)."""
-        return {"config": dict(self.settings),
+        from wncs_mj import OUTPUT_SCHEMA_VERSION
+
+        return {"schema_version": OUTPUT_SCHEMA_VERSION, "config": dict(self.settings),
                 "loops": [{"plant": d["plant"], "method": d["method"], "metrics": dict(d["metrics"]),
                            "medium_access": dict(d.get("medium_access", {}))}
                           for d in self.loops],

@@ -1,0 +1,63 @@
+"""Writes ``docs/schema.md``, the output schema, from the code's own lists (run by
+``conf.py`` on every build, so the page cannot drift from the code): every metric of
+:data:`wncs_mj.loop.metrics.METRIC_KEYS` with its description, the ``--per-sim`` columns,
+and the keys of the JSON and manifest files with their ``schema_version``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def write(path: Path) -> None:
+    from wncs_apps.eval.evaluate import PER_SIM_COLUMNS
+    from wncs_mj import OUTPUT_SCHEMA_VERSION
+    from wncs_mj.loop.metrics import metric_descriptions
+
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = [
+        "# Output schema",
+        "",
+        f"Every JSON, manifest, result file and per-simulation table the commands write carries "
+        f"`schema_version` (now {OUTPUT_SCHEMA_VERSION}). Each reads into pandas with no arguments "
+        "(`pandas.read_csv(FILE)`, `pandas.read_json(FILE)` for the per-method metrics; tested). "
+        "This page is generated from the code on every build of the site.",
+        "",
+        "## Metrics",
+        "",
+        "The per-method metrics of `wncs evaluate` (its table, `--json`'s `methods`), of each loop of "
+        "`--loops`, of the sweep's `results.csv` and of the experiments' runs. Each is computed per "
+        "simulation and averaged over the simulations unless it says otherwise "
+        "(`wncs_mj.loop.metrics`).",
+        "",
+        "| metric | meaning and unit |",
+        "|---|---|",
+        *[f"| `{k}` | {cell(v)} |" for k, v in metric_descriptions().items()],
+        "",
+        "## `wncs evaluate --per-sim FILE.csv`",
+        "",
+        "One row per simulation and method (with `--loops`: per loop, with its `plant` and `method`): "
+        "`schema_version`, `method` (or `loop`, `plant`, `method`), `sim` (0-based), then "
+        + ", ".join(f"`{c}`" for c in PER_SIM_COLUMNS)
+        + " (costs as the metrics of the same names, per simulation; `sc_count` transmissions, "
+        "`steps_run` steps before it diverged or T, `sc_rate` transmissions per step run, "
+        "`sc_energy_j` battery energy spent on transmissions in J, `diverged` 0 or 1).",
+        "",
+        "## JSON and manifest files",
+        "",
+        "| file | keys |",
+        "|---|---|",
+        "| `wncs evaluate --json` | `schema_version`, `config` (every `EvaluationConfig` field, `dt`, the plant's "
+        "identity, the link constants, `plugin_identity`), `methods` (method -> metric -> value; NaN as null) |",
+        "| `wncs evaluate --loops ... --json` | `schema_version`, `config`, `loops` (plant, method, metrics, "
+        "medium_access per loop), `aggregate` |",
+        "| `wncs sweep`'s `manifest.json` | `schema_version`, `grid`, `seeds`, `block_sims`, `points`, `plants`, "
+        "`checkpoints`, `plugin_identity`, `code` |",
+        "| `wncs reproduce`'s `<name>.result.json` | `schema_version`, `name`, `title`, `config`, `tables`, "
+        "`files`, `summary`, `verdicts`, `notes`, `elapsed_s`, `format` |",
+        "",
+    ]
+    text = "\n".join(lines)
+    if not path.is_file() or path.read_text() != text:
+        path.write_text(text)
