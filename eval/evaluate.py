@@ -53,7 +53,7 @@ from wncs_mj.loop.multi_loop import (LOOPS_FORMS, MultiLoopConfig, parse_loops, 
                                      run_multi_loop)
 from wncs_mj.loop.trace import evaluation_bytes
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
-from wncs_mj.wireless.link import DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
+from wncs_mj.wireless.link import BACKOFF_ACCESS, BUILTIN_MEDIUM_ACCESS, DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
 from wncs_mj.plants import load_plant
 from wncs_mj.recording import RunRecorder
 from wncs_mj.recording.multi_loop import record_multi_loop
@@ -175,6 +175,11 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     return dataclass_from_args(EvaluationConfig, argparse.Namespace(**values))
 
 
+NO_BACKOFF_MACS: tuple[str, ...] = BUILTIN_MEDIUM_ACCESS
+"""``--backoff-window`` is refused with a built-in medium access outside
+:data:`~wncs_mj.wireless.link.BACKOFF_ACCESS` (a plug-in may draw back-offs: accepted)."""
+
+
 def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | None:
     """The :class:`MultiLoopConfig` of ``--loops`` (None without it; ``--channels`` and
     ``--scheduler`` are refused without it)."""
@@ -187,6 +192,10 @@ def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | N
             raise ConfigError(f"{' and '.join(extra)} only apply to a shared channel: give --loops "
                               f"{LOOPS_FORMS} too")
         return None
+    mac = "scheduled" if getattr(args, "mac", None) is None else args.mac
+    if getattr(args, "backoff_window", None) is not None and mac in NO_BACKOFF_MACS and mac not in BACKOFF_ACCESS:
+        raise ConfigError(f"--backoff-window {args.backoff_window} with --mac {mac}: that medium access has no "
+                          "back-off; accepted with --mac csma (or a plug-in that draws back-offs)")
     return MultiLoopConfig(loops=parse_loops(loops), evaluation=config_from_args(args),
                            channels=1 if args.channels is None else args.channels,
                            scheduler="lyapunov" if args.scheduler is None else args.scheduler,

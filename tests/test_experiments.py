@@ -507,3 +507,15 @@ def test_every_reproduce_csv_and_result_reads_into_pandas(tiny_run) -> None:
         doc = _json.loads((out / f"{name}.result.json").read_text())
         assert doc["schema_version"] == OUTPUT_SCHEMA_VERSION, name
 
+
+
+def test_side_by_side_tables_are_tidy_in_their_csv() -> None:
+    rows = [{"outage": 0.1, "sc@delta=0.3": 50.0, "err@delta=0.3": 0.0, "sc@delta=0.001": 60.0, "err@delta=0.001": 0.2},
+            {"outage": 0.2, "sc@delta=0.3": 51.0, "err@delta=0.3": 0.0, "sc@delta=0.001": 61.0, "err@delta=0.001": 0.3}]
+    tidy = base.tidy_rows(rows)
+    assert tidy[0] == {"outage": 0.1, "delta": 0.3, "sc": 50.0, "err": 0.0}
+    assert [(r["outage"], r["delta"]) for r in tidy] == [(0.1, 0.3), (0.1, 0.001), (0.2, 0.3), (0.2, 0.001)]
+    named = base.tidy_rows([{"k": 4, "stabilised@cartpole": 1.0, "stabilised@tanh": 0.5}])
+    assert named == [{"k": 4, "setting": "cartpole", "stabilised": 1.0}, {"k": 4, "setting": "tanh", "stabilised": 0.5}]
+    plain = [{"a": 1, "b": 2}]
+    assert base.tidy_rows(plain) == plain

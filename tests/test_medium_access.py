@@ -176,3 +176,14 @@ def test_the_decide_alone_group_is_read_from_the_link_registry() -> None:
                        if build_medium_access(MediumAccessConfig(name=n, channels=1), 3).random_access)
     assert RANDOM_ACCESS == contenders == ("slotted-aloha", "csma")
     assert ma.DECIDE_ALONE == RANDOM_ACCESS
+
+
+def test_a_backoff_window_with_a_mac_that_has_none_is_refused(capsys) -> None:
+    from wncs_apps.cli import main
+    from wncs_mj.wireless.link import BACKOFF_ACCESS
+
+    assert BACKOFF_ACCESS == ("csma",)
+    rc = main(["evaluate", "--loops", "cartpole:oracle*2", "--mac", "tdma", "--backoff-window", "4",
+               "--sims", "2", "--steps", "5", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "--backoff-window 4 with --mac tdma" in err

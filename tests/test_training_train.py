@@ -71,6 +71,10 @@ def test_resume_refuses_other_data_or_missing_state(tmp_path) -> None:
           "e" * 64, progress=False)
     with pytest.raises(CheckpointError, match="data_sha256"):
         train(plant2(), "dkuc", TINY, tmp_path, x, u, "f" * 64, resume=True, progress=False)
+    # a changed setting is named, with its value then and now
+    with pytest.raises(CheckpointError, match=r"config\.horizon: 5 then, 6 now"):
+        train(plant2(), "dkuc", TrainConfig(**{**TINY.to_dict(), "horizon": 6}), tmp_path, x, u, "e" * 64,
+              resume=True, progress=False)
 
 
 def test_window_index_skips_non_finite_steps() -> None:

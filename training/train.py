@@ -343,6 +343,21 @@ def save_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     })
 
 
+def _key_differences(saved: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
+    """``name: saved -> now`` for every field that differs (nested ``config`` fields by name)."""
+    out = []
+    for k in sorted(set(saved) | set(now)):
+        a, b = saved.get(k), now.get(k)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _key_differences(a, b, f"{prefix}{k}.")
+        else:
+            show = (lambda v: f"{str(v)[:12]}..." if isinstance(v, str) and len(v) > 16 else repr(v))
+            out.append(f"{prefix}{k}: {show(a)} then, {show(b)} now")
+    return out
+
+
 def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     """Restore ``state`` in place from ``resume.pt``.
 
@@ -358,8 +373,9 @@ def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     except Exception as exc:
         raise CheckpointError(f"--resume: corrupt {path}: {exc}") from None
     if saved_key != run_key:
-        diff = sorted(k for k in run_key if saved_key.get(k) != run_key[k])
-        raise CheckpointError(f"--resume: {path} was made with different {', '.join(diff)}")
+        raise CheckpointError(f"--resume: {path} was made with different settings: "
+                              + "; ".join(_key_differences(saved_key, run_key))
+                              + " (accepted: the same settings as the interrupted run, or drop --resume)")
     state.model.load_state_dict(blob["model"])
     state.optimizer.load_state_dict(blob["optimizer"])
     state.generator.set_state(blob["generator"])

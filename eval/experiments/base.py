@@ -160,6 +160,36 @@ def checkpoint_fingerprint(plants: Iterable[str], methods: Iterable[str],
             for plant in sorted(set(plants)) for method in learned(sorted(set(methods)))}
 
 
+def tidy_rows(rows: Sequence[Row]) -> list[Row]:
+    """A side-by-side table (columns ``<quantity>@<setting>``: ``sc_per_1000@delta=0.3``,
+    ``stabilised@cartpole``) as a tidy one, for its CSV: one row per original row and
+    setting, the setting a column (``delta`` = 0.3 for ``delta=0.3``, else ``setting`` =
+    the suffix) and the quantities under their own names; a table without such columns
+    unchanged. The report still shows the side-by-side form."""
+    if not rows or not any("@" in k for k in rows[0]):
+        return list(rows)
+    ids = [k for k in rows[0] if "@" not in k]
+    suffixes = list(dict.fromkeys(k.split("@", 1)[1] for r in rows for k in r if "@" in k))
+    out: list[Row] = []
+    for r in rows:
+        for suffix in suffixes:
+            cols = {k.split("@", 1)[0]: v for k, v in r.items() if "@" in k and k.split("@", 1)[1] == suffix}
+            if not cols:
+                continue
+            key, _, value = suffix.partition("=")
+            setting: Row = {key: _number_or_text(value)} if value else {"setting": suffix}
+            out.append({**{k: r[k] for k in ids}, **setting, **cols})
+    columns = list(dict.fromkeys(k for row in out for k in row))
+    return [{c: row.get(c, math.nan) for c in columns} for row in out]
+
+
+def _number_or_text(text: str) -> Any:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def write_csv(path: Path, rows: Sequence[Row]) -> None:
     """Write rows (dicts with the same keys, in order) as CSV, atomically."""
     if not rows:
@@ -318,7 +348,7 @@ def finish(result: ExperimentResult, out_dir: Path, figures: Mapping[str, "plt.F
     out_dir.mkdir(parents=True, exist_ok=True)
     for table, rows in result.tables.items():
         fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
-        write_csv(out_dir / fname, rows)
+        write_csv(out_dir / fname, tidy_rows(rows))
         result.files[f"csv:{table}"] = fname
     renderer = cache.renderer if cache is not None else None
     for fig_name, fig in figures.items():

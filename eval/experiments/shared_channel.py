@@ -219,13 +219,12 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     points = [(k, c, s) for k in config.loop_counts for c in config.channels for s in config.schedulers]
     summaries = run_scenarios([scenario(config, k, c, s) for k, c, s in points], cache, progress)
     rows = [_row(k, c, s, summ, config.evaluation) for (k, c, s), summ in zip(points, summaries)]
-    plant_cols = sorted({key for r in rows for key in r if key.startswith("stabilised@")})
-    for r in rows:  # every row gets every plant's column (a small K may lack a plant)
-        for key in plant_cols:
-            r.setdefault(key, math.nan)
-    rows = [{**{k: v for k, v in r.items() if not k.startswith("stabilised@")},
-             **{key: r[key] for key in plant_cols}} for r in rows]
-    res.tables = {NAME: rows}
+    # the settled share per plant: its own tidy table (the plant a column, not part of a name)
+    by_plant = [{"loops": r["loops"], "channels": r["channels"], "scheduler": r["scheduler"],
+                 "plant": key.split("@", 1)[1], "stabilised_share": r[key]}
+                for r in rows for key in r if key.startswith("stabilised@")]
+    rows = [{k: v for k, v in r.items() if not k.startswith("stabilised@")} for r in rows]
+    res.tables = {NAME: rows, "by_plant": by_plant}
     for r in rows:
         prefix = f"K={r['loops']}/C={r['channels']}"
         for metric in (*HIGHER_IS_BETTER, *LOWER_IS_BETTER):

@@ -446,6 +446,8 @@ class MediumAccess:
     name: ClassVar[str] = ""
     random_access: ClassVar[bool] = False
     """True where the loops decide alone and contend (draws sub-channels and back-offs)."""
+    uses_backoff: ClassVar[bool] = False
+    """True where the back-off window W matters (``backoff_window``)."""
 
     def __init__(self, config: MediumAccessConfig, loops: int) -> None:
         if not isinstance(config, MediumAccessConfig) or config.name != self.name:
@@ -553,6 +555,7 @@ class CsmaAccess(_DecideAlone):
 
     name = "csma"
     random_access = True
+    uses_backoff = True
 
     def contend(self, want: np.ndarray, t: int, draws: AccessDraws) -> tuple[np.ndarray, np.ndarray]:
         C, W = self.channels, self.config.backoff_window
@@ -571,6 +574,9 @@ assert tuple(_CLASSES) == MEDIUM_ACCESS
 
 RANDOM_ACCESS: tuple[str, ...] = tuple(n for n, cls in _CLASSES.items() if cls.random_access)
 """The medium accesses whose loops decide alone and contend (no central knowledge)."""
+
+BACKOFF_ACCESS: tuple[str, ...] = tuple(n for n, cls in _CLASSES.items() if cls.uses_backoff)
+"""The built-in medium accesses the back-off window acts on (``--backoff-window``)."""
 
 
 BUILTIN_MEDIUM_ACCESS: tuple[str, ...] = MEDIUM_ACCESS
