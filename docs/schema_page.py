@@ -12,6 +12,7 @@ def write(path: Path) -> None:
     from wncs_apps.eval.evaluate import PER_SIM_COLUMNS
     from wncs_mj import OUTPUT_SCHEMA_VERSION
     from wncs_mj.loop.metrics import metric_descriptions
+    from wncs_mj.recording.reader import SERIES_COLUMNS
 
     def cell(text: str) -> str:
         return text.replace("|", "\\|")
@@ -43,6 +44,14 @@ def write(path: Path) -> None:
         + " (costs as the metrics of the same names, per simulation; `sc_count` transmissions, "
         "`steps_run` steps before it diverged or T, `sc_rate` transmissions per step run, "
         "`sc_energy_j` battery energy spent on transmissions in J, `diverged` 0 or 1).",
+        "",
+        "## `wncs replay FILE.rrd --to-csv OUT.csv`",
+        "",
+        "Every scalar series of a recording (rerun's own reader, "
+        "`wncs_mj.recording.reader.series_table`), one row per series and step: "
+        + ", ".join(f"`{c}`" for c in SERIES_COLUMNS)
+        + " (`method` and `sim` where the series lies under `/<method>/sim_<k>`, `series` the rest of its "
+        "path, `sim_time` in s).",
         "",
         "## JSON and manifest files",
         "",

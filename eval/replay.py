@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-viewer", action="store_true",
         help="only describe the recording and print how to open it; do not start the viewer",
     )
+    parser.add_argument("--to-csv", type=Path, default=None, metavar="OUT.csv",
+                        help="write every scalar series of the recording as one tidy CSV (entity, method, sim, "
+                             "series, step, sim_time, value) and exit, without the viewer")
 
 
 def display_available(environ: Mapping[str, str] | None = None, platform: str | None = None) -> bool:
@@ -101,4 +104,26 @@ def replay(path: Path, *, no_viewer: bool = False, environ: Mapping[str, str] | 
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``wncs replay``."""
+    if getattr(args, "to_csv", None) is not None:
+        return to_csv(Path(args.file), Path(args.to_csv))
     return replay(Path(args.file), no_viewer=bool(args.no_viewer))
+
+
+def to_csv(path: Path, out: Path) -> int:
+    """``--to-csv``: the recording's scalar series as one tidy CSV (written atomically)."""
+    import csv
+    import io
+
+    from wncs_mj.atomic import atomic_write_text
+    from wncs_mj.recording.reader import SERIES_COLUMNS, series_table
+    from wncs_mj.validation import check_output_path
+
+    check_output_path("--to-csv", out, suffix=".csv", create_parents=False)
+    rows = series_table(path)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(SERIES_COLUMNS), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out, buf.getvalue())
+    print(f"wrote {out}: {len(rows)} rows, {len({r['entity'] for r in rows})} series")
+    return 0

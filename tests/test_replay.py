@@ -132,3 +132,29 @@ def test_a_viewer_that_cannot_start_is_a_recording_error(small_recording):
 
     with pytest.raises(RecordingError, match="could not start the rerun viewer"):
         replay_cmd.replay(small_recording, environ={"DISPLAY": ":0"}, launcher=broken)
+
+
+def test_a_recordings_series_read_back_as_a_tidy_table(tmp_path) -> None:
+    """``wncs replay FILE --to-csv OUT.csv``: every scalar series, one row per step, equal to
+    the run's own trace (the applied force of simulation 0 here)."""
+    import csv
+
+    import numpy as np
+
+    from wncs_apps.cli import main as cli
+    from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
+    from wncs_mj.recording.reader import SERIES_COLUMNS
+
+    rec, out = tmp_path / "run.rrd", tmp_path / "series.csv"
+    assert cli(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "2", "--steps", "25",
+                "--seed", "4", "--no-progress", "--record", str(rec), "--record-sims", "1"]) == 0
+    assert cli(["replay", str(rec), "--to-csv", str(out)]) == 0
+    with out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == list(SERIES_COLUMNS)
+    force = [r for r in rows if r["series"] == "action/force/applied"]
+    assert [int(r["step"]) for r in force] == list(range(25)) and {r["sim"] for r in force} == {"0"}
+    assert float(force[1]["sim_time"]) == pytest.approx(0.02)
+    trace = run_evaluation(prepare_evaluation(EvaluationConfig(plant="cartpole", methods=("oracle",), sims=2,
+                                                               steps=25, seed=4)), progress=False).traces["oracle"]
+    np.testing.assert_allclose([float(r["value"]) for r in force], trace.u_applied[0, :, 0], rtol=1e-6)

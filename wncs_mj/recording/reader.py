@@ -192,3 +192,64 @@ def summarize_recording(path: str | Path) -> RecordingSummary:
         plant_sha256=plant_sha,
         loop_plants=loop_plants,
     )
+
+
+SERIES_COLUMNS: tuple[str, ...] = ("entity", "method", "sim", "series", "step", "sim_time", "value")
+"""The columns of :func:`series_table` (``wncs replay FILE --to-csv OUT.csv``)."""
+
+
+def _duration_scale(arrow_type: Any) -> float:
+    """Seconds per tick of an arrow duration (or timestamp) type; 1 for a plain number."""
+    unit = getattr(arrow_type, "unit", None)
+    return {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}.get(unit, 1.0)
+
+
+def series_table(path: str | Path) -> list[dict[str, Any]]:
+    """Every scalar time series of a recording as one tidy table (rerun's own reader,
+    :class:`rerun.chunk.RrdReader`): one row per entity and step, columns
+    :data:`SERIES_COLUMNS`: ``entity`` its path, ``method`` and ``sim`` where it lies under
+    ``/<method>/sim_<k>`` (else empty and -1), ``series`` the rest of the path (e.g.
+    ``state/theta/true``), ``step``, ``sim_time`` (s) and ``value`` (the ``Scalars``
+    component). Rows sorted by entity, then step.
+
+    Raises:
+        RecordingError: the path is not a readable rerun recording.
+    """
+    p = Path(path)
+    _check_path(p)
+    rows: list[dict[str, Any]] = []
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            reader = RrdReader(p)
+            recordings = reader.recordings()
+            if not recordings:
+                raise RecordingError(f"{str(p)!r} holds no rerun recording")
+            for chunk in reader.stream(store=recordings[0]):
+                if chunk.is_static or STEP_TIMELINE not in chunk.timeline_names:
+                    continue
+                rb = chunk.to_record_batch()
+                names = rb.schema.names
+                if "Scalars:scalars" not in names:
+                    continue
+                ent = chunk.entity_path
+                owner = _sim_of(ent)
+                series = "/".join(ent.strip("/").split("/")[2:]) if owner else ent.strip("/")
+                # sim_time is a duration timeline (arrow duration): its seconds as a float
+                times = (rb.column("sim_time").cast("int64").to_pylist() if "sim_time" in names
+                         else [None] * rb.num_rows)
+                scale = _duration_scale(rb.schema.field("sim_time").type) if "sim_time" in names else 1.0
+                for step, t, vals in zip(rb.column(STEP_TIMELINE).to_pylist(), times,
+                                         rb.column("Scalars:scalars").to_pylist()):
+                    for v in vals or [None]:
+                        rows.append({"entity": ent, "method": owner[0] if owner else "",
+                                     "sim": owner[1] if owner else -1, "series": series, "step": int(step),
+                                     "sim_time": float(t) * scale if t is not None else float("nan"),
+                                     "value": float(v) if v is not None else float("nan")})
+    except RecordingError:
+        raise
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise RecordingError(f"{str(p)!r} is not a readable rerun recording: {exc}") from exc
+    rows.sort(key=lambda r: (r["entity"], r["step"]))
+    return rows
+
