@@ -745,12 +745,13 @@ def case_reproduce_labelled(t: Path) -> Outcome:
 
 
 def _readme_grid(**smaller: object) -> dict[str, object]:
-    """The README's sweep grid (the JSON after "e.g."), with ``smaller`` settings over it."""
-    text = (ROOT / "README.md").read_text()
-    m = re.search(r'^\s+(\{"plant": "double_pendulum_cubic".*?\})\s*$', text, re.M | re.S)
-    if m is None:
-        raise SystemExit("README.md: the sweep grid example was not found")
-    return {**json.loads(m.group(1)), **smaller}
+    """The documented sweep grid (the JSON after "e.g." on the reproducing page, where the
+    README's reference moved), with ``smaller`` settings over it."""
+    for page in (ROOT / "docs" / "reproducing.md", ROOT / "README.md"):
+        m = re.search(r'^\s+(\{"plant": "double_pendulum_cubic".*?\})\s*$', page.read_text(), re.M | re.S)
+        if m is not None:
+            return {**json.loads(m.group(1)), **smaller}
+    raise RuntimeError("docs/reproducing.md: the sweep grid example was not found")
 
 
 SMALLER_GRID = {"snr_db": [10, 40], "kappa": [3], "sims": 4, "steps": 300}
