@@ -44,7 +44,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from wncs_mj.atomic import atomic_write_text, output_lock, replaced_when_complete
+from wncs_mj.atomic import atomic_write_csv, atomic_write_text, output_lock, replaced_when_complete
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
@@ -175,11 +175,6 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     return dataclass_from_args(EvaluationConfig, argparse.Namespace(**values))
 
 
-NO_BACKOFF_MACS: tuple[str, ...] = BUILTIN_MEDIUM_ACCESS
-"""``--backoff-window`` is refused with a built-in medium access outside
-:data:`~wncs_mj.wireless.link.BACKOFF_ACCESS` (a plug-in may draw back-offs: accepted)."""
-
-
 def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | None:
     """The :class:`MultiLoopConfig` of ``--loops`` (None without it; ``--channels`` and
     ``--scheduler`` are refused without it)."""
@@ -193,7 +188,9 @@ def multi_loop_config_from_args(args: argparse.Namespace) -> MultiLoopConfig | N
                               f"{LOOPS_FORMS} too")
         return None
     mac = "scheduled" if getattr(args, "mac", None) is None else args.mac
-    if getattr(args, "backoff_window", None) is not None and mac in NO_BACKOFF_MACS and mac not in BACKOFF_ACCESS:
+    # a built-in without a back-off ignores the window (a plug-in may draw back-offs: accepted)
+    if getattr(args, "backoff_window", None) is not None and mac in BUILTIN_MEDIUM_ACCESS \
+            and mac not in BACKOFF_ACCESS:
         raise ConfigError(f"--backoff-window {args.backoff_window} with --mac {mac}: that medium access has no "
                           "back-off; accepted with --mac csma (or a plug-in that draws back-offs)")
     return MultiLoopConfig(loops=parse_loops(loops), evaluation=config_from_args(args),
@@ -269,15 +266,7 @@ def per_sim_rows(per: dict[str, Any], first: dict[str, Any]) -> list[dict[str, A
 
 def write_per_sim(path: Path, rows: list[dict[str, Any]]) -> None:
     """The ``--per-sim`` CSV, atomically (NaN written empty)."""
-    import csv
-    import io
-
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
-    atomic_write_text(path, buf.getvalue())
+    atomic_write_csv(path, rows, fmt=lambda v: "" if isinstance(v, float) and not math.isfinite(v) else v)
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:

@@ -111,19 +111,12 @@ def run(args: argparse.Namespace) -> int:
 
 def to_csv(path: Path, out: Path) -> int:
     """``--to-csv``: the recording's scalar series as one tidy CSV (written atomically)."""
-    import csv
-    import io
-
-    from wncs_mj.atomic import atomic_write_text
+    from wncs_mj.atomic import atomic_write_csv
     from wncs_mj.recording.reader import SERIES_COLUMNS, series_table
     from wncs_mj.validation import check_output_path
 
     check_output_path("--to-csv", out, suffix=".csv", create_parents=False)
     rows = series_table(path)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(SERIES_COLUMNS), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(out, buf.getvalue())
+    atomic_write_csv(out, rows, columns=SERIES_COLUMNS)
     print(f"wrote {out}: {len(rows)} rows, {len({r['entity'] for r in rows})} series")
     return 0

@@ -8,7 +8,7 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from wncs_mj.errors import WncsError
 
@@ -67,6 +67,33 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """:func:`atomic_write_bytes` of ``text`` in UTF-8."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_csv(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]],
+                     columns: Sequence[str] | None = None, fmt: Callable[[Any], Any] | None = None) -> None:
+    """Write ``rows`` (dicts with the same keys, in order) as CSV via :func:`atomic_write_text`;
+    ``columns`` the header (default the first row's keys; needed for no rows), ``fmt`` applied
+    to every value.
+
+    Raises:
+        ValueError: no rows and no ``columns``, or a row whose keys differ from the columns.
+    """
+    import csv
+    import io
+
+    if columns is None:
+        if not rows:
+            raise ValueError(f"{path}: no rows to write")
+        columns = list(rows[0].keys())
+    columns = list(columns)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        if list(row.keys()) != columns:
+            raise ValueError(f"{path}: row keys {list(row)} differ from columns {columns}")
+        writer.writerow({k: fmt(v) for k, v in row.items()} if fmt is not None else row)
+    atomic_write_text(path, buf.getvalue())
 
 
 class LockHeld(WncsError, BlockingIOError):

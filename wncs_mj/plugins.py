@@ -303,15 +303,25 @@ def parse_plugin_option(text: str) -> tuple[str, Any]:
         ConfigError: not that form, or KIND not one of :data:`KINDS`.
     """
     key, sep, raw = str(text).partition("=")
-    kind, dot, name = key.strip().partition(".")
-    if not sep or not dot or not name or kind not in KINDS:
+    if not sep:
         raise ConfigError(f"--plugin-option {text!r}: expected KIND.KEY=VALUE with KIND one of "
                           f"{', '.join(KINDS)} (e.g. channel.p_good_to_bad=0.05)")
+    key = _option_key(key.strip(), f"--plugin-option {text!r}")
     try:
         value: Any = json.loads(raw)
     except ValueError:
         value = raw
-    return f"{kind}.{name}", value
+    return key, value
+
+
+def _option_key(key: str, shown: str) -> str:
+    """``key`` if it reads ``KIND.KEY`` with KIND one of :data:`KINDS`, else ConfigError
+    naming ``shown`` (the flag or entry it came from)."""
+    kind, dot, name = key.partition(".")
+    if not dot or not name or kind not in KINDS:
+        raise ConfigError(f"{shown}: expected KIND.KEY=VALUE with KIND one of {', '.join(KINDS)} "
+                          "(e.g. channel.p_good_to_bad=0.05)")
+    return key
 
 
 def canonical_options(value: Any) -> tuple[tuple[str, Any], ...]:
@@ -334,9 +344,7 @@ def canonical_options(value: Any) -> tuple[tuple[str, Any], ...]:
         if len(item) != 2:
             raise ConfigError(f"plugin_options entry {item!r}: expected (KIND.KEY, value)")
         key, v = item
-        kind, dot, name = str(key).partition(".")
-        if not dot or not name or kind not in KINDS:
-            raise ConfigError(f"plugin_options key {key!r}: expected KIND.KEY with KIND one of {', '.join(KINDS)}")
+        key = _option_key(str(key), f"plugin_options key {key!r}")
         try:
             json.dumps(v, allow_nan=False)
         except (TypeError, ValueError):

@@ -28,7 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from wncs_mj.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
+from wncs_mj.atomic import atomic_write_bytes, atomic_write_csv, atomic_write_text  # noqa: F401  (re-exported)
 from wncs_mj.validation import check_choice, check_finite, check_int, check_nonempty_tuple  # noqa: F401  (re-exported)
 
 from wncs_mj.control.registry import checkpoint_dir, learned, plant_checkpoints  # noqa: E402
@@ -191,18 +191,9 @@ def _number_or_text(text: str) -> Any:
 
 
 def write_csv(path: Path, rows: Sequence[Row]) -> None:
-    """Write rows (dicts with the same keys, in order) as CSV, atomically."""
-    if not rows:
-        raise ValueError(f"{path}: no rows to write")
-    columns = list(rows[0].keys())
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        if list(row.keys()) != columns:
-            raise ValueError(f"{path}: row keys {list(row)} differ from columns {columns}")
-        writer.writerow({k: _fmt(v) for k, v in row.items()})
-    atomic_write_text(path, buf.getvalue())
+    """Write rows (dicts with the same keys, in order) as CSV, atomically, floats as their
+    ``repr`` (:func:`wncs_mj.atomic.atomic_write_csv`)."""
+    atomic_write_csv(path, rows, fmt=_fmt)
 
 
 def _fmt(v: Any) -> Any:

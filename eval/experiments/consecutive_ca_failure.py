@@ -10,6 +10,8 @@ and the same scheduler.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -96,10 +98,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     jobs = [(pol, k) for pol, _ in POLICIES for k in config.failures]
 
     def settings(pol: str, k: int) -> dict[str, Any]:
-        return base.run_settings(
-            config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
-            force_ca_failures=int(k),
-            checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
+        return _settings(config, pol, k)
 
     require = ("ca_failures_covered",)
     base.prefetch([settings(pol, k) for pol, k in jobs], cache, progress, require)
@@ -184,6 +183,21 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
         res.notes.append(f"K > N_c = {config.nc}: the cache runs out and applies zero, as B1.")
 
 
+def _settings(config: Config, pol: str, k: int, start: int | None = None,
+              box: float | None = None) -> dict[str, Any]:
+    """The EvaluationConfig keywords of one run: actuator policy ``pol``, K = ``k`` forced
+    failures, from step ``start`` with the initial box scaled by ``box`` (None: the
+    evaluation's own)."""
+    where: dict[str, Any] = {}
+    if start is not None:
+        where["ca_failure_start"] = int(start)
+    if box is not None:
+        where["initial_box_scale"] = float(box)
+    return base.run_settings(config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
+                             force_ca_failures=int(k), **where,
+                             checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, config.plant))
+
+
 def map_settings(config: Config) -> list[tuple[int, float]]:
     """The (failure start, box scale) pairs of the B1/B2 map, the evaluation's own first."""
     starts = list(dict.fromkeys((config.ca_failure_start, *config.failure_starts)))
@@ -201,12 +215,7 @@ def _b1_b2_map(res: base.ExperimentResult, config: Config, cache: base.Evaluatio
     ks = [k for k in sorted(config.failures) if k > 0]
     covered = [k for k in ks if k < config.nc]
     k_star = max(covered) if covered else (max(ks) if ks else 0)
-    folder = base.plant_checkpoints_or_default(config.checkpoints_root, config.plant)
-
-    def settings(pol: str, k: int, start: int, box: float) -> dict[str, Any]:
-        return base.run_settings(config.evaluation, plant=config.plant, methods=(config.method,), actuator=pol,
-                                 force_ca_failures=int(k), ca_failure_start=int(start),
-                                 initial_box_scale=float(box), checkpoints=folder)
+    settings = functools.partial(_settings, config)
 
     pairs = map_settings(config)
     jobs = [(pol, k, s, b) for s, b in pairs for pol in ("b1", "b2") for k in ks]

@@ -321,15 +321,21 @@ def claim_verdicts(rows: Sequence[base.Row]) -> list[str]:
     return out
 
 
-def _range_verdicts(rows: Sequence[base.Row]) -> list[str]:
-    """:func:`claim_verdicts` over the cells of ``rows`` pooled (one verdict or none)."""
+def learned_cells(rows: Sequence[base.Row]) -> dict[tuple[float, float, str, str, str], list[base.Row]]:
+    """The learned methods' rows by cell (U_max, box, link, decode, feed-forward; a row
+    without ``feedforward``, from before the axis, counts as ``equilibrium``)."""
     cells: dict[tuple[float, float, str, str, str], list[base.Row]] = {}
     for r in rows:
         if r["method"] in LEARNED_METHODS:
             cells.setdefault((r["u_max"], r["initial_box_scale"], r["link"], r["decode"],
                               r.get("feedforward", FEEDFORWARDS[0])), []).append(r)
+    return cells
+
+
+def _range_verdicts(rows: Sequence[base.Row]) -> list[str]:
+    """:func:`claim_verdicts` over the cells of ``rows`` pooled (one verdict or none)."""
     words: dict[str, list[str]] = {}
-    for (u, box, link, dec, ff), rs in sorted(cells.items()):
+    for (u, box, link, dec, ff), rs in sorted(learned_cells(rows).items()):
         w = _cell_word(rs)
         if w is not None:
             p = next(r for r in rs if r["method"] == "proposed")
@@ -365,12 +371,7 @@ def mechanism_statement(rows: Sequence[base.Row]) -> list[str]:
     per step and forced-send and clip shares over those cells, beside the proposed model's."""
     from wncs_apps.eval.paper_numbers import paper_value
 
-    cells: dict[tuple[Any, ...], list[base.Row]] = {}
-    for r in rows:
-        if r["method"] in LEARNED_METHODS:
-            cells.setdefault((r["u_max"], r["initial_box_scale"], r["link"], r["decode"],
-                              r.get("feedforward", FEEDFORWARDS[0])), []).append(r)
-    held = [rs for rs in cells.values() if _cell_word(rs) == "holds" and all("control_cost" in r for r in rs)]
+    held = [rs for rs in learned_cells(rows).values() if _cell_word(rs) == "holds" and all("control_cost" in r for r in rs)]
     if not held:
         return []
     f = base.fmt

@@ -340,11 +340,11 @@ class MultiLoopResult:
                 "aggregate": dict(self.aggregate)}
 
 
-def controller_key(config: MultiLoopConfig, spec: LoopSpec) -> tuple[Any, ...]:
-    """What a loop's controller depends on (:func:`wncs_mj.loop.closed_loop.loop_controller_key`);
-    a controller built for one key serves every scenario with that key (it is reset at the
-    start of each run)."""
-    return loop_controller_key(loop_evaluation(config, spec.plant), spec.plant, spec.method)
+def controller_key(config: MultiLoopConfig, spec: LoopSpec, plant_name: str | None = None) -> tuple[Any, ...]:
+    """What a loop's controller depends on (:func:`wncs_mj.loop.closed_loop.loop_controller_key`
+    of its :func:`loop_evaluation`; ``plant_name`` as there); a controller built for one key
+    serves every scenario with that key (it is reset at the start of each run)."""
+    return loop_controller_key(loop_evaluation(config, spec.plant, plant_name), spec.plant, spec.method)
 
 
 def loop_evaluation(config: MultiLoopConfig, plant_spec: str, plant_name: str | None = None) -> EvaluationConfig:
@@ -388,10 +388,9 @@ def prepare_multi_loop(config: MultiLoopConfig, plants: dict[str, Plant] | None 
     groups: list[LoopGroup] = []
     for (plant_key, method), ks in members.items():
         plant = plants[plant_key]
-        loop_ev = loop_evaluation(config, plant_key, plant.name)
-        ckey = loop_controller_key(loop_ev, plant_key, method)
+        ckey = controller_key(config, LoopSpec(plant_key, method), plant.name)
         if ckey not in controllers:
-            controllers[ckey] = build_loop_controller(loop_ev, plant, method)
+            controllers[ckey] = build_loop_controller(loop_evaluation(config, plant_key, plant.name), plant, method)
         ctrl = controllers[ckey]
         if ctrl.error_model is None:
             raise ConfigError(f"controller for {method!r} on {plant.name} has no error_model: "
