@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from wncs_apps.cli import main
 from wncs_mj.errors import ConfigError
@@ -36,6 +37,23 @@ def test_one_loop_reproduces_the_single_loop_run_bit_for_bit(plant: str, method:
     assert _traces_equal(single.traces[method], multi.traces[0]) == []
     assert multi.loops[0]["metrics"] == single.metrics[method]
     assert np.array_equal(multi.grants[:, :, 0], single.traces[method].scheduled)
+
+
+def test_one_loop_is_the_single_loop_run_at_a_batch_torch_threads_round() -> None:
+    """Ten simulations: a batch the encoder splits over torch's intra-op threads if the
+    controller is reset outside the loop's single-thread block (the bits then differed
+    at step 0, total cost at 1e-8 relative)."""
+    ev = EvaluationConfig(plant="double_pendulum_tanh", methods=("proposed",), sims=10, steps=30, seed=2)
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)  # the CLI's default here (conftest runs the tests on one)
+    try:
+        single = run_evaluation(prepare_evaluation(ev), progress=False)
+        multi = run_multi_loop(prepare_multi_loop(MultiLoopConfig(loops=(LoopSpec(ev.plant, "proposed"),),
+                                                                  evaluation=ev)), progress=False)
+    finally:
+        torch.set_num_threads(old)
+    assert _traces_equal(single.traces["proposed"], multi.traces[0]) == []
+    assert multi.loops[0]["metrics"] == single.metrics["proposed"]
 
 
 @pytest.mark.parametrize("scheduler", SCHEDULERS)

@@ -430,11 +430,15 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     config, ev, links = setup.config, setup.config.evaluation, setup.links
     n, T, K = ev.sims, ev.steps, config.n_loops
     mac = build_access(config, setup.groups[0].plant)
-    steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
-                            links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
-                            g.randomness.ca_gain, g.randomness.noise,
-                            label=f"{g.plant.name}/{g.method}", sc_delay=g.randomness.sc_delay,
-                            ca_delay=g.randomness.ca_delay) for g in setup.groups]
+    # built under the loop's torch threads: a stepper resets its controller, and the
+    # encoder's float32 rounding of a batch depends on the intra-op thread count (with
+    # the process's default, one loop's belief differed from the single-loop run's)
+    with single_thread_torch():
+        steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
+                                links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
+                                g.randomness.ca_gain, g.randomness.noise,
+                                label=f"{g.plant.name}/{g.method}", sc_delay=g.randomness.sc_delay,
+                                ca_delay=g.randomness.ca_delay) for g in setup.groups]
     cols = [np.asarray(g.loop_indices) for g in setup.groups]
     queue, battery, aoi, err = (np.empty((n, K)) for _ in range(4))
     active = np.empty((n, K), dtype=bool)
