@@ -6,6 +6,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from wncs_apps.eval.experiments import BEYOND_PAPER, EXPERIMENT_NAMES
 from wncs_apps.eval.experiments.base import ExperimentResult, result_path
 from wncs_apps.eval.paper_numbers import PAPER_CLAIMS, PAPER_NUMBERS, match_verdicts
@@ -210,19 +213,50 @@ def test_ca_failure_comparisons_leave_out_k_zero() -> None:
     """At K = 0 no command is lost, the three actuator policies run the same loop, and a
     comparison there says nothing: the B2-vs-B1 and cache-lowest verdicts count K > 0 only."""
     from wncs_apps.eval.experiments import consecutive_ca_failure as cf
+    from wncs_apps.eval.paper_numbers import FAILS, claim_status
 
     def rows(costs: dict[str, list[float]]) -> list[dict]:
         return [{"policy": p, "failures": k, "control_cost_mean": c, "control_cost_std": 0.1 * c,
                  "true_cost": c, "stabilised_fraction": 1.0}
                 for p, cs in costs.items() for k, c in zip((0, 5, 10), cs)]
 
+    def per_sim(costs: dict[str, list[float]], noise: float) -> dict[tuple[str, int], np.ndarray]:
+        jitter = np.random.default_rng(0).normal(0.0, noise, 20)  # the same simulations under every policy
+        return {(p, k): c + jitter * (k > 0) * (1 + (p == "b2")) for p, cs in costs.items()
+                for k, c in zip((0, 5, 10), cs)}
+
+    means = {"b1": [1.0, 3.0, 9.0], "b2": [1.0, 2.0, 4.0], "cache": [1.0, 1.5, 2.0]}
     cfg = cf.Config(failures=(0, 5, 10))
     res = ExperimentResult(name=cf.NAME, title="t", config={}, config_hash="h")
-    cf._assess(res, rows({"b1": [1.0, 3.0, 9.0], "b2": [1.0, 2.0, 4.0], "cache": [1.0, 1.5, 2.0]}), cfg)
+    cf._assess(res, rows(means), cfg, per_sim(means, 0.1))
     b2 = next(v for v in res.verdicts if "B2 is below B1" in v)
     assert b2.startswith("holds: B2 is below B1 at 2 of 2 K values (K = 0 left out")
     cache = next(v for v in res.verdicts if "lowest control cost" in v)
     assert cache.startswith("holds: the proposed cache has the lowest control cost at 2 of 2 K values")
+    # a gap inside the run's own noise: the verdict says so ("not shown"), naming the K
+    means["b2"] = [1.0, 2.99, 8.0]
+    res = ExperimentResult(name=cf.NAME, title="t", config={}, config_hash="h")
+    cf._assess(res, rows(means), cfg, per_sim(means, 0.5))
+    b2 = next(v for v in res.verdicts if "B2 is below B1" in v)
+    assert b2.startswith("not shown: B2 is below B1 at 1 of 2 K values (K = 0 left out"), b2
+    assert b2.endswith("beyond the run's 95% interval (paired over simulations); within it at K = 5."), b2
+    assert claim_status([b2]) == FAILS
+
+
+def test_paired_comparison_closed_forms() -> None:
+    from wncs_apps.eval.experiments.base import paired_comparison
+    from wncs_mj.errors import ConfigError
+
+    a = np.array([1.0, 2.0, 3.0, np.nan])
+    # differences -1, -2, -3 (the NaN row dropped): mean -2, s = 1, t_{0.975,2} = 4.303
+    word, mid, half, n = paired_comparison(a, np.array([2.0, 4.0, 6.0, 1.0]))
+    assert (word, n) == ("within", 3) and mid == pytest.approx(-2.0) and half == pytest.approx(4.303 / 3 ** 0.5, 1e-3)
+    assert paired_comparison(np.zeros(5), np.ones(5))[0] == "below"  # no spread: the gap is exact
+    assert paired_comparison(np.zeros(1), np.ones(1))[0] == "within"  # one simulation: no interval
+    assert paired_comparison(np.array([0.0, 0.1, 0.0]), np.array([1.0, 1.0, 1.2]))[0] == "below"
+    assert paired_comparison(np.array([1.0, 1.0, 1.2]), np.array([0.0, 0.1, 0.0]))[0] == "above"
+    with pytest.raises(ConfigError, match="equal"):
+        paired_comparison(np.zeros(3), np.zeros(4))
 
 
 def test_the_report_names_the_power_claims_no_single_path_loss_satisfies() -> None:

@@ -980,6 +980,36 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
 
 
+PAIRED_LEVEL: float = 0.95
+"""Confidence level of :func:`paired_comparison` (a comparison's verdict word rests on it)."""
+
+
+def paired_comparison(a: Sequence[float], b: Sequence[float],
+                      level: float = PAIRED_LEVEL) -> tuple[str, float, float, int]:
+    """Is ``a`` below ``b``, beyond the run's own noise? Paired over simulations.
+
+    ``a`` and ``b`` (N,) are one per-simulation metric of two runs that share their
+    simulations (the same seed: the same initial states, fading and noise, so row i of
+    each is the same simulation). The Student-t interval of the mean of ``a - b`` over
+    the rows finite in both (:func:`wncs_apps.eval.report.t_interval`).
+
+    Returns:
+        (word, mean difference, half-width of the interval, rows used); word is
+        ``"below"`` (the interval lies under 0), ``"above"`` (over 0) or ``"within"``
+        (0 inside it, or fewer than 2 rows: the run cannot tell them apart).
+    """
+    from wncs_apps.eval.report import t_interval
+
+    x, y = np.asarray(a, float), np.asarray(b, float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ConfigError(f"paired_comparison: shapes {x.shape} and {y.shape}; accepted two equal (N,)")
+    ok = np.isfinite(x) & np.isfinite(y)
+    mid, lo, hi = t_interval((x[ok] - y[ok]).tolist(), level)
+    half = (hi - lo) / 2 if math.isfinite(lo) else math.nan
+    word = "below" if hi < 0 else "above" if lo > 0 else "within"
+    return word, mid, half, int(ok.sum())
+
+
 check_positive_int = check_int
 """Experiments' name for :func:`wncs_mj.validation.check_int`."""
 

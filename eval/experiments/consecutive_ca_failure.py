@@ -102,9 +102,10 @@ def run(config: Config, out_dir: Path, progress: bool = True,
 
     require = ("ca_failures_covered",)
     base.prefetch([settings(pol, k) for pol, k in jobs], cache, progress, require)
+    costs: dict[tuple[str, int], np.ndarray] = {}  # (policy, K) -> per-simulation control cost
     for pol, k in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
         out = base.evaluate(settings(pol, k), cache, progress, require=require)[config.method]
-        per_sim = np.asarray(out["control_cost_per_sim"], float)
+        per_sim = costs[(pol, int(k))] = np.asarray(out["control_cost_per_sim"], float)
         rows.append({"policy": pol, "failures": int(k),
                      "control_cost_mean": float(np.nanmean(per_sim)),
                      "control_cost_std": float(np.nanstd(per_sim)),
@@ -121,7 +122,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     for r in rows:
         s[f"{r['policy']}/K={r['failures']}/control_cost_mean"] = r["control_cost_mean"]
         s[f"{r['policy']}/K={r['failures']}/control_cost_std"] = r["control_cost_std"]
-    _assess(res, rows, config)
+    _assess(res, rows, config, costs)
     _assess_cache_use(res, rows, config)
     if config.failure_starts or config.boxes:
         _b1_b2_map(res, config, cache, progress)
@@ -144,7 +145,35 @@ def _series(rows: list[base.Row], pol: str, key: str) -> list[float]:
     return [r[key] for r in sorted((r for r in rows if r["policy"] == pol), key=lambda r: r["failures"])]
 
 
-def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) -> None:
+def _below_at(costs: dict[tuple[str, int], np.ndarray], pol: str, others: tuple[str, ...],
+              ks: list[int]) -> dict[str, list[int]]:
+    """Per K, is policy ``pol``'s control cost below every one of ``others``'s beyond the
+    run's 95% interval (:func:`base.paired_comparison`, paired over simulations)?
+    ``{"below": [K...], "within": [...], "above": [...]}``: above = above some other one
+    beyond the interval; within = neither."""
+    out: dict[str, list[int]] = {"below": [], "within": [], "above": []}
+    for k in ks:
+        words = [base.paired_comparison(costs[(pol, k)], costs[(o, k)])[0] for o in others]
+        out["above" if "above" in words else "below" if all(w == "below" for w in words) else "within"].append(k)
+    return out
+
+
+def _ci_verdict(what: str, split: dict[str, list[int]], n_k: int, left_out: str) -> str:
+    """The verdict sentence of a "<what> at every K" claim from :func:`_below_at`: holds
+    when below beyond the interval at every K; "not shown" when never above but within
+    the interval somewhere (the run cannot tell); does not hold when above somewhere."""
+    word = ("holds" if len(split["below"]) == n_k else "does not hold" if split["above"] else "not shown")
+    parts = [f"{what} at {len(split['below'])} of {n_k} K values{left_out} beyond the run's "
+             f"{100 * base.PAIRED_LEVEL:g}% interval (paired over simulations)"]
+    if split["within"]:
+        parts.append(f"within it at K = {', '.join(map(str, split['within']))}")
+    if split["above"]:
+        parts.append(f"above at K = {', '.join(map(str, split['above']))}")
+    return f"{word}: " + "; ".join(parts)
+
+
+def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config,
+            costs: dict[tuple[str, int], np.ndarray]) -> None:
     f = base.fmt
     ks = sorted(config.failures)
     b1, b2, pr = (_series(rows, p, "control_cost_mean") for p in ("b1", "b2", "cache"))
@@ -159,15 +188,12 @@ def _assess(res: base.ExperimentResult, rows: list[base.Row], config: Config) ->
     if not lossy:
         res.verdicts.append("not testable here: no K > 0, so no CA failure separates the actuator policies.")
         return
-    better = sum(b2[i] < b1[i] for i in lossy)
-    ok = better == len(lossy)
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: B2 is below B1 at {better} of {len(lossy)} "
-                        f"K values{left_out}.")
-    lowest = sum(pr[i] <= min(b1[i], b2[i]) for i in lossy)
-    ok = lowest == len(lossy)
-    res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the proposed cache has the lowest control "
-                        f"cost at {lowest} of {len(lossy)} K values{left_out} (at K={ks[-1]}: cache {f(pr[-1])}, "
-                        f"B1 {f(b1[-1])}, B2 {f(b2[-1])}).")
+    lossy_ks = [ks[i] for i in lossy]
+    res.verdicts.append(_ci_verdict("B2 is below B1", _below_at(costs, "b2", ("b1",), lossy_ks), len(lossy),
+                                    left_out) + ".")
+    res.verdicts.append(_ci_verdict("the proposed cache has the lowest control cost",
+                                    _below_at(costs, "cache", ("b1", "b2"), lossy_ks), len(lossy), left_out)
+                        + f" (at K={ks[-1]}: cache {f(pr[-1])}, B1 {f(b1[-1])}, B2 {f(b2[-1])}).")
     sd = {p: _series(rows, p, "control_cost_std")[-1] for p in ("b1", "b2", "cache")}
     ok = sd["cache"] <= min(sd["b1"], sd["b2"])
     res.verdicts.append(f"{'holds' if ok else 'does not hold'}: the cache's standard deviation at K={ks[-1]} "
@@ -225,13 +251,14 @@ def _b1_b2_map(res: base.ExperimentResult, config: Config, cache: base.Evaluatio
     res.verdicts[:] = [v for v in res.verdicts if "B2 is below B1" not in v]
     for s, b in pairs:
         label = f"failures from step {s}, box x{b:g}"
-        better = 0
+        costs = {(pol, k): np.asarray(by[(pol, k, s, b)]["control_cost_per_sim"], float)
+                 for pol in ("b1", "b2") for k in ks}
         for k in ks:
-            c1 = float(np.nanmean(by[("b1", k, s, b)]["control_cost_per_sim"]))
-            c2 = float(np.nanmean(by[("b2", k, s, b)]["control_cost_per_sim"]))
-            better += c2 < c1
+            c1, c2 = float(np.nanmean(costs[("b1", k)])), float(np.nanmean(costs[("b2", k)]))
+            word, gap_mean, half, _ = base.paired_comparison(costs[("b2", k)], costs[("b1", k)])
             rows.append({"failure_start": s, "initial_box_scale": b, "failures": k, "b1_control_cost": c1,
-                         "b2_control_cost": c2,
+                         "b2_control_cost": c2, "b2_minus_b1": gap_mean, "b2_minus_b1_ci95_half": half,
+                         "b2_against_b1": word,
                          "b1_bounded_fraction": by[("b1", k, s, b)]["metrics"]["bounded_fraction"],
                          "b2_bounded_fraction": by[("b2", k, s, b)]["metrics"]["bounded_fraction"]})
         held, planned, gap = _held_against_planned(
@@ -239,9 +266,9 @@ def _b1_b2_map(res: base.ExperimentResult, config: Config, cache: base.Evaluatio
         for r in rows[-len(ks):]:
             r.update(held_action_norm=held, planned_action_norm=planned, held_minus_planned_norm=gap,
                      mechanism_failures=k_star)
-        word = "holds" if better == len(ks) else "does not hold"
         res.verdicts.append(label_verdict(
-            f"{word}: B2 is below B1 at {better} of {len(ks)} K values (K = 0 left out); at K = {k_star} B2 holds "
+            _ci_verdict("B2 is below B1", _below_at(costs, "b2", ("b1",), ks), len(ks), " (K = 0 left out)")
+            + f"; at K = {k_star} B2 holds "
             f"an action of mean size {f(held, 3)} where the controller planned {f(planned, 3)} (mean "
             f"|held - planned| {f(gap, 3)}).", label))
     res.tables["b1_b2_map"] = rows
