@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -94,7 +95,7 @@ def replay(path: Path, *, no_viewer: bool = False, environ: Mapping[str, str] | 
         print(how_to_open(path, headless=not no_viewer))
         return 0
     argv = viewer_command(path)
-    print(f"opening the rerun viewer: {' '.join(argv)}")
+    print(f"opening the rerun viewer: {shlex.join(argv)}")
     try:
         launcher(argv)
     except OSError as exc:

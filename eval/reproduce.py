@@ -27,8 +27,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
 import os
+import shlex
 import sys
 import time
 import traceback
@@ -432,6 +434,11 @@ def _run_all(bar: Any, configs: dict[str, Any], out: Path, inputs: ReportInputs,
             inputs.results[name] = r
         except WncsError as exc:
             inputs.failures[name] = str(exc)
+        except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise  # every later experiment would fail alike: the CLI says it in one line
+            traceback.print_exc(file=sys.stderr)
+            inputs.failures[name] = f"{type(exc).__name__}: {exc}"
         except Exception as exc:  # a bug in one experiment must not lose the others
             traceback.print_exc(file=sys.stderr)
             inputs.failures[name] = f"{type(exc).__name__}: {exc}"
@@ -476,9 +483,9 @@ def run(args: argparse.Namespace) -> int:
             state = "loaded" if r.skipped else f"{r.elapsed_s:.1f} s"
             print(f"{name}: {state}: " + ", ".join(str(out / f) for f in r.files.values()))
     if inputs.recording:
-        print(f"recording: {out / inputs.recording}  (open: rerun {out / inputs.recording})")
+        print(f"recording: {out / inputs.recording}  (open: rerun {shlex.quote(str(out / inputs.recording))})")
     for name, _ in inputs.more_recordings:
         if name:
-            print(f"recording: {out / name}  (open: rerun {out / name})")
+            print(f"recording: {out / name}  (open: rerun {shlex.quote(str(out / name))})")
     print(f"report: {out / 'report.md'}")
     return 1 if inputs.failures else 0

@@ -46,6 +46,17 @@ CASES = {
                            '<text name="transmission" data="tanh"/>'),
         "holding the target needs force command"),
     "missing_file": (lambda t: t / "nope.xml", "does not exist"),
+    "nan_mass": (lambda t: _mjcf(t, body=GOOD_BODY.replace('mass="1"', 'mass="nan"')),
+                 "<geom> has mass='nan': declare finite numbers"),
+    "zero_timestep": (lambda t: _mjcf(t, body='<option timestep="0"/>' + GOOD_BODY),
+                      'timestep="0".*declare a finite timestep'),
+    "infinite_gear": (lambda t: _mjcf(t, actuator=ACTUATOR.replace('ctrlrange', 'gear="inf" ctrlrange')),
+                      "actuator 'tau' has gear"),
+    "bound_inside_box": (
+        lambda t: _mjcf(t, '<numeric name="initial_state_low" data="-0.5 -0.1"/>'
+                           '<numeric name="initial_state_high" data="0.5 0.1"/>'
+                           '<numeric name="divergence_bound" data="0.3 5"/>'),
+        "divergence_bound lies inside the initial-state box at q \\(box reaches 0.5, bound 0.3\\)"),
 }
 
 
@@ -125,3 +136,15 @@ def test_no_survivors_leaves_no_file(tmp_path, capsys):
     assert rc == 2
     assert "would work: --steps" in _one_line_error(capsys)
     assert not out.exists()
+
+
+def test_describe_of_a_folder_or_a_nan_file_is_one_line(tmp_path: Path, capfd) -> None:
+    """``plants --describe`` shows a refused plant's layout, but not by asking MuJoCo to
+    load a folder ("File size over 2GB") or a file with NaN (its own warning) first."""
+    folder = tmp_path / "plant.xml"
+    folder.mkdir()
+    nan = _mjcf(tmp_path, body=GOOD_BODY.replace('mass="1"', 'mass="nan"'), name="nan.xml")
+    for target, needle in ((folder, "is a folder"), (nan, "mass='nan'")):
+        assert main(["plants", "--describe", str(target)]) == 2
+        out, err = capfd.readouterr()
+        assert out == "" and len(err.strip().splitlines()) == 1 and needle in err, (out, err)

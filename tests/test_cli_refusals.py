@@ -280,8 +280,10 @@ def test_a_legal_long_output_name_works_and_a_longer_one_is_refused_first(tmp_pa
 def test_delays_far_beyond_the_run_need_a_ring_of_steps_plus_two(delay: str) -> None:
     from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
 
+    # (a fixed CA delay of N_c steps or more drops every command: refused, so the CA link
+    # takes the unbounded law only)
     cfg = EvaluationConfig(plant="cartpole", methods=("oracle",), sims=2, steps=50, sc_delay_steps=delay,
-                           ca_delay_steps=delay)
+                           ca_delay_steps=delay if "geometric" in delay else "0")
     setup = prepare_evaluation(cfg)
     assert int(setup.randomness.sc_delay.max()) <= 51
     res = run_evaluation(setup, progress=False)
@@ -298,3 +300,37 @@ def test_delays_beyond_int64_are_refused_in_one_line(tmp_path: Path, capsys, del
                "--no-progress", "--delay-steps", delay])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and re.search(says, err), err
+
+
+def test_a_full_disk_leaves_no_half_written_experiment_and_stops_reproduce_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from wncs_apps.eval.experiments import base
+
+    calls = {"n": 0}
+    real = base.write_csv
+
+    def full_on_second(path, rows):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        real(path, rows)
+
+    monkeypatch.setattr(base, "write_csv", full_on_second)
+    res = base.ExperimentResult(name="x", title="t", config={}, config_hash="h")
+    res.tables = {"x": [{"a": 1}], "more": [{"b": 2}]}
+    with pytest.raises(OSError):
+        base.finish(res, tmp_path / "out", {})
+    assert calls["n"] == 2 and list((tmp_path / "out").iterdir()) == []  # x.csv went with the failure
+
+    def no_space(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "rep" / "stat_no_of_a.csv"))
+
+    monkeypatch.setattr(base, "run_experiment", no_space)
+    rc = main(["reproduce", "--preset", "tiny", "--only", "stat_no_of_a,total_cost", "--out", str(tmp_path / "rep"),
+               "--executor", "local", "--no-progress", "--no-recording"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("wncs reproduce: error: no space left writing")
+    assert "total_cost" not in err  # it stopped at the first full write

@@ -128,3 +128,15 @@ def test_sample_refuses_bad_arguments() -> None:
         spec.sample(np.random.default_rng(0), (3, -2))
     with pytest.raises(ConfigError, match=r"shape=\[3\]: accepted an int >= 0 or a tuple"):
         spec.sample(np.random.default_rng(0), [3])  # type: ignore[arg-type]
+
+
+def test_a_ca_delay_that_drops_every_command_is_refused() -> None:
+    from wncs_mj.loop import EvaluationConfig
+
+    assert [parse_delay(t).min_steps for t in ("3", "geometric(0.5)", "uniform(2, 7)")] == [3, 0, 2]
+    for text in ("10", "uniform(10, 12)"):
+        with pytest.raises(ConfigError, match=rf"ca_delay_steps='{text.replace('(', '[(]').replace(')', '[)]')}"
+                                              r"' with nc=10: every command packet would be delayed"):
+            EvaluationConfig(nc=10, ca_delay_steps=text.replace(",", ", ") if "," in text else text)
+    EvaluationConfig(nc=10, ca_delay_steps="9")  # the last plan entry still arrives
+    EvaluationConfig(nc=10, ca_delay_steps="geometric(0.01)")  # some packets arrive in time

@@ -66,8 +66,8 @@ def test_every_case_is_named_once_and_only_filters(fc, capsys) -> None:
     names = [c.name for c in fc.CASES]
     assert len(names) == len(set(names)) >= 30
     assert {c.group for c in fc.CASES} == {"work lost", "hangs", "outside plants", "first hour", "stale results",
-                                          "numbers"}
+                                          "numbers", "cannot work", "messages"}
     assert fc.main(["--only", "no-such-case"]) == 2
     assert fc.main(["--list", "--only", "delay"]) == 0
     listed = capsys.readouterr().out.splitlines()
-    assert len(listed) == 4 and all("delay" in line for line in listed)
+    assert len(listed) == 5 and all("delay" in line for line in listed)

@@ -413,3 +413,25 @@ def test_describe_prints_the_state_layout_when_it_refuses_a_default(tmp_path: Pa
     assert "state (15): root[0], root[1], root[2], root[3], root[4], root[5], root[6], droot[0], droot[1], droot[2], droot[3], droot[4], droot[5], elbow, delbow" in captured.out
     assert "controls (1): tau" in captured.out
     assert len(captured.err.strip().splitlines()) == 1 and "free/ball joints" in captured.err
+
+
+def test_a_full_weight_matrix_in_a_side_car_as_rows_or_flat(tmp_path: Path) -> None:
+    xml = tmp_path / "arm.xml"
+    xml.write_text(offaxis_cartpole())
+    full = [[1.0, 0.5, 0, 0], [0.5, 2, 0, 0], [0, 0, 3, 0], [0, 0, 0, 4]]
+    side = tmp_path / "arm.wncs.json"
+    side.write_text(json.dumps({"state_weights": full}))
+    rows = load_plant(xml, nthread=1)
+    np.testing.assert_array_equal(rows.state_weights, full)
+    side.write_text(json.dumps({"state_weights": [v for r in full for v in r]}))
+    flat = load_plant(xml, nthread=1)
+    assert flat.spec_sha256 == rows.spec_sha256  # the same matrix, the same spec
+    side.write_text(json.dumps({"state_weights": [[1, 0, 0], [0, 1, 0, 0]]}))
+    with pytest.raises(PlantError, match=r"rows of lengths \[3, 4\]: a matrix written as rows must be square"):
+        load_plant(xml, nthread=1)
+    side.write_text(json.dumps({"state_weights": [[1, "a"], [0, 1]]}))
+    with pytest.raises(PlantError, match=r"D rows \[\[\.\.\.\], \.\.\.\] or one flat row-major list of D\*D"):
+        load_plant(xml, nthread=1)
+    side.write_text(json.dumps({"target_state": [[0, 0], [0, 0]]}))  # only the weights take rows
+    with pytest.raises(PlantError, match="target_state"):
+        load_plant(xml, nthread=1)

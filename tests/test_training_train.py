@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import types
 
@@ -373,3 +374,53 @@ def test_a_finished_checkpoint_is_replaced_only_with_force_and_its_error_model_g
     assert not (first.directory / "error_model.json").exists() and not (first.directory / "error_fit.png").exists()
     with pytest.raises(ConfigError, match="--resume and --force together"):
         train(plant2(), "dkuc", TINY, tmp_path, x, u, "e" * 64, progress=False, force=True, resume=True)
+
+
+def test_data_outside_the_control_range_or_float32_or_all_nan_is_refused_before_training(tmp_path, capsys) -> None:
+    from wncs_apps.training.collect import collect, save_dataset
+    from wncs_mj.plants import load_plant
+
+    ds = collect(load_plant("cartpole"), 20, 12, seed=0, progress=False)
+    states, actions = ds.states.copy(), ds.actions.copy()
+    cases = {"wide": (states, actions * 5, "lie outside plant 'cartpole''s control range (entry 'force': [-1, 1]"),
+             "huge": (states, actions * 1e308, "exceed float32's range"),
+             "nan": (states * np.nan, actions, "the data holds no finite state")}
+    for name, (x, u, needle) in cases.items():
+        save_dataset(tmp_path / f"{name}.npz", dataclasses.replace(ds, states=x, actions=u))
+        rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / name),
+                   "--data", str(tmp_path / f"{name}.npz"), "--no-progress"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and needle in err, (name, err)
+        assert not (tmp_path / name).exists()
+    rc = main(["train", "--plant", "cartpole", "--model", "dkuc", "--out", str(tmp_path / "wide"), "--epochs", "1",
+               "--data", str(tmp_path / "wide.npz"), "--horizon", "4", "--accept-out-of-range", "--no-progress"])
+    assert rc == 0 and (tmp_path / "wide" / "dkuc" / "model.pt").is_file()
+
+
+def test_the_resume_state_is_written_before_the_checkpoint_each_epoch(tmp_path, monkeypatch) -> None:
+    """A full disk at the checkpoint write leaves the epoch resumable: --resume then gives
+    the uninterrupted result."""
+    import errno
+
+    from wncs_apps.training import train as train_mod
+
+    x, u = data()
+    whole = train(plant2(), "dkuc", TINY, tmp_path / "whole", x, u, "e" * 64, progress=False)
+    real, calls = train_mod.save_checkpoint, {"n": 0}
+
+    def full_on_second(directory, model, meta):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(directory))
+        return real(directory, model, meta)
+
+    monkeypatch.setattr(train_mod, "save_checkpoint", full_on_second)
+    with pytest.raises(OSError):
+        train(plant2(), "dkuc", TINY, tmp_path / "cut", x, u, "e" * 64, progress=False)
+    monkeypatch.setattr(train_mod, "save_checkpoint", real)
+    resumed = train(plant2(), "dkuc", TINY, tmp_path / "cut", x, u, "e" * 64, resume=True, progress=False)
+    assert resumed.best_val == whole.best_val and resumed.history == whole.history
+    # no resume state at all (the run stopped in its first epoch): the message says what to do
+    (tmp_path / "cut" / "dkuc" / "resume.pt").unlink()
+    with pytest.raises(CheckpointError, match="stopped before its first epoch's state was written"):
+        train(plant2(), "dkuc", TINY, tmp_path / "cut", x, u, "e" * 64, resume=True, progress=False)

@@ -925,6 +925,66 @@ def case_mujoco_gl_bogus(t: Path) -> Outcome:
                      ("cartpole" in run.stdout, "no plant listed"))
 
 
+SMALL_ARM = ('<mujoco model="arm"><worldbody><body name="arm"><joint name="q" type="hinge" axis="0 1 0"/>'
+             '<geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="{mass}"/></body></worldbody>'
+             '<actuator><motor name="tau" joint="q" ctrlrange="-10 10"/></actuator></mujoco>')
+"""A one-hinge MJCF of our own (its geom's mass filled in per case)."""
+
+
+def case_ca_delay_ge_nc(t: Path) -> Outcome:
+    return refused(wncs([*ORACLE_CARTPOLE, "--nc", "5", "--ca-delay-steps", "5", "--json", t / "run.json"]),
+                   "ca_delay_steps='5' with nc=5", "every command packet", max_s=60, untouched=[t / "run.json"])
+
+
+def case_bound_inside_box(t: Path) -> Outcome:
+    xml = t / "arm.xml"
+    xml.write_text(SMALL_ARM.format(mass=1))
+    (t / "arm.wncs.json").write_text(json.dumps({"initial_state_low": [-0.5, -0.1], "initial_state_high": [0.5, 0.1],
+                                                 "divergence_bound": [0.3, 5]}))
+    return refused(wncs(["evaluate", "--plant", xml, "--methods", "oracle", *EVAL_TINY, "--json", t / "run.json"]),
+                   "divergence_bound lies inside the initial-state box", "q (box reaches 0.5, bound 0.3)",
+                   max_s=60, untouched=[t / "run.json"])
+
+
+def case_mjcf_mass_nan(t: Path) -> Outcome:
+    xml = t / "arm.xml"
+    xml.write_text(SMALL_ARM.format(mass="nan"))
+    return refused(wncs(["evaluate", "--plant", xml, "--methods", "oracle", *EVAL_TINY]), "mass='nan'", max_s=60)
+
+
+def case_describe_folder(t: Path) -> Outcome:
+    run = wncs(["plants", "--describe", t])
+    return refused(run, "is a folder", max_s=60)
+
+
+def case_nested_state_weights(t: Path) -> Outcome:
+    xml = t / "arm.xml"
+    xml.write_text(SMALL_ARM.format(mass=1))
+    (t / "arm.wncs.json").write_text(json.dumps({"state_weights": [[1, 0.5], [0.5, 2]]}))
+    run = wncs(["plants", "--describe", xml])
+    return succeeded(run, next((ln.strip() for ln in run.stdout.splitlines() if "state_weights" in ln), ""),
+                     ("[1, 0.5, 0.5, 2]" in run.stdout, "the rows were not read as the full matrix"))
+
+
+def _dataset_case(transform: Callable[[object], object], *needles: str) -> Callable[[Path], Outcome]:
+    def check(t: Path) -> Outcome:
+        from wncs_apps.training.collect import collect, save_dataset
+        from wncs_mj.plants import load_plant
+
+        ds = collect(load_plant("cartpole", nthread=1), 20, 12, seed=0, progress=False)
+        save_dataset(t / "data.npz", transform(ds))
+        return refused(wncs(["train", "--plant", "cartpole", "--model", "dkuc", "--data", t / "data.npz",
+                             "--out", t / "ck", "--horizon", "4", "--no-progress"]), *needles, max_s=90,
+                       untouched=[t / "ck"])
+    return check
+
+
+def _replaced(**arrays: Callable[[object], object]) -> Callable[[object], object]:
+    import dataclasses
+
+    return lambda ds: dataclasses.replace(ds, **{k: f(getattr(ds, k)) for k, f in arrays.items()})
+
+
 CASES: tuple[Case, ...] = (
     Case("sweep-sigint-resume", "work lost", "SIGINT at 25% kept nothing; the rerun recomputed everything",
          case_sweep_sigint),
@@ -1004,6 +1064,22 @@ CASES: tuple[Case, ...] = (
          _huge("--snr-db", "-1e308", "--snr-db")),
     Case("mujoco-gl-bogus", "numbers", "MUJOCO_GL=bogus: a traceback at import for commands that never render",
          case_mujoco_gl_bogus),
+    Case("ca-delay-ge-nc", "cannot work", "a CA delay >= N_c accepted: every command dropped, every run diverged",
+         case_ca_delay_ge_nc),
+    Case("bound-inside-box", "cannot work", "a side-car divergence bound inside the initial box accepted",
+         case_bound_inside_box),
+    Case("data-beyond-range", "cannot work", "actions 5x beyond the control range trained, exit 0, no word",
+         _dataset_case(_replaced(actions=lambda u: u * 5), "outside plant 'cartpole''s control range",
+                       "--accept-out-of-range")),
+    Case("data-1e308", "cannot work", "actions x 1e308: trained, saved nothing, left a resume.pt",
+         _dataset_case(_replaced(actions=lambda u: u * 1e308), "exceed float32's range")),
+    Case("all-nan-data", "messages", "an all-NaN dataset was told to 'lower --horizon'",
+         _dataset_case(_replaced(states=lambda x: x * float("nan")), "holds no finite state", "wncs collect")),
+    Case("nested-state-weights", "messages", "a nested state_weights refused though the docs say 'full'",
+         case_nested_state_weights),
+    Case("describe-folder", "messages", "`plants --describe DIR`: MuJoCo printed 'File size over 2GB' first",
+         case_describe_folder),
+    Case("mjcf-mass-nan", "messages", "an MJCF mass=\"nan\" passed with only MuJoCo's warning", case_mjcf_mass_nan),
 )
 
 

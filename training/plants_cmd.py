@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
+from wncs_mj.errors import PlantError
 from wncs_mj.plants import Plant, load_plant, registered_plants
+from wncs_mj.plants.plant import refuse_nan_attributes
 
 __all__ = ["add_arguments", "run", "describe_text"]
 
@@ -80,6 +83,12 @@ def state_layout(name_or_path: str) -> str | None:
     import mujoco
 
     path = registered_plants().get(name_or_path, name_or_path)
+    if not Path(path).is_file():  # (MuJoCo would print its own complaint about a folder first)
+        return None
+    try:
+        refuse_nan_attributes(Path(path))  # (and its NaN warning)
+    except PlantError:
+        return None
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except Exception:  # noqa: BLE001  (the Plant's own error says why)
@@ -95,8 +104,6 @@ def state_layout(name_or_path: str) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     if args.describe is not None:
-        from wncs_mj.errors import PlantError
-
         try:
             plant = load_plant(args.describe, nthread=1, spec=args.plant_spec)
         except PlantError:

@@ -88,6 +88,49 @@ def check_dataset(states: np.ndarray, actions: np.ndarray, plant: Any) -> None:
         )
 
 
+def refuse_no_finite_data(states: np.ndarray, actions: np.ndarray) -> None:
+    """DatasetError when no state (or no action) of the data is finite: the fix is new data,
+    not a shorter horizon."""
+    for name, arr in (("state", states), ("action", actions)):
+        if not np.isfinite(arr).all(axis=2).any():
+            raise DatasetError(f"the data holds no finite {name}: every one of its {arr.shape[0]} trajectories is "
+                               f"NaN/Inf throughout; accepted is data with finite {name}s (recollect it: "
+                               "wncs collect)")
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""Training runs in float32: a finite float64 entry beyond this becomes inf there."""
+
+
+def check_data_range(states: np.ndarray, actions: np.ndarray, plant: Any, accept_out_of_range: bool,
+                     source: str) -> None:
+    """DatasetError when the data cannot train a model of ``plant``, naming what and how
+    many: an entry beyond float32 (it would be inf in training); with
+    ``accept_out_of_range`` False, actions outside the plant's control range
+    [control_low, control_high] (the loop never applies them, so the model would be fitted
+    where it is never used). ``source`` names the data in the message."""
+    refuse_no_finite_data(states, actions)
+    for name, arr in (("state", states), ("action", actions)):
+        big = np.isfinite(arr) & (np.abs(arr) > FLOAT32_MAX)
+        if big.any():
+            raise DatasetError(f"{source}: {int(big.sum())} {name} entries exceed float32's range "
+                               f"({FLOAT32_MAX:.3g}; largest {float(np.abs(arr[big]).max()):.3g}), where "
+                               "training computes: accepted finite values within it")
+    lo, hi = np.asarray(plant.control_low, float), np.asarray(plant.control_high, float)
+    slack = 1e-9 * (hi - lo)
+    with np.errstate(invalid="ignore"):
+        beyond = np.isfinite(actions) & ((actions < lo - slack) | (actions > hi + slack))
+    if beyond.any() and not accept_out_of_range:
+        j = int(np.flatnonzero(beyond.any(axis=(0, 1)))[0])
+        worst = float(np.abs(actions[..., j][beyond[..., j]]).max())
+        raise DatasetError(
+            f"{source}: {int(beyond.sum())} of {actions.size} action entries lie outside plant "
+            f"{plant.name!r}'s control range (entry {plant.control_names[j]!r}: [{lo[j]:g}, {hi[j]:g}], "
+            f"largest |u| {worst:.4g}); the loop never applies them, so the model would be fitted where "
+            "it is not used: accepted is data inside the range (wncs collect draws there), or "
+            "--accept-out-of-range to train on it anyway")
+
+
 def window_index(states: np.ndarray, actions: np.ndarray, length: int) -> np.ndarray:
     """(M, 2) int64 (trajectory, start) of every window of ``length`` steps with finite data."""
     N, T1, _ = states.shape
@@ -268,6 +311,7 @@ def prepare_windows(states: np.ndarray, actions: np.ndarray, config: TrainConfig
     idx_all = window_index(states, actions, Np)
     train_idx = idx_all[np.isin(idx_all[:, 0], train_traj)]
     if train_idx.shape[0] == 0:
+        refuse_no_finite_data(states, actions)
         raise DatasetError(
             f"no training window of {Np + 1} finite states (trajectories have {states.shape[1]} states); "
             "lower --horizon or collect longer trajectories"
@@ -366,7 +410,11 @@ def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     another device: tensors load on the CPU and are copied to the model's device.
     """
     if not path.is_file():
-        raise CheckpointError(f"--resume: nothing to resume, {path} does not exist")
+        unfinished = (path.parent / META_FILE).is_file()
+        raise CheckpointError(f"--resume: nothing to resume, {path} does not exist"
+                              + (" (the run stopped before its first epoch's state was written, e.g. on a "
+                                 "full disk): accepted is the run without --resume, which starts again over its "
+                                 "unfinished checkpoint" if unfinished else ": accepted is a run without --resume"))
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         saved_key = json.loads(blob["run_key"])
@@ -449,17 +497,22 @@ def run_epochs(
         for key, part in (("train_loss", "total"), ("latent", "latent"), ("state", "state"), ("control", "control")):
             h[key].append(sums[part])
         h["val_error"].append(val_err if math.isfinite(val_err) else float("nan"))
-        if val_err < state.best_val:
+        improved = val_err < state.best_val
+        if improved:
             state.best_val, state.best_epoch, state.bad_epochs = val_err, state.epoch, 0
             state.best_state = {k: v.detach().to("cpu", copy=True) for k, v in state.model.state_dict().items()}
+        else:
+            state.bad_epochs += 1
+        # the resume state first (it holds the best weights too): a write that fails after
+        # it (a full disk) leaves this epoch resumable, and each write keeps the old file
+        # until the new one is complete
+        save_resume(directory / RESUME_FILE, run_key, state)
+        if improved:
             best_model = KoopmanModel(mcfg, windows.mean, windows.std)
             best_model.load_state_dict(state.best_state)
             save_checkpoint(directory, best_model, dict(
                 meta_base, best_epoch=state.best_epoch, best_val_error=state.best_val, epochs_run=state.epoch,
                 history=h, finished=False, train_seconds=state.train_seconds))
-        else:
-            state.bad_epochs += 1
-        save_resume(directory / RESUME_FILE, run_key, state)
         bar.update(1)
         bar.set_postfix(loss=f"{sums['total']:.3g}", val=f"{val_err:.3g}", best=state.best_epoch)
         if stopped_by_patience(state, config):
@@ -612,6 +665,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{available_cores()} here); the CPU result bits depend on this number")
     parser.add_argument("--save-data", default=None, help="also write the collected dataset to this .npz")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--accept-out-of-range", action="store_true",
+                        help="train on data whose actions lie outside the plant's control range (default: "
+                             "refused, naming how many)")
     parser.add_argument("--strict", action="store_true",
                         help="refuse data with NaN/Inf windows (default: drop them and say how many)")
 
@@ -731,6 +787,8 @@ def _run(args: argparse.Namespace) -> int:
             from wncs_apps.training.collect import save_dataset
 
             save_dataset(args.save_data, ds)
+    check_data_range(ds.states, ds.actions, plant, getattr(args, "accept_out_of_range", False),
+                     args.data or "the collected data")
     meta = ds.meta if isinstance(ds.meta, dict) else json.loads(ds.meta)
     dropped, total = dropped_windows(ds.states, ds.actions, config.horizon)
     if dropped:

@@ -337,18 +337,28 @@ def finish(result: ExperimentResult, out_dir: Path, figures: Mapping[str, "plt.F
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    for table, rows in result.tables.items():
-        fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
-        write_csv(out_dir / fname, tidy_rows(rows))
-        result.files[f"csv:{table}"] = fname
-    renderer = cache.renderer if cache is not None else None
-    for fig_name, fig in figures.items():
-        fname = f"{fig_name}.png"
-        if renderer is not None:
-            renderer.submit(fig, out_dir / fname)
-        else:
-            save_figure(fig, out_dir / fname)
-        result.files[f"png:{fig_name}"] = fname
+    written: list[Path] = []
+    try:
+        for table, rows in result.tables.items():
+            fname = f"{result.name}.csv" if table == result.name else f"{result.name}_{table}.csv"
+            write_csv(out_dir / fname, tidy_rows(rows))
+            written.append(out_dir / fname)
+            result.files[f"csv:{table}"] = fname
+        renderer = cache.renderer if cache is not None else None
+        for fig_name, fig in figures.items():
+            fname = f"{fig_name}.png"
+            if renderer is not None:
+                renderer.submit(fig, out_dir / fname)
+            else:
+                save_figure(fig, out_dir / fname)
+                written.append(out_dir / fname)
+            result.files[f"png:{fig_name}"] = fname
+    except OSError:
+        # a write failed (a full disk): no half of this experiment's files stays behind
+        # without its result marker (its closed-loop runs stay cached for the rerun)
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     return result
 
 

@@ -251,6 +251,11 @@ class EvaluationConfig:
         check_int("steps", self.steps, 1)
         check_int("seed", self.seed, 0)
         check_int("nc", self.nc, 1)
+        if self.ca_delay.min_steps >= self.nc:
+            raise ConfigError(
+                f"ca_delay_steps={self.ca_delay_steps!r} with nc={self.nc}: every command packet would be "
+                f"delayed N_c steps or more and dropped (its plan has run out on arrival), so no action ever "
+                f"reaches the actuator; accepted: a delay whose least value is below nc, or a larger --nc")
         check_int("force_ca_failures", self.force_ca_failures, 0)
         check_int("ca_failure_start", self.ca_failure_start, 0)
         if self.recharge_steps is not None:

@@ -153,6 +153,25 @@ def _same_numeric(a: np.ndarray, b: np.ndarray) -> bool:
     return small.size ** 2 == big.size and bool(np.all(np.diag(small) == big.reshape(small.size, small.size)))
 
 
+def refuse_nan_attributes(path: Path) -> None:
+    """Refuse an MJCF attribute holding NaN (``mass="nan"``): MuJoCo reads it as unset and
+    compiles its default with only a warning, so the model is not the one written. A file
+    the XML parser cannot read is left to MuJoCo's own message."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return
+    for el in root.iter():
+        for attr, value in el.attrib.items():
+            if any(tok.lower().lstrip("+-") == "nan" for tok in value.split()):
+                name = el.attrib.get("name")
+                where = f"<{el.tag}{f' name={name!r}' if name else ''}>"
+                raise PlantError(f"MJCF {str(path)!r}: {where} has {attr}={value!r}: declare finite numbers "
+                                 "(MuJoCo reads NaN as unset and would use its default)")
+
+
 def _load_model(path: Path) -> mujoco.MjModel:
     """The MjModel of the MJCF at ``path``, with auto-reset off (a diverging simulation runs to
     inf/nan, so :meth:`Plant.is_diverged` sees it instead of a silent reset to qpos0).
@@ -160,9 +179,13 @@ def _load_model(path: Path) -> mujoco.MjModel:
     Raises:
         PlantError: no such file, MuJoCo cannot load it, or it has no actuators.
     """
+    if path.is_dir():
+        raise PlantError(f"plant file {str(path)!r} is a folder: give a registered name or the path "
+                         f"of an MJCF file")
     if not path.is_file():
         raise PlantError(f"plant file {str(path)!r} does not exist: give a registered "
                          f"name or the path of an MJCF file")
+    refuse_nan_attributes(path)
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except Exception as exc:  # mujoco raises ValueError with a multi-line message
@@ -201,6 +224,7 @@ class Plant:
         self.model: mujoco.MjModel = model
         self.name: str = name if name is not None else path.stem
         self._where = f"plant {self.name!r} ({path.name})"
+        self._check_model_numbers()
         self._read_side_car(path, spec)
         self.provenance: dict[str, str] = {}
         self.equilibrium_distance: float = 0.0
@@ -225,6 +249,53 @@ class Plant:
         self.holding_control: np.ndarray = self._solve_holding_control()
 
     # ------------------------------------------------------------------ construction steps
+    _FINITE_FIELDS: tuple[tuple[str, "mujoco.mjtObj", str], ...] = (
+        ("body_mass", mujoco.mjtObj.mjOBJ_BODY, "mass"),
+        ("body_inertia", mujoco.mjtObj.mjOBJ_BODY, "inertia"),
+        ("body_pos", mujoco.mjtObj.mjOBJ_BODY, "pos"),
+        ("body_ipos", mujoco.mjtObj.mjOBJ_BODY, "inertial pos"),
+        ("jnt_stiffness", mujoco.mjtObj.mjOBJ_JOINT, "stiffness"),
+        ("jnt_range", mujoco.mjtObj.mjOBJ_JOINT, "range"),
+        ("qpos0", mujoco.mjtObj.mjOBJ_JOINT, "qpos0"),
+        ("dof_damping", mujoco.mjtObj.mjOBJ_DOF, "damping"),
+        ("dof_armature", mujoco.mjtObj.mjOBJ_DOF, "armature"),
+        ("dof_frictionloss", mujoco.mjtObj.mjOBJ_DOF, "frictionloss"),
+        ("geom_size", mujoco.mjtObj.mjOBJ_GEOM, "size"),
+        ("geom_pos", mujoco.mjtObj.mjOBJ_GEOM, "pos"),
+        ("actuator_gear", mujoco.mjtObj.mjOBJ_ACTUATOR, "gear"),
+        ("actuator_ctrlrange", mujoco.mjtObj.mjOBJ_ACTUATOR, "ctrlrange"),
+        ("actuator_gainprm", mujoco.mjtObj.mjOBJ_ACTUATOR, "gainprm"),
+        ("actuator_biasprm", mujoco.mjtObj.mjOBJ_ACTUATOR, "biasprm"),
+    )
+    """MjModel arrays whose every entry must be finite: MuJoCo compiles ``mass="nan"`` (or an
+    infinite gear) with at most a warning, and the simulation is NaN from its first step."""
+
+    def _check_model_numbers(self) -> None:
+        """Refuse a model with a non-finite or non-positive timestep, or a non-finite entry in
+        :attr:`_FINITE_FIELDS`, naming the element, the attribute and the value."""
+        model = self.model
+        ts = float(model.opt.timestep)
+        if not (np.isfinite(ts) and ts > 0):
+            raise PlantError(f"{self._where}: <option timestep=\"{ts:g}\">: declare a finite timestep > 0 s "
+                             "(MuJoCo's default is 0.002)")
+        if not np.all(np.isfinite(model.opt.gravity)):
+            raise PlantError(f"{self._where}: <option gravity> {model.opt.gravity.tolist()}: declare finite values")
+        for field, obj, attr in self._FINITE_FIELDS:
+            values = np.asarray(getattr(model, field), dtype=np.float64)
+            bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1) if values.size else np.zeros(0, bool)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                if obj == mujoco.mjtObj.mjOBJ_DOF:  # a dof is named by its joint
+                    obj, idx = mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[i])
+                else:
+                    idx = i
+                kind = str(obj).split("mjOBJ_")[-1].lower()
+                if field == "qpos0":  # qpos entries: name the joint that owns the coordinate
+                    idx = int(np.searchsorted(model.jnt_qposadr, i, side="right") - 1)
+                name = mujoco.mj_id2name(model, obj, idx) or f"#{idx}"
+                raise PlantError(f"{self._where}: {kind} {name!r} has {attr} {values[i].tolist()}: declare "
+                                 "finite numbers (MuJoCo compiles NaN and Inf with at most a warning)")
+
     def _read_side_car(self, path: Path, spec: str | os.PathLike[str] | None) -> None:
         """Load the side-car spec of ``path`` (or ``spec``), refuse a key ``<custom>`` declares
         with another value, and set the spec attributes and the identity ``file_sha256``."""
@@ -340,6 +411,15 @@ class Plant:
         if np.any(self.divergence_bound <= 0):
             raise PlantError(f"{self._where}: divergence_bound {self.divergence_bound.tolist()} "
                              f"is not positive in every entry: declare bounds > 0")
+        reach = np.maximum(np.abs(self.initial_state_low - self.target_state),
+                           np.abs(self.initial_state_high - self.target_state))
+        inside = np.flatnonzero(reach >= self.divergence_bound)
+        if inside.size:
+            names = ", ".join(f"{self.state_names[i]} (box reaches {reach[i]:g}, bound {self.divergence_bound[i]:g})"
+                              for i in inside)
+            raise PlantError(f"{self._where}: divergence_bound lies inside the initial-state box at {names}: a "
+                             "simulation could start diverged: widen divergence_bound beyond the box's reach "
+                             "from target_state in every entry, or narrow initial_state_low/high")
         tol = self._declared("settle_tolerance", D)
         self.settle_tolerance: np.ndarray = tol if tol is not None else \
             SETTLE_TOLERANCE_OF_HALF_WIDTH * 0.5 * (self.initial_state_high

@@ -6,7 +6,9 @@ declarations from a side-car JSON object holding the same keys as ``<custom>``:
 ``--plant-spec`` (:func:`wncs_mj.plants.load_plant`'s ``spec``). A key declared in both
 with different values is refused in one line (the side-car's value would never be used);
 with the same value it changes nothing (nor the identity). ``transmission`` is a string, ``control_period_s`` a number,
-every other key a list of numbers (or one number for a single entry)::
+every other key a list of numbers (or one number for a single entry); a weight key
+(``state_weights``, ``control_weights``) holds the diagonal, or the full matrix as D rows
+of D numbers or one flat row-major list of D*D::
 
     {"target_state": [0, 0, 0, 0], "state_weights": [1, 0.1, 10, 0.1]}
 
@@ -51,6 +53,9 @@ TRAINING_KEYS: tuple[str, ...] = (
 EVALUATION_KEYS: tuple[str, ...] = ("state_weights", "control_weights", "settle_tolerance")
 """Keys only the evaluation reads (LQR weights, the settled test): changing them keeps the
 plant's identity, so its datasets and checkpoints stay usable."""
+
+MATRIX_KEYS: tuple[str, ...] = ("state_weights", "control_weights")
+"""Keys that may hold a full matrix: the diagonal, D rows of D numbers, or a flat D*D list."""
 
 SIDE_CAR_SUFFIX = ".wncs.json"
 
@@ -173,11 +178,19 @@ def load_side_car(xml_path: Path, spec_path: str | os.PathLike[str] | None) -> S
             values[key] = spec[key] = value.strip()
             continue
         items = value if isinstance(value, list) else [value]
+        matrix = key in MATRIX_KEYS and bool(items) and all(isinstance(r, list) for r in items)
+        if matrix:  # a full weight matrix written as its rows: stored row-major, as a flat D*D list
+            if any(len(r) != len(items) for r in items):
+                raise PlantError(f"{where}: {key} {value!r} has rows of lengths {[len(r) for r in items]}: a "
+                                 f"matrix written as rows must be square (D rows of D numbers)")
+            items = [v for r in items for v in r]
         ok = bool(items) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                  and math.isfinite(v) for v in items)
         if not ok:
+            accepted = ("the diagonal [w1, ..., wD], or the full D x D matrix as D rows [[...], ...] or one "
+                        "flat row-major list of D*D numbers" if key in MATRIX_KEYS else "e.g. [0.1, 0.1]")
             raise PlantError(f"{where}: {key} {value!r} is not a finite number or a non-empty "
-                             f"list of finite numbers: write e.g. [0.1, 0.1]")
+                             f"list of finite numbers: write {accepted}")
         arr = np.array(items, dtype=np.float64)
         values[key] = arr
         spec[key] = arr.tolist()

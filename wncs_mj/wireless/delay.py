@@ -57,6 +57,10 @@ class DelayKind:
     def max_steps(self, spec: "DelaySpec") -> int | None:
         raise NotImplementedError  # pragma: no cover
 
+    def min_steps(self, spec: "DelaySpec") -> int:
+        """The smallest delay that can be drawn (steps)."""
+        return 0
+
     def mean(self, spec: "DelaySpec") -> float:
         raise NotImplementedError  # pragma: no cover
 
@@ -82,6 +86,9 @@ class FixedDelay(DelayKind):
         return str(spec.fixed_steps)
 
     def max_steps(self, spec: "DelaySpec") -> int | None:
+        return spec.fixed_steps
+
+    def min_steps(self, spec: "DelaySpec") -> int:
         return spec.fixed_steps
 
     def mean(self, spec: "DelaySpec") -> float:
@@ -141,6 +148,10 @@ class UniformDelay(DelayKind):
 
     def max_steps(self, spec: "DelaySpec") -> int | None:
         return spec.high
+
+    def min_steps(self, spec: "DelaySpec") -> int:
+        assert spec.low is not None
+        return spec.low
 
     def mean(self, spec: "DelaySpec") -> float:
         assert spec.low is not None and spec.high is not None
@@ -219,6 +230,11 @@ class DelaySpec:
         """The largest delay that can be drawn (steps); None where unbounded (geometric
         with p < 1)."""
         return self.law.max_steps(self)
+
+    @property
+    def min_steps(self) -> int:
+        """The smallest delay that can be drawn (steps): d, 0 (geometric) or a."""
+        return self.law.min_steps(self)
 
     @property
     def mean(self) -> float:
