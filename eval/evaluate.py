@@ -17,7 +17,8 @@ streams the first ``--record-sims`` simulations of every method into a rerun rec
 ``tdma``, ``slotted-aloha``, ``csma``; :mod:`wncs_mj.wireless.link`, :mod:`wncs_mj.loop.multi_loop`);
 ``--plant`` and ``--methods`` are then not used, and ``--json`` writes
 
-    {"config": {...}, "loops": [{"plant": ..., "method": ..., "metrics": {...}}, ...],
+    {"schema_version": 2, "config": {...},
+     "loops": {"0": {"plant": ..., "method": ..., "metrics": {...}}, "1": ...},
      "aggregate": {...}}
 
 Examples::
@@ -44,7 +45,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from wncs_mj.atomic import atomic_write_csv, atomic_write_text, output_lock, replaced_when_complete
+from wncs_mj.atomic import atomic_write_bytes, atomic_write_csv, atomic_write_text, output_lock, replaced_when_complete
 from wncs_mj.config_args import add_dataclass_arguments, dataclass_from_args
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop import METRIC_KEYS, EvaluationConfig, prepare_evaluation, resolve_checkpoints, run_evaluation
@@ -131,8 +132,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--ca-delay-steps; refused if either is given with another value)")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write config and metrics as JSON")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
-    parser.add_argument("--per-sim", type=Path, default=None, metavar="FILE.csv",
-                        help="write one row per simulation and method (or loop) as CSV: "
+    parser.add_argument("--per-sim", type=Path, default=None, metavar="FILE.csv|FILE.parquet",
+                        help="write one row per simulation and method (or loop), as CSV or (by the "
+                             ".parquet suffix; pandas and pyarrow) Parquet: "
                              + ", ".join(PER_SIM_COLUMNS) + " (columns: docs/schema)")
     parser.add_argument("--record-sims", type=int, default=3, metavar="K",
                         help="record the first K simulations of each method (default %(default)s)")
@@ -264,8 +266,35 @@ def per_sim_rows(per: dict[str, Any], first: dict[str, Any]) -> list[dict[str, A
             for i in range(int(per["sims"]))]
 
 
+PER_SIM_SUFFIXES: tuple[str, ...] = (".csv", ".parquet")
+"""``--per-sim`` formats by suffix: CSV, or Parquet (through pandas and pyarrow)."""
+
+
+def check_per_sim_path(path: Path) -> None:
+    """Refuse a ``--per-sim`` target before any work: a writable file ending in one of
+    :data:`PER_SIM_SUFFIXES`; for Parquet, pandas and pyarrow importable."""
+    check_output_path("--per-sim", path, suffix=PER_SIM_SUFFIXES, create_parents=False)
+    if Path(path).suffix == ".parquet":
+        import importlib.util
+
+        missing = [m for m in ("pandas", "pyarrow") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ConfigError(f"--per-sim {str(path)!r}: Parquet needs {' and '.join(missing)} "
+                              "(pip install pandas pyarrow); accepted otherwise a .csv name")
+
+
 def write_per_sim(path: Path, rows: list[dict[str, Any]]) -> None:
-    """The ``--per-sim`` CSV, atomically (NaN written empty)."""
+    """The ``--per-sim`` table, atomically: CSV (NaN written empty) or, for a ``.parquet``
+    name, Parquet through pandas (pyarrow; NaN as NaN)."""
+    if Path(path).suffix == ".parquet":
+        import io
+
+        import pandas as pd
+
+        buf = io.BytesIO()
+        pd.DataFrame(rows).to_parquet(buf, index=False)
+        atomic_write_bytes(path, buf.getvalue())
+        return
     atomic_write_csv(path, rows, fmt=lambda v: "" if isinstance(v, float) and not math.isfinite(v) else v)
 
 
@@ -289,7 +318,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None:
         check_output_path("--record", args.record, suffix=".rrd", create_parents=False)
     if getattr(args, "per_sim", None) is not None:
-        check_output_path("--per-sim", args.per_sim, suffix=".csv", create_parents=False)
+        check_per_sim_path(args.per_sim)
     outputs = [(f, p) for f, p in (("--json", args.json), ("--record", args.record),
                                    ("--per-sim", getattr(args, "per_sim", None))) if p is not None]
     resolved = [Path(p).resolve() for _, p in outputs]

@@ -290,3 +290,9 @@ def test_every_output_reads_into_pandas_with_no_arguments_and_carries_its_schema
                  "--json", str(tmp_path / "loops.json")]) == 0
     assert list(pd.read_csv(loops).columns)[:5] == ["schema_version", "loop", "plant", "method", "sim"]
     assert json.loads((tmp_path / "loops.json").read_text())["schema_version"] == OUTPUT_SCHEMA_VERSION
+    many = pd.read_json(tmp_path / "loops.json")  # the loops keyed by index: a frame like the single-loop one
+    assert many.loc["1", "loops"]["method"] == "oracle" and "mean_total_cost" in many["aggregate"].dropna()
+    # Parquet by suffix: the same table as the CSV
+    pq = tmp_path / "per_sim.parquet"
+    assert main(["evaluate", "--plant", "cartpole", "--methods", "oracle,proposed", *SMALL, "--per-sim", str(pq)]) == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(pq), rows, check_dtype=False)

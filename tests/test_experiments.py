@@ -519,3 +519,31 @@ def test_side_by_side_tables_are_tidy_in_their_csv() -> None:
     assert named == [{"k": 4, "setting": "cartpole", "stabilised": 1.0}, {"k": 4, "setting": "tanh", "stabilised": 0.5}]
     plain = [{"a": 1, "b": 2}]
     assert base.tidy_rows(plain) == plain
+
+
+def test_total_cost_judges_the_cartpole_claim_per_checkpoint_set(tmp_path) -> None:
+    """A second training of the compared methods (here a copy of the shipped cartpole
+    set) runs beside the shipped one: its rows are <method>@<label>, and the cartpole's
+    claim is judged once per set, labelled, so the report maps it over the sets."""
+    import shutil
+
+    from wncs_apps.eval.experiments import total_cost as tc
+    from wncs_apps.eval.paper_numbers import claim_status_per_setting
+    from wncs_mj import CHECKPOINTS_DIR
+    from wncs_mj.loop import EvaluationConfig
+
+    shutil.copytree(Path(CHECKPOINTS_DIR) / "cartpole", tmp_path / "set" / "cartpole")
+    cfg = tc.Config(evaluation=EvaluationConfig(sims=3, steps=30), plants=("cartpole",), include_oracle=False,
+                    perfect_comms_method=None, variant_plants=(),
+                    checkpoint_sets=(("copy", str(tmp_path / "set")), ("absent", str(tmp_path / "none"))))
+    res = tc.run(cfg, tmp_path / "out", progress=False)
+    rows = {r["method"]: r for r in res.tables[tc.NAME]}
+    assert set(rows) == {"dkac", "dkuc", "proposed", "dkac@copy", "dkuc@copy", "proposed@copy"}
+    for m in ("dkac", "dkuc", "proposed"):
+        assert rows[m]["total_cost"] == rows[f"{m}@copy"]["total_cost"]  # the same models, the same numbers
+        assert (rows[m]["checkpoint_set"], rows[f"{m}@copy"]["checkpoint_set"]) == ("shipped", "copy")
+    cart = [v for v in res.verdicts if "on the cartpole DKUC's total cost" in v]
+    assert set(claim_status_per_setting(cart)) == {"checkpoints: shipped", "checkpoints: copy"}
+    assert any("checkpoint set 'absent'" in n and "does not exist" in n for n in res.notes)
+    with pytest.raises(ConfigError, match="checkpoint_sets label 'a@b'"):
+        tc.Config(checkpoint_sets=(("a@b", "x"),))

@@ -154,7 +154,7 @@ def test_cli_records_the_mac_and_refuses_a_bad_one(tmp_path: Path, capsys) -> No
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["config"]["mac"] == "csma" and d["config"]["backoff_window"] == 4
-    assert {"collisions", "collision_share"} <= set(d["loops"][0]["medium_access"])
+    assert {"collisions", "collision_share"} <= set(d["loops"]["0"]["medium_access"])
     assert "deferred_share" in d["aggregate"]
     capsys.readouterr()
     bad = tmp_path / "bad.json"

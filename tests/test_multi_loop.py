@@ -108,11 +108,12 @@ def test_json_schema_and_per_loop_metrics(tmp_path: Path, capsys) -> None:
     assert rc == 0
     d = json.loads(out.read_text())
     assert list(d) == ["schema_version", "config", "loops", "aggregate"]
-    assert [(x["plant"], x["method"]) for x in d["loops"]] == [("cartpole", "oracle"),
+    assert list(d["loops"]) == ["0", "1"]  # keyed by index, in --loops order (pandas reads it)
+    assert [(x["plant"], x["method"]) for x in d["loops"].values()] == [("cartpole", "oracle"),
                                                                 ("double_pendulum_tanh", "oracle")]
-    assert set(d["loops"][0]["metrics"]) == set(METRIC_KEYS)
+    assert set(d["loops"]["0"]["metrics"]) == set(METRIC_KEYS)
     assert d["aggregate"]["bounded_share"] == pytest.approx(
-        sum(x["metrics"]["bounded_fraction"] for x in d["loops"]) / 2)
+        sum(x["metrics"]["bounded_fraction"] for x in d["loops"].values()) / 2)
     assert d["aggregate"]["bounded_share"] >= d["aggregate"]["stabilised_share"]
     assert d["config"]["loops"] == ["cartpole:oracle", "double_pendulum_tanh:oracle"]
     assert d["config"]["channels"] == 1 and d["config"]["scheduler"] == "lyapunov"

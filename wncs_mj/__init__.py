@@ -10,9 +10,10 @@ from pathlib import Path
 
 __version__ = "0.1.0"
 
-OUTPUT_SCHEMA_VERSION: int = 1
+OUTPUT_SCHEMA_VERSION: int = 2
 """``schema_version`` of every JSON, manifest, result file and per-simulation table the
-commands write (docs/schema: the columns and keys it names); raised when one changes."""
+commands write (docs/schema: the columns and keys it names); raised when one changes
+(2: ``--loops --json`` keys its loops by index, a JSON object instead of a list)."""
 
 REPO_ROOT: Path = Path(__file__).resolve().parent.parent
 """Root of the source checkout (the package is installed editable)."""

@@ -89,14 +89,14 @@ def _writable_dir(flag: str, path: Path, folder: Path) -> None:
 
 
 def check_output_path(flag: str, path: str | os.PathLike[str], *, directory: bool = False,
-                      suffix: str | None = None, create_parents: bool = True) -> Path:
+                      suffix: str | tuple[str, ...] | None = None, create_parents: bool = True) -> Path:
     """Refuse an output location that cannot be written; return it as a Path.
 
     Args:
         flag: the option's name for the message (``--out``).
         path: the file (or, with ``directory``, the folder) the command will write.
         directory: the output is a folder (created if missing) rather than a file.
-        suffix: the file name must end in this (e.g. ``.npz``).
+        suffix: the file name must end in this (e.g. ``.npz``), or in one of these.
         create_parents: missing parent folders will be created; when False the parent
             must already exist.
 
@@ -111,8 +111,9 @@ def check_output_path(flag: str, path: str | os.PathLike[str], *, directory: boo
     Nothing is created: missing folders are left for the command to make.
     """
     p = Path(path)
-    if suffix is not None and not directory and p.suffix != suffix:
-        raise ConfigError(f"{flag} {str(p)!r}: accepted a file name ending in {suffix}")
+    suffixes = (suffix,) if isinstance(suffix, str) else suffix
+    if suffixes is not None and not directory and p.suffix not in suffixes:
+        raise ConfigError(f"{flag} {str(p)!r}: accepted a file name ending in {' or '.join(suffixes)}")
     from wncs_mj.atomic import name_max
 
     limit = name_max(p if directory else (p.parent if str(p.parent) else Path(".")))

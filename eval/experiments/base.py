@@ -385,6 +385,8 @@ def experiment_fingerprint(module: ModuleType, config: Any) -> dict[str, Any]:
     if reads is not None:
         plants, methods, root = reads(config)
         fp["checkpoints"] = checkpoint_fingerprint(plants, methods, root)
+    for plants, methods, root in getattr(module, "more_checkpoints_read", lambda c: [])(config):
+        fp.setdefault("more_checkpoints", {})[str(root)] = checkpoint_fingerprint(plants, methods, root)
     return fp
 
 

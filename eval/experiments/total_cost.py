@@ -21,7 +21,8 @@ import numpy as np
 
 from wncs_apps.eval import figures
 from wncs_apps.eval.experiments import base
-from wncs_apps.eval.paper_numbers import COST_TOLERANCE, cost_matches, paper_value, unless_every_run_diverged
+from wncs_apps.eval.paper_numbers import (COST_TOLERANCE, cost_matches, label_verdict, paper_value,
+                                         unless_every_run_diverged)
 from wncs_mj.control.registry import BASELINE_METHODS, LEARNED_METHODS, METHODS, PROPOSED_METHOD, REFERENCE_METHODS
 from wncs_mj.errors import CheckpointError
 from wncs_mj.loop import CLIP_CHOICES, EvaluationConfig
@@ -31,6 +32,8 @@ NAME = "total_cost"
 TITLE = "Log total cost per system: DKAC, DKUC, proposed (+ perfect comms, oracle)"
 
 PLANTS = ("double_pendulum_tanh", "cartpole", "double_pendulum_cubic")
+SHIPPED_SET = "shipped"
+"""The label of the main checkpoints (``checkpoints_root``) where ``checkpoint_sets`` are run."""
 STABLE_FRACTION = 0.9
 """A method 'achieves stability' (the paper's term: bounded state and cost) here when at
 least this share of its simulations stays bounded (``bounded_fraction``: never left the
@@ -59,6 +62,13 @@ class Config(base.EvaluationView):
             ``feedforward``, each in :data:`FEEDFORWARDS`; the evaluation's own is the main
             run) run there for the compared methods at the main clip and box (rows
             ``<method>@<feedforward>``); the cubic pendulum's claims are judged under each.
+        checkpoint_sets: ``(label, root)`` pairs: other trainings of the compared methods
+            (``<root>/<plant>/<method>/``, a relative root from the repository), run on
+            every plant of ``plants`` they hold, at the main settings (rows
+            ``<method>@<label>``); each plant's claims are judged per set, labelled
+            ``checkpoints: <label>`` beside ``checkpoints: shipped`` (the data the models
+            learned from is a choice the paper's protocol does not fix for our plants). A
+            root that does not exist is left out with a note.
     """
 
     evaluation: EvaluationConfig = EvaluationConfig()
@@ -71,9 +81,17 @@ class Config(base.EvaluationView):
     variant_clips: tuple[str, ...] = ("monotone",)
     box_scale: float | None = 2.0
     variant_feedforwards: tuple[str, ...] = ("plain",)
+    checkpoint_sets: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         base.check_evaluation(self)
+        object.__setattr__(self, "checkpoint_sets", tuple((str(a), str(b)) for a, b in self.checkpoint_sets))
+        for label, root in self.checkpoint_sets:
+            if not label or any(c in label for c in "@/[]") or label == SHIPPED_SET:
+                raise base.ConfigError(f"checkpoint_sets label {label!r}: accepted a non-empty name without "
+                                       f"'@', '/', '[' or ']', other than {SHIPPED_SET!r}")
+            if not root:
+                raise base.ConfigError(f"checkpoint_sets root {root!r} of {label!r}: accepted a folder path")
         for ff in self.variant_feedforwards:
             base.check_choice("variant_feedforwards entry", ff, FEEDFORWARDS)
         for c in self.variant_clips:
@@ -97,16 +115,39 @@ def checkpoints_read(config: Config) -> tuple[list[str], list[str], Path | None]
     return list(config.plants), methods, base.root_path(config.checkpoints_root)
 
 
+def set_root(root: str) -> Path:
+    """A checkpoint set's root as a path (relative: from the repository)."""
+    from wncs_mj import CHECKPOINTS_DIR
+
+    path = Path(root)
+    return path if path.is_absolute() else Path(CHECKPOINTS_DIR).parent / path
+
+
+def set_plants(config: Config, root: str) -> list[str]:
+    """The plants of ``config.plants`` a checkpoint set holds (a folder per plant)."""
+    folder = set_root(root)
+    return [p for p in config.plants if (folder / p).is_dir()]
+
+
+def more_checkpoints_read(config: Config) -> list[tuple[list[str], list[str], Path | None]]:
+    """The checkpoint sets' (plants, methods, root), for the fingerprint beside
+    :func:`checkpoints_read`: a set trained or changed reruns the experiment."""
+    return [(set_plants(config, root), [m for m in config.methods if m in LEARNED_METHODS], set_root(root))
+            for _, root in config.checkpoint_sets]
+
+
 def eval_settings(config: Config, plant: str, methods: tuple[str, ...],
                   perfect: bool = False, clip: str | None = None,
-                  box_scale: float = 1.0, feedforward: str | None = None) -> dict[str, Any]:
+                  box_scale: float = 1.0, feedforward: str | None = None,
+                  checkpoints_root: str | None = None) -> dict[str, Any]:
     """The ``EvaluationConfig`` keywords of one run (also used for the recording);
-    ``feedforward`` None: the evaluation's own."""
+    ``feedforward`` None: the evaluation's own; ``checkpoints_root`` None: the config's."""
+    root = config.checkpoints_root if checkpoints_root is None else str(set_root(checkpoints_root))
     return base.run_settings(
         config.evaluation, plant=plant, methods=methods, perfect_comms=perfect,
         clip=config.clip if clip is None else clip, initial_box_scale=float(box_scale),
         feedforward=config.evaluation.feedforward if feedforward is None else feedforward,
-        checkpoints=base.plant_checkpoints_or_default(config.checkpoints_root, plant))
+        checkpoints=base.plant_checkpoints_or_default(root, plant))
 
 
 def feedforward_variants(config: Config) -> list[str]:
@@ -132,7 +173,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
     res = base.new_result(NAME, TITLE, config)
     cache = cache if cache is not None else base.EvaluationCache.under(out_dir)
     rows: list[base.Row] = []
-    jobs: list[tuple[str, tuple[str, ...], bool, str, str, float, str | None]] = []
+    jobs: list[tuple[str, tuple[str, ...], bool, str, str, float, str | None, str | None]] = []
     for plant in config.plants:
         methods = tuple(config.methods) + (tuple(m for m in REFERENCE_METHODS if m not in config.methods)
                                            if config.include_oracle else ())
@@ -145,25 +186,39 @@ def run(config: Config, out_dir: Path, progress: bool = True,
         runs = [("", config.clip, 1.0)] + (variants(config) if plant in config.variant_plants else [])
         for suffix, clip, box in runs:
             if methods:
-                jobs.append((plant, methods, False, suffix, clip, box, None))
+                jobs.append((plant, methods, False, suffix, clip, box, None, None))
             if pc_ok:
-                jobs.append((plant, (pc,), True, suffix, clip, box, None))
+                jobs.append((plant, (pc,), True, suffix, clip, box, None, None))
         learned = tuple(m for m in methods if m not in REFERENCE_METHODS)  # the oracle has no feed-forward
         if plant in config.variant_plants and learned:
             for ff in feedforward_variants(config):
-                jobs.append((plant, learned, False, f"@{ff}", config.clip, 1.0, ff))
-    base.prefetch([eval_settings(config, plant, methods, perfect, clip, box, ff)
-                   for plant, methods, perfect, suffix, clip, box, ff in jobs], cache, progress)
-    for plant, methods, perfect, suffix, clip, box, ff in tqdm(jobs, desc=NAME, disable=not progress, leave=False):
+                jobs.append((plant, learned, False, f"@{ff}", config.clip, 1.0, ff, None))
+    for label, root in config.checkpoint_sets:
+        if not set_root(root).is_dir():
+            res.notes.append(f"checkpoint set {label!r}: {root} does not exist; left out.")
+        for plant in set_plants(config, root):
+            compared = tuple(m for m in config.methods if m in LEARNED_METHODS)
+            missing = base.missing_checkpoints(plant, compared, str(set_root(root)))
+            if missing:
+                res.notes.append(f"checkpoint set {label!r}, {plant}: no checkpoint for {', '.join(missing)}; "
+                                 "left out.")
+            compared = tuple(m for m in compared if m not in missing)
+            if compared:
+                jobs.append((plant, compared, False, f"@{label}", config.clip, 1.0, None, root))
+    base.prefetch([eval_settings(config, plant, methods, perfect, clip, box, ff, root)
+                   for plant, methods, perfect, suffix, clip, box, ff, root in jobs], cache, progress)
+    set_of = dict((f"@{label}", label) for label, _ in config.checkpoint_sets)
+    for plant, methods, perfect, suffix, clip, box, ff, root in tqdm(jobs, desc=NAME, disable=not progress,
+                                                                     leave=False):
         try:
-            out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box, ff), cache, progress)
+            out = base.evaluate(eval_settings(config, plant, methods, perfect, clip, box, ff, root), cache, progress)
         except CheckpointError:
             # One unusable checkpoint must not lose the others: run them one by one (the
             # per-simulation randomness does not depend on which methods run together).
             out = {}
             for m in methods:
                 try:
-                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect, clip, box, ff),
+                    out.update(base.evaluate(eval_settings(config, plant, (m,), perfect, clip, box, ff, root),
                                              cache, progress))
                 except CheckpointError as exc:
                     res.notes.append(f"{plant}: {m} not run: {exc}")
@@ -184,6 +239,7 @@ def run(config: Config, out_dir: Path, progress: bool = True,
                 "total_cost_std": float(np.std(out[m]["total_cost_per_sim"])),
                 "clip": clip, "initial_box_scale": box,
                 "feedforward": "-" if m in REFERENCE_METHODS else (ff or config.evaluation.feedforward),
+                "checkpoint_set": "-" if m in REFERENCE_METHODS else set_of.get(suffix, SHIPPED_SET),
                 **base.mechanism_columns(out[m]),
                 **figures.percentile_columns("total_cost", out[m]["total_cost_per_sim"]),
                 **figures.percentile_columns("control_cost", out[m]["control_cost_per_sim"]),
@@ -230,7 +286,7 @@ def side_by_side(rows: list[base.Row], plant: str, main_feedforward: str = FEEDF
     feed-forward) the stabilised fraction, the diverged fraction, ``nonaffine_share`` and
     ``error_bound_share``, side by side (columns ``<quantity>@<clip>_x<box>[_<ff>]``, the
     feed-forward named where it is not ``main_feedforward``)."""
-    sub = [r for r in rows if r["plant"] == plant]
+    sub = [r for r in rows if r["plant"] == plant and r.get("checkpoint_set", SHIPPED_SET) in (SHIPPED_SET, "-")]
 
     def tag_of(r: base.Row) -> str:
         ff = r.get("feedforward", main_feedforward)
@@ -266,17 +322,35 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     share (>= STABLE_FRACTION), a "low cost" = within COST_TOLERANCE of the paper's printed
     value; the settle test beside it. A plant whose compared runs all diverged gives "not
     testable here: every run diverged" (paper_numbers.unless_every_run_diverged)."""
-    s, f, n = res.summary, base.fmt, config.sims
+    s = res.summary
     trio = [m for m in BASELINE_METHODS + (PROPOSED_METHOD,) if m in config.methods]
+    sets = [(f"@{label}", label) for label, _ in config.checkpoint_sets]
+    for p in ("double_pendulum_tanh", "cartpole"):
+        held = [(suffix, label) for suffix, label in sets if all(f"{p}/{m}{suffix}/total_cost" in s for m in trio)]
+        for suffix, label in [("", SHIPPED_SET)] + held:
+            before = len(res.verdicts)
+            _assess_plant(res, config, p, trio, suffix)
+            if held:  # judged per checkpoint set: labelled, so the report maps the claim over the sets
+                res.verdicts[before:] = [label_verdict(v, f"checkpoints: {label}") for v in res.verdicts[before:]]
+    _assess_rest(res, config, trio)
+
+
+def _assess_plant(res: base.ExperimentResult, config: Config, p: str, trio: list[str], suffix: str) -> None:
+    """The tanh pendulum's or the cartpole's claim on the rows ``<method><suffix>``."""
+    s, f, n = res.summary, base.fmt, config.sims
+    ms = [m + suffix for m in trio]
 
     def guard(p: str, last: int) -> None:  # the last verdicts, which rest on plant p's runs
-        bounded = [_get(s, p, m, "bounded_fraction") for m in trio]
+        bounded = [_get(s, p, m, "bounded_fraction") for m in ms]  # (ms: this set's rows)
         res.verdicts[-last:] = [unless_every_run_diverged(v, bounded) for v in res.verdicts[-last:]]
 
-    p = "double_pendulum_tanh"
-    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
-        bd = {m: _get(s, p, m, "bounded_fraction") for m in trio}
-        tc = {m: _get(s, p, m, "total_cost") for m in trio}
+    def at(m: str, key: str) -> float:  # method m's value in this set
+        return _get(s, p, m + suffix, key)
+
+    if p == "double_pendulum_tanh" and p in config.plants and len(trio) == 3 \
+            and all(f"{p}/{m}/total_cost" in s for m in ms):
+        bd = {m: at(m, "bounded_fraction") for m in trio}
+        tc = {m: at(m, "total_cost") for m in trio}
         paper = {m: paper_value(NAME, f"{p}/{m}/total_cost") for m in trio}
         stable = all(v >= STABLE_FRACTION for v in bd.values())
         low = all(cost_matches(tc[m], paper[m]) for m in trio)
@@ -285,17 +359,16 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
             + ("all three methods stay bounded" if stable else "not all three methods stay bounded")
             + (" with costs as low as the paper's" if low else ", costs not within "
                f"{COST_TOLERANCE:g}x of the paper's" if stable else "")
-            + " (" + _shares(s, p, trio, n) + "; total cost "
+            + " (" + _shares(s, p, ms, n) + "; total cost "
             + ", ".join(f"{m} {f(tc[m])} (paper {f(paper[m])})" for m in trio)
             + f"; thresholds: bounded >= {STABLE_FRACTION}, cost within {COST_TOLERANCE:g}x).")
         guard(p, 1)
-    p = "cartpole"
-    if p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in trio):
-        tc = {m: _get(s, p, m, "total_cost") for m in trio}
+    if p == "cartpole" and p in config.plants and len(trio) == 3 and all(f"{p}/{m}/total_cost" in s for m in ms):
+        tc = {m: at(m, "total_cost") for m in trio}
         paper = {m: paper_value(NAME, f"{p}/{m}/total_cost") for m in trio}
         apart = tc["dkuc"] > 10 * max(tc["dkac"], tc["proposed"])
         low = all(cost_matches(tc[m], paper[m]) for m in ("dkac", "proposed"))
-        stable = all(_get(s, p, m, "bounded_fraction") >= STABLE_FRACTION for m in ("dkac", "proposed"))
+        stable = all(at(m, "bounded_fraction") >= STABLE_FRACTION for m in ("dkac", "proposed"))
         ok = apart and low and stable
         res.verdicts.append(
             f"{'holds' if ok else 'does not hold'}: on the cartpole DKUC's total cost "
@@ -303,8 +376,14 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
             f"DKAC ({f(tc['dkac'])}, paper {f(paper['dkac'])}) and the proposed model ({f(tc['proposed'])}, "
             f"paper {f(paper['proposed'])}); DKAC's and the proposed model's costs are "
             f"{'' if low else 'not '}within {COST_TOLERANCE:g}x of the paper's and they "
-            f"{'' if stable else 'do not both '}stay bounded (" + _shares(s, p, trio, n) + ").")
+            f"{'' if stable else 'do not both '}stay bounded (" + _shares(s, p, ms, n) + ").")
         guard(p, 1)
+
+
+def _assess_rest(res: base.ExperimentResult, config: Config, trio: list[str]) -> None:
+    """The cubic pendulum's claims (per feed-forward), the transmission share and the
+    belief-cost caveat."""
+    s, f = res.summary, base.fmt
     p = "double_pendulum_cubic"
     if p in config.plants and len(trio) == 3:
         ffs = [("", config.evaluation.feedforward)]
@@ -323,7 +402,8 @@ def _assess(res: base.ExperimentResult, config: Config) -> None:
     # The belief-cost caveat: where J on x_tilde hides a true plant that is not stabilised.
     hidden = []
     for p in config.plants:
-        for m in list(trio) + ["proposed_perfect_comms", *REFERENCE_METHODS]:
+        for m in list(trio) + ["proposed_perfect_comms", *REFERENCE_METHODS] + \
+                [f"{m}@{label}" for label, _ in config.checkpoint_sets for m in trio]:
             tc, tr = _get(s, p, m, "control_cost"), _get(s, p, m, "true_cost")
             bd = _get(s, p, m, "bounded_fraction")
             if math.isfinite(tc) and (bd < STABLE_FRACTION or (math.isfinite(tr) and tr > 2 * tc)):

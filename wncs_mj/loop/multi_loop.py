@@ -303,13 +303,14 @@ class MultiLoopResult:
     deferred: np.ndarray | None = None
 
     def summary(self) -> dict[str, Any]:
-        """:meth:`to_json_dict` plus, per loop, per-simulation lists (what experiments
+        """:meth:`to_json_dict` (its loops as a list) plus, per loop, per-simulation lists (what experiments
         and executors pass around instead of the traces): ``stabilised`` (bool, and not
         diverged), ``true_cost`` (time mean of the true-state stage cost), ``total_cost``, ``sc_energy_j`` and ``diverged`` from
         :func:`wncs_mj.loop.metrics.per_simulation`, ``aoi_mean`` (time mean of
         beta_t over the steps run), ``delivered`` (SC packets that reached the
         controller) and ``collisions`` (SC packets sent that collided)."""
         out = self.to_json_dict()
+        out["loops"] = list(out["loops"].values())  # in memory a list, in --loops order
         ev = self.config.evaluation
         for k, (d, tr, stab, tc) in enumerate(zip(out["loops"], self.traces, self.stabilised, self.true_cost)):
             per = per_simulation(tr, ev.lam, divergence_cost=ev.divergence_cost)
@@ -327,16 +328,18 @@ class MultiLoopResult:
         return out
 
     def to_json_dict(self) -> dict[str, Any]:
-        """``{"config": ..., "loops": [{"plant", "method", "metrics", "medium_access"}],
-        "aggregate": {...}}`` (``medium_access``: the loop's ``collisions``, packets sent
-        that collided, summed over simulations, and ``collision_share`` of its packets
-        sent)."""
+        """``{"schema_version", "config": ..., "loops": {"0": {"plant", "method", "metrics",
+        "medium_access"}, "1": ...}, "aggregate": {...}}``: loops keyed by their index in
+        ``--loops`` (as text, in that order), so that ``pandas.read_json`` reads the file with
+        no arguments, as it does the single-loop one (``medium_access``: the loop's
+        ``collisions``, packets sent that collided, summed over simulations, and
+        ``collision_share`` of its packets sent)."""
         from wncs_mj import OUTPUT_SCHEMA_VERSION
 
         return {"schema_version": OUTPUT_SCHEMA_VERSION, "config": dict(self.settings),
-                "loops": [{"plant": d["plant"], "method": d["method"], "metrics": dict(d["metrics"]),
-                           "medium_access": dict(d.get("medium_access", {}))}
-                          for d in self.loops],
+                "loops": {str(k): {"plant": d["plant"], "method": d["method"], "metrics": dict(d["metrics"]),
+                                   "medium_access": dict(d.get("medium_access", {}))}
+                          for k, d in enumerate(self.loops)},
                 "aggregate": dict(self.aggregate)}
 
 
