@@ -1,7 +1,8 @@
 """Writes ``docs/schema.md``, the output schema, from the code's own lists (run by
 ``conf.py`` on every build, so the page cannot drift from the code): every metric of
 :data:`wncs_mj.loop.metrics.METRIC_KEYS` with its description, the ``--per-sim`` columns,
-and the keys of the JSON and manifest files with their ``schema_version``."""
+the columns of ``wncs reproduce``'s tables (:mod:`wncs_apps.eval.experiments.columns`), and
+the keys of the JSON and manifest files with their ``schema_version``."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 
 def write(path: Path) -> None:
     from wncs_apps.eval.evaluate import PER_SIM_COLUMNS
+    from wncs_apps.eval.experiments.columns import COLUMN_DESCRIPTIONS, SUFFIX_RULES
     from wncs_mj import OUTPUT_SCHEMA_VERSION
     from wncs_mj.loop.metrics import metric_descriptions
     from wncs_mj.recording.reader import SERIES_COLUMNS
@@ -22,7 +24,9 @@ def write(path: Path) -> None:
         "",
         f"Every JSON, manifest, result file and per-simulation table the commands write carries "
         f"`schema_version` (now {OUTPUT_SCHEMA_VERSION}). Each reads into pandas with no arguments "
-        "(`pandas.read_csv(FILE)`, `pandas.read_json(FILE)` for the per-method metrics; tested). "
+        "(`pandas.read_csv(FILE)`, `pandas.read_parquet(FILE)`, `pandas.read_json(FILE)` for `wncs evaluate`'s "
+        "JSON, single- or multi-loop; tested). The run's bookkeeping files (`manifest.json`, `<name>.result.json`) "
+        "are nested documents: `json.load`, or `pandas.json_normalize` on what it returns. "
         "This page is generated from the code on every build of the site.",
         "",
         "## Metrics",
@@ -36,7 +40,7 @@ def write(path: Path) -> None:
         "|---|---|",
         *[f"| `{k}` | {cell(v)} |" for k, v in metric_descriptions().items()],
         "",
-        "## `wncs evaluate --per-sim FILE.csv`",
+        "## `wncs evaluate --per-sim FILE.csv` (or `FILE.parquet`)",
         "",
         "One row per simulation and method (with `--loops`: per loop, with its `plant` and `method`): "
         "`schema_version`, `method` (or `loop`, `plant`, `method`), `sim` (0-based), then "
@@ -44,6 +48,24 @@ def write(path: Path) -> None:
         + " (costs as the metrics of the same names, per simulation; `sc_count` transmissions, "
         "`steps_run` steps before it diverged or T, `sc_rate` transmissions per step run, "
         "`sc_energy_j` battery energy spent on transmissions in J, `diverged` 0 or 1).",
+        "",
+        "## `wncs reproduce` tables",
+        "",
+        "Each experiment writes its main table as `<name>.csv` and each other table as "
+        "`<name>_<table>.csv`, tidy: one row per setting, the setting a column (`delta`, `setting`, "
+        "`snr_db`, ...) rather than part of a column's name. A column named like a metric above "
+        "(`total_cost`, `bounded_fraction`, ...) is that metric of the row's run, per method and "
+        "averaged over its simulations (in `nonaffine_map` then averaged over the cell's seeds; in "
+        "`shared_channel` and `medium_access` over the K loops as well). The other columns "
+        "(`wncs_apps.eval.experiments.columns`; (-): dimensionless):",
+        "",
+        "| column | meaning and unit |",
+        "|---|---|",
+        *[f"| `{k}` | {cell(v)} |" for k, v in sorted(COLUMN_DESCRIPTIONS.items())],
+        "",
+        "A column `<column><suffix>` not listed is a statistic of the listed column or metric `<column>`:",
+        "",
+        *[f"- `{suffix}`: {cell(meaning)}" for suffix, meaning in SUFFIX_RULES],
         "",
         "## `wncs replay FILE.rrd --to-csv OUT.csv`",
         "",
@@ -59,8 +81,8 @@ def write(path: Path) -> None:
         "|---|---|",
         "| `wncs evaluate --json` | `schema_version`, `config` (every `EvaluationConfig` field, `dt`, the plant's "
         "identity, the link constants, `plugin_identity`), `methods` (method -> metric -> value; NaN as null) |",
-        "| `wncs evaluate --loops ... --json` | `schema_version`, `config`, `loops` (plant, method, metrics, "
-        "medium_access per loop), `aggregate` |",
+        "| `wncs evaluate --loops ... --json` | `schema_version`, `config`, `loops` (keyed by the loop's index in "
+        "`--loops`, `\"0\"`, `\"1\"`, ...: plant, method, metrics, medium_access), `aggregate` |",
         "| `wncs sweep`'s `manifest.json` | `schema_version`, `grid`, `seeds`, `block_sims`, `points`, `plants`, "
         "`checkpoints`, `plugin_identity`, `code` |",
         "| `wncs reproduce`'s `<name>.result.json` | `schema_version`, `name`, `title`, `config`, `tables`, "

@@ -547,3 +547,21 @@ def test_total_cost_judges_the_cartpole_claim_per_checkpoint_set(tmp_path) -> No
     assert any("checkpoint set 'absent'" in n and "does not exist" in n for n in res.notes)
     with pytest.raises(ConfigError, match="checkpoint_sets label 'a@b'"):
         tc.Config(checkpoint_sets=(("a@b", "x"),))
+
+
+def test_every_csv_column_the_experiments_write_is_documented(tiny_run) -> None:
+    """Every column of every CSV ``wncs reproduce`` wrote has a description on the schema
+    page (:func:`wncs_apps.eval.experiments.columns.describe_column`)."""
+    import csv
+
+    from wncs_apps.eval.experiments.columns import describe_column
+
+    out, _ = tiny_run
+    files = sorted(Path(out).glob("*.csv"))
+    assert files, f"no CSV under {out}"
+    undocumented = []
+    for path in files:
+        with open(path, newline="") as f:
+            header = next(csv.reader(f))
+        undocumented += [f"{path.name}: {col}" for col in header if describe_column(col) is None]
+    assert undocumented == [], "columns without a description in eval/experiments/columns.py: " + ", ".join(undocumented)

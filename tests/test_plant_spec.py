@@ -332,6 +332,13 @@ def test_default_settle_tolerance_clears_the_noise_floor(tmp_path: Path) -> None
         assert met["stabilised_fraction"] >= 0.8, (perfect, met["stabilised_fraction"])
         if not perfect:
             assert plant.is_stabilised(x).mean() <= 0.5      # the old rule called it unsettled
+    # over a sparser link (V = 15: a state every ~13 steps) the perfect-comms floor is too
+    # tight; the run's own link's floor counts the oracle's bounded runs settled
+    cfg = EvaluationConfig(plant=str(path), methods=("oracle",), sims=20, steps=1000, V=15.0)
+    res = run_evaluation(prepare_evaluation(cfg, plant=plant), progress=False)
+    met, x = res.metrics["oracle"], res.traces["oracle"].x_true
+    assert met["bounded_fraction"] == 1.0 and met["stabilised_fraction"] >= 0.9, met["stabilised_fraction"]
+    assert plant.is_stabilised(x, cfg.noise_std).mean() <= 0.5  # the floor with every state delivered
     declared = load_plant("double_pendulum_cubic")
     assert declared.provenance["settle_tolerance"] == "declared"
     np.testing.assert_array_equal(declared.settle_tolerance_at(1e-4), declared.settle_tolerance)
@@ -435,3 +442,32 @@ def test_a_full_weight_matrix_in_a_side_car_as_rows_or_flat(tmp_path: Path) -> N
     side.write_text(json.dumps({"target_state": [[0, 0], [0, 0]]}))  # only the weights take rows
     with pytest.raises(PlantError, match="target_state"):
         load_plant(xml, nthread=1)
+
+
+def test_the_settle_floor_over_a_periodic_link_matches_a_simulation_of_it(tmp_path: Path) -> None:
+    """settle_noise_floor(noise, 1 / L): the largest per-phase std of the linearised oracle
+    loop with a state delivered every L steps, against a Monte-Carlo run of that loop."""
+    from wncs_mj.plants.linearise import linearise, lqr_gain
+
+    plant = load_plant(str(two_pole_cartpole(tmp_path)))
+    lin = linearise(plant)
+    k = lqr_gain(lin, plant.state_weights, plant.control_weights)
+    period, sigma, chains, steps = 6, 1e-3, 400, 3000
+    rng = np.random.default_rng(0)
+    x = np.zeros((chains, plant.state_dim))
+    x_hat = np.zeros_like(x)
+    peak = np.zeros(plant.state_dim)
+    for t in range(steps):
+        if t % period == 0:
+            x_hat = x.copy()
+        u = -x_hat @ k.T
+        x_hat = x_hat @ lin.A.T + u @ lin.B.T
+        x = x @ lin.A.T + u @ lin.B.T + rng.normal(0.0, sigma, x.shape)
+        if t >= steps - 50 * period:
+            peak = np.maximum(peak, x.std(axis=0))
+    floor = plant.settle_noise_floor(sigma, 1.0 / period)
+    np.testing.assert_allclose(floor, peak, rtol=0.15)
+    assert np.all(floor > plant.settle_noise_floor(sigma))  # wider than with every state delivered
+    np.testing.assert_allclose(plant.settle_noise_floor(sigma, 1.0), plant.settle_noise_floor(sigma))
+    with pytest.raises(Exception, match="delivery_share"):
+        plant.settle_noise_floor(sigma, 1.5)

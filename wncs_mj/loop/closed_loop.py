@@ -65,7 +65,7 @@ from wncs_mj.control.oracle import DEFAULT_ERROR_SAMPLES, DEFAULT_MAX_BETA
 from wncs_mj.control.registry import LEARNED_METHODS, METHODS, learned, plant_checkpoints
 from wncs_mj.errors import ConfigError
 from wncs_mj.loop.config import EvaluationConfig
-from wncs_mj.loop.metrics import compute_metrics
+from wncs_mj.loop.metrics import compute_metrics, delivery_share
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
 from wncs_mj.loop.stepper import LoopStepper, nonaffine_controls, tail_costs  # noqa: F401 (re-exported)
@@ -530,7 +530,8 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         with np.errstate(invalid="ignore", over="ignore"):
             true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
         result.true_cost[m] = true_cost
-        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std), bool)
+        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std,
+                                                              delivery_share(trace)), bool)
         result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
                                             divergence_cost=config.divergence_cost,
                                             target=result.target_state, clip_bounds=result.clip_bounds)

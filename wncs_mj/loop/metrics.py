@@ -194,6 +194,15 @@ def shares(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
     return np.where(n_run > 0, forced, np.nan), np.where(n_run > 0, nonaff, np.nan)
 
 
+def delivery_share(trace: Trace) -> float:
+    """The share of steps run, over all simulations, on which a state reached the
+    controller (``sc_delivered``): the link the settle test's noise floor is judged over
+    (:meth:`wncs_mj.plants.plant.Plant.settle_noise_floor`). 1.0 where no step ran."""
+    ran = trace.ran_mask()
+    steps = int(ran.sum())
+    return float((trace.sc_delivered[:, :ran.shape[1]] & ran).sum()) / steps if steps else 1.0
+
+
 CLIP_RTOL: float = 1e-6
 """An applied entry within this relative distance of its clip bound counts as clipped
 (the controllers clip in float32; the bounds are float64)."""

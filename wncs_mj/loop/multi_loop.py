@@ -61,7 +61,7 @@ from wncs_mj.loop.closed_loop import (LinkSetup, Randomness, build_loop_controll
                                       draw_randomness, link_setup, loop_controller_key,
                                       settings_dict, single_thread_torch)
 from wncs_mj.loop.config import EvaluationConfig
-from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics, per_simulation, time_averages
+from wncs_mj.loop.metrics import METRIC_KEYS, compute_metrics, delivery_share, per_simulation, time_averages
 from wncs_mj.loop.stepper import LoopStepper
 from wncs_mj.loop.trace import Trace
 from wncs_mj.plants import Plant, load_plant
@@ -500,7 +500,7 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
             tr = whole.select_sims(slice(j * n, (j + 1) * n))
             with np.errstate(invalid="ignore", over="ignore"):
                 tc = g.plant.stage_cost(tr.x_true[:, :-1], tr.u_applied)
-            stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std), bool)
+            stab = np.asarray(g.plant.is_stabilised(tr.x_true, ev.noise_std, delivery_share(tr)), bool)
             traces[k], true_costs[k], stabilised[k] = tr, tc, stab
             metrics[k] = compute_metrics(tr, ev.lam, tc, stab, divergence_cost=ev.divergence_cost,
                                          target=np.asarray(g.plant.target_state, dtype=np.float64),

@@ -69,6 +69,10 @@ SETTLE_TOLERANCE_OF_HALF_WIDTH = 0.4
 """Default settle tolerance as a fraction of the initial-state box half-widths."""
 SETTLE_FRACTION = 0.1
 """Fraction of the final steps over which :meth:`Plant.is_stabilised` checks settling."""
+SETTLE_MAX_PERIOD = 10_000
+"""The longest delivery period (steps) :meth:`Plant.settle_noise_floor` models; a link
+that delivers less often is taken at this period."""
+
 SETTLE_NOISE_SIGMAS = 5.0
 """An undeclared settle tolerance is at least this many stationary standard deviations of
 the oracle's linearised closed loop under the plant noise (:meth:`Plant.settle_tolerance_at`):
@@ -427,7 +431,7 @@ class Plant:
         if np.any(self.settle_tolerance < 0):
             raise PlantError(f"{self._where}: settle_tolerance {self.settle_tolerance.tolist()} "
                              f"is negative: declare tolerances >= 0")
-        self._settle_at: dict[float, np.ndarray] = {}
+        self._settle_at: dict[tuple[float, float], np.ndarray] = {}
         self._rows_cache: tuple[int, np.ndarray, np.ndarray] | None = None  # _per_row's last n
         self._diagonals_cache: tuple[tuple[bytes, bytes], tuple[np.ndarray, np.ndarray] | None] | None = None
 
@@ -704,15 +708,31 @@ class Plant:
                                          np.tile(self.divergence_bound, (n, 1)))
         return cached[1], cached[2]
 
-    def settle_noise_floor(self, noise_std: float) -> np.ndarray:
+    def settle_noise_floor(self, noise_std: float, delivery_share: float = 1.0) -> np.ndarray:
         """(D,) stationary std of each state entry of the oracle's linearised closed loop
-        x' = (A - B K) x + n, n ~ N(0, noise_std^2 I), K the LQR gain on the plant's Q, R
+        under plant noise n ~ N(0, noise_std^2 I), K the LQR gain on the plant's Q, R
         (:func:`wncs_mj.plants.linearise.linearise`, ``lqr_gain``); state units. It is the
-        spread the plant's own noise keeps up even under the best linear controller with
-        every state delivered. Zeros for ``noise_std`` 0, or where the linearisation admits
-        no stabilising gain (then nothing holds the plant and there is no floor to clear).
+        spread the plant's own noise keeps up even under the best linear controller.
+
+        ``delivery_share`` p in [0, 1]: the share of steps on which a state reaches the
+        controller (the run's own link). With p = 1 the loop is x' = (A - B K) x + n (a
+        discrete Lyapunov equation). With p < 1 the controller acts on its prediction
+        x_hat = x - e between deliveries, so x' = (A - B K) x + B K e_used + n, and the
+        prediction error grows as e' = A e_used + n, with e_used = 0 on a delivered step
+        and e otherwise. The deliveries are taken as periodic, one every L = round(1 / p)
+        steps (the scheduler sends about once its age reaches V; independent deliveries
+        would have geometric gaps, whose tail an unstable plant cannot survive in mean
+        square although the scheduler's near-periodic ones are survived): the period map
+        is a discrete Lyapunov equation, and the floor is the largest std over the L
+        phases (just before a delivery). Zeros for ``noise_std`` 0, or where the
+        linearisation admits no stabilising gain (nothing holds the plant, no floor to
+        clear); ``inf`` where the period map is unstable (the link cannot keep the spread
+        bounded: the settle test is then the bounded test).
         """
         d = self.state_dim
+        p = float(delivery_share)
+        if not (np.isfinite(p) and 0.0 <= p <= 1.0):
+            raise ConfigError(f"delivery_share {delivery_share!r} is not accepted: accepted a number in [0, 1]")
         if noise_std == 0.0:
             return np.zeros(d)
         import scipy.linalg
@@ -724,37 +744,65 @@ class Plant:
         except (NotStabilisableError, PlantError, ConfigError):
             return np.zeros(d)
         a_cl = lin.A - lin.B @ k
-        cov = scipy.linalg.solve_discrete_lyapunov(a_cl, float(noise_std) ** 2 * np.eye(d))
-        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        var = float(noise_std) ** 2
+        period = SETTLE_MAX_PERIOD if p * SETTLE_MAX_PERIOD < 1.0 else max(1, int(round(1.0 / p)))
+        if period == 1:
+            cov = scipy.linalg.solve_discrete_lyapunov(a_cl, var * np.eye(d))
+            return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        zero = np.zeros((d, d))
+        f_sent = np.block([[a_cl, zero], [zero, zero]])          # delivered: e_used = 0, e' = n
+        f_held = np.block([[a_cl, lin.B @ k], [zero, lin.A]])     # held: e_used = e, e' = A e + n
+        noise = var * np.kron(np.ones((2, 2)), np.eye(d))         # the same n drives x and e
+        phi, q, f_j = f_sent, noise.copy(), np.eye(2 * d)
+        for _ in range(period - 1):                               # one period from a delivered step
+            phi = f_held @ phi
+            f_j = f_held @ f_j
+            q = q + f_j @ noise @ f_j.T
+        if max(abs(np.linalg.eigvals(phi))) >= 1.0:
+            return np.full(d, np.inf)
+        m = scipy.linalg.solve_discrete_lyapunov(phi, q)          # at the delivered phase
+        worst = np.diag(m)[:d].copy()
+        m = f_sent @ m @ f_sent.T + noise
+        for _ in range(period - 1):
+            worst = np.maximum(worst, np.diag(m)[:d])
+            m = f_held @ m @ f_held.T + noise
+        return np.sqrt(np.clip(worst, 0.0, None))
 
-    def settle_tolerance_at(self, noise_std: float) -> np.ndarray:
-        """(D,) the settle tolerance :meth:`is_stabilised` uses under plant noise ``noise_std``.
+    def settle_tolerance_at(self, noise_std: float, delivery_share: float = 1.0) -> np.ndarray:
+        """(D,) the settle tolerance :meth:`is_stabilised` uses under plant noise ``noise_std``
+        over a link that delivers a state on the share ``delivery_share`` of steps.
 
         A declared ``settle_tolerance`` (MJCF or side-car) is used as declared. The default
         is ``max(0.4 x initial-box half-width, SETTLE_NOISE_SIGMAS x`` :meth:`settle_noise_floor`
         ``)`` per entry: a settle test below the noise's own floor would call a plant the
         oracle holds "not settled" (measured on dm_control's two-pole cart-pole: default
         tolerance 0.02, the oracle's last-10% deviation reaches 0.038 on the slider
-        velocity, LQR stationary std 0.009 there). Cached per noise level.
+        velocity, LQR stationary std 0.009 there); the floor is the run's own link's, since
+        between deliveries the states spread further than with every state delivered.
+        Cached per (noise level, delivery share).
         """
         noise_std = float(noise_std)
         if not np.isfinite(noise_std) or noise_std < 0:
             raise ConfigError(f"noise_std {noise_std} is not accepted: accepted a finite number >= 0")
         if self.provenance.get("settle_tolerance") != "default" or noise_std == 0.0:
             return self.settle_tolerance
-        if noise_std not in self._settle_at:
-            self._settle_at[noise_std] = np.maximum(
-                self.settle_tolerance, SETTLE_NOISE_SIGMAS * self.settle_noise_floor(noise_std))
-        return self._settle_at[noise_std]
+        key = (noise_std, float(delivery_share))
+        if key not in self._settle_at:
+            self._settle_at[key] = np.maximum(
+                self.settle_tolerance, SETTLE_NOISE_SIGMAS * self.settle_noise_floor(noise_std, delivery_share))
+        return self._settle_at[key]
 
-    def is_stabilised(self, states: np.ndarray, noise_std: float = 0.0) -> np.ndarray:
+    def is_stabilised(self, states: np.ndarray, noise_std: float = 0.0,
+                      delivery_share: float = 1.0) -> np.ndarray:
         """The project's one "stabilised" criterion, for trajectories (N, T+1, D) -> (N,) bool.
 
         A trajectory is stabilised iff it never diverged (:meth:`is_diverged` false at every
         step, so all values finite and within ``divergence_bound`` of x0) and, over its last
         ``ceil(0.1 * (T+1))`` states (at least one), every entry satisfies
-        ``|x - x0| <= settle_tolerance_at(noise_std)`` (the declared tolerance, or the
-        default raised to the floor of the plant noise of std ``noise_std``).
+        ``|x - x0| <= settle_tolerance_at(noise_std, delivery_share)`` (the declared
+        tolerance, or the default raised to the floor of the plant noise of std
+        ``noise_std`` over a link delivering on that share of steps; the loop passes its
+        run's share, :func:`wncs_mj.loop.metrics.delivery_share`).
         """
         states = np.asarray(states, dtype=np.float64)
         if states.ndim != 3 or states.shape[-1] != self.state_dim:
@@ -764,7 +812,7 @@ class Plant:
         never = ~np.any(self.is_diverged(states), axis=1)
         with np.errstate(invalid="ignore"):
             settled = np.all(np.abs(states[:, -n_last:] - self.target_state)
-                             <= self.settle_tolerance_at(noise_std), axis=(1, 2))
+                             <= self.settle_tolerance_at(noise_std, delivery_share), axis=(1, 2))
         return never & settled
 
     def stage_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
