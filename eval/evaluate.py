@@ -56,8 +56,6 @@ from wncs_mj.loop.trace import evaluation_bytes
 from wncs_mj.wireless.joint_scheduler import SCHEDULERS
 from wncs_mj.wireless.link import BACKOFF_ACCESS, BUILTIN_MEDIUM_ACCESS, DEFAULT_BACKOFF_WINDOW, MEDIUM_ACCESS
 from wncs_mj.plants import load_plant
-from wncs_mj.recording import RunRecorder
-from wncs_mj.recording.multi_loop import record_multi_loop
 from wncs_mj.validation import check_fits_in_memory, check_output_path, check_plant_spec
 
 EVALUATION_FLAGS: dict[str, str] = {"lam": "--lambda"}
@@ -363,6 +361,8 @@ def _run_single(args: argparse.Namespace, config: EvaluationConfig) -> int:
     with contextlib.ExitStack() as stack:
         if args.record is not None:
             partial = stack.enter_context(replaced_when_complete(args.record))
+            from wncs_mj.recording import RunRecorder  # (rerun loads only when recording)
+
             recorder = RunRecorder(partial, setup, range(min(args.record_sims, config.sims)),
                                    connect=bool(args.connect))
             stack.callback(recorder.close)  # closed before the rename (callbacks run last-in first)
@@ -480,6 +480,8 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
                                                               "method": spec.method})])
     if args.record is not None:
         with replaced_when_complete(args.record) as partial:
+            from wncs_mj.recording.multi_loop import record_multi_loop
+
             record_multi_loop(partial, setup, result, range(min(args.record_sims, ev.sims)))
     print(f"{config.n_loops} loops sharing {config.channels} channel(s), scheduler {config.scheduler}: "
           f"{ev.sims} sims x {ev.steps} steps, SC/CA power {result.settings['sc_power_w']:.3g} W")

@@ -1,9 +1,12 @@
-"""Test-wide settings: headless MuJoCo, single-threaded torch (xdist runs two workers)."""
+"""Test-wide settings: headless MuJoCo, single-threaded torch (xdist runs two workers), the
+start-up cache (wncs_mj.cache) in a folder of this session's own, not the user's."""
 
 import os
+import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ["WNCS_CACHE_DIR"] = tempfile.mkdtemp(prefix="wncs-test-cache-")  # (subprocesses inherit it)
 
 import torch  # noqa: E402
 

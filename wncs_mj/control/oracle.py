@@ -106,14 +106,30 @@ class OracleController:
         same plant, ``rng`` seed and clip bounds (an executor fits it once for all the
         blocks that need it); ``rng`` is then not drawn from.
         """
-        from wncs_mj.koopman.error_model import fit_error_model, sample_prediction_errors
+        from wncs_mj.cache import array_digest, cached_json
+        from wncs_mj.koopman.error_model import PredictionErrorModel, fit_error_model, sample_prediction_errors
+        from wncs_mj.numerics import machine_kind
 
         ctrl = cls(plant, clip_bounds=clip_bounds)
         if error_model is not None:
             ctrl.error_model = error_model
             return ctrl
-        x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
-        ctrl.error_model = fit_error_model(x_norm, beta, error, rng=rng)
+
+        def fit() -> dict[str, Any]:
+            x_norm, beta, error = sample_prediction_errors(ctrl, plant, n_samples, max_beta, rng)
+            return fit_error_model(x_norm, beta, error, rng=rng).to_dict()
+
+        # the fit depends on the plant, the controller (its linearisation, gain and clip),
+        # the generator's state and the sizes: kept on disk under all of them
+        # (wncs_mj.cache), so a second run with the same ones skips ~1 s of rollouts and a
+        # cvxpy solve; the generator is then not drawn from, as with ``error_model``
+        key = {"plant": [plant.mjcf_sha256, plant.spec_sha256], "machine": machine_kind(),
+               "controller": array_digest(ctrl.lin.A, ctrl.lin.B, ctrl.K, ctrl._low, ctrl._high),
+               "rng": rng.bit_generator.state, "n_samples": int(n_samples), "max_beta": int(max_beta)}
+        ctrl.error_model = PredictionErrorModel.from_dict(cached_json(
+            "oracle_error_model", key, fit, libraries=("numpy", "scipy", "mujoco", "cvxpy", "clarabel"),
+            modules=("wncs_mj.koopman.error_model", "wncs_mj.control.oracle", "wncs_mj.plants.plant",
+                     "wncs_mj.plants.transmissions", "wncs_mj.plants.linearise")))
         return ctrl
 
     # -- the Controller interface -------------------------------------------------

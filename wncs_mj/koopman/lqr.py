@@ -44,10 +44,10 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-import control
 import numpy as np
 import torch
 
+from wncs_mj.cache import dlqr
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.kinds import DECODE_MODES, FEEDFORWARDS  # how w* becomes u (module docstring)
 from wncs_mj.koopman.models import KoopmanModel
@@ -129,7 +129,7 @@ def dlqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tup
     """
     check_stabilisable(A, B)
     try:
-        K, P, _ = control.dlqr(A, B, Q, R)
+        K, P, _ = dlqr(A, B, Q, R)  # python-control's, kept on disk (wncs_mj.cache)
     except Exception as exc:  # python-control / scipy raise several types
         raise NotStabilisableError(f"discrete Riccati equation has no stabilising solution: {exc}") from None
     K = np.asarray(K, dtype=np.float64)

@@ -205,10 +205,10 @@ def lqr_gain(lin: Linearisation, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     Raises:
         NotStabilisableError: the pair admits no stabilising gain.
     """
-    import control
+    from wncs_mj.cache import dlqr  # python-control's, kept on disk
 
     try:
-        K, _, eig = control.dlqr(lin.A, lin.B, Q, R)
+        K, _, eig = dlqr(lin.A, lin.B, Q, R)
     except Exception as exc:  # python-control raises several types here
         raise NotStabilisableError(f"dlqr failed on the oracle's linearisation: {exc}") from exc
     K = np.asarray(K, dtype=np.float64)
