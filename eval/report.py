@@ -288,6 +288,48 @@ def path_loss_finding(results: dict[str, ExperimentResult]) -> list[str]:
     return lines
 
 
+def preset_differences(preset: str, names: Sequence[str], against: str = "paper") -> list[str]:
+    """The report's section on what this preset runs otherwise than the ``against`` one:
+    per experiment, each setting whose value differs (sizes as ``ours (paper's)``; a mapped
+    choice, a list, as the values only one of them runs), so a verdict that moves between
+    the presets can be traced to a value one of them does not run. Empty for that preset
+    itself, or a preset name the presets do not know."""
+    from wncs_apps.eval.experiments.base import config_dict
+    from wncs_apps.eval.presets import PRESET_NAMES, experiment_config
+
+    if preset == against or preset not in PRESET_NAMES:
+        return []
+
+    def flat(d: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in d.items() if k != "evaluation"}
+        out.update(d.get("evaluation") or {})
+        return out
+
+    rows = []
+    for name in names:
+        ours, theirs = (flat(config_dict(experiment_config(p, name))) for p in (preset, against))
+        for key in sorted(set(ours) | set(theirs)):
+            a, b = ours.get(key), theirs.get(key)
+            if a == b:
+                continue
+            if isinstance(a, list) and isinstance(b, list):
+                only_b = [v for v in b if v not in a]
+                only_a = [v for v in a if v not in b]
+                what = "; ".join(part for part in (
+                    f"{against} adds {', '.join(map(str, only_b))}" if only_b else "",
+                    f"only here: {', '.join(map(str, only_a))}" if only_a else "") if part) or "order"
+            else:
+                what = f"{a} here, {b} in {against}"
+            rows.append([name, f"`{key}`", what])
+    if not rows:
+        return []
+    return ([f"## What the `{against}` preset runs otherwise", "",
+             f"Settings of this `{preset}` run that differ from the `{against}` preset's (sizes, and the "
+             "values of each mapped choice that only one of them runs): a verdict that differs between "
+             "the two presets rests on one of these.", ""]
+            + _md_table(["experiment", "setting", f"here vs {against}"], rows) + [""])
+
+
 def render(inputs: ReportInputs) -> str:
     """The report as markdown text."""
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -328,6 +370,7 @@ def render(inputs: ReportInputs) -> str:
     glance = claims_at_a_glance(inputs.results)
     if glance:
         lines += ["## The paper's claims at a glance", ""] + glance + [""]
+    lines += preset_differences(inputs.preset, [n for n in inputs.requested if n in inputs.results])
 
     for name in inputs.requested:
         lines += [f"## {name}", ""]

@@ -276,3 +276,14 @@ def test_the_report_names_the_power_claims_no_single_path_loss_satisfies() -> No
     assert "holds at every mapped path loss" in "\n".join(path_loss_finding({"totalcost_k": both}))
     assert path_loss_finding({"totalcost_k": ExperimentResult(name="totalcost_k", title="t", config={},
                                                               config_hash="h")}) == []
+
+
+def test_the_report_names_what_the_paper_preset_runs_otherwise() -> None:
+    from wncs_apps.eval.report import preset_differences
+
+    lines = preset_differences("quick", ["battery_usage_snr", "nonaffine_map"])
+    table = "\n".join(lines)
+    assert "| battery_usage_snr | `u_maxes` | paper adds 1.0, 1.5 |" in table
+    assert "| nonaffine_map | `feedforwards` | paper adds plain |" in table
+    assert "| battery_usage_snr | `sims` | 20 here, 100 in paper |" in table
+    assert preset_differences("paper", ["battery_usage_snr"]) == []
