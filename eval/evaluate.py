@@ -343,11 +343,12 @@ def _run_single(args: argparse.Namespace, config: EvaluationConfig) -> int:
     check_plant_spec("--plant", config.plant)
     plant = load_plant(config.plant)
     check_fits_in_memory(
-        f"--sims {config.sims} x --steps {config.steps} x {len(config.methods)} method(s) "
-        f"(closed-loop traces and randomness)",
+        f"--sims {config.sims} x --steps {config.steps} x {len(config.methods)} method(s), --nc {config.nc} "
+        f"(closed-loop traces, plans and randomness)",
         evaluation_bytes(config.sims, config.steps, plant.state_dim, plant.control_dim,
                          len(config.methods),
-                         delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay))))
+                         delayed_links=sum(not s.is_zero for s in (config.sc_delay, config.ca_delay)),
+                         nc=config.nc))
 
     setup, config, failed = prepare_each(config, plant)
     from wncs_mj.notices import error_model_mismatches, say_mismatches, say_unfinished, unfinished_checkpoints
@@ -462,9 +463,11 @@ def run_multi(args: argparse.Namespace, config: MultiLoopConfig) -> int:
         plant = load_plant(spec)
         dims.append((sum(1 for s in config.loops if s.plant == spec), plant.state_dim, plant.control_dim))
     check_fits_in_memory(
-        f"--sims {ev.sims} x --steps {ev.steps} x {config.n_loops} loop(s) (closed-loop traces and randomness)",
+        f"--sims {ev.sims} x --steps {ev.steps} x {config.n_loops} loop(s), --nc {ev.nc} "
+        "(closed-loop traces, plans and randomness)",
         sum(evaluation_bytes(ev.sims, ev.steps, d, du, k,
-                             delayed_links=sum(not s.is_zero for s in (ev.sc_delay, ev.ca_delay)))
+                             delayed_links=sum(not s.is_zero for s in (ev.sc_delay, ev.ca_delay)),
+                             nc=ev.nc, running_loops=k)
             for k, d, du in dims))
     setup = prepare_multi_loop(config)
     result = run_multi_loop(setup, progress=not args.no_progress)

@@ -335,7 +335,7 @@ def _check_memory(configs: Sequence[EvaluationConfig], block_sims: int | None) -
     for c in configs:
         sims = c.sims if block_sims is None else min(block_sims, c.sims)
         need = evaluation_bytes(sims, c.steps, *dims[c.plant], 1,
-                                delayed_links=sum(not s.is_zero for s in (c.sc_delay, c.ca_delay)))
+                                delayed_links=sum(not s.is_zero for s in (c.sc_delay, c.ca_delay)), nc=c.nc)
         if need > worst:
             worst, which = need, c
     if which is not None:

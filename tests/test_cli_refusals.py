@@ -334,3 +334,16 @@ def test_a_full_disk_leaves_no_half_written_experiment_and_stops_reproduce_in_on
     assert rc == 2 and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("wncs reproduce: error: no space left writing")
     assert "total_cost" not in err  # it stopped at the first full write
+
+
+def test_the_memory_estimate_counts_the_plans_of_nc_entries(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """N_c = 10^5 planned actions for 10^5 simulations: ~400 GB of plans alone, refused
+    before work (the traces of 5 steps are small); the message names --nc."""
+    from wncs_mj.loop.trace import PLAN_COPIES, evaluation_bytes
+
+    small = evaluation_bytes(100, 5, 4, 1, 1)
+    assert evaluation_bytes(100, 5, 4, 1, 1, nc=1000) - small == 100 * PLAN_COPIES * 8 * 1000
+    assert evaluation_bytes(100, 5, 4, 1, 3, nc=1000, running_loops=3) - evaluation_bytes(100, 5, 4, 1, 3) \
+        == 3 * 100 * PLAN_COPIES * 8 * 1000
+    _refuses(["evaluate", "--plant", "cartpole", "--methods", "oracle", "--sims", "100000", "--steps", "5",
+              "--nc", "100000", "--no-progress"], tmp_path, capsys, "--nc 100000", "plans")

@@ -56,13 +56,27 @@ def test_the_shipped_checkpoints_are_found() -> None:
             assert f"{plant}/{kind}" in names
 
 
-@pytest.mark.parametrize("plant_dir", sorted({p.parent for p in SHIPPED}),
+LARGE_COLLECTION_STEPS = 2_000_000
+"""A set whose data is larger than this many steps (the paper-protocol cartpole set's 10^7:
+~75 s and 400 MB to collect here) is re-collected by the slow tests only."""
+
+
+def _collection_param(plant_dir: Path) -> object:
+    meta = json.loads(next(d for d in SHIPPED if d.parent == plant_dir).joinpath("meta.json").read_text())
+    cfg = meta["data_meta"]["config"]
+    large = cfg.get("n_trajectories", 0) * cfg.get("n_steps", 0) > LARGE_COLLECTION_STEPS
+    return pytest.param(plant_dir, marks=pytest.mark.slow) if large else plant_dir
+
+
+@pytest.mark.parametrize("plant_dir", [_collection_param(d) for d in sorted({p.parent for p in SHIPPED})],
                          ids=lambda p: p.relative_to(ROOT / "checkpoints").as_posix())
 def test_collection_gives_every_checkpoints_data(plant_dir: Path) -> None:
     metas = {d.name: json.loads((d / "meta.json").read_text()) for d in SHIPPED if d.parent == plant_dir}
     first = next(iter(metas.values()))
     plant = load_plant(_plant_spec(first, plant_dir))
     fields = {k: v for k, v in first["data_meta"]["config"].items() if k in CollectConfig.__dataclass_fields__}
+    if fields.get("divergence_factor", 0.0) is None:  # strict JSON writes the paper preset's inf as null
+        fields["divergence_factor"] = float("inf")
     ds = collect_with_config(plant, CollectConfig(**fields), progress=False)
     sha = dataset_sha256(ds.states, ds.actions)
     folder = plant_dir.relative_to(ROOT / "checkpoints").as_posix()

@@ -282,13 +282,21 @@ def storage_steps(horizon: int, stored: int | None = None) -> int:
     return int(horizon) if TRACE_GROWTH * grown >= horizon else grown
 
 
+PLAN_COPIES: int = 5
+"""(N, N_c, D') plan arrays a running loop holds at once: the controller's plan, its NaN
+padding and their concatenation (``stepper``, "Plans"), the CA link's copy and the
+actuator's cache."""
+
+
 def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
-                     n_methods: int, delayed_links: int = 0) -> int:
+                     n_methods: int, delayed_links: int = 0, nc: int = 0, running_loops: int = 1) -> int:
     """Bytes of the arrays one evaluation allocates: a :class:`Trace` per
     method (kept to the end), the steps of the trace the running loop grew from (its last
     growth holds both, :func:`storage_steps`), and the drawn randomness (initial states,
     two links' channel gains, plant noise, the delays of ``delayed_links`` links with
-    non-zero delay), all linear in N and T."""
+    non-zero delay), all linear in N and T; and the :data:`PLAN_COPIES` plans of N_c = ``nc``
+    entries of each of the ``running_loops`` loops that run at once (the methods of one
+    evaluation run one after another: 1; the K loops of ``--loops`` together: K)."""
     def trace_bytes(t: int) -> int:
         tr = Trace.empty(1, t, state_dim, control_dim)
         return sum(np.asarray(getattr(tr, f)).nbytes for f in TRACE_FIELDS)
@@ -299,5 +307,6 @@ def evaluation_bytes(sims: int, steps: int, state_dim: int, control_dim: int,
     grown_from, stored = 0, storage_steps(steps)
     while stored < steps:
         grown_from, stored = stored, storage_steps(steps, stored)
+    plans = PLAN_COPIES * 8 * int(nc) * int(control_dim) * int(running_loops)
     return int(sims) * (n_methods * (per_sim_fixed + per_sim_step * int(steps)) + per_sim_step * grown_from
-                        + randomness)
+                        + randomness + plans)
