@@ -48,7 +48,7 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
                                         "collision_share", "deferred_share", "energy_j_per_delivered"}},
 }
 TEXT_COLUMNS = {"plant", "method", "policy", "clip", "ca_feedback", "setting", "scheduler", "link",
-                "decode", "feedforward", "mac"}
+                "decode", "feedforward", "mac", "checkpoint_set", "b2_against_b1"}
 UNDEFINED_WITHOUT = {"medium_access": {"energy_j_per_delivered": "delivered_per_loop_step"}}
 """Ratio columns that are NaN (a ratio of nothing) exactly where their denominator column is 0."""
 
