@@ -33,6 +33,11 @@ POWER_PATH_LOSSES_MAPPED: tuple[float, ...] = (0.0, 32.0)
 paper's own parameters (no loss stated), and 32 dB, where both totalcost_k claims hold
 but the largest packet costs ~0.22 W, not the paper's "up to 1 W"."""
 
+CHECKPOINT_SETS: tuple[tuple[str, str], ...] = (("paper-data", "checkpoints/paper_data"),)
+"""total_cost's other trainings beside the shipped checkpoints: the cart-pole's three
+models trained on the paper's data protocol (5000 random-action trajectories x 2000 steps;
+training/ship_paper_data.sh), judged side by side with the shipped ones."""
+
 PRESET_NAMES: tuple[str, ...] = ("quick", "paper", "tiny")
 """Accepted by ``wncs reproduce --preset`` (``tiny`` is for tests)."""
 
@@ -45,7 +50,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # 1e5 error samples, full grids.
     "paper": {
         "poly_error_vs_real_error": {"samples": 100_000},
-        "total_cost": {"sims": 100, "steps": 1000},
+        "total_cost": {"sims": 100, "steps": 1000, "checkpoint_sets": CHECKPOINT_SETS},
         "consecutive_ca_failure": {"sims": 100, "steps": 200,
                                    "failures": (0, 5, 10, 15, 20, 25), "failure_starts": (5, 150), "boxes": (3.0,)},
         "stat_no_of_a": {"sims": 100, "steps": 1000},
@@ -69,7 +74,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # fewer simulations save less than one might expect).
     "quick": {
         "poly_error_vs_real_error": {"samples": 50_000},
-        "total_cost": {"sims": 50, "steps": 1000},
+        "total_cost": {"sims": 50, "steps": 1000, "checkpoint_sets": CHECKPOINT_SETS},
         "consecutive_ca_failure": {"sims": 50, "steps": 200, "failures": (0, 5, 10, 15, 20, 25),
                                    "failure_starts": (5, 150), "boxes": (3.0,)},
         "stat_no_of_a": {"sims": 50, "steps": 1000, "delta_multiples": (1.0,)},
