@@ -75,13 +75,18 @@ RECORDED_RAY_S: dict[str, dict[str, float]] = {
     "quick": {"poly_error_vs_real_error": 11.0, "total_cost": 25.2, "consecutive_ca_failure": 4.0,
               "stat_no_of_a": 9.7, "battery_usage_snr": 24.9, "battery_usage_k": 11.5, "totalcost_k": 0.5,
               "nonaffine_map": 41.1, "shared_channel": 30.5, "medium_access": 9.8},
+    "paper": {"poly_error_vs_real_error": 12.6, "total_cost": 23.7, "consecutive_ca_failure": 20.6,
+              "stat_no_of_a": 20.3, "battery_usage_snr": 704.1, "battery_usage_k": 379.2, "totalcost_k": 2.4,
+              "nonaffine_map": 2245.9, "shared_channel": 588.6, "medium_access": 178.3},
 }
 """As :data:`RECORDED_S`, with the closed loops on Ray with 2 CPUs (what ``--executor auto``
 picks on the 2-core machine)."""
 RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
                   "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22, figures drawn "
                   "in the background (not in elapsed_s): in this process 4 min 57 s in all, through Ray on "
-                  "2 CPUs 3 min 0 s")
+                  "2 CPUs 3 min 0 s; paper: one fresh run end to end through Ray on 2 CPUs, 2026-12-25, 69 min 46 s "
+                  "in all, on the 2-core machine while one to three other CPU-bound jobs ran beside it (model "
+                  "training, the tests): an upper bound")
 """Where and how :data:`RECORDED_S` and :data:`RECORDED_RAY_S` were measured."""
 
 

@@ -287,3 +287,15 @@ def test_the_report_names_what_the_paper_preset_runs_otherwise() -> None:
     assert "| nonaffine_map | `feedforwards` | paper adds plain |" in table
     assert "| battery_usage_snr | `sims` | 20 here, 100 in paper |" in table
     assert preset_differences("paper", ["battery_usage_snr"]) == []
+
+
+def test_the_paper_preset_has_a_time_estimate(tmp_path) -> None:
+    """Every experiment of the paper preset has a recorded time (Ray on 2 CPUs), so its
+    first line estimates the run instead of "no time estimate"."""
+    from wncs_apps.eval.presets import experiment_config
+    from wncs_apps.eval.reproduce import RECORDED_RAY_S, estimate
+
+    configs = {n: experiment_config("paper", n) for n in EXPERIMENT_NAMES}
+    assert set(RECORDED_RAY_S["paper"]) == set(EXPERIMENT_NAMES)
+    line = estimate("paper", configs, tmp_path, False, ray_cpus=2)
+    assert "no time estimate" not in line and "no recorded time" not in line, line

@@ -519,8 +519,8 @@ def case_ray_client(t: Path) -> Outcome:
     return res
 
 
-def _delay(t: Path, spec: str) -> Run:
-    return wncs([*ORACLE_CARTPOLE[:-5], "--sims", "2", "--steps", "50", "--no-progress", "--delay-steps", spec,
+def _delay(t: Path, spec: str, flag: str = "--delay-steps") -> Run:
+    return wncs([*ORACLE_CARTPOLE[:-5], "--sims", "2", "--steps", "50", "--no-progress", flag, spec,
                  "--json", t / "run.json"], timeout_s=120)
 
 
@@ -530,7 +530,8 @@ def _delay_ran(run: Run) -> str:
 
 
 def case_delay_huge_fixed(t: Path) -> Outcome:
-    run = _delay(t, "100000000")
+    # the SC link only: a fixed CA delay of N_c or more is refused (case ca-delay-ge-nc)
+    run = _delay(t, "100000000", "--sc-delay-steps")
     ok = (t / "run.json").is_file()
     return succeeded(run, _delay_ran(run), (ok, "no JSON written"),
                      (run.wall_s < 60, f"{run.wall_s:.0f} s"))
@@ -1007,7 +1008,7 @@ CASES: tuple[Case, ...] = (
     Case("ray-sigterm", "hangs", "the Ray connect ignored SIGTERM", case_ray_sigterm),
     Case("ray-auto-no-cluster", "hangs", "`--address auto`, no cluster: raw ConnectionError", case_ray_auto),
     Case("ray-client-address", "hangs", "`ray://` raised 'Ray Client requires ray[client]'", case_ray_client),
-    Case("delay-1e8-fixed", "hangs", "`--delay-steps 100000000` on 50 steps tried 2.98 GiB", case_delay_huge_fixed),
+    Case("delay-1e8-fixed", "hangs", "`--sc-delay-steps 100000000` on 50 steps tried 2.98 GiB", case_delay_huge_fixed),
     Case("delay-geometric-1e-300", "hangs", "`geometric(1e-300)`: traceback", case_delay_geometric_tiny),
     Case("delay-uniform-2^63", "hangs", "`uniform(0, 2^63-1)`: traceback", case_delay_uniform_int64),
     Case("delay-1e23", "hangs", "`1e23`: traceback", case_delay_1e23),
