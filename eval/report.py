@@ -60,10 +60,17 @@ class ReportInputs:
     """Where the closed loops ran (``on Ray, <W> CPUs`` or ``in this process``)."""
 
 
+def md_text(text: str) -> str:
+    """A measured sentence or setting as Markdown text: ``<`` written ``&lt;``, so a
+    placeholder such as ``@box<s>`` shows as written instead of opening an HTML tag (a bare
+    ``<s>`` struck through the rest of the published page)."""
+    return text.replace("<", "&lt;")
+
+
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        out.append("| " + " | ".join(fmt(v) if not isinstance(v, str) else v for v in r) + " |")
+        out.append("| " + " | ".join(fmt(v) if not isinstance(v, str) else md_text(v) for v in r) + " |")
     return out
 
 
@@ -141,12 +148,12 @@ def _claims_and_verdicts(result: ExperimentResult) -> list[str]:
         out += [f"> **The paper ({claim.section}):** \"{claim.quote}\"", "",
                 f"**Status here: {claim_status(verdicts)}{where}.**", ""]
         if verdicts:
-            out += ["**Ours:**", ""] + [f"- {v}" for v in verdicts] + [""]
+            out += ["**Ours:**", ""] + [f"- {md_text(v)}" for v in verdicts] + [""]
         else:
             out += ["**Ours:** no verdict of this run tests it.", ""]
     if rest:
         out += ["**Further checks** (beyond a single sentence of the paper):", ""]
-        out += [f"- {v}" for v in rest] + [""]
+        out += [f"- {md_text(v)}" for v in rest] + [""]
     return out
 
 
@@ -394,12 +401,12 @@ def render(inputs: ReportInputs) -> str:
         lines += _comparison(r)
         if r.verdicts and name in BEYOND_PAPER:
             lines += ["**What the numbers say** (the paper has no such experiment):", ""]
-            lines += [f"- {v}" for v in r.verdicts] + [""]
+            lines += [f"- {md_text(v)}" for v in r.verdicts] + [""]
         elif r.verdicts:
             lines += ["**Does the paper's claim hold here?**", ""]
             lines += _claims_and_verdicts(r)
         if r.notes:
-            lines += ["Settings: " + " ".join(r.notes), ""]
+            lines += ["Settings: " + md_text(" ".join(r.notes)), ""]
         if name in POWER_EXPERIMENTS:
             pl = _setting(r, "path_loss_db")
             more = [p for p in (_setting(r, "path_loss_dbs") or []) if p != pl]

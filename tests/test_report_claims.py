@@ -299,3 +299,13 @@ def test_the_paper_preset_has_a_time_estimate(tmp_path) -> None:
     assert set(RECORDED_RAY_S["paper"]) == set(EXPERIMENT_NAMES)
     line = estimate("paper", configs, tmp_path, False, ray_cpus=2)
     assert "no time estimate" not in line and "no recorded time" not in line, line
+
+
+def test_a_placeholder_in_angle_brackets_is_text_not_html(tmp_path: Path) -> None:
+    """total_cost's note names "@box<s> rows": written raw, "<s>" struck through the rest of
+    the published page."""
+    r = _result("total_cost", ["the lambda sum a_t term is a <s> placeholder"], False)
+    r.notes = ["@box<s> rows draw the initial states from the box scaled by s"]
+    text = render(ReportInputs(preset="tiny", out_dir=tmp_path, results={"total_cost": r},
+                               requested=("total_cost",)))
+    assert "<s>" not in text and "@box&lt;s> rows" in text and "a &lt;s> placeholder" in text
