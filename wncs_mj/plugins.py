@@ -504,11 +504,16 @@ _DISTRIBUTIONS: list[Mapping[str, list[str]]] = []
 
 
 def _distribution_version(module_name: str) -> str | None:
-    """The version of the installed distribution that holds ``module_name``'s top-level
-    package (read once per process), else the module's ``__version__``, else None."""
+    """The version of the installed distribution named as ``module_name``'s top-level
+    package, else of the one that holds it (``packages_distributions``, read once per
+    process: ~0.4 s here), else the module's ``__version__``, else None."""
     from importlib import metadata
 
     top = module_name.split(".")[0]
+    try:  # the common case, a distribution named as its package (wncs_mj: wncs-mj), without
+        return metadata.version(top)  # the scan of every installed distribution's files below
+    except metadata.PackageNotFoundError:
+        pass
     if not _DISTRIBUTIONS:
         try:
             _DISTRIBUTIONS.append(metadata.packages_distributions())
