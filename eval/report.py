@@ -9,6 +9,7 @@ import datetime as _dt
 import math
 import os
 import platform
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -60,11 +61,15 @@ class ReportInputs:
     """Where the closed loops ran (``on Ray, <W> CPUs`` or ``in this process``)."""
 
 
+_TAG_OPEN = re.compile(r"<(?=[A-Za-z/!?])")
+
+
 def md_text(text: str) -> str:
-    """A measured sentence or setting as Markdown text: ``<`` written ``&lt;``, so a
-    placeholder such as ``@box<s>`` shows as written instead of opening an HTML tag (a bare
-    ``<s>`` struck through the rest of the published page)."""
-    return text.replace("<", "&lt;")
+    """A measured sentence or setting as Markdown text: a ``<`` that would open an HTML tag
+    (before a letter, ``/``, ``!`` or ``?``) written ``&lt;``, so a placeholder such as
+    ``@box<s>`` shows as written (a bare ``<s>`` struck through the rest of the published
+    page); ``K <= N_c`` stays as it is."""
+    return _TAG_OPEN.sub("&lt;", text)
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:

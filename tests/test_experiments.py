@@ -93,6 +93,8 @@ def test_csv_columns_and_finite_values(tiny_run, name: str) -> None:
 
 
 def test_report_lists_every_experiment_under_its_label(tiny_run) -> None:
+    from wncs_apps.eval.report import md_text
+
     out, inputs = tiny_run
     text = (out / "report.md").read_text()
     headings = [ln for ln in text.splitlines() if ln.startswith("## ")]
@@ -107,7 +109,7 @@ def test_report_lists_every_experiment_under_its_label(tiny_run) -> None:
             if fname.endswith(".png"):
                 assert f"]({fname})" in text
         for v in r.verdicts:
-            assert v in text
+            assert md_text(v) in text  # (a "<tag" placeholder written as text)
 
 
 def test_rerun_skips_finished_and_changed_config_reruns(tiny_run) -> None:

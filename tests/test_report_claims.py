@@ -304,8 +304,9 @@ def test_the_paper_preset_has_a_time_estimate(tmp_path) -> None:
 def test_a_placeholder_in_angle_brackets_is_text_not_html(tmp_path: Path) -> None:
     """total_cost's note names "@box<s> rows": written raw, "<s>" struck through the rest of
     the published page."""
-    r = _result("total_cost", ["the lambda sum a_t term is a <s> placeholder"], False)
+    r = _result("total_cost", ["the lambda sum a_t term is a <s> placeholder", "covers K <= N_c - 1"], False)
     r.notes = ["@box<s> rows draw the initial states from the box scaled by s"]
     text = render(ReportInputs(preset="tiny", out_dir=tmp_path, results={"total_cost": r},
                                requested=("total_cost",)))
     assert "<s>" not in text and "@box&lt;s> rows" in text and "a &lt;s> placeholder" in text
+    assert "covers K <= N_c - 1" in text  # no tag opens there: left as written
