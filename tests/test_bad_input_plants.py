@@ -148,3 +148,8 @@ def test_describe_of_a_folder_or_a_nan_file_is_one_line(tmp_path: Path, capfd) -
         assert main(["plants", "--describe", str(target)]) == 2
         out, err = capfd.readouterr()
         assert out == "" and len(err.strip().splitlines()) == 1 and needle in err, (out, err)
+
+
+def test_a_body_named_nan_is_a_name_not_a_number(tmp_path: Path) -> None:
+    path = _mjcf(tmp_path, body=GOOD_BODY.replace('name="arm"', 'name="nan"'))
+    assert load_plant(path).state_dim == 2

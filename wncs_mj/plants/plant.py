@@ -157,6 +157,13 @@ def _same_numeric(a: np.ndarray, b: np.ndarray) -> bool:
     return small.size ** 2 == big.size and bool(np.all(np.diag(small) == big.reshape(small.size, small.size)))
 
 
+_NAME_ATTRIBUTES: frozenset[str] = frozenset((
+    "name", "class", "childclass", "model", "file", "prefix", "type", "joint", "joint1", "joint2", "body",
+    "body1", "body2", "site", "geom", "geom1", "geom2", "tendon", "actuator", "mesh", "material", "texture",
+    "hfield", "target", "objname", "objtype", "content_type"))
+"""MJCF attributes that hold names or words, not numbers (left out of the NaN check)."""
+
+
 def refuse_nan_attributes(path: Path) -> None:
     """Refuse an MJCF attribute holding NaN (``mass="nan"``): MuJoCo reads it as unset and
     compiles its default with only a warning, so the model is not the one written. A file
@@ -169,6 +176,8 @@ def refuse_nan_attributes(path: Path) -> None:
         return
     for el in root.iter():
         for attr, value in el.attrib.items():
+            if attr in _NAME_ATTRIBUTES:  # a body may be named "nan"
+                continue
             if any(tok.lower().lstrip("+-") == "nan" for tok in value.split()):
                 name = el.attrib.get("name")
                 where = f"<{el.tag}{f' name={name!r}' if name else ''}>"
