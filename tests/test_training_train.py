@@ -422,5 +422,9 @@ def test_the_resume_state_is_written_before_the_checkpoint_each_epoch(tmp_path, 
     assert resumed.best_val == whole.best_val and resumed.history == whole.history
     # no resume state at all (the run stopped in its first epoch): the message says what to do
     (tmp_path / "cut" / "dkuc" / "resume.pt").unlink()
+    with pytest.raises(CheckpointError, match="the checkpoint there is finished"):  # the resumed run finished
+        train(plant2(), "dkuc", TINY, tmp_path / "cut", x, u, "e" * 64, resume=True, progress=False)
+    meta = tmp_path / "cut" / "dkuc" / "meta.json"
+    meta.write_text(json.dumps(dict(json.loads(meta.read_text()), finished=False)))
     with pytest.raises(CheckpointError, match="stopped before its first epoch's state was written"):
         train(plant2(), "dkuc", TINY, tmp_path / "cut", x, u, "e" * 64, resume=True, progress=False)

@@ -410,11 +410,20 @@ def load_resume(path: Path, run_key: dict[str, Any], state: RunState) -> None:
     another device: tensors load on the CPU and are copied to the model's device.
     """
     if not path.is_file():
-        unfinished = (path.parent / META_FILE).is_file()
-        raise CheckpointError(f"--resume: nothing to resume, {path} does not exist"
-                              + (" (the run stopped before its first epoch's state was written, e.g. on a "
-                                 "full disk): accepted is the run without --resume, which starts again over its "
-                                 "unfinished checkpoint" if unfinished else ": accepted is a run without --resume"))
+        try:
+            finished = bool(json.loads((path.parent / META_FILE).read_text()).get("finished"))
+            has_meta = True
+        except (OSError, ValueError, AttributeError):
+            finished, has_meta = False, False
+        if finished:
+            why = (" (the checkpoint there is finished; its resume state is not kept): accepted is --force to "
+                   "train it again, or another --out")
+        elif has_meta:
+            why = (" (the run stopped before its first epoch's state was written, e.g. on a full disk): accepted "
+                   "is the run without --resume, which starts again over its unfinished checkpoint")
+        else:
+            why = ": accepted is a run without --resume"
+        raise CheckpointError(f"--resume: nothing to resume, {path} does not exist{why}")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         saved_key = json.loads(blob["run_key"])
