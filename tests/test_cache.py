@@ -75,3 +75,8 @@ def test_the_oracle_s_cached_error_model_runs_the_same_loop(folder: Path, monkey
     again = run_evaluation(prepare_evaluation(ev), progress=False)
     assert again.metrics["oracle"] == fresh.metrics["oracle"]
     assert np.array_equal(again.traces["oracle"].x_true, fresh.traces["oracle"].x_true)
+
+
+def test_a_value_json_cannot_hold_is_returned_and_not_stored(folder: Path) -> None:
+    assert cache.cached_json("k", {"b": 1}, lambda: {1, 2}) == {1, 2}
+    assert not (folder / "k").exists() or not list((folder / "k").iterdir())

@@ -95,10 +95,14 @@ def cached_json(kind: str, key: Mapping[str, Any], compute: Callable[[], Any], *
         pass
     value = compute()
     try:
+        text = json.dumps({"entry": full, "value": value})
+    except (TypeError, ValueError):
+        return value  # not JSON-able: computed each time, never stored half
+    try:
         from wncs_mj.atomic import atomic_write_text
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps({"entry": full, "value": value}))
+        atomic_write_text(path, text)
     except OSError:
         pass  # a read-only or full cache costs the computation next time, nothing else
     return value
