@@ -72,9 +72,7 @@ def percentiles(values: Iterable[float], q: Sequence[float] = PERCENTILES) -> li
 
 def percentile_columns(prefix: str, values: Iterable[float]) -> dict[str, float]:
     """CSV columns ``<prefix>_p10``, ``<prefix>_p50``, ``<prefix>_p90`` of per-sim values."""
-    lo, mid, hi = percentiles(values)
-    a, b, c = (f"{prefix}_p{q:g}" for q in PERCENTILES)
-    return {a: lo, b: mid, c: hi}
+    return dict(zip(pcols(prefix), percentiles(values)))
 
 
 def pcols(prefix: str) -> tuple[str, str, str]:

@@ -14,6 +14,7 @@ CSVs to have a description.
 
 from __future__ import annotations
 
+from wncs_apps.eval.figures import PERCENTILES, pcols
 from wncs_mj.loop.metrics import metric_descriptions
 
 COLUMN_DESCRIPTIONS: dict[str, str] = {
@@ -187,10 +188,9 @@ described by :func:`wncs_mj.loop.metrics.metric_descriptions` instead, unless th
 tables give the name a wider meaning (``aoi_mean``, ``diverged``)."""
 
 SUFFIX_RULES: tuple[tuple[str, str], ...] = (
-    ("_p10", "10th percentile over simulations of the per-simulation value of the column named before the suffix"),
-    ("_p50", "median (50th percentile) over simulations of the per-simulation value of the column named before "
-             "the suffix"),
-    ("_p90", "90th percentile over simulations of the per-simulation value of the column named before the suffix"),
+    # the percentile columns as figures.percentile_columns names them (figures.PERCENTILES)
+    *((suffix, f"{q:g}th percentile over simulations of the per-simulation value of the column named before "
+               "the suffix") for suffix, q in zip(pcols(""), PERCENTILES)),
     ("_ci_low", "lower end of the 95% Student-t interval of the column named before the suffix (over seeds in "
                 "nonaffine_map; over simulations, of the mean over the K loops, in shared_channel and "
                 "medium_access; shares clipped to [0, 1])"),

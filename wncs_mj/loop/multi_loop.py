@@ -430,18 +430,24 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
     """
     if not isinstance(setup, MultiLoopSetup):
         raise ConfigError(f"setup={setup!r}: expected a MultiLoopSetup from prepare_multi_loop")
+    # the whole run under the loop's torch threads, as the single loop's (closed_loop): a
+    # stepper resets its controller, and the encoder's float32 rounding of a batch depends
+    # on the intra-op thread count (with the process's default, one loop's belief
+    # differed from the single-loop run's)
+    with single_thread_torch():
+        return _run_multi_loop(setup, progress)
+
+
+def _run_multi_loop(setup: MultiLoopSetup, progress: bool) -> MultiLoopResult:
+    """:func:`run_multi_loop`'s body (run under its single torch thread)."""
     config, ev, links = setup.config, setup.config.evaluation, setup.links
     n, T, K = ev.sims, ev.steps, config.n_loops
     mac = build_access(config, setup.groups[0].plant)
-    # built under the loop's torch threads: a stepper resets its controller, and the
-    # encoder's float32 rounding of a batch depends on the intra-op thread count (with
-    # the process's default, one loop's belief differed from the single-loop run's)
-    with single_thread_torch():
-        steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
-                                links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
-                                g.randomness.ca_gain, g.randomness.noise,
-                                label=f"{g.plant.name}/{g.method}", sc_delay=g.randomness.sc_delay,
-                                ca_delay=g.randomness.ca_delay) for g in setup.groups]
+    steppers = [LoopStepper(ev, g.plant, g.controller, links.sc_power_w, links.ca_power_w,
+                            links.reference_power_w, g.randomness.x_init, g.randomness.sc_gain,
+                            g.randomness.ca_gain, g.randomness.noise,
+                            label=f"{g.plant.name}/{g.method}", sc_delay=g.randomness.sc_delay,
+                            ca_delay=g.randomness.ca_delay) for g in setup.groups]
     cols = [np.asarray(g.loop_indices) for g in setup.groups]
     queue, battery, aoi, err = (np.empty((n, K)) for _ in range(4))
     active = np.empty((n, K), dtype=bool)
@@ -464,28 +470,27 @@ def run_multi_loop(setup: MultiLoopSetup, progress: bool = True) -> MultiLoopRes
                disable=not progress, leave=False, dynamic_ncols=True, fine=True)
     t0 = time.perf_counter()
     try:
-        with single_thread_torch():
-            for t in range(T):
-                for st, c in zip(steppers, cols):
-                    inp = st.begin_step()
-                    queue[:, c] = to_cols(inp.queue, c)
-                    battery[:, c] = to_cols(inp.battery_j, c)
-                    aoi[:, c] = to_cols(inp.aoi_prev, c)
-                    err[:, c] = to_cols(inp.error_if_skip, c)
-                    active[:, c] = to_cols(inp.active, c)
-                out = mac.access(AccessRequests(queue, battery, aoi, err, active, links.sc_power_w,
-                                                ev.sensing_j), t, setup.draws)
-                if not trusted:
-                    check_access(out, (n, K), config.mac)
-                grants[:, t] = out.sent & active
-                unserved[:, t] = out.unserved & active
-                collided[:, t] = out.collided & active
-                deferred[:, t] = out.deferred & active
-                capacity_bound[:, t] = out.demand.sum(axis=1) > config.channels
-                for st, c in zip(steppers, cols):
-                    st.end_step(to_rows(out.sent, c), to_rows(out.gamma, c), to_rows(out.error_forced, c),
-                                collided=to_rows(out.collided, c) if random_access else None)
-                bar.update(1)
+        for t in range(T):
+            for st, c in zip(steppers, cols):
+                inp = st.begin_step()
+                queue[:, c] = to_cols(inp.queue, c)
+                battery[:, c] = to_cols(inp.battery_j, c)
+                aoi[:, c] = to_cols(inp.aoi_prev, c)
+                err[:, c] = to_cols(inp.error_if_skip, c)
+                active[:, c] = to_cols(inp.active, c)
+            out = mac.access(AccessRequests(queue, battery, aoi, err, active, links.sc_power_w,
+                                            ev.sensing_j), t, setup.draws)
+            if not trusted:
+                check_access(out, (n, K), config.mac)
+            grants[:, t] = out.sent & active
+            unserved[:, t] = out.unserved & active
+            collided[:, t] = out.collided & active
+            deferred[:, t] = out.deferred & active
+            capacity_bound[:, t] = out.demand.sum(axis=1) > config.channels
+            for st, c in zip(steppers, cols):
+                st.end_step(to_rows(out.sent, c), to_rows(out.gamma, c), to_rows(out.error_forced, c),
+                            collided=to_rows(out.collided, c) if random_access else None)
+            bar.update(1)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
