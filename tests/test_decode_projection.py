@@ -190,3 +190,55 @@ def test_evaluate_accepts_and_records_decode(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert doc["config"]["decode"] == "projection"
     assert set(doc["methods"]) == {"dkuc", "proposed"}
+
+
+def test_forward_mode_jacobian_matches_autograd_and_keeps_the_value_bits() -> None:
+    """run_mlp_ops_with_jacobian: the value is run_mlp_ops's bit for bit, the Jacobian
+    autograd's (ReLU MLP, 2 -> 16 -> 16 -> 3)."""
+    from wncs_mj.koopman.models import jacobian_by_autograd, mlp, mlp_ops, run_mlp_ops, run_mlp_ops_with_jacobian
+
+    net = mlp(2, (16, 16), 3, torch.Generator().manual_seed(0))
+    ops = mlp_ops(net)
+    u = torch.randn(9, 2, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        y, J = run_mlp_ops_with_jacobian(ops, u)
+        assert torch.equal(y, run_mlp_ops(ops, u.clone()))
+    y_ref, J_ref = jacobian_by_autograd(net, u)
+    assert J.shape == (9, 3, 2)
+    np.testing.assert_allclose(J.numpy(), J_ref.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(y.numpy(), y_ref.numpy(), rtol=1e-6, atol=1e-7)
+
+
+def test_each_kinds_control_jacobian_matches_autograd(cubic_controllers: dict) -> None:
+    """encode_control_jacobian (forward mode for g_mu, I for DKUC, diag(g(x)) for DKAC)
+    equals autograd through encode_control_fast, at random controls and states."""
+    from wncs_mj.koopman.models import jacobian_by_autograd
+
+    plant = cubic_controllers["plant"]
+    rng = np.random.default_rng(3)
+    u = torch.as_tensor(rng.uniform(-1.5, 1.5, size=(12, 2)), dtype=torch.float32)
+    x = torch.as_tensor(plant.target_state + rng.normal(scale=0.1, size=(12, plant.state_dim)), dtype=torch.float32)
+    for kind in ("proposed", "dkac", "dkuc"):
+        model = cubic_controllers[(kind, "projection")].model
+        xs = None if kind == "proposed" else x
+        y, J = model.encode_control_jacobian(u, xs)
+        y_ref, J_ref = jacobian_by_autograd(lambda v: model.encode_control_fast(v, xs), u)
+        np.testing.assert_allclose(J.numpy(), J_ref.numpy(), rtol=1e-5, atol=1e-6, err_msg=kind)
+        np.testing.assert_allclose(y.numpy(), y_ref.numpy(), rtol=1e-6, atol=1e-7, err_msg=kind)
+
+
+def test_gauss_newton_stops_rows_the_model_says_are_converged() -> None:
+    """At the exact minimiser of an affine map the predicted decrease is zero: the solve
+    returns the start untouched and evaluates nothing beyond the first pass."""
+    A = torch.tensor([[[2.0, 0.5], [0.0, 1.0]]]).expand(4, 2, 2)
+    u_true = torch.tensor([[0.2, -0.3], [0.5, 0.5], [-0.9, 0.1], [0.0, 0.0]])
+    c = torch.einsum("imn,in->im", A, u_true)
+    calls = []
+
+    def encode(u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        calls.append(rows.numel())
+        return torch.einsum("imn,in->im", A[rows], u)
+
+    u = project_gauss_newton(encode, c, torch.eye(2), -torch.ones(2), torch.ones(2), u_true)
+    assert torch.equal(u, u_true)
+    assert calls == [4]  # the first pass (value and Jacobian) only

@@ -50,7 +50,7 @@ import torch
 from wncs_mj.cache import dlqr
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.kinds import DECODE_MODES, FEEDFORWARDS  # how w* becomes u (module docstring)
-from wncs_mj.koopman.models import KoopmanModel
+from wncs_mj.koopman.models import KoopmanModel, jacobian_by_autograd
 from wncs_mj.validation import check_choice, check_finite
 
 
@@ -172,17 +172,21 @@ def quadratic_form(r: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
 
 
 @functools.lru_cache(maxsize=None)
-def _active_sets(n: int) -> tuple[torch.Tensor, ...]:
+def _active_sets(n: int) -> tuple[np.ndarray, ...]:
     """The 3^n active sets of an n-dimensional box, made once per n (box_qp runs per
     Gauss-Newton iteration): (at_low, at_high, free) (P, n) bool masks, the fixed mask as
     float64 (P, n), the both-free mask (P, n, n) and diag(fixed) (P, n, n), float64.
-    Read-only: callers must not write into them."""
-    p = torch.tensor(list(itertools.product((0, 1, 2), repeat=n)), dtype=torch.long)
+    Read-only (flagged so)."""
+    p = np.array(list(itertools.product((0, 1, 2), repeat=n)), dtype=np.int64).reshape(-1, n)
     fixed = p > 0
     free = ~fixed
-    fixed_d = fixed.double()
-    both_free = (free[:, :, None] & free[:, None, :]).double()
-    return p == 1, p == 2, free, fixed_d, both_free, torch.diag_embed(fixed_d)
+    fixed_d = fixed.astype(np.float64)
+    both_free = (free[:, :, None] & free[:, None, :]).astype(np.float64)
+    fixed_diag = fixed_d[:, :, None] * np.eye(n)
+    out = (p == 1, p == 2, free, fixed_d, both_free, fixed_diag)
+    for arr in out:
+        arr.setflags(write=False)
+    return out
 
 
 def box_qp(A: torch.Tensor, c: torch.Tensor, H: torch.Tensor, low: torch.Tensor,
@@ -195,132 +199,195 @@ def box_qp(A: torch.Tensor, c: torch.Tensor, H: torch.Tensor, low: torch.Tensor,
         low, high: (n,) box.
 
     Returns:
-        u (N, n) in the box (dtype of ``c``). With M = A' H A positive definite the
-        problem is a strictly convex QP; every one of the 3^n active sets (each
-        coordinate free, at its low or at its high bound) is solved on its free
-        coordinates and the feasible candidate of least cost is the minimiser (the
-        optimum's own active set is among them, and no feasible point costs less).
+        u (N, n) in the box (dtype of ``c``): :func:`box_qp_normal` on the normal
+        equations M = A' H A, b = A' H c (float64).
     """
+    A64 = A.detach().double().numpy()
+    c64 = c.detach().double().numpy()
+    H64 = H.detach().double().numpy()
+    AtH = A64.transpose(0, 2, 1) @ H64                             # (N, n, m)
+    M = AtH @ A64                                                  # (N, n, n)
+    b = (AtH @ c64[:, :, None])[:, :, 0]                           # (N, n)
+    u = box_qp_normal(M, b, low.detach().double().numpy(), high.detach().double().numpy())
+    return torch.from_numpy(u).to(c.dtype)
+
+
+def _solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b for a batch (..., n, n), (..., n): Cramer's rule for n <= 2 (a few
+    elementwise operations, where a batched LU spends most of its time in dispatch; the
+    matrices here are the box QP's definite blocks and identity rows), LU otherwise."""
     n = A.shape[-1]
+    if n == 1:
+        return b / A[..., 0]
+    if n == 2:
+        a11, a12, a21, a22 = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+        det = a11 * a22 - a12 * a21
+        return np.stack([(a22 * b[..., 0] - a12 * b[..., 1]) / det,
+                         (a11 * b[..., 1] - a21 * b[..., 0]) / det], axis=-1)
+    return np.linalg.solve(A, b[..., None])[..., 0]
+
+
+def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M v per candidate: M (N, n, n), v (N, P, n) -> (N, P, n), as n broadcast
+    multiply-adds (numpy's einsum, matmul and sums over an axis of length n <= 6 loop
+    slowly over such small blocks)."""
+    out = M[:, None, :, 0] * v[:, :, 0, None]
+    for j in range(1, M.shape[-1]):
+        out = out + M[:, None, :, j] * v[:, :, j, None]
+    return out
+
+
+def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """sum_i a_i b_i over the last axis (length n <= 6) as n multiply-adds."""
+    out = a[..., 0] * b[..., 0]
+    for i in range(1, a.shape[-1]):
+        out = out + a[..., i] * b[..., i]
+    return out
+
+
+def box_qp_normal(M: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Exact argmin over low <= u <= high of u' M u - 2 b' u, batched (numpy, float64).
+
+    Args:
+        M: (N, n, n) positive definite; b: (N, n); low, high: (n,) box.
+
+    Returns:
+        u (N, n) in the box, float64. The problem is a strictly convex QP; every one of
+        the 3^n active sets (each coordinate free, at its low or at its high bound) is
+        solved on its free coordinates and the feasible candidate of least cost is the
+        minimiser (the optimum's own active set is among them, and no feasible point
+        costs less).
+    """
+    M = np.asarray(M, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    n = M.shape[-1]
     if n > MAX_QP_DIM:
         raise ConfigError(f"box_qp: control dimension {n} > {MAX_QP_DIM} (3^n active sets); accepted <= {MAX_QP_DIM}")
-    dt = c.dtype
-    A, c, H = A.double(), c.double(), H.double()
-    lo, hi = low.double(), high.double()
-    M = A.transpose(1, 2) @ H @ A                                  # (N, n, n)
-    b = (A.transpose(1, 2) @ (H @ c.unsqueeze(-1))).squeeze(-1)    # (N, n)
+    lo, hi = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
     at_low, at_high, free, fixed_d, both_free, fixed_diag = _active_sets(n)
-    u_fix = torch.where(at_low, lo, torch.where(at_high, hi, torch.zeros_like(lo)))  # (P, n)
+    u_fix = np.where(at_low, lo, np.where(at_high, hi, 0.0))      # (P, n)
     # Free rows: M_FF u_F = b_F - M_F,fixed u_fixed; fixed rows: u_i = u_fix_i.
     Mr = M[:, None] * both_free[None] + fixed_diag[None]          # (N, P, n, n)
-    rhs = torch.where(free[None], b[:, None] - (M[:, None] @ (fixed_d * u_fix)[None, :, :, None]).squeeze(-1),
-                      u_fix[None])                                # (N, P, n)
-    u = torch.linalg.solve(Mr, rhs)
-    tol = 1e-9 * (1.0 + torch.maximum(lo.abs(), hi.abs()))
-    ok = ((u >= lo - tol) & (u <= hi + tol)).all(dim=-1)          # (N, P)
-    u = torch.clamp(u, lo, hi)
-    f = ((u.unsqueeze(-2) @ M[:, None]).squeeze(-2) * u).sum(-1) - 2.0 * (b[:, None] * u).sum(-1)
-    f = torch.where(ok, f, torch.full_like(f, math.inf))
-    best = f.argmin(dim=1)
-    best_u = u[torch.arange(u.shape[0]), best]
-    return best_u.to(dt)
+    rhs = np.where(free[None], b[:, None] - _matvec(M, np.broadcast_to(fixed_d * u_fix, (M.shape[0],) + u_fix.shape)),
+                   u_fix[None])                                   # (N, P, n)
+    u = _solve_small(Mr, rhs)
+    tol = 1e-9 * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
+    inside = (u >= lo - tol) & (u <= hi + tol)
+    ok = inside[..., 0]
+    for i in range(1, n):
+        ok = ok & inside[..., i]                                  # (N, P)
+    u = np.clip(u, lo, hi)
+    f = _rowdot(_matvec(M, u) - 2.0 * b[:, None], u)
+    f = np.where(ok, f, np.inf)
+    return u[np.arange(u.shape[0]), f.argmin(axis=1)]
 
 
 def control_jacobian(encode: Callable[[torch.Tensor], torch.Tensor], u: torch.Tensor) -> torch.Tensor:
     """d encode(u) / du per row by reverse-mode autograd: u (N, n) -> (N, m, n)
-    (:func:`control_jacobian_and_value` without the value).
+    (:func:`~wncs_mj.koopman.models.jacobian_by_autograd` without the value).
 
-    ``encode`` maps (N, n) -> (N, m) row by row (row i of the output depends only on row
-    i of the input), so row i of the gradient of sum_rows encode(u)[:, k] is row i's
-    k-th Jacobian row: one forward pass and m backward passes (measured faster here than
-    forward-mode JVPs or vmap(jacfwd) for g_mu's 2 -> 128 -> 128 -> 128 -> 2 MLP).
+    ``encode`` maps (N, n) -> (N, m) row by row. The latent LQR's models give their own
+    (:meth:`~wncs_mj.koopman.models.KoopmanModel.encode_control_jacobian`: forward mode
+    for g_mu, closed forms for DKUC and DKAC).
     """
-    return control_jacobian_and_value(encode, u)[0]
-
-
-def control_jacobian_and_value(encode: Callable[[torch.Tensor], torch.Tensor],
-                               u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(d encode(u) / du (N, m, n), encode(u) (N, m), detached): the forward pass the
-    Jacobian is taken through is the value (the same kernels as a pass without grad, the
-    same bits), so the Gauss-Newton residual needs no second pass."""
-    with torch.enable_grad():
-        uu = u.detach().requires_grad_(True)
-        y = encode(uu)
-        m = y.shape[-1]
-        rows = [torch.autograd.grad(y[:, k].sum(), uu, retain_graph=k < m - 1)[0] for k in range(m)]
-    return torch.stack(rows, dim=1), y.detach()
+    return jacobian_by_autograd(encode, u)[1]
 
 
 def project_gauss_newton(encode: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], w_star: torch.Tensor,
                          H: torch.Tensor, low: torch.Tensor, high: torch.Tensor, u0: torch.Tensor,
-                         max_iterations: int = GN_MAX_ITERATIONS) -> torch.Tensor:
+                         max_iterations: int = GN_MAX_ITERATIONS,
+                         jacobian: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+                         | None = None) -> torch.Tensor:
     """Local argmin over low <= u <= high of (encode(u) - w*)' H (encode(u) - w*), batched.
 
-    Projected Gauss-Newton from u0. Per iteration: the Jacobian J at u (autograd,
-    :func:`control_jacobian_and_value`) and the residual r from the same forward pass;
-    the Gauss-Newton model (r + J du)' H (r + J du) + lambda |du|^2 (damped normal equations, lambda =
-    GN_DAMPING times the mean diagonal of J'HJ) minimised exactly over the box
-    (:func:`box_qp`: every face's normal equations), giving v; then backtracking along
-    u + alpha (v - u), alpha = 1, 1/2, ... (inside the box: it is convex) until the
-    objective decreases. A row stops when no step decreases it, its step is below
-    GN_STEP_TOL, or its objective fell by less than GN_REL_DECREASE of itself; at most
-    ``max_iterations`` iterations. The objective never exceeds its value at clip(u0).
+    Projected Gauss-Newton from u0. Per iteration, with the residual r and the Jacobian J
+    at u (``jacobian``: one pass gives both): the Gauss-Newton model
+    (r + J d)' H (r + J d) + lambda |d|^2 (lambda = GN_DAMPING times the mean diagonal of
+    J'HJ) is minimised exactly over the box (:func:`box_qp_normal` on M = J'HJ + lambda I,
+    b = M u - J'H r), giving the step d. A row stops when the undamped model predicts a
+    decrease below GN_REL_DECREASE of its objective, or d is below GN_STEP_TOL (so a
+    converged row spends no backtracking passes on finding that out). Otherwise
+    u + alpha d, alpha = 1, 1/2, ... (inside the box: it is convex; at most
+    GN_MAX_BACKTRACKS tries, objective only) until the objective decreases; a row stops
+    when no try decreases it, or the accepted one decreased it by less than
+    GN_REL_DECREASE of itself; at most ``max_iterations`` iterations. Only the rows still
+    running are carried (compacted each iteration); the bookkeeping is numpy float64,
+    the networks torch. The objective never exceeds its value at clip(u0).
 
     Args:
         encode: ``encode(u, rows)``: controls u (k, n) of the simulations ``rows`` (k,)
             (indices into the N) -> their latent controls (k, m), row by row (g_mu).
         w_star: (N, m) targets; H: (m, m) positive definite weight.
         low, high: (n,) box; u0: (N, n) or (n,) start (clipped to the box).
+        jacobian: ``jacobian(u, rows)`` -> (encode(u, rows) (k, m), its Jacobian (k, m, n));
+            None: autograd through ``encode``.
 
     Returns:
         u (N, n) in the box.
     """
     N, n = w_star.shape[0], low.shape[0]
-    u = torch.clamp(u0.expand(N, n).clone(), low, high)
-    with torch.no_grad():
-        f = quadratic_form(encode(u, torch.arange(N)) - w_star, H)
-    H_aug = torch.block_diag(H, torch.eye(n, dtype=H.dtype))
-    eye = torch.eye(n, dtype=u.dtype)
-    running = torch.ones(N, dtype=torch.bool)
+    if jacobian is None:
+        def jacobian(v: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return jacobian_by_autograd(lambda t: encode(t, rows), v)
+    dtype = w_star.dtype
+    lo, hi = low.detach().double().numpy(), high.detach().double().numpy()
+    H64 = H.detach().double().numpy()
+
+    def to_torch(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a)).to(dtype)
+
+    def objective(y_: torch.Tensor, w_: np.ndarray) -> np.ndarray:
+        r_ = y_.detach().double().numpy() - w_
+        return np.einsum("ki,ij,kj->k", r_, H64, r_)
+
+    # The bookkeeping runs in numpy (float64; a few microseconds per call, where torch's
+    # dispatch costs several times that on these small arrays); the networks in torch.
+    u = np.clip(np.broadcast_to(u0.detach().double().numpy(), (N, n)), lo, hi).astype(np.float64)
+    u = to_torch(u).double().numpy()                              # the start, rounded as the networks see it
+    w_all = w_star.detach().double().numpy()
+    rows = np.arange(N)                                           # the rows still running
+    ua, wa = u.copy(), w_all
+    y, J = jacobian(to_torch(ua), torch.from_numpy(rows))         # (k, m), (k, m, n)
+    fa = objective(y, wa)
+    eye = np.eye(n)
     for _ in range(int(max_iterations)):
-        idx = torch.nonzero(running).squeeze(-1)
-        if idx.numel() == 0:
+        if rows.size == 0:
             break
-        ur, wr, fr = u[idx], w_star[idx], f[idx]
-
-        def enc(v: torch.Tensor, rows: torch.Tensor = idx) -> torch.Tensor:
-            return encode(v, rows)
-
-        J, y = control_jacobian_and_value(enc, ur)           # (k, m, n), (k, m)
-        with torch.no_grad():
-            r = y - wr
-            M = J.transpose(1, 2) @ H @ J
-            damp = GN_DAMPING * (torch.diagonal(M, dim1=1, dim2=2).mean(-1) + 1e-12)
-            sq = damp.sqrt()[:, None, None]
-            # min over v in the box of (J v - (J u - r))' H (.) + damp |v - u|^2
-            A = torch.cat([J, sq * eye], dim=1)              # (k, m + n, n)
-            c = torch.cat([(J @ ur.unsqueeze(-1)).squeeze(-1) - r, sq[:, :, 0] * ur], dim=1)
-            v = box_qp(A, c, H_aug, low, high)
-            direction = v - ur
-            accepted = torch.zeros(idx.numel(), dtype=torch.bool)
-            u_new, f_new = ur.clone(), fr.clone()
-            alpha = 1.0
-            for _ in range(GN_MAX_BACKTRACKS):
-                todo = ~accepted
-                if not todo.any():
-                    break
-                u_try = torch.clamp(ur + alpha * direction, low, high)
-                f_try = quadratic_form(enc(u_try) - wr, H)
-                ok = todo & (f_try < fr)
-                u_new = torch.where(ok[:, None], u_try, u_new)
-                f_new = torch.where(ok, f_try, f_new)
-                accepted |= ok
-                alpha *= 0.5
-            moved = (u_new - ur).abs().amax(dim=-1)
-            u[idx] = u_new
-            f[idx] = f_new
-            running[idx] = accepted & (moved > GN_STEP_TOL) & (fr - f_new > GN_REL_DECREASE * fr)
-    return u
+        J64 = J.detach().double().numpy()
+        r64 = y.detach().double().numpy() - wa
+        JH = J64.transpose(0, 2, 1) @ H64                         # (k, n, m)
+        JHJ = JH @ J64
+        damp = GN_DAMPING * (np.trace(JHJ, axis1=1, axis2=2) / n + 1e-12)
+        M = JHJ + damp[:, None, None] * eye
+        # min over v in the box of (v - u)' M (v - u) + 2 g' (v - u), g = J'H r
+        g = (JH @ r64[:, :, None])[:, :, 0]
+        b = (M @ ua[:, :, None])[:, :, 0] - g
+        step = box_qp_normal(M, b, lo, hi) - ua
+        # the undamped model's decrease: -(2 g'd + d'J'HJ d)
+        predicted = -np.einsum("ki,ki->k", 2.0 * g + (JHJ @ step[:, :, None])[:, :, 0], step)
+        trial = np.flatnonzero((predicted > GN_REL_DECREASE * fa) & (np.abs(step).max(axis=1) > GN_STEP_TOL))
+        u_new, f_new = ua.copy(), fa.copy()
+        accepted = np.zeros(rows.size, dtype=bool)
+        alpha = 1.0
+        for _ in range(GN_MAX_BACKTRACKS):
+            if trial.size == 0:
+                break
+            u_try = to_torch(np.clip(ua[trial] + alpha * step[trial], lo, hi))
+            with torch.no_grad():
+                f_try = objective(encode(u_try, torch.from_numpy(rows[trial])), wa[trial])
+            ok = f_try < fa[trial]
+            k = trial[ok]
+            u_new[k], f_new[k] = u_try.double().numpy()[ok], f_try[ok]
+            accepted[k] = True
+            trial = trial[~ok]
+            alpha *= 0.5
+        going = accepted & (fa - f_new > GN_REL_DECREASE * fa)
+        u[rows[~going]] = u_new[~going]
+        rows, ua, wa, fa = rows[going], u_new[going], wa[going], f_new[going]
+        if rows.size:
+            y, J = jacobian(to_torch(ua), torch.from_numpy(rows))
+    u[rows] = ua
+    return to_torch(u)
 
 
 class LatentLQR:
@@ -396,17 +463,18 @@ class LatentLQR:
         if self.config.decode == "network":
             return torch.clamp(self.model.decode_control_at(w, z), self._low, self._high)
         x = self.model.control_state(z)
-        if self.model.kind in ("dkuc", "dkac"):  # w = G(x) u: linear in u, columns G(x) e_j
-            n = self.model.control_dim
-            eye = torch.eye(n, dtype=w.dtype)
-            A = torch.stack([self.model.encode_control(eye[j].expand(w.shape[0], n), x)
-                             for j in range(n)], dim=-1)
+        if self.model.kind in ("dkuc", "dkac"):  # w = G(x) u: linear in u, G(x) its Jacobian
+            A = self.model.encode_control_jacobian(self._u_hold.expand(w.shape[0], -1), x)[1]
             return box_qp(A, w, self._H, self._low, self._high)
 
         def encode(u: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
             return self.model.encode_control_fast(u, None if x is None else x[rows])
 
-        return project_gauss_newton(encode, w, self._H, self._low, self._high, self._u_hold)
+        def jacobian(u: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return self.model.encode_control_jacobian(u, None if x is None else x[rows])
+
+        return project_gauss_newton(encode, w, self._H, self._low, self._high, self._u_hold,
+                                    jacobian=jacobian)
 
     @torch.no_grad()
     def action(self, z: torch.Tensor) -> torch.Tensor:

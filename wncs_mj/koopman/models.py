@@ -172,6 +172,45 @@ def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def run_mlp_ops_with_jacobian(ops: MlpOps, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(net(x), d net(x) / dx)`` from ``mlp_ops(net)`` in one forward-mode pass.
+
+    x (N, n) -> value (N, m) and Jacobian (N, m, n). The value runs the same ``F.linear``
+    kernels as :func:`run_mlp_ops` (the same bits); the tangents (N, n, width), one per
+    input coordinate, go through each Linear's weight and each ReLU's mask (result > 0:
+    autograd's subgradient at 0). For a 2 -> 128 -> 128 -> 128 -> 2 g_mu this is one
+    pass over 3N rows instead of a forward and m backward passes.
+    """
+    y = x
+    tangent: torch.Tensor | None = None  # (N, n, width): row j = d y / d x_j
+    for op in ops:
+        if op is None:
+            y = torch.relu(y)
+            tangent = tangent * (y > 0).unsqueeze(-2)  # type: ignore[operator]
+        else:
+            W, b = op
+            y = F.linear(y, W, b)
+            tangent = (W.T.expand(x.shape[0], *W.T.shape) if tangent is None
+                       else F.linear(tangent, W))
+    assert tangent is not None, "an MlpOps has at least one Linear"
+    return y, tangent.transpose(-1, -2)
+
+
+def jacobian_by_autograd(fn: Any, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(fn(u) (N, m) detached, d fn(u) / du (N, m, n))`` by reverse-mode autograd.
+
+    ``fn`` maps (N, n) -> (N, m) row by row (row i of the output depends only on row i
+    of the input), so row i of the gradient of sum_rows fn(u)[:, k] is row i's k-th
+    Jacobian row: one forward pass and m backward passes; the value is that forward pass.
+    """
+    with torch.enable_grad():
+        uu = u.detach().requires_grad_(True)
+        y = fn(uu)
+        m = y.shape[-1]
+        rows = [torch.autograd.grad(y[:, k].sum(), uu, retain_graph=k < m - 1)[0] for k in range(m)]
+    return y.detach(), torch.stack(rows, dim=1)
+
+
 class KoopmanModel(nn.Module):
     """One deep Koopman model (kind in ``MODEL_KINDS``); see the module docstring.
 
@@ -359,6 +398,13 @@ class KoopmanModel(nn.Module):
         backward does not read). The projection decode's Gauss-Newton calls it."""
         return self._encode(u, x, True)
 
+    def encode_control_jacobian(self, u: torch.Tensor,
+                                x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(:meth:`encode_control_fast` (N, q'), its Jacobian in u (N, q', D')) at controls
+        u (N, D') and raw states x (N, D) (DKAC only): the projection decode's Gauss-Newton
+        model. By autograd here; the kinds with a closed form override it."""
+        return jacobian_by_autograd(lambda v: self._encode(v, x, True), u)
+
     def decode_control_at(self, w: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """decode_control(w, x(z)): w (N, q'), z (N, q) -> u (N, D'), before any clipping."""
         return self._decode(w, self.control_state(z), True)
@@ -454,6 +500,15 @@ class ProposedModel(KoopmanModel):
     def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
         return self._net("control_encoder", u, fast)
 
+    def encode_control_jacobian(self, u: torch.Tensor,
+                                x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """g_mu and its Jacobian in one forward-mode pass (:func:`run_mlp_ops_with_jacobian`)."""
+        ops = self._fast.get("control_encoder")
+        if ops is None:
+            return super().encode_control_jacobian(u, x)
+        with torch.no_grad():
+            return run_mlp_ops_with_jacobian(ops, u)
+
     def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
         return self._net("control_decoder", w, fast)
 
@@ -472,6 +527,12 @@ class DKUCModel(KoopmanModel):
 
     def _decode(self, w: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
         return w
+
+    def encode_control_jacobian(self, u: torch.Tensor,
+                                x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(u, I): w = u."""
+        n = u.shape[-1]
+        return u, torch.eye(n, dtype=u.dtype).expand(u.shape[0], n, n)
 
 
 class DKACModel(KoopmanModel):
@@ -497,6 +558,15 @@ class DKACModel(KoopmanModel):
 
     def gain(self, x: torch.Tensor) -> torch.Tensor:
         return self._gain(x, False)
+
+    def encode_control_jacobian(self, u: torch.Tensor,
+                                x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(g(x) * u, diag(g(x))): one gain pass."""
+        if x is None:
+            raise ConfigError("dkac encode_control needs the state x")
+        with torch.no_grad():
+            g = self._gain(x, True)
+        return g * u, torch.diag_embed(g)
 
     def _encode(self, u: torch.Tensor, x: torch.Tensor | None, fast: bool) -> torch.Tensor:
         if x is None:
