@@ -12,6 +12,18 @@ absolute times across runs.
     python bench/decode.py [--plant double_pendulum_cubic] [--batches 100,1000]
                            [--steps 10] [--repeats 3] [--box 1] [--seed 0]
 
+After the per-step table, the same methods in whole closed loops (``--loop-sims`` x
+``--loop-steps``, over the default link, from the initial box): the wall time of each
+decode and their ratio, what the experiments pay (most steps start near the holding
+control, where the projection converges in a few iterations).
+
+``--warm-start`` instead measures the warm start the projection does not use: the
+proposed model's projection started at the action last sent to each simulation (and
+every later plan entry at the entry before it) against the cold start at u_hold, in the
+closed loop of ``--sims`` x ``--study-steps`` per cell (U_max x box x link on the
+nonaffine_map sets), printing the bounded and settled shares, the total cost and the
+wall time of each.
+
 ``--study`` instead measures why projection decoding does or does not help over the
 link (README, "Decoding the latent control"): where the proposed model puts the fold
 of its torque map against the plant's, and closed-loop runs of the proposed model
@@ -56,6 +68,84 @@ def time_steps(ctl: KoopmanLQRController, x: np.ndarray, steps: int, repeats: in
             _, z = ctl.lqr.act_step(z)
         best = min(best, (time.perf_counter() - t0) / steps)
     return best
+
+
+def loop_table(plant_name: str, folder: object, sims: int, steps: int, seed: int) -> list[str]:
+    """Whole closed loops per learned method under each decode (module docstring)."""
+    from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
+
+    lines = [f"closed loop, {sims} sims x {steps} steps over the default link, seed {seed} "
+             "(a diverged simulation is frozen: compare walls where the bounded shares agree)",
+             f"{'method':<9} " + " ".join(f"{d + ' s':>14} {'bounded':>8}" for d in DECODE_MODES) + f" {'ratio':>8}"]
+    for method in LEARNED_METHODS:
+        wall, bounded = {}, {}
+        for d in DECODE_MODES:
+            cfg = EvaluationConfig(plant=plant_name, methods=(method,), checkpoints=folder, sims=sims,
+                                   steps=steps, seed=seed, decode=d)
+            prepared = prepare_evaluation(cfg)
+            t0 = time.perf_counter()
+            res = run_evaluation(prepared, progress=False)
+            wall[d] = time.perf_counter() - t0
+            bounded[d] = res.metrics[method]["bounded_fraction"]
+        lines.append(f"{method:<9} " + " ".join(f"{wall[d]:>14.2f} {bounded[d]:>8.2f}" for d in DECODE_MODES)
+                     + f" {wall['projection'] / wall['network']:>8.1f}")
+    return lines
+
+
+class WarmStartController(KoopmanLQRController):
+    """The warm start ``--warm-start`` measures (module docstring): each plan's first
+    entry is decoded from the action last sent to that simulation, every later entry
+    from the entry before it (``replan="every-step"`` only)."""
+
+    _u_sent: torch.Tensor | None = None
+
+    @torch.no_grad()
+    def plan(self, horizon: int | None = None) -> np.ndarray:
+        h = self.nc if horizon is None else int(horizon)
+        z = self._require()
+        if not self._zs or self._zs[0] is not z:
+            self._zs, self._us, self._news = [z], [], None
+        while len(self._us) < h:
+            start = self._us[-1] if self._us else self._u_sent
+            if start is not None and start.shape[0] != z.shape[0]:
+                start = None
+            u, z_next = self.lqr.act_step(self._zs[-1], start)
+            self._us.append(u)
+            self._zs.append(z_next)
+        return torch.stack(self._us[:h], dim=1).double().numpy()
+
+    def advance(self, u_sent: np.ndarray) -> None:
+        self._u_sent = torch.as_tensor(np.asarray(u_sent), dtype=torch.float32)
+        super().advance(u_sent)
+
+
+def warm_start_study(args: argparse.Namespace) -> int:
+    """Cold (u_hold) against warm starts of the proposed model's projection (module docstring)."""
+    from wncs_mj.loop import EvaluationConfig, prepare_evaluation, run_evaluation
+    from wncs_mj.loop.closed_loop import build_loop_controller
+
+    print(f"proposed, projection decode, {args.sims} sims x {args.study_steps} steps, seed {args.seed}")
+    print(f"{'U_max':<6} {'box':>4} {'link':<8} {'start':<6} {'bounded':>8} {'settled':>8} {'total':>9} {'wall_s':>7}")
+    for tag, u_max in (("u3", 3.0), ("u1p5", 1.5)):
+        for box in (1.0, 2.0):
+            for link in ("perfect", "link"):
+                cfg = EvaluationConfig(plant=f"models/nonaffine_map/double_pendulum_cubic_{tag}.xml",
+                                       methods=("proposed",), checkpoints=f"checkpoints/nonaffine_map/{tag}",
+                                       sims=args.sims, steps=args.study_steps, seed=args.seed,
+                                       perfect_comms=link == "perfect", decode="projection",
+                                       initial_box_scale=box)
+                for start in ("cold", "warm"):
+                    ctl = build_loop_controller(cfg, load_plant(cfg.plant), "proposed")
+                    if start == "warm":  # the same controller, its plans warm-started
+                        ctl.__class__ = WarmStartController
+                    prepared = prepare_evaluation(cfg, controllers={"proposed": ctl})
+                    t0 = time.perf_counter()
+                    res = run_evaluation(prepared, progress=False)
+                    wall = time.perf_counter() - t0
+                    m = res.metrics["proposed"]
+                    print(f"{u_max:<6g} {box:>4g} {link:<8} {start:<6} {m['bounded_fraction']:>8.2f} "
+                          f"{m['stabilised_fraction']:>8.2f} {m['total_cost']:>9.4g} {wall:>7.1f}", flush=True)
+    return 0
 
 
 def fold_table(plant: object, folder: object) -> list[str]:
@@ -142,6 +232,9 @@ def main() -> int:
     p.add_argument("--box", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--study", action="store_true", help="the over-the-link study instead of the timing")
+    p.add_argument("--warm-start", action="store_true", help="the warm-start study instead of the timing")
+    p.add_argument("--loop-sims", type=int, default=100)
+    p.add_argument("--loop-steps", type=int, default=300, help="0: no closed-loop table")
     p.add_argument("--sims", type=int, default=20)
     p.add_argument("--study-steps", type=int, default=500)
     p.add_argument("--link-only", action="store_true", help="--study: leave out the perfect-comms runs")
@@ -150,6 +243,8 @@ def main() -> int:
     torch.set_num_threads(1)
     if args.study:
         return study(args)
+    if args.warm_start:
+        return warm_start_study(args)
     plant = load_plant(args.plant)
     folder = args.checkpoints or plant_checkpoints(None, plant.name)
     bounds = clip_limits(plant, "range")
@@ -166,6 +261,9 @@ def main() -> int:
             ratio = t["projection"] / t["network"]
             print(f"{method:<9} {n:>6} " + " ".join(f"{1e3 * t[d]:>20.3f}" for d in DECODE_MODES)
                   + f" {ratio:>8.1f}")
+    if args.loop_steps > 0:
+        for line in loop_table(args.plant, folder, args.loop_sims, args.loop_steps, args.seed):
+            print(line)
     return 0
 
 

@@ -452,13 +452,14 @@ class LatentLQR:
         return self._w_eq - (z - self._z0) @ self._K.T
 
     @torch.no_grad()
-    def decode(self, w: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    def decode(self, w: torch.Tensor, z: torch.Tensor, u_start: torch.Tensor | None = None) -> torch.Tensor:
         """The admissible control for latent control w (N, q') at z (N, q) -> u (N, D').
 
         ``network``: clip(decode_control(w, x(z))). ``projection``: argmin over the box
         of (encode_control(u, x(z)) - w)' H (...) (module docstring): exact box QP for
         the control-affine kinds (DKUC, DKAC), projected Gauss-Newton from ``u_hold``
-        for the proposed model.
+        for the proposed model, or from ``u_start`` (N, D') where given (a warm start:
+        ``python bench/decode.py --warm-start`` measures why the loop does not use one).
         """
         if self.config.decode == "network":
             return torch.clamp(self.model.decode_control_at(w, z), self._low, self._high)
@@ -473,8 +474,8 @@ class LatentLQR:
         def jacobian(u: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             return self.model.encode_control_jacobian(u, None if x is None else x[rows])
 
-        return project_gauss_newton(encode, w, self._H, self._low, self._high, self._u_hold,
-                                    jacobian=jacobian)
+        return project_gauss_newton(encode, w, self._H, self._low, self._high,
+                                    self._u_hold if u_start is None else u_start, jacobian=jacobian)
 
     @torch.no_grad()
     def action(self, z: torch.Tensor) -> torch.Tensor:
@@ -487,7 +488,7 @@ class LatentLQR:
         return self.model.belief_step(z, u)
 
     @torch.no_grad()
-    def act_step(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def act_step(self, z: torch.Tensor, u_start: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """One step of the closed latent loop: z (N, q) -> (u (N, D'), z' (N, q)).
 
         Exactly ``u = action(z)`` then ``z' = step_belief(z, u)`` (the model's
@@ -495,11 +496,12 @@ class LatentLQR:
         bits, DKAC's gain evaluated once). The decoded action is clipped *before* it is
         re-encoded, so every step needs its decode and re-encode and the N_c decodes
         cannot be batched into one call. Under ``decode="projection"``: u = decode(w, z)
-        then z' = step_belief(z, u).
+        then z' = step_belief(z, u) (``u_start`` as in :meth:`decode`; the network decode
+        ignores it).
         """
         if self.config.decode == "network":
             return self.model.control_step(z, self.latent_action(z), self._low, self._high)
-        u = self.decode(self.latent_action(z), z)
+        u = self.decode(self.latent_action(z), z, u_start)
         return u, self.step_belief(z, u)
 
     @torch.no_grad()
