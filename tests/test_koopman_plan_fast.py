@@ -7,7 +7,8 @@ every shipped checkpoint (3 plants x proposed, dkac, dkuc) against a reference t
 copy of the original code: per plan step ``u = clip(decode_control(w_eq - K (z - z0),
 x(z)))`` then ``z' = K_x z + K_u encode_control(u, x(z))``, the belief re-encoded on
 delivery and rolled by ``step_belief`` on advance. Tolerance 1e-9 relative (in practice
-the bits are equal).
+the bits are equal). A row's bits do not depend on its batch (``MIN_BATCH_ROWS``): the
+reference encodes every row and keeps the delivered ones.
 """
 
 from __future__ import annotations
@@ -73,7 +74,9 @@ class ReferenceController:
         if delivered.any():
             idx = torch.as_tensor(np.flatnonzero(delivered))
             z = self.z.clone()
-            z[idx] = self.model.encode_state(torch.as_tensor(x, dtype=torch.float32)[idx])
+            # every row encoded, the delivered ones kept: a row's bits as in any batch of
+            # MIN_BATCH_ROWS or more (the controller pads a smaller one)
+            z[idx] = self.model.encode_state(torch.as_tensor(x, dtype=torch.float32))[idx]
             self.z = z
         return self.model.decode_state(self.z).double().numpy()
 

@@ -19,6 +19,12 @@ two pass on (the same digests from numpy 2.0.2 to 2.4.6 and at the commit of the
 captures; forcing OpenBLAS's SkylakeX kernels and MKL's Intel path there gives the
 ``avx512-intel`` digests, which shows the vendor is the whole difference). A kind with no
 capture skips, naming itself.
+
+All three were re-captured on the ``avx512-amd`` machine on 2026-12-25 when a
+simulation's bits stopped depending on its batch (the networks evaluate at least
+``MIN_BATCH_ROWS`` rows; the error model's polynomial is summed column by column instead
+of by BLAS's matrix-vector kernel): the ``avx512-intel`` and ``no-avx512-amd`` captures
+were of the loop before that, so those kinds skip until captured again there.
 """
 
 from __future__ import annotations
@@ -39,20 +45,15 @@ from wncs_mj.loop import trace as trace_module  # noqa: E402
 from wncs_mj.loop.trace import TRACE_FIELDS, Trace, storage_steps  # noqa: E402
 from wncs_mj.numerics import machine_kind  # noqa: E402
 
-INTEL, AMD, AMD_AVX2 = "avx512-intel", "avx512-amd", "no-avx512-amd"
+AMD = "avx512-amd"
 
 CAPTURED: dict[str, tuple[dict, str, dict[str, str]]] = {
     # name: (config, method, {machine kind: digest}) -- every proposed simulation diverges by step ~30
-    "default_all_proposed": (dict(sims=12, steps=120), "proposed",
-                             {INTEL: "fc34360ca17e53b5b67da802", AMD_AVX2: "1de41f791544736827159c8a",
-                              AMD: "d2b693976c80d0e85b8f355c"}),
-    "default_all_oracle": (dict(sims=12, steps=120), "oracle",
-                           {INTEL: "d8a41410f255d5e61fc522a3", AMD_AVX2: "b934756878a48ec289b5e0b2",
-                            AMD: "aa3f2f0c39b2e92e5a6ba234"}),
+    "default_all_proposed": (dict(sims=12, steps=120), "proposed", {AMD: "9cc5512807d0c3c825e6e618"}),
+    "default_all_oracle": (dict(sims=12, steps=120), "oracle", {AMD: "33e01d3b69ea0f408cb5b3ff"}),
     # SC and CA delays, 7 of 8 diverge
     "delays_div_dkuc": (dict(sims=8, steps=100, sc_delay_steps="2", ca_delay_steps="1"), "dkuc",
-                        {INTEL: "e4af7212180ba90979c2e649", AMD_AVX2: "19bbed1c40db1f8c74ec9531",
-                         AMD: "5ca6df23b03ee8578804b1ce"}),
+                        {AMD: "9e653ee139f17cf4e79191d0"}),
 }
 
 

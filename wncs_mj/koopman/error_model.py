@@ -122,6 +122,16 @@ def polynomial_features(x_norm: np.ndarray, beta: np.ndarray, degree: int) -> np
         return np.stack([r**i * b**j for i, j in exps], axis=1)
 
 
+def _dot_rows(features: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """``features @ coefficients`` for (N, F) and (F,), accumulated column by column in
+    order: each row's value the same bits whatever N (BLAS's matrix-vector kernels
+    round a row differently with the number of rows: measured, 5 rows against 30)."""
+    out = features[:, 0] * coefficients[0]
+    for k in range(1, features.shape[1]):
+        out = out + features[:, k] * coefficients[k]
+    return out
+
+
 def _feature_matrix(r: np.ndarray, b: np.ndarray, exps: tuple[tuple[int, int], ...]) -> np.ndarray:
     """:func:`polynomial_features` on 1-D float arrays of equal length, the same bits: every
     column is ``r**i * b**j`` as there, each distinct power computed once (the same
@@ -253,7 +263,7 @@ class PredictionErrorModel:
             r, b = np.where(bad, 0.0, r), np.where(bad, 1.0, b)
         r_c, b_c = self.clamp(r, b)
         with np.errstate(over="ignore", invalid="ignore"):
-            out = _feature_matrix(r_c, b_c, self.exponents) @ self._coefficient_array
+            out = _dot_rows(_feature_matrix(r_c, b_c, self.exponents), self._coefficient_array)
         unusable = np.isnan(out) if bad is None else np.isnan(out) | bad
         out = np.where(unusable, np.inf, np.maximum(out, 0.0))
         return out[0] if scalar else out

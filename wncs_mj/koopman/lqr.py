@@ -50,7 +50,7 @@ import torch
 from wncs_mj.cache import dlqr
 from wncs_mj.errors import ConfigError, NotStabilisableError
 from wncs_mj.koopman.kinds import DECODE_MODES, FEEDFORWARDS  # how w* becomes u (module docstring)
-from wncs_mj.koopman.models import KoopmanModel, jacobian_by_autograd
+from wncs_mj.koopman.models import KoopmanModel, batch_linear, jacobian_by_autograd
 from wncs_mj.validation import check_choice, check_finite
 
 
@@ -449,7 +449,7 @@ class LatentLQR:
     @torch.no_grad()
     def latent_action(self, z: torch.Tensor) -> torch.Tensor:
         """w = w_eq - K_lqr (z - z0): z (N, q) -> w (N, q')."""
-        return self._w_eq - (z - self._z0) @ self._K.T
+        return self._w_eq - batch_linear(z - self._z0, self._K)
 
     @torch.no_grad()
     def decode(self, w: torch.Tensor, z: torch.Tensor, u_start: torch.Tensor | None = None) -> torch.Tensor:

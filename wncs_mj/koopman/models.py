@@ -158,6 +158,33 @@ def mlp_ops(net: nn.Module | None) -> MlpOps | None:
     return tuple(ops)
 
 
+MIN_BATCH_ROWS: int = 4
+"""The latent LQR's per-step maps (:func:`run_mlp_ops`, :func:`run_mlp_ops_with_jacobian`,
+:func:`batch_linear`) evaluate at least this many rows, padding a smaller batch with
+copies of its first row and dropping their outputs. Measured on this machine (torch's
+float32 ``F.linear`` and matmul on MKL, every shape the shipped models use): each row's
+result has the same bits in any batch of 4 rows or more and other bits in batches of
+1 to 3, so with the padding a simulation's bits do not depend on the batch it runs in
+(the deliveries of a step, the rows with news, the stacked evaluations of
+:func:`wncs_mj.loop.closed_loop.run_stacked`, the blocks of a split run)."""
+
+
+def padded_rows(x: torch.Tensor) -> torch.Tensor:
+    """``x`` (N, ...) with copies of its first row appended up to :data:`MIN_BATCH_ROWS`
+    rows (``x`` itself where it has as many or none)."""
+    n = x.shape[0]
+    if n == 0 or n >= MIN_BATCH_ROWS:
+        return x
+    return torch.cat([x, x[:1].expand(MIN_BATCH_ROWS - n, *x.shape[1:])], dim=0)
+
+
+def batch_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """``F.linear(x, weight, bias)`` on at least :data:`MIN_BATCH_ROWS` rows
+    (:func:`padded_rows`): the per-row bits of any batch."""
+    n = x.shape[0]
+    return F.linear(padded_rows(x), weight, bias)[:n]
+
+
 def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
     """``net(x)`` from ``mlp_ops(net)`` without the nn.Module call machinery.
 
@@ -167,9 +194,11 @@ def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
     N = 100 here. Under autograd the in-place ReLU is safe too: the Linear before it does
     not read its own output in backward, and ReLU's backward reads the result.
     """
+    n = x.shape[0]
+    x = padded_rows(x) if x.dim() == 2 else x
     for op in ops:
         x = x.relu_() if op is None else F.linear(x, op[0], op[1])
-    return x
+    return x[:n]
 
 
 def run_mlp_ops_with_jacobian(ops: MlpOps, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -181,6 +210,8 @@ def run_mlp_ops_with_jacobian(ops: MlpOps, x: torch.Tensor) -> tuple[torch.Tenso
     autograd's subgradient at 0). For a 2 -> 128 -> 128 -> 128 -> 2 g_mu this is one
     pass over 3N rows instead of a forward and m backward passes.
     """
+    n_rows = x.shape[0]
+    x = padded_rows(x)
     y = x
     tangent: torch.Tensor | None = None  # (N, n, width): row j = d y / d x_j
     for op in ops:
@@ -193,7 +224,7 @@ def run_mlp_ops_with_jacobian(ops: MlpOps, x: torch.Tensor) -> tuple[torch.Tenso
             tangent = (W.T.expand(x.shape[0], *W.T.shape) if tangent is None
                        else F.linear(tangent, W))
     assert tangent is not None, "an MlpOps has at least one Linear"
-    return y, tangent.transpose(-1, -2)
+    return y[:n_rows], tangent.transpose(-1, -2)[:n_rows]
 
 
 def jacobian_by_autograd(fn: Any, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -389,8 +420,9 @@ class KoopmanModel(nn.Module):
     # The fast maps, for the latent LQR under torch.no_grad() (it decorates its callers
     # once per step rather than each of these).
     def _latent_step_fast(self, z: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """:meth:`latent_step` as ``F.linear`` on the weights (the same kernel, the same bits)."""
-        return F.linear(z, self.K_x.weight) + F.linear(w, self.K_u.weight)
+        """:meth:`latent_step` as ``F.linear`` on the weights (the same kernel, the same bits
+        in batches of :data:`MIN_BATCH_ROWS` or more: :func:`batch_linear`)."""
+        return batch_linear(z, self.K_x.weight) + batch_linear(w, self.K_u.weight)
 
     def encode_control_fast(self, u: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
         """:meth:`encode_control` on the captured ops (the same bits; autograd flows through

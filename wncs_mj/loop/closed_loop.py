@@ -514,28 +514,125 @@ def run_evaluation(setup: EvaluationSetup, on_block: OnBlock | None = None,
         raise ConfigError(f"setup={setup!r}: expected an EvaluationSetup from prepare_evaluation")
     if isinstance(block_steps, bool) or not isinstance(block_steps, int) or block_steps < 1:
         raise ConfigError(f"block_steps={block_steps!r}: expected an integer >= 1")
-    plant, config = setup.plant, setup.config
-    result = EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
-                              plant_sha256=plant.file_sha256, links=setup.links,
-                              settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
-                              sim_start=setup.sim_start,
-                              target_state=np.asarray(plant.target_state, dtype=np.float64),
-                              clip_bounds=clip_limits(plant, config.clip))
+    plant = setup.plant
+    result = _empty_result(setup)
     for m in setup.controllers:
         t0 = time.perf_counter()
         with single_thread_torch():
             trace = _simulate(setup, m, on_block, block_steps, progress)
-        result.wall_s[m] = time.perf_counter() - t0
-        result.traces[m] = trace
-        with np.errstate(invalid="ignore", over="ignore"):
-            true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
-        result.true_cost[m] = true_cost
-        result.stabilised[m] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std,
-                                                              delivery_share(trace)), bool)
-        result.metrics[m] = compute_metrics(trace, config.lam, true_cost, result.stabilised[m],
-                                            divergence_cost=config.divergence_cost,
-                                            target=result.target_state, clip_bounds=result.clip_bounds)
+        _add_method(result, plant, m, trace, time.perf_counter() - t0)
     return result
+
+
+def _empty_result(setup: EvaluationSetup) -> EvaluationResult:
+    """The :class:`EvaluationResult` of ``setup`` before any method has run."""
+    plant, config = setup.plant, setup.config
+    return EvaluationResult(config=config, dt_s=float(plant.control_period_s), plant_name=plant.name,
+                            plant_sha256=plant.file_sha256, links=setup.links,
+                            settings=setup.settings, checkpoint_hashes=dict(setup.checkpoint_hashes),
+                            sim_start=setup.sim_start,
+                            target_state=np.asarray(plant.target_state, dtype=np.float64),
+                            clip_bounds=clip_limits(plant, config.clip))
+
+
+def _add_method(result: EvaluationResult, plant: Plant, method: str, trace: Trace, wall_s: float) -> None:
+    """Method ``method``'s finished trace into ``result``: its true cost, settle test and
+    metrics (the one place a trace becomes a method's numbers)."""
+    config = result.config
+    result.wall_s[method] = wall_s
+    result.traces[method] = trace
+    with np.errstate(invalid="ignore", over="ignore"):
+        true_cost = plant.stage_cost(trace.x_true[:, :-1], trace.u_applied)
+    result.true_cost[method] = true_cost
+    result.stabilised[method] = np.asarray(plant.is_stabilised(trace.x_true, config.noise_std,
+                                                               delivery_share(trace)), bool)
+    result.metrics[method] = compute_metrics(trace, config.lam, true_cost, result.stabilised[method],
+                                             divergence_cost=config.divergence_cost,
+                                             target=result.target_state, clip_bounds=result.clip_bounds)
+
+
+STACKABLE_SETTINGS: tuple[str, ...] = ("seed", "initial_box_scale", "noise_std", "sims")
+"""The settings in which evaluations may differ and still run as one batch
+(:func:`run_stacked`). The seed, the initial box and the noise level shape only the
+pre-drawn randomness (:func:`draw_randomness`: initial states, fading, noise, delays),
+which the loop takes per simulation, and nothing the loop does per step reads them (the
+settle test reads ``noise_std`` afterwards, per evaluation); the seed also seeds a
+reference controller's error-model fit, so stacked evaluations must share one controller
+object. Every other setting (the links, the scheduler's V and delta, the battery, the
+actuator, the failures) is one value per batch."""
+
+
+def stack_signature(config: EvaluationConfig) -> str:
+    """What evaluations must share to run as one batch: every setting but
+    :data:`STACKABLE_SETTINGS`, as canonical JSON."""
+    d = {k: v for k, v in config.to_dict().items() if k not in STACKABLE_SETTINGS}
+    return json.dumps(d, sort_keys=True, default=str)
+
+
+def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[EvaluationResult]:
+    """Run evaluations of one method that differ only in :data:`STACKABLE_SETTINGS` as
+    one batch: their simulations' randomness concatenated in order, one
+    :class:`LoopStepper` and one controller over all rows (the per-step Python work paid
+    once instead of once per evaluation), the trace split back into each evaluation's
+    rows and each summarised as its own run (:func:`run_evaluation`): a row's trace is
+    the one its evaluation alone gives, up to the float32 rounding of a learned
+    controller's networks, which may depend on the batch size; each part stores the
+    steps its own run would ("Stored steps", :mod:`wncs_mj.loop.trace`). ``wall_s`` is
+    the batch's wall time shared by rows.
+
+    Args:
+        setups: :func:`prepare_evaluation` results, each of one and the same method with
+            the same controller object, plant and :func:`stack_signature`.
+
+    Raises:
+        ConfigError: no setups, or setups that do not stack (names the first that differs).
+    """
+    if not setups:
+        raise ConfigError("run_stacked: no setups")
+    first = setups[0]
+    methods = tuple(first.controllers)
+    if len(methods) != 1:
+        raise ConfigError(f"run_stacked: each setup runs one method; the first runs {list(methods)}")
+    m = methods[0]
+    signature = stack_signature(first.config)
+    for i, s in enumerate(setups[1:], 1):
+        why = (None if tuple(s.controllers) == methods else f"methods {list(s.controllers)}")
+        why = why or (None if s.controllers[m] is first.controllers[m] else "another controller object")
+        why = why or (None if s.plant is first.plant else "another plant object")
+        why = why or (None if stack_signature(s.config) == signature else "settings beyond "
+                      f"{', '.join(STACKABLE_SETTINGS)}")
+        if why is not None:
+            raise ConfigError(f"run_stacked: setup {i} does not stack with the first: {why}")
+    rows = [s.randomness.x_init.shape[0] for s in setups]
+    parts = [s.randomness for s in setups]
+    randomness = Randomness(*(None if getattr(parts[0], f.name) is None
+                              else np.concatenate([getattr(r, f.name) for r in parts], axis=0)
+                              for f in dataclasses.fields(Randomness)))
+    t0 = time.perf_counter()
+    with single_thread_torch():
+        trace = _simulate(dataclasses.replace(first, randomness=randomness), m, None, 50, progress)
+    wall = time.perf_counter() - t0
+    out, at = [], 0
+    for s, n in zip(setups, rows):
+        part = trace.select_sims(slice(at, at + n))
+        at += n
+        own = own_stored_steps(part)
+        if own < part.stored_steps:
+            part = part.resized(own, horizon_steps=part.steps)
+        result = _empty_result(s)
+        _add_method(result, s.plant, m, part, wall * n / max(sum(rows), 1))
+        out.append(result)
+    return out
+
+
+def own_stored_steps(trace: Trace) -> int:
+    """The steps a run of ``trace``'s simulations alone stores: T while any of them runs
+    to the end, else the step from which all of them were frozen
+    (:mod:`wncs_mj.loop.trace`, "Stored steps")."""
+    div = trace.diverged_at
+    if div.size == 0 or bool(np.any(div < 0)):
+        return trace.steps
+    return int(div.max())
 
 
 def merge_results(blocks: list[EvaluationResult]) -> EvaluationResult:
