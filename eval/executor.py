@@ -9,13 +9,19 @@ every population metric from the merged per-simulation arrays.
 
 The block decomposition is a function of the configuration and ``block_sims`` only,
 never of the number of workers, and both executors run the same blocks: ``local`` and
-``ray`` give the same bits for the same seed. (A learned controller's float32 network
-gives bits that depend on the batch size: measured, a 132 -> 1 linear layer changes its
-per-row output for most row counts. So splitting a run into smaller blocks changes the
-learned controllers' last bits, which is why ``block_sims`` is part of the evaluation's
-identity; with numpy-only controllers such as the oracle, the merged blocks equal the
-single-block run bit for bit.) The default ``block_sims=None`` runs one block per
-(point, method): today's numbers, with the points and methods spread over the workers.
+``ray`` give the same bits for the same seed. (``block_sims`` stays part of the
+evaluation's identity: a block of fewer than ``MIN_BATCH_ROWS`` simulations is padded, but
+torch's kernels may round a row by batch size on other machines than the one measured.)
+The default ``block_sims=None`` runs one block per (point, method).
+
+Stacked batches: blocks that differ only in the seed, the initial box and the noise level
+(:data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`), of one method and controller, run as
+one batch (:func:`plan_stacks`, :func:`run_stack`: one loop over all their simulations, the
+per-step Python work paid once), at most :data:`STACK_SIMS` simulations each and cut
+further so that every worker gets work. A simulation's bits do not depend on the batch it
+runs in (the networks evaluate at least ``MIN_BATCH_ROWS`` rows, the error model sums in a
+fixed order; tests check stacked against alone), so the batches change no result and are
+no part of any cache key; the block files stay per block.
 
 Ray is optional (``pip install -e '.[ray]'``): tasks (``ray.remote``) on a local Ray
 started with ``workers`` CPUs, or on an existing cluster (``address``). The driver
@@ -30,6 +36,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
+
+import numpy as np
 
 from wncs_mj import REPO_ROOT
 from wncs_mj.errors import ConfigError
@@ -179,6 +187,94 @@ def run_block(block: Block | ScenarioBlock) -> Any:
     return run_evaluation(setup, progress=False)
 
 
+def run_stack(blocks: Sequence[Block]) -> list[EvaluationResult]:
+    """Run blocks that stack (:func:`stack_key`) as one batch here (a worker's task; also
+    the local executor's): :func:`wncs_mj.loop.closed_loop.run_stacked` on one controller,
+    built for the first block (the blocks share its key). Returns each block's
+    :class:`EvaluationResult`, in order, bit for bit what :func:`run_block` gives it."""
+    from wncs_mj.loop.closed_loop import run_stacked
+    from wncs_mj.plugins import load_plugins
+
+    if len(blocks) == 1:
+        return [run_block(blocks[0])]
+    first = blocks[0]
+    load_plugins(first.config.plugins)
+    plant = _plant(first.config.plant)
+    ctrl = block_controller(dataclasses.replace(first.config, methods=(first.method,)), plant, first.method,
+                            first.error_model)
+    setups = [prepare_evaluation(dataclasses.replace(b.config, methods=(b.method,)), plant=plant,
+                                 sim_range=(b.start, b.stop), controllers={b.method: ctrl}) for b in blocks]
+    return run_stacked(setups)
+
+
+STACK_SIMS: int = 1000
+"""At most this many simulations per stacked batch (:func:`plan_stacks`; a larger block
+runs alone): a batch's trace is about 0.6 kB per simulation-step, so 1000 simulations x
+1000 steps hold about 0.6 GB per worker."""
+
+
+def stack_key(block: Block | ScenarioBlock) -> Any:
+    """The key under which blocks run as one batch (:func:`run_stack`), None for a block
+    that runs alone: a shared-channel scenario, or a plug-in controller or sensor policy
+    (they may read any setting). Blocks stack when they share the method, the controller
+    (:func:`wncs_mj.loop.loop_controller_key`; a learned controller reads no seed, the
+    oracle's error-model fit does) and every setting but
+    :data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`."""
+    from wncs_mj.control.registry import METHODS, learned
+    from wncs_mj.loop import loop_controller_key
+    from wncs_mj.loop.closed_loop import stack_signature
+    from wncs_mj.plugins import SENSOR_POLICIES
+
+    if not isinstance(block, Block) or block.method not in METHODS:
+        return None
+    cfg = dataclasses.replace(block.config, methods=(block.method,))
+    if cfg.plugins or cfg.sensor_policy not in SENSOR_POLICIES.builtin_names():
+        return None
+    controller = loop_controller_key(dataclasses.replace(cfg, seed=0) if learned((block.method,)) else cfg,
+                                     cfg.plant, block.method)
+    return (block.method, controller, stack_signature(cfg), id(block.error_model))
+
+
+def plan_stacks(blocks: Sequence[Block | ScenarioBlock], stack_sims: int = STACK_SIMS,
+                tasks: int = 1) -> list[list[int]]:
+    """Indices of ``blocks`` in batches: the blocks of one :func:`stack_key` in order of
+    appearance, cut into consecutive runs of at most ``stack_sims`` simulations, and cut
+    further (by simulations, evenly) while there are fewer than ``tasks`` batches and a
+    batch holds more than one block, so that W workers get at least W tasks. A block
+    with no key is a batch of its own. The batches change no bits (:func:`run_stack`),
+    only how the work is shared."""
+    check_int("stack_sims", stack_sims, 1)
+    groups: dict[Any, list[int]] = {}
+    out: list[list[int]] = []
+    for i, b in enumerate(blocks):
+        k = stack_key(b)
+        if k is None:
+            out.append([i])
+        else:
+            groups.setdefault(k, []).append(i)
+    for idx in groups.values():
+        batch: list[int] = []
+        rows = 0
+        for i in idx:
+            n = blocks[i].sims
+            if batch and rows + n > stack_sims:
+                out.append(batch)
+                batch, rows = [], 0
+            batch.append(i)
+            rows += n
+        if batch:
+            out.append(batch)
+    while len(out) < tasks:
+        j = max(range(len(out)), key=lambda k: (len(out[k]) > 1, sum(blocks[i].sims for i in out[k])))
+        if len(out[j]) < 2:
+            break
+        batch = out.pop(j)
+        sims = np.cumsum([blocks[i].sims for i in batch])
+        cut = int(np.clip(np.searchsorted(sims, sims[-1] / 2.0), 0, len(batch) - 2)) + 1
+        out[j:j] = [batch[:cut], batch[cut:]]
+    return sorted(out, key=lambda b: b[0])
+
+
 def block_size(block: Block | ScenarioBlock) -> int:
     """Simulation-steps of a block (loop-simulation-steps of a scenario): its work, roughly."""
     steps = block.steps if isinstance(block, ScenarioBlock) else block.config.steps
@@ -192,22 +288,28 @@ driver stores it there, so an interrupted run keeps its finished blocks)."""
 
 
 class LocalExecutor:
-    """Runs blocks one after the other in this process."""
+    """Runs blocks one batch after the other in this process (:func:`plan_stacks`)."""
 
     name = "local"
     workers = 1
 
+    def __init__(self, stack_sims: int = STACK_SIMS) -> None:
+        check_int("stack_sims", stack_sims, 1)
+        self.stack_sims = int(stack_sims)
+
     def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
             on_result: OnResult | None = None) -> list[EvaluationResult]:
         """Results of ``blocks``, in order; ``on_result(i, block, result)`` then
-        ``on_done(i, block)`` after each."""
-        out = []
-        for i, b in enumerate(blocks):
-            out.append(run_block(b))
-            if on_result is not None:
-                on_result(i, b, out[-1])
-            if on_done is not None:
-                on_done(i, b)
+        ``on_done(i, block)`` for each block as its batch finishes."""
+        out: list[Any] = [None] * len(blocks)
+        for batch in plan_stacks(blocks, self.stack_sims):
+            got = run_stack([blocks[i] for i in batch]) if len(batch) > 1 else [run_block(blocks[batch[0]])]
+            for i, r in zip(batch, got):
+                out[i] = r
+                if on_result is not None:
+                    on_result(i, blocks[i], r)
+                if on_done is not None:
+                    on_done(i, blocks[i])
         return out
 
     def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
@@ -233,7 +335,9 @@ class RayExecutor:
     name = "ray"
 
     def __init__(self, address: str | None = None, workers: int | None = None,
-                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S, stack_sims: int = STACK_SIMS) -> None:
+        check_int("stack_sims", stack_sims, 1)
+        self.stack_sims = int(stack_sims)
         form = parse_address(address) if address is not None else None
         check_finite("--connect-timeout", connect_timeout_s, low=0.0, low_open=True)
         try:
@@ -260,6 +364,7 @@ class RayExecutor:
             self._started = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         self._task = ray.remote(num_cpus=1)(run_block)
+        self._stack_task = ray.remote(num_cpus=1)(run_stack)
         self._remote: dict[Callable[..., Any], Any] = {}  # map's tasks, one per function
 
     def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
@@ -268,22 +373,28 @@ class RayExecutor:
         ``on_done(i, block)`` as each finishes."""
         ray = self._ray
         sent = self._with_reference_fits(blocks)
+        # batches of stacked blocks, at least two per worker where the blocks allow it
+        batches = plan_stacks(sent, self.stack_sims, tasks=2 * self.workers)
         # the largest first (simulation-steps), so that the last to finish is a small one
         # and no worker idles long at the end; the results are the same in any order
-        order = sorted(range(len(blocks)), key=lambda i: -block_size(blocks[i]))
-        submitted = {i: self._task.remote(sent[i]) for i in order}
-        refs = [submitted[i] for i in range(len(blocks))]
-        index = {r: i for i, r in enumerate(refs)}
-        pending = [submitted[i] for i in order]
+        order = sorted(range(len(batches)), key=lambda j: -sum(block_size(blocks[i]) for i in batches[j]))
+        submitted = {j: (self._stack_task.remote([sent[i] for i in batches[j]]) if len(batches[j]) > 1
+                         else self._task.remote(sent[batches[j][0]])) for j in order}
+        index = {submitted[j]: j for j in order}
+        out: list[Any] = [None] * len(blocks)
+        pending = [submitted[j] for j in order]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for r in done:
                 got = ray.get(r)  # raise a worker's error here
-                if on_result is not None:
-                    on_result(index[r], blocks[index[r]], got)
-                if on_done is not None:
-                    on_done(index[r], blocks[index[r]])
-        return list(ray.get(refs))
+                batch = batches[index[r]]
+                for i, result in zip(batch, got if len(batch) > 1 else [got]):
+                    out[i] = result
+                    if on_result is not None:
+                        on_result(i, blocks[i], result)
+                    if on_done is not None:
+                        on_done(i, blocks[i])
+        return out
 
     def _with_reference_fits(self, blocks: Sequence[Any]) -> list[Any]:
         """``blocks`` with the reference methods' error models fitted first, one task per

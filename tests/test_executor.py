@@ -455,3 +455,24 @@ def test_a_huge_grid_is_refused_with_its_estimate_before_any_config(tmp_path: Pa
     with pytest.raises(ConfigError, match="more than the"):
         sweep_mod._check_memory(expand_grid({"plant": "cartpole", "methods": ["oracle"], "sims": 10**6,
                                              "steps": 10**6}), None)
+
+
+def test_stacked_points_give_each_points_own_numbers(tmp_path: Path) -> None:
+    """Points that differ only in seed, box and noise run as batches (plan_stacks) and the
+    cache gets each point's numbers bit for bit as when it runs alone; a learned method
+    too, since a simulation's bits do not depend on its batch (MIN_BATCH_ROWS)."""
+    from wncs_apps.eval.executor import Block, plan_stacks, stack_key
+
+    points = [{**TINY, "methods": ("oracle", "dkuc"), "seed": s, "initial_box_scale": b, "sims": n}
+              for s, b, n in ((4, 1.0, 3), (5, 2.0, 4), (4, 2.0, 3))]
+    blocks = [b for p in points for b in split_blocks(EvaluationConfig(**p))]
+    batches = plan_stacks(blocks)
+    # dkuc's three points in one batch; the oracle's fit reads the seed: seed 4's two boxes together
+    assert sorted(map(sorted, batches)) == [[0, 4], [1, 3, 5], [2]]
+    assert stack_key(Block(EvaluationConfig(**{**TINY, "V": 3.0}), "oracle", 0, 7)) != stack_key(blocks[0])
+    assert len(plan_stacks(blocks, stack_sims=3)) == 6  # no two blocks fit in 3 simulations
+    assert len(plan_stacks(blocks, tasks=6)) == 6  # cut further until every worker has one
+    alone = [base.evaluate(p, base.EvaluationCache(None), False) for p in points]
+    stacked = base.evaluate_many(points, base.EvaluationCache(tmp_path, executor=LocalExecutor()), False)
+    for a, b in zip(alone, stacked):
+        assert _same(a, b)
