@@ -215,8 +215,9 @@ runs alone): a batch's trace is about 0.6 kB per simulation-step, so 1000 simula
 
 def stack_key(block: Block | ScenarioBlock) -> Any:
     """The key under which blocks run as one batch (:func:`run_stack`), None for a block
-    that runs alone: a shared-channel scenario, or a plug-in controller or sensor policy
-    (they may read any setting). Blocks stack when they share the method, the controller
+    that runs alone: a shared-channel scenario, a block of a split run (``--block-sims``),
+    or a plug-in controller or sensor policy (they may read any setting). Blocks stack
+    when they share the method, the controller
     (:func:`wncs_mj.loop.loop_controller_key`; a learned controller reads no seed, the
     oracle's error-model fit does) and every setting but
     :data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`."""
@@ -226,6 +227,8 @@ def stack_key(block: Block | ScenarioBlock) -> Any:
     from wncs_mj.plugins import SENSOR_POLICIES
 
     if not isinstance(block, Block) or block.method not in METHODS:
+        return None
+    if block.start != 0 or block.stop != block.config.sims:  # --block-sims: its size is the unit of work asked for
         return None
     cfg = dataclasses.replace(block.config, methods=(block.method,))
     if cfg.plugins or cfg.sensor_policy not in SENSOR_POLICIES.builtin_names():

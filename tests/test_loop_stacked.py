@@ -1,7 +1,8 @@
 """Stacked evaluations (``run_stacked``): several evaluations of one method that differ
-only in the seed, the initial box or the noise level run as one batch and give each
-evaluation's own trace and metrics bit for bit (a simulation's bits do not depend on the
-batch it runs in: ``MIN_BATCH_ROWS``)."""
+only in the randomness (seed, initial box, noise level) and the links (SNR, path loss,
+outage, K-factor) run as one batch and give each evaluation's own trace and metrics bit
+for bit (a simulation's bits do not depend on the batch it runs in: ``MIN_BATCH_ROWS``;
+the links take their powers per simulation)."""
 
 from __future__ import annotations
 
@@ -20,20 +21,29 @@ CASES = [("oracle", "network", {}), ("proposed", "network", {}), ("dkac", "netwo
          ("proposed", "projection", {}), ("dkuc", "projection", {"sc_delay_steps": "uniform(0, 2)"})]
 
 
-def _setups(method: str, decode: str, extra: dict, sims: int = 3) -> tuple[list, list]:
+LINKS = [{}, {"snr_db": 35.0, "kappa": 3.0}, {"path_loss_db": 20.0, "outage": 0.05}]
+"""Link settings of the three stacked evaluations: their powers differ per simulation."""
+
+
+def _setups(method: str, decode: str, extra: dict, sims: int = 3, links: bool = False) -> tuple[list, list]:
     base = EvaluationConfig(plant="double_pendulum_cubic", methods=(method,), sims=sims, steps=60, seed=0,
                             decode=decode, **extra)
-    cfgs = [dataclasses.replace(base, seed=s, initial_box_scale=b, noise_std=n, sims=sims + s)
+    cfgs = [dataclasses.replace(base, seed=s, initial_box_scale=b, noise_std=n, sims=sims + s,
+                                **(LINKS[s] if links else {}))
             for s, b, n in ((0, 1.0, base.noise_std), (1, 2.0, base.noise_std), (2, 1.0, 3 * base.noise_std))]
     plant = load_plant(base.plant)
     ctl = build_loop_controller(base, plant, method)
     return cfgs, [prepare_evaluation(c, plant=plant, controllers={method: ctl}) for c in cfgs]
 
 
+@pytest.mark.parametrize("links", [False, True], ids=["same-links", "links-per-row"])
 @pytest.mark.parametrize("method,decode,extra", CASES)
-def test_stacked_evaluations_equal_their_own_runs_bit_for_bit(method: str, decode: str, extra: dict) -> None:
-    cfgs, setups = _setups(method, decode, extra)
-    alone = [run_evaluation(s, progress=False) for s in _setups(method, decode, extra)[1]]
+def test_stacked_evaluations_equal_their_own_runs_bit_for_bit(method: str, decode: str, extra: dict,
+                                                              links: bool) -> None:
+    cfgs, setups = _setups(method, decode, extra, links=links)
+    if links:  # the case under test: three different SC powers in one batch
+        assert len({s.links.sc_power_w for s in setups}) == 3
+    alone = [run_evaluation(s, progress=False) for s in _setups(method, decode, extra, links=links)[1]]
     stacked = run_stacked(setups)
     assert len(stacked) == len(cfgs)
     for cfg, a, b in zip(cfgs, alone, stacked):
@@ -49,7 +59,8 @@ def test_stacked_evaluations_equal_their_own_runs_bit_for_bit(method: str, decod
 
 
 def test_stacking_refuses_settings_beyond_the_randomness() -> None:
-    assert set(STACKABLE_SETTINGS) == {"seed", "initial_box_scale", "noise_std", "sims"}
+    assert set(STACKABLE_SETTINGS) == {"seed", "initial_box_scale", "noise_std", "sims", "snr_db", "path_loss_db",
+                                       "outage", "kappa", "tx_power_w", "noise_psd_dbm_per_hz", "bandwidth_hz"}
     cfgs, setups = _setups("oracle", "network", {})
     other = prepare_evaluation(dataclasses.replace(cfgs[0], V=3.0), plant=setups[0].plant,
                                controllers=dict(setups[0].controllers))

@@ -551,15 +551,20 @@ def _add_method(result: EvaluationResult, plant: Plant, method: str, trace: Trac
                                              target=result.target_state, clip_bounds=result.clip_bounds)
 
 
-STACKABLE_SETTINGS: tuple[str, ...] = ("seed", "initial_box_scale", "noise_std", "sims")
+STACKABLE_SETTINGS: tuple[str, ...] = ("seed", "initial_box_scale", "noise_std", "sims", "snr_db",
+                                       "path_loss_db", "outage", "kappa", "tx_power_w",
+                                       "noise_psd_dbm_per_hz", "bandwidth_hz")
 """The settings in which evaluations may differ and still run as one batch
 (:func:`run_stacked`). The seed, the initial box and the noise level shape only the
 pre-drawn randomness (:func:`draw_randomness`: initial states, fading, noise, delays),
-which the loop takes per simulation, and nothing the loop does per step reads them (the
-settle test reads ``noise_std`` afterwards, per evaluation); the seed also seeds a
-reference controller's error-model fit, so stacked evaluations must share one controller
-object. Every other setting (the links, the scheduler's V and delta, the battery, the
-actuator, the failures) is one value per batch."""
+which the loop takes per simulation (the settle test reads ``noise_std`` afterwards, per
+evaluation); the SNR threshold, path loss, outage target, K-factor, transmit power, noise
+density and bandwidth shape the fading draws and the links' three powers
+(:func:`link_setup`), which the links and the sensor policy take per simulation
+(:func:`wncs_mj.wireless.link.link_constant`). The seed also seeds a reference
+controller's error-model fit, so stacked evaluations must share one controller object.
+Every other setting (the channel and power mode, the scheduler's V and delta, the
+battery, the actuator, the failures, the delays' laws) is one value per batch."""
 
 
 def stack_signature(config: EvaluationConfig) -> str:
@@ -571,7 +576,7 @@ def stack_signature(config: EvaluationConfig) -> str:
 
 def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[EvaluationResult]:
     """Run evaluations of one method that differ only in :data:`STACKABLE_SETTINGS` as
-    one batch: their simulations' randomness concatenated in order, one
+    one batch: their simulations' randomness and link powers concatenated in order, one
     :class:`LoopStepper` and one controller over all rows (the per-step Python work paid
     once instead of once per evaluation), the trace split back into each evaluation's
     rows and each summarised as its own run (:func:`run_evaluation`): a row's trace is
@@ -608,9 +613,15 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
     randomness = Randomness(*(None if getattr(parts[0], f.name) is None
                               else np.concatenate([getattr(r, f.name) for r in parts], axis=0)
                               for f in dataclasses.fields(Randomness)))
+    def per_row(field: str) -> np.ndarray:
+        return np.concatenate([np.full(n, float(getattr(s.links, field))) for s, n in zip(setups, rows)])
+
+    powers = (per_row("sc_power_w"), per_row("ca_power_w"), per_row("reference_power_w"))
+    same = all(s.links == first.links for s in setups)  # one value each: today's scalars
     t0 = time.perf_counter()
     with single_thread_torch():
-        trace = _simulate(dataclasses.replace(first, randomness=randomness), m, None, 50, progress)
+        trace = _simulate(dataclasses.replace(first, randomness=randomness), m, None, 50, progress,
+                          powers=None if same else powers)
     wall = time.perf_counter() - t0
     out, at = [], 0
     for s, n in zip(setups, rows):
@@ -706,14 +717,16 @@ def single_thread_torch() -> Iterator[None]:
 
 
 def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
-              progress: bool) -> Trace:
+              progress: bool, powers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Trace:
     """One method's closed loop over all N simulations (see module docstring): a
     :class:`LoopStepper` with the sensor policy (``config.sensor_policy``) between its
-    two calls."""
+    two calls. ``powers``: (SC, CA, reference) powers (N,) per simulation instead of
+    ``setup.links``' (stacked evaluations, :func:`run_stacked`)."""
     config, plant = setup.config, setup.plant
     links, rnd = setup.links, setup.randomness
-    stepper = LoopStepper(config, plant, setup.controllers[method], links.sc_power_w,
-                          links.ca_power_w, links.reference_power_w, rnd.x_init, rnd.sc_gain,
+    p_sc, p_ca, p_ref = powers if powers is not None else (links.sc_power_w, links.ca_power_w,
+                                                           links.reference_power_w)
+    stepper = LoopStepper(config, plant, setup.controllers[method], p_sc, p_ca, p_ref, rnd.x_init, rnd.sc_gain,
                           rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
                           ca_delay=rnd.ca_delay)
     policy = setup.policies.get(method)
@@ -723,7 +736,7 @@ def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, blo
     if callable(reset):
         reset(stepper.n)
     label = config.sensor_policy
-    sc_power = np.full(stepper.n, links.sc_power_w)
+    sc_power = np.array(np.broadcast_to(p_sc, (stepper.n,)), dtype=np.float64)
     sc_power.flags.writeable = False
     T = config.steps
     bar = tqdm(total=T, desc=f"{plant.name}/{method}", unit="step", disable=not progress,

@@ -149,7 +149,8 @@ class LoopStepper:
         plant: the plant.
         controller: a ready controller for ``plant`` (reset here to the initial states).
         sc_power_w, ca_power_w: transmit powers (W); ``sc_power_w`` is also the battery
-            energy of one SC transmission (J).
+            energy of one SC transmission (J). Each of the three powers a number or (n,)
+            one per simulation (stacked evaluations).
         reference_power_w: gamma0 N0 W L (W): a link succeeds iff p |h|^2 >= this.
         x_init: (n, D) initial states. sc_gain, ca_gain: (n, T) fading power gains.
         noise: (n, T, D) plant noise (state units).
@@ -160,7 +161,8 @@ class LoopStepper:
     """
 
     def __init__(self, config: EvaluationConfig, plant: Plant, controller: Controller,
-                 sc_power_w: float, ca_power_w: float, reference_power_w: float,
+                 sc_power_w: float | np.ndarray, ca_power_w: float | np.ndarray,
+                 reference_power_w: float | np.ndarray,
                  x_init: np.ndarray, sc_gain: np.ndarray, ca_gain: np.ndarray,
                  noise: np.ndarray, label: str, *, sc_delay: np.ndarray | None = None,
                  ca_delay: np.ndarray | None = None) -> None:

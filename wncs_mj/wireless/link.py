@@ -79,7 +79,7 @@ __all__ = ["ACCESS_KEY", "AccessDraws", "AccessOutcome", "AccessRequests", "CaLi
            "RANDOM_ACCESS", "SCHEDULER_KEY", "BUILTIN_MEDIUM_ACCESS", "builtin_medium_access", "ScAdmission", "ScLink", "ScOutcome", "StepColumns",
            "build_medium_access",
            "channel_utilisation", "check_delays",
-           "draw_access", "fading_ok", "unique_earliest_probability"]
+           "draw_access", "fading_ok", "link_constant", "unique_earliest_probability"]
 
 SCHEDULER_KEY: int = 2**31 - 3
 """Spawn-key prefix of the ``random`` scheduler's per-(loop, simulation) streams."""
@@ -91,9 +91,28 @@ DEFAULT_BACKOFF_WINDOW: int = 8
 """W, the mini-slots a CSMA back-off is drawn from (``--backoff-window``)."""
 
 
-def fading_ok(power_w: float, gain: np.ndarray, reference_power_w: float) -> np.ndarray:
-    """bool, p |h|^2 >= gamma0 N0 W L: the packet survives the fading (``gain`` = |h|^2)."""
+def fading_ok(power_w: float | np.ndarray, gain: np.ndarray,
+              reference_power_w: float | np.ndarray) -> np.ndarray:
+    """bool, p |h|^2 >= gamma0 N0 W L: the packet survives the fading (``gain`` = |h|^2;
+    the powers scalars or broadcast against it)."""
     return power_w * gain >= reference_power_w
+
+
+def link_constant(name: str, value: float | np.ndarray, n: int) -> float | np.ndarray:
+    """A link's power or reference power: one float for every simulation, or one per
+    simulation ((n,) float64: evaluations stacked into one batch with different SNR, path
+    loss, outage or K-factor, :func:`wncs_mj.loop.closed_loop.run_stacked`)."""
+    if np.ndim(value) == 0:
+        return float(value)
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ConfigError(f"{name} has shape {arr.shape}; accepted a number or ({n},) values (W)")
+    return arr
+
+
+def _rows(value: float | np.ndarray) -> float | np.ndarray:
+    """A link constant shaped to broadcast against (n, k) simulation-major gains."""
+    return value if np.ndim(value) == 0 else np.asarray(value)[:, None]
 
 
 def check_delays(name: str, delays: np.ndarray | None, n: int, steps: int) -> np.ndarray | None:
@@ -189,18 +208,21 @@ class ScLink:
     """The sensor -> controller links of n simulations (module doc, rules).
 
     Args:
-        power_w: p_SC (W), also the battery energy of one transmission (J).
-        reference_power_w: gamma0 N0 W L (W).
+        power_w: p_SC (W), also the battery energy of one transmission (J); a number, or
+            (n,) one per simulation (:func:`link_constant`).
+        reference_power_w: gamma0 N0 W L (W), as ``power_w``.
         gain: (n, T) fading power gains |h|^2.
         delay: (n, T) int >= 0 or None (no delay).
         perfect: every packet survives, and the scheduler is not consulted.
         state_dim: D, the size of a state packet.
     """
 
-    def __init__(self, power_w: float, reference_power_w: float, gain: np.ndarray, delay: np.ndarray | None,
-                 perfect: bool, state_dim: int) -> None:
-        self.power_w, self.reference_power_w, self.gain, self.perfect = float(power_w), float(reference_power_w), gain, perfect
+    def __init__(self, power_w: float | np.ndarray, reference_power_w: float | np.ndarray, gain: np.ndarray,
+                 delay: np.ndarray | None, perfect: bool, state_dim: int) -> None:
         n, T = gain.shape
+        self.power_w = link_constant("sc_power_w", power_w, n)
+        self.reference_power_w = link_constant("reference_power_w", reference_power_w, n)
+        self.gain, self.perfect = gain, perfect
         self.delay = check_delays("sc_delay", delay, n, T)
         self._faded_ok = StepColumns(gain, lambda g: fading_ok(self.power_w, g, self.reference_power_w))
         if self.delay is not None:
@@ -225,7 +247,8 @@ class ScLink:
                                np.minimum(self.power_w, battery_j))
         if a is None or gamma is None or error_forced is None:
             raise ConfigError(f"{label}: end_step needs a, gamma and error_forced unless perfect_comms")
-        return ScAdmission(a & ran, np.where(ran, gamma, 0.0), error_forced & ran, np.float64(self.power_w))
+        return ScAdmission(a & ran, np.where(ran, gamma, 0.0), error_forced & ran,
+                           np.float64(self.power_w) if np.ndim(self.power_w) == 0 else self.power_w)
 
     def transmit(self, t: int, a: np.ndarray, x: np.ndarray, ran: np.ndarray,
                  lost: np.ndarray | None = None) -> ScOutcome:
@@ -268,7 +291,8 @@ class CaLink:
     """The controller -> actuator links of n simulations (module doc, rules).
 
     Args:
-        power_w: p_CA (W). reference_power_w: gamma0 N0 W L (W).
+        power_w: p_CA (W). reference_power_w: gamma0 N0 W L (W). Each a number or (n,)
+            one per simulation (:func:`link_constant`).
         gain: (n, T) fading power gains. delay: (n, T) int >= 0 or None.
         perfect: no fading (the forced window still fails).
         forced_failures: (start, count): every packet sent on steps start ..
@@ -276,10 +300,13 @@ class CaLink:
         nc: N_c, actions per packet. control_dim: D'.
     """
 
-    def __init__(self, power_w: float, reference_power_w: float, gain: np.ndarray, delay: np.ndarray | None,
-                 perfect: bool, forced_failures: tuple[int, int], nc: int, control_dim: int) -> None:
-        self.power_w, self.reference_power_w, self.gain, self.perfect = float(power_w), float(reference_power_w), gain, perfect
+    def __init__(self, power_w: float | np.ndarray, reference_power_w: float | np.ndarray, gain: np.ndarray,
+                 delay: np.ndarray | None, perfect: bool, forced_failures: tuple[int, int], nc: int,
+                 control_dim: int) -> None:
         n, T = gain.shape
+        self.power_w = link_constant("ca_power_w", power_w, n)
+        self.reference_power_w = link_constant("reference_power_w", reference_power_w, n)
+        self.gain, self.perfect = gain, perfect
         self.nc = int(nc)
         start, count = forced_failures
         self.forced = np.zeros(T, dtype=bool)
@@ -301,7 +328,7 @@ class CaLink:
             return None
         gain = self.gain[:, start:stop]
         ok = ~np.broadcast_to(self.forced[start:stop], gain.shape)
-        return ok if self.perfect else ok & fading_ok(self.power_w, gain, self.reference_power_w)
+        return ok if self.perfect else ok & fading_ok(_rows(self.power_w), gain, _rows(self.reference_power_w))
 
     def transmit(self, t: int, plan: np.ndarray, ran: np.ndarray) -> CaOutcome:
         """Send ``plan`` (n, N_c, D') created at t; return the packet arriving now."""
