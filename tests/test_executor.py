@@ -469,7 +469,7 @@ def test_stacked_points_give_each_points_own_numbers(tmp_path: Path) -> None:
     batches = plan_stacks(blocks)
     # dkuc's three points in one batch; the oracle's fit reads the seed: seed 4's two boxes together
     assert sorted(map(sorted, batches)) == [[0, 4], [1, 3, 5], [2]]
-    assert stack_key(Block(EvaluationConfig(**{**TINY, "V": 3.0}), "oracle", 0, 7)) != stack_key(blocks[0])
+    assert stack_key(Block(EvaluationConfig(**{**TINY, "battery_j": 3.0}), "oracle", 0, 7)) != stack_key(blocks[0])
     assert len(plan_stacks(blocks, stack_sims=3)) == 6  # no two blocks fit in 3 simulations
     assert len(plan_stacks(blocks, tasks=6)) == 6  # cut further until every worker has one
     alone = [base.evaluate(p, base.EvaluationCache(None), False) for p in points]

@@ -74,7 +74,7 @@ from wncs_mj.plugins import CONTROLLERS as CONTROLLER_REGISTRY
 from wncs_mj.plugins import SENSOR_POLICIES as SENSOR_POLICY_REGISTRY
 from wncs_mj.plugins import plugin_identity
 from wncs_mj.wireless.channel import draw_link_gains, reference_power_w, transmit_power_w
-from wncs_mj.wireless.sensor_policy import as_send_decision
+from wncs_mj.wireless.sensor_policy import LyapunovPolicy, as_send_decision
 
 OnBlock = Callable[[str, int, int, Mapping[str, np.ndarray]], None]
 """``on_block(method, start, stop, arrays)``: arrays are :meth:`Trace.slice_steps`."""
@@ -553,7 +553,7 @@ def _add_method(result: EvaluationResult, plant: Plant, method: str, trace: Trac
 
 STACKABLE_SETTINGS: tuple[str, ...] = ("seed", "initial_box_scale", "noise_std", "sims", "snr_db",
                                        "path_loss_db", "outage", "kappa", "tx_power_w",
-                                       "noise_psd_dbm_per_hz", "bandwidth_hz")
+                                       "noise_psd_dbm_per_hz", "bandwidth_hz", "V", "delta", "lam")
 """The settings in which evaluations may differ and still run as one batch
 (:func:`run_stacked`). The seed, the initial box and the noise level shape only the
 pre-drawn randomness (:func:`draw_randomness`: initial states, fading, noise, delays),
@@ -561,10 +561,12 @@ which the loop takes per simulation (the settle test reads ``noise_std`` afterwa
 evaluation); the SNR threshold, path loss, outage target, K-factor, transmit power, noise
 density and bandwidth shape the fading draws and the links' three powers
 (:func:`link_setup`), which the links and the sensor policy take per simulation
-(:func:`wncs_mj.wireless.link.link_constant`). The seed also seeds a reference
+(:func:`wncs_mj.wireless.link.link_constant`); the built-in sensor policy's V and delta
+act per simulation (:meth:`wncs_mj.wireless.sensor_policy.LyapunovPolicy.stacked`), and
+lambda enters only the metrics, per evaluation. The seed also seeds a reference
 controller's error-model fit, so stacked evaluations must share one controller object.
-Every other setting (the channel and power mode, the scheduler's V and delta, the
-battery, the actuator, the failures, the delays' laws) is one value per batch."""
+Every other setting (the channel and power mode, the sensor policy, the battery, the
+actuator, the failures, the delays' laws) is one value per batch."""
 
 
 def stack_signature(config: EvaluationConfig) -> str:
@@ -618,10 +620,11 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
 
     powers = (per_row("sc_power_w"), per_row("ca_power_w"), per_row("reference_power_w"))
     same = all(s.links == first.links for s in setups)  # one value each: today's scalars
+    policy = _stacked_policy([s.policies.get(m) for s in setups], [s.config for s in setups], rows)
     t0 = time.perf_counter()
     with single_thread_torch():
-        trace = _simulate(dataclasses.replace(first, randomness=randomness), m, None, 50, progress,
-                          powers=None if same else powers)
+        trace = _simulate(dataclasses.replace(first, randomness=randomness, policies={m: policy}), m, None, 50,
+                          progress, powers=None if same else powers)
     wall = time.perf_counter() - t0
     out, at = [], 0
     for s, n in zip(setups, rows):
@@ -634,6 +637,19 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
         _add_method(result, s.plant, m, part, wall * n / max(sum(rows), 1))
         out.append(result)
     return out
+
+
+def _stacked_policy(policies: list[Any], configs: list[EvaluationConfig], rows: list[int]) -> Any:
+    """The sensor policy of a stacked batch: the first setup's where every setup decides
+    with the same V and delta, else the built-in Lyapunov policy with V and delta per
+    simulation (a policy of another kind must not differ: ConfigError)."""
+    first = policies[0]
+    if all((c.V, c.delta) == (configs[0].V, configs[0].delta) for c in configs):
+        return first
+    if not all(type(p) is LyapunovPolicy for p in policies):
+        raise ConfigError("run_stacked: setups with different V or delta stack under the built-in lyapunov "
+                          "sensor policy only")
+    return LyapunovPolicy.stacked(policies, rows)
 
 
 def own_stored_steps(trace: Trace) -> int:

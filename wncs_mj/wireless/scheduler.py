@@ -105,6 +105,22 @@ class SchedulerConfig:
         check_finite("delta", self.delta, low=0.0, low_open=True)
 
 
+@dataclass(frozen=True)
+class RowWeights:
+    """Drift-plus-penalty weights per simulation, (N,) float64 each, for evaluations of
+    different V or delta stacked into one batch (:func:`wncs_mj.loop.closed_loop.run_stacked`):
+    row i decides exactly as a :class:`SchedulerConfig` with V[i], delta[i] would."""
+
+    V: np.ndarray
+    delta: np.ndarray
+
+    @classmethod
+    def of(cls, configs: list[SchedulerConfig], rows: list[int]) -> "RowWeights":
+        """configs[k]'s weights on rows[k] consecutive simulations."""
+        return cls(V=np.concatenate([np.full(n, float(c.V)) for c, n in zip(configs, rows)]),
+                   delta=np.concatenate([np.full(n, float(c.delta)) for c, n in zip(configs, rows)]))
+
+
 class ScheduleDecision(NamedTuple):
     """Per-simulation decision, each (N,).
 
@@ -190,12 +206,13 @@ def decision_terms(
     sc_power_w: np.ndarray,
     sensing_j: np.ndarray,
     error_if_skip: np.ndarray,
-    config: SchedulerConfig,
+    config: SchedulerConfig | RowWeights,
 ) -> DecisionTerms:
     """:class:`DecisionTerms` of already validated float arrays of one broadcast shape
-    (units and meanings as in :meth:`LyapunovScheduler.schedule`)."""
+    (units and meanings as in :meth:`LyapunovScheduler.schedule`); ``config`` a
+    :class:`SchedulerConfig`, or :class:`RowWeights` (V and delta per simulation)."""
     q, pb, beta, p_sc, p_s = queue, battery_j, aoi_prev, sc_power_w, sensing_j
-    V = float(config.V)
+    V = config.V if isinstance(config, RowWeights) else float(config.V)
     slope = V - q  # coefficient of Gamma
     gamma0 = np.where(slope >= 0, 0.0, 1.0)
     f0 = np.minimum(slope, 0.0) + beta - pb * p_s

@@ -35,7 +35,7 @@ import numpy as np
 
 from wncs_mj.errors import ConfigError
 from wncs_mj.plugins import SENSOR_POLICIES
-from wncs_mj.wireless.scheduler import SchedulerConfig, decision_terms
+from wncs_mj.wireless.scheduler import RowWeights, SchedulerConfig, decision_terms
 
 __all__ = ["LyapunovPolicy", "SendDecision", "SensorPolicy", "SensorView", "as_send_decision",
            "lyapunov_policy", "read_only"]
@@ -154,10 +154,18 @@ class LyapunovPolicy:
 
     needs_error_model = True
 
-    def __init__(self, config: SchedulerConfig) -> None:
-        if not isinstance(config, SchedulerConfig):
-            raise ConfigError(f"config={config!r} is not a SchedulerConfig")
+    def __init__(self, config: SchedulerConfig | RowWeights) -> None:
+        if not isinstance(config, (SchedulerConfig, RowWeights)):
+            raise ConfigError(f"config={config!r} is not a SchedulerConfig (or RowWeights)")
         self.config = config
+
+    @classmethod
+    def stacked(cls, policies: list["LyapunovPolicy"], rows: list[int]) -> "LyapunovPolicy":
+        """One policy deciding ``rows[k]`` consecutive simulations as ``policies[k]`` would
+        (V and delta per simulation, :class:`wncs_mj.wireless.scheduler.RowWeights`)."""
+        if any(isinstance(p.config, RowWeights) for p in policies):
+            raise ConfigError("LyapunovPolicy.stacked: the policies must have one V and delta each")
+        return cls(RowWeights.of([p.config for p in policies], rows))  # type: ignore[misc]
 
     def decide(self, view: SensorView) -> SendDecision:
         if view.predicted_error is None:
