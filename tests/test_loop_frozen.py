@@ -113,13 +113,14 @@ def test_on_news_is_every_step_exactly_under_perfect_comms() -> None:
         assert trace_digest(a[m]) == trace_digest(b[m]), m
 
 
-def test_on_news_departs_from_every_step_by_rounding_only() -> None:
-    # outage 0.2: SC losses desynchronise the deliveries, so news reaches some rows only
+def test_on_news_is_every_step_exactly_over_a_lossy_link() -> None:
+    # outage 0.2: SC losses desynchronise the deliveries, so news reaches some rows only and
+    # those replan as a smaller batch; a row's bits do not depend on its batch
+    # (MIN_BATCH_ROWS), so the traces are every-step's bit for bit (they departed by float32
+    # rounding, ~2e-4 in u, before the networks padded batches of 1 to 3 rows)
     a, b = _runs("every-step", sims=12, steps=150, outage=0.2), _runs("on-news", sims=12, steps=150, outage=0.2)
     for m in a:
-        assert (a[m].diverged_at == b[m].diverged_at).all(), m
-        du = np.nanmax(np.abs(a[m].u_applied - b[m].u_applied))
-        assert du < 1e-2, (m, du)  # float32 rounding grown through the closed loop (~2e-4 here)
+        assert trace_digest(a[m]) == trace_digest(b[m]), m
 
 
 def test_on_news_replans_only_the_simulations_with_news(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -33,9 +33,9 @@ all-or-nothing over the batch: one delivery anywhere replans all N simulations.
 changed (a delivered state, an applied action other than the planned one -- the ack of a
 lost or altered command --, a cache shorter than the horizon) roll a new plan, as one
 smaller batch; every other one keeps its shifted plan and appends one step, all N in one
-batch. The plans are those of ``every-step`` up to float32 rounding (the batch sizes of
-the network evaluations differ, and BLAS kernels round by batch shape); where every
-simulation has news (``perfect_comms``) it is ``every-step`` exactly.
+batch. The plans are those of ``every-step`` bit for bit: the batch sizes of the network
+evaluations differ, but a row's bits do not depend on its batch
+(:data:`wncs_mj.koopman.models.MIN_BATCH_ROWS`).
 """
 
 from __future__ import annotations

@@ -582,10 +582,10 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
     :class:`LoopStepper` and one controller over all rows (the per-step Python work paid
     once instead of once per evaluation), the trace split back into each evaluation's
     rows and each summarised as its own run (:func:`run_evaluation`): a row's trace is
-    the one its evaluation alone gives, up to the float32 rounding of a learned
-    controller's networks, which may depend on the batch size; each part stores the
-    steps its own run would ("Stored steps", :mod:`wncs_mj.loop.trace`). ``wall_s`` is
-    the batch's wall time shared by rows.
+    the one its evaluation alone gives, bit for bit (a row's bits do not depend on its
+    batch: :data:`wncs_mj.koopman.models.MIN_BATCH_ROWS`, the error model's fixed-order
+    sum; tests check it), and each part stores the steps its own run would ("Stored
+    steps", :mod:`wncs_mj.loop.trace`). ``wall_s`` is the batch's wall time shared by rows.
 
     Args:
         setups: :func:`prepare_evaluation` results, each of one and the same method with
