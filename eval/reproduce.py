@@ -72,9 +72,9 @@ RECORDED_S: dict[str, dict[str, float]] = {
 the closed loops in this process: the estimate's fallback where this output folder has no
 timing of its own."""
 RECORDED_RAY_S: dict[str, dict[str, float]] = {
-    "quick": {"poly_error_vs_real_error": 11.0, "total_cost": 25.2, "consecutive_ca_failure": 4.0,
-              "stat_no_of_a": 9.7, "battery_usage_snr": 24.9, "battery_usage_k": 11.5, "totalcost_k": 0.5,
-              "nonaffine_map": 41.1, "shared_channel": 30.5, "medium_access": 9.8},
+    "quick": {"poly_error_vs_real_error": 9.4, "total_cost": 13.5, "consecutive_ca_failure": 11.4,
+              "stat_no_of_a": 11.6, "battery_usage_snr": 27.0, "battery_usage_k": 20.6, "totalcost_k": 0.6,
+              "nonaffine_map": 11.4, "shared_channel": 22.0, "medium_access": 7.0},
     "paper": {"poly_error_vs_real_error": 12.6, "total_cost": 23.7, "consecutive_ca_failure": 20.6,
               "stat_no_of_a": 20.3, "battery_usage_snr": 704.1, "battery_usage_k": 379.2, "totalcost_k": 2.4,
               "nonaffine_map": 2245.9, "shared_channel": 588.6, "medium_access": 178.3},

@@ -21,9 +21,11 @@ CASES = [("oracle", "network", {}), ("proposed", "network", {}), ("dkac", "netwo
          ("proposed", "projection", {}), ("dkuc", "projection", {"sc_delay_steps": "uniform(0, 2)"})]
 
 
-LINKS = [{}, {"snr_db": 35.0, "kappa": 3.0, "V": 4.0}, {"path_loss_db": 20.0, "outage": 0.05, "delta": 0.05, "lam": 2.0}]
-"""Link and scheduler settings of the three stacked evaluations: their powers, V and delta
-differ per simulation."""
+LINKS = [{}, {"snr_db": 35.0, "kappa": 3.0, "V": 4.0, "force_ca_failures": 5, "ca_failure_start": 10},
+         {"path_loss_db": 20.0, "outage": 0.05, "delta": 0.05, "lam": 2.0, "force_ca_failures": 8,
+          "ca_failure_start": 20}]
+"""Link, scheduler and failure settings of the three stacked evaluations: their powers, V,
+delta and forced CA failure windows differ per simulation."""
 
 
 def _setups(method: str, decode: str, extra: dict, sims: int = 3, links: bool = False) -> tuple[list, list]:
@@ -62,7 +64,7 @@ def test_stacked_evaluations_equal_their_own_runs_bit_for_bit(method: str, decod
 def test_stacking_refuses_settings_beyond_the_randomness() -> None:
     assert set(STACKABLE_SETTINGS) == {"seed", "initial_box_scale", "noise_std", "sims", "snr_db", "path_loss_db",
                                        "outage", "kappa", "tx_power_w", "noise_psd_dbm_per_hz", "bandwidth_hz",
-                                       "V", "delta", "lam"}
+                                       "V", "delta", "lam", "ca_failure_start", "force_ca_failures"}
     cfgs, setups = _setups("oracle", "network", {})
     other = prepare_evaluation(dataclasses.replace(cfgs[0], battery_j=3.0), plant=setups[0].plant,
                                controllers=dict(setups[0].controllers))

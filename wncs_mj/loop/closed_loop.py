@@ -553,7 +553,8 @@ def _add_method(result: EvaluationResult, plant: Plant, method: str, trace: Trac
 
 STACKABLE_SETTINGS: tuple[str, ...] = ("seed", "initial_box_scale", "noise_std", "sims", "snr_db",
                                        "path_loss_db", "outage", "kappa", "tx_power_w",
-                                       "noise_psd_dbm_per_hz", "bandwidth_hz", "V", "delta", "lam")
+                                       "noise_psd_dbm_per_hz", "bandwidth_hz", "V", "delta", "lam",
+                                       "ca_failure_start", "force_ca_failures")
 """The settings in which evaluations may differ and still run as one batch
 (:func:`run_stacked`). The seed, the initial box and the noise level shape only the
 pre-drawn randomness (:func:`draw_randomness`: initial states, fading, noise, delays),
@@ -563,10 +564,11 @@ density and bandwidth shape the fading draws and the links' three powers
 (:func:`link_setup`), which the links and the sensor policy take per simulation
 (:func:`wncs_mj.wireless.link.link_constant`); the built-in sensor policy's V and delta
 act per simulation (:meth:`wncs_mj.wireless.sensor_policy.LyapunovPolicy.stacked`), and
-lambda enters only the metrics, per evaluation. The seed also seeds a reference
+lambda enters only the metrics, per evaluation; the CA link takes its forced failure
+window per simulation. The seed also seeds a reference
 controller's error-model fit, so stacked evaluations must share one controller object.
 Every other setting (the channel and power mode, the sensor policy, the battery, the
-actuator, the failures, the delays' laws) is one value per batch."""
+actuator policy, the delays' laws, perfect communication) is one value per batch."""
 
 
 def stack_signature(config: EvaluationConfig) -> str:
@@ -620,11 +622,15 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
 
     powers = (per_row("sc_power_w"), per_row("ca_power_w"), per_row("reference_power_w"))
     same = all(s.links == first.links for s in setups)  # one value each: today's scalars
+    windows = [(s.config.ca_failure_start, s.config.force_ca_failures) for s in setups]
+    failures = None if len(set(windows)) == 1 else (
+        np.concatenate([np.full(n, w[0], dtype=np.int64) for w, n in zip(windows, rows)]),
+        np.concatenate([np.full(n, w[1], dtype=np.int64) for w, n in zip(windows, rows)]))
     policy = _stacked_policy([s.policies.get(m) for s in setups], [s.config for s in setups], rows)
     t0 = time.perf_counter()
     with single_thread_torch():
         trace = _simulate(dataclasses.replace(first, randomness=randomness, policies={m: policy}), m, None, 50,
-                          progress, powers=None if same else powers)
+                          progress, powers=None if same else powers, ca_failures=failures)
     wall = time.perf_counter() - t0
     out, at = [], 0
     for s, n in zip(setups, rows):
@@ -733,18 +739,20 @@ def single_thread_torch() -> Iterator[None]:
 
 
 def _simulate(setup: EvaluationSetup, method: str, on_block: OnBlock | None, block_steps: int,
-              progress: bool, powers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Trace:
+              progress: bool, powers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+              ca_failures: tuple[np.ndarray, np.ndarray] | None = None) -> Trace:
     """One method's closed loop over all N simulations (see module docstring): a
     :class:`LoopStepper` with the sensor policy (``config.sensor_policy``) between its
     two calls. ``powers``: (SC, CA, reference) powers (N,) per simulation instead of
-    ``setup.links``' (stacked evaluations, :func:`run_stacked`)."""
+    ``setup.links``'; ``ca_failures``: (start, count) (N,) per simulation instead of the
+    config's (stacked evaluations, :func:`run_stacked`)."""
     config, plant = setup.config, setup.plant
     links, rnd = setup.links, setup.randomness
     p_sc, p_ca, p_ref = powers if powers is not None else (links.sc_power_w, links.ca_power_w,
                                                            links.reference_power_w)
     stepper = LoopStepper(config, plant, setup.controllers[method], p_sc, p_ca, p_ref, rnd.x_init, rnd.sc_gain,
                           rnd.ca_gain, rnd.noise, label=method, sc_delay=rnd.sc_delay,
-                          ca_delay=rnd.ca_delay)
+                          ca_delay=rnd.ca_delay, ca_failures=ca_failures)
     policy = setup.policies.get(method)
     if policy is None:  # a setup made by hand without policies
         policy = build_sensor_policy(config, plant)

@@ -158,6 +158,8 @@ class LoopStepper:
         sc_delay, ca_delay: (n, T) int >= 0, the delay (steps) of the packet each link
             would send at step t (:class:`wncs_mj.loop.closed_loop.Randomness`); None:
             no delay on that link, today's zero-delay step exactly.
+        ca_failures: (start, count) (n,) ints, the forced CA failure window of each
+            simulation, instead of ``config``'s one (stacked evaluations).
     """
 
     def __init__(self, config: EvaluationConfig, plant: Plant, controller: Controller,
@@ -165,7 +167,8 @@ class LoopStepper:
                  reference_power_w: float | np.ndarray,
                  x_init: np.ndarray, sc_gain: np.ndarray, ca_gain: np.ndarray,
                  noise: np.ndarray, label: str, *, sc_delay: np.ndarray | None = None,
-                 ca_delay: np.ndarray | None = None) -> None:
+                 ca_delay: np.ndarray | None = None,
+                 ca_failures: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.config, self.plant, self.ctrl, self.label = config, plant, controller, label
         self.noise = noise
         self._noise_at = StepColumns(noise)  # noise[:, t], read step by step
@@ -182,7 +185,8 @@ class LoopStepper:
         self._stored: int | None = None  # steps stored, once every simulation froze (skip_frozen)
         self.sc_link = ScLink(sc_power_w, reference_power_w, sc_gain, sc_delay, config.perfect_comms, D)
         self.ca_link = CaLink(ca_power_w, reference_power_w, ca_gain, ca_delay, config.perfect_comms,
-                              (config.ca_failure_start, config.force_ca_failures), config.nc, Du)
+                              (config.ca_failure_start, config.force_ca_failures) if ca_failures is None
+                              else ca_failures, config.nc, Du)
         self.sensor = Sensor(SensorConfig(battery_j=config.battery_j, sensing_j=config.sensing_j,
                                           recharge_steps=config.recharge_steps), n)
         self.actuator = ActuatorCache(config.actuator, n, config.nc, Du)

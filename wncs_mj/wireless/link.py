@@ -296,7 +296,7 @@ class CaLink:
         gain: (n, T) fading power gains. delay: (n, T) int >= 0 or None.
         perfect: no fading (the forced window still fails).
         forced_failures: (start, count): every packet sent on steps start ..
-            start + count - 1 fails.
+            start + count - 1 fails; each an int, or (n,) ints per simulation.
         nc: N_c, actions per packet. control_dim: D'.
     """
 
@@ -309,9 +309,14 @@ class CaLink:
         self.gain, self.perfect = gain, perfect
         self.nc = int(nc)
         start, count = forced_failures
-        self.forced = np.zeros(T, dtype=bool)
-        if count > 0:
-            self.forced[start:start + count] = True
+        if np.ndim(start) == 0 and np.ndim(count) == 0:
+            self.forced = np.zeros(T, dtype=bool)  # (T,): one window for every simulation
+            if count > 0:
+                self.forced[int(start):int(start) + int(count)] = True
+        else:  # (n, T): a window per simulation (stacked evaluations)
+            first = np.broadcast_to(np.asarray(start, dtype=np.int64), (n,))
+            steps = np.arange(T)[None, :]
+            self.forced = (steps >= first[:, None]) & (steps < (first + np.asarray(count, dtype=np.int64))[:, None])
         self.delay = check_delays("ca_delay", delay, n, T)
         self._faded_ok = StepColumns(gain, lambda g: fading_ok(self.power_w, g, self.reference_power_w))
         if self.delay is not None:
@@ -327,16 +332,17 @@ class CaLink:
         if self.delay is not None:
             return None
         gain = self.gain[:, start:stop]
-        ok = ~np.broadcast_to(self.forced[start:stop], gain.shape)
+        ok = ~np.broadcast_to(self.forced[..., start:stop], gain.shape)
         return ok if self.perfect else ok & fading_ok(_rows(self.power_w), gain, _rows(self.reference_power_w))
 
     def transmit(self, t: int, plan: np.ndarray, ran: np.ndarray) -> CaOutcome:
         """Send ``plan`` (n, N_c, D') created at t; return the packet arriving now."""
         n = plan.shape[0]
+        forced = self.forced[..., t]  # one bool, or (n,) per simulation
         if self.perfect:
-            ok = ~np.full(n, self.forced[t])
+            ok = ~np.broadcast_to(forced, (n,))
         else:
-            ok = self._faded_ok[t] & ~self.forced[t]
+            ok = self._faded_ok[t] & ~forced
         if self.delay is None:
             return CaOutcome(ok, np.full(n, t, dtype=np.int64), plan, np.where(ok & ran, 0, -1))
         d = self._delay_at[t]
