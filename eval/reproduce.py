@@ -75,18 +75,17 @@ RECORDED_RAY_S: dict[str, dict[str, float]] = {
     "quick": {"poly_error_vs_real_error": 9.4, "total_cost": 13.5, "consecutive_ca_failure": 11.4,
               "stat_no_of_a": 11.6, "battery_usage_snr": 27.0, "battery_usage_k": 20.6, "totalcost_k": 0.6,
               "nonaffine_map": 11.4, "shared_channel": 22.0, "medium_access": 7.0},
-    "paper": {"poly_error_vs_real_error": 12.6, "total_cost": 23.7, "consecutive_ca_failure": 20.6,
-              "stat_no_of_a": 20.3, "battery_usage_snr": 704.1, "battery_usage_k": 379.2, "totalcost_k": 2.4,
-              "nonaffine_map": 2245.9, "shared_channel": 588.6, "medium_access": 178.3},
+    "paper": {"poly_error_vs_real_error": 11.4, "total_cost": 23.9, "consecutive_ca_failure": 19.2,
+              "stat_no_of_a": 21.5, "battery_usage_snr": 431.2, "battery_usage_k": 189.6, "totalcost_k": 1.7,
+              "nonaffine_map": 600.8, "shared_channel": 238.0, "medium_access": 139.0},
 }
 """As :data:`RECORDED_S`, with the closed loops on Ray with 2 CPUs (what ``--executor auto``
 picks on the 2-core machine)."""
-RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick: "
-                  "fresh runs on the quiet 2-core machine (load average about 1), 2026-12-22, figures drawn "
-                  "in the background (not in elapsed_s): in this process 4 min 57 s in all, through Ray on "
-                  "2 CPUs 3 min 0 s; paper: one fresh run end to end through Ray on 2 CPUs, 2026-12-25, 69 min 46 s "
-                  "in all, on the 2-core machine while one to three other CPU-bound jobs ran beside it (model "
-                  "training, the tests): an upper bound")
+RECORDED_WHERE = ("tiny: fresh run, commit 86003c5, shared 2-core machine at load average 4 to 8; quick, in this "
+                  "process: 2026-12-22, 4 min 57 s in all (not re-measured since); quick through Ray on 2 CPUs: "
+                  "a fresh run on the quiet 2-core machine, 2026-12-25, 2 min 23 s in all (figures drawn in the "
+                  "background, not in elapsed_s); paper: one fresh run end to end through Ray on 2 CPUs on the "
+                  "quiet 2-core machine, 2026-12-25, 28 min 9 s in all")
 """Where and how :data:`RECORDED_S` and :data:`RECORDED_RAY_S` were measured."""
 
 
