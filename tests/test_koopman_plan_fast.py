@@ -3,10 +3,12 @@
 ``LatentLQR.plan`` / ``act_step`` (one DKAC gain evaluation per step) and the controller's
 plan cache (advance reuses the planned z_1; a plan after an advance without delivery
 reuses the shifted plan and rolls one new step) are speed changes only. Checked here on
-every shipped checkpoint (3 plants x proposed, dkac, dkuc) against a reference that is a
-copy of the original code: per plan step ``u = clip(decode_control(w_eq - K (z - z0),
+every shipped checkpoint (3 plants x proposed, dkac, dkuc) against a reference with no
+caching and no fused steps: per plan step ``u = clip(decode_control(w_eq - K (z - z0),
 x(z)))`` then ``z' = K_x z + K_u encode_control(u, x(z))``, the belief re-encoded on
-delivery and rolled by ``step_belief`` on advance. Tolerance 1e-9 relative (in practice
+delivery and rolled by ``step_belief`` on advance, on the loop's own arithmetic (the
+captured networks, ``batch_linear``: a one-output layer runs as two, so the cart-pole's
+rows do not round by batch size, which the module calls' kernels do). Tolerance 1e-9 relative (in practice
 the bits are equal). A row's bits do not depend on its batch (``MIN_BATCH_ROWS``): the
 reference encodes every row and keeps the delivered ones.
 """
@@ -20,6 +22,7 @@ import pytest
 import torch
 
 from wncs_mj.control.koopman_lqr import KoopmanLQRController
+from wncs_mj.koopman.models import batch_linear
 from wncs_mj.plants import load_plant
 
 ROOT = Path(__file__).resolve().parents[1] / "checkpoints"
@@ -36,16 +39,16 @@ def plants():
 @torch.no_grad()
 def reference_action(lqr, z: torch.Tensor) -> torch.Tensor:
     m = lqr.model
-    w = lqr._w_eq - (z - lqr._z0) @ lqr._K.T
+    w = lqr._w_eq - batch_linear(z - lqr._z0, lqr._K)
     x = m.decode_state(z) if m.kind == "dkac" else None
-    return torch.clamp(m.decode_control(w, x), lqr._low, lqr._high)
+    return torch.clamp(m._decode(w, x, True), lqr._low, lqr._high)
 
 
 @torch.no_grad()
 def reference_step(lqr, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     m = lqr.model
     x = m.decode_state(z) if m.kind == "dkac" else None
-    return m.latent_step(z, m.encode_control(u, x))
+    return batch_linear(z, m.K_x.weight) + batch_linear(m._encode(u, x, True), m.K_u.weight)
 
 
 @torch.no_grad()
@@ -67,7 +70,7 @@ class ReferenceController:
 
     @torch.no_grad()
     def reset(self, x: np.ndarray) -> None:
-        self.z = self.model.encode_state(torch.as_tensor(x, dtype=torch.float32))
+        self.z = self.model.encode_belief(torch.as_tensor(x, dtype=torch.float32))
 
     @torch.no_grad()
     def observe(self, x: np.ndarray, delivered: np.ndarray) -> np.ndarray:
@@ -76,7 +79,7 @@ class ReferenceController:
             z = self.z.clone()
             # every row encoded, the delivered ones kept: a row's bits as in any batch of
             # MIN_BATCH_ROWS or more (the controller pads a smaller one)
-            z[idx] = self.model.encode_state(torch.as_tensor(x, dtype=torch.float32))[idx]
+            z[idx] = self.model.encode_belief(torch.as_tensor(x, dtype=torch.float32))[idx]
             self.z = z
         return self.model.decode_state(self.z).double().numpy()
 

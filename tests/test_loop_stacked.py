@@ -18,7 +18,9 @@ from wncs_mj.loop.trace import TRACE_FIELDS
 from wncs_mj.plants import load_plant
 
 CASES = [("oracle", "network", {}), ("proposed", "network", {}), ("dkac", "network", {"ca_delay_steps": "1"}),
-         ("proposed", "projection", {}), ("dkuc", "projection", {"sc_delay_steps": "uniform(0, 2)"})]
+         ("proposed", "projection", {}), ("dkuc", "projection", {"sc_delay_steps": "uniform(0, 2)"}),
+         ("proposed", "network", {"plant": "cartpole"}), ("dkac", "network", {"plant": "cartpole"})]
+"""(method, decode, settings): the cart-pole's one-input networks have one-output layers."""
 
 
 LINKS = [{}, {"snr_db": 35.0, "kappa": 3.0, "V": 4.0, "force_ca_failures": 5, "ca_failure_start": 10},
@@ -29,8 +31,8 @@ delta and forced CA failure windows differ per simulation."""
 
 
 def _setups(method: str, decode: str, extra: dict, sims: int = 3, links: bool = False) -> tuple[list, list]:
-    base = EvaluationConfig(plant="double_pendulum_cubic", methods=(method,), sims=sims, steps=60, seed=0,
-                            decode=decode, **extra)
+    base = EvaluationConfig(**{"plant": "double_pendulum_cubic", **extra}, methods=(method,), sims=sims, steps=60,
+                            seed=0, decode=decode)
     cfgs = [dataclasses.replace(base, seed=s, initial_box_scale=b, noise_std=n, sims=sims + s,
                                 **(LINKS[s] if links else {}))
             for s, b, n in ((0, 1.0, base.noise_std), (1, 2.0, base.noise_std), (2, 1.0, 3 * base.noise_std))]

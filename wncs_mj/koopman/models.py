@@ -178,18 +178,31 @@ def padded_rows(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([x, x[:1].expand(MIN_BATCH_ROWS - n, *x.shape[1:])], dim=0)
 
 
+def row_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """``F.linear(x, weight, bias)`` whose rows do not round by batch size: a layer of one
+    output runs as two (a zero row appended, its output dropped), since MKL computes a
+    one-output layer as a matrix-vector product whose rounding of a row changes with the
+    number of rows (measured: 128 -> 1 at 5, 6, 7, 9, ... rows against 1000), while every
+    wider layer gives each row the same bits in any batch of :data:`MIN_BATCH_ROWS` or more."""
+    if weight.shape[0] != 1:
+        return F.linear(x, weight, bias)
+    w2 = torch.cat([weight, torch.zeros_like(weight)])
+    b2 = None if bias is None else torch.cat([bias, torch.zeros_like(bias)])
+    return F.linear(x, w2, b2)[..., :1]
+
+
 def batch_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
-    """``F.linear(x, weight, bias)`` on at least :data:`MIN_BATCH_ROWS` rows
-    (:func:`padded_rows`): the per-row bits of any batch."""
+    """:func:`row_linear` on at least :data:`MIN_BATCH_ROWS` rows (:func:`padded_rows`):
+    the per-row bits of any batch."""
     n = x.shape[0]
-    return F.linear(padded_rows(x), weight, bias)[:n]
+    return row_linear(padded_rows(x), weight, bias)[:n]
 
 
 def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
     """``net(x)`` from ``mlp_ops(net)`` without the nn.Module call machinery.
 
-    Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls: the same kernel,
-    the same bits) and each ReLU runs in place on the preceding Linear's fresh output
+    Each Linear is ``F.linear(x, W, b)`` (what ``nn.Linear.forward`` calls; a one-output
+    layer as two, :func:`row_linear`, so no row rounds by batch size) and each ReLU runs in place on the preceding Linear's fresh output
     (elementwise max(0, x): the same values). Saves ~25 us of a ~100 us latent-LQR step at
     N = 100 here. Under autograd the in-place ReLU is safe too: the Linear before it does
     not read its own output in backward, and ReLU's backward reads the result.
@@ -197,7 +210,7 @@ def run_mlp_ops(ops: MlpOps, x: torch.Tensor) -> torch.Tensor:
     n = x.shape[0]
     x = padded_rows(x) if x.dim() == 2 else x
     for op in ops:
-        x = x.relu_() if op is None else F.linear(x, op[0], op[1])
+        x = x.relu_() if op is None else row_linear(x, op[0], op[1])
     return x[:n]
 
 
@@ -220,9 +233,9 @@ def run_mlp_ops_with_jacobian(ops: MlpOps, x: torch.Tensor) -> tuple[torch.Tenso
             tangent = tangent * (y > 0).unsqueeze(-2)  # type: ignore[operator]
         else:
             W, b = op
-            y = F.linear(y, W, b)
+            y = row_linear(y, W, b)
             tangent = (W.T.expand(x.shape[0], *W.T.shape) if tangent is None
-                       else F.linear(tangent, W))
+                       else row_linear(tangent, W))
     assert tangent is not None, "an MlpOps has at least one Linear"
     return y[:n_rows], tangent.transpose(-1, -2)[:n_rows]
 
