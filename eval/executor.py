@@ -14,13 +14,14 @@ evaluation's identity: a block of fewer than ``MIN_BATCH_ROWS`` simulations is p
 torch's kernels may round a row by batch size on other machines than the one measured.)
 The default ``block_sims=None`` runs one block per (point, method).
 
-Stacked batches: blocks that differ only in the seed, the initial box and the noise level
-(:data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`), of one method and controller, run as
+Stacked batches: blocks that differ only in the randomness, the links, the scheduler's
+weights and the CA failure window (:data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`), of
+one method and controller, run as
 one batch (:func:`plan_stacks`, :func:`run_stack`: one loop over all their simulations, the
 per-step Python work paid once), at most :data:`STACK_SIMS` simulations each and cut
 further so that every worker gets work. A simulation's bits do not depend on the batch it
-runs in (the networks evaluate at least ``MIN_BATCH_ROWS`` rows, the error model sums in a
-fixed order; tests check stacked against alone), so the batches change no result and are
+runs in (the networks evaluate at least ``MIN_BATCH_ROWS`` rows and run a one-output layer
+as two, the error model sums in a fixed order; tests check stacked against alone), so the batches change no result and are
 no part of any cache key; the block files stay per block.
 
 Ray is optional (``pip install -e '.[ray]'``): tasks (``ray.remote``) on a local Ray
