@@ -16,13 +16,13 @@ The default ``block_sims=None`` runs one block per (point, method).
 
 Stacked batches: blocks that differ only in the randomness, the links, the scheduler's
 weights and the CA failure window (:data:`wncs_mj.loop.closed_loop.STACKABLE_SETTINGS`), of
-one method and controller, run as
-one batch (:func:`plan_stacks`, :func:`run_stack`: one loop over all their simulations, the
-per-step Python work paid once), at most :data:`STACK_SIMS` simulations each and cut
-further so that every worker gets work. A simulation's bits do not depend on the batch it
-runs in (the networks evaluate at least ``MIN_BATCH_ROWS`` rows and run a one-output layer
-as two, the error model sums in a fixed order; tests check stacked against alone), so the batches change no result and are
-no part of any cache key; the block files stay per block.
+one method and controller, run as one batch (:func:`plan_stacks`, :func:`run_stack`: one
+loop over all their simulations, the per-step Python work paid once), at most
+:data:`STACK_SIMS` simulations each and cut further so that every worker gets work. A
+simulation's bits do not depend on the batch it runs in (the networks evaluate at least
+``MIN_BATCH_ROWS`` rows and run a one-output layer as two, the error model sums in a fixed
+order; tests check stacked against alone), so the batches change no result and are no part
+of any cache key; the block files stay per block.
 
 Ray is optional (``pip install -e '.[ray]'``): tasks (``ray.remote``) on a local Ray
 started with ``workers`` CPUs, or on an existing cluster (``address``). The driver
@@ -268,7 +268,7 @@ def plan_stacks(blocks: Sequence[Block | ScenarioBlock], stack_sims: int = STACK
             rows += n
         if batch:
             out.append(batch)
-    while len(out) < tasks:
+    while out and len(out) < tasks:
         j = max(range(len(out)), key=lambda k: (len(out[k]) > 1, sum(blocks[i].sims for i in out[k])))
         if len(out[j]) < 2:
             break

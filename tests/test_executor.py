@@ -472,6 +472,7 @@ def test_stacked_points_give_each_points_own_numbers(tmp_path: Path) -> None:
     assert stack_key(Block(EvaluationConfig(**{**TINY, "battery_j": 3.0}), "oracle", 0, 7)) != stack_key(blocks[0])
     assert len(plan_stacks(blocks, stack_sims=3)) == 6  # no two blocks fit in 3 simulations
     assert len(plan_stacks(blocks, tasks=6)) == 6  # cut further until every worker has one
+    assert plan_stacks([], tasks=4) == []
     alone = [base.evaluate(p, base.EvaluationCache(None), False) for p in points]
     stacked = base.evaluate_many(points, base.EvaluationCache(tmp_path, executor=LocalExecutor()), False)
     for a, b in zip(alone, stacked):

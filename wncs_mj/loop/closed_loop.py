@@ -617,6 +617,7 @@ def run_stacked(setups: list[EvaluationSetup], progress: bool = False) -> list[E
     randomness = Randomness(*(None if getattr(parts[0], f.name) is None
                               else np.concatenate([getattr(r, f.name) for r in parts], axis=0)
                               for f in dataclasses.fields(Randomness)))
+
     def per_row(field: str) -> np.ndarray:
         return np.concatenate([np.full(n, float(getattr(s.links, field))) for s, n in zip(setups, rows)])
 
