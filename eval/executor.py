@@ -291,6 +291,18 @@ OnResult = Callable[[int, Block, Any], None]
 driver stores it there, so an interrupted run keeps its finished blocks)."""
 
 
+def _deliver(batch: list[int], results: list[Any], blocks: Sequence[Any], out: list[Any],
+             on_result: OnResult | None, on_done: OnDone | None) -> None:
+    """A finished batch's results (one per block, in ``batch`` order) into ``out``, each
+    followed by ``on_result(i, block, result)`` and ``on_done(i, block)``."""
+    for i, result in zip(batch, results):
+        out[i] = result
+        if on_result is not None:
+            on_result(i, blocks[i], result)
+        if on_done is not None:
+            on_done(i, blocks[i])
+
+
 class LocalExecutor:
     """Runs blocks one batch after the other in this process (:func:`plan_stacks`)."""
 
@@ -307,13 +319,7 @@ class LocalExecutor:
         ``on_done(i, block)`` for each block as its batch finishes."""
         out: list[Any] = [None] * len(blocks)
         for batch in plan_stacks(blocks, self.stack_sims):
-            got = run_stack([blocks[i] for i in batch]) if len(batch) > 1 else [run_block(blocks[batch[0]])]
-            for i, r in zip(batch, got):
-                out[i] = r
-                if on_result is not None:
-                    on_result(i, blocks[i], r)
-                if on_done is not None:
-                    on_done(i, blocks[i])
+            _deliver(batch, run_stack([blocks[i] for i in batch]), blocks, out, on_result, on_done)
         return out
 
     def map(self, function: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> list[Any]:
@@ -367,8 +373,7 @@ class RayExecutor:
             _bounded_init(ray, kw, address, connect_timeout_s)
             self._started = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
-        self._task = ray.remote(num_cpus=1)(run_block)
-        self._stack_task = ray.remote(num_cpus=1)(run_stack)
+        self._task = ray.remote(num_cpus=1)(run_stack)  # a batch of one runs run_block
         self._remote: dict[Callable[..., Any], Any] = {}  # map's tasks, one per function
 
     def run(self, blocks: Sequence[Block], on_done: OnDone | None = None,
@@ -382,22 +387,14 @@ class RayExecutor:
         # the largest first (simulation-steps), so that the last to finish is a small one
         # and no worker idles long at the end; the results are the same in any order
         order = sorted(range(len(batches)), key=lambda j: -sum(block_size(blocks[i]) for i in batches[j]))
-        submitted = {j: (self._stack_task.remote([sent[i] for i in batches[j]]) if len(batches[j]) > 1
-                         else self._task.remote(sent[batches[j][0]])) for j in order}
+        submitted = {j: self._task.remote([sent[i] for i in batches[j]]) for j in order}
         index = {submitted[j]: j for j in order}
         out: list[Any] = [None] * len(blocks)
         pending = [submitted[j] for j in order]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            for r in done:
-                got = ray.get(r)  # raise a worker's error here
-                batch = batches[index[r]]
-                for i, result in zip(batch, got if len(batch) > 1 else [got]):
-                    out[i] = result
-                    if on_result is not None:
-                        on_result(i, blocks[i], result)
-                    if on_done is not None:
-                        on_done(i, blocks[i])
+            for r in done:  # ray.get raises a worker's error here
+                _deliver(batches[index[r]], ray.get(r), blocks, out, on_result, on_done)
         return out
 
     def _with_reference_fits(self, blocks: Sequence[Any]) -> list[Any]:

@@ -229,6 +229,7 @@ def test_sweep_rerun_skips_finished_points(tmp_path: Path, monkeypatch: pytest.M
         raise AssertionError("a finished point ran again")
 
     monkeypatch.setattr("wncs_apps.eval.executor.run_block", boom)
+    monkeypatch.setattr("wncs_apps.eval.executor.run_stack", boom)  # a stacked batch of points too
     rows2, loaded2 = sweep({**grid, "kappa": [3.0, 10.0]}, tmp_path, seeds=2, progress=False)
     assert loaded2 == 4 and (tmp_path / "results.csv").read_bytes() == before
 
